@@ -1,0 +1,48 @@
+"""The ``quadrecover`` command: one verb per job, each in ``cli/<verb>.py`` with
+``add_parser(subparsers)`` and ``run(args) -> int``. Known errors print one line, exit 1."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from ..config import ConfigError
+
+# verb -> module in this package; a verb appears once its module exists
+VERBS = ["throw", "campaign", "report", "replay", "bench"]
+
+
+class UserError(Exception):
+    """An error caused by the user's input (bad file, bad option): one line, exit 1."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="quadrecover", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="verb", required=True)
+    for verb in VERBS:
+        try:
+            module = importlib.import_module(f"quadrecover.cli.{verb}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"quadrecover.cli.{verb}":
+                continue
+            raise
+        p = module.add_parser(sub)
+        p.set_defaults(run=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except (UserError, ConfigError, FileNotFoundError) as exc:
+        print(f"quadrecover {args.verb}: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"quadrecover {args.verb}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

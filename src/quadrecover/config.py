@@ -1,0 +1,126 @@
+"""Loading typed parameter dataclasses from YAML with errors that name the field.
+
+Every parameter set in quadrecover is a frozen dataclass whose ``__post_init__`` checks
+ranges. ``from_mapping`` builds one from a dict (e.g. a YAML section): an unknown or
+missing key, or a value of the wrong kind, raises ``ConfigError`` naming ``section.key``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any, Mapping, TypeVar, get_type_hints
+
+import numpy as np
+import yaml
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown, malformed or out of range."""
+
+
+def check_finite(name: str, value: float) -> None:
+    if not math.isfinite(value):
+        raise ConfigError(f"{name} must be finite, got {value!r}")
+
+
+def check_positive(name: str, value: float) -> None:
+    check_finite(name, value)
+    if value <= 0.0:
+        raise ConfigError(f"{name} must be > 0, got {value!r}")
+
+
+def check_nonnegative(name: str, value: float) -> None:
+    check_finite(name, value)
+    if value < 0.0:
+        raise ConfigError(f"{name} must be >= 0, got {value!r}")
+
+
+def check_range(name: str, value: float, lo: float, hi: float) -> None:
+    check_finite(name, value)
+    if not lo <= value <= hi:
+        raise ConfigError(f"{name} must be in [{lo}, {hi}], got {value!r}")
+
+
+def _convert(section: str, key: str, hint: Any, value: Any) -> Any:
+    where = f"{section}.{key}" if section else key
+    if dataclasses.is_dataclass(hint):
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{where} must be a mapping, got {type(value).__name__}")
+        return from_mapping(hint, value, where)
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where} must be a number, got {value!r}")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where} must be an integer, got {value!r}")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} must be true or false, got {value!r}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} must be a string, got {value!r}")
+        return value
+    if hint is tuple or getattr(hint, "__origin__", None) is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where} must be a list, got {value!r}")
+        try:
+            return tuple(float(v) for v in value)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"{where} must be a list of numbers, got {value!r}") from exc
+    return value
+
+
+def from_mapping(cls: type[T], data: Mapping[str, Any], section: str = "") -> T:
+    """Build the dataclass ``cls`` from ``data``; every field must be given, none extra."""
+    hints = get_type_hints(cls)
+    fields = {f.name for f in dataclasses.fields(cls) if f.init}
+    unknown = set(data) - fields
+    if unknown:
+        where = f" in {section}" if section else ""
+        raise ConfigError(f"unknown key(s){where}: {', '.join(sorted(unknown))}")
+    kwargs = {}
+    for name in fields:
+        if name not in data:
+            where = f"{section}.{name}" if section else name
+            raise ConfigError(f"missing key {where}")
+        kwargs[name] = _convert(section, name, hints[name], data[name])
+    try:
+        return cls(**kwargs)
+    except ConfigError as exc:
+        raise ConfigError(f"{section}: {exc}" if section else str(exc)) from None
+
+
+def to_mapping(obj: Any) -> dict[str, Any]:
+    """Inverse of ``from_mapping``: plain dict of lists/floats, YAML- and JSON-safe."""
+    out = {}
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if dataclasses.is_dataclass(v):
+            v = to_mapping(v)
+        elif isinstance(v, (tuple, np.ndarray)):
+            v = [float(x) for x in v]
+        out[f.name] = v
+    return out
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file not found: {path}")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: top level must be a mapping")
+    return data
+
+
+PARAMS_DIR = Path(__file__).with_name("params")

@@ -1,0 +1,41 @@
+"""Typed messages that cross the boundary between the world and the on-board stack.
+
+The on-board stack sees only these (DESIGN.md, data flow): it never reads ground truth.
+Times are simulated seconds; vectors are float arrays in SI units, frames in the names
+(``_B`` body, ``_W`` world).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(slots=True)
+class ImuSample:
+    t: float  # s, time of the sample
+    gyro_B: np.ndarray  # rad/s, measured body rates ω̃, shape (3,)
+    acc_B: np.ndarray  # m/s², measured specific force ã (level at rest: (0, 0, +9.81)), shape (3,)
+
+
+@dataclass(slots=True)
+class RangeSample:
+    t: float  # s
+    distance: float  # m along body -z; NaN means "no reading" (no ground within range)
+
+    @property
+    def valid(self) -> bool:
+        return self.distance == self.distance  # False for NaN
+
+
+@dataclass(slots=True)
+class ImageFrame:
+    t: float  # s, mid-exposure time of the image
+    image: np.ndarray  # uint8, shape (height, width), monochrome
+
+
+@dataclass(slots=True)
+class RotorCommand:
+    t: float  # s
+    thrusts: np.ndarray  # N, desired thrust per rotor f_1..f_4 (paper's Fig. 3 numbering), shape (4,)
