@@ -1,0 +1,37 @@
+# The down-looking camera of the simulated world (issue 4): a global-shutter monochrome
+# camera like the paper's mvBlueFOX-MLC200w (Sec. IV-A), looking at a textured flat ground.
+# SI units; pixel quantities in px, grey levels in DN (0-255).
+camera:
+  width: 752  # px, mvBlueFOX-MLC200w sensor width (paper Sec. IV-A)
+  height: 480  # px, mvBlueFOX-MLC200w sensor height (paper Sec. IV-A)
+  fx: 315.5  # px, rpg_svo's down-looking test camera (DESIGN.md), about 100 deg horizontal FOV
+  fy: 315.5  # px, same source
+  cx: 376.0  # px, same source
+  cy: 240.0  # px, same source
+  k1: 0.0  # 1, radial distortion r_d = r (1 + k1 r^2 + k2 r^4) on normalised radius; 0 = ideal pinhole (assumption)
+  k2: 0.0  # 1, see k1
+  frame_rate_hz: 50.0  # Hz, frames per second; 30-90 allowed (DESIGN.md: camera 30-90 Hz)
+  latency: 0.010  # s, mid-exposure to delivery on board (USB transfer + driver). Assumption, a few ms to tens of ms
+  exposure: 0.002  # s, exposure time; used for motion blur. Assumption: bright indoor scene, 1-5 ms
+  blur_samples: 1  # 1, homographies averaged over the exposure; 1 = no motion blur (assumption: off by default)
+  noise_std: 2.0  # DN, std of additive Gaussian sensor noise; 0 = off. Assumption: a few DN for a CMOS at good light
+  t_BC: [0.06, 0.0, -0.03]  # m, optical centre in the body frame (front, under the frame). Assumption
+  sky_value: 230  # DN, grey level of pixels whose ray misses the ground in front (assumption: bright sky/ceiling)
+  poll_rate_hz: 1000.0  # Hz, how often the world asks the camera for a due frame (sets the timing resolution); assumption
+  max_ground_range: 80.0  # m, ground farther than this along the ray shows as the texture's mean grey (haze); assumption
+
+ground:
+  size: 12.0  # m, side of the square texture atlas; the ground repeats periodically (seamless) beyond it
+  px_per_m: 256.0  # texels per metre at the finest level (about 4 mm, the footprint of a pixel at 1.2 m height)
+  photo_stride: 384  # texels between the centres of neighbouring photo patches (patches are 512, so 128 overlap)
+  contrast: 38.0  # DN, std of the fine (photo) layer
+  coarse_contrast_mod: 0.2  # 1, relative std of the 1 m-scale contrast modulation
+  coarse_brightness: 18.0  # DN, std of the 3 m-scale brightness layer
+  mean_level: 118.0  # DN, mean grey of the ground
+  seed: 7  # 1, seed of the texture layout (which photo, flips, modulation fields)
+
+faults:
+  # Each list is empty when the fault is off.
+  blackout: []  # [t0, t1] s: black frames for exposures in [t0, t1) (issue 4: camera blacked out 0.5 s)
+  gain_ramp: []  # [t0, t1, g0, g1]: brightness gain g0 before t0, g1 after t1, linear between (dark-to-bright)
+  textureless_patch: []  # [x_min, y_min, x_max, y_max] m in world: uniform grey ground there (issue 4)

@@ -1,0 +1,480 @@
+"""The down-looking camera of the simulated world (issue 4; paper Sec. IV-A, mvBlueFOX).
+
+The ground is the plane z = 0 of the world frame, so rendering is exact: a ground point
+X = (x, y, 0) projects through the plane-induced homography
+
+    u ~ K R_CW [e_x  e_y  -p_WC] (x, y, 1)^T  =: H (x, y, 1)^T,
+
+with p_WC = p_W + R_WB t_BC the optical centre and R_WC = R_WB R_BC. Each frame is one
+``cv2.warpPerspective`` of a ground-texture atlas (metres -> texels) through H⁻¹. A pixel
+whose ray does not hit the ground in front of the camera shows sky (``sky_value``).
+
+Camera frame C: z along the optical axis = body -z (DESIGN.md), x = body -y (image right is the
+vehicle's right), y = body -x (image up is forward). Pixel centres are at integer coordinates,
+u = fx X/Z + cx (OpenCV's convention).
+
+The ground texture is built from real photographs shipped with scikit-image (grass, gravel,
+brick): 512-texel patches, randomly flipped/rotated, blended with a partition of unity on a
+torus (so the atlas tiles seamlessly and the ground repeats every ``ground.size`` metres), with
+variance-preserving blending, then modulated by a 1 m-scale contrast field and a 3 m-scale
+brightness field (detail at several scales). A Gaussian pyramid is chosen per frame from the
+ground footprint of the central pixel, so far or high views are not aliased.
+"""
+
+from __future__ import annotations
+
+import collections
+import functools
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..config import PARAMS_DIR, ConfigError, check_nonnegative, check_positive, check_range, from_mapping, load_yaml
+from ..geometry import q_exp, q_mul, q_to_rot
+from ..messages import ImageFrame
+from .truth import TruthState
+
+# Body -> camera axes: columns are the camera's x, y, z axes in body coordinates.
+R_BC = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+_PHOTO_SIZE = 512  # texels, side of scikit-image's grass/gravel/brick photographs
+_MAX_TEXELS_PER_PIXEL = 1.5  # above this a coarser pyramid level is used (aliasing)
+_MIN_CAMERA_HEIGHT = 1e-3  # m; below this the lens touches the ground: a uniform grey frame
+
+
+@dataclass(frozen=True, slots=True)
+class CameraParams:
+    width: int  # px
+    height: int  # px
+    fx: float  # px
+    fy: float  # px
+    cx: float  # px
+    cy: float  # px
+    k1: float  # 1, radial distortion coefficient (r²)
+    k2: float  # 1, radial distortion coefficient (r⁴)
+    frame_rate_hz: float  # Hz, 30-90
+    latency: float  # s, mid-exposure to delivery
+    exposure: float  # s
+    blur_samples: int  # 1 = no motion blur
+    noise_std: float  # DN
+    t_BC: tuple[float, float, float]  # m, optical centre in body frame
+    sky_value: int  # DN
+    poll_rate_hz: float  # Hz, timing resolution of the delivery
+    max_ground_range: float  # m
+
+    def __post_init__(self) -> None:
+        check_range("camera.width", self.width, 16, 8192)
+        check_range("camera.height", self.height, 16, 8192)
+        for name in ("fx", "fy", "cx", "cy"):
+            check_positive(f"camera.{name}", getattr(self, name))
+        check_range("camera.k1", self.k1, -1.0, 1.0)
+        check_range("camera.k2", self.k2, -1.0, 1.0)
+        check_range("camera.frame_rate_hz", self.frame_rate_hz, 30.0, 90.0)
+        check_nonnegative("camera.latency", self.latency)
+        check_nonnegative("camera.exposure", self.exposure)
+        if self.exposure >= 1.0 / self.frame_rate_hz:
+            raise ConfigError("camera.exposure must be shorter than one frame period")
+        check_range("camera.blur_samples", self.blur_samples, 1, 16)
+        check_nonnegative("camera.noise_std", self.noise_std)
+        if len(self.t_BC) != 3:
+            raise ConfigError("camera.t_BC must have 3 elements")
+        for v in self.t_BC:
+            check_range("camera.t_BC", v, -1.0, 1.0)
+        check_range("camera.sky_value", self.sky_value, 0, 255)
+        check_range("camera.poll_rate_hz", self.poll_rate_hz, self.frame_rate_hz, 10000.0)
+        check_positive("camera.max_ground_range", self.max_ground_range)
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True, slots=True)
+class GroundParams:
+    size: float  # m, side of the periodic atlas
+    px_per_m: float  # texels per metre
+    photo_stride: int  # texels between patch centres (< 512)
+    contrast: float  # DN, std of the photo layer
+    coarse_contrast_mod: float  # 1, relative std of the contrast modulation
+    coarse_brightness: float  # DN, std of the brightness layer
+    mean_level: float  # DN
+    seed: int
+
+    def __post_init__(self) -> None:
+        check_positive("ground.size", self.size)
+        check_positive("ground.px_per_m", self.px_per_m)
+        check_range("ground.photo_stride", self.photo_stride, 128, _PHOTO_SIZE)
+        n = self.size * self.px_per_m
+        if abs(n - round(n)) > 1e-6 or round(n) % self.photo_stride != 0:
+            raise ConfigError("ground.size * ground.px_per_m must be a whole multiple of ground.photo_stride")
+        check_range("ground.size * ground.px_per_m", n, 512, 8192)
+        check_nonnegative("ground.contrast", self.contrast)
+        check_range("ground.coarse_contrast_mod", self.coarse_contrast_mod, 0.0, 0.9)
+        check_nonnegative("ground.coarse_brightness", self.coarse_brightness)
+        check_range("ground.mean_level", self.mean_level, 0.0, 255.0)
+
+
+@dataclass(frozen=True, slots=True)
+class CameraFaults:
+    blackout: tuple[float, ...] = ()  # [t0, t1] s
+    gain_ramp: tuple[float, ...] = ()  # [t0, t1, g0, g1]
+    textureless_patch: tuple[float, ...] = ()  # [x_min, y_min, x_max, y_max] m
+
+    def __post_init__(self) -> None:
+        if len(self.blackout) not in (0, 2) or (self.blackout and self.blackout[1] < self.blackout[0]):
+            raise ConfigError("faults.blackout must be [] or [t0, t1] with t1 >= t0")
+        if len(self.gain_ramp) not in (0, 4) or (self.gain_ramp and self.gain_ramp[1] < self.gain_ramp[0]):
+            raise ConfigError("faults.gain_ramp must be [] or [t0, t1, g0, g1] with t1 >= t0")
+        for g in self.gain_ramp[2:]:
+            check_range("faults.gain_ramp gain", g, 0.0, 10.0)
+        p = self.textureless_patch
+        if len(p) not in (0, 4) or (p and (p[2] <= p[0] or p[3] <= p[1])):
+            raise ConfigError("faults.textureless_patch must be [] or [x_min, y_min, x_max, y_max]")
+
+    def gain(self, t: float) -> float:
+        if not self.gain_ramp:
+            return 1.0
+        t0, t1, g0, g1 = self.gain_ramp
+        if t <= t0:
+            return g0
+        if t >= t1:
+            return g1
+        return g0 + (g1 - g0) * (t - t0) / (t1 - t0)
+
+    def blacked_out(self, t: float) -> bool:
+        return bool(self.blackout) and self.blackout[0] <= t < self.blackout[1]
+
+
+def load_camera_config(path=None) -> tuple[CameraParams, GroundParams, CameraFaults]:
+    data = load_yaml(path or PARAMS_DIR / "camera.yaml")
+    for key in ("camera", "ground", "faults"):
+        if key not in data:
+            raise ConfigError(f"missing section {key}")
+    return (
+        from_mapping(CameraParams, data["camera"], "camera"),
+        from_mapping(GroundParams, data["ground"], "ground"),
+        from_mapping(CameraFaults, data["faults"], "faults"),
+    )
+
+
+# --------------------------------------------------------------------------- geometry
+
+
+def camera_pose(p_W: np.ndarray, q_WB: np.ndarray, t_BC: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Optical centre p_WC (m) and rotation R_WC of the camera for the body pose (p_W, q_WB)."""
+    R_WB = q_to_rot(q_WB)
+    return p_W + R_WB @ t_BC, R_WB @ R_BC
+
+
+def ground_homography(K: np.ndarray, p_WC: np.ndarray, R_WC: np.ndarray) -> np.ndarray:
+    """H with u ~ H (x, y, 1)^T for the ground point (x, y, 0): K R_CW [e_x e_y -p_WC]."""
+    R_CW = R_WC.T
+    G = np.empty((3, 3))
+    G[:, 0] = R_CW[:, 0]
+    G[:, 1] = R_CW[:, 1]
+    G[:, 2] = -R_CW @ p_WC
+    return K @ G
+
+
+def project_world_point(K: np.ndarray, p_WC: np.ndarray, R_WC: np.ndarray, X_W: np.ndarray) -> np.ndarray | None:
+    """Ideal pinhole pixel of the world point X_W, or None when it is behind the camera."""
+    X_C = R_WC.T @ (X_W - p_WC)
+    if X_C[2] <= 0.0:
+        return None
+    return np.array([K[0, 0] * X_C[0] / X_C[2] + K[0, 2], K[1, 1] * X_C[1] / X_C[2] + K[1, 2]])
+
+
+# --------------------------------------------------------------------------- ground texture
+
+
+@dataclass(frozen=True)
+class GroundTexture:
+    """A periodic texture atlas: level l texel (i, j) is the world point ((j 2^l - n/2)/s, (i 2^l - n/2)/s)."""
+
+    levels: tuple  # uint8 arrays, level 0 is n x n texels, each next level half the size
+    px_per_m: float  # texels per metre at level 0
+    mean_level: float  # DN, the atlas mean (far ground shows this)
+
+    @property
+    def n(self) -> int:
+        return self.levels[0].shape[0]
+
+    def atlas_from_ground(self, level: int) -> np.ndarray:
+        """3x3 map from ground (x, y, 1) in metres to texel coordinates at ``level``."""
+        s = self.px_per_m / (1 << level)
+        c = 0.5 * self.n / (1 << level)
+        return np.array([[s, 0.0, c], [0.0, s, c], [0.0, 0.0, 1.0]])
+
+
+def _raised_cosine_window(size: int, ramp: int) -> np.ndarray:
+    """1-D weights: cos² ramp over ``ramp`` texels at each end, 1 in the middle (w² partitions unity)."""
+    w = np.ones(size)
+    if ramp > 0:
+        x = (np.arange(ramp) + 0.5) / ramp
+        w[:ramp] = np.sin(0.5 * math.pi * x)
+        w[-ramp:] = w[:ramp][::-1]
+    return w
+
+
+def _periodic_smooth_field(n: int, cells: int, rng: np.random.Generator) -> np.ndarray:
+    """Unit-std smooth random field on an n x n torus with about ``cells`` blobs per side."""
+    g = rng.standard_normal((cells, cells)).astype(np.float32)
+    pad = 2
+    gp = np.pad(g, pad, mode="wrap")
+    cell = n / cells
+    big = cv2.resize(gp, (int(round((cells + 2 * pad) * cell)),) * 2, interpolation=cv2.INTER_CUBIC)
+    off = int(round(pad * cell))
+    f = big[off : off + n, off : off + n].astype(np.float64)
+    f -= f.mean()
+    return f / max(f.std(), 1e-9)
+
+
+def _pyramid_level_down(img: np.ndarray) -> np.ndarray:
+    """pyrDown of a periodic image keeping periodicity (wrap-pad, reduce, crop)."""
+    pad = 8
+    p = np.pad(img, pad, mode="wrap")
+    d = cv2.pyrDown(p)
+    return np.ascontiguousarray(d[pad // 2 : pad // 2 + img.shape[0] // 2, pad // 2 : pad // 2 + img.shape[1] // 2])
+
+
+@functools.lru_cache(maxsize=4)
+def build_ground_texture(ground: GroundParams, textureless_patch: tuple[float, ...] = ()) -> GroundTexture:
+    """The seamless multi-scale ground atlas (cached: built once per process per parameter set)."""
+    from skimage import data as skdata
+
+    rng = np.random.default_rng(ground.seed)
+    photos = []
+    for img in (skdata.grass(), skdata.gravel(), skdata.brick()):
+        f = img.astype(np.float64)
+        f = (f - f.mean()) / f.std()
+        photos.append(f)
+    n = int(round(ground.size * ground.px_per_m))
+    S = ground.photo_stride
+    P = _PHOTO_SIZE
+    ramp = P - S
+    w1 = _raised_cosine_window(P, ramp)
+    w = np.outer(w1, w1)
+    acc = np.zeros((n, n))
+    wsq = np.zeros((n, n))
+    cells = n // S
+    for ci in range(cells):
+        for cj in range(cells):
+            k = int(rng.integers(len(photos)))
+            patch = np.rot90(photos[k], int(rng.integers(4)))
+            if rng.integers(2):
+                patch = patch[:, ::-1]
+            patch = patch * float(rng.uniform(0.8, 1.2))
+            rows = (np.arange(P) + ci * S - ramp // 2) % n
+            cols = (np.arange(P) + cj * S - ramp // 2) % n
+            acc[np.ix_(rows, cols)] += w * patch
+            wsq[np.ix_(rows, cols)] += w * w
+    fine = acc / np.sqrt(np.maximum(wsq, 1e-12))  # variance-preserving blend
+    size_m = ground.size
+    mod = _periodic_smooth_field(n, max(2, int(round(size_m / 1.0))), rng)  # 1 m-scale contrast
+    bright = _periodic_smooth_field(n, max(2, int(round(size_m / 3.0))), rng)  # 3 m-scale brightness
+    contrast = ground.contrast * np.clip(1.0 + ground.coarse_contrast_mod * mod, 0.4, None)
+    img = ground.mean_level + contrast * fine + ground.coarse_brightness * bright
+    if textureless_patch:
+        x0, y0, x1, y1 = textureless_patch
+        c = np.arange(n) / ground.px_per_m - 0.5 * size_m  # world coordinate of texel centres
+        edge = 0.05  # m, soft edge of the patch
+        wx = np.clip(np.minimum(c - x0, x1 - c) / edge, 0.0, 1.0)
+        wy = np.clip(np.minimum(c - y0, y1 - c) / edge, 0.0, 1.0)
+        m = np.outer(wy, wx)  # rows are y, columns x
+        img = img * (1.0 - m) + ground.mean_level * m
+    level0 = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    levels = [level0]
+    while levels[-1].shape[0] >= 64 and len(levels) < 8:
+        levels.append(_pyramid_level_down(levels[-1]))
+    return GroundTexture(tuple(levels), ground.px_per_m, float(level0.mean()))
+
+
+# --------------------------------------------------------------------------- rendering
+
+
+def _undistort_normalised(xd: np.ndarray, yd: np.ndarray, k1: float, k2: float) -> tuple[np.ndarray, np.ndarray]:
+    """Invert r_d = r (1 + k1 r² + k2 r⁴) by fixed-point iteration."""
+    xu, yu = xd.copy(), yd.copy()
+    for _ in range(20):
+        r2 = xu * xu + yu * yu
+        f = 1.0 + k1 * r2 + k2 * r2 * r2
+        xu, yu = xd / f, yd / f
+    return xu, yu
+
+
+@dataclass
+class Renderer:
+    """Everything a frame needs that does not change per frame: K, atlas, noise bank, maps."""
+
+    params: CameraParams
+    texture: GroundTexture
+    K: np.ndarray = field(init=False)
+    _K_render: np.ndarray = field(init=False)
+    _render_size: tuple[int, int] = field(init=False)
+    _maps: tuple | None = field(init=False)
+    _u: np.ndarray = field(init=False)
+    _v: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        p = self.params
+        self.K = p.K
+        self._maps = None
+        self._K_render = self.K.copy()
+        self._render_size = (p.width, p.height)
+        if p.k1 != 0.0 or p.k2 != 0.0:
+            # Render an ideal pinhole view on a canvas large enough for every distorted pixel,
+            # then remap it once through fixed maps.
+            uu, vv = np.meshgrid(np.arange(p.width, dtype=np.float64), np.arange(p.height, dtype=np.float64))
+            xu, yu = _undistort_normalised((uu - p.cx) / p.fx, (vv - p.cy) / p.fy, p.k1, p.k2)
+            mx, my = p.fx * xu + p.cx, p.fy * yu + p.cy
+            left = int(math.ceil(max(0.0, -mx.min()))) + 2
+            top = int(math.ceil(max(0.0, -my.min()))) + 2
+            right = int(math.ceil(max(0.0, mx.max() - (p.width - 1)))) + 2
+            bottom = int(math.ceil(max(0.0, my.max() - (p.height - 1)))) + 2
+            self._K_render[0, 2] += left
+            self._K_render[1, 2] += top
+            self._render_size = (p.width + left + right, p.height + top + bottom)
+            self._maps = cv2.convertMaps((mx + left).astype(np.float32), (my + top).astype(np.float32), cv2.CV_16SC2)
+        w, h = self._render_size
+        self._u = np.arange(w, dtype=np.float32)[None, :]
+        self._v = np.arange(h, dtype=np.float32)[:, None]
+
+    def render_pose(self, p_W: np.ndarray, q_WB: np.ndarray) -> np.ndarray:
+        """Noise-free image (uint8 H x W) of the ground seen from the body pose (p_W, q_WB)."""
+        p_WC, R_WC = camera_pose(np.asarray(p_W, float), np.asarray(q_WB, float), np.asarray(self.params.t_BC))
+        img = self._render_camera(p_WC, R_WC)
+        if self._maps is not None:
+            img = cv2.remap(img, self._maps[0], self._maps[1], cv2.INTER_LINEAR)
+        return img
+
+    def _render_camera(self, p_WC: np.ndarray, R_WC: np.ndarray) -> np.ndarray:
+        w, h = self._render_size
+        K = self._K_render
+        tex = self.texture
+        height = float(p_WC[2])
+        if height < _MIN_CAMERA_HEIGHT:
+            return np.full((h, w), int(round(tex.mean_level)), np.uint8)
+        # World z of the (unnormalised) ray through pixel (u, v): a u + b v + c.
+        a, b, c = R_WC[2, :] @ np.linalg.inv(K)
+        # Texel footprint of the central pixel picks the pyramid level (anti-aliasing): the
+        # optical axis (0, 0, 1)_C has world z R_WC[2, 2] and meets the ground at range h / -z.
+        dz_c = R_WC[2, 2]
+        ground_range = height / -dz_c if dz_c < -1e-3 else self.params.max_ground_range
+        texels = ground_range / K[0, 0] * tex.px_per_m  # texels per pixel at the centre
+        level = min(len(tex.levels) - 1, max(0, math.ceil(math.log2(max(texels, 1e-9) / _MAX_TEXELS_PER_PIXEL))))
+        H = ground_homography(K, p_WC, R_WC)
+        M = tex.atlas_from_ground(level) @ np.linalg.inv(H)
+        img = cv2.warpPerspective(
+            tex.levels[level], M, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_WRAP
+        )
+        # Sky and far haze only where the horizon (or the draw distance) enters the image.
+        # dz is linear in (u, v), so its maximum over the image is at a corner; the ray length
+        # |K^-1 u| >= 1, so dz <= far_dz at every corner means no pixel is sky or beyond range.
+        far_dz = -height / self.params.max_ground_range
+        if max(c, a * (w - 1) + c, b * (h - 1) + c, a * (w - 1) + b * (h - 1) + c) > far_dz:
+            dz = a * self._u + b * self._v + c
+            norm = np.sqrt(((self._u - K[0, 2]) / K[0, 0]) ** 2 + ((self._v - K[1, 2]) / K[1, 1]) ** 2 + 1.0)
+            dzn = dz / norm  # world z of the unit ray; the ground is hit at range height / -dzn
+            img[dzn > far_dz] = int(round(tex.mean_level))
+            img[dzn >= 0.0] = self.params.sky_value
+        return img
+
+
+@functools.lru_cache(maxsize=4)
+def _cached_renderer(params: CameraParams, ground: GroundParams, patch: tuple[float, ...]) -> Renderer:
+    return Renderer(params, build_ground_texture(ground, patch))
+
+
+def make_renderer(params: CameraParams, ground: GroundParams, faults: CameraFaults | None = None) -> Renderer:
+    patch = faults.textureless_patch if faults is not None else ()
+    return _cached_renderer(params, ground, tuple(patch))
+
+
+def render(p_W: np.ndarray, q_WB: np.ndarray, renderer: Renderer | None = None) -> np.ndarray:
+    """Pure rendering of the default camera and ground for the body pose (no noise, no faults)."""
+    if renderer is None:
+        cam, ground, _ = load_camera_config()
+        renderer = make_renderer(cam, ground)
+    return renderer.render_pose(p_W, q_WB)
+
+
+class _NoiseBank:
+    """Pre-drawn Gaussian noise; each frame takes a random crop (cheap, seeded, never the same crop twice in a row)."""
+
+    def __init__(self, shape: tuple[int, int], std: float, rng: np.random.Generator, n: int = 2, margin: int = 64):
+        h, w = shape
+        self.shape = shape
+        self.margin = margin
+        self.bank = [
+            np.clip(np.rint(rng.standard_normal((h + margin, w + margin)) * std), -127, 127).astype(np.int16)
+            for _ in range(n)
+        ]
+
+    def add(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        h, w = self.shape
+        k = int(rng.integers(len(self.bank)))
+        dy, dx = (int(v) for v in rng.integers(self.margin, size=2))
+        crop = self.bank[k][dy : dy + h, dx : dx + w]
+        return cv2.add(img, crop, dtype=cv2.CV_8U)
+
+
+class Camera:
+    """The camera as a world sensor (``world/sensor.py``): polled at ``poll_rate_hz``, exposes a
+    frame every 1/frame_rate_hz, delivers it ``latency`` seconds later as
+    ``ImageFrame(t=mid-exposure time, image)``.
+    """
+
+    def __init__(self, params: CameraParams, ground: GroundParams, faults: CameraFaults | None = None):
+        self.params = params
+        self.faults = faults or CameraFaults()
+        self.renderer = make_renderer(params, ground, self.faults)
+        self.rate_hz = params.poll_rate_hz
+        self._period = 1.0 / params.frame_rate_hz
+        self._noise: _NoiseBank | None = None
+        self._next_exposure = 0.0
+        self._pending: collections.deque = collections.deque()
+        self.frames_exposed = 0
+
+    def start(self, t0: float, rng: np.random.Generator) -> None:
+        self._next_exposure = t0 + self._period
+        self._pending.clear()
+        self.frames_exposed = 0
+        p = self.params
+        self._noise = _NoiseBank((p.height, p.width), p.noise_std, rng) if p.noise_std > 0.0 else None
+
+    def expose(self, truth: TruthState, t: float, rng: np.random.Generator) -> np.ndarray:
+        """The image exposed around time t (mid-exposure) of the true state ``truth``."""
+        p = self.params
+        if self.faults.blacked_out(t):
+            return np.zeros((p.height, p.width), np.uint8)
+        if p.blur_samples <= 1 or p.exposure <= 0.0:
+            img = self.renderer.render_pose(truth.p_W, truth.q_WB)
+        else:
+            # Motion blur: average of homographies over the exposure at constant v_W, omega_B.
+            acc = np.zeros((p.height, p.width), np.float32)
+            for k in range(p.blur_samples):
+                tau = (k / (p.blur_samples - 1) - 0.5) * p.exposure
+                q = q_mul(truth.q_WB, q_exp(truth.omega_B * tau))
+                acc += self.renderer.render_pose(truth.p_W + truth.v_W * tau, q)
+            img = np.clip(np.rint(acc / p.blur_samples), 0, 255).astype(np.uint8)
+        g = self.faults.gain(t)
+        if g != 1.0:
+            img = cv2.convertScaleAbs(img, alpha=g)
+        if self._noise is not None:
+            img = self._noise.add(img, rng)
+        return img
+
+    def sample(self, truth: TruthState, t: float, rng: np.random.Generator) -> ImageFrame | None:
+        if self._noise is None and self.params.noise_std > 0.0:
+            self.start(t - self._period, rng)
+        if t >= self._next_exposure - 1e-9:
+            img = self.expose(truth, t, rng)
+            self.frames_exposed += 1
+            self._pending.append(ImageFrame(t, img))
+            while self._next_exposure <= t + 1e-9:
+                self._next_exposure += self._period
+        if self._pending and t >= self._pending[0].t + self.params.latency - 1e-9:
+            return self._pending.popleft()
+        return None
