@@ -1,0 +1,131 @@
+"""``quadrecover throw``: simulate one throw on built-in defaults and write its plots and logs."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .main import UserError
+
+
+def add_parser(sub):
+    p = sub.add_parser("throw", help="simulate one throw: stage timeline, Fig. 6-8 plots, CSV log, JSON summary")
+    p.add_argument("--seed", type=int, default=0, help="throw index / random seed (default 0)")
+    p.add_argument("--envelope", choices=["indoor", "outdoor"], default="indoor", help="throw envelope to draw from")
+    p.add_argument("--out", type=Path, default=Path("runs/throw"), help="output folder (default runs/throw)")
+    p.add_argument("--vo", choices=["own", "svo", "none"], default=None,
+                   help="visual odometry back-end; 'none' flies stages 1-3 only (default: the project's default back-end)")
+    p.add_argument("--duration", type=float, default=10.0, help="simulated seconds after release (default 10)")
+    p.add_argument("--stage1-thrust", choices=["paper", "tilt_shaped"], default=None,
+                   help="stage-1 thrust: the paper's fixed c = g, or shaped by tilt")
+    p.add_argument("--controller", choices=["paper", "ardupilot"], default="paper", help="on-board logic to fly")
+    p.add_argument("--campaign", type=Path, default=None, help="re-fly throw --index of this campaign folder")
+    p.add_argument("--index", type=int, default=None, help="with --campaign: which throw")
+    p.add_argument("--master-seed", type=int, default=0, help="master seed the throw is drawn with (default 0)")
+    p.add_argument("--save-frames", type=int, default=0, help="save this many camera frames as PNG (vision runs)")
+    return p
+
+
+def run(args) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from ..analysis import plots
+    from ..sim import run_throw, throw_seed
+    from ..world.scenario import throw_for_index
+
+    console = Console()
+    if args.duration <= 0 or not math.isfinite(args.duration):
+        raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
+    overrides: dict = {}
+    if args.stage1_thrust:
+        overrides["stage1_thrust"] = args.stage1_thrust
+    vo = args.vo or default_vo()
+    envelope, master_seed, index = args.envelope, args.master_seed, args.seed
+    if args.campaign is not None:
+        if args.index is None:
+            raise UserError("--campaign needs --index")
+        from ..campaign.store import load_campaign_settings
+
+        settings = load_campaign_settings(args.campaign)
+        envelope, master_seed, index = settings["envelope"], settings["seed"], args.index
+        vo = args.vo or settings.get("vo", vo)
+        if args.controller == "paper":
+            args.controller = settings.get("controller", "paper")
+    scenario = throw_for_index(envelope, master_seed, index)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    console.print(f"[bold]throw[/] {envelope} #{index} (master seed {master_seed}), vo={vo}, controller={args.controller}")
+    result = run_throw(
+        scenario,
+        seed=throw_seed(master_seed, index),
+        vo=vo,
+        controller=args.controller,
+        duration=args.duration,
+        record=True,
+        config_overrides=overrides or None,
+        save_frames=(out / "frames", args.save_frames) if args.save_frames > 0 else None,
+    )
+    log = result.log
+    tr = result.t_release
+
+    table = Table(title="stage timeline (s after release)")
+    table.add_column("event")
+    table.add_column("t", justify="right")
+    table.add_row("release", "0.000")
+    for t, name, detail in result.events:
+        table.add_row(f"{name}" + (f" ({detail})" if detail else ""), f"{t - tr:+.3f}")
+    console.print(table)
+    console.print(f"outcome: [bold]{result.outcome.value}[/] {result.failure_class}")
+
+    plots.fig_height(log, result.t_stage, tr, out / "fig6_height.png")
+    plots.fig_attitude(log, result.t_stage, tr, out / "fig8_roll_pitch.png")
+    plots.fig_throw_overview(log, result.t_stage, tr, out / "overview.png")
+    if vo != "none":
+        plots.fig_velocity(log, result.t_stage, tr, out / "fig7_velocity.png")
+        plots.fig_position(log, result.t_stage, tr, out / "position.png")
+    log.to_csv(out / "log.csv", index=False)
+    _write_tum(log, out)
+    summary = result.summary()
+    summary["scenario"] = scenario_dict(scenario)
+    summary["settings"] = {"envelope": envelope, "master_seed": master_seed, "index": index, "vo": vo, "controller": args.controller}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
+    console.print(f"wrote {out}/: fig6_height.png fig8_roll_pitch.png overview.png" + (" fig7_velocity.png position.png" if vo != "none" else "")
+                  + " log.csv summary.json truth.tum" + (" estimate.tum" if (out / "estimate.tum").exists() else ""))
+    return 0
+
+
+def default_vo() -> str:
+    """The project's default VO back-end (chosen by measurement; see README)."""
+    from ..onboard import vision_pipeline
+
+    return vision_pipeline.DEFAULT_VO
+
+
+def scenario_dict(scenario) -> dict:
+    import dataclasses
+
+    return {f.name: getattr(scenario, f.name) for f in dataclasses.fields(scenario)}
+
+
+def _write_tum(log, out: Path) -> None:
+    from ..analysis.plots import write_tum
+
+    t = log["t"].to_numpy()
+    write_tum(out / "truth.tum", t, log[["x", "y", "z"]].to_numpy(), log[["qw", "qx", "qy", "qz"]].to_numpy())
+    cols = ["est_vio_x", "est_vio_y", "est_vio_z", "est_vio_q_w", "est_vio_q_x", "est_vio_q_y", "est_vio_q_z"]
+    if all(c in log for c in cols):
+        write_tum(out / "estimate.tum", t, log[cols[:3]].to_numpy(), log[cols[3:]].to_numpy())
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, tuple):
+        return list(o)
+    return str(o)

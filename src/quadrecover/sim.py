@@ -1,0 +1,377 @@
+"""The loop that ties the world and the on-board stack together, and classifies the throw.
+
+One simulated clock (DESIGN.md, data flow): the world advances in fixed physics steps and
+returns the sensor messages of each step; the on-board stack consumes them in order and
+emits rotor commands, which reach the motors after the autopilot link latency. The stack
+sees only messages; the log records ground truth beside the stack's telemetry.
+
+A run never stops at a limit: it is classified (``Outcome``) at the end. The success
+definition is DESIGN.md's, with thresholds in ``params/sim.yaml``:
+
+* with vision (``vo`` != "none"): stage 5 reached, then for ``hold_window`` s the true
+  position stays within ``lock_radius`` of the locked point and above ``min_height``;
+* without vision (issue 3: stages 1–3 only): stage 3 reached and, from ``settle_time``
+  after its entry to the end of the run, the true height stays within
+  ``height_tolerance`` of the stage-3 reference, with no ground contact after release.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .config import PARAMS_DIR, check_nonnegative, check_positive, from_mapping, load_yaml
+from .geometry import body_z, roll_pitch_yaw
+from .messages import ImageFrame, ImuSample, RangeSample
+from .vehicle import VehicleParams, load_vehicle
+
+
+class Outcome(Enum):
+    """How a throw ended."""
+
+    RECOVERED = "recovered"  # met the success definition of the module docstring
+    CRASHED = "crashed"  # touched the ground after release
+    TIMEOUT = "timeout"  # never reached the final stage / never held within limits
+    DIVERGED = "diverged"  # left the hold region after reaching it (estimate diverged or drift)
+    NAN = "nan"  # a NaN appeared in the true state or the commands
+    ERROR = "error"  # the on-board stack raised
+
+
+@dataclass(frozen=True, slots=True)
+class SuccessCriteria:
+    hold_window: float  # s, time the vehicle must hold after lock (DESIGN.md: 3 s)
+    lock_radius: float  # m, max true distance from the locked point during the hold window
+    min_height: float  # m, true height must stay above this during the hold window
+    height_tolerance: float  # m, stage-3-only runs: |z − z_ref| bound (issue 3: 0.1 m)
+    settle_time: float  # s, stage-3-only runs: time after stage-3 entry before the bound applies
+    link_latency: float  # s, on-board command to motor (the PX4 UART link of Fig. 2)
+
+    def __post_init__(self) -> None:
+        check_positive("hold_window", self.hold_window)
+        check_positive("lock_radius", self.lock_radius)
+        check_nonnegative("min_height", self.min_height)
+        check_positive("height_tolerance", self.height_tolerance)
+        check_nonnegative("settle_time", self.settle_time)
+        check_nonnegative("link_latency", self.link_latency)
+
+
+def load_criteria(path: str | Path | None = None) -> SuccessCriteria:
+    data = load_yaml(path or PARAMS_DIR / "sim.yaml")
+    return from_mapping(SuccessCriteria, data["sim"], "sim")
+
+
+@dataclass
+class ThrowResult:
+    outcome: Outcome
+    failure_class: str  # "" if recovered
+    t_release: float
+    t_stage: dict[int, float]  # stage -> first entry time (absolute sim time)
+    t_lock: float | None
+    metrics: dict[str, float]
+    events: list[tuple[float, str, str]]
+    log: pd.DataFrame | None = None
+
+    @property
+    def recovered(self) -> bool:
+        return self.outcome is Outcome.RECOVERED
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-safe summary (times relative to release are in the metrics)."""
+        return {
+            "outcome": self.outcome.value,
+            "failure_class": self.failure_class,
+            "t_release_s": self.t_release,
+            "t_stage_s": {str(k): v for k, v in sorted(self.t_stage.items())},
+            "t_lock_s": self.t_lock,
+            "metrics": {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in self.metrics.items()},
+            "events": [list(e) for e in self.events],
+        }
+
+
+def _stage_time(events: list[tuple[float, str, str]]) -> dict[int, float]:
+    """First entry time of each stage from the stack's transition events ("stage N ...")."""
+    out: dict[int, float] = {}
+    for t, name, _ in events:
+        if name.startswith("stage "):
+            try:
+                k = int(name.split()[1])
+            except (IndexError, ValueError):
+                continue
+            out.setdefault(k, t)
+    return out
+
+
+def make_stack(vehicle: VehicleParams, *, vo: str, controller: str, config_overrides: dict | None, rng_seed: int):
+    """Build the on-board stack the run flies: the paper's, or a baseline with the same interface."""
+    from .onboard.stack import OnboardConfig, OnboardStack
+
+    config = OnboardConfig.load(overrides=config_overrides)
+    if controller == "ardupilot":
+        from .onboard.baselines.ardupilot_throw import ArduPilotThrowStack
+
+        return ArduPilotThrowStack(vehicle, config)
+    if controller != "paper":
+        raise ValueError(f"controller must be 'paper' or 'ardupilot', got {controller!r}")
+    vision = None
+    if vo != "none":
+        from .onboard.vision_pipeline import make_vision
+
+        vision = make_vision(vo, vehicle=vehicle, config=config)
+    return OnboardStack(vehicle, config, vision=vision)
+
+
+class HoldMonitor:
+    """Watches the true state against the success definition while the run goes on.
+
+    Stage-3-only runs: from ``settle_time`` after stage 3 is first entered, the largest
+    |z_true − z_ref|. Vision runs: from the first stage-5 entry, the true position is
+    compared with the true position at lock for ``hold_window`` s.
+    """
+
+    def __init__(self, criteria: SuccessCriteria, final_stage: int):
+        self.c = criteria
+        self.final_stage = final_stage
+        self.t_final: float | None = None  # first entry into the final stage
+        self.p_lock: np.ndarray | None = None
+        self.max_height_err = 0.0  # m, stage-3 runs
+        self.max_lock_dist = 0.0  # m, vision runs, over the hold window
+        self.min_height_hold = math.inf  # m, over the hold window
+        self.left_at: float | None = None  # time the hold bound was first broken
+
+    def update(self, t: float, stage: int, z_ref: float, truth) -> None:
+        if self.t_final is None:
+            if stage == self.final_stage:
+                self.t_final = t
+                self.p_lock = truth.p_W.copy()
+            return
+        if self.final_stage == 3:
+            if t < self.t_final + self.c.settle_time or not math.isfinite(z_ref):
+                return
+            err = abs(float(truth.p_W[2]) - z_ref)
+            self.max_height_err = max(self.max_height_err, err)
+            if err > self.c.height_tolerance and self.left_at is None:
+                self.left_at = t
+            return
+        if t > self.t_final + self.c.hold_window:
+            return
+        d = float(np.linalg.norm(truth.p_W - self.p_lock))
+        self.max_lock_dist = max(self.max_lock_dist, d)
+        self.min_height_hold = min(self.min_height_hold, float(truth.p_W[2]))
+        if (d > self.c.lock_radius or truth.p_W[2] < self.c.min_height) and self.left_at is None:
+            self.left_at = t
+
+    def held(self, t_end: float) -> bool:
+        """Whether the hold criterion was met by the end of the run."""
+        if self.t_final is None or self.left_at is not None:
+            return False
+        if self.final_stage == 3:
+            return t_end >= self.t_final + self.c.settle_time
+        return t_end >= self.t_final + self.c.hold_window
+
+
+def build_world(scenario, vehicle: VehicleParams, rng: np.random.Generator, *, camera: bool):
+    """The world of one throw: dynamics, the hand, IMU and range sensor, and the camera if asked."""
+    from .world.world import World, load_sensor_params
+
+    world = World(scenario, vehicle, load_sensor_params(), rng)
+    if camera:
+        from .world.camera import Camera, load_camera_params
+
+        world.add_sensor(Camera(load_camera_params(), faults=getattr(scenario, "faults", ())))
+    return world
+
+
+def run_throw(
+    scenario,
+    *,
+    seed: int,
+    vo: str = "none",
+    controller: str = "paper",
+    duration: float = 10.0,
+    record: bool = False,
+    config_overrides: dict | None = None,
+    vehicle: VehicleParams | None = None,
+    criteria: SuccessCriteria | None = None,
+    save_frames: tuple[Path, int] | None = None,
+) -> ThrowResult:
+    """Fly one throw and classify it.
+
+    ``scenario`` is a ``world.scenario.ThrowScenario``; ``seed`` seeds every random draw of
+    the world (sensor noise, hand tremor). ``duration`` is simulated time after release.
+    ``vo`` is "none" (stages 1–3 only), "own" or "svo". ``record`` keeps the full time
+    series (truth, estimates, stage, commands) at IMU rate in ``ThrowResult.log``.
+    ``save_frames`` = (folder, n) writes the first n camera frames after release as PNG.
+    """
+    vehicle = vehicle or load_vehicle()
+    criteria = criteria or load_criteria()
+    rng = np.random.default_rng(seed)
+    world = build_world(scenario, vehicle, rng, camera=(vo != "none"))
+    stack = make_stack(vehicle, vo=vo, controller=controller, config_overrides=config_overrides, rng_seed=seed)
+    monitor = HoldMonitor(criteria, final_stage=3 if vo == "none" or controller != "paper" else 5)
+
+    t_release = float(world.t_release)
+    t_end = t_release + duration
+    cmd = np.full(4, vehicle.thrust_min)
+    # Commands travel over the autopilot link: a FIFO of (time they take effect, thrusts).
+    pending: deque[tuple[float, np.ndarray]] = deque()
+    gravity = np.array([0.0, 0.0, -9.81])
+
+    rows: list[dict[str, float]] = []
+    error = ""
+    nan_seen = False
+    t_touch: float | None = None
+    peak = dict.fromkeys(["acc_imu", "rate_imu", "acc_truth", "rate_truth", "speed_truth"], 0.0)
+    z_release = math.nan
+    z_min = math.inf
+    att_err_sq, att_err_n = 0.0, 0
+    h_err_sq, h_err_n = 0.0, 0
+    frames_saved = 0
+
+    while world.t < t_end - 1e-9 and not (error or nan_seen):
+        msgs = world.step(cmd)
+        truth = world.truth
+        t = world.t
+        if not (np.all(np.isfinite(truth.p_W)) and np.all(np.isfinite(truth.q_WB))):
+            nan_seen = True
+            break
+        released = t >= t_release
+        # the paper reports peaks of the whole throw: the push (in the hand) and the flight
+        if not released:
+            peak["acc_truth"] = max(peak["acc_truth"], float(np.linalg.norm(truth.a_W - gravity)))
+        peak["rate_truth"] = max(peak["rate_truth"], float(np.linalg.norm(truth.omega_B)))
+        peak["speed_truth"] = max(peak["speed_truth"], float(np.linalg.norm(truth.v_W)))
+        if released:
+            if math.isnan(z_release):
+                z_release = float(truth.p_W[2])
+            z_min = min(z_min, float(truth.p_W[2]))
+            if world.ground_contact and t_touch is None:
+                t_touch = t
+        for msg in msgs:
+            try:
+                if isinstance(msg, ImuSample):
+                    out = stack.update_imu(msg)
+                    if not released:
+                        peak["acc_imu"] = max(peak["acc_imu"], float(np.linalg.norm(msg.acc_B)))
+                    peak["rate_imu"] = max(peak["rate_imu"], float(np.linalg.norm(msg.gyro_B)))
+                    if out is not None:
+                        thrusts = np.asarray(out.thrusts, dtype=float)
+                        if np.all(np.isfinite(thrusts)):
+                            pending.append((msg.t + criteria.link_latency, thrusts))
+                        else:
+                            nan_seen = True
+                    tel = stack.telemetry()
+                    stage = int(tel.get("stage", 0))
+                    if released and stage >= 1:
+                        e = _tilt_error(np.array([tel["q_w"], tel["q_x"], tel["q_y"], tel["q_z"]]), truth.q_WB)
+                        att_err_sq += e * e
+                        att_err_n += 1
+                    if released and stage >= 2 and math.isfinite(tel.get("z_hat", math.nan)):
+                        h = tel["z_hat"] - float(truth.p_W[2])
+                        h_err_sq += h * h
+                        h_err_n += 1
+                    monitor.update(t, stage, tel.get("z_ref", math.nan), truth)
+                    if record:
+                        rows.append(_log_row(t, truth, tel, world))
+                elif isinstance(msg, RangeSample):
+                    stack.update_range(msg)
+                elif isinstance(msg, ImageFrame):
+                    stack.update_image(msg)
+                    if save_frames is not None and released and frames_saved < save_frames[1]:
+                        _save_frame(save_frames[0], msg, frames_saved)
+                        frames_saved += 1
+            except Exception as exc:  # an on-board exception is a result, not a crash of the run
+                error = f"{type(exc).__name__}: {exc}"
+                break
+        while pending and pending[0][0] <= t + 1e-12:
+            cmd = pending.popleft()[1]
+
+    events = list(stack.events)
+    t_stage = _stage_time(events)
+    metrics: dict[str, float] = {
+        "peak_acc_imu": peak["acc_imu"],
+        "peak_acc_truth": peak["acc_truth"],
+        "peak_rate_imu": peak["rate_imu"],
+        "peak_rate_truth": peak["rate_truth"],
+        "peak_speed_truth": peak["speed_truth"],
+        "height_release": z_release,
+        "height_min": z_min if math.isfinite(z_min) else math.nan,
+        "height_lost": (z_release - z_min) if math.isfinite(z_min) else math.nan,
+        "t_ground_contact": (t_touch - t_release) if t_touch is not None else math.nan,
+        "att_err_rms_deg": math.degrees(math.sqrt(att_err_sq / att_err_n)) if att_err_n else math.nan,
+        "height_err_rms": math.sqrt(h_err_sq / h_err_n) if h_err_n else math.nan,
+        "hold_height_err_max": monitor.max_height_err if monitor.final_stage == 3 and monitor.t_final is not None else math.nan,
+        "hold_lock_dist_max": monitor.max_lock_dist if monitor.final_stage == 5 and monitor.t_final is not None else math.nan,
+    }
+    for k in range(1, 6):
+        metrics[f"t_stage{k}"] = t_stage[k] - t_release if k in t_stage else math.nan
+    t_launch = getattr(stack, "t_launch", None)
+    metrics["launch_latency"] = (t_launch - t_release) if t_launch is not None else math.nan
+    t_lock = t_stage.get(5)
+    metrics["t_lock"] = (t_lock - t_release) if t_lock is not None else math.nan
+
+    outcome, failure = _classify(monitor, t_end, t_stage, t_touch, nan_seen, error)
+    log = pd.DataFrame(rows) if record else None
+    return ThrowResult(outcome, failure, t_release, t_stage, t_lock, metrics, events, log)
+
+
+def _classify(monitor: HoldMonitor, t_end, t_stage, t_touch, nan_seen, error) -> tuple[Outcome, str]:
+    """Outcome and failure class from what the run recorded (DESIGN.md's definition)."""
+    if error:
+        return Outcome.ERROR, f"onboard_exception: {error}"
+    if nan_seen:
+        return Outcome.NAN, "nan_in_state_or_command"
+    last_stage = max(t_stage) if t_stage else 0
+    if t_touch is not None:
+        return Outcome.CRASHED, f"ground_contact_stage{last_stage}"
+    if monitor.held(t_end):
+        return Outcome.RECOVERED, ""
+    if monitor.t_final is None:
+        if monitor.final_stage == 5 and last_stage >= 3:
+            return Outcome.TIMEOUT, "vision_never_initialised" if 4 not in t_stage else "timeout_stage4"
+        return Outcome.TIMEOUT, f"timeout_stage{last_stage}"
+    if monitor.left_at is not None:
+        return Outcome.DIVERGED, "left_hold_region" if monitor.final_stage == 5 else "height_not_held"
+    return Outcome.TIMEOUT, "hold_window_incomplete"
+
+
+def throw_seed(master_seed: int, index: int) -> int:
+    """World noise seed of throw ``index`` of a campaign: fixed per throw, distinct from the scenario draw."""
+    return int(np.random.SeedSequence([master_seed, index, 1]).generate_state(1)[0])
+
+
+def _save_frame(folder: Path, frame: ImageFrame, i: int) -> None:
+    import cv2
+
+    folder.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(folder / f"frame_{i:04d}_t{frame.t:.3f}.png"), frame.image)
+
+
+def _tilt_error(q_hat: np.ndarray, q_true: np.ndarray) -> float:
+    """Angle between the estimated and true body z axes, rad (heading is not observable)."""
+    c = float(np.dot(body_z(q_hat), body_z(q_true)))
+    return math.acos(max(-1.0, min(1.0, c)))
+
+
+def _log_row(t: float, truth, tel: dict[str, float], world) -> dict[str, float]:
+    roll, pitch, yaw = roll_pitch_yaw(truth.q_WB)
+    row = {
+        "t": t,
+        "phase": {"held": 0.0, "push": 1.0, "free": 2.0}.get(world.phase, -1.0),
+        "x": truth.p_W[0], "y": truth.p_W[1], "z": truth.p_W[2],
+        "vx": truth.v_W[0], "vy": truth.v_W[1], "vz": truth.v_W[2],
+        "qw": truth.q_WB[0], "qx": truth.q_WB[1], "qy": truth.q_WB[2], "qz": truth.q_WB[3],
+        "p": truth.omega_B[0], "q": truth.omega_B[1], "r": truth.omega_B[2],
+        "roll": roll, "pitch": pitch, "yaw": yaw,
+        "f1": truth.thrusts[0], "f2": truth.thrusts[1], "f3": truth.thrusts[2], "f4": truth.thrusts[3],
+        "contact": float(world.ground_contact),
+    }
+    for k, v in tel.items():
+        row[f"est_{k}"] = float(v)
+    return row
