@@ -1,0 +1,82 @@
+"""``quadrecover bench``: every room's benchmarks in one run, so ratios are comparable.
+
+Benchmarks are not tests: the machines are shared and noisy, so numbers are printed, not
+asserted. Each room exposes ``run_benchmarks() -> list[BenchResult]`` in its bench module.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import time
+from pathlib import Path
+
+from ..benchtools import BenchResult
+
+ROOMS = [
+    "quadrecover.world.bench",
+    "quadrecover.onboard.estimation.bench",
+    "quadrecover.onboard.estimation.vio_bench",
+    "quadrecover.onboard.bench",
+    "quadrecover.onboard.vision.bench",
+]
+
+
+def add_parser(sub):
+    p = sub.add_parser("bench", help="time the physics step, the on-board tick, rendering, VO and whole throws")
+    p.add_argument("--only", default="", help="comma-separated substrings of room modules to run (default all)")
+    p.add_argument("--no-throws", action="store_true", help="skip the whole-throw real-time factors")
+    p.add_argument("--json", type=Path, default=None, help="also write the results to this JSON file")
+    return p
+
+
+def throw_real_time_factor(vo: str, duration: float = 10.0) -> BenchResult:
+    """Simulated seconds per wall second of one whole throw (hand phase included)."""
+    from ..sim import run_throw
+    from ..world.scenario import throw_for_index
+
+    scenario = throw_for_index("indoor", 0, 0)
+    t0 = time.perf_counter()
+    result = run_throw(scenario, seed=0, vo=vo, duration=duration)
+    wall = time.perf_counter() - t0
+    simulated = duration + result.t_release
+    factor = simulated / wall
+    aim = "aim >= 100x" if vo == "none" else "aim >= 10x"
+    return BenchResult(f"whole throw, vo={vo} ({simulated:.1f} s simulated)", factor, factor, "x real time", 1, aim)
+
+
+def run(args) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    only = [s for s in args.only.split(",") if s]
+    results: list[BenchResult] = []
+    console = Console()
+    for room in ROOMS:
+        if only and not any(s in room for s in only):
+            continue
+        try:
+            module = importlib.import_module(room)
+        except ModuleNotFoundError as exc:
+            if exc.name == room:
+                console.print(f"[yellow]{room}: not present[/]")
+                continue
+            raise
+        console.print(f"running {room} ...")
+        results.extend(module.run_benchmarks())
+    if not args.no_throws and (not only or any(s in "throw" for s in only)):
+        console.print("running whole throws ...")
+        for vo in ("none", "own", "svo"):
+            try:
+                results.append(throw_real_time_factor(vo))
+            except (ImportError, ValueError) as exc:
+                console.print(f"[yellow]whole throw vo={vo}: unavailable ({exc})[/]")
+    table = Table(title="quadrecover bench (one run, same machine)")
+    for col in ("benchmark", "median", "p90", "unit", "n", "target"):
+        table.add_column(col)
+    for r in results:
+        table.add_row(r.name, f"{r.median:.2f}", f"{r.p90:.2f}", r.unit, str(r.n), r.note)
+    console.print(table)
+    if args.json:
+        args.json.write_text(json.dumps([r.__dict__ if hasattr(r, "__dict__") else {s: getattr(r, s) for s in r.__slots__} for r in results], indent=1))
+    return 0
