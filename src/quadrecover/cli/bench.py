@@ -6,6 +6,7 @@ asserted. Each room exposes ``run_benchmarks() -> list[BenchResult]`` in its ben
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import json
 import time
@@ -78,5 +79,5 @@ def run(args) -> int:
         table.add_row(r.name, f"{r.median:.2f}", f"{r.p90:.2f}", r.unit, str(r.n), r.note)
     console.print(table)
     if args.json:
-        args.json.write_text(json.dumps([r.__dict__ if hasattr(r, "__dict__") else {s: getattr(r, s) for s in r.__slots__} for r in results], indent=1))
+        args.json.write_text(json.dumps([dataclasses.asdict(r) for r in results], indent=1))
     return 0
