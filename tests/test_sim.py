@@ -1,0 +1,67 @@
+"""The success definition of DESIGN.md as implemented by sim.HoldMonitor and sim._classify."""
+
+import math
+
+import numpy as np
+
+from quadrecover.sim import HoldMonitor, Outcome, _classify, load_criteria
+
+
+class _Truth:
+    def __init__(self, p):
+        self.p_W = np.asarray(p, dtype=float)
+
+
+def _feed(monitor, samples):
+    for t, stage, z_ref, p in samples:
+        monitor.update(t, stage, z_ref, _Truth(p))
+
+
+def test_stage3_hold_within_tolerance_is_recovered():
+    c = load_criteria()
+    m = HoldMonitor(c, final_stage=3)
+    _feed(m, [(t, 3, 1.0, (0, 0, 1.0 + 0.05 * math.sin(t))) for t in np.arange(1.0, 6.0, 0.01)])
+    assert m.held(6.0)
+    assert _classify(m, 6.0, {1: 0.1, 2: 0.5, 3: 1.0}, None, False, "") == (Outcome.RECOVERED, "")
+
+
+def test_stage3_height_error_after_settling_is_not_held():
+    c = load_criteria()
+    m = HoldMonitor(c, final_stage=3)
+    samples = [(t, 3, 1.0, (0, 0, 1.0)) for t in np.arange(1.0, 3.0, 0.01)]
+    samples += [(t, 3, 1.0, (0, 0, 1.0 + c.height_tolerance + 0.01)) for t in np.arange(3.0, 4.0, 0.01)]
+    _feed(m, samples)
+    assert not m.held(4.0)
+    assert _classify(m, 4.0, {3: 1.0}, None, False, "")[0] is Outcome.DIVERGED
+
+
+def test_large_error_during_settling_does_not_count():
+    c = load_criteria()
+    m = HoldMonitor(c, final_stage=3)
+    _feed(m, [(1.0 + 0.5 * c.settle_time, 3, 1.0, (0, 0, 2.0))] + [(t, 3, 1.0, (0, 0, 1.0)) for t in np.arange(1.0 + c.settle_time, 4, 0.01)])
+    assert m.held(4.0)
+
+
+def test_stage5_lock_radius_and_window():
+    c = load_criteria()
+    m = HoldMonitor(c, final_stage=5)
+    _feed(m, [(t, 5, 1.0, (0.05 * (t - 2.0), 0, 1.0)) for t in np.arange(2.0, 2.0 + c.hold_window + 0.1, 0.01)])
+    assert m.held(2.0 + c.hold_window + 0.1)  # drifts 0.15 m in the window: inside the radius
+    m2 = HoldMonitor(c, final_stage=5)
+    _feed(m2, [(t, 5, 1.0, (0.5 * (t - 2.0), 0, 1.0)) for t in np.arange(2.0, 5.5, 0.01)])
+    assert not m2.held(5.5)
+    # not long enough in stage 5 yet
+    m3 = HoldMonitor(c, final_stage=5)
+    _feed(m3, [(t, 5, 1.0, (0, 0, 1.0)) for t in np.arange(2.0, 3.0, 0.01)])
+    assert not m3.held(3.0)
+    assert _classify(m3, 3.0, {3: 1.0, 4: 1.5, 5: 2.0}, None, False, "") == (Outcome.TIMEOUT, "hold_window_incomplete")
+
+
+def test_ground_contact_nan_and_error_classes():
+    c = load_criteria()
+    m = HoldMonitor(c, final_stage=3)
+    assert _classify(m, 5.0, {1: 0.1}, 0.8, False, "")[0] is Outcome.CRASHED
+    assert _classify(m, 5.0, {1: 0.1}, None, True, "")[0] is Outcome.NAN
+    assert _classify(m, 5.0, {1: 0.1}, None, False, "ValueError: x")[0] is Outcome.ERROR
+    m5 = HoldMonitor(c, final_stage=5)
+    assert _classify(m5, 5.0, {1: 0.1, 2: 0.3, 3: 0.6}, None, False, "") == (Outcome.TIMEOUT, "vision_never_initialised")
