@@ -1,0 +1,222 @@
+"""The physical limit of a throw: lower bounds on the time to level and to stop falling.
+
+Whatever the on-board stack does, the vehicle's torque and thrust limits (the paper's (6)–(7)
+with per-rotor thrust in [f_min, f_max]) bound how fast it can stop rotating, level, and stop
+its vertical motion. This module computes those bounds from the release state of a throw, and
+decides whether a throw is *physically unrecoverable*: it would hit the ground even under the
+best possible use of the actuators. Campaign rows carry achieved time / bound.
+
+Derivation
+----------
+Torque. With u_i = f_i − f_min ∈ [0, Δ], Δ = f_max − f_min, and a = √2/2 · l, (7) gives
+τ_x + τ_y = 2a (u_4 − u_2) and τ_x − τ_y = 2a (u_1 − u_3), two independent ranges, so the
+roll/pitch torques reachable are exactly the square |τ_x| + |τ_y| ≤ 2 a Δ. The largest
+roll/pitch angular acceleration in any direction is at a vertex:
+
+    α_max = 2 a Δ / min(J_xx, J_yy).                                  (torque bound)
+
+Tilt. The thrust axis z_B moves in the world at speed |ż_B| = |ω_xy| (only the body x/y
+rates turn it), so the tilt d = ∠(z_B, e_z) changes at |ḋ| ≤ s, s := |ω_xy|. Euler's
+equation gives d(s²/2)/dt = ω_x τ_x/J_xx + ω_y τ_y/J_yy + ω_x ω_y ω_z [(J_zz − J_yy)/J_xx
++ (J_xx − J_zz)/J_yy]; the gyroscopic bracket vanishes for J_xx = J_yy (−0.03 for the
+default vehicle) and is neglected, so |ṡ| ≤ α_max. To reach tilt ≤ d_f with s ≤ s_f at
+time T, the speed profile is bounded by s(t) ≤ min(s_0 + α t, s_f + α (T − t)), and the
+angle covered ∫ s dt must reach d_0 − d_f. The smallest such T (bang-bang: full torque
+towards level, then full torque to stop) is the bound `time_to_level`. For s_f = d_f = 0:
+T = max(s_0/α, (−s_0 + 2 √(s_0²/2 + α d_0)) / α); for a vehicle at rest upside down
+(d_0 = π) it is 2 √(π/α), the time of a π rotation under maximum torque.
+
+Vertical. The thrust c ∈ [c_min, c_max] (c = Σf/m) acts along z_B, so its vertical part
+is c cos d. The tilt at time t is at least d_lb(t) = max(0, d_0 − s_0 t − α t²/2) and at most
+d_ub(t) = min(π, d_0 + s_0 t + α t²/2). Since max_c c cos d is decreasing in d,
+
+    z̈ ≤ −g + F(d_lb(t)) − k_hi(ż) ż,   F(x) = c_max cos x (cos x ≥ 0), c_min cos x (else)
+    z̈ ≥ −g + H(d_ub(t)) − k_lo(ż) ż,   H(x) = c_min cos x (cos x ≥ 0), c_max cos x (else)
+
+with linear drag taken in the most favourable way (k_hi = d_max/m while falling, d_min/m
+while rising; the reverse for the lower envelope; d over rotor_drag and vertical_drag). By
+comparison of ODEs every achievable height and vertical speed stays between the two envelopes
+(z_lo ≤ z ≤ z_hi, ż_lo ≤ ż ≤ ż_hi). Hence:
+- *unrecoverable*: z_hi(t) ≤ ground clearance at some t — every strategy touches the ground by
+  then (the upper envelope is at least as good as "time-optimal uprighting then full thrust");
+- the vertical motion cannot be stopped (|ż| ≤ ε) before the first t after levelling with
+  ż_lo(t) ≤ ε and ż_hi(t) ≥ −ε: the bound `t_stop`.
+
+Idealisations (all optimistic, so the bounds stay lower bounds): instantaneous motors (no lag),
+gyroscopic coupling neglected (above), horizontal-to-vertical drag coupling neglected, ground
+contact only when the centre of mass reaches the clearance height.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import q_normalize, tilt_angle
+from ..vehicle import G, VehicleParams
+
+
+@dataclass(frozen=True, slots=True)
+class ReleaseState:
+    """The vehicle's state at the instant of release (world z up)."""
+
+    height: float  # m, centre-of-mass height above the ground
+    v_W: tuple[float, float, float]  # m/s, velocity
+    q_WB: tuple[float, float, float, float]  # Hamilton [w, x, y, z], body → world
+    omega_B: tuple[float, float, float]  # rad/s, body rates
+
+
+@dataclass(frozen=True, slots=True)
+class LimitParams:
+    stage2_tilt: float = math.radians(20.0)  # rad, the paper's stage 1→2 tilt guard
+    stage2_rate: float = 10.0  # rad/s, the paper's stage 1→2 roll/pitch-rate guard
+    stop_speed: float = 0.3  # m/s, the paper's stage 2→3 |ż| guard
+    ground_clearance: float = 0.0  # m, centre-of-mass height at which the vehicle touches (optimistic)
+    dt: float = 5e-4  # s, integration step of the vertical envelopes
+    horizon: float = 20.0  # s, longest time integrated
+
+
+@dataclass(frozen=True, slots=True)
+class RecoveryBound:
+    """Lower bounds for one release state (times from release, s)."""
+
+    alpha_max: float  # rad/s², largest roll/pitch angular acceleration
+    tilt0: float  # rad, tilt at release
+    rate_xy0: float  # rad/s, |ω_xy| at release
+    t_level: float  # s, bound to tilt 0 and ω_xy 0
+    t_stage2: float  # s, bound to the stage 1→2 guards (tilt and roll/pitch rate)
+    t_stop: float  # s, bound to |ż| ≤ stop_speed after levelling to the stage-2 tilt
+    z_min_upper: float  # m, the lowest point of the best-case height envelope z_hi
+    t_z_min: float  # s, when z_hi is lowest
+    unrecoverable: bool  # z_hi reaches the ground clearance: every strategy touches the ground
+
+    def detail(self) -> dict[str, float]:
+        return {
+            "alpha_max (rad/s^2)": self.alpha_max,
+            "tilt at release (deg)": math.degrees(self.tilt0),
+            "roll/pitch rate at release (rad/s)": self.rate_xy0,
+            "time to level bound (s)": self.t_level,
+            "time to stage-2 guards bound (s)": self.t_stage2,
+            "time to stop vertical motion bound (s)": self.t_stop,
+            "best-case lowest height (m)": self.z_min_upper,
+            "time of best-case lowest height (s)": self.t_z_min,
+        }
+
+
+def alpha_max(vehicle: VehicleParams) -> float:
+    """Largest roll/pitch angular acceleration, rad/s²: 2 a Δ / min(J_xx, J_yy), from (7)."""
+    a = math.sqrt(2.0) / 2.0 * vehicle.arm_length  # (7) lever of each rotor about x and y
+    delta = vehicle.thrust_max - vehicle.thrust_min
+    return 2.0 * a * delta / min(vehicle.inertia[0], vehicle.inertia[1])
+
+
+def _area(T: float, s0: float, sf: float, alpha: float) -> float:
+    """Largest angle covered in time T with s(0)=s0, |ṡ|≤α, s(T)≤sf: ∫ min(s0+αt, sf+α(T−t))."""
+    t_cross = min(max((sf - s0 + alpha * T) / (2.0 * alpha), 0.0), T)
+    rest = T - t_cross
+    return s0 * t_cross + 0.5 * alpha * t_cross**2 + sf * rest + 0.5 * alpha * rest**2
+
+
+def time_to_level(tilt0: float, rate_xy0: float, alpha: float, tilt_f: float = 0.0, rate_f: float = 0.0) -> float:
+    """Bang-bang lower bound (s) on reaching tilt ≤ tilt_f with |ω_xy| ≤ rate_f (derivation above)."""
+    distance = tilt0 - tilt_f
+    t_min = max(0.0, (rate_xy0 - rate_f) / alpha)  # time just to slow the rotation down
+    if distance <= 0.0 or _area(t_min, rate_xy0, rate_f, alpha) >= distance:
+        return t_min
+    if rate_f == 0.0:  # closed form of the double integrator with initial speed towards the goal
+        return max(t_min, (-rate_xy0 + 2.0 * math.sqrt(0.5 * rate_xy0**2 + alpha * distance)) / alpha)
+    lo, hi = t_min, t_min + 2.0 * math.sqrt(distance / alpha) + 1.0
+    for _ in range(80):  # _area is increasing in T
+        mid = 0.5 * (lo + hi)
+        if _area(mid, rate_xy0, rate_f, alpha) >= distance:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def _thrust_vertical_max(d: float, c_min: float, c_max: float) -> float:
+    c = math.cos(d)
+    return c_max * c if c >= 0.0 else c_min * c  # F(d): max over c of c cos d
+
+
+def _thrust_vertical_min(d: float, c_min: float, c_max: float) -> float:
+    c = math.cos(d)
+    return c_min * c if c >= 0.0 else c_max * c  # H(d): min over c of c cos d
+
+
+def recovery_bound(state: ReleaseState, vehicle: VehicleParams, params: LimitParams = LimitParams()) -> RecoveryBound:
+    """Lower bounds on levelling and stopping, and whether the throw is physically unrecoverable."""
+    q = q_normalize(np.asarray(state.q_WB, dtype=float))
+    tilt0 = float(tilt_angle(q))
+    rate_xy0 = math.hypot(state.omega_B[0], state.omega_B[1])
+    alpha = alpha_max(vehicle)
+    t_level = time_to_level(tilt0, rate_xy0, alpha)
+    t_stage2 = time_to_level(tilt0, rate_xy0, alpha, params.stage2_tilt, params.stage2_rate)
+
+    m = vehicle.mass
+    c_min, c_max = 4.0 * vehicle.thrust_min / m, 4.0 * vehicle.thrust_max / m  # (6)
+    drags = (*vehicle.rotor_drag, vehicle.vertical_drag)
+    k_big, k_small = max(drags) / m, min(drags) / m
+    d_pos = math.acos(min(1.0, G / c_max))  # below this tilt full thrust out-lifts gravity
+
+    dt = params.dt
+    z_hi = state.height
+    v_hi = v_lo = float(state.v_W[2])
+    z_min, t_z_min = z_hi, 0.0
+    t_stop = math.nan
+    t = 0.0
+    eps = params.stop_speed
+    while t < params.horizon:
+        if math.isnan(t_stop) and t >= t_stage2 and v_lo <= eps and v_hi >= -eps:
+            t_stop = t
+        d_lb = max(0.0, tilt0 - rate_xy0 * t - 0.5 * alpha * t * t)
+        if not math.isnan(t_stop) and d_lb <= d_pos and v_hi >= 0.0:
+            break  # from here on z_hi only rises
+        d_ub = min(math.pi, tilt0 + rate_xy0 * t + 0.5 * alpha * t * t)
+        a_hi = -G + _thrust_vertical_max(d_lb, c_min, c_max) - (k_big if v_hi < 0.0 else k_small) * v_hi
+        a_lo = -G + _thrust_vertical_min(d_ub, c_min, c_max) - (k_big if v_lo > 0.0 else k_small) * v_lo
+        z_hi += dt * (v_hi + 0.5 * dt * a_hi)
+        v_hi += dt * a_hi
+        v_lo += dt * a_lo
+        t += dt
+        if z_hi < z_min:
+            z_min, t_z_min = z_hi, t
+    return RecoveryBound(
+        alpha_max=alpha,
+        tilt0=tilt0,
+        rate_xy0=rate_xy0,
+        t_level=t_level,
+        t_stage2=t_stage2,
+        t_stop=t_stop,
+        z_min_upper=z_min,
+        t_z_min=t_z_min,
+        unrecoverable=z_min <= params.ground_clearance,
+    )
+
+
+def release_state_of(scenario) -> ReleaseState:
+    """The release state of a ``quadrecover.world.scenario.ThrowScenario``."""
+    return ReleaseState(
+        height=float(scenario.release_height),
+        v_W=tuple(float(x) for x in scenario.v_W_release),
+        q_WB=tuple(float(x) for x in scenario.q_WB_release),
+        omega_B=tuple(float(x) for x in scenario.omega_B_release),
+    )
+
+
+def physically_unrecoverable(scenario, vehicle: VehicleParams, params: LimitParams = LimitParams()) -> tuple[bool, dict]:
+    """(True, detail) when even the best possible actuation cannot keep the vehicle off the ground.
+
+    ``scenario`` is a ThrowScenario or a ReleaseState. The detail dict gives the computation:
+    the torque bound, the levelling bound and the best-case height envelope's lowest point.
+    """
+    state = scenario if isinstance(scenario, ReleaseState) else release_state_of(scenario)
+    bound = recovery_bound(state, vehicle, params)
+    detail = bound.detail()
+    detail["release height (m)"] = state.height
+    detail["release vertical speed (m/s)"] = float(state.v_W[2])
+    detail["ground clearance (m)"] = params.ground_clearance
+    return bound.unrecoverable, detail

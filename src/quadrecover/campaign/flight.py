@@ -1,0 +1,185 @@
+"""One throw of a campaign: draw its scenario, fly it, turn the result into a store row.
+
+``ThrowFlight(spec)`` is the default flight function of a campaign: a picklable callable
+``fly(index) -> row dict`` that runs in a worker process (local or Dask). It never raises
+for a bad throw: an exception inside the simulation becomes a row with outcome ``error``
+and the exception text, so one throw cannot stop a campaign. (KeyboardInterrupt and
+SystemExit do propagate: they stop the campaign, which ``--resume`` continues.)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from enum import Enum
+
+import numpy as np
+
+from ..analysis.limits import LimitParams, ReleaseState, recovery_bound, release_state_of
+from ..geometry import tilt_angle
+from .spec import CampaignSpec, run_seed
+
+STAGES = (1, 2, 3, 4, 5)
+
+
+def scenario_for(spec: CampaignSpec, index: int):
+    """The ThrowScenario of throw `index`, with the campaign's faults applied."""
+    from ..world.scenario import throw_for_index
+
+    scenario = throw_for_index(spec.envelope, spec.seed, index)
+    if spec.faults:
+        scenario = apply_faults(scenario, spec.faults)
+    return scenario
+
+
+def apply_faults(scenario, faults: tuple[str, ...]):
+    """Return `scenario` with the named faults enabled (the world's scenario decides what they are)."""
+    from ..world import scenario as world_scenario
+
+    hook = getattr(world_scenario, "with_faults", None)
+    if hook is not None:
+        return hook(scenario, faults)
+    if dataclasses.is_dataclass(scenario) and any(f.name == "faults" for f in dataclasses.fields(scenario)):
+        return dataclasses.replace(scenario, faults=tuple(faults))
+    raise ValueError("this world's ThrowScenario has no faults to enable")
+
+
+def flatten(prefix: str, value, out: dict) -> None:
+    """Scalars of a (nested) dataclass / vector as flat columns prefix_name[_i]."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        for f in dataclasses.fields(value):
+            flatten(f"{prefix}_{f.name}", getattr(value, f.name), out)
+    elif isinstance(value, Enum):
+        out[prefix] = str(value.value)
+    elif isinstance(value, (bool, np.bool_)):
+        out[prefix] = int(value)
+    elif isinstance(value, (int, float, np.integer, np.floating)):
+        out[prefix] = value.item() if isinstance(value, np.generic) else value
+    elif isinstance(value, str):
+        out[prefix] = value
+    elif value is None:
+        out[prefix] = None
+    elif isinstance(value, dict):
+        for k, v in sorted(value.items()):
+            flatten(f"{prefix}_{k}", v, out)
+    else:
+        arr = np.asarray(value)
+        if arr.dtype.kind in "biuf" and arr.ndim == 1 and arr.size <= 16:
+            for i, x in enumerate(arr.tolist()):
+                out[f"{prefix}_{i}"] = x
+        else:
+            out[prefix] = json.dumps(arr.tolist()) if arr.dtype.kind in "biuf" else str(value)
+
+
+def release_columns(state: ReleaseState) -> dict:
+    return {
+        "rel_height": state.height,
+        "rel_speed": float(math.sqrt(sum(v * v for v in state.v_W))),
+        "rel_vz": float(state.v_W[2]),
+        "rel_rate_dps": math.degrees(math.sqrt(sum(w * w for w in state.omega_B))),
+        "rel_tilt_deg": math.degrees(float(tilt_angle(np.asarray(state.q_WB, dtype=float)))),
+    }
+
+
+def bound_columns(state: ReleaseState, vehicle, row: dict) -> dict:
+    b = recovery_bound(state, vehicle, LimitParams())
+    out = {
+        "bound_t_level": b.t_level,
+        "bound_t_stage2": b.t_stage2,
+        "bound_t_stop": b.t_stop,
+        "bound_z_min": b.z_min_upper,
+        "phys_unrecoverable": int(b.unrecoverable),
+    }
+    out["ratio_stage2"] = _ratio(row.get("dt_stage2"), b.t_stage2)
+    out["ratio_stage3"] = _ratio(row.get("dt_stage3"), b.t_stop)
+    return out
+
+
+def _ratio(achieved, bound) -> float:
+    if achieved is None or bound is None or not (achieved == achieved) or not (bound == bound) or bound <= 1e-9:
+        return math.nan
+    return float(achieved) / float(bound)
+
+
+def _num(x) -> float:
+    return math.nan if x is None else float(x)
+
+
+def result_columns(result) -> dict:
+    """Store columns of a sim.ThrowResult (outcome, stage times relative to release, metrics)."""
+    outcome = result.outcome.value if isinstance(result.outcome, Enum) else str(result.outcome)
+    t0 = float(result.t_release)
+    row = {
+        "outcome": str(outcome),
+        "success": int(str(outcome) == "recovered"),
+        "failure_class": str(result.failure_class or ""),
+        "t_release": t0,
+    }
+    entries = {int(k): float(v) for k, v in (result.t_stage or {}).items() if v is not None}
+    for k in STAGES:
+        row[f"dt_stage{k}"] = entries[k] - t0 if k in entries else math.nan
+    ordered = sorted(entries.items(), key=lambda kv: kv[1])
+    for k in STAGES:
+        row[f"dur_stage{k}"] = math.nan
+    for (k, t), nxt in zip(ordered, ordered[1:]):
+        if k in STAGES:
+            row[f"dur_stage{k}"] = nxt[1] - t
+    row["dt_lock"] = _num(result.t_lock) - t0 if result.t_lock is not None else math.nan
+    for name, value in sorted((result.metrics or {}).items()):
+        row[f"m_{name}"] = _num(value) if not isinstance(value, str) else value
+    events = [[float(t), str(src), str(text)] for t, src, text in (result.events or [])]
+    row["n_events"] = len(events)
+    row["events"] = json.dumps(events)
+    return row
+
+
+class ThrowFlight:
+    """fly(index) -> row: the real flight of throw `index` with ``sim.run_throw``."""
+
+    def __init__(self, spec: CampaignSpec):
+        self.spec = spec
+        self._vehicle = None
+
+    def __call__(self, index: int) -> dict:
+        from ..vehicle import load_vehicle
+
+        spec = self.spec
+        if self._vehicle is None:
+            self._vehicle = load_vehicle()
+        start = time.perf_counter()
+        row = {
+            "idx": int(index),
+            "seed": spec.seed,
+            "run_seed": run_seed(spec.seed, index),
+            "envelope": spec.envelope,
+            "vo": spec.vo,
+            "controller": spec.controller,
+        }
+        state = None
+        try:
+            scenario = scenario_for(spec, index)
+            flatten("sc", scenario, row)
+            state = release_state_of(scenario)
+            row.update(release_columns(state))
+            from ..sim import run_throw
+
+            result = run_throw(
+                scenario,
+                seed=row["run_seed"],
+                vo=spec.vo,
+                controller=spec.controller,
+                duration=spec.duration,
+                record=False,
+                config_overrides=dict(spec.config_overrides) or None,
+            )
+            row.update(result_columns(result))
+            row["error"] = ""
+        except Exception as exc:  # a bad throw is classified, never stops the campaign
+            row.update({"outcome": "error", "success": 0, "failure_class": f"exception_{type(exc).__name__}"})
+            row["error"] = f"{type(exc).__name__}: {exc}"[:500]
+        if state is not None:
+            row.update(bound_columns(state, self._vehicle, row))
+        row["wall_s"] = time.perf_counter() - start
+        return row

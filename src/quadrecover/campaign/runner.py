@@ -1,0 +1,150 @@
+"""Run a campaign: draw, fly, store one row per finished throw, resume where it stopped.
+
+``run_campaign(spec, out_dir, ...)`` is what ``quadrecover campaign`` calls. A fresh
+directory gets ``campaign.json`` and an empty store; with ``resume=True`` an existing
+campaign continues with exactly the indices 0 … throws−1 not yet in the store (the store's
+primary key makes a second copy of a throw impossible). Rows are committed as they arrive,
+so an interrupted campaign (Ctrl-C, kill, crash) keeps every stored throw.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..config import ConfigError
+from .executors import make_executor
+from .flight import ThrowFlight
+from .spec import SPEC_FILE, CampaignSpec, read_campaign_json, read_spec, write_spec, versions
+from .store import STORE_FILE, ResultStore
+
+
+@dataclass(frozen=True, slots=True)
+class CampaignRun:
+    out_dir: Path
+    spec: CampaignSpec
+    executor: str  # "serial", "processes" or "dask"
+    workers: int
+    flown: int  # throws flown in this call
+    stored: int  # rows in the store afterwards
+    successes: int  # successful throws in the store
+    wall_s: float  # wall time of this call
+    throws_per_minute: float  # flown / wall time
+
+
+def prepare(spec: CampaignSpec, out_dir: Path, resume: bool) -> None:
+    """Create the campaign directory, or check that the one to resume is the same campaign."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    has_spec = (out_dir / SPEC_FILE).is_file()
+    if has_spec and not resume:
+        raise ConfigError(f"{out_dir} already holds a campaign; use --resume to continue it or pick another --out")
+    if not has_spec:
+        if (out_dir / STORE_FILE).is_file():
+            raise ConfigError(f"{out_dir} has a result store but no {SPEC_FILE}; refusing to mix campaigns")
+        write_spec(out_dir, spec)
+        return
+    old = read_spec(out_dir)
+    differing = spec.same_campaign(old)
+    if differing:
+        raise ConfigError(f"--resume: {', '.join(differing)} differ from {out_dir / SPEC_FILE}")
+    old_version = read_campaign_json(out_dir).get("versions", {}).get("quadrecover")
+    if old_version != versions()["quadrecover"]:
+        raise ConfigError(f"--resume: campaign made with quadrecover {old_version}, this is {versions()['quadrecover']}")
+    if spec.throws > old.throws:
+        write_spec(out_dir, spec)  # a campaign may grow; throw i stays throw i
+
+
+def run_campaign(
+    spec: CampaignSpec,
+    out_dir: str | Path,
+    *,
+    workers: int | None = 1,
+    scheduler: str | None = None,
+    resume: bool = False,
+    fly=None,
+    progress: bool = True,
+) -> CampaignRun:
+    """Fly the throws of `spec` not yet stored in `out_dir`; returns what was done."""
+    out_dir = Path(out_dir)
+    prepare(spec, out_dir, resume)
+    if resume:
+        spec = read_spec(out_dir) if read_spec(out_dir).throws > spec.throws else spec
+    fly = ThrowFlight(spec) if fly is None else fly
+    store = ResultStore.in_dir(out_dir)
+    done = store.done_indices()
+    pending = [i for i in range(spec.throws) if i not in done]
+    executor = make_executor(workers, scheduler)
+    n_workers = getattr(executor, "workers", 1)
+    start = time.perf_counter()
+    flown = 0
+    bar = _Progress(spec.throws, len(done), store.count_success(), enabled=progress)
+    try:
+        with bar:
+            for row in executor.run(fly, pending):
+                store.append(row)
+                flown += 1
+                bar.advance(int(row.get("success", 0) or 0))
+    finally:
+        executor.close()
+        stored, successes = store.count(), store.count_success()
+        store.close()
+    wall = time.perf_counter() - start
+    return CampaignRun(
+        out_dir=out_dir,
+        spec=spec,
+        executor=executor.name,
+        workers=n_workers,
+        flown=flown,
+        stored=stored,
+        successes=successes,
+        wall_s=wall,
+        throws_per_minute=60.0 * flown / wall if wall > 0 else float("nan"),
+    )
+
+
+class _Progress:
+    """rich progress bar: throws done, success so far, ETA (silent when disabled)."""
+
+    def __init__(self, total: int, done: int, successes: int, enabled: bool):
+        self.total, self.done, self.successes = total, done, successes
+        self.enabled = enabled and total > 0
+        self._progress = None
+
+    def _text(self) -> str:
+        rate = 100.0 * self.successes / self.done if self.done else 0.0
+        return f"success {self.successes}/{self.done} ({rate:.1f} %)"
+
+    def __enter__(self) -> "_Progress":
+        if self.enabled:
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+                TimeRemainingColumn,
+            )
+
+            self._progress = Progress(
+                TextColumn("throws"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("{task.fields[success]}"),
+                TimeElapsedColumn(),
+                TextColumn("ETA"),
+                TimeRemainingColumn(),
+            )
+            self._progress.__enter__()
+            self._task = self._progress.add_task("campaign", total=self.total, completed=self.done, success=self._text())
+        return self
+
+    def advance(self, success: int) -> None:
+        self.done += 1
+        self.successes += success
+        if self._progress is not None:
+            self._progress.update(self._task, advance=1, success=self._text())
+
+    def __exit__(self, *exc) -> None:
+        if self._progress is not None:
+            self._progress.__exit__(*exc)

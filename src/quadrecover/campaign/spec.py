@@ -1,0 +1,129 @@
+"""What a campaign is: its parameters, the seeds it derives, and its ``campaign.json``.
+
+A campaign is fully described by a ``CampaignSpec``: envelope, number of throws, master
+seed, visual odometry, controller, faults, flight duration and config overrides. Throw i
+always gets the same scenario (``throw_for_index(envelope, seed, i)``, which draws from
+``default_rng([seed, i])``) and the same simulation seed (``run_seed(seed, i)``), whatever
+the number of throws, the executor or the order in which throws finish.
+
+``campaign.json`` in the campaign directory holds the spec and the software versions; a
+``--resume`` refuses to continue a campaign whose spec differs (apart from the number of
+throws, which may grow) or whose quadrecover version differs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import subprocess
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..config import ConfigError
+
+ENVELOPES = ("indoor", "outdoor")
+VOS = ("svo", "own")
+CONTROLLERS = ("paper", "ardupilot")
+SPEC_FILE = "campaign.json"
+
+
+@dataclass(frozen=True, slots=True)
+class CampaignSpec:
+    envelope: str  # "indoor" | "outdoor": the paper's throw envelopes (world sampler)
+    throws: int  # number of throws, indices 0 … throws − 1
+    seed: int  # master seed
+    vo: str = "own"  # visual odometry front-end: "svo" | "own"
+    controller: str = "paper"  # "paper" (the five stages) | "ardupilot" (Throw-mode baseline)
+    faults: tuple[str, ...] = ()  # fault names (world scenario faults), applied to every throw
+    duration: float = 10.0  # s, simulated time after the start of each throw
+    config_overrides: dict = field(default_factory=dict)  # passed to run_throw unchanged
+
+    def __post_init__(self) -> None:
+        if self.envelope not in ENVELOPES:
+            raise ConfigError(f"envelope must be one of {ENVELOPES}, got {self.envelope!r}")
+        if self.vo not in VOS:
+            raise ConfigError(f"vo must be one of {VOS}, got {self.vo!r}")
+        if self.controller not in CONTROLLERS:
+            raise ConfigError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if isinstance(self.throws, bool) or not isinstance(self.throws, int) or self.throws < 0:
+            raise ConfigError(f"throws must be a non-negative integer, got {self.throws!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if not self.duration > 0.0:
+            raise ConfigError(f"duration must be > 0 s, got {self.duration!r}")
+        object.__setattr__(self, "faults", tuple(self.faults))
+
+    def to_json(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["faults"] = list(self.faults)
+        return d
+
+    @staticmethod
+    def from_json(d: dict) -> "CampaignSpec":
+        known = {f.name for f in dataclasses.fields(CampaignSpec)}
+        unknown = set(d) - known
+        if unknown:
+            raise ConfigError(f"campaign.json: unknown spec key(s) {sorted(unknown)}")
+        return CampaignSpec(**{**d, "faults": tuple(d.get("faults", ()))})
+
+    def same_campaign(self, other: "CampaignSpec") -> list[str]:
+        """Fields (other than `throws`) that differ: a resume needs an empty list."""
+        return [
+            f.name
+            for f in dataclasses.fields(self)
+            if f.name != "throws" and getattr(self, f.name) != getattr(other, f.name)
+        ]
+
+
+def run_seed(master_seed: int, index: int) -> int:
+    """Simulation (sensor-noise) seed of throw `index`: independent of the scenario's stream."""
+    return int(np.random.SeedSequence([master_seed, index, 1]).generate_state(1, np.uint32)[0])
+
+
+def _git_commit() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True, text=True, timeout=5
+        )
+        return out.stdout.strip() if out.returncode == 0 else ""
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
+def versions() -> dict[str, str]:
+    import pandas
+
+    return {
+        "quadrecover": __version__,
+        "git": _git_commit(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "pandas": pandas.__version__,
+    }
+
+
+def write_spec(out_dir: Path, spec: CampaignSpec) -> None:
+    doc = {
+        "spec": spec.to_json(),
+        "versions": versions(),
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    }
+    tmp = out_dir / (SPEC_FILE + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    tmp.replace(out_dir / SPEC_FILE)
+
+
+def read_campaign_json(out_dir: str | Path) -> dict:
+    path = Path(out_dir) / SPEC_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"no {SPEC_FILE} in {out_dir} (not a campaign directory)")
+    return json.loads(path.read_text())
+
+
+def read_spec(out_dir: str | Path) -> CampaignSpec:
+    return CampaignSpec.from_json(read_campaign_json(out_dir)["spec"])

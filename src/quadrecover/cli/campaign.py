@@ -1,0 +1,63 @@
+"""``quadrecover campaign``: fly N throws of an envelope, store one row each, then report."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..campaign.runner import run_campaign
+from ..campaign.spec import CONTROLLERS, ENVELOPES, VOS, CampaignSpec
+from ..analysis.stats import proportion
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "campaign",
+        help="Monte Carlo throw campaign (resumable; local processes or Dask)",
+        description="Draw throws 0..N-1 of an envelope from one master seed, fly each with the full stack, "
+        "append one row per finished throw to DIR/throws.sqlite, then write DIR/report.html.",
+    )
+    p.add_argument("--envelope", choices=ENVELOPES, default="outdoor", help="throw envelope (default: outdoor)")
+    p.add_argument("--throws", type=int, required=True, help="number of throws N")
+    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: all CPUs; 1 = in this process)")
+    p.add_argument("--seed", type=int, default=0, help="master seed (default 0): throw i is always the same throw")
+    p.add_argument("--out", default=None, help="campaign directory (default: campaigns/<envelope>-<controller>-s<seed>)")
+    p.add_argument("--resume", action="store_true", help="continue the campaign in --out (no throw lost or run twice)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786")
+    p.add_argument("--vo", choices=VOS, default="own", help="visual odometry front-end (default: own)")
+    p.add_argument("--controller", choices=CONTROLLERS, default="paper", help="paper stack or ArduPilot Throw-mode baseline")
+    p.add_argument("--faults", nargs="*", default=[], metavar="FAULT", help="world faults to enable on every throw")
+    p.add_argument("--duration", type=float, default=10.0, help="simulated seconds per throw (default 10)")
+    p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def run(args) -> int:
+    from .main import UserError
+
+    if args.throws < 0:
+        raise UserError("--throws must be >= 0")
+    if args.workers is not None and args.workers < 1:
+        raise UserError("--workers must be >= 1")
+    spec = CampaignSpec(
+        envelope=args.envelope,
+        throws=args.throws,
+        seed=args.seed,
+        vo=args.vo,
+        controller=args.controller,
+        faults=tuple(args.faults),
+        duration=args.duration,
+    )
+    out = args.out or f"campaigns/{spec.envelope}-{spec.controller}-s{spec.seed}"
+    result = run_campaign(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, progress=not args.quiet)
+    p = proportion(result.successes, result.stored)
+    print(
+        f"campaign {out}: {result.stored} throws stored ({result.flown} flown now, {result.executor} x{result.workers}, "
+        f"{result.throws_per_minute:.1f} throws/min); success {result.successes}/{result.stored} = "
+        f"{100 * p.rate if p.n else float('nan'):.1f} % [95 % CI {100 * p.lo:.1f}, {100 * p.hi:.1f}]"
+    )
+    if not args.no_report:
+        from ..analysis.report import write_report
+
+        print(f"report: {write_report(out)}")
+    return 0
