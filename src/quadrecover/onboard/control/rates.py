@@ -1,0 +1,42 @@
+"""Body-rate controller, paper Sec. II-D: the feedback-linearising law (21).
+
+τ_des = J P_att (ω_des − ω̂) + ω̂ × J ω̂, with P_att = diag(p_pq, p_pq, p_r) and
+J = diag(J_xx, J_yy, J_zz). Symbols: p_pq → ``RateGains.p_pq``, p_r → ``p_r`` (1/s).
+The result feeds (6)–(7) through ``allocation.allocate_thrusts``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ...config import check_nonnegative
+
+
+@dataclass(frozen=True, slots=True)
+class RateGains:
+    """Gains of (21) (source: control.yaml)."""
+
+    p_pq: float  # 1/s, roll and pitch rate gain in P_att (21)
+    p_r: float  # 1/s, yaw rate gain in P_att (21)
+
+    def __post_init__(self) -> None:
+        check_nonnegative("p_pq", self.p_pq)
+        check_nonnegative("p_r", self.p_r)
+
+
+def body_torque(omega_des_B, omega_B, J, gains: RateGains) -> tuple[float, float, float]:
+    """(21) τ_des = J P_att (ω_des − ω̂) + ω̂ × J ω̂, in N m, body frame.
+
+    omega_des_B, omega_B: rad/s, length 3. J: the diagonal (J_xx, J_yy, J_zz) in kg m²
+    (``VehicleParams.inertia``). The second term cancels the gyroscopic torque of (4)."""
+    jx, jy, jz = J
+    p, q, r = omega_B
+    # ω̂ × J ω̂ for diagonal J
+    gx = q * jz * r - r * jy * q
+    gy = r * jx * p - p * jz * r
+    gz = p * jy * q - q * jx * p
+    return (
+        jx * gains.p_pq * (omega_des_B[0] - p) + gx,
+        jy * gains.p_pq * (omega_des_B[1] - q) + gy,
+        jz * gains.p_r * (omega_des_B[2] - r) + gz,
+    )

@@ -1,0 +1,49 @@
+"""Collective-thrust settings: the limit on c_des and the stage-1 thrust (paper Sec. III-B 1).
+
+In stage 1 there is no height or vertical-velocity information, and the paper applies a fixed
+mass-normalised thrust c = g. While the thrust axis points below the horizon that thrust
+accelerates the vehicle towards the ground. ``stage1_thrust`` offers, as a configurable
+alternative, a tilt-shaped thrust
+
+    c = max(c_idle, g · max(0, cos θ)^k),   θ = tilt (angle between e_z^B and e_z^W),
+
+which is g when level, falls with the vertical component of the thrust axis and is idle
+whenever that axis points down (θ >= 90°). Torque authority is unaffected: the allocation
+raises the collective above idle as far as the roll/pitch torque needs (allocation.py, step 2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ...config import ConfigError, check_nonnegative, check_positive
+from ...vehicle import G
+
+STAGE1_MODES = ("paper", "tilt_shaped")
+
+
+@dataclass(frozen=True, slots=True)
+class ThrustParams:
+    """Collective limit and stage-1 thrust (source: control.yaml)."""
+
+    c_max: float  # m/s², upper limit of the mass-normalised collective c_des
+    stage1_thrust: str  # "paper" (c = g, Sec. III-B 1) or "tilt_shaped" (see module doc)
+    stage1_tilt_exponent: float  # 1, k of the tilt-shaped law (ignored for "paper")
+
+    def __post_init__(self) -> None:
+        check_positive("c_max", self.c_max)
+        if self.stage1_thrust not in STAGE1_MODES:
+            raise ConfigError(f"stage1_thrust must be one of {', '.join(STAGE1_MODES)}, got {self.stage1_thrust!r}")
+        check_nonnegative("stage1_tilt_exponent", self.stage1_tilt_exponent)
+
+
+def stage1_thrust(cos_tilt: float, params: ThrustParams, c_idle: float) -> float:
+    """Mass-normalised collective in stage 1 (m/s²) for the current cos θ = e_z^B · e_z^W.
+
+    "paper": c = g (Sec. III-B 1). "tilt_shaped": c = max(c_idle, g max(0, cos θ)^k)."""
+    if params.stage1_thrust == "paper":
+        return G
+    if cos_tilt <= 0.0:
+        return c_idle
+    c = G * cos_tilt**params.stage1_tilt_exponent
+    return c if c > c_idle else c_idle

@@ -1,0 +1,57 @@
+# On-board controllers (paper Sec. II-C, II-D) and the recovery supervisor (Sec. III-B).
+# SI units (m, s, rad). Each value names its source. The paper gives the stage thresholds but
+# no gains; gains start from rpg_quadrotor_control's defaults (uzh-rpg, the paper's lab:
+# position_controller/parameters/default.yaml) and were checked in closed loop on this
+# vehicle (params/vehicle.yaml: 0.43 kg, thrust/weight 2.2, 30 ms motor lag) -- "tuned".
+control:
+  position:                # (8) a_des = P_pos (r_ref - r) + D_pos (v_ref - v) + a_ref - g
+    p_xy: 10.0             # 1/s^2, p_xy. rpg_quadrotor_control kpxy = 10.
+    p_z: 15.0              # 1/s^2, p_z. rpg_quadrotor_control kpz = 15.
+    d_xy: 4.0              # 1/s, d_xy. rpg_quadrotor_control kdxy = 4.
+    d_z: 6.0               # 1/s, d_z. rpg_quadrotor_control kdz = 6.
+    max_position_error_xy: 0.6   # m. rpg_quadrotor_control pxy_error_max = 0.6.
+    max_position_error_z: 0.3    # m. rpg_quadrotor_control pz_error_max = 0.3.
+    max_velocity_error_xy: 1.0   # m/s. rpg_quadrotor_control vxy_error_max = 1.0.
+    # m/s. rpg uses 0.75 (4.5 m/s^2 of correction at d_z = 6), made for gentle flight. After
+    # a throw stage 2 must brake several m/s with the thrust the vehicle has: 3 m/s allows
+    # 18 m/s^2, about the vehicle's full collective. Assumption (recovery needs full braking).
+    max_velocity_error_z: 3.0
+  acceleration:            # bounds on a_des before (9)-(10)
+    # m/s^2, smallest vertical a_des: braking a climb never asks for a downward thrust axis.
+    # Assumption: 0.2 g.
+    a_z_min: 2.0
+    # rad (35 deg), largest tilt of a_des from the vertical. Assumption: room for stage 4-5
+    # braking without losing height at this thrust/weight.
+    tilt_max: 0.6109
+  attitude:                # (15) and the yaw law after (20)
+    p_rp: 12.0             # 1/s, p_rp. rpg_quadrotor_control krp = 12.
+    p_yaw: 5.0             # 1/s, p_yaw. rpg_quadrotor_control kyaw = 5.
+    # rad/s, |[p, q]_des| limit. Assumption: the law itself asks at most 2 p_rp = 24 rad/s;
+    # 20 rad/s keeps the rate loop out of saturation most of the time.
+    omega_xy_max: 20.0
+    omega_z_max: 3.0       # rad/s, |r_des| limit. Assumption: yaw authority is weak (kappa).
+  rates:                   # (21) tau = J P_att (omega_des - omega) + omega x J omega
+    # 1/s, p_pq. Assumption: with the 30 ms motor lag of vehicle.yaml, 20/s gives a rate-loop
+    # damping of about 0.65 (s^2 tau_m + s + p_pq = 0).
+    p_pq: 20.0
+    p_r: 5.0               # 1/s, p_r. Assumption: yaw-rate damping only; yaw torque is small.
+  thrust:
+    # m/s^2, upper limit of c_des. Vehicle: 4 x 2.35 N / 0.43 kg = 21.9; assumption: 20 leaves
+    # rotor headroom for attitude torque.
+    c_max: 20.0
+    # "paper": c = g in stage 1 (Sec. III-B 1). "tilt_shaped": c = max(c_idle, g max(0, cos tilt)^k),
+    # idle while the thrust axis points down (control/thrust.py). Default: the paper's.
+    stage1_thrust: paper
+    stage1_tilt_exponent: 1.0    # 1, k of the tilt-shaped law. Assumption.
+supervisor:                # stage thresholds, Sec. III-B
+  tilt_threshold: 0.3490658503988659   # rad (20 deg), 1->2. Paper, Sec. III-B 1.
+  rate_xy_threshold: 10.0              # rad/s, 1->2 |omega_xy|. Paper, Sec. III-B 1.
+  z_dot_threshold: 0.3                 # m/s, 2->3 |z_dot|. Paper, Sec. III-B 2.
+  v_xy_threshold: 0.2                  # m/s, 4->5 |v_xy|. Paper, Sec. III-B 4.
+  # s, 2->3 only after the height filter has run this long since its initialisation: it
+  # starts with z_dot = 0, and its fixed gain (estimation.yaml) settles a velocity error with
+  # a time constant of about 0.2 s. Assumption (the paper does not say).
+  height_settle_time: 0.3
+  # rad (60 deg), in stages 2-5 a larger tilt drops back to stage 1 (e.g. after a commanded
+  # flip the range sensor no longer sees the ground). Assumption (issue 4 fallback).
+  fallback_tilt: 1.0472
