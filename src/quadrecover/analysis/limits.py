@@ -201,9 +201,9 @@ def release_state_of(scenario) -> ReleaseState:
     """The release state of a ``quadrecover.world.scenario.ThrowScenario``."""
     return ReleaseState(
         height=float(scenario.release_height),
-        v_W=tuple(float(x) for x in scenario.v_W_release),
-        q_WB=tuple(float(x) for x in scenario.q_WB_release),
-        omega_B=tuple(float(x) for x in scenario.omega_B_release),
+        v_W=tuple(float(x) for x in scenario.release_v_W),
+        q_WB=tuple(float(x) for x in scenario.release_q_WB),
+        omega_B=tuple(float(x) for x in scenario.release_omega_B),
     )
 
 

@@ -27,7 +27,7 @@ from .. import __version__
 from ..config import ConfigError
 
 ENVELOPES = ("indoor", "outdoor")
-VOS = ("svo", "own")
+VOS = ("none", "own", "svo")
 CONTROLLERS = ("paper", "ardupilot")
 SPEC_FILE = "campaign.json"
 
@@ -37,7 +37,7 @@ class CampaignSpec:
     envelope: str  # "indoor" | "outdoor": the paper's throw envelopes (world sampler)
     throws: int  # number of throws, indices 0 … throws − 1
     seed: int  # master seed
-    vo: str = "own"  # visual odometry front-end: "svo" | "own"
+    vo: str = "own"  # visual odometry: "own" | "svo" | "none" (stages 1–3 only)
     controller: str = "paper"  # "paper" (the five stages) | "ardupilot" (Throw-mode baseline)
     faults: tuple[str, ...] = ()  # fault names (world scenario faults), applied to every throw
     duration: float = 10.0  # s, simulated time after the start of each throw

@@ -23,7 +23,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="campaign directory (default: campaigns/<envelope>-<controller>-s<seed>)")
     p.add_argument("--resume", action="store_true", help="continue the campaign in --out (no throw lost or run twice)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786")
-    p.add_argument("--vo", choices=VOS, default="own", help="visual odometry front-end (default: own)")
+    p.add_argument("--vo", choices=VOS, default="own", help="visual odometry front-end; none = stages 1-3 only (default: own)")
     p.add_argument("--controller", choices=CONTROLLERS, default="paper", help="paper stack or ArduPilot Throw-mode baseline")
     p.add_argument("--faults", nargs="*", default=[], metavar="FAULT", help="world faults to enable on every throw")
     p.add_argument("--duration", type=float, default=10.0, help="simulated seconds per throw (default 10)")

@@ -1,0 +1,1 @@
+"""Baselines flown on the same throws as the paper's stack, with the same interface."""
