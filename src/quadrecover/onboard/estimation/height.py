@@ -1,0 +1,256 @@
+"""Height filter of Sec. II-F, equations (27)–(28): a fixed-gain Kalman filter on height z
+and vertical velocity ż above the ground.
+
+Prediction (27) integrates the IMU's vertical acceleration z̃_imu = (q ⊙ ã)_z − g (specific
+force rotated into the world frame, gravity removed) over Δt. Update (28) adds
+K · (z̃ − z_prior) for a tilt-compensated range reading z̃ = d · (e_z^B)_z: the sensor measures
+the distance d along body −z, and over flat ground the height is d cos(tilt).
+
+The gain K is fixed, as in the paper, and derived once (at parameter construction) as the
+steady-state Kalman gain of the model the filter assumes: x = [z, ż], range updates every
+T = ``range_period`` seconds, the acceleration error a white sequence of standard deviation
+σ_a = ``acc_noise_std`` held over each step (process noise Q = G Gᵀ σ_a² with
+G = [T²/2, T]), and a range noise σ_r = ``range_noise_std`` (R = σ_r²). The prior covariance
+P solves the discrete algebraic Riccati equation
+    P = F P Fᵀ − F P Hᵀ (H P Hᵀ + R)⁻¹ H P Fᵀ + Q,   F = [[1, T], [0, 1]], H = [1, 0],
+and K = P Hᵀ (H P Hᵀ + R)⁻¹ (``steady_state_gain``; scipy solves it, once, off the hot path).
+
+A reading is rejected (``update_range`` returns False, nothing changes, a counter counts it)
+when it is missing (NaN), outside [range_min, range_max], taken at a tilt above ``max_tilt``
+(the beam may miss the ground under the vehicle), or an outlier: |z̃ − z_prior| above
+``innovation_gate``. After ``max_consecutive_rejections`` consecutive outliers the filter
+re-initialises its height on the reading (the ground under the vehicle changed, e.g. it
+flew off a table), keeping ż.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...config import ConfigError, check_positive, check_range
+from ...messages import RangeSample
+
+
+def steady_state_gain(acc_noise_std: float, range_noise_std: float, range_period: float) -> tuple[float, float]:
+    """Steady-state Kalman gain K = (K_z, K_ż) of (28) for the model in the module docstring."""
+    from scipy.linalg import solve_discrete_are
+
+    T = range_period
+    F = np.array([[1.0, T], [0.0, 1.0]])
+    G = np.array([[0.5 * T * T], [T]])
+    H = np.array([[1.0, 0.0]])
+    Q = G @ G.T * acc_noise_std**2
+    R = np.array([[range_noise_std**2]])
+    P = solve_discrete_are(F.T, H.T, Q, R)  # prior covariance of the steady state
+    K = P @ H.T / (H @ P @ H.T + R)
+    return float(K[0, 0]), float(K[1, 0])
+
+
+@dataclass(frozen=True, slots=True)
+class HeightParams:
+    """Noise model, gates and limits of (27)–(28). Defaults and sources: params/estimation.yaml.
+
+    ``K`` is derived, not configured: the steady-state gain of the stated noise model.
+    """
+
+    acc_noise_std: float  # m/s², σ_a: white vertical-acceleration error held over a step
+    range_noise_std: float  # m, σ_r: range reading noise
+    range_period: float  # s, T: period of the range updates the gain is designed for
+    range_min: float  # m, shortest reading the sensor gives (below: implausible)
+    range_max: float  # m, longest reading the sensor gives (above: implausible)
+    max_tilt: float  # rad, readings at a larger tilt are not used
+    innovation_gate: float  # m, readings further than this from z_prior are outliers
+    max_consecutive_rejections: int  # outliers in a row before re-initialising z on the reading
+    dt_max: float  # s, longest prediction step; longer steps are clamped (and counted)
+
+    def __post_init__(self) -> None:
+        check_positive("acc_noise_std", self.acc_noise_std)
+        check_positive("range_noise_std", self.range_noise_std)
+        check_positive("range_period", self.range_period)
+        check_positive("range_min", self.range_min)
+        check_positive("range_max", self.range_max)
+        if self.range_min >= self.range_max:
+            raise ConfigError(f"range_min ({self.range_min}) must be below range_max ({self.range_max})")
+        check_range("max_tilt", self.max_tilt, 0.0, 0.5 * math.pi - 1e-3)
+        check_positive("innovation_gate", self.innovation_gate)
+        if self.max_consecutive_rejections < 1:
+            raise ConfigError(f"max_consecutive_rejections must be >= 1, got {self.max_consecutive_rejections}")
+        check_positive("dt_max", self.dt_max)
+
+    @property
+    def K(self) -> tuple[float, float]:
+        """(K_z in 1, K_ż in 1/s) of (28): the steady-state gain of the stated noise model."""
+        return steady_state_gain(self.acc_noise_std, self.range_noise_std, self.range_period)
+
+
+@dataclass(frozen=True, slots=True)
+class HeightState:
+    z: float
+    z_dot: float
+    initialized: bool
+    t_init: float
+    n_accepted: int
+    n_rejected_missing: int
+    n_rejected_range: int
+    n_rejected_tilt: int
+    n_rejected_outlier: int
+    n_reinitialized: int
+    n_skipped_predict: int
+    consecutive_outliers: int
+
+
+class HeightFilter:
+    """Fixed-gain Kalman filter (27)–(28) on height above ground and vertical velocity."""
+
+    __slots__ = (
+        "params",
+        "_kz",
+        "_kzd",
+        "_cos_max_tilt",
+        "z",
+        "z_dot",
+        "initialized",
+        "t_init",
+        "n_accepted",
+        "n_rejected_missing",
+        "n_rejected_range",
+        "n_rejected_tilt",
+        "n_rejected_outlier",
+        "n_reinitialized",
+        "n_skipped_predict",
+        "consecutive_outliers",
+    )
+
+    def __init__(self, params: HeightParams) -> None:
+        self.params = params
+        self._kz, self._kzd = params.K
+        self._cos_max_tilt = math.cos(params.max_tilt)
+        self.reset()
+
+    def reset(self) -> None:
+        self.z = math.nan  # m, height of the range sensor above ground, world z up
+        self.z_dot = math.nan  # m/s
+        self.initialized = False
+        self.t_init = math.nan
+        self.n_accepted = 0
+        self.n_rejected_missing = 0
+        self.n_rejected_range = 0
+        self.n_rejected_tilt = 0
+        self.n_rejected_outlier = 0
+        self.n_reinitialized = 0
+        self.n_skipped_predict = 0
+        self.consecutive_outliers = 0
+
+    def initialize(self, z: float, t: float, z_dot: float = 0.0) -> None:
+        """Start the filter at height z (m) and vertical velocity z_dot (m/s) at time t."""
+        if not (math.isfinite(z) and math.isfinite(z_dot)):
+            return  # safe fallback: stay uninitialised
+        self.z = float(z)
+        self.z_dot = float(z_dot)
+        self.initialized = True
+        self.t_init = float(t)
+        self.consecutive_outliers = 0
+
+    def initialize_from_range(self, sample: RangeSample, q_WB: np.ndarray) -> bool:
+        """Initialise on a usable tilt-compensated reading (ż = 0); False if it is not usable."""
+        z = self.tilt_compensated_checked(sample.distance, q_WB)
+        if z != z:
+            return False
+        self.initialize(z, sample.t)
+        return True
+
+    # ------------------------------------------------------------------ (27)
+    def predict(self, acc_z_W: float, dt: float) -> None:
+        """(27) with the vertical acceleration acc_z_W = (q ⊙ ã)_z − g (m/s²) over dt (s)."""
+        if not self.initialized:
+            return
+        if not (math.isfinite(acc_z_W) and dt > 0.0):  # NaN dt fails dt > 0 too
+            self.n_skipped_predict += 1
+            return
+        if dt > self.params.dt_max:
+            dt = self.params.dt_max
+            self.n_skipped_predict += 1
+        self.z += dt * self.z_dot + 0.5 * dt * dt * acc_z_W
+        self.z_dot += dt * acc_z_W
+
+    # ------------------------------------------------------------------ (28)
+    def update_range(self, sample: RangeSample, q_WB: np.ndarray) -> bool:
+        """(28) on the tilt-compensated reading; False if rejected (nothing changes then)."""
+        if not self.initialized:
+            return False
+        z_meas = self.tilt_compensated_checked(sample.distance, q_WB)
+        if z_meas != z_meas:
+            return False
+        innovation = z_meas - self.z
+        if abs(innovation) > self.params.innovation_gate:
+            self.n_rejected_outlier += 1
+            self.consecutive_outliers += 1
+            if self.consecutive_outliers >= self.params.max_consecutive_rejections:
+                self.z = z_meas  # the ground moved under us: take the reading, keep ż
+                self.consecutive_outliers = 0
+                self.n_reinitialized += 1
+                return True
+            return False
+        self.consecutive_outliers = 0
+        self.z += self._kz * innovation
+        self.z_dot += self._kzd * innovation
+        self.n_accepted += 1
+        return True
+
+    def tilt_compensated_checked(self, distance: float, q_WB: np.ndarray) -> float:
+        """Tilt-compensated height of a reading, NaN (and counted) if it is not usable."""
+        p = self.params
+        if not math.isfinite(distance):
+            self.n_rejected_missing += 1
+            return math.nan
+        if distance < p.range_min or distance > p.range_max:
+            self.n_rejected_range += 1
+            return math.nan
+        qx, qy = float(q_WB[1]), float(q_WB[2])
+        cos_tilt = 1.0 - 2.0 * (qx * qx + qy * qy)  # (e_z^B)_z
+        if not cos_tilt >= self._cos_max_tilt:
+            self.n_rejected_tilt += 1
+            return math.nan
+        return distance * cos_tilt
+
+    @staticmethod
+    def tilt_compensated(distance: float, q_WB: np.ndarray, max_tilt: float = 0.5 * math.pi) -> float:
+        """d · (e_z^B)_z, the height under flat ground; NaN if d is not finite or tilt ≥ max_tilt."""
+        if not math.isfinite(distance):
+            return math.nan
+        qx, qy = float(q_WB[1]), float(q_WB[2])
+        cos_tilt = 1.0 - 2.0 * (qx * qx + qy * qy)
+        if not cos_tilt > math.cos(max_tilt):
+            return math.nan
+        return distance * cos_tilt
+
+    @staticmethod
+    def vertical_acceleration(acc_B: np.ndarray, q_WB: np.ndarray, g: float = 9.81) -> float:
+        """z̃_imu of (27): (q ⊙ ã)_z − g in m/s², from the third row of R_WB."""
+        w, x, y, z = (float(v) for v in q_WB)
+        ax, ay, az = (float(v) for v in acc_B)
+        return 2.0 * (x * z - w * y) * ax + 2.0 * (y * z + w * x) * ay + (1.0 - 2.0 * (x * x + y * y)) * az - g
+
+    # ------------------------------------------------------------------ state
+    def get_state(self) -> HeightState:
+        return HeightState(
+            z=self.z,
+            z_dot=self.z_dot,
+            initialized=self.initialized,
+            t_init=self.t_init,
+            n_accepted=self.n_accepted,
+            n_rejected_missing=self.n_rejected_missing,
+            n_rejected_range=self.n_rejected_range,
+            n_rejected_tilt=self.n_rejected_tilt,
+            n_rejected_outlier=self.n_rejected_outlier,
+            n_reinitialized=self.n_reinitialized,
+            n_skipped_predict=self.n_skipped_predict,
+            consecutive_outliers=self.consecutive_outliers,
+        )
+
+    def set_state(self, s: HeightState) -> None:
+        for name in HeightState.__dataclass_fields__:
+            setattr(self, name, getattr(s, name))

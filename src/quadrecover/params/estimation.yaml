@@ -1,0 +1,89 @@
+# On-board estimators (paper Sec. II-E, II-F) and launch detection (Sec. III-A).
+# SI units (rad, s, m). Each value names its source; "assumption" means the paper gives none.
+attitude:
+  # 1, fraction of the tilt error beta corrected per gated accelerometer sample, (25).
+  # Assumption (the paper only says k_corr < 1), tuned on the real logs of data/real
+  # (analysis/replay.py): at 500 Hz, 0.003 is a time constant of about 0.7 s of gated
+  # samples. Larger gains follow the accelerations that pass the gate (hand motion,
+  # horizontal translation: | |a| - g | < 1 holds for horizontal accelerations up to
+  # 4.5 m/s^2, 25 deg off vertical); smaller ones let gyro bias drift. Tilt RMSE (deg) on
+  # LOG00231 / BROAD 07 / BROAD 15 with the defaults below: k 0.01: 2.4 / 1.5 / 14.3,
+  # k 0.003: 1.3 / 0.9 / 4.8. The first gated sample levels the estimate fully (k = 1).
+  k_corr: 0.003
+  # rad/s, correct only when |omega| is below this. Paper, Sec. II-E.
+  omega_max: 0.5
+  # m/s^2, correct only when | |a| - g | is below this. Paper, Sec. II-E.
+  acc_tolerance: 1.0
+  # m/s^2. Paper, Sec. II-B.
+  g: 9.81
+  # Hold the mean of the two gyro samples bounding a step in (22) (each sample is the rate
+  # at its own time stamp; exact for a constant rate either way). Assumption; false uses the
+  # current sample only, as (22) is written.
+  gyro_interval_mean: true
+  # s, steps longer than this are counted as data gaps (still integrated). Assumption:
+  # 10 periods at 500 Hz.
+  dt_max: 0.02
+  # 1, per-sample gain of the rest gyro-bias estimate (beyond the paper; 0 = off, the
+  # paper's filter). The real gyros have uncorrected biases of 1-8 mrad/s (data/real
+  # README); uncorrected they drift the tilt by up to 0.5 deg/s whenever the gate is shut.
+  # Assumption: 0.002 per sample, a time constant of 1 s at 500 Hz of rest samples.
+  bias_gain: 0.002
+  # rad/s and m/s^2, rest gates of the bias estimate: raw |w| below 0.02 rad/s (about 14
+  # sigma of the MPU-6000 gyro noise at 500 Hz: 0.005 deg/s/sqrt(Hz) x sqrt(250 Hz)) and
+  # | |a| - g | below 2 % of g. Assumption; a slow rotation below 0.02 rad/s leaks into
+  # the bias, so the gate is kept tight.
+  rest_omega_max: 0.02
+  rest_acc_tolerance: 0.2
+  # Hz, first-order low-pass of the accelerometer before the gate and (23)-(26); 0 = off.
+  # The paper's PX4FMU read an MPU-6000 whose driver low-passes the accelerometer (digital
+  # low-pass filter of the chip plus a software filter, a few tens of Hz); raw samples with
+  # motor vibration (5-7 m/s^2 per axis in the real logs) would pass the norm gate on
+  # random directions. Assumption: 20 Hz (lag 8 ms, 0.2 deg at the 0.5 rad/s gate).
+  acc_lowpass_hz: 20.0
+height:
+  # m/s^2, sigma_a of the vertical-acceleration error the fixed gain is designed for
+  # (vibration, tilt error, drag not modelled). Assumption.
+  acc_noise_std: 1.0
+  # m, sigma_r of the range reading. TeraRanger One: about 2 cm accuracy (DESIGN.md, datasheet).
+  range_noise_std: 0.02
+  # s, period of the range updates: 200 Hz, the simulated range sensor's default rate
+  # (world/sensor.py). The TeraRanger One runs up to 1 kHz.
+  range_period: 0.005
+  # m, TeraRanger One range 0.2-14 m (datasheet).
+  range_min: 0.2
+  range_max: 14.0
+  # rad (30 deg), readings at larger tilt are not used. Assumption: the narrow beam then
+  # hits the ground far from below the vehicle, and at the 20 deg stage-1 exit it is usable.
+  max_tilt: 0.5236
+  # m, a reading further than this from the prediction is an outlier. Assumption: 25 sigma
+  # of the steady-state innovation; a 6 m/s throw moves 3 cm in one 5 ms range period.
+  innovation_gate: 0.5
+  # outliers in a row before the height is re-initialised on the reading (the ground
+  # moved, e.g. off a table): 0.1 s at 200 Hz. Assumption.
+  max_consecutive_rejections: 20
+  # s, longest prediction step, longer steps are clamped. Assumption: 10 IMU periods.
+  dt_max: 0.02
+launch:
+  # s, averaging window of ||a||_mean. Paper, Sec. III-A (50 ms).
+  window: 0.05
+  # m/s^2, t_launch. Paper, Sec. III-A.
+  t_launch: 2.0
+  # m/s^2, mass-normalised idle thrust |c_idle| of (29): 4 x thrust_min / mass of
+  # params/vehicle.yaml = 4 x 0.12 N / 0.43 kg. The real logs of data/real use 0 (motors
+  # off at release); `quadrecover replay` sets it with --c-idle.
+  c_idle: 1.116
+  # 1, the valid samples must span this fraction of the window before the detector may
+  # fire (start-up, data gaps). Assumption.
+  min_coverage: 0.9
+  # Subtract the IMU lever-arm term w_dot x r + w x (w x r) before the norm (beyond the
+  # paper, issue 6). The paper's (29) as written is false.
+  lever_arm_compensation: true
+  # m, IMU position from the centre of mass, body FLU. The real INDIflight quadrotor of
+  # data/real: the source repository's analysis uses (-0.01, -0.01, 0.015) in its FRD body
+  # frame, i.e. (-0.01, +0.01, -0.015) in FLU. A least-squares fit on the ballistic phase of
+  # LOG00231 gives (-0.004, 0.018, -0.017) and of LOG00257 (-0.017, 0.014, -0.016), which
+  # confirms the FRD reading (analysis/replay.py, estimate_lever_arm). Assumption for the
+  # simulated vehicle: the same 2 cm offset.
+  lever_arm: [-0.01, 0.01, -0.015]
+  # s, a step longer than this resets the gyro finite difference. Assumption: 10 periods.
+  dt_max: 0.02
