@@ -1,18 +1,257 @@
 """The simulated world: vehicle dynamics, the hand, and the sensors on one clock.
 
-(Work in progress: the ``World`` class lands next. Its API, fixed here so that the sim loop
-and the camera can be written against it:)
-
 ``World(scenario, vehicle, sensors, rng, physics_rate_hz=1000.0, initial_state=None)``
-    ``world.t``, ``world.dt``, ``world.truth`` (a ``TruthState``), ``world.phase``
-    ("held" / "push" / "free"), ``world.t_release``, ``world.ground_contact``,
-    ``world.add_sensor(sensor)`` (see ``world/sensor.py``),
-    ``world.step(thrust_cmd_N) -> list[message]``.
+runs the paper's model (1)–(7) plus motor lag, rotor drag, wind and ground (``dynamics.py``)
+at a fixed RK4 step, lets the hand of a scenario (``scenario.py``) move the vehicle until
+release, and samples the sensors (``sensor.py`` describes the plug-in interface).
+
+Used by the simulation loop as::
+
+    world = World(scenario, vehicle, default_sensors(), rng)
+    while world.t < t_end:
+        for msg in world.step(thrust_cmd_N):   # one physics step, messages due in it
+            ...                                # ImuSample / RangeSample / ImageFrame
+        truth = world.truth                    # TruthState at world.t (for the log only)
+
+``world.phase`` is "held", "push" or "free"; ``world.t_release`` is known from the
+scenario (inf for handling, 0 without one). While held or pushed the hand sets the state
+kinematically; the motors still follow the commands through their lag. A release inside a
+step is handled exactly: the hand's state at ``t_release`` (also kept as
+``world.release_truth``) starts the free flight for the rest of that step.
+
+Randomness: the hand's tremor and each sensor draw from their own generator spawned from
+``rng`` (hand first, then sensors in the order added), so the same seed gives the same run
+bit for bit, and adding a sensor does not change the others' noise.
 """
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..config import PARAMS_DIR, check_positive, from_mapping, load_yaml
+from ..vehicle import VehicleParams
+from . import dynamics as dyn
+from .dynamics import GroundParams, WindParams
+from .imu import Imu, load_imu_params
+from .rangefinder import Rangefinder, load_rangefinder_params
+from .scenario import HandParams, HandlingScenario, ThrowScenario
 from .sensor import Sensor
 from .truth import TruthState
 
-__all__ = ["Sensor", "TruthState"]
+__all__ = ["World", "WorldParams", "TruthState", "Sensor", "load_world_params", "default_sensors"]
+
+
+@dataclass(frozen=True, slots=True)
+class WorldParams:
+    """Everything around the vehicle; defaults and sources in params/world.yaml."""
+
+    ground: GroundParams
+    wind: WindParams
+    hand: HandParams
+
+
+def load_world_params(path: str | Path | None = None) -> WorldParams:
+    return from_mapping(WorldParams, load_yaml(path or PARAMS_DIR / "world.yaml"), "world")
+
+
+def default_sensors() -> list:
+    """The IMU and the range sensor with their default parameters (params/sensors.yaml)."""
+    return [Imu(load_imu_params()), Rangefinder(load_rangefinder_params())]
+
+
+class _Scheduled:
+    __slots__ = ("sensor", "rng", "t0", "period", "n", "t_next")
+
+    def __init__(self, sensor, rng, t0: float):
+        check_positive("sensor rate_hz", sensor.rate_hz)
+        self.sensor, self.rng, self.t0 = sensor, rng, t0
+        self.period = 1.0 / sensor.rate_hz
+        self.n = 1
+        self.t_next = t0 + self.period
+
+
+class World:
+    def __init__(
+        self,
+        scenario: ThrowScenario | HandlingScenario | None,
+        vehicle: VehicleParams,
+        sensors: Sequence[Sensor] = (),
+        rng: np.random.Generator | None = None,
+        physics_rate_hz: float = 1000.0,
+        initial_state: TruthState | None = None,
+        params: WorldParams | None = None,
+    ):
+        check_positive("physics_rate_hz", physics_rate_hz)
+        if rng is None:
+            raise ValueError("World needs a numpy Generator (rng): randomness must be seeded by the run")
+        self.vehicle = vehicle
+        self.params = params or load_world_params()
+        self.scenario = scenario
+        self.dt = 1.0 / physics_rate_hz
+        wind = self.params.wind
+        self._calm = wind.mean_W if not any(wind.gust_W) else None  # constant wind: no per-step evaluation
+        self._contact_height = self.params.ground.contact_height
+        self._k = dyn.Coeffs.of(vehicle, self.dt)
+        self._rk4 = dyn.make_rk4(self._k)
+        self._deriv = dyn.make_derivative(self._k)
+        self._wrench = dyn.make_wrench(self._k)
+        self._rng = rng
+        (hand_rng,) = rng.spawn(1)
+        self._n = 0  # physics steps taken; t = n dt
+        idle = vehicle.thrust_min
+        self._f = (idle, idle, idle, idle)
+        self._sensors: list[_Scheduled] = []
+        self._truth: TruthState | None = None
+        self.release_truth: TruthState | None = None
+        self.ground_contact = False
+        self.impacts: list[tuple[float, float]] = []  # (t s, downward speed m/s) of each touch-down
+        if scenario is None:
+            self._hand = None
+            self.t_release = 0.0
+            if initial_state is None:
+                z = self.params.ground.contact_height
+                self._x = (0.0, 0.0, z, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            else:
+                s = initial_state
+                self._x = dyn.state_from_arrays(s.p_W, s.v_W, s.q_WB, s.omega_B)
+                self._f = dyn.clip_command(s.thrusts, self._k)
+                self._n = int(round(s.t / self.dt))
+            self._d = None  # ẋ's dynamic part at the current state (FSAL)
+            self._update_contact_flag()
+        else:
+            self._hand = scenario.hand_path(self.params.hand, hand_rng)
+            self.t_release = self._hand.t_release
+            self._x = None  # held: the state is the hand's
+            self._d = None
+        for s in sensors:
+            self.add_sensor(s)
+
+    # ----------------------------------------------------------------- read-only views
+
+    @property
+    def t(self) -> float:
+        """s, simulated time at the end of the last step."""
+        return self._n * self.dt
+
+    @property
+    def phase(self) -> str:
+        if self._hand is None:
+            return "free"
+        return self._hand.phase(self.t)
+
+    @property
+    def thrusts(self) -> tuple[float, float, float, float]:
+        """N, actual rotor thrusts f_1..f_4."""
+        return self._f
+
+    @property
+    def truth(self) -> TruthState:
+        """Ground truth at ``world.t`` (built on demand, cached for the step)."""
+        if self._truth is None:
+            self._truth = self._make_truth()
+        return self._truth
+
+    # ----------------------------------------------------------------- sensors
+
+    def add_sensor(self, sensor: Sensor) -> None:
+        """Schedule ``sensor`` from now on: samples at t + n / rate_hz (see sensor.py)."""
+        (rng,) = self._rng.spawn(1)
+        sensor.start(self.t, rng)
+        self._sensors.append(_Scheduled(sensor, rng, self.t))
+
+    # ----------------------------------------------------------------- stepping
+
+    def step(self, thrust_cmd_N) -> list:
+        """Advance one physics step with rotor thrust commands (N, 4); return the messages due in it."""
+        f_cmd = dyn.clip_command(thrust_cmd_N, self._k)
+        t0 = self._n * self.dt
+        t1 = (self._n + 1) * self.dt
+        if self._x is None:  # the hand holds it
+            if t1 < self.t_release - 1e-12:
+                self._f = dyn.motor_lag_over(self._f, f_cmd, self.dt, self.vehicle.motor_time_constant)
+            else:
+                self._release(f_cmd, t0, t1)
+        else:
+            self._free_step(f_cmd, t0)
+        self._n += 1
+        self._truth = None
+        out = []
+        t_due = t1 + 1e-9 * self.dt
+        for s in self._sensors:
+            if s.t_next <= t_due:
+                msg = s.sensor.sample(self.truth, t1, s.rng)
+                if msg is not None:
+                    out.append(msg)
+                while s.t_next <= t_due:  # a rate above the physics rate samples once per step
+                    s.n += 1
+                    s.t_next = s.t0 + s.n * s.period
+        return out
+
+    def _wind_at(self, t: float) -> tuple[float, float, float]:
+        return self._calm if self._calm is not None else self.params.wind.at(t)
+
+    def _free_step(self, f_cmd, t0: float) -> None:
+        x, f, _ = self._rk4(self._x, self._f, f_cmd, self._wind_at(t0), self._d)
+        self._after_step(x, f, t0 + self.dt, self.dt)
+
+    def _after_step(self, x, f, t1: float, h: float) -> None:
+        if x[2] < self._contact_height:
+            x, contact, impact = dyn.ground_contact(x, h, self.params.ground)
+            if not self.ground_contact and impact > 0.0:
+                self.impacts.append((t1, impact))
+            self.ground_contact = True
+        else:
+            self.ground_contact = False
+        self._x, self._f = x, f
+        self._d = self._deriv(*x[3:], *self._wrench(*f), *self._wind_at(t1))
+
+    def _release(self, f_cmd, t0: float, t1: float) -> None:
+        tau = min(max(self.t_release - t0, 0.0), self.dt)
+        tm = self.vehicle.motor_time_constant
+        self._f = dyn.motor_lag_over(self._f, f_cmd, tau, tm)
+        hs = self._hand.state(self.t_release)
+        self._x = dyn.state_from_arrays(hs.p_W, hs.v_W, hs.q_WB, hs.omega_B)
+        self.release_truth = self._hand_truth(self.t_release, hs)
+        rest = t1 - self.t_release
+        if rest > 1e-12:
+            k = dyn.Coeffs.of(self.vehicle, rest)
+            x, f, _ = dyn.make_rk4(k)(self._x, self._f, f_cmd, self._wind_at(self.t_release))
+            self._after_step(x, f, t1, rest)
+        else:
+            self._d = self._deriv(*self._x[3:], *self._wrench(*self._f), *self._wind_at(t1))
+            self.ground_contact = False
+
+    def _update_contact_flag(self) -> None:
+        self.ground_contact = self._x[2] <= self._contact_height
+
+    # ----------------------------------------------------------------- truth
+
+    def _hand_truth(self, t: float, hs) -> TruthState:
+        return TruthState(t, hs.p_W.copy(), hs.v_W.copy(), hs.q_WB.copy(), hs.omega_B.copy(),
+                          hs.a_W.copy(), hs.alpha_B.copy(), np.array(self._f))  # fmt: skip
+
+    def _make_truth(self) -> TruthState:
+        t = self.t
+        if self._x is None:
+            return self._hand_truth(t, self._hand.state(t))
+        x = self._x
+        if self._d is None:
+            self._d = self._deriv(*x[3:], *self._wrench(*self._f), *self._wind_at(t))
+        d = self._d
+        if self.ground_contact:  # the ground's normal force and friction
+            g = self.params.ground
+            d = list(d)
+            d[0] -= g.friction_rate * x[3]
+            d[1] -= g.friction_rate * x[4]
+            d[2] = max(d[2], 0.0)
+            for i in range(3):
+                d[7 + i] -= g.spin_damping_rate * x[10 + i]
+            d = tuple(d)
+        # one allocation, then views: [p v q ω | a (3) | q̇ (4, unused) | α (3) | f (4)]
+        b = np.array(x + d + self._f)
+        return TruthState(t, b[0:3], b[3:6], b[6:10], b[10:13], b[13:16], b[20:23], b[23:27])

@@ -1,0 +1,36 @@
+# The simulated world around the vehicle (src/quadrecover/world/): ground, wind, the hand.
+# SI units. Each value says where it comes from; "assumption" where nothing was published.
+ground:
+  # m, height of the centre of mass above the floor when the vehicle stands on it.
+  # Assumption: AR.Drone-like frame with short legs.
+  contact_height: 0.05
+  # 1/s, decay rate of horizontal velocity while touching the ground. Assumption: stops
+  # a sliding vehicle within about 0.2 s.
+  friction_rate: 20.0
+  # 1/s, decay rate of body rates while touching the ground. Assumption, as above.
+  spin_damping_rate: 20.0
+
+wind:
+  # m/s, constant wind in world axes. Assumption: calm by default.
+  mean_W: [0.0, 0.0, 0.0]
+  # m/s, peak of a (1 - cos) gust added to the mean. Assumption: none by default.
+  gust_W: [0.0, 0.0, 0.0]
+  # s, when the gust starts, and how long it lasts.
+  gust_start: 0.0
+  gust_duration: 1.0
+
+hand:
+  # Physiological hand tremor (8-12 Hz band) while the vehicle is held. Assumption:
+  # amplitudes that give about 0.5-1 m/s^2 and 0.1-0.3 rad/s of tremor on the IMU.
+  tremor_freqs: [8.3, 9.7, 11.9]  # Hz, one sinusoid each, random phase per axis
+  tremor_pos_amp: 1.5e-4  # m, amplitude of each sinusoid per axis
+  tremor_rot_amp: 1.0e-3  # rad, amplitude of each sinusoid per axis
+  # Slow sway of the arm while held (about 0.3-1.5 Hz). Assumption.
+  sway_freqs: [0.37, 0.83, 1.41]  # Hz
+  sway_pos_amp: 2.0e-3  # m
+  sway_rot_amp: 5.0e-3  # rad
+  # s, tremor and sway fade out (smoothly, zero slope) before the push starts.
+  fade_duration: 0.1
+  # Walking while carrying (handling scenario). Assumption: typical gait.
+  step_freq: 1.8  # Hz, vertical bob at step frequency
+  bob_amp: 0.015  # m, vertical bob amplitude

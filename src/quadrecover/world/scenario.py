@@ -1,0 +1,475 @@
+"""The hand and the throw: what happens to the vehicle before it flies (issue 2).
+
+A scenario is a frozen description; ``hand_path(hand, rng)`` turns it into a ``HandPath``,
+the kinematic motion the hand imposes until release. The world follows that path exactly
+(position, velocity, acceleration, attitude, body rates and angular acceleration are all
+analytic and mutually consistent), so the simulated IMU reads the specific force and rates
+of the hand's motion, tremor included.
+
+Throw (``ThrowScenario``), three phases:
+
+- **held** for ``hold_duration``: still at the push's start pose, plus tremor and sway
+  (``HandParams``) that fade out smoothly over the last ``fade_duration``.
+- **push** for ``push_duration`` T: along a straight line with velocity v(t) = v_rel s(u),
+  s(u) = 3u² − 2u³, u = t/T (zero acceleration at both ends), so the peak acceleration is
+  1.5 |v_rel| / T; meanwhile the body rate spins up as ω(t) = ω_rel s(u) about the fixed body
+  axis of ω_rel. The start pose is chosen so that the path ends exactly at the release state
+  (position (0, 0, h), q_WB, ω_B, v_W).
+- **free** from t_release = hold + push on: the world integrates the dynamics.
+
+The sampler (``sample_throw``) draws releases from one fixed distribution (issue 2):
+height U(1, 2) m; attitude uniform over SO(3); rate magnitude U(0, max) about a uniform axis;
+speed U(0, max), azimuth U(0, 2π), elevation U(−20°, +80°). Nothing is filtered out. The push
+lasts T = max(MIN_PUSH_DURATION, 1.5 |v| / a_max), so its peak acceleration 1.5 |v| / T never
+exceeds the envelope's. "Peak push acceleration" is the hand's linear acceleration |a_W|.
+
+Handling (``handling_scenario``): held, carried around (walking bob), tilted, put down on the
+ground and picked up again, never released — for launch-detection false-trigger tests.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..config import PARAMS_DIR, ConfigError, check_nonnegative, check_positive, from_mapping, load_yaml
+from ..geometry import q_conj, q_exp, q_from_axis_angle, q_log, q_mul
+
+DEG = math.pi / 180.0
+MIN_PUSH_DURATION = 0.15  # s, shortest push (a flick of the arm). Assumption.
+DEFAULT_HOLD_DURATION = 1.0  # s, held still before the push. Assumption: long enough for the
+# attitude estimator's first gravity measurement, short for campaigns.
+ELEVATION_RANGE = (-20.0 * DEG, 80.0 * DEG)  # rad, release-velocity elevation (issue 2)
+HEIGHT_RANGE = (1.0, 2.0)  # m, release height (issue 2)
+
+
+# --------------------------------------------------------------------------- envelopes
+
+
+@dataclass(frozen=True, slots=True)
+class Envelope:
+    """The paper's throw envelope (Sec. IV-B/C): the largest values the sampler draws."""
+
+    name: str
+    max_push_acc: float  # m/s², peak linear acceleration of the push
+    max_rate: float  # rad/s, body-rate magnitude at release
+    max_speed: float  # m/s, speed at release
+
+    def __post_init__(self) -> None:
+        check_positive("max_push_acc", self.max_push_acc)
+        check_positive("max_rate", self.max_rate)
+        check_positive("max_speed", self.max_speed)
+
+
+ENVELOPES = {
+    "indoor": Envelope("indoor", 25.0, 650.0 * DEG, 3.6),  # paper Sec. IV-B
+    "outdoor": Envelope("outdoor", 40.0, 800.0 * DEG, 6.0),  # paper Sec. IV-C
+}
+
+
+def envelope_named(envelope: str | Envelope) -> Envelope:
+    if isinstance(envelope, Envelope):
+        return envelope
+    try:
+        return ENVELOPES[envelope]
+    except KeyError:
+        raise ConfigError(f"unknown envelope {envelope!r}; known: {', '.join(ENVELOPES)}") from None
+
+
+# --------------------------------------------------------------------------- hand params
+
+
+@dataclass(frozen=True, slots=True)
+class HandParams:
+    """How a human hand moves a held vehicle. Values and sources: params/world.yaml ``hand``."""
+
+    tremor_freqs: tuple[float, ...]  # Hz, tremor sinusoids (8–12 Hz band)
+    tremor_pos_amp: float  # m, amplitude of each tremor sinusoid per axis
+    tremor_rot_amp: float  # rad, amplitude of each tremor sinusoid per axis
+    sway_freqs: tuple[float, ...]  # Hz, slow arm sway sinusoids
+    sway_pos_amp: float  # m
+    sway_rot_amp: float  # rad
+    fade_duration: float  # s, tremor fades to zero before a push
+    step_freq: float  # Hz, walking bob frequency
+    bob_amp: float  # m, vertical walking bob amplitude
+
+    def __post_init__(self) -> None:
+        for name in ("tremor_freqs", "sway_freqs"):
+            for i, f in enumerate(getattr(self, name)):
+                check_positive(f"{name}[{i}]", f)
+        for name in ("tremor_pos_amp", "tremor_rot_amp", "sway_pos_amp", "sway_rot_amp", "bob_amp"):
+            check_nonnegative(name, getattr(self, name))
+        check_positive("fade_duration", self.fade_duration)
+        check_positive("step_freq", self.step_freq)
+
+
+def load_hand_params(path: str | Path | None = None) -> HandParams:
+    data = load_yaml(path or PARAMS_DIR / "world.yaml")
+    return from_mapping(HandParams, data.get("hand", {}), "hand")
+
+
+# --------------------------------------------------------------------------- scenarios
+
+
+@dataclass(frozen=True, slots=True)
+class HandSegment:
+    """A smooth hand move from the previous segment's end to this end pose (min-jerk profile)."""
+
+    duration: float  # s
+    p_W: tuple[float, float, float]  # m, position at the end
+    q_WB: tuple[float, float, float, float]  # attitude at the end, [w, x, y, z]
+    tremor: float  # 0..1, weight of tremor and sway at the end (0 = not touched, e.g. on the ground)
+    bob: float  # 0..1, weight of the walking bob at the end
+
+    def __post_init__(self) -> None:
+        check_positive("duration", self.duration)
+
+
+@dataclass(frozen=True, slots=True)
+class ThrowScenario:
+    """One throw, fully determined; see the module docstring for the phases."""
+
+    release_height: float  # m, z of the centre of mass at release (x = y = 0)
+    release_q_WB: tuple[float, float, float, float]  # attitude at release, [w, x, y, z]
+    release_omega_B: tuple[float, float, float]  # rad/s, body rates at release
+    release_v_W: tuple[float, float, float]  # m/s, velocity at release
+    hold_duration: float  # s, held still before the push
+    push_duration: float  # s, length T of the push
+    push_peak_acc: float  # m/s², peak |a_W| of the push = 1.5 |v_rel| / T (derived)
+    envelope: str  # name of the envelope it was drawn from ("" if built by hand)
+    faults: tuple = ()  # reserved for fault options (sunlight, vision loss, ...)
+
+    def __post_init__(self) -> None:
+        check_positive("release_height", self.release_height)
+        check_nonnegative("hold_duration", self.hold_duration)
+        check_positive("push_duration", self.push_duration)
+        check_nonnegative("push_peak_acc", self.push_peak_acc)
+        if len(self.release_q_WB) != 4 or len(self.release_omega_B) != 3 or len(self.release_v_W) != 3:
+            raise ConfigError("release_q_WB needs 4 entries, release_omega_B and release_v_W 3")
+        n = math.sqrt(sum(v * v for v in self.release_q_WB))
+        if abs(n - 1.0) > 1e-9:
+            raise ConfigError(f"release_q_WB must be a unit quaternion, norm {n}")
+
+    @property
+    def t_release(self) -> float:
+        return self.hold_duration + self.push_duration
+
+    @staticmethod
+    def build(
+        release_height: float,
+        release_q_WB,
+        release_omega_B,
+        release_v_W,
+        hold_duration: float = DEFAULT_HOLD_DURATION,
+        max_push_acc: float = 25.0,
+        envelope: str = "",
+    ) -> "ThrowScenario":
+        """A throw whose push lasts max(MIN_PUSH_DURATION, 1.5 |v| / max_push_acc)."""
+        v = tuple(float(x) for x in release_v_W)
+        speed = math.sqrt(sum(x * x for x in v))
+        push = max(MIN_PUSH_DURATION, 1.5 * speed / max_push_acc)
+        q = np.asarray(release_q_WB, dtype=float)
+        q = q / np.linalg.norm(q)
+        return ThrowScenario(
+            release_height=float(release_height),
+            release_q_WB=tuple(float(x) for x in q),
+            release_omega_B=tuple(float(x) for x in release_omega_B),
+            release_v_W=v,
+            hold_duration=float(hold_duration),
+            push_duration=push,
+            push_peak_acc=1.5 * speed / push,
+            envelope=envelope,
+        )
+
+    def hand_path(self, hand: HandParams, rng: np.random.Generator) -> "HandPath":
+        T = self.push_duration
+        v = np.array(self.release_v_W)
+        w = np.array(self.release_omega_B)
+        q_rel = np.array(self.release_q_WB)
+        p_rel = np.array([0.0, 0.0, self.release_height])
+        p_start = p_rel - 0.5 * T * v  # ∫ s(u) du over [0, 1] is 1/2
+        q_start = q_mul(q_rel, q_exp(-0.5 * T * w))  # body-fixed axis: rotation angle |ω| T / 2
+        push = _Push(self.hold_duration, T, p_start, v, q_start, w)
+        fade = min(hand.fade_duration, self.hold_duration)
+        pose = (tuple(p_start), tuple(q_start))
+        segs = []
+        if self.hold_duration - fade > 0.0:
+            segs.append(HandSegment(self.hold_duration - fade, *pose, tremor=1.0, bob=0.0))
+        if fade > 0.0:
+            segs.append(HandSegment(fade, *pose, tremor=0.0, bob=0.0))
+        start_weight = 1.0 if self.hold_duration > 0.0 else 0.0
+        return HandPath(hand, rng, p_start, q_start, start_weight, tuple(segs), push)
+
+
+@dataclass(frozen=True, slots=True)
+class HandlingScenario:
+    """Held and moved around by hand, never released (``t_release`` is infinite)."""
+
+    initial_p_W: tuple[float, float, float]  # m
+    initial_q_WB: tuple[float, float, float, float]
+    segments: tuple[HandSegment, ...]
+    faults: tuple = ()
+
+    @property
+    def t_release(self) -> float:
+        return math.inf
+
+    @property
+    def duration(self) -> float:
+        return sum(s.duration for s in self.segments)
+
+    def hand_path(self, hand: HandParams, rng: np.random.Generator) -> "HandPath":
+        return HandPath(hand, rng, np.array(self.initial_p_W), np.array(self.initial_q_WB), 1.0, self.segments, None)
+
+
+# --------------------------------------------------------------------------- sampling
+
+
+def uniform_quaternion(rng: np.random.Generator) -> np.ndarray:
+    """Attitude uniform over SO(3): a normalised 4-D Gaussian (Haar measure), w >= 0."""
+    q = rng.standard_normal(4)
+    q /= np.linalg.norm(q)
+    return q if q[0] >= 0.0 else -q
+
+
+def uniform_direction(rng: np.random.Generator) -> np.ndarray:
+    d = rng.standard_normal(3)
+    return d / np.linalg.norm(d)
+
+
+def sample_throw(envelope: str | Envelope, rng: np.random.Generator, hold_duration: float = DEFAULT_HOLD_DURATION) -> ThrowScenario:
+    """One throw from the issue's fixed distribution inside ``envelope`` (module docstring)."""
+    env = envelope_named(envelope)
+    height = rng.uniform(*HEIGHT_RANGE)
+    q = uniform_quaternion(rng)
+    rate = rng.uniform(0.0, env.max_rate)
+    omega = rate * uniform_direction(rng)
+    speed = rng.uniform(0.0, env.max_speed)
+    azimuth = rng.uniform(0.0, 2.0 * math.pi)
+    elevation = rng.uniform(*ELEVATION_RANGE)
+    v = speed * np.array(
+        [math.cos(elevation) * math.cos(azimuth), math.cos(elevation) * math.sin(azimuth), math.sin(elevation)]
+    )
+    return ThrowScenario.build(height, q, omega, v, hold_duration, env.max_push_acc, env.name)
+
+
+def throw_for_index(envelope: str | Envelope, master_seed: int, index: int) -> ThrowScenario:
+    """Throw number ``index`` of a campaign: always the same for the same (seed, index)."""
+    return sample_throw(envelope, np.random.default_rng([master_seed, index]))
+
+
+def handling_scenario(
+    duration_s: float, rng: np.random.Generator, contact_height: float | None = None
+) -> HandlingScenario:
+    """Random handling for ``duration_s``: hold, walk, tilt, put down on the ground and pick up.
+
+    Moves are min-jerk with durations chosen so accelerations stay at what a person does
+    when carrying something (about 2 m/s² or less besides tremor and walking bob).
+    ``contact_height`` (m) is where the centre of mass rests on the ground (default: world.yaml).
+    """
+    if contact_height is None:
+        contact_height = float(load_yaml(PARAMS_DIR / "world.yaml")["ground"]["contact_height"])
+    yaw = rng.uniform(-math.pi, math.pi)
+    p = np.array([0.0, 0.0, 1.2])
+    q = q_from_axis_angle(np.array([0.0, 0.0, 1.0]), yaw)
+    p0, q0 = p.copy(), q.copy()
+    segs: list[HandSegment] = []
+    total = 0.0
+
+    def add(duration, p_end, q_end, tremor, bob=0.0):
+        nonlocal total
+        segs.append(HandSegment(float(duration), tuple(float(x) for x in p_end), tuple(float(x) for x in q_end), tremor, bob))
+        total += duration
+
+    def level(yaw_angle):
+        return q_from_axis_angle(np.array([0.0, 0.0, 1.0]), yaw_angle)
+
+    while total < duration_s:
+        action = rng.choice(["hold", "walk", "tilt", "ground"])
+        if action == "hold":
+            add(rng.uniform(1.0, 3.0), p, q, 1.0)
+        elif action == "walk":
+            dist = rng.uniform(1.0, 3.0)
+            head = rng.uniform(-math.pi, math.pi)
+            target = p + dist * np.array([math.cos(head), math.sin(head), 0.0])
+            target[2] = rng.uniform(0.9, 1.5)
+            half = 0.5 * (dist / 0.8 + 1.0)
+            add(half, 0.5 * (p + target), q, 1.0, bob=1.0)
+            add(half, target, q, 1.0, bob=0.0)
+            p = target
+        elif action == "tilt":
+            tilt = rng.uniform(0.0, 60.0 * DEG)
+            axis_az = rng.uniform(-math.pi, math.pi)
+            yaw += rng.uniform(-math.pi / 2, math.pi / 2)
+            q = q_mul(level(yaw), q_from_axis_angle(np.array([math.cos(axis_az), math.sin(axis_az), 0.0]), tilt))
+            add(rng.uniform(1.0, 2.0), p, q, 1.0)
+        else:  # put down, let go, pick up again
+            yaw += rng.uniform(-0.5, 0.5)
+            q = level(yaw)
+            down = np.array([p[0], p[1], contact_height])
+            add(rng.uniform(2.0, 3.0), down, q, 0.0)
+            add(rng.uniform(1.0, 3.0), down, q, 0.0)
+            p = np.array([p[0], p[1], rng.uniform(1.0, 1.4)])
+            add(rng.uniform(2.0, 3.0), p, q, 1.0)
+    return HandlingScenario(tuple(float(x) for x in p0), tuple(float(x) for x in q0), tuple(segs))
+
+
+# --------------------------------------------------------------------------- hand path
+
+
+def _smootherstep(u: float) -> tuple[float, float, float]:
+    """σ(u) = 6u⁵ − 15u⁴ + 10u³ and its first two derivatives (min-jerk, zero slope and curvature at 0, 1)."""
+    u2 = u * u
+    return u2 * u * (10.0 + u * (-15.0 + 6.0 * u)), 30.0 * u2 * (1.0 - u) ** 2, 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
+
+
+def _right_jacobian(phi: np.ndarray) -> np.ndarray:
+    """J_r(φ) of SO(3): body rate ω = J_r(φ) φ̇ of the rotation Exp(φ)."""
+    th2 = float(phi @ phi)
+    K = np.array([[0.0, -phi[2], phi[1]], [phi[2], 0.0, -phi[0]], [-phi[1], phi[0], 0.0]])
+    if th2 < 1e-8:
+        a, b = 0.5 - th2 / 24.0, 1.0 / 6.0 - th2 / 120.0
+    else:
+        th = math.sqrt(th2)
+        a, b = (1.0 - math.cos(th)) / th2, (th - math.sin(th)) / (th2 * th)
+    return np.eye(3) - a * K + b * (K @ K)
+
+
+def _rot(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class HandState:
+    """The hand-imposed kinematic state at one instant (all numpy arrays)."""
+
+    p_W: np.ndarray  # m
+    v_W: np.ndarray  # m/s
+    a_W: np.ndarray  # m/s²
+    q_WB: np.ndarray  # [w, x, y, z]
+    omega_B: np.ndarray  # rad/s
+    alpha_B: np.ndarray  # rad/s²
+
+
+class _Push:
+    """The push of a throw: v = v_rel s(u), ω = ω_rel s(u), s(u) = 3u² − 2u³, ending at the release state."""
+
+    def __init__(self, t0, T, p_start, v_rel, q_start, omega_rel):
+        self.t0, self.T = t0, T
+        self.p_start, self.v_rel, self.q_start, self.omega_rel = p_start, v_rel, q_start, omega_rel
+
+    def state(self, t: float) -> HandState:
+        T = self.T
+        u = min(max((t - self.t0) / T, 0.0), 1.0)
+        s = u * u * (3.0 - 2.0 * u)  # s(u)
+        S = u * u * u * (1.0 - 0.5 * u)  # ∫₀ᵘ s
+        ds = 6.0 * u * (1.0 - u)  # s'(u)
+        return HandState(
+            p_W=self.p_start + T * S * self.v_rel,
+            v_W=s * self.v_rel,
+            a_W=(ds / T) * self.v_rel,
+            q_WB=q_mul(self.q_start, q_exp(T * S * self.omega_rel)),
+            omega_B=s * self.omega_rel,
+            alpha_B=(ds / T) * self.omega_rel,
+        )
+
+
+class HandPath:
+    """Kinematic motion of the held vehicle: segments (+ tremor, sway, bob), then an optional push.
+
+    ``state(t)`` gives position, velocity, acceleration, attitude, body rate and angular
+    acceleration, consistent with each other: q̇ = ½ q ⊗ ω holds exactly (ω from the right
+    Jacobian of the tremor rotation), ω̇ drops only the J̇_r φ̇ term of the tremor (of order
+    |φ| |φ̇|², below 1e-4 rad/s² here). Tremor phases are drawn once from ``rng``.
+    """
+
+    def __init__(self, hand: HandParams, rng, p0, q0, weight0: float, segments, push: _Push | None):
+        self.hand = hand
+        self.push = push
+        self.t_release = push.t0 + push.T if push is not None else math.inf
+        self.t_push = push.t0 if push is not None else math.inf
+        # segment table: start time, start pose/weights, end values
+        self._segs = []
+        t, p, q, wt, wb = 0.0, np.asarray(p0, float), np.asarray(q0, float), weight0, 0.0
+        for s in segments:
+            p1, q1 = np.array(s.p_W), np.array(s.q_WB)
+            rho = q_log(q_mul(q_conj(q), q1))  # rotation from start to end, body axes
+            self._segs.append((t, s.duration, p, p1 - p, q, rho, wt, s.tremor - wt, wb, s.bob - wb))
+            t, p, q, wt, wb = t + s.duration, p1, q1, s.tremor, s.bob
+        self._t_end = t
+        self._end = (p, q, wt, wb)
+        # tremor + sway: rows of (omega, pos amp, rot amp, phases (2, 3))
+        waves = [(f, hand.tremor_pos_amp, hand.tremor_rot_amp) for f in hand.tremor_freqs]
+        waves += [(f, hand.sway_pos_amp, hand.sway_rot_amp) for f in hand.sway_freqs]
+        self._w = np.array([2.0 * math.pi * f for f, _, _ in waves])
+        self._ap = np.array([a for _, a, _ in waves])
+        self._ar = np.array([a for _, _, a in waves])
+        self._phase_p = rng.uniform(0.0, 2.0 * math.pi, size=(len(waves), 3))
+        self._phase_r = rng.uniform(0.0, 2.0 * math.pi, size=(len(waves), 3))
+        self._bob_w = 2.0 * math.pi * hand.step_freq
+
+    def phase(self, t: float) -> str:
+        if t < self.t_push:
+            return "held"
+        if t < self.t_release:
+            return "push"
+        return "free"
+
+    def _waves(self, t: float, amp: np.ndarray, phases: np.ndarray):
+        arg = self._w[:, None] * t + phases
+        s, c = np.sin(arg), np.cos(arg)
+        a = amp[:, None]
+        w = self._w[:, None]
+        return (a * s).sum(0), (a * w * c).sum(0), -(a * w * w * s).sum(0)
+
+    def state(self, t: float) -> HandState:
+        if self.push is not None and t >= self.t_push:
+            return self.push.state(t)
+        # base pose of the segment
+        if t >= self._t_end:
+            p, q, wt, wb = self._end
+            v = a = w_seg = dw_seg = np.zeros(3)
+            dwt = ddwt = dwb = ddwb = 0.0
+        else:
+            for t0, T, p0, dp, q0, rho, wt0, dwt_, wb0, dwb_ in reversed(self._segs):
+                if t >= t0:
+                    break
+            u = min(max((t - t0) / T, 0.0), 1.0)
+            sg, dsg, ddsg = _smootherstep(u)
+            p, v, a = p0 + sg * dp, (dsg / T) * dp, (ddsg / (T * T)) * dp
+            q = q_mul(q0, q_exp(sg * rho))
+            w_seg, dw_seg = (dsg / T) * rho, (ddsg / (T * T)) * rho
+            wt, dwt, ddwt = wt0 + sg * dwt_, dsg / T * dwt_, ddsg / (T * T) * dwt_
+            wb, dwb, ddwb = wb0 + sg * dwb_, dsg / T * dwb_, ddsg / (T * T) * dwb_
+        if wt == 0.0 and dwt == 0.0 and ddwt == 0.0 and wb == 0.0 and dwb == 0.0 and ddwb == 0.0:
+            return HandState(p, v, a, q, w_seg, dw_seg)
+        # tremor and sway (weight wt), walking bob (weight wb): product rule on each
+        x, dx, ddx = self._waves(t, self._ap, self._phase_p)
+        phi, dphi, ddphi = self._waves(t, self._ar, self._phase_r)
+        A = self.hand.bob_amp
+        bw = self._bob_w
+        bob = np.array([0.0, 0.0, A * math.sin(bw * t)])
+        dbob = np.array([0.0, 0.0, A * bw * math.cos(bw * t)])
+        ddbob = np.array([0.0, 0.0, -A * bw * bw * math.sin(bw * t)])
+        p = p + wt * x + wb * bob
+        v = v + dwt * x + wt * dx + dwb * bob + wb * dbob
+        a = a + ddwt * x + 2.0 * dwt * dx + wt * ddx + ddwb * bob + 2.0 * dwb * dbob + wb * ddbob
+        psi, dpsi, ddpsi = wt * phi, dwt * phi + wt * dphi, ddwt * phi + 2.0 * dwt * dphi + wt * ddphi
+        # q = q_seg ⊗ Exp(ψ): ω = R(ψ)ᵀ ω_seg + J_r(ψ) ψ̇
+        Rt = _rot(q_exp(psi)).T
+        Jr = _right_jacobian(psi)
+        w_psi = Jr @ dpsi
+        w_rot = Rt @ w_seg
+        omega = w_rot + w_psi
+        alpha = Rt @ dw_seg - np.cross(w_psi, w_rot) + Jr @ ddpsi
+        return HandState(p, v, a, q_mul(q, q_exp(psi)), omega, alpha)
