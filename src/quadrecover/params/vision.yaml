@@ -1,0 +1,51 @@
+# On-board visual odometry (issue 4). The calibration here is what the on-board computer
+# believes about its camera; by default it equals the simulated camera (params/camera.yaml),
+# and a test checks that. SI units, pixels in px.
+calibration:
+  width: 752  # px, mvBlueFOX-MLC200w (paper Sec. IV-A)
+  height: 480  # px
+  fx: 315.5  # px, rpg_svo down-looking test camera (DESIGN.md)
+  fy: 315.5  # px
+  cx: 376.0  # px
+  cy: 240.0  # px
+  k1: 0.0  # 1, radial distortion r^2 term (own VO undistorts points; the SVO binding cannot)
+  k2: 0.0  # 1, radial distortion r^4 term
+  t_BC: [0.06, 0.0, -0.03]  # m, optical centre in the body frame (camera x = body -y, y = body -x, z = body -z)
+
+frontend:
+  backend: own  # "own" (OpenCV VO here) or "svo" (SVO 1.0 via svo-cpp); chosen by measurement, see bench.py
+  min_init_height: 0.2  # m, below this the height hint is not trusted for the scale (TeraRanger One min range 0.2 m)
+  max_init_height: 14.0  # m, TeraRanger One max range (paper Sec. IV-A)
+  lost_reset_time: 1.0  # s, LOST for longer than this -> reset and re-initialise (new session). Assumption
+  min_quality: 0.15  # 1, below this a tracked pose is reported as LOST-quality (no measurement). Assumption
+
+svo:
+  # svo-cpp 1.5.0 (pinned in pyproject). Names are SVO's Config keys (rpg_svo config.cpp defaults noted).
+  max_fts: 120  # 1, features tracked per frame (SVO default 120)
+  grid_size: 25  # px, feature grid cell (SVO default 25)
+  init_min_disparity: 40.0  # px, median KLT disparity before the second keyframe (SVO default 50)
+  init_min_tracked: 50  # 1, (SVO default 50)
+  init_min_inliers: 40  # 1, homography RANSAC inliers (SVO default 40)
+  quality_min_fts: 50  # 1, fewer tracked features = tracking bad (SVO default 50)
+  quality_max_drop_fts: 40  # 1, (SVO default 40)
+  kfselect_mindist: 0.12  # 1, keyframe distance relative to scene depth (SVO default 0.12)
+  n_pyr_levels: 3  # 1, (SVO default 3)
+
+own:
+  grid_cols: 16  # 1, feature grid columns (752 / 16 = 47 px cells)
+  grid_rows: 10  # 1, feature grid rows (480 / 10 = 48 px cells)
+  corner_quality: 0.01  # 1, goodFeaturesToTrack quality level relative to the best corner in a cell
+  min_corner_distance: 10.0  # px
+  target_features: 150  # 1, features kept alive; new corners fill empty cells below this
+  klt_window: 21  # px, KLT window side
+  klt_levels: 3  # 1, pyramid levels above the base image
+  klt_fb_threshold: 1.0  # px, forward-backward KLT consistency threshold
+  init_min_features: 100  # 1, corners needed for a first keyframe (SVO uses 100)
+  init_min_disparity: 40.0  # px, median disparity before the homography is decomposed
+  init_min_inliers: 60  # 1, homography RANSAC inliers
+  init_max_frames: 60  # 1, frames in INITIALIZING before the first keyframe is replaced
+  ransac_threshold: 2.0  # px, homography and PnP RANSAC reprojection threshold
+  pnp_min_inliers: 25  # 1, fewer inliers -> LOST
+  triangulation_min_angle: 0.035  # rad (about 2 deg), parallax before a candidate becomes a map point
+  max_reprojection_error: 2.0  # px, triangulated points above this are dropped
+  reloc_min_inliers: 30  # 1, PnP inliers against the last keyframe to relocalise
