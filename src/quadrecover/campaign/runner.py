@@ -85,6 +85,9 @@ def run_campaign(
                 store.append(row)
                 flown += 1
                 bar.advance(int(row.get("success", 0) or 0))
+        missing = set(pending) - store.done_indices()
+        if missing:  # an executor that silently dropped a throw is a bug, not a result
+            raise RuntimeError(f"executor returned no row for {len(missing)} throw(s), e.g. {min(missing)}")
     finally:
         executor.close()
         stored, successes = store.count(), store.count_success()

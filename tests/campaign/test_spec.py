@@ -1,0 +1,62 @@
+"""Campaign spec and seeds: throw i is always the same throw, and can be flown again."""
+
+import dataclasses
+
+import pytest
+
+from quadrecover.campaign import CampaignSpec, load_scenario, run_campaign, run_seed
+from quadrecover.campaign.fake import FakeFlight
+from quadrecover.campaign.flight import flatten, scenario_for
+from quadrecover.config import ConfigError
+from quadrecover.world.scenario import throw_for_index
+
+
+def test_run_seed_matches_the_simulators_throw_seed():
+    from quadrecover.sim import throw_seed
+
+    for seed, i in [(0, 0), (7, 123), (2**31, 999_999)]:
+        assert run_seed(seed, i) == throw_seed(seed, i)
+
+
+def test_throw_i_does_not_depend_on_campaign_size():
+    a = CampaignSpec(envelope="outdoor", throws=10, seed=3)
+    b = CampaignSpec(envelope="outdoor", throws=1000, seed=3)
+    assert scenario_for(a, 7) == scenario_for(b, 7) == throw_for_index("outdoor", 3, 7)
+    assert scenario_for(a, 7) != scenario_for(a, 8)
+
+
+def test_load_scenario_gives_throw_i_and_its_run_settings(tmp_path):
+    spec = CampaignSpec(envelope="indoor", throws=5, seed=9, vo="none", duration=4.0)
+    run_campaign(spec, tmp_path, fly=FakeFlight(spec), workers=1, progress=False)
+    scenario, settings = load_scenario(tmp_path, 3)
+    assert scenario == throw_for_index("indoor", 9, 3)
+    assert settings == {"seed": run_seed(9, 3), "vo": "none", "controller": "paper", "duration": 4.0, "config_overrides": None}
+    with pytest.raises(ValueError):
+        load_scenario(tmp_path, 5)
+
+
+def test_faults_are_applied_to_the_scenario():
+    spec = CampaignSpec(envelope="outdoor", throws=2, seed=1, faults=("sunlight",))
+    assert scenario_for(spec, 0).faults == ("sunlight",)
+
+
+def test_spec_rejects_unknown_choices():
+    with pytest.raises(ConfigError):
+        CampaignSpec(envelope="space", throws=1, seed=0)
+    with pytest.raises(ConfigError):
+        CampaignSpec(envelope="indoor", throws=1, seed=0, controller="pid")
+    with pytest.raises(ConfigError):
+        CampaignSpec(envelope="indoor", throws=-1, seed=0)
+
+
+def test_spec_json_round_trip():
+    spec = CampaignSpec(envelope="indoor", throws=4, seed=2, faults=("a", "b"), config_overrides={"x.y": 1.0})
+    assert CampaignSpec.from_json(spec.to_json()) == spec
+
+
+def test_flatten_scenario_to_scalar_columns():
+    row = {}
+    flatten("sc", throw_for_index("outdoor", 0, 0), row)
+    assert {"sc_release_height", "sc_release_q_WB_0", "sc_release_q_WB_3", "sc_release_v_W_2", "sc_envelope"} <= set(row)
+    assert all(isinstance(v, (int, float, str)) for v in row.values())
+    assert dataclasses.is_dataclass(throw_for_index("outdoor", 0, 0))
