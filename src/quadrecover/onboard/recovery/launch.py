@@ -164,8 +164,10 @@ class LaunchDetector:
         if self._n_since_resum >= 4096:  # bound the round-off of the running sum
             self._sum = math.fsum(v for _, v in buf)
             self._n_since_resum = 0
-        # covered: the samples in the window span enough of it (one sample period counted)
-        span = t - buf[0][0] + (t - t_prev if t_prev == t_prev else 0.0)
+        # covered: the samples in the window span enough of it; the oldest sample stands for
+        # one sample period before it, unless it follows a gap
+        dt = t - t_prev if t_prev == t_prev else 0.0
+        span = t - buf[0][0] + (dt if dt <= self.params.dt_max else 0.0)
         if span < self.params.min_coverage * self.params.window:
             self.last_mean = math.nan
             return False

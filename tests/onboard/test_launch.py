@@ -1,0 +1,182 @@
+"""Launch detection, (29) of Sec. III-A, and the lever-arm-compensated variant (issue 6)."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from quadrecover.config import ConfigError
+from quadrecover.messages import ImuSample
+from quadrecover.onboard.estimation.params import load_estimation_params
+from quadrecover.onboard.recovery.launch import (
+    LaunchDetector,
+    LaunchParams,
+    estimate_lever_arm,
+    launch_condition,
+    lever_arm_specific_force,
+)
+
+G = 9.81
+DT = 0.002  # s, 500 Hz
+R_IMU = np.array([-0.01, 0.01, -0.015])  # m, the real quadrotor's lever arm
+J = np.array([2.5e-3, 2.8e-3, 4.6e-3])  # kg m², principal inertia (vehicle.yaml)
+
+
+def params(**kw) -> LaunchParams:
+    base = replace(load_estimation_params().launch, c_idle=0.0, lever_arm=tuple(R_IMU))
+    return replace(base, **kw)
+
+
+def feed(det, t, gyro, acc):
+    fired = []
+    for k in range(len(t)):
+        if det.update_imu(ImuSample(float(t[k]), gyro[k], acc[k])):
+            fired.append(float(t[k]))
+    return fired
+
+
+def euler_rhs(w):
+    """Torque-free rigid body, (4) with τ = 0: ω̇ = J⁻¹(−ω × Jω)."""
+    return -np.cross(w, J * w) / J
+
+
+def tumble(w0, n, dt=DT):
+    """Body rates and their derivatives of a torque-free tumble (RK4 on (4))."""
+    w = np.empty((n, 3))
+    w[0] = w0
+    for k in range(1, n):
+        x = w[k - 1]
+        k1 = euler_rhs(x)
+        k2 = euler_rhs(x + 0.5 * dt * k1)
+        k3 = euler_rhs(x + 0.5 * dt * k2)
+        k4 = euler_rhs(x + dt * k3)
+        w[k] = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    w_dot = np.array([euler_rhs(x) for x in w])
+    return w, w_dot
+
+
+def test_eq29_condition_uses_abs_c_idle():
+    assert launch_condition(2.9, -1.0, 2.0) and launch_condition(2.9, 1.0, 2.0)
+    assert not launch_condition(3.0, 1.0, 2.0)
+
+
+@pytest.mark.parametrize("compensated", [False, True])
+def test_eq29_fires_within_the_window_after_release(compensated):
+    rng = np.random.default_rng(20)
+    det = LaunchDetector(params(lever_arm_compensation=compensated))
+    t = np.arange(1000) * DT
+    released = t >= 1.0
+    acc = np.where(released[:, None], 0.0, G * np.array([0.0, 0.0, 1.0])) + rng.normal(0, 0.2, (1000, 3))
+    gyro = rng.normal(0, 0.01, (1000, 3))
+    fired = feed(det, t, gyro, acc)
+    assert len(fired) == 1  # fires once until reset
+    latency = fired[0] - 1.0
+    # the mean falls below 2 m/s² once ~(g - 2)/g of the window is free fall: ~40 ms
+    assert 0.03 < latency <= 0.05
+    assert det.launched and det.t_launch == fired[0]
+    det.reset()
+    assert not det.launched and det.t_launch is None
+
+
+def test_eq29_with_idle_thrust_fires_on_c_idle_free_fall():
+    c_idle = 1.116
+    det = LaunchDetector(params(c_idle=c_idle, lever_arm_compensation=False))
+    t = np.arange(600) * DT
+    acc = np.where((t >= 0.6)[:, None], [0.0, 0.0, c_idle], [0.0, 0.0, G])  # idling rotors in free fall
+    fired = feed(det, t, np.zeros((600, 3)), acc)
+    assert fired and fired[0] > 0.6
+
+
+def hand_motion(rng, duration):
+    """Held, carried, swung, lowered and put down: hand accelerations up to ~5 m/s² at
+    0.3–3 Hz, hand rotation up to ~3 rad/s, and put-down impacts, with the IMU lever arm."""
+    n = int(duration / DT)
+    t = np.arange(n) * DT
+    a_W = np.zeros((n, 3))
+    w_B = np.zeros((n, 3))
+    for _ in range(12):
+        f = rng.uniform(0.3, 3.0)
+        amp = rng.uniform(0.2, 1.5)
+        a_W += amp * np.sin(2 * np.pi * f * t[:, None] + rng.uniform(0, 2 * np.pi, 3))
+        w_B += rng.uniform(0.05, 0.8) * np.sin(2 * np.pi * rng.uniform(0.2, 2.0) * t[:, None] + rng.uniform(0, 2 * np.pi, 3))
+    for t_down in rng.uniform(1.0, duration - 1.0, 8):  # put down: brief lowering, then impact
+        sel = (t >= t_down) & (t < t_down + 0.15)
+        a_W[sel, 2] -= 3.0
+        imp = (t >= t_down + 0.15) & (t < t_down + 0.17)
+        a_W[imp, 2] += 25.0
+    w_dot = np.gradient(w_B, t, axis=0)
+    # the orientation only rotates the vector; its norm is what (29) sees
+    f_B = a_W + np.array([0.0, 0.0, G])
+    acc = f_B + np.cross(w_dot, R_IMU) + np.cross(w_B, np.cross(w_B, R_IMU)) + rng.normal(0, 0.3, (n, 3))
+    return t, w_B + rng.normal(0, 0.005, (n, 3)), acc
+
+
+@pytest.mark.parametrize("compensated", [False, True])
+def test_eq29_no_trigger_in_60_s_held_carried_put_down_seeded(compensated):
+    rng = np.random.default_rng(21)
+    t, gyro, acc = hand_motion(rng, 60.0)
+    assert np.linalg.norm(acc, axis=1).max() > 20.0 and np.abs(gyro).max() > 1.0  # not a gentle test
+    det = LaunchDetector(params(lever_arm_compensation=compensated))
+    assert feed(det, t, gyro, acc) == []
+    assert det.last_mean > 5.0
+
+
+def test_lever_arm_compensation_fires_in_a_13_rad_s_tumble_where_eq29_does_not():
+    rng = np.random.default_rng(22)
+    n_rest, n_fall = 500, 150
+    w_fall, wd_fall = tumble(np.array([11.0, -6.0, 2.5]), n_fall)  # 12.8 rad/s
+    assert 12.0 < np.linalg.norm(w_fall[0]) < 14.0
+    gyro = np.vstack([np.zeros((n_rest, 3)), w_fall]) + rng.normal(0, 0.005, (n_rest + n_fall, 3))
+    acc_fall = np.array([lever_arm_specific_force(w, wd, R_IMU) for w, wd in zip(w_fall, wd_fall)])
+    acc = np.vstack([np.tile([0.0, 0.0, G], (n_rest, 1)), acc_fall]) + rng.normal(0, 0.2, (n_rest + n_fall, 3))
+    assert np.linalg.norm(acc_fall, axis=1).mean() > 2.5  # what the IMU reads in free fall
+    t = np.arange(n_rest + n_fall) * DT
+    t_release = n_rest * DT
+    assert feed(LaunchDetector(params(lever_arm_compensation=False)), t, gyro, acc) == []
+    fired = feed(LaunchDetector(params(lever_arm_compensation=True)), t, gyro, acc)
+    assert fired and t_release < fired[0] <= t_release + 0.05
+
+
+def test_estimate_lever_arm_recovers_r_from_a_tumble_seeded():
+    rng = np.random.default_rng(23)
+    w, wd = tumble(np.array([8.0, -9.0, 3.0]), 125)  # 0.25 s ballistic
+    acc = np.array([lever_arm_specific_force(a, b, R_IMU) for a, b in zip(w, wd)]) + rng.normal(0, 0.3, (125, 3))
+    t = np.arange(125) * DT
+    fit = estimate_lever_arm(t, w + rng.normal(0, 0.005, (125, 3)), acc)
+    np.testing.assert_allclose(fit.r_B, R_IMU, atol=1.5e-3)
+    assert fit.rms_after < 0.5 * fit.rms_before and fit.n == 125
+    with pytest.raises(ValueError, match="at least 5"):
+        estimate_lever_arm(t[:3], w[:3], acc[:3])
+
+
+def test_window_must_be_covered_before_firing_and_after_a_gap():
+    det = LaunchDetector(params(lever_arm_compensation=False))
+    assert not det.update_imu(ImuSample(0.0, np.zeros(3), np.zeros(3)))  # first sample: free fall
+    t = DT * np.arange(1, 10)
+    assert feed(det, t, np.zeros((9, 3)), np.zeros((9, 3))) == []  # 20 ms < 0.9 x 50 ms
+    det.reset()
+    feed(det, DT * np.arange(100), np.zeros((100, 3)), np.tile([0, 0, G], (100, 1)))
+    # a 60 ms gap, then free-fall samples: the window holds only new samples, not yet covering it
+    assert not det.update_imu(ImuSample(0.26, np.zeros(3), np.zeros(3)))
+    assert math.isnan(det.last_mean)
+
+
+def test_nan_samples_are_skipped_and_counted():
+    det = LaunchDetector(params())
+    t = np.arange(200) * DT
+    acc = np.tile([0.0, 0.0, G], (200, 1))
+    acc[50:60] = np.nan
+    gyro = np.zeros((200, 3))
+    gyro[100, 1] = np.inf
+    assert feed(det, t, gyro, acc) == []
+    assert det.n_skipped_nonfinite == 11 and det.n_samples == 189
+
+
+def test_params_validation():
+    with pytest.raises(ConfigError, match="window"):
+        params(window=0.0)
+    with pytest.raises(ConfigError, match="lever_arm"):
+        params(lever_arm=(0.0, 0.0))
+    p = load_estimation_params().launch
+    assert p.window == 0.05 and p.t_launch == 2.0  # the paper's values
