@@ -83,3 +83,13 @@ def test_report_verb_prints_the_summary(campaigns, capsys):
 def test_report_verb_on_a_non_campaign_is_one_line_error(tmp_path, capsys):
     assert main(["report", str(tmp_path)]) == 1
     assert "not a campaign directory" in capsys.readouterr().err
+
+
+def test_final_stage_is_lock_only_with_vision_on_the_papers_stack(campaigns):
+    from quadrecover.analysis.report import final_stage
+
+    assert final_stage("paper", "own") == 5 and final_stage("paper", "none") == 3 and final_stage("ardupilot", "own") == 3
+    root, _, numbers = campaigns
+    g = numbers["groups"]["outdoor/ardupilot/own"]
+    finals = [r[0] for r in query(root / "ardupilot", "SELECT dt_stage3 FROM throws WHERE success = 1 AND dt_stage3 IS NOT NULL")]
+    assert g["final_stage"] == 3 and g["release_to_final_s"]["median"] == float(np.median(finals))

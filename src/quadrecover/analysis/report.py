@@ -83,9 +83,18 @@ def _max(series: pd.Series):
     return _finite(s.max()) if len(s) else None
 
 
+def final_stage(controller: str, vo: str) -> int:
+    """The stage a success ends in: 5 (position lock) for the paper's stack with vision, else 3
+    (height hold: the stages-1–3 stack and the ArduPilot baseline have no position source)."""
+    return 5 if controller == "paper" and vo != "none" else 3
+
+
 def group_numbers(df: pd.DataFrame, envelope: str, replay_dir: str | None = None) -> dict:
     """Every number of the report for one group of rows (one envelope, controller, VO)."""
     success = _col(df, "success").fillna(0).astype(int)
+    controller = str(df["controller"].iloc[0]) if "controller" in df.columns and len(df) else "paper"
+    vo = str(df["vo"].iloc[0]) if "vo" in df.columns and len(df) else "own"
+    final = final_stage(controller, vo)
     n, k = int(len(df)), int(success.sum())
     p = proportion(k, n)
     ok = df[success > 0]
@@ -96,10 +105,12 @@ def group_numbers(df: pd.DataFrame, envelope: str, replay_dir: str | None = None
         "wilson95": [_finite(p.lo), _finite(p.hi)],
         "vs_paper_85": p.excludes(PAPER_SUCCESS),
         "outcomes": {str(o): int(c) for o, c in sorted(df["outcome"].astype(str).value_counts().items())},
+        "final_stage": final,
         "release_to_lock_s": _summary(_col(ok, "dt_lock")),
+        "release_to_final_s": _summary(_col(ok, f"dt_stage{final}")),
         "release_to_stage_s": {str(s): _summary(_col(df, f"dt_stage{s}")) for s in STAGES},
         "time_in_stage_s": {str(s): _summary(_col(df, f"dur_stage{s}")) for s in STAGES},
-        "within_paper_3s": int(np.sum(_col(ok, "dt_lock").to_numpy() <= PAPER_RECOVERY_TIME[1])),
+        "within_paper_3s": int(np.sum(_col(ok, f"dt_stage{final}").to_numpy() <= PAPER_RECOVERY_TIME[1])),
     }
     # failure classes with the throws to replay
     failures = {}
@@ -225,14 +236,15 @@ def _figures(numbers: dict, df: pd.DataFrame, out: Path) -> list[tuple[str, str]
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for i, g in enumerate(names):
         rows = _rows(df, g)
-        x = _col(rows[_col(rows, "success") > 0], "dt_lock").dropna()
+        final = groups[g]["final_stage"]
+        x = _col(rows[_col(rows, "success") > 0], f"dt_stage{final}").dropna()
         if len(x):
-            ax.hist(x, bins=30, alpha=0.5, label=f"{g} (median {np.median(x):.2f} s)", color=colors[i % len(colors)])
+            ax.hist(x, bins=30, alpha=0.5, label=f"{g}: stage {final} (median {np.median(x):.2f} s)", color=colors[i % len(colors)])
     ax.axvspan(*PAPER_RECOVERY_TIME, color="grey", alpha=0.2, label="paper: 2–3 s")
-    ax.set_xlabel("release → position lock (s), successful throws")
+    ax.set_xlabel("release → final stage (s): 5 = position lock, 3 = height hold; successful throws")
     ax.set_ylabel("throws")
     ax.legend(fontsize=8)
-    save(fig, "time_to_lock.png", "Time from release to position lock (stage 5) over successful throws.")
+    save(fig, "time_to_lock.png", "Time from release to the final stage (position lock, stage 5; height hold, stage 3, for runs without a position source) over successful throws.")
 
     # time in each stage
     fig, ax = plt.subplots(figsize=(7, 3.5))
@@ -359,7 +371,7 @@ def _html(numbers: dict, figs: list[tuple[str, str]], title: str) -> str:
         rows.append(
             f"<tr><td>{e(name)}</td><td>{r['n']}</td><td>{r['successes']}</td><td>{_fmt(r['success_rate'], 1, 100, ' %')}</td>"
             f"<td>[{_fmt(lo, 1, 100)}, {_fmt(hi, 1, 100)}] %</td><td>{e(r['vs_paper_85'])}</td>"
-            f"<td>{_fmt(r['release_to_lock_s']['median'], 2, 1, ' s')}</td><td>{_fmt(r['time_to_upright_s']['median'], 3, 1, ' s')}</td>"
+            f"<td>{_fmt(r['release_to_final_s']['median'], 2, 1, ' s')} (stage {r['final_stage']})</td><td>{_fmt(r['time_to_upright_s']['median'], 3, 1, ' s')}</td>"
             f"<td>{_fmt(r['height_lost_m']['median'], 2, 1, ' m')}</td><td>{_fmt(r['height_err_rms_m']['median'], 3, 1, ' m')}</td>"
             f"<td>{r['phys_unrecoverable']}</td></tr>"
         )
@@ -395,7 +407,7 @@ held (DESIGN.md). Intervals are 95 % Wilson score intervals; the paper reports a
 within about 2–3 s.</p>
 <h2>Success</h2>
 <table id="success"><tr><th>campaign</th><th>throws</th><th>successes</th><th>success rate</th><th>95 % CI</th><th>vs paper 85 %</th>
-<th>median release→lock</th><th>median release→upright</th><th>median height lost</th><th>median height-hold RMS</th><th>physically unrecoverable</th></tr>
+<th>median release→final stage</th><th>median release→upright</th><th>median height lost</th><th>median height-hold RMS</th><th>physically unrecoverable</th></tr>
 {''.join(rows)}</table>
 <h2>Envelope of successful throws (IMU / truth)</h2>
 <table id="envelope"><tr><th>campaign</th><th>max acc (m/s²)</th><th>paper</th><th>max body rate (deg/s)</th><th>paper</th><th>max speed (m/s)</th><th>paper</th></tr>

@@ -33,10 +33,10 @@ def run(args) -> int:
     for name, g in numbers["groups"].items():
         lo, hi = g["wilson95"]
         rate = g["success_rate"]
-        med = g["release_to_lock_s"]["median"]
+        med = g["release_to_final_s"]["median"]
         print(
             f"{name}: {g['successes']}/{g['n']} recovered = {100 * rate if rate is not None else float('nan'):.1f} % "
-            f"[95 % CI {100 * lo:.1f}, {100 * hi:.1f}], median release->lock "
+            f"[95 % CI {100 * lo:.1f}, {100 * hi:.1f}], median release->stage {g['final_stage']} "
             f"{med if med is not None else float('nan'):.2f} s"
         )
     print(f"report: {path}")
