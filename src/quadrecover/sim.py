@@ -33,6 +33,11 @@ from .messages import ImageFrame, ImuSample, RangeSample
 from .vehicle import VehicleParams, load_vehicle
 
 
+# Without a full log, metrics and the hold monitor read the stack's telemetry at 100 Hz
+# (every 5th IMU sample): enough for 0.1 m / 0.3 m bounds, and a fifth of the cost.
+TELEMETRY_DECIMATION = 5
+
+
 class Outcome(Enum):
     """How a throw ended."""
 
@@ -178,13 +183,14 @@ class HoldMonitor:
 
 def build_world(scenario, vehicle: VehicleParams, rng: np.random.Generator, *, camera: bool):
     """The world of one throw: dynamics, the hand, IMU and range sensor, and the camera if asked."""
-    from .world.world import World, load_sensor_params
+    from .world.world import World, default_sensors
 
-    world = World(scenario, vehicle, load_sensor_params(), rng)
+    world = World(scenario, vehicle, default_sensors(), rng)
     if camera:
-        from .world.camera import Camera, load_camera_params
+        from .world.camera import Camera, load_camera_config
 
-        world.add_sensor(Camera(load_camera_params(), faults=getattr(scenario, "faults", ())))
+        params, ground, faults = load_camera_config()
+        world.add_sensor(Camera(params, ground, faults))
     return world
 
 
@@ -221,7 +227,6 @@ def run_throw(
     cmd = np.full(4, vehicle.thrust_min)
     # Commands travel over the autopilot link: a FIFO of (time they take effect, thrusts).
     pending: deque[tuple[float, np.ndarray]] = deque()
-    gravity = np.array([0.0, 0.0, -9.81])
 
     rows: list[dict[str, float]] = []
     error = ""
@@ -233,39 +238,53 @@ def run_throw(
     att_err_sq, att_err_n = 0.0, 0
     h_err_sq, h_err_n = 0.0, 0
     frames_saved = 0
+    n_imu = 0
 
     while world.t < t_end - 1e-9 and not (error or nan_seen):
         msgs = world.step(cmd)
-        truth = world.truth
         t = world.t
-        if not (np.all(np.isfinite(truth.p_W)) and np.all(np.isfinite(truth.q_WB))):
+        released = t >= t_release
+        if released and t_touch is None and world.ground_contact:
+            t_touch = t
+        if not msgs:
+            continue
+        # truth at sensor times only (500 Hz): enough for peaks and the hold monitor
+        truth = world.truth
+        px, py, pz = truth.p_W.tolist()
+        qw, qx, qy, qz = truth.q_WB.tolist()
+        if (px + py + pz + qw + qx + qy + qz) * 0.0 != 0.0:  # NaN or inf somewhere
             nan_seen = True
             break
-        released = t >= t_release
         # the paper reports peaks of the whole throw: the push (in the hand) and the flight
         if not released:
-            peak["acc_truth"] = max(peak["acc_truth"], float(np.linalg.norm(truth.a_W - gravity)))
-        peak["rate_truth"] = max(peak["rate_truth"], float(np.linalg.norm(truth.omega_B)))
-        peak["speed_truth"] = max(peak["speed_truth"], float(np.linalg.norm(truth.v_W)))
+            ax, ay, az = truth.a_W.tolist()
+            peak["acc_truth"] = max(peak["acc_truth"], math.sqrt(ax * ax + ay * ay + (az + 9.81) ** 2))
+        wx, wy, wz = truth.omega_B.tolist()
+        vx, vy, vz = truth.v_W.tolist()
+        peak["rate_truth"] = max(peak["rate_truth"], math.sqrt(wx * wx + wy * wy + wz * wz))
+        peak["speed_truth"] = max(peak["speed_truth"], math.sqrt(vx * vx + vy * vy + vz * vz))
         if released:
             if math.isnan(z_release):
-                z_release = float(truth.p_W[2])
-            z_min = min(z_min, float(truth.p_W[2]))
-            if world.ground_contact and t_touch is None:
-                t_touch = t
+                z_release = pz
+            z_min = min(z_min, pz)
         for msg in msgs:
             try:
                 if isinstance(msg, ImuSample):
                     out = stack.update_imu(msg)
+                    ax, ay, az = msg.acc_B.tolist()
+                    wx, wy, wz = msg.gyro_B.tolist()
                     if not released:
-                        peak["acc_imu"] = max(peak["acc_imu"], float(np.linalg.norm(msg.acc_B)))
-                    peak["rate_imu"] = max(peak["rate_imu"], float(np.linalg.norm(msg.gyro_B)))
+                        peak["acc_imu"] = max(peak["acc_imu"], math.sqrt(ax * ax + ay * ay + az * az))
+                    peak["rate_imu"] = max(peak["rate_imu"], math.sqrt(wx * wx + wy * wy + wz * wz))
                     if out is not None:
-                        thrusts = np.asarray(out.thrusts, dtype=float)
-                        if np.all(np.isfinite(thrusts)):
+                        thrusts = out.thrusts
+                        if math.isfinite(float(thrusts.sum())):
                             pending.append((msg.t + criteria.link_latency, thrusts))
                         else:
                             nan_seen = True
+                    n_imu += 1
+                    if not (record or n_imu % TELEMETRY_DECIMATION == 0):
+                        continue
                     tel = stack.telemetry()
                     stage = int(tel.get("stage", 0))
                     if released and stage >= 1:
@@ -273,7 +292,7 @@ def run_throw(
                         att_err_sq += e * e
                         att_err_n += 1
                     if released and stage >= 2 and math.isfinite(tel.get("z_hat", math.nan)):
-                        h = tel["z_hat"] - float(truth.p_W[2])
+                        h = tel["z_hat"] - pz
                         h_err_sq += h * h
                         h_err_n += 1
                     monitor.update(t, stage, tel.get("z_ref", math.nan), truth)

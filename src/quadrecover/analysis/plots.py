@@ -45,8 +45,8 @@ def fig_height(log: pd.DataFrame, t_stage: dict[int, float], t_release: float, p
     a1.plot(t, log["z"], "k", lw=1.2, label="ground truth")
     if "est_z_hat" in log:
         a1.plot(t, _masked(log, "est_z_hat", 2), "tab:red", lw=1, label="range / IMU")
-    if "est_vio_z" in log:
-        a1.plot(t, _masked(log, "est_vio_z", 4), "tab:blue", lw=1, label="vision + IMU (EKF)")
+    if "est_vis_p_z" in log:
+        a1.plot(t, _masked(log, "est_vis_p_z", 4), "tab:blue", lw=1, label="vision + IMU (EKF)")
     if "est_z_ref" in log:
         a1.plot(t, _masked(log, "est_z_ref", 3), color="0.5", ls=":", lw=1, label="reference")
     a1.set_ylabel("height z [m]")
@@ -54,8 +54,8 @@ def fig_height(log: pd.DataFrame, t_stage: dict[int, float], t_release: float, p
     a2.plot(t, log["vz"], "k", lw=1.2, label="ground truth")
     if "est_zdot_hat" in log:
         a2.plot(t, _masked(log, "est_zdot_hat", 2), "tab:red", lw=1, label="range / IMU")
-    if "est_vio_vz" in log:
-        a2.plot(t, _masked(log, "est_vio_vz", 4), "tab:blue", lw=1, label="vision + IMU (EKF)")
+    if "est_vis_v_z" in log:
+        a2.plot(t, _masked(log, "est_vis_v_z", 4), "tab:blue", lw=1, label="vision + IMU (EKF)")
     a2.set_ylabel("vertical velocity ż [m/s]")
     a2.set_xlabel("time since release [s]")
     a2.legend(loc="best", fontsize=8)
@@ -82,12 +82,12 @@ def _est_rpy(log: pd.DataFrame, prefix: str) -> np.ndarray:
 def fig_attitude(log: pd.DataFrame, t_stage: dict[int, float], t_release: float, path: Path) -> Path:
     """Fig. 8: roll and pitch from the IMU attitude estimator (and the EKF) vs truth."""
     t = log["t"].to_numpy() - t_release
-    rpy_imu = _est_rpy(log, "est_q")
+    rpy_imu = _est_rpy(log, "est_q_imu")
     stage = log["est_stage"].to_numpy() if "est_stage" in log else np.ones(len(t))
     rpy_imu[stage < 1] = np.nan
     rpy_vio = None
-    if "est_vio_q_w" in log:
-        rpy_vio = _est_rpy(log, "est_vio_q")
+    if (stage >= 4).any():  # in stages 4-5 the controllers' attitude is the fused estimate
+        rpy_vio = _est_rpy(log, "est_q")
         rpy_vio[stage < 4] = np.nan
     fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
     for i, (ax, name, col) in enumerate(zip(axes, ("roll", "pitch"), ("roll", "pitch"))):
@@ -113,8 +113,8 @@ def fig_velocity(log: pd.DataFrame, t_stage: dict[int, float], t_release: float,
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
     for ax, axis in zip(axes, "xyz"):
         ax.plot(t, log[f"v{axis}"], "k", lw=1.2, label="ground truth")
-        if f"est_vio_v{axis}" in log:
-            ax.plot(t, _masked(log, f"est_vio_v{axis}", 4), "tab:blue", lw=1, label="vision + IMU (EKF)")
+        if f"est_vis_v_{axis}" in log:
+            ax.plot(t, _masked(log, f"est_vis_v_{axis}", 4), "tab:blue", lw=1, label="vision + IMU (EKF)")
         if axis == "z" and "est_zdot_hat" in log:
             ax.plot(t, _masked(log, "est_zdot_hat", 2), "tab:red", lw=1, label="range / IMU")
         ax.set_ylabel(f"v_{axis} [m/s]")
@@ -138,8 +138,8 @@ def fig_position(log: pd.DataFrame, t_stage: dict[int, float], t_release: float,
     for i, axis in enumerate("xyz"):
         ax = fig.add_subplot(gs[i, 0])
         ax.plot(t, log[axis], "k", lw=1.2, label="ground truth")
-        if f"est_vio_{axis}" in log:
-            ax.plot(t, _masked(log, f"est_vio_{axis}", 4), "tab:blue", lw=1, label="vision + IMU (EKF)")
+        if f"est_vis_p_{axis}" in log:
+            ax.plot(t, _masked(log, f"est_vis_p_{axis}", 4), "tab:blue", lw=1, label="vision + IMU (EKF)")
         ax.set_ylabel(f"{axis} [m]")
         _stage_lines(ax, t_stage, t_release)
         ax.grid(alpha=0.3)

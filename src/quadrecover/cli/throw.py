@@ -116,9 +116,11 @@ def _write_tum(log, out: Path) -> None:
 
     t = log["t"].to_numpy()
     write_tum(out / "truth.tum", t, log[["x", "y", "z"]].to_numpy(), log[["qw", "qx", "qy", "qz"]].to_numpy())
-    cols = ["est_vio_x", "est_vio_y", "est_vio_z", "est_vio_q_w", "est_vio_q_x", "est_vio_q_y", "est_vio_q_z"]
-    if all(c in log for c in cols):
-        write_tum(out / "estimate.tum", t, log[cols[:3]].to_numpy(), log[cols[3:]].to_numpy())
+    # the fused (vision + IMU) estimate, from the stages where it is used (4-5)
+    cols = ["est_vis_p_x", "est_vis_p_y", "est_vis_p_z", "est_q_w", "est_q_x", "est_q_y", "est_q_z"]
+    if all(c in log for c in cols) and (log["est_stage"] >= 4).any():
+        sel = log["est_stage"].to_numpy() >= 4
+        write_tum(out / "estimate.tum", t[sel], log[cols[:3]].to_numpy()[sel], log[cols[3:]].to_numpy()[sel])
 
 
 def _json_default(o):
