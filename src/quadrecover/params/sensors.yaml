@@ -28,8 +28,11 @@ imu:
   acc_range: 156.906
   # m, IMU position r from the centre of mass, body axes. From the real logs
   # (shared/data/real/README.md): a spinning vehicle's IMU reads 2-4 m/s^2 in free fall,
-  # which a lever arm of a few cm explains; (-0.01, -0.01, 0.015) as suggested there.
-  lever_arm_B: [-0.01, -0.01, 0.015]
+  # which a lever arm of a few cm explains. The README's (-0.01, -0.01, 0.015) is in the
+  # source's FRD body frame, i.e. (-0.01, +0.01, -0.015) in our FLU body frame; a least-squares
+  # fit on the ballistic phases of LOG00231/LOG00257 confirms that reading (analysis/replay.py).
+  # The on-board launch detector's lever arm (estimation.yaml) is the calibrated copy of this.
+  lever_arm_B: [-0.01, 0.01, -0.015]
 
 rangefinder:
   # Hz. TeraRanger One: up to 1 kHz (TeraRanger One specification sheet). 200 Hz chosen:
