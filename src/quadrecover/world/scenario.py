@@ -30,6 +30,7 @@ ground and picked up again, never released — for launch-detection false-trigge
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -301,7 +302,7 @@ def handling_scenario(
             add(half, target, q, 1.0, bob=0.0)
             p = target
         elif action == "tilt":
-            tilt = rng.uniform(0.0, 60.0 * DEG)
+            tilt = rng.uniform(20.0 * DEG, 70.0 * DEG)
             axis_az = rng.uniform(-math.pi, math.pi)
             yaw += rng.uniform(-math.pi / 2, math.pi / 2)
             q = q_mul(level(yaw), q_from_axis_angle(np.array([math.cos(axis_az), math.sin(axis_az), 0.0]), tilt))
@@ -326,27 +327,54 @@ def _smootherstep(u: float) -> tuple[float, float, float]:
     return u2 * u * (10.0 + u * (-15.0 + 6.0 * u)), 30.0 * u2 * (1.0 - u) ** 2, 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
 
 
-def _right_jacobian(phi: np.ndarray) -> np.ndarray:
-    """J_r(φ) of SO(3): body rate ω = J_r(φ) φ̇ of the rotation Exp(φ)."""
-    th2 = float(phi @ phi)
-    K = np.array([[0.0, -phi[2], phi[1]], [phi[2], 0.0, -phi[0]], [-phi[1], phi[0], 0.0]])
+# Small float helpers (the hand is evaluated at every IMU sample while held: no numpy here).
+
+
+def _qmul(a, b):
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
+
+
+def _qexp(x: float, y: float, z: float):
+    """Unit quaternion of the rotation vector (x, y, z)."""
+    th = math.sqrt(x * x + y * y + z * z)
+    if th < 1e-12:
+        return (1.0, 0.5 * x, 0.5 * y, 0.5 * z)
+    s = math.sin(0.5 * th) / th
+    return (math.cos(0.5 * th), x * s, y * s, z * s)
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _rot_inv(q, v):
+    """q⁻¹ ⊙ v (world to body) for a unit quaternion q."""
+    w, x, y, z = q
+    x, y, z = -x, -y, -z
+    tx = 2.0 * (y * v[2] - z * v[1])
+    ty = 2.0 * (z * v[0] - x * v[2])
+    tz = 2.0 * (x * v[1] - y * v[0])
+    return (v[0] + w * tx + (y * tz - z * ty), v[1] + w * ty + (z * tx - x * tz), v[2] + w * tz + (x * ty - y * tx))
+
+
+def _jr_times(phi, v):
+    """J_r(φ) v, with J_r the right Jacobian of SO(3): body rate ω = J_r(φ) φ̇ of the rotation Exp(φ)."""
+    th2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
     if th2 < 1e-8:
         a, b = 0.5 - th2 / 24.0, 1.0 / 6.0 - th2 / 120.0
     else:
         th = math.sqrt(th2)
         a, b = (1.0 - math.cos(th)) / th2, (th - math.sin(th)) / (th2 * th)
-    return np.eye(3) - a * K + b * (K @ K)
-
-
-def _rot(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    c1 = _cross(phi, v)
+    c2 = _cross(phi, c1)
+    return (v[0] - a * c1[0] + b * c2[0], v[1] - a * c1[1] + b * c2[1], v[2] - a * c1[2] + b * c2[2])
 
 
 @dataclass(frozen=True, slots=True)
@@ -360,28 +388,39 @@ class HandState:
     omega_B: np.ndarray  # rad/s
     alpha_B: np.ndarray  # rad/s²
 
+    @staticmethod
+    def of(flat) -> "HandState":
+        b = np.array(flat)
+        return HandState(b[0:3], b[3:6], b[6:9], b[9:13], b[13:16], b[16:19])
+
 
 class _Push:
     """The push of a throw: v = v_rel s(u), ω = ω_rel s(u), s(u) = 3u² − 2u³, ending at the release state."""
 
     def __init__(self, t0, T, p_start, v_rel, q_start, omega_rel):
         self.t0, self.T = t0, T
-        self.p_start, self.v_rel, self.q_start, self.omega_rel = p_start, v_rel, q_start, omega_rel
+        self.p_start = tuple(float(x) for x in p_start)
+        self.v_rel = tuple(float(x) for x in v_rel)
+        self.q_start = tuple(float(x) for x in q_start)
+        self.omega_rel = tuple(float(x) for x in omega_rel)
 
-    def state(self, t: float) -> HandState:
+    def flat(self, t: float) -> tuple:
         T = self.T
         u = min(max((t - self.t0) / T, 0.0), 1.0)
         s = u * u * (3.0 - 2.0 * u)  # s(u)
         S = u * u * u * (1.0 - 0.5 * u)  # ∫₀ᵘ s
-        ds = 6.0 * u * (1.0 - u)  # s'(u)
-        return HandState(
-            p_W=self.p_start + T * S * self.v_rel,
-            v_W=s * self.v_rel,
-            a_W=(ds / T) * self.v_rel,
-            q_WB=q_mul(self.q_start, q_exp(T * S * self.omega_rel)),
-            omega_B=s * self.omega_rel,
-            alpha_B=(ds / T) * self.omega_rel,
-        )
+        ds = 6.0 * u * (1.0 - u) / T  # s'(u) / T
+        (px, py, pz), (vx, vy, vz), (wx, wy, wz) = self.p_start, self.v_rel, self.omega_rel
+        TS = T * S
+        q = _qmul(self.q_start, _qexp(TS * wx, TS * wy, TS * wz))
+        return (
+            px + TS * vx, py + TS * vy, pz + TS * vz,
+            s * vx, s * vy, s * vz,
+            ds * vx, ds * vy, ds * vz,
+            *q,
+            s * wx, s * wy, s * wz,
+            ds * wx, ds * wy, ds * wz,
+        )  # fmt: skip
 
 
 class HandPath:
@@ -390,7 +429,8 @@ class HandPath:
     ``state(t)`` gives position, velocity, acceleration, attitude, body rate and angular
     acceleration, consistent with each other: q̇ = ½ q ⊗ ω holds exactly (ω from the right
     Jacobian of the tremor rotation), ω̇ drops only the J̇_r φ̇ term of the tremor (of order
-    |φ| |φ̇|², below 1e-4 rad/s² here). Tremor phases are drawn once from ``rng``.
+    |φ| |φ̇|², below 1e-3 rad/s² here). Tremor phases are drawn once from ``rng``.
+    ``flat(t)`` is the same as 19 floats [p, v, a, q, ω, ω̇] (the world's fast path).
     """
 
     def __init__(self, hand: HandParams, rng, p0, q0, weight0: float, segments, push: _Push | None):
@@ -398,24 +438,33 @@ class HandPath:
         self.push = push
         self.t_release = push.t0 + push.T if push is not None else math.inf
         self.t_push = push.t0 if push is not None else math.inf
-        # segment table: start time, start pose/weights, end values
+        # segment table: start time, duration, start pose/weights and their changes
         self._segs = []
+        self._starts = []
         t, p, q, wt, wb = 0.0, np.asarray(p0, float), np.asarray(q0, float), weight0, 0.0
         for s in segments:
             p1, q1 = np.array(s.p_W), np.array(s.q_WB)
             rho = q_log(q_mul(q_conj(q), q1))  # rotation from start to end, body axes
-            self._segs.append((t, s.duration, p, p1 - p, q, rho, wt, s.tremor - wt, wb, s.bob - wb))
+            self._segs.append((t, s.duration, tuple(p.tolist()), tuple((p1 - p).tolist()), tuple(q.tolist()),
+                               tuple(rho.tolist()), wt, s.tremor - wt, wb, s.bob - wb))  # fmt: skip
+            self._starts.append(t)
             t, p, q, wt, wb = t + s.duration, p1, q1, s.tremor, s.bob
         self._t_end = t
-        self._end = (p, q, wt, wb)
-        # tremor + sway: rows of (omega, pos amp, rot amp, phases (2, 3))
+        self._end = (tuple(p.tolist()), tuple(q.tolist()), wt, wb)
+        # tremor and sway: sinusoids with one random phase per (wave, axis), position and rotation
         waves = [(f, hand.tremor_pos_amp, hand.tremor_rot_amp) for f in hand.tremor_freqs]
         waves += [(f, hand.sway_pos_amp, hand.sway_rot_amp) for f in hand.sway_freqs]
-        self._w = np.array([2.0 * math.pi * f for f, _, _ in waves])
-        self._ap = np.array([a for _, a, _ in waves])
-        self._ar = np.array([a for _, _, a in waves])
-        self._phase_p = rng.uniform(0.0, 2.0 * math.pi, size=(len(waves), 3))
-        self._phase_r = rng.uniform(0.0, 2.0 * math.pi, size=(len(waves), 3))
+        nw = len(waves)
+        self._omega = np.repeat([2.0 * math.pi * f for f, _, _ in waves], 6)  # (nw*6,), order wave, (pos xyz, rot xyz)
+        self._phase = rng.uniform(0.0, 2.0 * math.pi, size=nw * 6)
+        amp = np.array([[a_p] * 3 + [a_r] * 3 for _, a_p, a_r in waves]).ravel()
+        # signal rows: value = Σ A sin, rate = Σ A ω cos, accel = −Σ A ω² sin, per channel (6)
+        sel = np.zeros((6, nw * 6))
+        for j in range(nw):
+            for c in range(6):
+                sel[c, j * 6 + c] = 1.0
+        self._m_sin = np.vstack([sel * amp, -sel * amp * self._omega**2])  # (12, nw*6) on sin
+        self._m_cos = sel * amp * self._omega  # (6, nw*6) on cos
         self._bob_w = 2.0 * math.pi * hand.step_freq
 
     def phase(self, t: float) -> str:
@@ -425,51 +474,57 @@ class HandPath:
             return "push"
         return "free"
 
-    def _waves(self, t: float, amp: np.ndarray, phases: np.ndarray):
-        arg = self._w[:, None] * t + phases
-        s, c = np.sin(arg), np.cos(arg)
-        a = amp[:, None]
-        w = self._w[:, None]
-        return (a * s).sum(0), (a * w * c).sum(0), -(a * w * w * s).sum(0)
-
     def state(self, t: float) -> HandState:
-        if self.push is not None and t >= self.t_push:
-            return self.push.state(t)
-        # base pose of the segment
+        return HandState.of(self.flat(t))
+
+    def flat(self, t: float) -> tuple:
+        if t >= self.t_push:
+            return self.push.flat(t)
+        # base pose of the segment (min-jerk from its start to its end)
         if t >= self._t_end:
             p, q, wt, wb = self._end
-            v = a = w_seg = dw_seg = np.zeros(3)
+            v = a = w_seg = dw_seg = (0.0, 0.0, 0.0)
             dwt = ddwt = dwb = ddwb = 0.0
         else:
-            for t0, T, p0, dp, q0, rho, wt0, dwt_, wb0, dwb_ in reversed(self._segs):
-                if t >= t0:
-                    break
+            t0, T, p0, dp, q0, rho, wt0, dwt_, wb0, dwb_ = self._segs[max(bisect_right(self._starts, t) - 1, 0)]
             u = min(max((t - t0) / T, 0.0), 1.0)
             sg, dsg, ddsg = _smootherstep(u)
-            p, v, a = p0 + sg * dp, (dsg / T) * dp, (ddsg / (T * T)) * dp
-            q = q_mul(q0, q_exp(sg * rho))
-            w_seg, dw_seg = (dsg / T) * rho, (ddsg / (T * T)) * rho
-            wt, dwt, ddwt = wt0 + sg * dwt_, dsg / T * dwt_, ddsg / (T * T) * dwt_
-            wb, dwb, ddwb = wb0 + sg * dwb_, dsg / T * dwb_, ddsg / (T * T) * dwb_
+            d1, d2 = dsg / T, ddsg / (T * T)
+            p = (p0[0] + sg * dp[0], p0[1] + sg * dp[1], p0[2] + sg * dp[2])
+            v = (d1 * dp[0], d1 * dp[1], d1 * dp[2])
+            a = (d2 * dp[0], d2 * dp[1], d2 * dp[2])
+            q = _qmul(q0, _qexp(sg * rho[0], sg * rho[1], sg * rho[2]))
+            w_seg = (d1 * rho[0], d1 * rho[1], d1 * rho[2])
+            dw_seg = (d2 * rho[0], d2 * rho[1], d2 * rho[2])
+            wt, dwt, ddwt = wt0 + sg * dwt_, d1 * dwt_, d2 * dwt_
+            wb, dwb, ddwb = wb0 + sg * dwb_, d1 * dwb_, d2 * dwb_
         if wt == 0.0 and dwt == 0.0 and ddwt == 0.0 and wb == 0.0 and dwb == 0.0 and ddwb == 0.0:
-            return HandState(p, v, a, q, w_seg, dw_seg)
-        # tremor and sway (weight wt), walking bob (weight wb): product rule on each
-        x, dx, ddx = self._waves(t, self._ap, self._phase_p)
-        phi, dphi, ddphi = self._waves(t, self._ar, self._phase_r)
-        A = self.hand.bob_amp
-        bw = self._bob_w
-        bob = np.array([0.0, 0.0, A * math.sin(bw * t)])
-        dbob = np.array([0.0, 0.0, A * bw * math.cos(bw * t)])
-        ddbob = np.array([0.0, 0.0, -A * bw * bw * math.sin(bw * t)])
-        p = p + wt * x + wb * bob
-        v = v + dwt * x + wt * dx + dwb * bob + wb * dbob
-        a = a + ddwt * x + 2.0 * dwt * dx + wt * ddx + ddwb * bob + 2.0 * dwb * dbob + wb * ddbob
-        psi, dpsi, ddpsi = wt * phi, dwt * phi + wt * dphi, ddwt * phi + 2.0 * dwt * dphi + wt * ddphi
-        # q = q_seg ⊗ Exp(ψ): ω = R(ψ)ᵀ ω_seg + J_r(ψ) ψ̇
-        Rt = _rot(q_exp(psi)).T
-        Jr = _right_jacobian(psi)
-        w_psi = Jr @ dpsi
-        w_rot = Rt @ w_seg
-        omega = w_rot + w_psi
-        alpha = Rt @ dw_seg - np.cross(w_psi, w_rot) + Jr @ ddpsi
-        return HandState(p, v, a, q_mul(q, q_exp(psi)), omega, alpha)
+            return (*p, *v, *a, *q, *w_seg, *dw_seg)
+        # tremor and sway (weight wt), walking bob (weight wb, vertical): product rule on each
+        arg = self._omega * t + self._phase
+        sn = self._m_sin @ np.sin(arg)
+        cs = self._m_cos @ np.cos(arg)
+        x, phi, ddx, ddphi = sn[0:3].tolist(), sn[3:6].tolist(), sn[6:9].tolist(), sn[9:12].tolist()
+        dx, dphi = cs[0:3].tolist(), cs[3:6].tolist()
+        A, bw = self.hand.bob_amp, self._bob_w
+        sb, cb = math.sin(bw * t), math.cos(bw * t)
+        bz, dbz, ddbz = A * sb, A * bw * cb, -A * bw * bw * sb
+        p = tuple(p[i] + wt * x[i] for i in range(3))
+        v = tuple(v[i] + dwt * x[i] + wt * dx[i] for i in range(3))
+        a = tuple(a[i] + ddwt * x[i] + 2.0 * dwt * dx[i] + wt * ddx[i] for i in range(3))
+        p = (p[0], p[1], p[2] + wb * bz)
+        v = (v[0], v[1], v[2] + dwb * bz + wb * dbz)
+        a = (a[0], a[1], a[2] + ddwb * bz + 2.0 * dwb * dbz + wb * ddbz)
+        psi = tuple(wt * phi[i] for i in range(3))
+        dpsi = tuple(dwt * phi[i] + wt * dphi[i] for i in range(3))
+        ddpsi = tuple(ddwt * phi[i] + 2.0 * dwt * dphi[i] + wt * ddphi[i] for i in range(3))
+        # q = q_seg ⊗ Exp(ψ): ω = R(ψ)ᵀ ω_seg + J_r(ψ) ψ̇,  ω̇ ≈ R(ψ)ᵀ ω̇_seg − (J_r ψ̇) × (R(ψ)ᵀ ω_seg) + J_r ψ̈
+        e = _qexp(*psi)
+        w_rot = _rot_inv(e, w_seg)
+        w_psi = _jr_times(psi, dpsi)
+        dw_rot = _rot_inv(e, dw_seg)
+        c = _cross(w_psi, w_rot)
+        j2 = _jr_times(psi, ddpsi)
+        omega = (w_rot[0] + w_psi[0], w_rot[1] + w_psi[1], w_rot[2] + w_psi[2])
+        alpha = (dw_rot[0] - c[0] + j2[0], dw_rot[1] - c[1] + j2[1], dw_rot[2] - c[2] + j2[2])
+        return (*p, *v, *a, *_qmul(q, e), *omega, *alpha)

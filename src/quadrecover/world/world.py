@@ -214,8 +214,8 @@ class World:
         tau = min(max(self.t_release - t0, 0.0), self.dt)
         tm = self.vehicle.motor_time_constant
         self._f = dyn.motor_lag_over(self._f, f_cmd, tau, tm)
-        hs = self._hand.state(self.t_release)
-        self._x = dyn.state_from_arrays(hs.p_W, hs.v_W, hs.q_WB, hs.omega_B)
+        hs = self._hand.flat(self.t_release)
+        self._x = dyn.state_from_arrays(hs[0:3], hs[3:6], hs[9:13], hs[13:16])
         self.release_truth = self._hand_truth(self.t_release, hs)
         rest = t1 - self.t_release
         if rest > 1e-12:
@@ -231,14 +231,14 @@ class World:
 
     # ----------------------------------------------------------------- truth
 
-    def _hand_truth(self, t: float, hs) -> TruthState:
-        return TruthState(t, hs.p_W.copy(), hs.v_W.copy(), hs.q_WB.copy(), hs.omega_B.copy(),
-                          hs.a_W.copy(), hs.alpha_B.copy(), np.array(self._f))  # fmt: skip
+    def _hand_truth(self, t: float, flat: tuple) -> TruthState:
+        b = np.array(flat + self._f)  # [p v a q ω ω̇ f]
+        return TruthState(t, b[0:3], b[3:6], b[9:13], b[13:16], b[6:9], b[16:19], b[19:23])
 
     def _make_truth(self) -> TruthState:
         t = self.t
         if self._x is None:
-            return self._hand_truth(t, self._hand.state(t))
+            return self._hand_truth(t, self._hand.flat(t))
         x = self._x
         if self._d is None:
             self._d = self._deriv(*x[3:], *self._wrench(*self._f), *self._wind_at(t))

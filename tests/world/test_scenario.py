@@ -1,0 +1,172 @@
+"""The hand, the throw and the sampler (world/scenario.py) and their effect in the World."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from quadrecover.geometry import body_z, q_angle, q_mul, q_exp
+from quadrecover.vehicle import G
+from quadrecover.world.imu import specific_force_B
+from quadrecover.world.scenario import (
+    ELEVATION_RANGE,
+    ENVELOPES,
+    MIN_PUSH_DURATION,
+    ThrowScenario,
+    handling_scenario,
+    load_hand_params,
+    sample_throw,
+    throw_for_index,
+)
+from quadrecover.world.world import World, load_world_params
+
+
+def run_to_release(sc, vehicle, seed=0):
+    w = World(sc, vehicle, [], np.random.default_rng(seed))
+    idle = np.full(4, vehicle.thrust_min)
+    states = []
+    while w.release_truth is None:
+        w.step(idle)
+        if w.t <= sc.t_release:
+            states.append(w.truth)
+    return w, states
+
+
+@pytest.mark.parametrize("envelope,index", [("indoor", 0), ("indoor", 1), ("outdoor", 2), ("outdoor", 3), ("outdoor", 4)])
+def test_sampled_throw_reproduces_its_release_state_in_world_truth(vehicle, envelope, index):
+    sc = throw_for_index(envelope, 1234, index)
+    w, states = run_to_release(sc, vehicle)
+    r = w.release_truth
+    assert r.t == sc.t_release
+    assert q_angle(r.q_WB, np.array(sc.release_q_WB)) < 1e-9
+    np.testing.assert_allclose(r.omega_B, sc.release_omega_B, atol=1e-9)
+    np.testing.assert_allclose(r.v_W, sc.release_v_W, atol=1e-9)
+    np.testing.assert_allclose(r.p_W, [0.0, 0.0, sc.release_height], atol=1e-9)
+    # the world's state right after the release continues from it (no jump)
+    assert w.phase == "free"
+    assert np.linalg.norm(w.truth.v_W - r.v_W) < 20.0 * w.dt
+    # the hand's rates explain its attitude: integrating the gyro truth over hold and push
+    # (midpoint rule on the 1 kHz truth) lands on the release attitude
+    q = states[0].q_WB
+    for a, b in zip(states[:-1], states[1:]):
+        q = q_mul(q, q_exp(0.5 * (a.omega_B + b.omega_B) * (b.t - a.t)))
+    q = q_mul(q, q_exp(states[-1].omega_B * (sc.t_release - states[-1].t)))
+    assert math.degrees(q_angle(q, r.q_WB)) < 0.2
+    # and its accelerations explain its velocity
+    v = states[0].v_W + sum(0.5 * (a.a_W + b.a_W) * (b.t - a.t) for a, b in zip(states[:-1], states[1:]))
+    assert np.linalg.norm(v - r.v_W) < 0.05
+
+
+def test_a_throw_released_on_the_grid_is_exact_in_the_step_truth(vehicle):
+    sc = ThrowScenario.build(1.5, [0.0, 1.0, 0.0, 0.0], [5.0, -3.0, 2.0], [1.0, 0.5, 3.0], hold_duration=0.5, max_push_acc=1e3)
+    assert sc.push_duration == MIN_PUSH_DURATION  # 0.15 s: release at 0.65 s, on the 1 ms grid
+    w = World(sc, vehicle, [], np.random.default_rng(0))
+    while w.t < sc.t_release - 1e-9:
+        w.step(np.full(4, vehicle.thrust_min))
+    s = w.truth
+    assert w.t == pytest.approx(sc.t_release, abs=1e-12)
+    assert q_angle(s.q_WB, np.array(sc.release_q_WB)) < 1e-9  # upside down, as requested
+    np.testing.assert_allclose(s.omega_B, sc.release_omega_B, atol=1e-9)
+    np.testing.assert_allclose(s.v_W, sc.release_v_W, atol=1e-9)
+
+
+def test_phases_follow_the_scenario_and_motors_lag_while_held(vehicle):
+    sc = throw_for_index("indoor", 7, 0)
+    w = World(sc, vehicle, [], np.random.default_rng(0))
+    seen = []
+    cmd = np.full(4, vehicle.hover_thrust)
+    while w.t < sc.t_release + 0.1:
+        w.step(cmd)
+        if not seen or seen[-1][0] != w.phase:
+            seen.append((w.phase, w.t))
+        if w.t == pytest.approx(vehicle.motor_time_constant):
+            e = math.exp(-1.0)
+            assert w.thrusts[0] == pytest.approx(vehicle.hover_thrust + (vehicle.thrust_min - vehicle.hover_thrust) * e)
+    assert [p for p, _ in seen] == ["held", "push", "free"]
+    assert seen[1][1] == pytest.approx(sc.hold_duration, abs=w.dt)
+    assert seen[2][1] == pytest.approx(sc.t_release, abs=w.dt)
+
+
+def test_held_imu_sees_gravity_plus_tremor(vehicle):
+    sc = throw_for_index("outdoor", 3, 1)
+    hp = sc.hand_path(load_hand_params(), np.random.default_rng(0))
+    ts = np.arange(0.0, sc.hold_duration - 0.1, 0.002)
+    f = np.array([np.linalg.norm(specific_force_B(_truth_of(hp.state(t), t), (0.0, 0.0, 0.0))) for t in ts])
+    w = np.array([np.linalg.norm(hp.state(t).omega_B) for t in ts])
+    assert f.mean() == pytest.approx(G, abs=0.1)
+    assert 0.05 < f.std() < 1.5  # the hand is not a table, nor a paint shaker
+    assert 0.01 < w.mean() < 0.5  # below the attitude estimator's 0.5 rad/s gate most of the time
+
+
+def _truth_of(hs, t):
+    from quadrecover.world.truth import TruthState
+
+    return TruthState(t, hs.p_W, hs.v_W, hs.q_WB, hs.omega_B, hs.a_W, hs.alpha_B, np.zeros(4))
+
+
+@pytest.mark.parametrize("name", ["indoor", "outdoor"])
+def test_push_peak_acceleration_stays_within_the_envelope(name):
+    env = ENVELOPES[name]
+    rng = np.random.default_rng(11)
+    hand = load_hand_params()
+    for i in range(300):
+        sc = sample_throw(env, rng)
+        assert sc.push_peak_acc <= env.max_push_acc * (1 + 1e-12)
+        assert sc.push_duration >= MIN_PUSH_DURATION
+        if i < 10:  # the path really peaks at the stored value
+            hp = sc.hand_path(hand, np.random.default_rng(i))
+            ts = np.linspace(sc.hold_duration, sc.t_release, 401)
+            peak = max(np.linalg.norm(hp.state(t).a_W) for t in ts)
+            assert peak == pytest.approx(sc.push_peak_acc, rel=1e-4)
+
+
+def test_sampler_follows_the_issues_distribution():
+    env = ENVELOPES["outdoor"]
+    rng = np.random.default_rng(5)
+    n = 4000
+    s = [sample_throw(env, rng) for _ in range(n)]
+    h = np.array([x.release_height for x in s])
+    rate = np.array([np.linalg.norm(x.release_omega_B) for x in s])
+    v = np.array([x.release_v_W for x in s])
+    speed = np.linalg.norm(v, axis=1)
+    elev = np.arcsin(v[:, 2] / speed)
+    ez = np.array([body_z(np.array(x.release_q_WB)) for x in s])
+    axis = np.array([np.array(x.release_omega_B) / np.linalg.norm(x.release_omega_B) for x in s])
+    assert h.min() >= 1.0 and h.max() <= 2.0 and h.mean() == pytest.approx(1.5, abs=0.02)
+    assert rate.max() <= env.max_rate and rate.mean() == pytest.approx(env.max_rate / 2, rel=0.03)
+    assert speed.max() <= env.max_speed and speed.mean() == pytest.approx(env.max_speed / 2, rel=0.03)
+    assert elev.min() >= ELEVATION_RANGE[0] - 1e-12 and elev.max() <= ELEVATION_RANGE[1] + 1e-12
+    assert elev.mean() == pytest.approx(math.radians(30.0), abs=math.radians(1.5))  # uniform in angle
+    assert np.std(elev) == pytest.approx(math.radians(100.0) / math.sqrt(12), rel=0.05)
+    # attitude uniform over SO(3): the body z axis is uniform on the sphere (upside down as often as upright)
+    np.testing.assert_allclose(ez.mean(0), 0.0, atol=0.05)
+    assert np.var(ez[:, 2]) == pytest.approx(1 / 3, rel=0.05)
+    np.testing.assert_allclose(axis.mean(0), 0.0, atol=0.05)
+    assert {x.envelope for x in s} == {"outdoor"} and all(x.faults == () for x in s)
+
+
+def test_throw_for_index_is_always_the_same_throw():
+    a = throw_for_index("indoor", 42, 17)
+    assert a == throw_for_index("indoor", 42, 17)
+    assert a != throw_for_index("indoor", 42, 18)
+    assert a != throw_for_index("indoor", 43, 17)
+
+
+def test_handling_never_releases_goes_to_the_ground_and_never_looks_like_free_fall(vehicle):
+    ground = load_world_params().ground.contact_height
+    sc = handling_scenario(60.0, np.random.default_rng(8))
+    assert sc.duration >= 60.0 and math.isinf(sc.t_release)
+    w = World(sc, vehicle, [], np.random.default_rng(0))
+    hp = w._hand
+    ts = np.arange(0.0, 60.0, 0.004)  # 250 Hz
+    states = [hp.state(t) for t in ts]
+    f = np.array([np.linalg.norm(specific_force_B(_truth_of(s, t), (-0.01, -0.01, 0.015))) for s, t in zip(states, ts)])
+    z = np.array([s.p_W[2] for s in states])
+    tilt = np.array([math.degrees(math.acos(np.clip(body_z(s.q_WB)[2], -1, 1))) for s in states])
+    assert all(hp.phase(t) == "held" for t in ts[::50])
+    assert z.min() == pytest.approx(ground, abs=1e-9)  # put down on the ground
+    assert tilt.max() > 20.0  # tilted by hand
+    mean_50ms = np.convolve(f, np.ones(12) / 12, mode="valid")
+    assert mean_50ms.min() > 2.0 + vehicle.c_idle + 2.0  # (29) never close to triggering

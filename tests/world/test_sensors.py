@@ -1,0 +1,157 @@
+"""IMU and range sensor models (world/imu.py, world/rangefinder.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from quadrecover.config import ConfigError, from_mapping, load_yaml, PARAMS_DIR
+from quadrecover.geometry import q_from_axis_angle
+from quadrecover.vehicle import G
+from quadrecover.world.imu import Imu, ImuParams, load_imu_params
+from quadrecover.world.rangefinder import Rangefinder, RangefinderParams, load_rangefinder_params, true_range
+from quadrecover.world.sensor import Sensor
+from quadrecover.world.world import World
+
+from .conftest import truth
+
+
+def at_rest(q=(1.0, 0.0, 0.0, 0.0), z=1.0):
+    return truth(p=(0.0, 0.0, z), q=q)
+
+
+def test_default_sensor_params_follow_the_datasheets():
+    imu = load_imu_params()
+    assert imu.gyro_noise_density == pytest.approx(0.005 * math.pi / 180, rel=1e-3)  # MPU-6000
+    assert imu.acc_noise_density == pytest.approx(400e-6 * 9.80665, rel=1e-3)
+    assert imu.gyro_range == pytest.approx(2000 * math.pi / 180, rel=1e-4)
+    assert imu.acc_range == pytest.approx(16 * 9.80665, rel=1e-4)
+    rf = load_rangefinder_params()
+    assert (rf.min_range, rf.max_range) == (0.2, 14.0)  # TeraRanger One
+    assert rf.rate_hz <= 1000.0
+    assert isinstance(Imu(imu), Sensor) and isinstance(Rangefinder(rf), Sensor)
+
+
+def test_missing_sensor_key_is_a_config_error():
+    data = dict(load_yaml(PARAMS_DIR / "sensors.yaml")["imu"])
+    del data["acc_range"]
+    with pytest.raises(ConfigError, match="imu.acc_range"):
+        from_mapping(ImuParams, data, "imu")
+
+
+def test_imu_at_rest_reads_gravity_plus_noise_with_configured_statistics():
+    # GIVEN the default IMU without bias random walk (so the bias is constant)
+    p = dataclasses.replace(load_imu_params(), gyro_bias_random_walk=0.0, acc_bias_random_walk=0.0)
+    imu = Imu(p)
+    rng = np.random.default_rng(3)
+    imu.start(0.0, rng)
+    bg, ba = imu.gyro_bias, imu.acc_bias
+    s = at_rest()
+    # WHEN it samples a level vehicle at rest for 40 s (20 000 samples at 500 Hz)
+    n = 20000
+    gyro = np.empty((n, 3))
+    acc = np.empty((n, 3))
+    for i in range(n):
+        m = imu.sample(s, i / p.rate_hz, rng)
+        gyro[i], acc[i] = m.gyro_B, m.acc_B
+    # THEN the mean is (0, 0, +g) plus the bias, and the spread is density * sqrt(rate)
+    se_g = p.gyro_noise_std / math.sqrt(n)
+    se_a = p.acc_noise_std / math.sqrt(n)
+    np.testing.assert_allclose(gyro.mean(0), bg, atol=5 * se_g)
+    np.testing.assert_allclose(acc.mean(0), np.array([0.0, 0.0, G]) + ba, atol=5 * se_a)
+    np.testing.assert_allclose(gyro.std(0), p.gyro_noise_std, rtol=0.03)
+    np.testing.assert_allclose(acc.std(0), p.acc_noise_std, rtol=0.03)
+    assert p.acc_noise_std == pytest.approx(3.9227e-3 * math.sqrt(500.0))
+
+
+def test_imu_bias_random_walk_has_the_configured_rate():
+    p = dataclasses.replace(load_imu_params(), gyro_noise_density=0.0, acc_noise_density=0.0,
+                            gyro_bias_random_walk=1e-3, acc_bias_random_walk=1e-2)  # fmt: skip
+    rng = np.random.default_rng(4)
+    ends_g, ends_a = [], []
+    s = at_rest()
+    for _ in range(200):  # 200 IMUs, each 1 s (500 samples)
+        imu = Imu(p)
+        imu.start(0.0, rng)
+        b0g, b0a = imu.gyro_bias, imu.acc_bias
+        for i in range(500):
+            imu.sample(s, i / 500, rng)
+        ends_g.append(imu.gyro_bias - b0g)
+        ends_a.append(imu.acc_bias - b0a)
+    # after T = 1 s the walk has spread σ_b √T
+    assert np.std(ends_g) == pytest.approx(1e-3, rel=0.1)
+    assert np.std(ends_a) == pytest.approx(1e-2, rel=0.1)
+
+
+def test_imu_saturates_at_its_range():
+    p = load_imu_params()
+    imu = Imu(p)
+    rng = np.random.default_rng(0)
+    imu.start(0.0, rng)
+    s = truth(w=(50.0, -50.0, 1.0))
+    s.a_W[:] = (300.0, 0.0, 0.0)
+    m = imu.sample(s, 0.0, rng)
+    assert m.gyro_B[0] == p.gyro_range and m.gyro_B[1] == -p.gyro_range
+    assert m.acc_B[0] == p.acc_range
+    assert abs(m.gyro_B[2] - 1.0) < 0.01
+
+
+def test_imu_upside_down_at_rest_reads_minus_g():
+    p = dataclasses.replace(load_imu_params(), gyro_noise_density=0.0, acc_noise_density=0.0, acc_bias_std=0.0)
+    imu = Imu(p)
+    imu.start(0.0, np.random.default_rng(0))
+    m = imu.sample(at_rest(q=q_from_axis_angle([1, 0, 0], math.pi)), 0.0, np.random.default_rng(0))
+    np.testing.assert_allclose(m.acc_B, [0.0, 0.0, -G], atol=1e-9)
+
+
+def exact_range(**kw) -> RangefinderParams:
+    return dataclasses.replace(load_rangefinder_params(), noise_std=0.0, resolution=0.0, **kw)
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 10.0, 30.0, 60.0, 69.0])
+def test_range_reads_height_over_cos_tilt(tilt_deg):
+    p = exact_range()
+    for axis in ([1, 0, 0], [0, 1, 0], [1, -1, 0]):
+        q = q_from_axis_angle(axis, math.radians(tilt_deg))
+        d = true_range(at_rest(q=q, z=1.5), p)
+        assert d == pytest.approx(1.5 / math.cos(math.radians(tilt_deg)), rel=1e-12)
+
+
+def test_range_gives_no_reading_past_its_limits():
+    p = exact_range()
+    assert math.isnan(true_range(at_rest(q=q_from_axis_angle([1, 0, 0], math.radians(75))), p))  # glancing
+    assert math.isnan(true_range(at_rest(q=q_from_axis_angle([1, 0, 0], math.radians(90))), p))  # horizon
+    assert math.isnan(true_range(at_rest(q=q_from_axis_angle([0, 1, 0], math.radians(160))), p))  # upside down
+    assert math.isnan(true_range(at_rest(z=14.5), p))  # too high
+    assert math.isnan(true_range(at_rest(z=0.1), p))  # too close
+    assert math.isnan(true_range(at_rest(z=-0.1), p))  # below ground
+    assert true_range(at_rest(z=13.9), p) == pytest.approx(13.9)
+    assert true_range(at_rest(q=q_from_axis_angle([0, 1, 0], math.radians(45)), z=9.8), p) != true_range(at_rest(z=9.8), p)
+    assert math.isnan(true_range(at_rest(q=q_from_axis_angle([0, 1, 0], math.radians(45)), z=10.0), p))  # 14.1 m slant
+
+
+def test_range_noise_dropouts_and_outliers_have_the_configured_rates():
+    p = dataclasses.replace(load_rangefinder_params(), dropout_prob=0.2, outlier_prob=0.1, resolution=0.0)
+    rf = Rangefinder(p)
+    rng = np.random.default_rng(5)
+    rf.start(0.0, rng)
+    d = np.array([rf.sample(at_rest(z=2.0), 0.0, rng).distance for _ in range(20000)])
+    nan = np.isnan(d)
+    assert nan.mean() == pytest.approx(0.2, abs=0.015)
+    good = d[~nan]
+    near = np.abs(good - 2.0) < 0.1
+    assert (1.0 - near.mean()) == pytest.approx(0.1 * (1 - 0.1 / 13.8 * 2), abs=0.015)  # outliers mostly far
+    assert np.std(good[near]) == pytest.approx(p.noise_std, rel=0.05)
+    assert good.min() >= p.min_range and good.max() <= p.max_range
+
+
+def test_range_sensor_in_the_world_samples_at_its_rate(vehicle):
+    rf = Rangefinder(load_rangefinder_params())
+    w = World(None, vehicle, [rf], np.random.default_rng(0), initial_state=at_rest(z=3.0))
+    msgs = [m for _ in range(1000) for m in w.step(np.full(4, vehicle.thrust_min))]
+    assert len(msgs) == int(rf.rate_hz)
+    assert all(m.valid for m in msgs[:20])
+    assert msgs[0].distance == pytest.approx(3.0, abs=0.1)
