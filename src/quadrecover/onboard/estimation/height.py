@@ -34,6 +34,11 @@ from ...config import ConfigError, check_positive, check_range
 from ...messages import RangeSample
 
 
+def _floats(v) -> list[float]:
+    """Plain Python floats of a small vector (numpy scalars are slow in scalar arithmetic)."""
+    return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
+
+
 def steady_state_gain(acc_noise_std: float, range_noise_std: float, range_period: float) -> tuple[float, float]:
     """Steady-state Kalman gain K = (K_z, K_ż) of (28) for the model in the module docstring."""
     from scipy.linalg import solve_discrete_are
@@ -209,7 +214,7 @@ class HeightFilter:
         if distance < p.range_min or distance > p.range_max:
             self.n_rejected_range += 1
             return math.nan
-        qx, qy = float(q_WB[1]), float(q_WB[2])
+        _, qx, qy, _ = _floats(q_WB)
         cos_tilt = 1.0 - 2.0 * (qx * qx + qy * qy)  # (e_z^B)_z
         if not cos_tilt >= self._cos_max_tilt:
             self.n_rejected_tilt += 1
@@ -221,7 +226,7 @@ class HeightFilter:
         """d · (e_z^B)_z, the height under flat ground; NaN if d is not finite or tilt ≥ max_tilt."""
         if not math.isfinite(distance):
             return math.nan
-        qx, qy = float(q_WB[1]), float(q_WB[2])
+        _, qx, qy, _ = _floats(q_WB)
         cos_tilt = 1.0 - 2.0 * (qx * qx + qy * qy)
         if not cos_tilt > math.cos(max_tilt):
             return math.nan
@@ -230,8 +235,8 @@ class HeightFilter:
     @staticmethod
     def vertical_acceleration(acc_B: np.ndarray, q_WB: np.ndarray, g: float = 9.81) -> float:
         """z̃_imu of (27): (q ⊙ ã)_z − g in m/s², from the third row of R_WB."""
-        w, x, y, z = (float(v) for v in q_WB)
-        ax, ay, az = (float(v) for v in acc_B)
+        w, x, y, z = _floats(q_WB)
+        ax, ay, az = _floats(acc_B)
         return 2.0 * (x * z - w * y) * ax + 2.0 * (y * z + w * x) * ay + (1.0 - 2.0 * (x * x + y * y)) * az - g
 
     # ------------------------------------------------------------------ state
