@@ -40,7 +40,7 @@ from typing import Any, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-from ..config import ConfigError, from_mapping, load_yaml
+from ..config import ConfigError, check_nonnegative, from_mapping, load_yaml
 from ..messages import ImageFrame, ImuSample, RangeSample, RotorCommand
 from ..vehicle import G, VehicleParams
 from .control import _quat
@@ -58,6 +58,8 @@ from .recovery.supervisor import STAGE_GAIN_MASKS, Observation, Stage, Superviso
 
 NAN = math.nan
 _ZERO3 = (0.0, 0.0, 0.0)
+_NAN3 = (NAN, NAN, NAN)
+_A_LEVEL = (0.0, 0.0, G)  # a_des that asks for e_z,des = e_z^W and c = g
 
 
 @runtime_checkable
@@ -114,6 +116,27 @@ def _merge(base: dict, overrides: Mapping[str, Any], where: str = "") -> dict:
     return out
 
 
+HEIGHT_INIT_VELOCITY_MODES = ("zero", "imu")
+
+
+@dataclass(frozen=True, slots=True)
+class StackParams:
+    """How the stack glues estimators and controllers (source: control.yaml, section ``stack``)."""
+
+    # "zero": the height filter starts with ż = 0 (what (27)–(28) alone can do).
+    # "imu": with the vertical velocity dead-reckoned from the IMU since the vehicle was last
+    # still in the hand (see ``OnboardStack``), so that stage 2 brakes from the first tick.
+    height_init_velocity: str
+    min_reference_height: float  # m, stage 3 reference height is at least this (0 = paper)
+
+    def __post_init__(self) -> None:
+        if self.height_init_velocity not in HEIGHT_INIT_VELOCITY_MODES:
+            raise ConfigError(
+                f"height_init_velocity must be one of {', '.join(HEIGHT_INIT_VELOCITY_MODES)}, got {self.height_init_velocity!r}"
+            )
+        check_nonnegative("min_reference_height", self.min_reference_height)
+
+
 @dataclass(frozen=True, slots=True)
 class OnboardConfig:
     """Everything the on-board stack is configured with (estimation.yaml + control.yaml)."""
@@ -123,6 +146,7 @@ class OnboardConfig:
     launch: LaunchParams  # (29)
     control: ControlParams  # (8)–(21) and the stage-1 thrust
     supervisor: SupervisorParams  # Sec. III-B thresholds
+    stack: StackParams  # glue: height-filter initialisation, reference height floor
 
     @staticmethod
     def load(
@@ -134,14 +158,14 @@ class OnboardConfig:
 
         ``overrides`` changes values before validation, as a nested mapping or dotted keys
         over the sections ``attitude``, ``height``, ``launch`` (estimation.yaml) and
-        ``control``, ``supervisor`` (control.yaml), e.g.
+        ``control``, ``supervisor``, ``stack`` (control.yaml), e.g.
         ``{"control.thrust.stage1_thrust": "tilt_shaped"}``. An unknown key is a ConfigError.
         """
         est = load_yaml(estimation_path or ESTIMATION_YAML)
         ctl = load_yaml(control_path or CONTROL_YAML)
         for name, data, sections in (
             ("estimation", est, ("attitude", "height", "launch")),
-            ("control", ctl, ("control", "supervisor")),
+            ("control", ctl, ("control", "supervisor", "stack")),
         ):
             unknown = set(data) - set(sections)
             if unknown:
@@ -158,6 +182,7 @@ class OnboardConfig:
             launch=from_mapping(LaunchParams, data["launch"], "launch"),
             control=from_mapping(ControlParams, data["control"], "control"),
             supervisor=from_mapping(SupervisorParams, data["supervisor"], "supervisor"),
+            stack=from_mapping(StackParams, data["stack"], "stack"),
         )
 
 
@@ -190,6 +215,12 @@ class OnboardStack:
         self.launch = LaunchDetector(config.launch)
         self.supervisor = Supervisor(config.supervisor, actions=self)
         self._obs = Observation()
+        self._settle = config.supervisor.height_settle_time
+        self._c_max = config.control.thrust.c_max
+        self._masks = [STAGE_GAIN_MASKS[Stage(k)] for k in range(6)]
+        self._att_fields = all(
+            hasattr(self.attitude, n) for n in ("_qw", "_qx", "_qy", "_qz", "_wx", "_wy", "_wz", "_bx", "_by", "_bz")
+        )
         self.reset()
 
     # ---- state -------------------------------------------------------------------------
@@ -206,6 +237,7 @@ class OnboardStack:
         self.t_launch: float | None = None
         self._cmd = RotorCommand(0.0, np.array(self._idle))
         self._height_pending = False  # stage 2 entered, waiting for a usable range reading
+        self._vz_dr = 0.0  # m/s, vertical velocity dead-reckoned from the IMU (height-filter init)
         self._z_ref = NAN  # m, reference height (stage 3 on)
         self._p_ref = (NAN, NAN, NAN)  # m, locked position (stage 5)
         self._psi_ref = NAN  # rad, locked heading (stage 5); NaN = heading free
@@ -249,7 +281,7 @@ class OnboardStack:
 
     def set_reference_height(self, t: float) -> None:
         """Stage 3 entry: the current height estimate becomes the reference."""
-        self._z_ref = self.height.z
+        self._z_ref = max(self.height.z, self.config.stack.min_reference_height)
         self._psi_ref = NAN
         self._event(t, "reference_height", f"z_ref {self._z_ref:.3f} m")
 
@@ -278,13 +310,17 @@ class OnboardStack:
     def update_range(self, sample: RangeSample) -> None:
         """Range reading along body −z: height-filter update (28), or its initialisation."""
         try:
-            if self.supervisor.stage < Stage.VERTICAL_VELOCITY:
+            if self.supervisor._s < 2:
                 return  # the height filter starts at the 1→2 transition (Sec. III-B 1)
             q = self._q  # the attitude in use (IMU in stages 1–3, vision in 4–5)
             if self._height_pending:
-                if self.height.initialize_from_range(sample, q):
+                hf = self.height
+                z = hf.tilt_compensated_checked(sample.distance, q)
+                if z == z:  # usable reading
+                    z_dot = self._vz_dr if self.config.stack.height_init_velocity == "imu" else 0.0
+                    hf.initialize(z, sample.t, z_dot if math.isfinite(z_dot) else 0.0)
                     self._height_pending = False
-                    self._event(sample.t, "height_filter", f"initialised at z {self.height.z:.3f} m")
+                    self._event(sample.t, "height_filter", f"initialised at z {hf.z:.3f} m, z_dot {hf.z_dot:.3f} m/s")
                 return
             if not self.height.update_range(sample, q):
                 self._n_bad_range += 1
@@ -293,7 +329,7 @@ class OnboardStack:
 
     def update_image(self, frame: ImageFrame) -> None:
         """Camera frame: to the visual-inertial estimate in stages 3–5, with the height hint."""
-        if self.vision is None or self.supervisor.stage < Stage.HEIGHT:
+        if self.vision is None or self.supervisor._s < 3:
             return
         try:
             self.vision.update_image(frame, self.height.z if self.height.initialized else NAN)
@@ -303,9 +339,14 @@ class OnboardStack:
     def update_imu(self, sample: ImuSample) -> RotorCommand:
         """One on-board tick at IMU rate; returns the rotor thrust command."""
         t = sample.t
-        gyro = _finite3(sample.gyro_B)
-        acc = _finite3(sample.acc_B)
-        if gyro is None or acc is None or not (t - t == 0.0) or (self.t == self.t and not t > self.t):
+        try:
+            gyro = sample.gyro_B.tolist()
+            acc = sample.acc_B.tolist()
+            g_ok = len(gyro) == 3 and len(acc) == 3
+            chk = gyro[0] + gyro[1] + gyro[2] + acc[0] + acc[1] + acc[2] + t
+        except (AttributeError, TypeError, IndexError):
+            g_ok, chk = False, NAN
+        if not g_ok or chk - chk != 0.0 or (self.t == self.t and not t > self.t):  # NaN/inf or out of order
             self._n_bad_imu += 1
             if self._n_bad_imu == 1 or self._n_bad_imu % 500 == 0:
                 self._event(t if t == t else self.t, "imu_sample_dropped", f"non-finite or out-of-order sample ({self._n_bad_imu} so far)")
@@ -323,45 +364,63 @@ class OnboardStack:
 
     # ---- the tick -----------------------------------------------------------------------
 
+    def _imu_attitude(self) -> tuple[tuple[float, float, float, float], tuple[float, float, float]]:
+        """q̂_WB and ω̂_B (bias-corrected gyro) of the IMU estimator as float tuples.
+
+        Reads the estimator's float fields directly when it has them (the public
+        ``q_WB``/``omega_B`` build numpy arrays, about 3 µs each here); falls back to them."""
+        att = self.attitude
+        if self._att_fields:
+            return (att._qw, att._qx, att._qy, att._qz), (att._wx - att._bx, att._wy - att._by, att._wz - att._bz)
+        return tuple(att.q_WB.tolist()), tuple(att.omega_B.tolist())
+
     def _tick(self, t: float, gyro, acc, sample: ImuSample) -> RotorCommand:
         dt = t - self.t if self.t == self.t else 0.0
         self.t = t
+        gx, gy, gz = gyro
+        ax, ay, az = acc
         att = self.attitude
-        att.update(t, gyro[0], gyro[1], gyro[2], acc[0], acc[1], acc[2])  # (22)–(26)
+        att.update(t, gx, gy, gz, ax, ay, az)  # (22)–(26)
         sup = self.supervisor
-        if self.launch.update(t, gyro[0], gyro[1], gyro[2], acc[0], acc[1], acc[2]):  # (29)
+        launch = self.launch
+        launched = launch.launched
+        if not launched and launch.update(t, gx, gy, gz, ax, ay, az):  # (29)
+            launched = True
             self.t_launch = t
-            self._event(t, "launch_detected", f"mean |a| {self.launch.last_mean:.2f} m/s^2")
+            self._event(t, "launch_detected", f"mean |a| {launch.last_mean:.2f} m/s^2")
             if self.vision is not None:
                 self.vision.reset()
         vision = self.vision
         if vision is not None:
             vision.update_imu(sample)
 
-        stage = sup.stage
-        use_vision = stage >= Stage.VELOCITY and vision is not None
-        q = None
-        if use_vision:
-            q = self._vision_attitude()
-        q_imu = tuple(att.q_WB.tolist())
-        if q is None:
-            q = q_imu
+        stage = sup._s  # int: 0 IDLE .. 5 POSITION
+        q_imu, omega = self._imu_attitude()
+        q = q_imu
+        if stage >= 4 and vision is not None:
+            q = self._vision_attitude() or q_imu
 
         hf = self.height
-        if hf.initialized:  # (27) with z̃_imu = (q ⊙ ã)_z − g
-            w, x, y, z = q
-            a_z = 2.0 * (x * z - w * y) * acc[0] + 2.0 * (y * z + w * x) * acc[1] + (1.0 - 2.0 * (x * x + y * y)) * acc[2] - G
-            hf.predict(a_z, dt)
+        w, x, y, z = q
+        a_z = 2.0 * (x * z - w * y) * ax + 2.0 * (y * z + w * x) * ay + (1.0 - 2.0 * (x * x + y * y)) * az - G
+        if hf.initialized:
+            hf.predict(a_z, dt)  # (27) with z̃_imu = (q ⊙ ã)_z − g
+            self._vz_dr = hf.z_dot
+        elif not launched and att.last_corrected:
+            self._vz_dr = 0.0  # still in the hand (the estimator's rest gate passed)
+        else:
+            self._vz_dr += a_z * dt  # dead reckoning through the push and stage 1
 
-        # ---- supervisor
+        # ---- supervisor (Sec. III-B)
+        wx, wy, wz = omega
         obs = self._obs
         obs.t = t
-        obs.launched = self.launch.launched
+        obs.launched = launched
         obs.attitude_ok = att.initialized
-        obs.tilt = _quat.tilt(q)
-        wx, wy, wz = att.omega_B.tolist()
+        c = 1.0 - 2.0 * (x * x + y * y)  # cos tilt
+        obs.tilt = math.acos(1.0 if c > 1.0 else (-1.0 if c < -1.0 else c))
         obs.omega_xy = math.sqrt(wx * wx + wy * wy)
-        obs.height_ok = hf.initialized and t - hf.t_init >= self.config.supervisor.height_settle_time
+        obs.height_ok = hf.initialized and t - hf.t_init >= self._settle
         obs.z_dot = hf.z_dot
         v_W = None
         if vision is not None:
@@ -373,52 +432,49 @@ class OnboardStack:
                 v_W = _finite3(vision.v_W)
                 if v_W is None:
                     obs.vision_ready = False
-            if diverged and stage == Stage.HEIGHT:
+            if diverged and stage == 3:
                 vision.reset()
                 self._event(t, "vision_reset", "estimate diverged in stage 3")
             obs.v_xy = math.sqrt(v_W[0] * v_W[0] + v_W[1] * v_W[1]) if v_W is not None else NAN
-        new_stage = sup.update(obs)
-        if new_stage != stage:
-            stage = new_stage
-            use_vision = stage >= Stage.VELOCITY and vision is not None
-            qv = self._vision_attitude() if use_vision else None
-            q = qv if qv is not None else q_imu
+        sup.update(obs)
+        if sup._s != stage:
+            stage = sup._s
+            q = (self._vision_attitude() or q_imu) if (stage >= 4 and vision is not None) else q_imu
         self._q = q
 
-        if stage == Stage.IDLE:
+        if stage == 0:  # IDLE: rotors at idle until launch
             self._cmd = RotorCommand(t, np.array(self._idle))
             return self._cmd
 
-        # ---- high level: a_des and c_des
+        # ---- high level: a_des (8) and c_des (9)
         ctl = self._ctl
-        if stage == Stage.ATTITUDE or (stage == Stage.VERTICAL_VELOCITY and not hf.initialized):
-            a_des = (0.0, 0.0, G)  # e_z,des = e_z^W
-            if stage == Stage.ATTITUDE:
-                c_des = stage1_thrust(_quat.cos_tilt(q), ctl.thrust, self._c_idle)  # Sec. III-B 1
-            else:  # stage 2 before the first usable range reading: level, hold c = g (9)
-                c_des = collective_thrust(a_des, q)
+        if stage == 1 or not hf.initialized:
+            # stage 1, or stage 2 before the first usable range reading: e_z,des = e_z^W
+            a_des = _A_LEVEL
+            if stage == 1:
+                c_des = stage1_thrust(c, ctl.thrust, self._c_idle)  # Sec. III-B 1
+            else:
+                c_des = G * c  # (9) with a_des = −g
         else:
-            z = hf.z
-            z_dot = hf.z_dot
-            if stage == Stage.POSITION and use_vision:
-                p = _finite3(vision.p_W)
-                r_hat = p if p is not None else (NAN, NAN, z)
+            use_vision = stage >= 4 and vision is not None
+            if stage == 5 and use_vision:
+                r_hat = _finite3(vision.p_W) or (NAN, NAN, hf.z)
                 r_ref = self._p_ref
             else:
-                r_hat = (NAN, NAN, z)
+                r_hat = (NAN, NAN, hf.z)
                 r_ref = (NAN, NAN, self._z_ref)
-            v_hat = v_W if (use_vision and v_W is not None) else (NAN, NAN, z_dot)
-            a_des = desired_acceleration(r_ref, r_hat, _ZERO3, v_hat, _ZERO3, ctl.position, STAGE_GAIN_MASKS[stage])  # (8)
+            v_hat = v_W if (use_vision and v_W is not None) else (NAN, NAN, hf.z_dot)
+            a_des = desired_acceleration(r_ref, r_hat, _ZERO3, v_hat, _ZERO3, ctl.position, self._masks[stage])  # (8)
             a_des = limit_acceleration(a_des, ctl.acceleration)
             c_des = collective_thrust(a_des, q)  # (9)
             self._z = r_hat[2]
             self._z_dot = v_hat[2]
-        if c_des > ctl.thrust.c_max:
-            c_des = ctl.thrust.c_max
+        if c_des > self._c_max:
+            c_des = self._c_max
 
         # ---- attitude (10)–(20), body rates (21), allocation (6)–(7)
-        omega_des = attitude_rates(q, a_des, self._psi_ref if stage == Stage.POSITION else NAN, ctl.attitude)
-        tau = body_torque(omega_des, (wx, wy, wz), self._J, ctl.rates)
+        omega_des = attitude_rates(q, a_des, self._psi_ref if stage == 5 else NAN, ctl.attitude)
+        tau = body_torque(omega_des, omega, self._J, ctl.rates)
         al = allocate_thrusts(c_des, tau, self._mixer)
         f = (al.f1, al.f2, al.f3, al.f4)
         if not math.isfinite(al.f1 + al.f2 + al.f3 + al.f4):
@@ -448,46 +504,58 @@ class OnboardStack:
     # ---- telemetry ----------------------------------------------------------------------
 
     def telemetry(self) -> dict[str, float]:
-        """Flat float record of the last tick, for the log (NaN where not defined)."""
-        qi = self.attitude.q_WB.tolist()
-        f = self._cmd.thrusts.tolist()
-        al = self._alloc
+        """Flat float record of the last tick, for the log (NaN where not defined).
+
+        Keys: t, stage, time_in_stage, launched; q_w..q_z (attitude the controllers use: IMU
+        estimator in stages 1–3, vision in 4–5), q_imu_w..q_imu_z (IMU estimator (22)–(26));
+        z_hat, zdot_hat (height filter (27)–(28)), z_ctrl, zdot_ctrl (what (8) used),
+        z_ref, vz_dead_reckoned, p_ref_x..z, psi_ref; vision_ready, vis_p_x..z, vis_v_x..z;
+        a_des_x..z, c_des, omega_des_x..z, tau_x..z, f1..f4 (commanded, N), c_applied,
+        rp_scale, yaw_scale (allocation saturation); n_imu_dropped, n_range_rejected.
+        """
+        sup = self.supervisor
         q = self._q
+        qi, _ = self._imu_attitude()
         hf = self.height
+        al = self._alloc
+        f = self._cmd.thrusts.tolist()
+        a = self._a_des
+        w = self._omega_des
+        tau = self._tau
+        p_ref = self._p_ref
         v = self.vision
-        vp = vv = (NAN, NAN, NAN)
-        if v is not None and self.supervisor.stage >= Stage.HEIGHT:
+        vp = vv = _NAN3
+        ready = 0.0
+        if v is not None:
             try:
                 if v.ready:
-                    vp = _finite3(v.p_W) or vp
-                    vv = _finite3(v.v_W) or vv
+                    ready = 1.0
+                    if sup._s >= 3:
+                        vp = _finite3(v.p_W) or _NAN3
+                        vv = _finite3(v.v_W) or _NAN3
             except Exception:
                 pass
         t = self.t
         return {
             "t": t,
-            "stage": float(int(self.supervisor.stage)),
-            "time_in_stage": self.supervisor.time_in_stage(t),
-            "launched": float(self.launch.launched),
-            # attitude the controllers use (IMU estimator in 1–3, vision in 4–5)
+            "stage": float(sup._s),
+            "time_in_stage": t - sup.t_entry,
+            "launched": 1.0 if self.launch.launched else 0.0,
             "q_w": q[0], "q_x": q[1], "q_y": q[2], "q_z": q[3],
-            # the IMU attitude estimator (22)–(26)
             "q_imu_w": qi[0], "q_imu_x": qi[1], "q_imu_y": qi[2], "q_imu_z": qi[3],
-            "tilt_hat": _quat.tilt(q),
-            # height filter (27)–(28)
             "z_hat": hf.z, "zdot_hat": hf.z_dot,
-            # values the position controller used (may be vision's in 4–5)
             "z_ctrl": self._z, "zdot_ctrl": self._z_dot,
             "z_ref": self._z_ref,
-            "p_ref_x": self._p_ref[0], "p_ref_y": self._p_ref[1], "p_ref_z": self._p_ref[2],
+            "vz_dead_reckoned": self._vz_dr,
+            "p_ref_x": p_ref[0], "p_ref_y": p_ref[1], "p_ref_z": p_ref[2],
             "psi_ref": self._psi_ref,
-            "vision_ready": float(bool(v.ready)) if v is not None else 0.0,
+            "vision_ready": ready,
             "vis_p_x": vp[0], "vis_p_y": vp[1], "vis_p_z": vp[2],
             "vis_v_x": vv[0], "vis_v_y": vv[1], "vis_v_z": vv[2],
-            "a_des_x": self._a_des[0], "a_des_y": self._a_des[1], "a_des_z": self._a_des[2],
+            "a_des_x": a[0], "a_des_y": a[1], "a_des_z": a[2],
             "c_des": self._c_des,
-            "omega_des_x": self._omega_des[0], "omega_des_y": self._omega_des[1], "omega_des_z": self._omega_des[2],
-            "tau_x": self._tau[0], "tau_y": self._tau[1], "tau_z": self._tau[2],
+            "omega_des_x": w[0], "omega_des_y": w[1], "omega_des_z": w[2],
+            "tau_x": tau[0], "tau_y": tau[1], "tau_z": tau[2],
             "f1": f[0], "f2": f[1], "f3": f[2], "f4": f[3],
             "c_applied": al.c if al is not None else NAN,
             "rp_scale": al.rp_scale if al is not None else NAN,

@@ -55,3 +55,14 @@ supervisor:                # stage thresholds, Sec. III-B
   # rad (60 deg), in stages 2-5 a larger tilt drops back to stage 1 (e.g. after a commanded
   # flip the range sensor no longer sees the ground). Assumption (issue 4 fallback).
   fallback_tilt: 1.0472
+stack:                     # how the stack glues estimators and controllers (onboard/stack.py)
+  # Initial z_dot of the height filter at the 1->2 transition. "zero": z_dot = 0; the fixed
+  # gain of (28) then needs about 0.5 s to find a 3 m/s fall, and stage 2 brakes late.
+  # "imu": the vertical velocity dead-reckoned from the IMU (attitude estimate x specific
+  # force - g) since the vehicle was last still in the hand. Assumption (the paper does not
+  # say how z_dot starts); measured in closed loop.
+  height_init_velocity: imu
+  # m, the stage-3 reference height is at least this. The paper takes the current height;
+  # a throw that stops just above the floor would then hold below the range sensor's 0.2 m
+  # minimum. Assumption: 0.5 m.
+  min_reference_height: 0.5

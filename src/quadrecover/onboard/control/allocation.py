@@ -11,9 +11,13 @@ roll/pitch authority is what matters; yaw is weak and least important for recove
 
 1. roll/pitch torque is kept; only if its thrust spread alone exceeds f_max − f_min is it
    scaled down (direction of [τ_x, τ_y] kept), the last resort;
-2. the collective t is shifted as little as needed so that the roll/pitch part fits
-   (e.g. raised above idle so that an upside-down vehicle at idle can still turn);
-3. the yaw torque is scaled down (0..1) until every rotor is within its limits.
+2. the collective t is kept if some fraction of the yaw torque fits with it; otherwise it is
+   shifted as little as needed for the roll/pitch part alone to fit (e.g. raised above idle
+   so that an upside-down vehicle at idle collective can still turn);
+3. the yaw torque is scaled down (0..1) to the largest fraction that fits.
+
+A request that fits is returned unchanged, so unsaturated allocation is exactly (6)–(7)
+inverted.
 
 Pure function on floats; ``Mixer`` holds the coefficients derived once from the vehicle.
 """
@@ -65,6 +69,30 @@ class Allocated(NamedTuple):
     yaw_scale: float  # 1 = yaw torque as asked, < 1 = scaled (step 3)
 
 
+_new = tuple.__new__  # builds an Allocated without NamedTuple's Python-level __new__ (hot path)
+
+
+def _yaw_interval(t: float, r: tuple[float, float, float, float], Z: float, f_min: float, f_max: float) -> tuple[float, float]:
+    """Range [s_lo, s_hi] of yaw fractions s in [0, 1] with every rotor t + r_i ± s Z within
+    limits (rotors 1, 3 get +Z, rotors 2, 4 get −Z); empty when s_lo > s_hi."""
+    s_lo, s_hi = 0.0, 1.0
+    for ri, zi in ((r[0], Z), (r[1], -Z), (r[2], Z), (r[3], -Z)):
+        base = t + ri
+        if zi == 0.0:
+            if base < f_min or base > f_max:
+                return 1.0, 0.0
+            continue
+        a = (f_min - base) / zi
+        b = (f_max - base) / zi
+        if a > b:
+            a, b = b, a
+        if a > s_lo:
+            s_lo = a
+        if b < s_hi:
+            s_hi = b
+    return s_lo, s_hi
+
+
 def allocate_thrusts(c_des: float, tau_des, mixer: Mixer) -> Allocated:
     """Rotor thrusts f_1..f_4 (N) that realise c_des (m/s², (6)) and τ_des (N m, (7)),
     saturated in [f_min, f_max] with roll/pitch first, then collective, then yaw."""
@@ -74,11 +102,20 @@ def allocate_thrusts(c_des: float, tau_des, mixer: Mixer) -> Allocated:
     X = tau_des[0] * mixer.inv_4a
     Y = tau_des[1] * mixer.inv_4a
     Z = tau_des[2] * mixer.inv_4k
+    t = 0.25 * mixer.mass * c_des
     # roll/pitch part of each rotor
     r1 = X - Y
     r2 = -X - Y
     r3 = -X + Y
     r4 = X + Y
+    f1 = t + r1 + Z
+    f2 = t + r2 - Z
+    f3 = t + r3 + Z
+    f4 = t + r4 - Z
+    if (
+        f_min <= f1 <= f_max and f_min <= f2 <= f_max and f_min <= f3 <= f_max and f_min <= f4 <= f_max
+    ):  # (6)–(7) inverted exactly
+        return _new(Allocated, (f1, f2, f3, f4, c_des, 1.0, 1.0))
     lo = min(r1, r2, r3, r4)
     hi = max(r1, r2, r3, r4)
     rp_scale = 1.0
@@ -90,24 +127,20 @@ def allocate_thrusts(c_des: float, tau_des, mixer: Mixer) -> Allocated:
         r4 *= rp_scale
         lo *= rp_scale
         hi *= rp_scale
-    # step 2: collective per rotor, shifted into the band where the roll/pitch part fits
-    t = 0.25 * mixer.mass * c_des
-    t_lo = f_min - lo
-    t_hi = f_max - hi
-    if t < t_lo:
-        t = t_lo
-    elif t > t_hi:
-        t = t_hi
-    # step 3: largest yaw fraction s in [0, 1] with every rotor within limits
-    yaw_scale = 1.0
-    if Z > 0.0:  # rotors 1, 3 gain Z, rotors 2, 4 lose it
-        room = min(f_max - t - max(r1, r3), t + min(r2, r4) - f_min)
-    else:
-        room = min(f_max - t - max(r2, r4), t + min(r1, r3) - f_min)
-    az = abs(Z)
-    if az > room:
-        yaw_scale = room / az if room > 0.0 else 0.0
-        Z *= yaw_scale
+    r = (r1, r2, r3, r4)
+    # keep the collective if some yaw fraction fits with it (steps 2 and 3 in one)
+    s_lo, s_hi = _yaw_interval(t, r, Z, f_min, f_max)
+    if s_lo > s_hi:
+        # step 2: shift the collective into the band where the roll/pitch part alone fits
+        t_lo = f_min - lo
+        t_hi = f_max - hi
+        t = t_lo if t < t_lo else (t_hi if t > t_hi else t)
+        s_lo, s_hi = _yaw_interval(t, r, Z, f_min, f_max)
+        if s_lo > s_hi:  # only rounding can get here; yaw off
+            s_hi = 0.0
+    # step 3: the largest yaw fraction that fits
+    yaw_scale = s_hi if s_hi > 0.0 else 0.0
+    Z *= yaw_scale
     f1 = t + r1 + Z
     f2 = t + r2 - Z
     f3 = t + r3 + Z
@@ -117,4 +150,4 @@ def allocate_thrusts(c_des: float, tau_des, mixer: Mixer) -> Allocated:
     f2 = f_min if f2 < f_min else (f_max if f2 > f_max else f2)
     f3 = f_min if f3 < f_min else (f_max if f3 > f_max else f3)
     f4 = f_min if f4 < f_min else (f_max if f4 > f_max else f4)
-    return Allocated(f1, f2, f3, f4, 4.0 * t / mixer.mass, rp_scale, yaw_scale)
+    return _new(Allocated, (f1, f2, f3, f4, 4.0 * t / mixer.mass, rp_scale, yaw_scale))

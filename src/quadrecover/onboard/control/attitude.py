@@ -136,13 +136,68 @@ def yaw_rate(q_e_y, p_yaw: float) -> float:
 def attitude_rates(q_WB, a_des, psi_ref: float, gains: AttitudeGains) -> Vec3:
     """Desired body rates ω_des = [p, q, r]_des (rad/s) from (10)–(20).
 
+    The composition ``desired_body_z`` (10) → ``roll_pitch_error`` (11)–(14) →
+    ``roll_pitch_rates`` (15), and ``desired_attitude`` (16)–(19) → ``yaw_error`` (20) →
+    ``yaw_rate``, written out in one function body because this runs at 500 Hz and each
+    Python call costs about a microsecond here; a test checks it equals the composition.
+
     ``psi_ref`` NaN means "heading free": r_des = 0 (the recovery stages before position lock
     only damp the yaw rate). Limits: [p, q]_des scaled to ``omega_xy_max``, r_des clipped."""
+    qw, qx, qy, qz = q_WB
+    ax, ay, az = a_des
+    # (10) e_z,des = a_des / |a_des|
+    n = math.sqrt(ax * ax + ay * ay + az * az)
+    if n < A_DES_MIN_NORM:
+        zx, zy, zz = 0.0, 0.0, 1.0
+    else:
+        zx, zy, zz = ax / n, ay / n, az / n
+    # d = q̂⁻¹ ⊙ e_z,des (rotation by the conjugate, as _quat.rotate with −x, −y, −z)
+    tx = 2.0 * (-qy * zz + qz * zy)
+    ty = 2.0 * (-qz * zx + qx * zz)
+    tz = 2.0 * (-qx * zy + qy * zx)
+    dx = zx + qw * tx + (-qy * tz + qz * ty)
+    dy = zy + qw * ty + (-qz * tx + qx * tz)
+    dz = zz + qw * tz + (-qx * ty + qy * tx)
+    # (11)–(14) q_e,rp = [cos(α/2), _B n sin(α/2)], _B n = [−d_y, d_x, 0] / |…|
+    s = math.sqrt(dx * dx + dy * dy)
+    if s < AXIS_UNDEFINED_SIN:
+        if dz > 0.0:
+            ew, ex, ey = 1.0, 0.0, 0.0  # α = 0
+        else:
+            ew, ex, ey = 0.0, 1.0, 0.0  # α = π: about body x
+    else:
+        cos_a = dz if dz < 1.0 else 1.0
+        if cos_a < -1.0:
+            cos_a = -1.0
+        ew = math.sqrt(0.5 * (1.0 + cos_a))
+        k = math.sqrt(0.5 * (1.0 - cos_a)) / s
+        ex, ey = -dy * k, dx * k
+    # (15), with q_e,rp^(w) >= 0 by construction
+    k = 2.0 * gains.p_rp
+    p_des = k * ex
+    q_des_rate = k * ey
+    r_des = 0.0
+    if psi_ref == psi_ref:  # not NaN: yaw law (16)–(20)
+        q_des = desired_attitude((zx, zy, zz), psi_ref)
+        if q_des is not None:
+            r_des = yaw_rate(yaw_error(q_WB, (ew, ex, ey, 0.0), q_des), gains.p_yaw)
+    n = math.sqrt(p_des * p_des + q_des_rate * q_des_rate)
+    if n > gains.omega_xy_max:
+        s = gains.omega_xy_max / n
+        p_des *= s
+        q_des_rate *= s
+    lim = gains.omega_z_max
+    r_des = lim if r_des > lim else (-lim if r_des < -lim else r_des)
+    return (p_des, q_des_rate, r_des)
+
+
+def attitude_rates_composed(q_WB, a_des, psi_ref: float, gains: AttitudeGains) -> Vec3:
+    """``attitude_rates`` as the plain composition of the per-equation functions (reference)."""
     ez_des = desired_body_z(a_des)  # (10)
     q_e_rp = roll_pitch_error(q_WB, ez_des)  # (11)–(14)
     p_des, q_des_rate = roll_pitch_rates(q_e_rp, gains.p_rp)  # (15)
     r_des = 0.0
-    if psi_ref == psi_ref:  # not NaN
+    if psi_ref == psi_ref:
         q_des = desired_attitude(ez_des, psi_ref)  # (16)–(19)
         if q_des is not None:
             r_des = yaw_rate(yaw_error(q_WB, q_e_rp, q_des), gains.p_yaw)  # (20)

@@ -170,6 +170,7 @@ class Supervisor:
 
     def reset(self) -> None:
         self.stage = Stage.IDLE
+        self._s = 0  # int copy of the stage: IntEnum comparisons are slow on the 500 Hz path
         self.t_entry = math.nan
         self.events.clear()
         self.entries.clear()
@@ -183,6 +184,7 @@ class Supervisor:
     def _enter(self, new: Stage, t: float, why: str) -> None:
         old = self.stage
         self.stage = new
+        self._s = int(new)
         self.t_entry = t
         self.entries.append((t, new))
         self.events.append((t, f"stage {int(new)}", f"{new.name} <- {int(old)} {old.name}: {why}"))
@@ -200,14 +202,14 @@ class Supervisor:
         """Advance the stage machine on one observation; returns the stage now active."""
         p = self.params
         t = obs.t
-        if self.stage == Stage.IDLE:
+        if self._s == 0:  # IDLE
             if not (obs.launched and obs.attitude_ok):
                 return self.stage
             self._enter(Stage.ATTITUDE, t, "launch detected")
         # fallbacks
-        if self.stage >= Stage.VERTICAL_VELOCITY and attitude_is_lost(obs.tilt, p):
+        if self._s >= 2 and attitude_is_lost(obs.tilt, p):
             self._enter(Stage.ATTITUDE, t, f"attitude lost: tilt {math.degrees(obs.tilt):.1f} deg")
-        elif self.stage >= Stage.VELOCITY and not vision_is_initialised(obs.vision_ready, obs.vision_diverged):
+        elif self._s >= 4 and not vision_is_initialised(obs.vision_ready, obs.vision_diverged):
             why = "vision diverged" if obs.vision_diverged else "vision lost"
             if attitude_is_level(obs.tilt, obs.omega_xy, p):
                 self._enter(Stage.HEIGHT, t, why)
@@ -215,18 +217,18 @@ class Supervisor:
                 self._enter(Stage.ATTITUDE, t, why + " and attitude not level")
         # normal progression; a stage whose exit condition already holds is skipped
         while True:
-            s = self.stage
-            if s == Stage.ATTITUDE and attitude_is_level(obs.tilt, obs.omega_xy, p):
+            s = self._s
+            if s == 1 and attitude_is_level(obs.tilt, obs.omega_xy, p):
                 self._enter(
                     Stage.VERTICAL_VELOCITY,
                     t,
                     f"tilt {math.degrees(obs.tilt):.1f} deg, |omega_xy| {obs.omega_xy:.2f} rad/s",
                 )
-            elif s == Stage.VERTICAL_VELOCITY and vertical_velocity_is_small(obs.z_dot, obs.height_ok, p):
+            elif s == 2 and vertical_velocity_is_small(obs.z_dot, obs.height_ok, p):
                 self._enter(Stage.HEIGHT, t, f"|z_dot| {abs(obs.z_dot):.3f} m/s")
-            elif s == Stage.HEIGHT and vision_is_initialised(obs.vision_ready, obs.vision_diverged):
+            elif s == 3 and vision_is_initialised(obs.vision_ready, obs.vision_diverged):
                 self._enter(Stage.VELOCITY, t, "vision initialised")
-            elif s == Stage.VELOCITY and horizontal_velocity_is_small(obs.v_xy, p):
+            elif s == 4 and horizontal_velocity_is_small(obs.v_xy, p):
                 self._enter(Stage.POSITION, t, f"|v_xy| {obs.v_xy:.3f} m/s")
             else:
                 return self.stage
