@@ -118,3 +118,14 @@ def test_bad_imu_samples_do_not_crash():
     stack.update_imu(ImuSample(t, np.zeros(3), np.array([0.0, 0.0, G])))  # out of order
     assert any(e[1] == "imu_sample_dropped" for e in stack.events)
     assert stack.telemetry()["n_imu_dropped"] == 2.0
+
+
+def test_throw_mode_overrides_are_split_from_the_stacks():
+    from quadrecover.config import ConfigError
+    from quadrecover.onboard.baselines.ardupilot_throw import split_overrides
+
+    onboard, mode = split_overrides({"ardupilot_throw.spool_time": 0.0, "ardupilot_throw": {"ascend": 1.0}, "control.x": 1})
+    assert onboard == {"control.x": 1} and mode == {"spool_time": 0.0, "ascend": 1.0}
+    assert load_throw_mode_params(overrides=mode).spool_time == 0.0
+    with pytest.raises(ConfigError, match="unknown key"):
+        load_throw_mode_params(overrides={"spool": 0.0})

@@ -149,6 +149,7 @@ class ThrowFlight:
         if self._vehicle is None:
             self._vehicle = load_vehicle()
         start = time.perf_counter()
+        cpu_start = time.process_time()
         row = {
             "idx": int(index),
             "seed": spec.seed,
@@ -182,4 +183,5 @@ class ThrowFlight:
         if state is not None:
             row.update(bound_columns(state, self._vehicle, row))
         row["wall_s"] = time.perf_counter() - start
+        row["cpu_s"] = time.process_time() - cpu_start
         return row

@@ -36,10 +36,10 @@ ratio_stage2,         achieved / bound: dt_stage2 / bound_t_stage2, dt_stage3 / 
 ratio_stage3
 n_events, events      number of on-board events and their JSON list [[t, source, text], …]
 error                 exception text if the flight raised ("" otherwise)
-wall_s                wall-clock seconds of the flight  (NOT deterministic)
+wall_s, cpu_s         wall-clock and process-CPU seconds of the flight  (NOT deterministic)
 ====================  ====================================================================
 
-Everything except ``wall_s`` is a deterministic function of (spec, idx): two runs of the same
+Everything except ``wall_s`` and ``cpu_s`` is a deterministic function of (spec, idx): two runs of the same
 campaign — interrupted and resumed, 1 or K workers, local or Dask — give equal stores
 (``store_frames_equal``). NaN floats are stored as NULL (SQLite's rule) and read back as NaN.
 """
@@ -55,7 +55,7 @@ import pandas as pd
 
 STORE_FILE = "throws.sqlite"
 TABLE = "throws"
-NONDETERMINISTIC_COLUMNS = ("wall_s",)
+NONDETERMINISTIC_COLUMNS = ("wall_s", "cpu_s")
 LEADING_COLUMNS = ("idx", "seed", "run_seed", "envelope", "vo", "controller", "outcome", "success", "failure_class")
 
 

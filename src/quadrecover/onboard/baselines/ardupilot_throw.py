@@ -98,9 +98,34 @@ class ThrowModeParams:
         check_nonnegative("zupt_gain", self.zupt_gain)
 
 
-def load_throw_mode_params(path: str | Path | None = None) -> ThrowModeParams:
-    data = load_yaml(path or PARAMS_YAML)
-    return from_mapping(ThrowModeParams, data.get("ardupilot_throw", {}), "ardupilot_throw")
+SECTION = "ardupilot_throw"  # config section (params/ardupilot_throw.yaml) and override prefix
+
+
+def load_throw_mode_params(path: str | Path | None = None, overrides: dict | None = None) -> ThrowModeParams:
+    """Read params/ardupilot_throw.yaml; ``overrides`` maps field names to new values."""
+    data = dict(load_yaml(path or PARAMS_YAML).get(SECTION, {}))
+    for key, value in (overrides or {}).items():
+        if key not in data:
+            raise ConfigError(f"override {SECTION}.{key}: unknown key")
+        data[key] = value
+    return from_mapping(ThrowModeParams, data, SECTION)
+
+
+def split_overrides(overrides: dict | None) -> tuple[dict, dict]:
+    """Split run overrides into (on-board stack overrides, Throw-mode overrides).
+
+    Throw-mode keys are ``"ardupilot_throw.<field>"`` or a nested ``{"ardupilot_throw": {...}}``,
+    e.g. ``{"ardupilot_throw.spool_time": 0.0}``; everything else is for ``OnboardConfig.load``.
+    """
+    onboard, throw_mode = {}, {}
+    for key, value in (overrides or {}).items():
+        if key == SECTION and isinstance(value, dict):
+            throw_mode.update(value)
+        elif str(key).startswith(SECTION + "."):
+            throw_mode[str(key)[len(SECTION) + 1 :]] = value
+        else:
+            onboard[key] = value
+    return onboard, throw_mode
 
 
 def possible_throw(f_up: float, acc_norm: float, v_W, p: ThrowModeParams) -> bool:
