@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from quadrecover.geometry import body_z, q_angle, q_mul, q_exp
+from quadrecover.geometry import body_z, q_angle, q_conj, q_exp, q_log, q_mul
 from quadrecover.vehicle import G
 from quadrecover.world.imu import specific_force_B
 from quadrecover.world.scenario import (
@@ -98,6 +98,25 @@ def test_held_imu_sees_gravity_plus_tremor(vehicle):
     assert f.mean() == pytest.approx(G, abs=0.1)
     assert 0.05 < f.std() < 1.5  # the hand is not a table, nor a paint shaker
     assert 0.01 < w.mean() < 0.5  # below the attitude estimator's 0.5 rad/s gate most of the time
+
+
+@pytest.mark.parametrize("kind", ["throw", "handling"])
+def test_hand_path_is_kinematically_consistent(kind):
+    # GIVEN a hand path; WHEN differentiated numerically; THEN it matches its own v, a, ω, ω̇
+    hand = load_hand_params()
+    if kind == "throw":
+        sc = throw_for_index("outdoor", 7, 3)
+    else:
+        sc = handling_scenario(30.0, np.random.default_rng(2))
+    hp = sc.hand_path(hand, np.random.default_rng(3))
+    t_end = sc.t_release if kind == "throw" else 30.0
+    e = 1e-6
+    for t in np.linspace(0.01, t_end - 0.01, 150):
+        a, b, c = hp.state(t - e), hp.state(t + e), hp.state(t)
+        np.testing.assert_allclose((b.p_W - a.p_W) / (2 * e), c.v_W, atol=1e-6)
+        np.testing.assert_allclose((b.v_W - a.v_W) / (2 * e), c.a_W, atol=1e-5)
+        np.testing.assert_allclose(q_log(q_mul(q_conj(a.q_WB), b.q_WB)) / (2 * e), c.omega_B, atol=1e-6)
+        np.testing.assert_allclose((b.omega_B - a.omega_B) / (2 * e), c.alpha_B, atol=2e-3)  # J̇_r term dropped
 
 
 def _truth_of(hs, t):

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from quadrecover.config import ConfigError, from_mapping, load_yaml, PARAMS_DIR
-from quadrecover.geometry import q_from_axis_angle
+from quadrecover.geometry import q_from_axis_angle, q_to_rot
 from quadrecover.vehicle import G
-from quadrecover.world.imu import Imu, ImuParams, load_imu_params
+from quadrecover.world.imu import Imu, ImuParams, load_imu_params, specific_force_B
 from quadrecover.world.rangefinder import Rangefinder, RangefinderParams, load_rangefinder_params, true_range
 from quadrecover.world.sensor import Sensor
 from quadrecover.world.world import World
@@ -62,9 +62,9 @@ def test_imu_at_rest_reads_gravity_plus_noise_with_configured_statistics():
     se_a = p.acc_noise_std / math.sqrt(n)
     np.testing.assert_allclose(gyro.mean(0), bg, atol=5 * se_g)
     np.testing.assert_allclose(acc.mean(0), np.array([0.0, 0.0, G]) + ba, atol=5 * se_a)
-    np.testing.assert_allclose(gyro.std(0), p.gyro_noise_std, rtol=0.03)
-    np.testing.assert_allclose(acc.std(0), p.acc_noise_std, rtol=0.03)
-    assert p.acc_noise_std == pytest.approx(3.9227e-3 * math.sqrt(500.0))
+    # discrete white noise of a density N sampled at f_s: σ = N √f_s (independent of the model's own property)
+    np.testing.assert_allclose(gyro.std(0), p.gyro_noise_density * math.sqrt(p.rate_hz), rtol=0.03)
+    np.testing.assert_allclose(acc.std(0), p.acc_noise_density * math.sqrt(p.rate_hz), rtol=0.03)
 
 
 def test_imu_bias_random_walk_has_the_configured_rate():
@@ -84,6 +84,19 @@ def test_imu_bias_random_walk_has_the_configured_rate():
     # after T = 1 s the walk has spread σ_b √T
     assert np.std(ends_g) == pytest.approx(1e-3, rel=0.1)
     assert np.std(ends_a) == pytest.approx(1e-2, rel=0.1)
+
+
+def test_imu_lever_arm_adds_euler_and_centripetal_terms():
+    rng = np.random.default_rng(9)
+    for _ in range(20):
+        q = rng.standard_normal(4)
+        s = truth(q=q, w=rng.standard_normal(3) * 5)
+        s.a_W[:] = rng.standard_normal(3) * 3
+        s.alpha_B[:] = rng.standard_normal(3) * 20
+        r = rng.standard_normal(3) * 0.03
+        R = q_to_rot(s.q_WB)
+        expected = R.T @ (s.a_W - np.array([0.0, 0.0, -G])) + np.cross(s.alpha_B, r) + np.cross(s.omega_B, np.cross(s.omega_B, r))
+        np.testing.assert_allclose(specific_force_B(s, tuple(r)), expected, atol=1e-12)
 
 
 def test_imu_saturates_at_its_range():
