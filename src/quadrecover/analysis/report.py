@@ -138,7 +138,9 @@ def group_numbers(df: pd.DataFrame, envelope: str, replay_dir: str | None = None
     # what the baseline comparison needs: uprighting, height lost, height hold
     out["time_to_upright_s"] = _summary(_col(df, "dt_stage2"))
     out["height_lost_m"] = _summary(_col(df, "m_height_lost"))
-    out["height_err_rms_m"] = _summary(_col(df, "m_height_err_rms"))
+    out["height_err_rms_m"] = _summary(_col(df, "m_height_err_rms"))  # height estimate vs truth
+    out["hold_height_err_max_m"] = _summary(_col(df, "m_hold_height_err_max"))  # |z − z_ref| while holding
+    out["launch_latency_s"] = _summary(_col(df, "m_launch_latency"))  # release → launch detected
     # physical limit
     out["phys_unrecoverable"] = int(_col(df, "phys_unrecoverable").fillna(0).sum())
     out["ratio_stage2_to_bound"] = _summary(_col(df, "ratio_stage2"))
@@ -321,15 +323,21 @@ def _figures(numbers: dict, df: pd.DataFrame, out: Path) -> list[tuple[str, str]
     save(fig, "failure_classes.png", "Failure classes (which stage, which condition).")
 
     # baseline comparison: uprighting, height lost, height hold
-    fig, axes = plt.subplots(1, 3, figsize=(11, 3.5))
-    for ax, (col, label) in zip(axes, [("dt_stage2", "release → upright, stage 2 (s)"), ("m_height_lost", "height lost (m)"), ("m_height_err_rms", "height-hold error RMS (m)")]):
+    fig, axes = plt.subplots(1, 4, figsize=(14, 3.5))
+    panels = [
+        ("m_launch_latency", "release → launch detected (s)"),
+        ("dt_stage2", "release → upright, stage 2 (s)"),
+        ("m_height_lost", "height lost (m)"),
+        ("m_hold_height_err_max", "height hold: max |z − z_ref| (m)"),
+    ]
+    for ax, (col, label) in zip(axes, panels):
         data = [_col(_rows(df, g), col).dropna().to_numpy() for g in names]
         keep = [(g, d) for g, d in zip(names, data) if len(d)]
         if keep:
             ax.boxplot([d for _, d in keep], showfliers=False)
             ax.set_xticks(range(1, len(keep) + 1), [g for g, _ in keep], rotation=15, fontsize=8)
         ax.set_ylabel(label)
-    save(fig, "uprighting_height.png", "Side by side: time to upright, height lost, height hold.")
+    save(fig, "uprighting_height.png", "Side by side: launch detection, time to upright, height lost, height hold (max true height error after settling, throws that reached the hold stage).")
 
     # achieved / physical bound
     fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -372,7 +380,8 @@ def _html(numbers: dict, figs: list[tuple[str, str]], title: str) -> str:
             f"<tr><td>{e(name)}</td><td>{r['n']}</td><td>{r['successes']}</td><td>{_fmt(r['success_rate'], 1, 100, ' %')}</td>"
             f"<td>[{_fmt(lo, 1, 100)}, {_fmt(hi, 1, 100)}] %</td><td>{e(r['vs_paper_85'])}</td>"
             f"<td>{_fmt(r['release_to_final_s']['median'], 2, 1, ' s')} (stage {r['final_stage']})</td><td>{_fmt(r['time_to_upright_s']['median'], 3, 1, ' s')}</td>"
-            f"<td>{_fmt(r['height_lost_m']['median'], 2, 1, ' m')}</td><td>{_fmt(r['height_err_rms_m']['median'], 3, 1, ' m')}</td>"
+            f"<td>{_fmt(r['launch_latency_s']['median'], 3, 1, ' s')}</td>"
+            f"<td>{_fmt(r['height_lost_m']['median'], 2, 1, ' m')}</td><td>{_fmt(r['hold_height_err_max_m']['median'], 3, 1, ' m')}</td>"
             f"<td>{r['phys_unrecoverable']}</td></tr>"
         )
     env_rows = []
@@ -407,7 +416,7 @@ held (DESIGN.md). Intervals are 95 % Wilson score intervals; the paper reports a
 within about 2–3 s.</p>
 <h2>Success</h2>
 <table id="success"><tr><th>campaign</th><th>throws</th><th>successes</th><th>success rate</th><th>95 % CI</th><th>vs paper 85 %</th>
-<th>median release→final stage</th><th>median release→upright</th><th>median height lost</th><th>median height-hold RMS</th><th>physically unrecoverable</th></tr>
+<th>median release→final stage</th><th>median release→upright</th><th>median launch latency</th><th>median height lost</th><th>median height-hold max error</th><th>physically unrecoverable</th></tr>
 {''.join(rows)}</table>
 <h2>Envelope of successful throws (IMU / truth)</h2>
 <table id="envelope"><tr><th>campaign</th><th>max acc (m/s²)</th><th>paper</th><th>max body rate (deg/s)</th><th>paper</th><th>max speed (m/s)</th><th>paper</th></tr>
