@@ -111,3 +111,17 @@ def test_flight_exception_becomes_error_row_and_campaign_goes_on(tmp_path):
     row = df[df["idx"] == 4].iloc[0]
     assert row["outcome"] == "error" and row["success"] == 0
     assert "fake failure at throw 4" in row["error"]
+
+
+def test_resume_verb_takes_unspecified_options_from_campaign_json(tmp_path):
+    import argparse
+
+    from quadrecover.cli.campaign import _spec_from_args
+
+    stored = CampaignSpec(envelope="indoor", throws=40, seed=3, vo="none", controller="ardupilot", duration=5.0)
+    args = argparse.Namespace(envelope=None, throws=None, seed=None, vo=None, controller=None, faults=None, duration=None)
+    assert _spec_from_args(args, stored) == stored
+    args.throws = 80
+    assert _spec_from_args(args, stored).throws == 80
+    fresh = _spec_from_args(argparse.Namespace(envelope=None, throws=5, seed=None, vo=None, controller=None, faults=None, duration=None), None)
+    assert (fresh.envelope, fresh.seed, fresh.vo, fresh.controller, fresh.duration) == ("outdoor", 0, "own", "paper", 10.0)

@@ -16,39 +16,54 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         description="Draw throws 0..N-1 of an envelope from one master seed, fly each with the full stack, "
         "append one row per finished throw to DIR/throws.sqlite, then write DIR/report.html.",
     )
-    p.add_argument("--envelope", choices=ENVELOPES, default="outdoor", help="throw envelope (default: outdoor)")
-    p.add_argument("--throws", type=int, required=True, help="number of throws N")
+    p.add_argument("--envelope", choices=ENVELOPES, default=None, help="throw envelope (default: outdoor)")
+    p.add_argument("--throws", type=int, default=None, help="number of throws N (required for a new campaign)")
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: all CPUs; 1 = in this process)")
-    p.add_argument("--seed", type=int, default=0, help="master seed (default 0): throw i is always the same throw")
+    p.add_argument("--seed", type=int, default=None, help="master seed (default 0): throw i is always the same throw")
     p.add_argument("--out", default=None, help="campaign directory (default: campaigns/<envelope>-<controller>-s<seed>)")
     p.add_argument("--resume", action="store_true", help="continue the campaign in --out (no throw lost or run twice)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786")
-    p.add_argument("--vo", choices=VOS, default="own", help="visual odometry front-end; none = stages 1-3 only (default: own)")
-    p.add_argument("--controller", choices=CONTROLLERS, default="paper", help="paper stack or ArduPilot Throw-mode baseline")
-    p.add_argument("--faults", nargs="*", default=[], metavar="FAULT", help="world faults to enable on every throw")
-    p.add_argument("--duration", type=float, default=10.0, help="simulated seconds per throw (default 10)")
+    p.add_argument("--vo", choices=VOS, default=None, help="visual odometry front-end; none = stages 1-3 only (default: own)")
+    p.add_argument("--controller", choices=CONTROLLERS, default=None, help="paper stack (default) or ArduPilot Throw-mode baseline")
+    p.add_argument("--faults", nargs="*", default=None, metavar="FAULT", help="world faults to enable on every throw")
+    p.add_argument("--duration", type=float, default=None, help="simulated seconds per throw (default 10)")
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
+DEFAULTS = {"envelope": "outdoor", "seed": 0, "vo": "own", "controller": "paper", "faults": (), "duration": 10.0}
+
+
+def _spec_from_args(args, stored: CampaignSpec | None) -> CampaignSpec:
+    """Options given on the command line; the rest from the campaign being resumed, or defaults."""
+    base = stored.to_json() if stored is not None else {**DEFAULTS, "throws": None}
+    given = {k: getattr(args, k) for k in ("envelope", "throws", "seed", "vo", "controller", "faults", "duration")}
+    merged = {**base, **{k: v for k, v in given.items() if v is not None}}
+    merged["faults"] = tuple(merged["faults"])
+    return CampaignSpec(**merged)
+
+
 def run(args) -> int:
+    from pathlib import Path
+
+    from ..campaign.spec import SPEC_FILE, read_spec
     from .main import UserError
 
-    if args.throws < 0:
+    if args.throws is not None and args.throws < 0:
         raise UserError("--throws must be >= 0")
     if args.workers is not None and args.workers < 1:
         raise UserError("--workers must be >= 1")
-    spec = CampaignSpec(
-        envelope=args.envelope,
-        throws=args.throws,
-        seed=args.seed,
-        vo=args.vo,
-        controller=args.controller,
-        faults=tuple(args.faults),
-        duration=args.duration,
-    )
-    out = args.out or f"campaigns/{spec.envelope}-{spec.controller}-s{spec.seed}"
+    stored = None
+    if args.resume:
+        if not args.out:
+            raise UserError("--resume needs --out DIR (the campaign to continue)")
+        if (Path(args.out) / SPEC_FILE).is_file():
+            stored = read_spec(args.out)
+    if stored is None and args.throws is None:
+        raise UserError("--throws is required for a new campaign")
+    spec = _spec_from_args(args, stored)
+    out = args.out or f"campaigns/{spec.envelope}-{spec.controller}-{spec.vo}-s{spec.seed}"
     result = run_campaign(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, progress=not args.quiet)
     p = proportion(result.successes, result.stored)
     print(
