@@ -130,3 +130,18 @@ def test_world_params_load_and_a_missing_key_names_itself():
     del data["ground"]["friction_rate"]
     with pytest.raises(ConfigError, match="ground.friction_rate"):
         from_mapping(WorldParams, data, "world")
+
+
+@pytest.mark.parametrize("rate", [2000.0, 1250.0])
+def test_physics_rate_is_configurable_and_sensors_keep_their_rates(bare_vehicle, rate):
+    w = World(None, bare_vehicle, default_sensors(), np.random.default_rng(0), physics_rate_hz=rate,
+              initial_state=truth(p=(0.0, 0.0, 20.0), v=(0.0, 0.0, 1.0)))  # fmt: skip
+    msgs = []
+    while w.t < 1.0 - 1e-9:
+        msgs += w.step(np.zeros(4))
+    assert w.dt == 1.0 / rate and w.t == pytest.approx(1.0)
+    imu = [m for m in msgs if isinstance(m, ImuSample)]
+    assert len(imu) == 500
+    late = np.array([m.t for m in imu]) - np.arange(1, 501) * 0.002
+    assert late.min() >= -1e-12 and late.max() < w.dt
+    assert w.truth.p_W[2] == pytest.approx(20.0 + 1.0 - 0.5 * 9.81, abs=1e-9)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from ..benchtools import BenchResult, time_per_call
@@ -13,23 +15,21 @@ from .world import World, default_sensors
 
 def _flying_world(sensors) -> World:
     v = load_vehicle()
-    # level hover with small rates high above the ground: the cost of a step does not
-    # depend on the state, and this one stays in the air for the whole benchmark
+    # level hover high above the ground: the cost of a step does not depend on the state
+    # (no branches but the ground), and this one stays in the air for the whole benchmark
     s0 = TruthState(0.0, np.array([0.0, 0.0, 50.0]), np.array([0.1, -0.05, 0.0]), np.array([1.0, 0.0, 0.0, 0.0]),
-                    np.array([0.02, -0.01, 0.005]), np.zeros(3), np.zeros(3), np.full(4, v.hover_thrust))  # fmt: skip
+                    np.zeros(3), np.zeros(3), np.zeros(3), np.full(4, v.hover_thrust))  # fmt: skip
     return World(None, v, sensors, np.random.default_rng(0), initial_state=s0)
 
 
-def _mean_per_step(name: str, w: World, cmd, steps: int, reps: int) -> BenchResult:
+def _mean_per_step(name: str, w: World, cmd, steps: int, reps: int, clock=time.perf_counter) -> BenchResult:
     """Median over ``reps`` runs of the mean time per step of ``steps`` steps (sensor samples spread evenly)."""
-    import time
-
     per = []
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(steps):
             w.step(cmd)
-        per.append((time.perf_counter() - t0) / steps * 1e6)
+        per.append((clock() - t0) / steps * 1e6)
     per.sort()
     return BenchResult(name, per[len(per) // 2], per[int(0.9 * (len(per) - 1))], "us", reps, "aim <= 30 us")
 
@@ -41,7 +41,10 @@ def run_benchmarks(n: int = 20000) -> list[BenchResult]:
     w = _flying_world(default_sensors())
     results.append(time_per_call("world: physics RK4 step + IMU 500 Hz + range 200 Hz (1 kHz)", lambda: w.step(cmd), n,
                                  "aim <= 30 us; median over steps with and without samples"))  # fmt: skip
+    w = _flying_world(default_sensors())
     results.append(_mean_per_step("world: mean per step, RK4 + IMU + range over 1 s simulated", w, cmd, 1000, 20))
+    # CPU time of this process: less disturbed than wall time when the machine is shared
+    results.append(_mean_per_step("world: mean per step, RK4 + IMU + range, CPU time", w, cmd, 1000, 20, time.process_time))
     w = _flying_world([])
     results.append(time_per_call("world: physics RK4 step, no sensors (1 kHz)", lambda: w.step(cmd), n))
     w = World(handling_scenario(600.0, np.random.default_rng(1)), v, default_sensors(), np.random.default_rng(0))

@@ -149,8 +149,8 @@ class Imu:
         sg, sa, gr, ar = self._sg, self._sa, p.gyro_range, p.acc_range
         gx, gy, gz = wx + bgx + sg * n0, wy + bgy + sg * n1, wz + bgz + sg * n2
         ax, ay, az = sx + bax + sa * n3, sy + bay + sa * n4, sz + baz + sa * n5
-        gyro = np.array((gx, gy, gz))
-        acc = np.array((ax, ay, az))
+        b = np.array((gx, gy, gz, ax, ay, az))  # one allocation, two views
+        gyro, acc = b[:3], b[3:]
         if not (-gr < gx < gr and -gr < gy < gr and -gr < gz < gr):
             np.clip(gyro, -gr, gr, out=gyro)  # saturation
         if not (-ar < ax < ar and -ar < ay < ar and -ar < az < ar):

@@ -13,7 +13,11 @@ import numpy as np
 
 @dataclass(slots=True)
 class TruthState:
-    """The true state of the vehicle at time ``t``; all arrays are float64 copies (safe to keep)."""
+    """The true state of the vehicle at time ``t``.
+
+    The world builds a fresh one per step (its arrays are never reused, so they are safe to
+    keep) and hands the same object to every sensor of that step: read it, do not modify it.
+    """
 
     t: float  # s, simulated time
     p_W: np.ndarray  # m, position of the centre of mass r in (1), shape (3,)

@@ -14,7 +14,9 @@ Used by the simulation loop as::
         truth = world.truth                    # TruthState at world.t (for the log only)
 
 ``world.phase`` is "held", "push" or "free"; ``world.t_release`` is known from the
-scenario (inf for handling, 0 without one). While held or pushed the hand sets the state
+scenario (inf for handling, 0 without one). ``world.ground_contact`` says whether the free
+vehicle touches the ground now (always False while the hand holds it), ``world.impacts``
+lists (t, downward speed) of each touch-down. While held or pushed the hand sets the state
 kinematically; the motors still follow the commands through their lag. A release inside a
 step is handled exactly: the hand's state at ``t_release`` (also kept as
 ``world.release_truth``) starts the free flight for the rest of that step.
@@ -26,7 +28,6 @@ bit for bit, and adding a sensor does not change the others' noise.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -176,8 +177,15 @@ class World:
                 self._f = dyn.motor_lag_over(self._f, f_cmd, self.dt, self.vehicle.motor_time_constant)
             else:
                 self._release(f_cmd, t0, t1)
-        else:
-            self._free_step(f_cmd, t0)
+        else:  # free flight: one RK4 step (what _free_step does, inlined: this is the hot loop)
+            calm = self._calm
+            x, f, _ = self._rk4(self._x, self._f, f_cmd, calm if calm is not None else self.params.wind.at(t0), self._d)
+            if x[2] < self._contact_height:
+                self._after_step(x, f, t1, self.dt)
+            else:
+                self.ground_contact = False
+                self._x, self._f = x, f
+                self._d = self._deriv(*x[3:], *self._wrench(*f), *(calm if calm is not None else self.params.wind.at(t1)))
         self._n += 1
         self._truth = None
         out = []
