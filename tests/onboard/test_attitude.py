@@ -112,6 +112,22 @@ def test_correction_gated_on_rate_and_acc_norm(gyro, acc_norm):
     assert not est.last_corrected
 
 
+def test_outlier_directions_rejected_until_they_persist():
+    """Beyond the paper: a gated sample far from the estimate (a shaken IMU) is not used,
+    unless outlier_reinit_samples of them in a row say the estimate is wrong."""
+    p = params(acc_lowpass_hz=0.0, bias_gain=0.0)
+    est = AttitudeEstimator(p)
+    start_at(est, geo.IDENTITY_Q)
+    q_true = geo.q_from_axis_angle([0.0, 1.0, 0.0], math.radians(60.0))
+    for k in range(1, p.outlier_reinit_samples):
+        est.update_imu(ImuSample(k * DT, np.zeros(3), gravity_reading(q_true)))
+        assert not est.last_corrected
+    assert est.tilt() == 0.0 and est.n_outliers == p.outlier_reinit_samples - 1
+    est.update_imu(ImuSample(p.outlier_reinit_samples * DT, np.zeros(3), gravity_reading(q_true)))
+    assert est.last_corrected and est.n_relevelled == 1
+    assert tilt_error(est.q_WB, q_true) < 1e-9
+
+
 def test_correction_levels_an_upside_down_estimate():
     """Globally valid: an antipodal initial estimate converges to the truth under rest."""
     est = AttitudeEstimator(params(k_corr=0.05, acc_lowpass_hz=0.0))

@@ -4,13 +4,12 @@ The logs live in the sibling ``shared/`` folder of the repository root
 (``<repo>/../shared/data/real``); CI keeps a copy of ``shared/`` beside the clone.
 """
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from quadrecover.analysis.replay import fit_lever_arm_from_log, load_log, replay
+from quadrecover.analysis.replay import fit_lever_arm_from_log, load_log, paper_attitude_params, replay
 from quadrecover.onboard.estimation.params import load_estimation_params
 
 DATA = (Path(__file__).resolve().parents[2] / "../shared/data/real").resolve()
@@ -99,18 +98,24 @@ def test_heading_excluded_and_height_not_run_without_range_column(hand_throw):
     assert hand_throw.metrics["height"] is None and "range" in hand_throw.metrics["height_note"]
 
 
-def test_broad_fast_rotation_tilt_rmse_beside_references(est):
-    """BROAD trial 07: 118 s of fast rotation (up to 25 rad/s) without breaks.
+@pytest.mark.parametrize(
+    "trial", ["broad_07_undisturbed_fast_rotation_B.csv.gz", "broad_15_undisturbed_fast_translation_A.csv.gz"]
+)
+def test_broad_tilt_rmse_beside_references(est, trial):
+    """BROAD trial 07: 118 s of fast rotation (up to 25 rad/s) without breaks; trial 15:
+    fast translations (up to 53 m/s²) with small rotations.
 
     The on-board estimator corrects only when |w| < 0.5 rad/s and ||a| - g| < 1 m/s²; in
     between it integrates the gyro. Its error is the gyro-integration drift between those
-    short still moments (README: 0.47 deg mean after 1 s) plus the correction's lag; the
-    references correct on every sample with adaptive gains and reach 0.3-0.8 deg. We get
-    about 0.9 deg (1.6x VQF's 0.5-0.8); 2 deg is the bound asserted. Without the rest
-    gyro-bias estimate (the paper's filter as written) it drifts with the 4 mrad/s bias: ~7 deg.
+    still moments (README: 0.47 deg mean after 1 s) plus the accelerations that pass the
+    gate (a horizontal 4.5 m/s² still does: 25 deg off vertical), which the small k_corr
+    and the outlier gate keep out. We get about 0.8-0.9 deg on both, against VQF's 0.8 and
+    0.5 (it corrects on every sample, with rest detection and bias estimation); 2 deg is
+    the bound asserted. The paper's filter as written (no accelerometer low-pass, no rest
+    gyro bias, no outlier gate) drifts with the 4 mrad/s gyro bias: 7-10 deg.
     """
-    log = load_log(data("broad_07_undisturbed_fast_rotation_B.csv.gz"))
-    paper = replace(est.attitude, bias_gain=0.0, acc_lowpass_hz=0.0)
+    log = load_log(data(trial))
+    paper = paper_attitude_params(est.attitude)
     res = replay(log, est.attitude, est.launch, None, references=("vqf",), extra_attitude={"paper": paper})
     att = res.metrics["attitude"]
     ours = att["ours"]["tilt"]["movement"]

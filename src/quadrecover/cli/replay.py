@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import replace
 from pathlib import Path
 
 from .main import UserError
@@ -78,7 +77,7 @@ def _lever_arm(spec: str, log, default: tuple[float, float, float], allow_nan: b
 
 def run(args: argparse.Namespace) -> int:
     from ..analysis.reference_filters import REFERENCE_FILTERS
-    from ..analysis.replay import LogFormatError, format_table, load_log, replay, write_outputs
+    from ..analysis.replay import LogFormatError, format_table, load_log, paper_attitude_params, replay, write_outputs
     from ..onboard.estimation.params import load_estimation_params
 
     try:
@@ -91,9 +90,8 @@ def run(args: argparse.Namespace) -> int:
     if unknown:
         raise UserError(f"unknown reference filter(s) {', '.join(unknown)}; known: {', '.join(REFERENCE_FILTERS)}")
     r, source = _lever_arm(args.lever_arm, log, est.launch.lever_arm, args.allow_nan)
-    # the paper's (22)-(26) exactly as written, beside our defaults: no accelerometer
-    # low-pass, no rest gyro-bias estimate
-    paper = replace(est.attitude, bias_gain=0.0, acc_lowpass_hz=0.0)
+    # the paper's (22)-(26) exactly as written, beside our defaults
+    paper = paper_attitude_params(est.attitude)
     result = replay(
         log,
         est.attitude,

@@ -2,13 +2,13 @@
 # SI units (rad, s, m). Each value names its source; "assumption" means the paper gives none.
 attitude:
   # 1, fraction of the tilt error beta corrected per gated accelerometer sample, (25).
-  # Assumption (the paper only says k_corr < 1), tuned on the real logs of data/real
-  # (analysis/replay.py): at 500 Hz, 0.003 is a time constant of about 0.7 s of gated
+  # Assumption (the paper only says k_corr < 1), chosen on the real logs of data/real
+  # (quadrecover replay): at 500 Hz, 0.003 is a time constant of about 0.7 s of gated
   # samples. Larger gains follow the accelerations that pass the gate (hand motion,
   # horizontal translation: | |a| - g | < 1 holds for horizontal accelerations up to
-  # 4.5 m/s^2, 25 deg off vertical); smaller ones let gyro bias drift. Tilt RMSE (deg) on
-  # LOG00231 / BROAD 07 / BROAD 15 with the defaults below: k 0.01: 2.4 / 1.5 / 14.3,
-  # k 0.003: 1.3 / 0.9 / 4.8. The first gated sample levels the estimate fully (k = 1).
+  # 4.5 m/s^2, 25 deg off vertical); smaller ones let the gyro drift. Tilt RMSE (deg) on
+  # LOG00231 / BROAD 02 / BROAD 07 with the other defaults below: k 0.01: 2.2 / 0.8 / 1.3,
+  # k 0.003: 1.2 / 0.9 / 0.8. The first gated sample levels the estimate fully (k = 1).
   k_corr: 0.003
   # rad/s, correct only when |omega| is below this. Paper, Sec. II-E.
   omega_max: 0.5
@@ -40,6 +40,15 @@ attitude:
   # motor vibration (5-7 m/s^2 per axis in the real logs) would pass the norm gate on
   # random directions. Assumption: 20 Hz (lag 8 ms, 0.2 deg at the 0.5 rad/s gate).
   acc_lowpass_hz: 20.0
+  # rad (20 deg): once initialised, a gated sample whose direction is further than this from
+  # the estimate is an outlier and not used (beyond the paper). A violently shaken IMU (BROAD
+  # trial 15, 53 m/s^2) passes the norm gate on wild directions; a real attitude error of
+  # the estimate shows on every gated sample. Assumption: 20 deg is 10x the tilt error the
+  # estimator keeps on the real logs.
+  outlier_angle: 0.349
+  # consecutive outliers after which the estimate is re-levelled on the accelerometer
+  # (k = 1): 0.2 s of gated samples at 500 Hz. Assumption.
+  outlier_reinit_samples: 100
 height:
   # m/s^2, sigma_a of the vertical-acceleration error the fixed gain is designed for
   # (vibration, tilt error, drag not modelled). Assumption.

@@ -53,6 +53,8 @@ class AttitudeParams:
     rest_omega_max: float  # rad/s, rest gate for the bias estimate (raw |ω̃|)
     rest_acc_tolerance: float  # m/s², rest gate for the bias estimate (| |ã| − g |)
     acc_lowpass_hz: float  # Hz, first-order low-pass of ã before the gate and (23)–(26); 0 = off
+    outlier_angle: float  # rad, a gated sample with β above this is an outlier (π = never)
+    outlier_reinit_samples: int  # consecutive outliers after which the estimate is re-levelled (k = 1)
 
     def __post_init__(self) -> None:
         check_range("k_corr", self.k_corr, 0.0, 1.0)
@@ -66,6 +68,9 @@ class AttitudeParams:
         check_positive("rest_omega_max", self.rest_omega_max)
         check_positive("rest_acc_tolerance", self.rest_acc_tolerance)
         check_nonnegative("acc_lowpass_hz", self.acc_lowpass_hz)
+        check_range("outlier_angle", self.outlier_angle, 0.0, math.pi)
+        if self.outlier_reinit_samples < 1:
+            raise ConfigError(f"outlier_reinit_samples must be >= 1, got {self.outlier_reinit_samples}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,12 +84,15 @@ class AttitudeState:
     bias_B: tuple[float, float, float]  # rad/s, gyro bias estimate (zeros if off)
     acc_filtered_B: tuple[float, float, float]  # m/s², low-passed accelerometer
     lowpass_started: bool
+    consecutive_outliers: int
     n_samples: int
     n_corrections: int
     n_skipped_nonfinite_gyro: int
     n_skipped_nonfinite_acc: int
     n_skipped_time: int
     n_gaps: int
+    n_outliers: int
+    n_relevelled: int
 
 
 def _correction_axis_angle(
@@ -137,12 +145,15 @@ class AttitudeEstimator:
         "_fay",
         "_faz",
         "_lp_started",
+        "_consecutive_outliers",
         "n_samples",
         "n_corrections",
         "n_skipped_nonfinite_gyro",
         "n_skipped_nonfinite_acc",
         "n_skipped_time",
         "n_gaps",
+        "n_outliers",
+        "n_relevelled",
         "last_corrected",
     )
 
@@ -160,12 +171,15 @@ class AttitudeEstimator:
         self._bx = self._by = self._bz = 0.0
         self._fax = self._fay = self._faz = 0.0
         self._lp_started = False
+        self._consecutive_outliers = 0
         self.n_samples = 0
         self.n_corrections = 0
         self.n_skipped_nonfinite_gyro = 0
         self.n_skipped_nonfinite_acc = 0
         self.n_skipped_time = 0
         self.n_gaps = 0
+        self.n_outliers = 0  # gated samples rejected because β > outlier_angle
+        self.n_relevelled = 0  # full corrections after outlier_reinit_samples outliers in a row
         self.last_corrected = False  # whether the last update applied (23)–(26)
 
     # ------------------------------------------------------------------ read-outs
@@ -266,20 +280,38 @@ class AttitudeEstimator:
         cx, cy, cz = gx - self._bx, gy - self._by, gz - self._bz
         if acc_err >= p.acc_tolerance or cx * cx + cy * cy + cz * cz >= p.omega_max * p.omega_max:
             return
-        self._correct(ax / an, ay / an, az / an, p.k_corr if self._initialized else 1.0)
+        if not self._correct(ax / an, ay / an, az / an):
+            return
         self._initialized = True
         self.last_corrected = True
         self.n_corrections += 1
 
-    def _correct(self, ax: float, ay: float, az: float, k: float) -> None:
+    def _correct(self, ax: float, ay: float, az: float) -> bool:
+        """(23)–(26) towards the unit vector â; False if the sample was rejected as an outlier."""
         qw, qx, qy, qz = self._qw, self._qx, self._qy, self._qz
         # ê = q_pred⁻¹ ⊙ e_z^W: the third row of R_WB
         ex = 2.0 * (qx * qz - qw * qy)
         ey = 2.0 * (qy * qz + qw * qx)
         ez = 1.0 - 2.0 * (qx * qx + qy * qy)
         beta, hx, hy, hz = _correction_axis_angle(ex, ey, ez, ax, ay, az)  # (23), (24)
+        p = self.params
+        if not self._initialized:
+            k = 1.0  # the first gated sample gives the gravity direction
+        elif beta > p.outlier_angle:
+            # a shaken IMU passes the norm gate on a wild direction; a real attitude error
+            # shows on every gated sample, so enough of them in a row re-level the estimate
+            self._consecutive_outliers += 1
+            self.n_outliers += 1
+            if self._consecutive_outliers < p.outlier_reinit_samples:
+                return False
+            k = 1.0
+            self.n_relevelled += 1
+            self._consecutive_outliers = 0
+        else:
+            k = p.k_corr
+            self._consecutive_outliers = 0
         if beta == 0.0:
-            return
+            return True
         half = 0.5 * k * beta
         c = math.cos(half)  # (25)
         s = math.sin(half)
@@ -290,6 +322,7 @@ class AttitudeEstimator:
         nz = qw * dz + qx * dy - qy * dx + qz * c
         inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
         self._qw, self._qx, self._qy, self._qz = nw * inv, nx * inv, ny * inv, nz * inv
+        return True
 
     # ------------------------------------------------------------------ state
     def get_state(self) -> AttitudeState:
@@ -301,12 +334,15 @@ class AttitudeEstimator:
             bias_B=(self._bx, self._by, self._bz),
             acc_filtered_B=(self._fax, self._fay, self._faz),
             lowpass_started=self._lp_started,
+            consecutive_outliers=self._consecutive_outliers,
             n_samples=self.n_samples,
             n_corrections=self.n_corrections,
             n_skipped_nonfinite_gyro=self.n_skipped_nonfinite_gyro,
             n_skipped_nonfinite_acc=self.n_skipped_nonfinite_acc,
             n_skipped_time=self.n_skipped_time,
             n_gaps=self.n_gaps,
+            n_outliers=self.n_outliers,
+            n_relevelled=self.n_relevelled,
         )
 
     def set_state(self, s: AttitudeState) -> None:
@@ -317,9 +353,12 @@ class AttitudeEstimator:
         self._bx, self._by, self._bz = (float(v) for v in s.bias_B)
         self._fax, self._fay, self._faz = (float(v) for v in s.acc_filtered_B)
         self._lp_started = bool(s.lowpass_started)
+        self._consecutive_outliers = s.consecutive_outliers
         self.n_samples = s.n_samples
         self.n_corrections = s.n_corrections
         self.n_skipped_nonfinite_gyro = s.n_skipped_nonfinite_gyro
         self.n_skipped_nonfinite_acc = s.n_skipped_nonfinite_acc
         self.n_skipped_time = s.n_skipped_time
         self.n_gaps = s.n_gaps
+        self.n_outliers = s.n_outliers
+        self.n_relevelled = s.n_relevelled

@@ -6,6 +6,8 @@ on this machine (the paper's whole on-board tick had 2 ms at 500 Hz on a 1.7 GHz
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ...benchtools import BenchResult, time_per_call
@@ -53,7 +55,7 @@ def run_benchmarks(n: int = 20000) -> list[BenchResult]:
     results.append(time_per_call("height vertical acc + predict (27) + update (28)", height_step, n, "aim a few us"))
 
     for comp in (False, True):
-        det = LaunchDetector(est_p.launch.__class__(**{**_fields(est_p.launch), "lever_arm_compensation": comp}))
+        det = LaunchDetector(replace(est_p.launch, lever_arm_compensation=comp))
         st = {"k": 0}
 
         def launch_step(det=det, st=st):
@@ -66,10 +68,6 @@ def run_benchmarks(n: int = 20000) -> list[BenchResult]:
         name = "launch update_imu (29)" + (" lever-arm compensated" if comp else " as written")
         results.append(time_per_call(name, launch_step, n, "aim a few us"))
     return results
-
-
-def _fields(p) -> dict:
-    return {f: getattr(p, f) for f in p.__dataclass_fields__}
 
 
 if __name__ == "__main__":
