@@ -18,7 +18,7 @@ from .conftest import KDT, truth
 
 
 def quiet_imu(lever_arm=(0.0, 0.0, 0.0)) -> Imu:
-    return Imu(ImuParams(500.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 1000.0, lever_arm))
+    return Imu(ImuParams(500.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 1000.0, lever_arm, 250.0))
 
 
 def test_eq1_2_ballistic_fall_after_1s_matches_closed_form_within_1mm(bare_vehicle):

@@ -62,9 +62,10 @@ def test_imu_at_rest_reads_gravity_plus_noise_with_configured_statistics():
     se_a = p.acc_noise_std / math.sqrt(n)
     np.testing.assert_allclose(gyro.mean(0), bg, atol=5 * se_g)
     np.testing.assert_allclose(acc.mean(0), np.array([0.0, 0.0, G]) + ba, atol=5 * se_a)
-    # discrete white noise of a density N sampled at f_s: σ = N √f_s (independent of the model's own property)
-    np.testing.assert_allclose(gyro.std(0), p.gyro_noise_density * math.sqrt(p.rate_hz), rtol=0.03)
-    np.testing.assert_allclose(acc.std(0), p.acc_noise_density * math.sqrt(p.rate_hz), rtol=0.03)
+    # white noise of density N over bandwidth B: σ = N √B (the datasheet's relation; not the model's own property)
+    np.testing.assert_allclose(gyro.std(0), p.gyro_noise_density * math.sqrt(p.noise_bandwidth), rtol=0.03)
+    np.testing.assert_allclose(acc.std(0), p.acc_noise_density * math.sqrt(p.noise_bandwidth), rtol=0.03)
+    assert p.noise_bandwidth <= p.rate_hz / 2
 
 
 def test_imu_bias_random_walk_has_the_configured_rate():

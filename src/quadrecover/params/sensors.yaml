@@ -6,7 +6,7 @@ imu:
   # datasheet PS-MPU-6000A-00 rev 3.4, Sec. 6.1-6.2).
   rate_hz: 500.0
   # rad/s/sqrt(Hz). Datasheet: gyro rate noise spectral density 0.005 deg/s/sqrt(Hz).
-  # Discrete white noise per sample: density * sqrt(rate_hz).
+  # White noise per sample: density * sqrt(noise_bandwidth).
   gyro_noise_density: 8.7266e-5
   # rad/s, 1-sigma per axis of the gyro bias at start. Assumption: residual after the
   # autopilot's start-up gyro calibration (datasheet's raw ZRO tolerance is +-20 deg/s),
@@ -33,6 +33,12 @@ imu:
   # fit on the ballistic phases of LOG00231/LOG00257 confirms that reading (analysis/replay.py).
   # The on-board launch detector's lever arm (estimation.yaml) is the calibrated copy of this.
   lever_arm_B: [-0.01, 0.01, -0.015]
+  # Hz, bandwidth B of the white noise, per-sample sigma = density * sqrt(B). The datasheet
+  # relates them so: 0.005 deg/s/sqrt(Hz) * sqrt(100 Hz) = its 0.05 deg/s rms "total RMS
+  # noise" at 100 Hz bandwidth. Assumption: unfiltered, B = Nyquist = rate_hz / 2, giving
+  # sigma = 0.079 deg/s (gyro) and 0.062 m/s^2 (accelerometer) per sample. (The newer IMU of
+  # the real logs reads about 0.01 m/s^2 at rest: a quieter chip, not this one.)
+  noise_bandwidth: 250.0
 
 rangefinder:
   # Hz. TeraRanger One: up to 1 kHz (TeraRanger One specification sheet). 200 Hz chosen:

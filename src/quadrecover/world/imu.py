@@ -2,12 +2,14 @@
 
 Measurement model per sample k at rate f_s = ``rate_hz`` (Δt = 1/f_s), per axis:
 
-    gyro_k = sat(ω_B + b_g,k + σ_g n),                 σ_g = N_g √f_s
-    acc_k  = sat(a_S + b_a,k + σ_a n),                 σ_a = N_a √f_s
+    gyro_k = sat(ω_B + b_g,k + σ_g n),                 σ_g = N_g √B
+    acc_k  = sat(a_S + b_a,k + σ_a n),                 σ_a = N_a √B
     a_S    = R_WBᵀ (a_W − g) + ω̇ × r + ω × (ω × r)     (specific force at the IMU, lever arm r)
     b_k+1  = b_k + σ_b √Δt n                           (bias random walk)
 
-N are noise densities (unit/√Hz), n ~ N(0, 1), sat clips to ± range. At rest and level the
+N are noise densities (unit/√Hz), B the noise bandwidth (Hz; the datasheet's own relation:
+0.005 °/s/√Hz × √(100 Hz) = 0.05 °/s rms "total noise at 100 Hz bandwidth"; default B = f_s/2,
+unfiltered white noise up to Nyquist), n ~ N(0, 1), sat clips to ± range. At rest and level the
 accelerometer reads (0, 0, +g). Parameters and their sources: ``params/sensors.yaml``.
 """
 
@@ -37,12 +39,16 @@ class ImuParams:
     acc_bias_random_walk: float  # m/s³/√Hz, σ_b of the accelerometer bias random walk
     acc_range: float  # m/s², full scale (saturation)
     lever_arm_B: tuple[float, float, float]  # m, IMU position r from the centre of mass, body axes
+    noise_bandwidth: float  # Hz, bandwidth B of the white noise: per-sample σ = N √B (≤ rate_hz / 2)
 
     def __post_init__(self) -> None:
         check_positive("rate_hz", self.rate_hz)
         for name in ("gyro_noise_density", "gyro_bias_std", "gyro_bias_random_walk",
                      "acc_noise_density", "acc_bias_std", "acc_bias_random_walk"):  # fmt: skip
             check_nonnegative(name, getattr(self, name))
+        check_positive("noise_bandwidth", self.noise_bandwidth)
+        if self.noise_bandwidth > 0.5 * self.rate_hz:
+            raise ConfigError(f"noise_bandwidth ({self.noise_bandwidth} Hz) must not exceed rate_hz / 2 (Nyquist)")
         check_positive("gyro_range", self.gyro_range)
         check_positive("acc_range", self.acc_range)
         if len(self.lever_arm_B) != 3:
@@ -52,13 +58,13 @@ class ImuParams:
 
     @property
     def gyro_noise_std(self) -> float:
-        """rad/s, 1σ of the white noise of one sample, N_g √f_s."""
-        return self.gyro_noise_density * math.sqrt(self.rate_hz)
+        """rad/s, 1σ of the white noise of one sample, N_g √B."""
+        return self.gyro_noise_density * math.sqrt(self.noise_bandwidth)
 
     @property
     def acc_noise_std(self) -> float:
-        """m/s², 1σ of the white noise of one sample, N_a √f_s."""
-        return self.acc_noise_density * math.sqrt(self.rate_hz)
+        """m/s², 1σ of the white noise of one sample, N_a √B."""
+        return self.acc_noise_density * math.sqrt(self.noise_bandwidth)
 
 
 def load_imu_params(path: str | Path | None = None) -> ImuParams:
