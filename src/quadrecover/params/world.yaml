@@ -20,8 +20,11 @@ wind:
   gust_duration: 1.0
 
 hand:
-  # Physiological hand tremor (8-12 Hz band) while the vehicle is held. Assumption:
-  # amplitudes that give about 0.5-1 m/s^2 and 0.1-0.3 rad/s of tremor on the IMU.
+  # Physiological hand tremor (8-12 Hz band) while the vehicle is held. Assumption, checked
+  # against the real hand-throw log (shared/data/real/LOG00231.csv, held 5.6-7.0 s): there the
+  # accelerometer norm varies with std 0.8-0.9 m/s^2; these values give 0.76 m/s^2 with
+  # body rates of 0.15 rad/s on average (the log's hand also moved: 0.8-1.3 rad/s; kept lower
+  # here so that the attitude estimator's 0.5 rad/s gate of Sec. II-E opens while held).
   tremor_freqs: [8.3, 9.7, 11.9]  # Hz, one sinusoid each, random phase per axis
   tremor_pos_amp: 1.5e-4  # m, amplitude of each sinusoid per axis
   tremor_rot_amp: 1.0e-3  # rad, amplitude of each sinusoid per axis
