@@ -11,8 +11,11 @@ Throw (``ThrowScenario``), three phases:
 - **held** for ``hold_duration``: still at the push's start pose, plus tremor and sway
   (``HandParams``) that fade out smoothly over the last ``fade_duration``.
 - **push** for ``push_duration`` T: along a straight line with velocity v(t) = v_rel s(u),
-  s(u) = 3u² − 2u³, u = t/T (zero acceleration at both ends), so the peak acceleration is
-  1.5 |v_rel| / T; meanwhile the body rate spins up as ω(t) = ω_rel s(u) about the fixed body
+  s(u) = 5u⁴ − 4u⁵, u = t/T: the acceleration v_rel s'(u)/T = v_rel 20u³(1 − u)/T starts at
+  zero, peaks at u = 3/4 with PUSH_PEAK_FACTOR |v_rel| / T (2.11 |v_rel| / T) and falls back to
+  zero at release. The late peak and quick fall are those of the real hand throw
+  (shared/data/real/LOG00231: |acc| rises for 0.4 s to 50 m/s², peaks 58 ms before release,
+  then drops to free fall). Meanwhile the body rate spins up as ω(t) = ω_rel s(u) about the fixed body
   axis of ω_rel. The start pose is chosen so that the path ends exactly at the release state
   (position (0, 0, h), q_WB, ω_B, v_W).
 - **free** from t_release = hold + push on: the world integrates the dynamics.
@@ -20,7 +23,7 @@ Throw (``ThrowScenario``), three phases:
 The sampler (``sample_throw``) draws releases from one fixed distribution (issue 2):
 height U(1, 2) m; attitude uniform over SO(3); rate magnitude U(0, max) about a uniform axis;
 speed U(0, max), azimuth U(0, 2π), elevation U(−20°, +80°). Nothing is filtered out. The push
-lasts T = max(MIN_PUSH_DURATION, 1.5 |v| / a_max), so its peak acceleration 1.5 |v| / T never
+lasts T = max(MIN_PUSH_DURATION, 2.11 |v| / a_max), so its peak acceleration 2.11 |v| / T never
 exceeds the envelope's. "Peak push acceleration" is the hand's linear acceleration |a_W|.
 
 Handling (``handling_scenario``): held, carried around (walking bob), tilted, put down on the
@@ -41,6 +44,7 @@ from ..geometry import q_conj, q_exp, q_from_axis_angle, q_log, q_mul
 
 DEG = math.pi / 180.0
 MIN_PUSH_DURATION = 0.15  # s, shortest push (a flick of the arm). Assumption.
+PUSH_PEAK_FACTOR = 20.0 * 27.0 / 256.0  # max of s'(u) = 20u³(1 − u), at u = 3/4: peak |a| = 2.11 |v| / T
 DEFAULT_HOLD_DURATION = 1.0  # s, held still before the push. Assumption: long enough for the
 # attitude estimator's first gravity measurement, short for campaigns.
 ELEVATION_RANGE = (-20.0 * DEG, 80.0 * DEG)  # rad, release-velocity elevation (issue 2)
@@ -139,7 +143,7 @@ class ThrowScenario:
     release_v_W: tuple[float, float, float]  # m/s, velocity at release
     hold_duration: float  # s, held still before the push
     push_duration: float  # s, length T of the push
-    push_peak_acc: float  # m/s², peak |a_W| of the push = 1.5 |v_rel| / T (derived)
+    push_peak_acc: float  # m/s², peak |a_W| of the push = PUSH_PEAK_FACTOR |v_rel| / T (derived)
     envelope: str  # name of the envelope it was drawn from ("" if built by hand)
     faults: tuple = ()  # reserved for fault options (sunlight, vision loss, ...)
 
@@ -168,10 +172,10 @@ class ThrowScenario:
         max_push_acc: float = 25.0,
         envelope: str = "",
     ) -> "ThrowScenario":
-        """A throw whose push lasts max(MIN_PUSH_DURATION, 1.5 |v| / max_push_acc)."""
+        """A throw whose push lasts max(MIN_PUSH_DURATION, PUSH_PEAK_FACTOR |v| / max_push_acc)."""
         v = tuple(float(x) for x in release_v_W)
         speed = math.sqrt(sum(x * x for x in v))
-        push = max(MIN_PUSH_DURATION, 1.5 * speed / max_push_acc)
+        push = max(MIN_PUSH_DURATION, PUSH_PEAK_FACTOR * speed / max_push_acc)
         q = np.asarray(release_q_WB, dtype=float)
         q = q / np.linalg.norm(q)
         return ThrowScenario(
@@ -181,7 +185,7 @@ class ThrowScenario:
             release_v_W=v,
             hold_duration=float(hold_duration),
             push_duration=push,
-            push_peak_acc=1.5 * speed / push,
+            push_peak_acc=PUSH_PEAK_FACTOR * speed / push,
             envelope=envelope,
         )
 
@@ -191,8 +195,8 @@ class ThrowScenario:
         w = np.array(self.release_omega_B)
         q_rel = np.array(self.release_q_WB)
         p_rel = np.array([0.0, 0.0, self.release_height])
-        p_start = p_rel - 0.5 * T * v  # ∫ s(u) du over [0, 1] is 1/2
-        q_start = q_mul(q_rel, q_exp(-0.5 * T * w))  # body-fixed axis: rotation angle |ω| T / 2
+        p_start = p_rel - T / 3.0 * v  # ∫ s(u) du over [0, 1] is 1/3
+        q_start = q_mul(q_rel, q_exp(-T / 3.0 * w))  # body-fixed axis: rotation angle |ω| T / 3
         push = _Push(self.hold_duration, T, p_start, v, q_start, w)
         fade = min(hand.fade_duration, self.hold_duration)
         pose = (tuple(p_start), tuple(q_start))
@@ -395,7 +399,7 @@ class HandState:
 
 
 class _Push:
-    """The push of a throw: v = v_rel s(u), ω = ω_rel s(u), s(u) = 3u² − 2u³, ending at the release state."""
+    """The push of a throw: v = v_rel s(u), ω = ω_rel s(u), s(u) = 5u⁴ − 4u⁵, ending at the release state."""
 
     def __init__(self, t0, T, p_start, v_rel, q_start, omega_rel):
         self.t0, self.T = t0, T
@@ -407,9 +411,10 @@ class _Push:
     def flat(self, t: float) -> tuple:
         T = self.T
         u = min(max((t - self.t0) / T, 0.0), 1.0)
-        s = u * u * (3.0 - 2.0 * u)  # s(u)
-        S = u * u * u * (1.0 - 0.5 * u)  # ∫₀ᵘ s
-        ds = 6.0 * u * (1.0 - u) / T  # s'(u) / T
+        u3 = u * u * u
+        s = u3 * u * (5.0 - 4.0 * u)  # s(u)
+        S = u3 * u * u * (1.0 - 2.0 / 3.0 * u)  # ∫₀ᵘ s
+        ds = 20.0 * u3 * (1.0 - u) / T  # s'(u) / T
         (px, py, pz), (vx, vy, vz), (wx, wy, wz) = self.p_start, self.v_rel, self.omega_rel
         TS = T * S
         q = _qmul(self.q_start, _qexp(TS * wx, TS * wy, TS * wz))
