@@ -189,3 +189,23 @@ def test_handling_never_releases_goes_to_the_ground_and_never_looks_like_free_fa
     assert tilt.max() > 20.0  # tilted by hand
     mean_50ms = np.convolve(f, np.ones(12) / 12, mode="valid")
     assert mean_50ms.min() > 2.0 + vehicle.c_idle + 2.0  # (29) never close to triggering
+
+
+def test_world_imu_reads_the_hands_specific_force_while_held(vehicle):
+    # GIVEN a noise-free IMU with a lever arm, in a world whose hand holds and pushes
+    from quadrecover.world.imu import Imu, ImuParams
+
+    r = (-0.01, 0.01, -0.015)
+    imu = Imu(ImuParams(500.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 1000.0, r, 250.0))
+    sc = throw_for_index("outdoor", 5, 2)
+    w = World(sc, vehicle, [imu], np.random.default_rng(0))
+    hp = sc.hand_path(load_hand_params(), np.random.default_rng(0).spawn(1)[0])  # the world's hand draw
+    n = 0
+    while w.t < sc.t_release - 0.01:
+        for m in w.step(np.full(4, vehicle.thrust_min)):
+            hs = hp.state(m.t)
+            # THEN gyro = the hand's body rate and acc = its specific force at the IMU
+            np.testing.assert_allclose(m.gyro_B, hs.omega_B, atol=1e-12)
+            np.testing.assert_allclose(m.acc_B, specific_force_B(_truth_of(hs, m.t), r), atol=1e-9)
+            n += 1
+    assert n > 500
