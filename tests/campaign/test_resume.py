@@ -125,3 +125,11 @@ def test_resume_verb_takes_unspecified_options_from_campaign_json(tmp_path):
     assert _spec_from_args(args, stored).throws == 80
     fresh = _spec_from_args(argparse.Namespace(envelope=None, throws=5, seed=None, vo=None, controller=None, faults=None, duration=None), None)
     assert (fresh.envelope, fresh.seed, fresh.vo, fresh.controller, fresh.duration) == ("outdoor", 0, "own", "paper", 10.0)
+
+
+def test_retry_errors_flies_the_broken_throws_again(tmp_path):
+    out = tmp_path / "c"
+    run_campaign(SPEC, out, fly=FakeFlight(SPEC, raise_at=4), workers=1, progress=False)
+    run = run_campaign(SPEC, out, fly=FakeFlight(SPEC), workers=1, resume=True, retry_errors=True, progress=False)
+    assert run.flown == 1
+    assert store_frames_equal(load_results(out), uninterrupted(tmp_path))

@@ -64,14 +64,22 @@ def run_campaign(
     resume: bool = False,
     fly=None,
     progress: bool = True,
+    retry_errors: bool = False,
 ) -> CampaignRun:
-    """Fly the throws of `spec` not yet stored in `out_dir`; returns what was done."""
+    """Fly the throws of `spec` not yet stored in `out_dir`; returns what was done.
+
+    With ``resume``, a stored spec with more throws than `spec` wins (the campaign is
+    continued, never shrunk). ``retry_errors`` first deletes the rows of throws whose flight
+    raised (outcome "error", e.g. a broken install) so that they are flown again.
+    """
     out_dir = Path(out_dir)
     prepare(spec, out_dir, resume)
     if resume:
         spec = read_spec(out_dir) if read_spec(out_dir).throws > spec.throws else spec
     fly = ThrowFlight(spec) if fly is None else fly
     store = ResultStore.in_dir(out_dir)
+    if retry_errors:
+        store.delete_errors()
     done = store.done_indices()
     pending = [i for i in range(spec.throws) if i not in done]
     executor = make_executor(workers, scheduler)

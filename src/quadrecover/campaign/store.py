@@ -118,6 +118,15 @@ class ResultStore:
             return 0
         return int(self._con.execute(f"SELECT COALESCE(SUM(success), 0) FROM {TABLE}").fetchone()[0])
 
+    def delete_errors(self) -> list[int]:
+        """Remove the rows of throws whose flight raised (outcome 'error'); returns their indices."""
+        if "outcome" not in self._columns:
+            return []
+        with self._con:
+            idx = [int(r[0]) for r in self._con.execute(f"SELECT idx FROM {TABLE} WHERE outcome = 'error'")]
+            self._con.execute(f"DELETE FROM {TABLE} WHERE outcome = 'error'")
+        return idx
+
     def append(self, row: dict) -> None:
         """Insert one throw's row in its own transaction; a duplicate index raises."""
         if "idx" not in row:

@@ -22,6 +22,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="master seed (default 0): throw i is always the same throw")
     p.add_argument("--out", default=None, help="campaign directory (default: campaigns/<envelope>-<controller>-s<seed>)")
     p.add_argument("--resume", action="store_true", help="continue the campaign in --out (no throw lost or run twice)")
+    p.add_argument("--retry-errors", action="store_true", help="with --resume: fly again the throws whose flight raised")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786")
     p.add_argument("--vo", choices=VOS, default=None, help="visual odometry front-end; none = stages 1-3 only (default: own)")
     p.add_argument("--controller", choices=CONTROLLERS, default=None, help="paper stack (default) or ArduPilot Throw-mode baseline")
@@ -64,7 +65,7 @@ def run(args) -> int:
         raise UserError("--throws is required for a new campaign")
     spec = _spec_from_args(args, stored)
     out = args.out or f"campaigns/{spec.envelope}-{spec.controller}-{spec.vo}-s{spec.seed}"
-    result = run_campaign(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, progress=not args.quiet)
+    result = run_campaign(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, progress=not args.quiet, retry_errors=args.retry_errors)
     p = proportion(result.successes, result.stored)
     print(
         f"campaign {out}: {result.stored} throws stored ({result.flown} flown now, {result.executor} x{result.workers}, "
