@@ -129,7 +129,10 @@ def make_stack(vehicle: VehicleParams, *, vo: str, controller: str, config_overr
         from .onboard.vision_pipeline import make_vision
 
         vision = make_vision(vo, vehicle=vehicle, config=config)
-    return OnboardStack(vehicle, config, vision=vision)
+    stack = OnboardStack(vehicle, config, vision=vision)
+    if vision is not None:
+        vision.bind(stack.attitude, stack.height)
+    return stack
 
 
 class HoldMonitor:

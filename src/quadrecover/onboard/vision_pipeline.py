@@ -1,0 +1,127 @@
+"""The paper's vision pipeline: a VO front-end (SVO or ours) fused with the IMU in an EKF.
+
+Paper Sec. III-B stage 3 and Sec. IV-A: the down-looking camera's frames go to the visual
+odometry, which initialises while the vehicle drifts at constant height, with an initial
+scale from the range/IMU height estimate; its pose is fused with the IMU (SVO + MSF there,
+``VisualFrontend`` + ``VisualInertialEkf`` here). This class is what the on-board stack
+plugs in as its ``VisionEstimate`` (``onboard/stack.py``).
+
+Initialisation uses the on-board estimates the stack already has: the IMU attitude
+(22)–(26) and the range/IMU height and vertical velocity (27)–(28). ``bind`` hands them
+over once; they are read, never written.
+
+Sessions: every time the front-end (re-)initialises it starts a new VO frame V and a new
+scale. If the EKF is still healthy it is re-aligned to the new session (keeping position,
+velocity, attitude and biases); otherwise it is initialised afresh.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..geometry import rot_to_q
+from ..messages import ImageFrame, ImuSample, RangeSample
+from ..vehicle import VehicleParams
+from .estimation.vio import VisualInertialEkf, load_vio_params
+from .vision.frontend import VisualFrontend, load_vision_config
+
+# Chosen by measurement (README, "Visual odometry back-ends"): see issue 4's closing note.
+DEFAULT_VO = "own"
+VO_BACKENDS = ("own", "svo")
+
+
+class VisionPipeline:
+    """VO front-end + visual-inertial EKF behind the stack's ``VisionEstimate`` interface."""
+
+    def __init__(self, frontend: VisualFrontend, ekf: VisualInertialEkf):
+        self.frontend = frontend
+        self.ekf = ekf
+        self._attitude = None  # on-board IMU attitude estimator (read only)
+        self._height = None  # on-board height filter (read only)
+        self._session: int | None = None
+        self.n_init = 0  # EKF (re-)initialisations
+        self.n_realign = 0
+
+    def bind(self, attitude, height) -> None:
+        """Give read access to the IMU attitude estimator and the height filter of the stack."""
+        self._attitude = attitude
+        self._height = height
+
+    # ---- VisionEstimate -----------------------------------------------------------------
+
+    def update_imu(self, sample: ImuSample) -> None:
+        self.ekf.update_imu(sample)
+
+    def update_range(self, sample: RangeSample) -> None:
+        if self.ekf.initialized:
+            self.ekf.update_range(sample)
+
+    def update_image(self, frame: ImageFrame, height_hint: float) -> None:
+        q_hint = self._imu_attitude()
+        meas = self.frontend.update(frame, height_hint, q_hint)
+        if meas is None:
+            return
+        ekf = self.ekf
+        if ekf.initialized and not ekf.diverged and meas.session == self._session:
+            ekf.update_vision(meas)
+            return
+        q_WV = self._session_attitude()
+        if ekf.initialized and not ekf.diverged:
+            if ekf.realign(meas, 1.0, q_WV=q_WV):
+                self._session = meas.session
+                self.n_realign += 1
+            return
+        if q_hint is None or self._height is None or not self._height.initialized:
+            return
+        if ekf.initialize(meas.t, q_hint, self._height.z, self._height.z_dot, meas, 1.0, q_WV=q_WV):
+            self._session = meas.session
+            self.n_init += 1
+
+    @property
+    def ready(self) -> bool:
+        return bool(self.ekf.ready) and not self.ekf.diverged
+
+    @property
+    def diverged(self) -> bool:
+        return bool(self.ekf.diverged)
+
+    @property
+    def p_W(self) -> np.ndarray:
+        return self.ekf.p_W
+
+    @property
+    def v_W(self) -> np.ndarray:
+        return self.ekf.v_W
+
+    @property
+    def q_WB(self) -> np.ndarray:
+        return self.ekf.q_WB
+
+    def reset(self) -> None:
+        self.frontend.reset()
+        self.ekf.reset()
+        self._session = None
+
+    # ---- helpers ------------------------------------------------------------------------
+
+    def _imu_attitude(self) -> np.ndarray | None:
+        att = self._attitude
+        if att is None or not att.initialized:
+            return None
+        q = np.asarray(att.q_WB, dtype=float)
+        return q if np.all(np.isfinite(q)) else None
+
+    def _session_attitude(self) -> np.ndarray | None:
+        """q_WV: V is the body frame at the session's first keyframe; its attitude then."""
+        R = self.frontend._R_WB_session  # set by the front-end when a session initialises
+        return rot_to_q(R) if R is not None else None
+
+
+def make_vision(vo: str, *, vehicle: VehicleParams, config=None) -> VisionPipeline:
+    """The vision pipeline with back-end ``vo`` ("own" or "svo") and default parameters."""
+    if vo not in VO_BACKENDS:
+        raise ValueError(f"vo must be one of {', '.join(VO_BACKENDS)}, got {vo!r}")
+    frontend = VisualFrontend(load_vision_config(), backend=vo)
+    ekf = VisualInertialEkf(load_vio_params())
+    return VisionPipeline(frontend, ekf)
+
