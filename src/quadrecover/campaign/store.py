@@ -187,7 +187,10 @@ def load_results(out_dir: str | Path) -> pd.DataFrame:
 
 
 def deterministic_part(df: pd.DataFrame) -> pd.DataFrame:
-    return df.drop(columns=[c for c in NONDETERMINISTIC_COLUMNS if c in df.columns])
+    """Without the wall-clock columns, and without columns that hold no value at all (a column
+    is created by the first row that has it, so a deleted error row can leave an empty one)."""
+    df = df.drop(columns=[c for c in NONDETERMINISTIC_COLUMNS if c in df.columns])
+    return df[[c for c in df.columns if df[c].notna().any()]]
 
 
 def store_frames_equal(a: pd.DataFrame, b: pd.DataFrame) -> bool:
