@@ -1,0 +1,248 @@
+"""The on-board stack: idle before launch, stage sequence on synthetic sensors, NaN safety,
+sources per stage and the vision plug-in (a fake VisionEstimate)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from quadrecover.config import ConfigError
+from quadrecover.messages import ImageFrame, ImuSample, RangeSample, RotorCommand
+from quadrecover.onboard.recovery.supervisor import Stage
+from quadrecover.onboard.stack import OnboardConfig, OnboardStack, VisionEstimate
+from quadrecover.vehicle import G, load_vehicle
+
+DT = 0.002  # s, 500 Hz IMU
+V = load_vehicle()
+
+
+class Feeder:
+    """Synthetic IMU and range messages on one clock."""
+
+    def __init__(self, stack, seed=0):
+        self.stack = stack
+        self.t = 0.0
+        self.rng = np.random.default_rng(seed)
+        self.cmds = []
+
+    def imu(self, n, gyro=(0, 0, 0), acc=(0, 0, G), noise=0.02, range_m=None):
+        for k in range(n):
+            self.t += DT
+            s = ImuSample(self.t, np.asarray(gyro, float) + self.rng.normal(0, 1e-3, 3), np.asarray(acc, float) + self.rng.normal(0, noise, 3))
+            self.cmds.append(self.stack.update_imu(s))
+            if range_m is not None and k % 2 == 0:
+                self.stack.update_range(RangeSample(self.t, range_m))
+
+    def held(self, n=300):
+        self.imu(n)
+
+    def launch(self, n=40, gyro=(0.0, 0.0, 0.0)):
+        self.imu(n, gyro=gyro, acc=(0, 0, 0.5))
+
+
+def new_stack(vision=None, **overrides):
+    return OnboardStack(V, OnboardConfig.load(overrides=overrides or None), vision=vision)
+
+
+def test_config_loads_both_files_and_overrides_are_validated():
+    cfg = OnboardConfig.load()
+    assert cfg.supervisor.tilt_threshold == pytest.approx(math.radians(20))
+    assert cfg.control.thrust.stage1_thrust == "paper"
+    cfg = OnboardConfig.load(overrides={"control.thrust.stage1_thrust": "tilt_shaped", "control": {"rates": {"p_pq": 25.0}}})
+    assert cfg.control.thrust.stage1_thrust == "tilt_shaped" and cfg.control.rates.p_pq == 25.0
+    with pytest.raises(ConfigError, match="stage1_thrust"):
+        OnboardConfig.load(overrides={"control.thrust.stage1_thrust": "fast"})
+    with pytest.raises(ConfigError, match="unknown key"):
+        OnboardConfig.load(overrides={"control.rates.p_qq": 1.0})
+    with pytest.raises(ConfigError, match="p_rp"):
+        OnboardConfig.load(overrides={"control.attitude.p_rp": -1.0})
+
+
+def test_missing_key_in_control_yaml_is_an_error(tmp_path):
+    from quadrecover.onboard.control.params import CONTROL_YAML
+
+    text = CONTROL_YAML.read_text().replace("    p_yaw: 5.0", "")
+    bad = tmp_path / "control.yaml"
+    bad.write_text(text)
+    with pytest.raises(ConfigError, match="p_yaw"):
+        OnboardConfig.load(control_path=bad)
+
+
+def test_idle_thrust_before_launch_and_while_held():
+    st = new_stack()
+    f = Feeder(st)
+    f.held(500)
+    assert st.stage == Stage.IDLE
+    for cmd in f.cmds:
+        assert isinstance(cmd, RotorCommand)
+        np.testing.assert_array_equal(cmd.thrusts, np.full(4, V.thrust_min))
+
+
+def test_throw_level_then_hover_reaches_stage3_with_events_and_reference():
+    st = new_stack()
+    f = Feeder(st)
+    f.held()
+    f.launch()
+    assert st.stage >= Stage.ATTITUDE
+    assert st.t_launch is not None
+    # level and slow: stage 1 is skipped straight into 2; hover on a 1.2 m range
+    f.imu(300, range_m=1.2)
+    assert st.stage == Stage.HEIGHT
+    names = [e[1] for e in st.events]
+    assert names.index("launch_detected") < names.index("stage 1") < names.index("stage 2") < names.index("stage 3")
+    assert "reference_height" in names
+    tel = st.telemetry()
+    assert tel["stage"] == 3.0
+    assert tel["z_ref"] == pytest.approx(1.2, abs=0.05)
+    assert all(isinstance(v, float) for v in tel.values())
+    assert tel["c_des"] > 0 and all(V.thrust_min <= tel[k] <= V.thrust_max for k in ("f1", "f2", "f3", "f4"))
+
+
+def test_height_filter_starts_with_the_imu_dead_reckoned_vertical_velocity():
+    st = new_stack()
+    f = Feeder(st)
+    f.held()
+    f.launch(n=100)  # 0.2 s of free fall at ~ -0.5 + ... m/s^2 net: about -1.9 m/s
+    assert st.stage == Stage.VERTICAL_VELOCITY
+    st.update_range(RangeSample(f.t, 3.0))
+    init = [e for e in st.events if e[1] == "height_filter" and "initialised" in e[2]]
+    assert init
+    expected = -(G - 0.5) * 100 * DT
+    assert st.height.z_dot == pytest.approx(expected, rel=0.15)
+    st0 = new_stack(**{"stack.height_init_velocity": "zero"})
+    f0 = Feeder(st0)
+    f0.held()
+    f0.launch(n=100)
+    st0.update_range(RangeSample(f0.t, 3.0))
+    assert st0.height.z_dot == 0.0
+
+
+def test_stage1_commands_upright_from_upside_down():
+    st = new_stack()
+    f = Feeder(st)
+    f.held()
+    # pretend the estimator sees the vehicle upside down (it rotated in the hand)
+    f.imu(int(math.pi / (5.0 * DT)), gyro=(5.0, 0.0, 0.0), acc=(0.0, 0.0, 0.0))
+    assert st.stage == Stage.ATTITUDE
+    tel = st.telemetry()
+    assert abs(tel["omega_des_x"]) + abs(tel["omega_des_y"]) > 5.0  # turning back hard
+    assert tel["c_des"] == pytest.approx(G)  # the paper's stage-1 thrust
+
+
+def test_tilt_shaped_stage1_thrust_is_idle_while_upside_down():
+    st = new_stack(**{"control.thrust.stage1_thrust": "tilt_shaped"})
+    f = Feeder(st)
+    f.held()
+    f.imu(int(math.pi / (5.0 * DT)), gyro=(5.0, 0.0, 0.0), acc=(0.0, 0.0, 0.0))
+    tel = st.telemetry()
+    assert tel["c_des"] == pytest.approx(V.c_idle)
+    assert tel["c_applied"] >= V.c_idle  # the allocation may raise it for the torque
+
+
+@pytest.mark.parametrize("bad", ["gyro_nan", "acc_inf", "t_nan", "t_back", "wrong_shape"])
+def test_stack_does_not_crash_on_nan(bad):
+    st = new_stack()
+    f = Feeder(st)
+    f.held()
+    f.launch()
+    f.imu(100, range_m=1.0)
+    prev = f.cmds[-1]
+    t = f.t + DT
+    gyro, acc = np.zeros(3), np.array([0, 0, G])
+    if bad == "gyro_nan":
+        gyro = np.array([np.nan, 0, 0])
+    elif bad == "acc_inf":
+        acc = np.array([0, np.inf, G])
+    elif bad == "t_nan":
+        t = math.nan
+    elif bad == "t_back":
+        t = f.t - 0.5
+    elif bad == "wrong_shape":
+        gyro = np.zeros(2)
+    cmd = st.update_imu(ImuSample(t, gyro, acc))
+    np.testing.assert_array_equal(cmd.thrusts, prev.thrusts)  # previous command kept
+    assert any(e[1] == "imu_sample_dropped" for e in st.events)
+    st.update_range(RangeSample(f.t, math.nan))  # a missing reading is fine too
+    f.imu(50, range_m=1.0)
+    assert np.all(np.isfinite(f.cmds[-1].thrusts))
+    assert not any(e[1] == "internal_error" for e in st.events)
+    assert all(math.isfinite(v) or math.isnan(v) for v in st.telemetry().values())
+
+
+class FakeVision:
+    """A VisionEstimate whose health the test switches."""
+
+    def __init__(self):
+        self.ready = False
+        self.diverged = False
+        self.p_W = np.array([1.0, 2.0, 1.2])
+        self.v_W = np.array([0.5, 0.0, 0.0])
+        self.q_WB = np.array([1.0, 0.0, 0.0, 0.0])
+        self.n_imu = 0
+        self.images = []
+        self.resets = 0
+
+    def update_imu(self, sample):
+        self.n_imu += 1
+
+    def update_image(self, frame, height_hint):
+        self.images.append(height_hint)
+
+    def reset(self):
+        self.resets += 1
+        self.ready = False
+        self.diverged = False
+
+
+def test_vision_plugs_in_for_stages_4_and_5_and_falls_back_to_3_when_lost():
+    vis = FakeVision()
+    assert isinstance(vis, VisionEstimate)
+    st = new_stack(vision=vis)
+    f = Feeder(st)
+    f.held()
+    f.launch()
+    img = ImageFrame(f.t, np.zeros((4, 4), np.uint8))
+    st.update_image(img)
+    assert vis.images == []  # no images before stage 3
+    f.imu(300, range_m=1.2)
+    assert st.stage == Stage.HEIGHT
+    st.update_image(ImageFrame(f.t, np.zeros((4, 4), np.uint8)))
+    assert vis.images and vis.images[-1] == pytest.approx(1.2, abs=0.05)  # height hint
+    vis.ready = True
+    f.imu(1, range_m=1.2)
+    assert st.stage == Stage.VELOCITY  # 3 -> 4: v_xy = 0.5 m/s is not small yet
+    tel = st.telemetry()
+    assert tel["zdot_ctrl"] == pytest.approx(0.0)  # vision's vertical velocity in stage 4
+    assert tel["a_des_x"] < 0  # braking the 0.5 m/s drift (d_xy on, p_xy off)
+    vis.v_W = np.array([0.05, 0.0, 0.0])
+    f.imu(1, range_m=1.2)
+    assert st.stage == Stage.POSITION
+    tel = st.telemetry()
+    assert (tel["p_ref_x"], tel["p_ref_y"], tel["p_ref_z"]) == (1.0, 2.0, 1.2)
+    assert math.isfinite(tel["psi_ref"])
+    resets = vis.resets
+    vis.ready = False  # tracking lost
+    f.imu(1, range_m=1.2)
+    assert st.stage == Stage.HEIGHT
+    assert vis.resets == resets + 1
+    assert any(e[1] == "vision_reset" for e in st.events)
+    assert vis.n_imu == len(f.cmds)  # every valid IMU sample reached vision
+
+
+def test_without_vision_the_stack_stays_in_stage3():
+    st = new_stack()
+    f = Feeder(st)
+    f.held()
+    f.launch()
+    f.imu(1000, range_m=1.2)
+    assert st.stage == Stage.HEIGHT
+    assert st.update_image(ImageFrame(f.t, np.zeros((4, 4), np.uint8))) is None
+
+
+def test_reset_returns_to_idle():
+    st = new_stack()
+    f = Feeder(st)
+    f.held()
+    f.launch()
+    st.reset()
+    assert st.stage == Stage.IDLE and st.events == [] and st.t_launch is None
