@@ -501,4 +501,31 @@ def test_range_height_update_corrects_a_wrong_initial_height():
         else:
             ekf.update_range(msg)
     assert abs(ekf.p_W[2] - traj.position(ekf.t)[2]) < 0.03
-    assert ekf.counters.range_accepted > 100
+    assert ekf.counters.range_accepted > 60  # 20 Hz height updates over 4 s
+
+
+@pytest.mark.parametrize("rotation", [True, False])
+@pytest.mark.parametrize("lever", [False, True])
+def test_filter_measurement_rows_agree_with_the_pure_vision_model(rotation, lever):
+    rng = np.random.default_rng(12)
+    params = load_vio_params()
+    if lever:
+        params = dataclasses.replace(params, sensor_position_B=(0.06, 0.01, -0.03),
+                                     sensor_rotation_BS=tuple(geo.q_normalize(rng.normal(size=4))))
+    ekf = VisualInertialEkf(params)
+    q_WB, q_WV = geo.q_normalize(rng.normal(size=4)), geo.q_normalize(rng.normal(size=4))
+    meas = VisualMeasurement(0.0, rng.normal(size=3), geo.q_normalize(rng.normal(size=4)) if rotation else None, 100, 1.0)
+    assert ekf.initialize(0.0, q_WB, 1.2, 0.1, meas, 0.9, q_WV=q_WV)
+    row = ekf._rows[0]
+    r, H, R, _ = ekf._vision_rows(row, meas, 0.0)
+    p_hat, q_hat, H_p, H_q = vio.vision_prediction(
+        np.array(row[1:4]), np.array(row[7:11]), ekf.scale, ekf.q_WV, ekf.p_WV, np.array(params.sensor_position_B),
+        np.array(params.sensor_rotation_BS),
+    )
+    np.testing.assert_allclose(r[:3], meas.p_V - p_hat, atol=1e-12)
+    np.testing.assert_allclose(H[:3], H_p, atol=1e-12)
+    if rotation:
+        np.testing.assert_allclose(H[3:], H_q, atol=1e-12)
+        np.testing.assert_allclose(r[3:], geo.q_log(geo.q_mul(geo.q_conj(q_hat), meas.q_V)), atol=1e-12)
+    else:
+        assert H.shape == (3, vio.N_ERR)

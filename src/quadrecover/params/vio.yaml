@@ -85,11 +85,13 @@ vio:
   range_min: 0.2  # m, TeraRanger One minimum distance (DESIGN.md)
   range_max: 14.0  # m, TeraRanger One maximum distance (DESIGN.md)
   range_max_tilt: 0.5  # rad, no height update beyond this tilt (about 29 deg; assumption: beam leaves flat ground model)
-  range_min_period: 0.02  # s, range samples closer than this in time are skipped (50 Hz updates; assumption)
+  range_min_period: 0.05  # s, range samples closer than this in time are skipped (20 Hz height updates; assumption: the
+  # range/IMU height filter (27)-(28) uses every sample, the EKF needs only the low-frequency height)
 
   # --- timing ---
   buffer_length: 256  # 1, IMU states kept for delayed updates (0.5 s at 500 Hz; assumption)
-  covariance_steps: 5  # 1, IMU samples merged into one covariance step (10 ms at 500 Hz; assumption)
+  covariance_steps: 10  # 1, IMU samples merged into one covariance step (20 ms at 500 Hz; assumption: first-order
+  # transition with the exact rotation block and the mid-step attitude stays accurate at this length)
   fusion_lag: 0.06  # s, range updates wait this long for older camera frames (> camera latency; assumption)
   max_imu_dt: 0.05  # s, a larger gap between IMU samples is logged as an event (assumption)
 

@@ -254,18 +254,7 @@ def propagate_nominal(row: tuple, t1: float, g1: tuple, a1: tuple, b_g: tuple, b
     wx = (0.5 * (g0x + g1[0]) - b_g[0]) * dt
     wy = (0.5 * (g0y + g1[1]) - b_g[1]) * dt
     wz = (0.5 * (g0z + g1[2]) - b_g[2]) * dt
-    ang = math.sqrt(wx * wx + wy * wy + wz * wz)
-    if ang < 1e-12:
-        dw, s = 1.0, 0.5
-    else:
-        dw, s = math.cos(0.5 * ang), math.sin(0.5 * ang) / ang
-    dx, dy, dz = wx * s, wy * s, wz * s
-    nw = qw * dw - qx * dx - qy * dy - qz * dz
-    nx = qw * dx + qx * dw + qy * dz - qz * dy
-    ny = qw * dy - qx * dz + qy * dw + qz * dx
-    nz = qw * dz + qx * dy - qy * dx + qz * dw
-    n = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-    nw, nx, ny, nz = nw * n, nx * n, ny * n, nz * n
+    nw, nx, ny, nz = _q_mul_exp(qw, qx, qy, qz, wx, wy, wz)
     aw1x, aw1y, aw1z = _world_acc(nw, nx, ny, nz, a1[0] - b_a[0], a1[1] - b_a[1], a1[2] - b_a[2])
     # (1) ṗ = v, v̇ = R (ã − b_a) + g, trapezoidal
     nvx = vx + 0.5 * (aw0x + aw1x) * dt
@@ -278,6 +267,43 @@ def propagate_nominal(row: tuple, t1: float, g1: tuple, a1: tuple, b_g: tuple, b
         nw, nx, ny, nz,
         g1[0], g1[1], g1[2], a1[0], a1[1], a1[2],
         aw1x, aw1y, aw1z,
+    )
+
+
+def _q_mul_exp(qw: float, qx: float, qy: float, qz: float, rx: float, ry: float, rz: float) -> tuple:
+    """Normalised q ⊗ Exp(r) for floats (r a rotation vector in the frame of q's right side)."""
+    ang = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if ang < 1e-12:
+        dw, s = 1.0, 0.5
+    else:
+        dw, s = math.cos(0.5 * ang), math.sin(0.5 * ang) / ang
+    dx, dy, dz = rx * s, ry * s, rz * s
+    nw = qw * dw - qx * dx - qy * dy - qz * dz
+    nx = qw * dx + qx * dw + qy * dz - qz * dy
+    ny = qw * dy - qx * dz + qy * dw + qz * dx
+    nz = qw * dz + qx * dy - qy * dx + qz * dw
+    n = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    return nw * n, nx * n, ny * n, nz * n
+
+
+def _qmul_t(a: tuple, b: tuple) -> tuple:
+    """Hamilton product a ⊗ b of float 4-tuples [w, x, y, z]."""
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return (
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    )
+
+
+def _rot_rows(w: float, x: float, y: float, z: float) -> tuple:
+    """Rows of the rotation matrix of the unit quaternion [w, x, y, z], as float tuples."""
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
     )
 
 
@@ -334,24 +360,24 @@ def tilt_cos(qw: float, qx: float, qy: float, qz: float) -> float:
 def kalman_update(
     P: np.ndarray, r: np.ndarray, H: np.ndarray, R: np.ndarray, chi2: float
 ) -> tuple[bool, float, np.ndarray | None, np.ndarray]:
-    """Gated EKF update. Returns ``(accepted, d², δx or None, P⁺)`` (Joseph form).
+    """Gated EKF update. Returns ``(accepted, d², δx or None, P⁺)``.
 
     d² = rᵀ S⁻¹ r with S = H P Hᵀ + R; the update is rejected (P unchanged) when
-    d² > ``chi2`` or S is singular.
+    d² > ``chi2`` or S is not invertible. P⁺ = P − K (P Hᵀ)ᵀ, symmetrised: with the optimal
+    gain this equals the Joseph form (I − KH) P (I − KH)ᵀ + K R Kᵀ, at a third of the cost.
     """
     PHt = P @ H.T
     S = H @ PHt + R
     try:
-        S_inv_r = np.linalg.solve(S, r)
+        S_inv = np.linalg.inv(S)
     except np.linalg.LinAlgError:
         return False, math.inf, None, P
-    d2 = float(r @ S_inv_r)
+    d2 = float(r @ S_inv @ r)
     if not d2 <= chi2:  # also catches NaN
         return False, d2, None, P
-    K = np.linalg.solve(S, PHt.T).T
+    K = PHt @ S_inv
     dx = K @ r
-    IKH = np.eye(P.shape[0]) - K @ H
-    P_new = IKH @ P @ IKH.T + K @ R @ K.T
+    P_new = P - K @ PHt.T
     P_new = 0.5 * (P_new + P_new.T)
     return True, d2, dx, P_new
 
@@ -393,11 +419,23 @@ class VisualInertialEkf:
         p = self.params
         self._p_BS = np.array(p.sensor_position_B, dtype=float)
         self._q_BS = geo.q_normalize(np.array(p.sensor_rotation_BS, dtype=float))
+        self._q_BS_t = tuple(self._q_BS.tolist())
+        self._R_SB_rows = tuple(tuple(r) for r in geo.q_to_rot(self._q_BS).T.tolist())
+        self._lever = bool(np.any(self._p_BS != 0.0))
+        self._skew_p_BS = geo.skew(self._p_BS)
+        self._dirty: int | None = None
         self._N = p.buffer_length
         self._catchup_rows = self._N // 2
-        # preallocated covariance-step matrices; only fixed blocks are rewritten
-        self._F = np.eye(N_ERR)
-        self._Q = np.zeros((N_ERR, N_ERR))
+        # diagonal process-noise rates (the scale entry is set per step)
+        q = np.zeros(N_ERR)
+        self._q_pv_dt = -1.0
+        self._q_pv = np.zeros((6, 6))
+        q[ITH] = p.gyro_noise_density**2
+        q[IBG] = p.gyro_bias_random_walk**2
+        q[IBA] = p.acc_bias_random_walk**2
+        q[IPHI] = p.alignment_rotation_random_walk**2
+        q[IPWV] = p.alignment_position_random_walk**2
+        self._q_rate = q
         self.reset()
 
     # -- life cycle ------------------------------------------------------------------
@@ -811,22 +849,23 @@ class VisualInertialEkf:
             rows[k % N] = row
 
     def _propagate_cov(self, k_to: int) -> None:
-        """Propagate P from row ``_p_seq`` to row ``k_to`` in steps of ``covariance_steps`` samples."""
+        """Propagate P from row ``_p_seq`` to row ``k_to`` in steps of ``covariance_steps`` samples.
+
+        Only the rows of p, v, θ of the transition F differ from the identity (F = [A; 0 I]
+        with A = [Φ Γ 0] on p, v, θ, b_g, b_a), so F P Fᵀ is assembled from A and blocks of P.
+        """
         prm = self.params
         N, rows = self._N, self._rows
-        F, Q, P = self._F, self._Q, self._P
+        P = self._P
         k = self._p_seq
         bg, ba = self._b_g, self._b_a
-        sg2, sa2 = prm.gyro_noise_density**2, prm.acc_noise_density**2
-        sbg2, sba2 = prm.gyro_bias_random_walk**2, prm.acc_bias_random_walk**2
-        sl2 = (prm.scale_random_walk * self._scale) ** 2
-        sphi2, spwv2 = prm.alignment_rotation_random_walk**2, prm.alignment_position_random_walk**2
-        I3 = np.eye(3)
+        sa2 = prm.acc_noise_density**2
+        q_diag = self._q_rate
+        q_diag[ILAM] = (prm.scale_random_walk * self._scale) ** 2
         while k < k_to:
             j = min(k + prm.covariance_steps, k_to)
-            r0 = rows[k % N]
-            dt = rows[j % N][0] - r0[0]
-            # mean bias-corrected rate and force over the step
+            dt = rows[j % N][0] - rows[k % N][0]
+            # mean bias-corrected rate and force over the step; attitude at its middle
             gx = gy = gz = ax = ay = az = 0.0
             for i in range(k + 1, j + 1):
                 ri = rows[i % N]
@@ -837,44 +876,62 @@ class VisualInertialEkf:
                 ay += ri[15]
                 az += ri[16]
             m = 1.0 / (j - k)
-            omega = np.array([gx * m - bg[0], gy * m - bg[1], gz * m - bg[2]])
-            acc = np.array([ax * m - ba[0], ay * m - ba[1], az * m - ba[2]])
-            R = geo.q_to_rot(np.array(r0[7:11]))
-            RA = R @ geo.skew(acc)
-            # error-state transition over dt (first order, exact rotation block)
-            F[IP, IV] = I3 * dt
-            F[IP, ITH] = -0.5 * dt * dt * RA
-            F[IP, IBA] = -0.5 * dt * dt * R
-            F[IV, ITH] = -dt * RA
-            F[IV, IBA] = -dt * R
-            F[ITH, ITH] = geo.q_to_rot(geo.q_exp(omega * dt)).T
-            F[ITH, IBG] = -dt * I3
-            # discrete process noise of the white accelerations and rates, and random walks
-            Q[IP, IP] = I3 * (sa2 * dt**3 / 3.0)
-            Q[IP, IV] = Q[IV, IP] = I3 * (sa2 * dt * dt / 2.0)
-            Q[IV, IV] = I3 * (sa2 * dt)
-            Q[ITH, ITH] = I3 * (sg2 * dt)
-            Q[IBG, IBG] = I3 * (sbg2 * dt)
-            Q[IBA, IBA] = I3 * (sba2 * dt)
-            Q[ILAM, ILAM] = sl2 * dt
-            Q[IPHI, IPHI] = I3 * (sphi2 * dt)
-            Q[IPWV, IPWV] = I3 * (spwv2 * dt)
-            P = F @ P @ F.T + Q
+            wx, wy, wz = (gx * m - bg[0]) * dt, (gy * m - bg[1]) * dt, (gz * m - bg[2]) * dt
+            ax, ay, az = ax * m - ba[0], ay * m - ba[1], az * m - ba[2]
+            R = _rot_rows(*rows[((k + j) // 2) % N][7:11])  # attitude at mid-step
+            # R [a]×, row by row
+            RA = [(r[1] * az - r[2] * ay, r[2] * ax - r[0] * az, r[0] * ay - r[1] * ax) for r in R]
+            Th = _rot_rows(*_q_mul_exp(1.0, 0.0, 0.0, 0.0, -wx, -wy, -wz))  # Exp(−ω dt) = Exp(ω dt)ᵀ
+            h2 = -0.5 * dt * dt
+            (r0, r1, r2), (a0, a1, a2), (t0, t1, t2) = R, RA, Th
+            g = -dt
+            # error-state transition over dt: rows p, v, θ of F, columns p, v, θ, b_g, b_a
+            A = np.array((
+                (1.0, 0.0, 0.0, dt, 0.0, 0.0, h2 * a0[0], h2 * a0[1], h2 * a0[2], 0.0, 0.0, 0.0, h2 * r0[0], h2 * r0[1], h2 * r0[2]),
+                (0.0, 1.0, 0.0, 0.0, dt, 0.0, h2 * a1[0], h2 * a1[1], h2 * a1[2], 0.0, 0.0, 0.0, h2 * r1[0], h2 * r1[1], h2 * r1[2]),
+                (0.0, 0.0, 1.0, 0.0, 0.0, dt, h2 * a2[0], h2 * a2[1], h2 * a2[2], 0.0, 0.0, 0.0, h2 * r2[0], h2 * r2[1], h2 * r2[2]),
+                (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, g * a0[0], g * a0[1], g * a0[2], 0.0, 0.0, 0.0, g * r0[0], g * r0[1], g * r0[2]),
+                (0.0, 0.0, 0.0, 0.0, 1.0, 0.0, g * a1[0], g * a1[1], g * a1[2], 0.0, 0.0, 0.0, g * r1[0], g * r1[1], g * r1[2]),
+                (0.0, 0.0, 0.0, 0.0, 0.0, 1.0, g * a2[0], g * a2[1], g * a2[2], 0.0, 0.0, 0.0, g * r2[0], g * r2[1], g * r2[2]),
+                (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, t0[0], t0[1], t0[2], g, 0.0, 0.0, 0.0, 0.0, 0.0),
+                (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, t1[0], t1[1], t1[2], 0.0, g, 0.0, 0.0, 0.0, 0.0),
+                (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, t2[0], t2[1], t2[2], 0.0, 0.0, g, 0.0, 0.0, 0.0),
+            ))
+            T = A @ P[0:15, :]  # rows p, v, θ of F P
+            P[0:9, 9:] = T[:, 9:]
+            P[9:, 0:9] = T[:, 9:].T
+            P[0:9, 0:9] = T[:, 0:15] @ A.T
+            # discrete process noise: white acceleration on p, v (with the p-v cross term),
+            # white rate on θ, random walks on the biases, scale and alignment
+            P.flat[:: N_ERR + 1] += q_diag * dt
+            if abs(dt - self._q_pv_dt) > 1e-9:  # p, v block of the white acceleration; dt rarely changes
+                self._q_pv_dt = dt
+                self._q_pv = sa2 * np.kron(np.array([[dt**3 / 3.0, dt * dt / 2.0], [dt * dt / 2.0, dt]]), np.eye(3))
+            P[0:6, 0:6] += self._q_pv
             k = j
-        self._P = 0.5 * (P + P.T)
+        self._P = P
         self._p_seq = k_to
         self._rows_since_P = self._seq - k_to
 
     def _fuse(self, t_limit: float) -> None:
-        """Apply queued measurements with time <= t_limit in time order, then re-propagate to now."""
+        """Apply queued measurements with time <= t_limit in time order, then re-propagate to now.
+
+        Range samples are stacked with the next VO measurement of the batch into one update
+        at the VO row (each range residual taken at its own row, its Jacobian carrying the
+        −Δt·v_z of the time gap), so one covariance step and one update serve a camera frame.
+        """
         queue = self._queue
         n = 0
         while n < len(queue) and queue[n][0] <= t_limit:
             n += 1
         todo, self._queue = queue[:n], queue[n:]
-        dirty = None  # rows after this one are stale
+        self._dirty = None  # rows after this one are stale
+        ranges: list = []
         for t_m, kind, payload in todo:
-            if self._diverged and kind == "vision":
+            if kind == "range":
+                ranges.append((t_m, payload))
+                continue
+            if self._diverged:
                 self.counters.vision_dropped += 1
                 continue
             k = self._row_at(t_m)
@@ -882,83 +939,167 @@ class VisualInertialEkf:
             if k < self._p_seq:
                 late = self._rows[self._p_seq % self._N][0] - t_m
                 k = self._p_seq
-                if kind == "vision":
-                    self.counters.vision_late += 1
-            if dirty is not None and dirty < k:
-                self._repropagate(dirty, k)
-                dirty = k
-            self._propagate_cov(k)
-            changed = self._vision_update(k, payload, late) if kind == "vision" else self._range_update(k, payload)
-            if changed:
-                dirty = k if dirty is None else min(dirty, k)
-            self._check_health(t_m)
-        if dirty is not None and dirty < self._seq:
-            self._repropagate(dirty, self._seq)
+                self.counters.vision_late += 1
+            self._update_at(k, ranges, payload, late)
+            ranges = []
+        if ranges:
+            self._update_at(max(self._row_at(ranges[-1][0]), self._p_seq), ranges, None, 0.0)
+        if self._dirty is not None and self._dirty < self._seq:
+            self._repropagate(self._dirty, self._seq)
 
-    def _vision_update(self, k: int, meas: VisualMeasurementLike, late: float) -> bool:
+    def _update_at(self, k: int, ranges: list, meas: VisualMeasurementLike | None, late: float) -> None:
+        """One stacked, individually gated update at row k: range heights and a VO measurement."""
         prm = self.params
-        row = self._rows[k % self._N]
-        p_W = np.array(row[1:4])
-        if late > 0.0:
-            p_W = p_W - np.array(row[4:7]) * late
-        q_WB = np.array(row[7:11])
-        p_hat, q_hat, H_p, H_q = vision_prediction(p_W, q_WB, self._scale, self._q_WV, self._p_WV, self._p_BS, self._q_BS)
-        sp = (self._scale * prm.vision_position_std) ** 2
-        r_p = np.asarray(meas.p_V, dtype=float) - p_hat
-        if meas.q_V is None:
-            r, H, R, chi2 = r_p, H_p, np.eye(3) * sp, prm.gate_chi2_position
-        else:
-            q_meas = geo.q_normalize(np.asarray(meas.q_V, dtype=float))
-            r_q = geo.q_log(geo.q_mul(geo.q_conj(q_hat), q_meas))
-            r = np.concatenate([r_p, r_q])
-            H = np.vstack([H_p, H_q])
-            R = np.diag([sp, sp, sp] + [prm.vision_rotation_std**2] * 3)
-            chi2 = prm.gate_chi2_pose
-        accepted, d2, dx, P = kalman_update(self._P, r, H, R, chi2)
-        if not accepted:
-            self.counters.vision_rejected += 1
-            self._rejected_in_row += 1
-            self._event(meas.t, "vision_rejected", f"d2 {d2:.3g} > {chi2:.3g}")
-            if self._rejected_in_row >= prm.max_rejected_in_row:
-                self._diverge(meas.t, DivergenceReason.REJECTED_INNOVATIONS, f"{self._rejected_in_row} in a row")
-            return False
-        self._P = P
-        self._inject(k, dx)
-        self.counters.vision_accepted += 1
-        self._rejected_in_row = 0
-        self._t_last_vision = max(self._t_last_vision, meas.t)
-        return True
+        N = self._N
+        dirty = self._dirty
+        if dirty is not None and dirty < k:
+            self._repropagate(dirty, k)
+            self._dirty = k
+        p_seq0 = self._p_seq
+        self._propagate_cov(k)
+        P = self._P
+        row_k = self._rows[k % N]
+        r_list: list = []
+        H_list: list = []
+        R_list: list = []
+        cos_max = math.cos(prm.range_max_tilt)
+        for t_r, d in ranges:
+            kr = self._row_at(t_r)
+            if kr < p_seq0:  # older than the covariance: use the covariance row
+                kr = p_seq0
+            row = self._rows[kr % N]
+            c = tilt_cos(row[7], row[8], row[9], row[10])
+            if c < cos_max:
+                self.counters.range_dropped += 1
+                continue
+            # z̃ = d cos(tilt) = p_z(t_r) ≈ p_z(t_k) − v_z(t_k) (t_k − t_r)
+            gap = row_k[0] - row[0]
+            res = d * c - row[3]
+            Rr = (prm.range_std * c) ** 2
+            S = P[2, 2] - 2.0 * gap * P[2, 5] + gap * gap * P[5, 5] + Rr
+            if not res * res <= prm.gate_chi2_range * S:
+                self.counters.range_rejected += 1
+                self._event(t_r, "range_rejected", f"d2 {res * res / S:.3g}")
+                continue
+            H = np.zeros((1, N_ERR))
+            H[0, 2] = 1.0
+            H[0, 5] = -gap
+            r_list.append(np.array([res]))
+            H_list.append(H)
+            R_list.append(Rr)
+            self.counters.range_accepted += 1
+        vision_ok = False
+        if meas is not None:
+            r_v, H_v, R_v, chi2 = self._vision_rows(row_k, meas, late)
+            if not r_list:  # the common case: gate and update in one go
+                ok, d2, dx, P_new = kalman_update(P, r_v, H_v, np.diag(R_v), chi2)
+                if ok:
+                    self._P = P_new
+                    self._inject(k, dx)
+                    self._dirty = k if self._dirty is None else min(self._dirty, k)
+            else:
+                PHt = P @ H_v.T
+                S = H_v @ PHt + np.diag(R_v)
+                try:
+                    d2 = float(r_v @ np.linalg.solve(S, r_v))
+                except np.linalg.LinAlgError:
+                    d2 = math.inf
+            if d2 <= chi2:
+                vision_ok = True
+                if r_list:
+                    r_list.append(r_v)
+                    H_list.append(H_v)
+                    R_list.extend(R_v)
+                self.counters.vision_accepted += 1
+                self._rejected_in_row = 0
+                self._t_last_vision = max(self._t_last_vision, meas.t)
+            else:
+                self.counters.vision_rejected += 1
+                self._rejected_in_row += 1
+                self._event(meas.t, "vision_rejected", f"d2 {d2:.3g} > {chi2:.3g}")
+                if self._rejected_in_row >= prm.max_rejected_in_row:
+                    self._diverge(meas.t, DivergenceReason.REJECTED_INNOVATIONS, f"{self._rejected_in_row} in a row")
+        if r_list:
+            r = np.concatenate(r_list) if len(r_list) > 1 else r_list[0]
+            H = np.vstack(H_list) if len(H_list) > 1 else H_list[0]
+            ok, _, dx, P_new = kalman_update(P, r, H, np.diag(R_list), math.inf)
+            if ok:
+                self._P = P_new
+                self._inject(k, dx)
+                self._dirty = k if self._dirty is None else min(self._dirty, k)
+            elif vision_ok:  # singular innovation covariance: count it as rejected
+                self.counters.vision_accepted -= 1
+                self.counters.vision_rejected += 1
+        self._check_health(meas.t if meas is not None else ranges[-1][0])
 
-    def _range_update(self, k: int, d: float) -> bool:
+    def _vision_rows(self, row: tuple, meas: VisualMeasurementLike, late: float) -> tuple:
+        """Residual, Jacobian (m, 22), noise variances and gate of a VO measurement at ``row``.
+
+        The models of ``vision_prediction`` (a test checks they agree), written in float maths:
+        this runs once per camera frame.
+        """
         prm = self.params
-        row = self._rows[k % self._N]
-        c = tilt_cos(row[7], row[8], row[9], row[10])
-        if c < math.cos(prm.range_max_tilt):
-            self.counters.range_dropped += 1
-            return False
-        z_meas = d * c  # tilt-compensated height (flat ground)
-        H = np.zeros((1, N_ERR))
-        H[0, 2] = 1.0
-        R = np.array([[(prm.range_std * c) ** 2]])
-        accepted, d2, dx, P = kalman_update(self._P, np.array([z_meas - row[3]]), H, R, prm.gate_chi2_range)
-        if not accepted:
-            self.counters.range_rejected += 1
-            self._event(row[0], "range_rejected", f"d2 {d2:.3g}")
-            return False
-        self._P = P
-        self._inject(k, dx)
-        self.counters.range_accepted += 1
-        return True
+        lam = self._scale
+        qw, qx, qy, qz = row[7], row[8], row[9], row[10]
+        px, py, pz = row[1], row[2], row[3]
+        if late > 0.0:  # measurement older than the covariance row: move p back by v·Δt
+            px, py, pz = px - row[4] * late, py - row[5] * late, pz - row[6] * late
+        vw, vx, vy, vz = self._q_WV.tolist()
+        (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = _rot_rows(vw, -vx, -vy, -vz)  # R_VW
+        ox, oy, oz = self._p_WV.tolist()
+        ux, uy, uz = px - ox, py - oy, pz - oz
+        if self._lever:
+            lever = geo.q_to_rot(np.array(row[7:11])) @ self._p_BS
+            ux, uy, uz = ux + lever[0], uy + lever[1], uz + lever[2]
+        w0 = c00 * ux + c01 * uy + c02 * uz
+        w1 = c10 * ux + c11 * uy + c12 * uz
+        w2 = c20 * ux + c21 * uy + c22 * uz
+        L = lam
+        Z3 = (0.0, 0.0, 0.0)
+        rows = [
+            (L * c00, L * c01, L * c02, *Z3, *Z3, *Z3, *Z3, w0, 0.0, -L * w2, L * w1, -L * c00, -L * c01, -L * c02),
+            (L * c10, L * c11, L * c12, *Z3, *Z3, *Z3, *Z3, w1, L * w2, 0.0, -L * w0, -L * c10, -L * c11, -L * c12),
+            (L * c20, L * c21, L * c22, *Z3, *Z3, *Z3, *Z3, w2, -L * w1, L * w0, 0.0, -L * c20, -L * c21, -L * c22),
+        ]
+        m = meas.p_V
+        r = [float(m[0]) - L * w0, float(m[1]) - L * w1, float(m[2]) - L * w2]
+        sp = (L * prm.vision_position_std) ** 2
+        rotation = meas.q_V is not None
+        if rotation:
+            # q̂_VS = q_WV⁻¹ ⊗ q_WB ⊗ q_BS; residual Log(q̂_VS⁻¹ ⊗ q̃_VS)
+            q_hat = _qmul_t(_qmul_t((vw, -vx, -vy, -vz), (qw, qx, qy, qz)), self._q_BS_t)
+            mw, mx, my, mz = (float(v) for v in meas.q_V)
+            n = 1.0 / math.sqrt(mw * mw + mx * mx + my * my + mz * mz)
+            ew, ex, ey, ez = _qmul_t((q_hat[0], -q_hat[1], -q_hat[2], -q_hat[3]), (mw * n, mx * n, my * n, mz * n))
+            if ew < 0.0:  # the short way
+                ew, ex, ey, ez = -ew, -ex, -ey, -ez
+            nv = math.sqrt(ex * ex + ey * ey + ez * ez)
+            f = 2.0 if nv < 1e-12 else 2.0 * math.atan2(nv, ew) / nv
+            r.extend((f * ex, f * ey, f * ez))
+            (s00, s01, s02), (s10, s11, s12), (s20, s21, s22) = self._R_SB_rows
+            (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = _rot_rows(*q_hat)  # R_VS; −R_SV = −R_VSᵀ
+            rows += [
+                (*Z3, *Z3, s00, s01, s02, *Z3, *Z3, 0.0, -d00, -d10, -d20, *Z3),
+                (*Z3, *Z3, s10, s11, s12, *Z3, *Z3, 0.0, -d01, -d11, -d21, *Z3),
+                (*Z3, *Z3, s20, s21, s22, *Z3, *Z3, 0.0, -d02, -d12, -d22, *Z3),
+            ]
+        H = np.array(rows)
+        if self._lever:
+            R_VW = np.array(((c00, c01, c02), (c10, c11, c12), (c20, c21, c22)))
+            H[0:3, 6:9] = -lam * (R_VW @ geo.q_to_rot(np.array(row[7:11])) @ self._skew_p_BS)
+        if not rotation:
+            return np.array(r), H, [sp, sp, sp], prm.gate_chi2_position
+        sq = prm.vision_rotation_std**2
+        return np.array(r), H, [sp, sp, sp, sq, sq, sq], prm.gate_chi2_pose
 
     def _inject(self, k: int, dx: np.ndarray) -> None:
         """Add the error-state estimate to the nominal state at row k and to the constants."""
         N = self._N
         row = self._rows[k % N]
         d = dx.tolist()
-        q = geo.q_normalize(geo.q_mul(np.array(row[7:11]), geo.q_exp(dx[ITH])))
+        qw, qx, qy, qz = _q_mul_exp(row[7], row[8], row[9], row[10], d[6], d[7], d[8])
         bg = (self._b_g[0] + d[9], self._b_g[1] + d[10], self._b_g[2] + d[11])
         ba = (self._b_a[0] + d[12], self._b_a[1] + d[13], self._b_a[2] + d[14])
-        qw, qx, qy, qz = q.tolist()
         aw = _world_acc(qw, qx, qy, qz, row[14] - ba[0], row[15] - ba[1], row[16] - ba[2])
         self._rows[k % N] = (
             row[0], row[1] + d[0], row[2] + d[1], row[3] + d[2], row[4] + d[3], row[5] + d[4], row[6] + d[5],
@@ -966,18 +1107,21 @@ class VisualInertialEkf:
         )
         self._b_g, self._b_a = bg, ba
         self._scale += d[15]
-        self._q_WV = geo.q_normalize(geo.q_mul(self._q_WV, geo.q_exp(dx[IPHI])))
+        w, x, y, z = self._q_WV.tolist()
+        self._q_WV = np.array(_q_mul_exp(w, x, y, z, d[16], d[17], d[18]))
         self._p_WV = self._p_WV + dx[IPWV]
 
     def _check_health(self, t: float) -> None:
         if self._diverged:
             return
         prm = self.params
-        diag = np.diag(self._P)
-        if not (np.all(np.isfinite(diag)) and math.isfinite(self._scale)):
+        P = self._P
+        # a NaN or inf anywhere on the diagonal makes the trace non-finite
+        if not (math.isfinite(float(P.trace())) and math.isfinite(self._scale)):
             self._diverge(t, DivergenceReason.NON_FINITE, "covariance or scale")
             return
-        pos_var, vel_var = float(diag[IP].max()), float(diag[IV].max())
+        pos_var = max(P[0, 0], P[1, 1], P[2, 2])
+        vel_var = max(P[3, 3], P[4, 4], P[5, 5])
         if not self._converged and vel_var <= prm.ready_velocity_std**2:
             self._converged = True
             self._event(t, "converged", f"velocity std {math.sqrt(vel_var):.3g} m/s")
