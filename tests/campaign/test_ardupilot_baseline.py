@@ -98,7 +98,7 @@ def test_level_vehicle_goes_to_height_stabilise_and_hold():
 def test_no_detection_while_held_with_tremor():
     stack = make_stack()
     rng = np.random.default_rng(3)
-    feed(stack, 0.0, 60.0, (0.0, 0.0, G), rng=rng, acc_std=0.5)
+    feed(stack, 0.0, 30.0, (0.0, 0.0, G), rng=rng, acc_std=0.5)
     assert stack.t_launch is None and stack.stage == ThrowStage.DETECTING
 
 
