@@ -252,6 +252,8 @@ def run_attitude(log: RealLog, params: AttitudeParams, name: str = "ours") -> At
         "skipped_nonfinite_acc": s.n_skipped_nonfinite_acc,
         "skipped_time": s.n_skipped_time,
         "gaps": s.n_gaps,
+        "outliers_rejected": s.n_outliers,
+        "relevelled": s.n_relevelled,
     }
     return AttitudeTrace(name, q, init, corr, stats)
 

@@ -18,9 +18,17 @@ right-multiplied q_corr. It runs only when the vehicle is nearly still:
 initialises the gravity direction (a full correction, k = 1), so the estimate is globally
 valid from any initial attitude, upside down included; before it ``initialized`` is False.
 
-Beyond the paper, optional (``bias_gain`` > 0): a gyro bias estimate, low-passed from the
-gyro while the vehicle is at rest (stricter gate ``rest_omega_max``/``rest_acc_tolerance``)
-and subtracted before (22). With ``bias_gain = 0`` (the default) this is the paper's filter.
+Beyond the paper, each switchable in params/estimation.yaml (``analysis.replay.
+paper_attitude_params`` turns all three off), chosen on the real logs of data/real:
+- ``acc_lowpass_hz``: a first-order low-pass of ã before the gate and the correction. Raw
+  samples with motor vibration (5–7 m/s² per axis) pass the norm gate on biased directions
+  (hover in LOG00231: 19° tilt RMSE without it, 1.3° with it); the paper's PX4FMU read a
+  low-passed MPU-6000.
+- ``bias_gain``: a gyro bias estimate, low-passed from the raw gyro while the vehicle is at
+  rest (stricter gate ``rest_omega_max``/``rest_acc_tolerance``), subtracted before (22).
+- ``outlier_angle``: once initialised, a gated sample with β above it is not used (a shaken
+  IMU passes the norm gate on wild directions); ``outlier_reinit_samples`` such samples in a
+  row re-level the estimate with k = 1, so a truly wrong estimate is still corrected.
 
 The 500 Hz path works on Python floats (no numpy temporaries); no Euler angles anywhere.
 Bad input never raises: a sample with a non-finite gyro is skipped (counted), a non-finite
@@ -293,7 +301,17 @@ class AttitudeEstimator:
         ex = 2.0 * (qx * qz - qw * qy)
         ey = 2.0 * (qy * qz + qw * qx)
         ez = 1.0 - 2.0 * (qx * qx + qy * qy)
-        beta, hx, hy, hz = _correction_axis_angle(ex, ey, ez, ax, ay, az)  # (23), (24)
+        # (23), (24) inline (the hot path); parallel vectors go to the helper
+        hx = ay * ez - az * ey
+        hy = az * ex - ax * ez
+        hz = ax * ey - ay * ex
+        sb = math.sqrt(hx * hx + hy * hy + hz * hz)  # sin β
+        if sb < 1e-12:
+            beta, hx, hy, hz = _correction_axis_angle(ex, ey, ez, ax, ay, az)
+        else:
+            beta = math.atan2(sb, ex * ax + ey * ay + ez * az)
+            inv_s = 1.0 / sb
+            hx, hy, hz = hx * inv_s, hy * inv_s, hz * inv_s
         p = self.params
         if not self._initialized:
             k = 1.0  # the first gated sample gives the gravity direction
