@@ -229,3 +229,10 @@ def test_params_reject_k_corr_of_one_and_missing_key():
 def test_paper_gates_are_the_defaults():
     p = load_estimation_params().attitude
     assert p.omega_max == 0.5 and p.acc_tolerance == 1.0 and p.g == 9.81 and 0.0 < p.k_corr < 1.0
+
+
+def test_estimator_benchmarks_run():
+    from quadrecover.onboard.estimation.bench import run_benchmarks
+
+    results = run_benchmarks(n=50)
+    assert len(results) == 4 and all(r.unit == "us" and r.median > 0.0 for r in results)
