@@ -30,6 +30,10 @@ svo:
   quality_max_drop_fts: 40  # 1, (SVO default 40)
   kfselect_mindist: 0.12  # 1, keyframe distance relative to scene depth (SVO default 0.12)
   n_pyr_levels: 3  # 1, (SVO default 3)
+  # false: when SVO leaves RELOCALIZING the adapter resets it and re-initialises instead of
+  # trusting the relocalised pose (measured here: after 0.5 s of black frames at 0.76 m/s
+  # drift, SVO "relocalised" 0.46 m off and kept that offset; tests/vision blackout test).
+  trust_relocalisation: false
 
 own:
   grid_cols: 16  # 1, feature grid columns (752 / 16 = 47 px cells)

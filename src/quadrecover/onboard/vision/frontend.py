@@ -134,6 +134,7 @@ class SvoParams:
     quality_max_drop_fts: int
     kfselect_mindist: float
     n_pyr_levels: int
+    trust_relocalisation: bool
 
     def __post_init__(self) -> None:
         check_range("svo.max_fts", self.max_fts, 10, 2000)

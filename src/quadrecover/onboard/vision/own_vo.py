@@ -44,6 +44,18 @@ _KLT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01)
 _KLT_MIN_EIG = 1e-3  # minimum eigenvalue of the KLT structure tensor (rejects flat patches)
 _PNP_ITERATIONS = 100
 _MIN_DEPTH = 1e-3  # in map units: points closer than this to a camera are rejected
+_SHIFT_DOWNSAMPLE = 4  # relocalisation: phase correlation on images reduced by this factor
+_MIN_SHIFT_RESPONSE = 0.05  # phase-correlation peak below this = no reliable shift
+
+
+def _image_shift(img0: np.ndarray, img1: np.ndarray) -> tuple[tuple[float, float], float]:
+    """Translation (px, full resolution) that moves img0's content onto img1, and the peak response."""
+    size = (img0.shape[1] // _SHIFT_DOWNSAMPLE, img0.shape[0] // _SHIFT_DOWNSAMPLE)
+    a = cv2.resize(img0, size, interpolation=cv2.INTER_AREA).astype(np.float32)
+    b = cv2.resize(img1, size, interpolation=cv2.INTER_AREA).astype(np.float32)
+    win = cv2.createHanningWindow(size, cv2.CV_32F)
+    (dx, dy), response = cv2.phaseCorrelate(a, b, win)
+    return (dx * _SHIFT_DOWNSAMPLE, dy * _SHIFT_DOWNSAMPLE), float(response)
 
 
 class OwnVo:
@@ -380,7 +392,12 @@ class OwnVo:
         if self._kf is None:
             return self._result(0, 0.0)
         kf_pyr, kf_px, kf_pid, kf_rvec, kf_tvec = self._kf
-        px, ok = self._klt(kf_pyr, pyr, kf_px, kf_px)
+        # Prior for the tracks: the global image shift to the keyframe (phase correlation at
+        # quarter resolution). A down-looking camera mostly translates, and during a blackout
+        # the vehicle keeps drifting, beyond what KLT's pyramid alone would catch.
+        shift, response = _image_shift(kf_pyr, image)
+        guess = kf_px + np.float32(shift) if response > _MIN_SHIFT_RESPONSE else kf_px
+        px, ok = self._klt(kf_pyr, pyr, kf_px, guess)
         if ok.sum() < self.p.reloc_min_inliers:
             return self._result(int(ok.sum()), 0.0)
         X = self._X[kf_pid[ok]]

@@ -18,8 +18,11 @@ The binding (DESIGN.md, verified again here) gives ``SVO(PinholeCamera(w, h, fx,
   the camera frame, n_z = cos θ). The paper initialises SVO the same way (Sec. III-B, stage 3).
 - Stages: PAUSED and FIRST_FRAME -> NOT_INITIALIZED (PAUSED also calls ``start()``),
   SECOND_FRAME -> INITIALIZING, DEFAULT_FRAME -> TRACKING, RELOCALIZING -> LOST. SVO itself
-  relocalises against the nearest keyframe while RELOCALIZING; ``reset()`` + ``start()``
-  re-initialises.
+  relocalises against the nearest keyframe while RELOCALIZING; by default the adapter does
+  not trust that (``svo.trust_relocalisation``) and re-initialises instead.
+- Crashes: two live SVO objects in one process, or ``reset()`` + re-initialisation, crash
+  svo-cpp 1.5.0 (segfault/bus error, measured here). One instance per process is kept
+  (``_SvoSlot``) and a reset builds a new one.
 
 Known limits: SVO's depth filter runs in its own thread, so two identical runs can differ
 slightly (sub-millimetre here); a frame of the wrong size or dtype raises inside SVO (the
@@ -28,12 +31,14 @@ front-end checks frames first).
 
 from __future__ import annotations
 
-import ctypes
+import atexit
 import contextlib
+import ctypes
 import math
 import os
 import sys
 import threading
+import weakref
 
 import numpy as np
 
@@ -77,8 +82,65 @@ def _import_svo():
     return svo_cpp
 
 
+class _SvoSlot:
+    """The one live SVO instance of this process, lent to one adapter at a time.
+
+    Measured with svo-cpp 1.5.0 here: two live ``SVO`` objects in one process crash it (segfault
+    while tracking, or abort at exit), and ``reset()`` followed by a new initialisation crashes
+    within a few cycles; destroying the object and constructing a new one does not (20 cycles
+    clean). So the adapter never calls ``reset()``: it builds a fresh instance, always after the
+    previous one is gone. Only this class holds a reference to the instance.
+    """
+
+    instance = None
+    camera = None
+    owner: weakref.ref | None = None
+    generation = 0
+
+    @classmethod
+    def _destroy(cls) -> None:
+        if cls.instance is not None:
+            with _silenced():
+                cls.instance = None  # the destructor joins SVO's depth-filter thread (and logs)
+                cls.camera = None
+        cls.owner = None
+
+    @classmethod
+    def fresh(cls, svo_cpp, owner, calibration: CameraCalibration, config: dict) -> int:
+        """Destroy the current instance (whoever owns it), build a new one for ``owner``."""
+        with _LOCK:
+            cls._destroy()
+            c = calibration
+            with _silenced():
+                svo_cpp.set_svo_config(config)
+                cls.camera = svo_cpp.PinholeCamera(c.width, c.height, c.fx, c.fy, c.cx, c.cy)
+                cls.instance = svo_cpp.SVO(cls.camera)
+                cls.instance.start()
+            cls.owner = weakref.ref(owner)
+            cls.generation += 1
+            return cls.generation
+
+    @classmethod
+    def held_by(cls, owner, generation: int) -> bool:
+        return cls.instance is not None and cls.generation == generation and cls.owner is not None and cls.owner() is owner
+
+    @classmethod
+    def release(cls, owner, generation: int) -> None:
+        with _LOCK:
+            if cls.generation == generation and cls.owner is not None and cls.owner() in (owner, None):
+                cls._destroy()
+
+
+atexit.register(lambda: _SvoSlot._destroy())
+
+
 class SvoBackend:
-    """``VoBackend`` over svo-cpp. Position only (``R_RC`` is None)."""
+    """``VoBackend`` over svo-cpp. Position only (``R_RC`` is None).
+
+    Only one adapter in a process can hold SVO at a time (see ``_SvoSlot``): an adapter that
+    processes a frame while another holds it takes a fresh instance, and the other one starts
+    over (NOT_INITIALIZED) at its next frame.
+    """
 
     name = "svo"
 
@@ -98,12 +160,6 @@ class SvoBackend:
             "n_pyr_levels": params.n_pyr_levels,
             "map_scale": 1.0,
         }
-        c = calibration
-        with _LOCK, _silenced():
-            self._svo_cpp.set_svo_config(self._config)
-            self._cam = self._svo_cpp.PinholeCamera(c.width, c.height, c.fx, c.fy, c.cx, c.cy)
-            self._svo = self._svo_cpp.SVO(self._cam)
-            self._svo.start()
         self._stage_map = {
             self._svo_cpp.Stage.PAUSED: TrackingState.NOT_INITIALIZED,
             self._svo_cpp.Stage.FIRST_FRAME: TrackingState.NOT_INITIALIZED,
@@ -113,31 +169,47 @@ class SvoBackend:
         }
         self.scale = math.nan
         self.last_processing_time = 0.0  # s, SVO's own timing of the last frame
+        self._generation = -1  # which _SvoSlot instance is ours (none yet)
         self._prev_state = TrackingState.NOT_INITIALIZED
 
     def reset(self) -> None:
-        with _LOCK, _silenced():
-            self._svo.reset()
-            self._svo.start()
+        """Forget the map: the next frame gets a fresh SVO instance (never SVO's own reset())."""
+        _SvoSlot.release(self, self._generation)
+        self._generation = -1
         self.scale = math.nan
         self._prev_state = TrackingState.NOT_INITIALIZED
 
+    def _instance(self):
+        if not _SvoSlot.held_by(self, self._generation):
+            self._generation = _SvoSlot.fresh(self._svo_cpp, self, self.calibration, self._config)
+            self._prev_state = TrackingState.NOT_INITIALIZED
+            self.scale = math.nan
+        return _SvoSlot.instance
+
     def process(self, image: np.ndarray, t: float, hint: GroundHint | None) -> BackendResult:
+        svo = self._instance()
         if self._prev_state in (TrackingState.NOT_INITIALIZED, TrackingState.INITIALIZING) and hint is not None:
             n_z = float(hint.normal_C[2]) if hint.normal_C is not None else 1.0
             self._config["map_scale"] = hint.plane_distance / max(n_z, 0.2)
         with _LOCK, _silenced():
             self._svo_cpp.set_svo_config(self._config)
-            if self._svo.stage() == self._svo_cpp.Stage.PAUSED:
-                self._svo.start()
-            self._svo.addImage(image, float(t))
-            stage = self._svo.stage()
-            n_obs = int(self._svo.lastNumObservations())
-            self.last_processing_time = float(self._svo.lastProcessingTime())
+            if svo.stage() == self._svo_cpp.Stage.PAUSED:
+                svo.start()
+            svo.addImage(image, float(t))
+            stage = svo.stage()
+            n_obs = int(svo.lastNumObservations())
+            self.last_processing_time = float(svo.lastProcessingTime())
             c_R = None
             if stage == self._svo_cpp.Stage.DEFAULT_FRAME:
-                c_R = np.asarray(self._svo.lastFrame().T_f_w.inverse().translation(), dtype=float).reshape(3)
+                c_R = np.asarray(svo.lastFrame().T_f_w.inverse().translation(), dtype=float).reshape(3)
+        del svo  # only _SvoSlot keeps the instance alive (so a reset destroys it right away)
         state = self._stage_map[stage]
+        if state is TrackingState.TRACKING and self._prev_state is TrackingState.LOST and not self.params.trust_relocalisation:
+            # SVO relocalises by aligning to the nearest keyframe from that keyframe's pose; after
+            # a blackout with drift it can converge to a wrong pose and extend its map from there
+            # (measured: a lasting 0.46 m offset after 0.5 s dark at 0.76 m/s). Start over instead.
+            self.reset()
+            return BackendResult(TrackingState.NOT_INITIALIZED, None, None, n_obs, 0.0, False)
         initialized_now = state is TrackingState.TRACKING and self._prev_state is TrackingState.INITIALIZING
         if initialized_now:
             self.scale = self._config["map_scale"]
@@ -148,11 +220,9 @@ class SvoBackend:
         return BackendResult(state, c_R, None, n_obs, quality, initialized_now)
 
     def close(self) -> None:
-        """Destroy the SVO instance quietly (its destructor logs)."""
-        svo = self.__dict__.pop("_svo", None)
-        if svo is not None:
-            with _LOCK, _silenced():
-                del svo
+        """Destroy this adapter's SVO instance quietly (its destructor logs)."""
+        _SvoSlot.release(self, self._generation)
+        self._generation = -1
 
     def __del__(self) -> None:
         try:

@@ -1,0 +1,214 @@
+"""The simulated down-looking camera: exact plane geometry, sky, texture, faults, timing."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from quadrecover.config import ConfigError, from_mapping, load_yaml, PARAMS_DIR
+from quadrecover.geometry import q_from_axis_angle, q_from_rpy
+from quadrecover.onboard.vision.frontend import R_BC as R_BC_ONBOARD, load_vision_config
+from quadrecover.world.camera import (
+    R_BC,
+    Camera,
+    CameraFaults,
+    CameraParams,
+    GroundTexture,
+    Renderer,
+    _pyramid_level_down,
+    build_ground_texture,
+    camera_pose,
+    load_camera_config,
+    make_renderer,
+    project_world_point,
+)
+from quadrecover.world.truth import TruthState
+
+BLOB_W = np.array([0.37, -0.21, 0.0])  # m, the marked ground point
+
+
+def _blob_texture(px_per_m: float = 256.0, n: int = 1024, sigma_m: float = 0.015) -> GroundTexture:
+    """Uniform grey ground with one bright Gaussian spot at BLOB_W (periodic atlas of n texels)."""
+    c = np.arange(n) / px_per_m - 0.5 * n / px_per_m  # world coordinate of the texel centres
+    gx = np.exp(-0.5 * ((c - BLOB_W[0]) / sigma_m) ** 2)
+    gy = np.exp(-0.5 * ((c - BLOB_W[1]) / sigma_m) ** 2)
+    img = np.clip(np.rint(40.0 + 200.0 * np.outer(gy, gx)), 0, 255).astype(np.uint8)
+    levels = [img]
+    while levels[-1].shape[0] >= 64:
+        levels.append(_pyramid_level_down(levels[-1]))
+    return GroundTexture(tuple(levels), px_per_m, 40.0)
+
+
+def _centroid(img: np.ndarray, guess: np.ndarray, half: int = 20) -> np.ndarray:
+    u0, v0 = int(round(guess[0])), int(round(guess[1]))
+    win = img[v0 - half : v0 + half + 1, u0 - half : u0 + half + 1].astype(float) - 40.0
+    win = np.clip(win, 0.0, None)
+    vv, uu = np.mgrid[v0 - half : v0 + half + 1, u0 - half : u0 + half + 1]
+    return np.array([(uu * win).sum() / win.sum(), (vv * win).sum() / win.sum()])
+
+
+POSES = [
+    (np.array([0.35, -0.20, 1.5]), q_from_rpy(0.0, 0.0, 0.0)),
+    (np.array([0.10, -0.40, 1.2]), q_from_rpy(0.15, -0.10, 0.7)),
+    (np.array([0.70, 0.10, 2.5]), q_from_rpy(-0.20, 0.25, -2.0)),
+    (np.array([0.40, -0.15, 0.6]), q_from_rpy(0.05, 0.05, 3.0)),
+]
+
+
+@pytest.mark.parametrize("p_W,q_WB", POSES)
+def test_renderer_reprojects_ground_point_within_half_pixel(p_W, q_WB):
+    cam, _, _ = load_camera_config()
+    cam = dataclasses.replace(cam, noise_std=0.0)
+    r = Renderer(cam, _blob_texture())
+    img = r.render_pose(p_W, q_WB)
+    p_WC, R_WC = camera_pose(p_W, q_WB, np.array(cam.t_BC))
+    uv = project_world_point(cam.K, p_WC, R_WC, BLOB_W)
+    assert uv is not None and 30 < uv[0] < cam.width - 30 and 30 < uv[1] < cam.height - 30
+    err = np.linalg.norm(_centroid(img, uv) - uv)
+    assert err < 0.5, f"blob at {_centroid(img, uv)}, pinhole says {uv}: {err:.3f} px"
+
+
+def test_renderer_with_radial_distortion_reprojects_through_the_distortion_model():
+    cam, _, _ = load_camera_config()
+    cam = dataclasses.replace(cam, noise_std=0.0, k1=-0.25, k2=0.05)
+    r = Renderer(cam, _blob_texture())
+    p_W, q_WB = np.array([0.9, 0.3, 1.3]), q_from_rpy(0.05, -0.05, 0.4)
+    img = r.render_pose(p_W, q_WB)
+    p_WC, R_WC = camera_pose(p_W, q_WB, np.array(cam.t_BC))
+    X_C = R_WC.T @ (BLOB_W - p_WC)
+    x, y = X_C[0] / X_C[2], X_C[1] / X_C[2]
+    r2 = x * x + y * y
+    f = 1.0 + cam.k1 * r2 + cam.k2 * r2 * r2
+    uv = np.array([cam.fx * x * f + cam.cx, cam.fy * y * f + cam.cy])
+    ideal = project_world_point(cam.K, p_WC, R_WC, BLOB_W)
+    assert np.linalg.norm(uv - ideal) > 5.0  # the distortion matters at this point
+    assert np.linalg.norm(_centroid(img, uv) - uv) < 0.5
+
+
+def test_camera_tilted_past_the_horizon_shows_sky_above_it():
+    cam, ground, _ = load_camera_config()
+    r = make_renderer(cam, ground)
+    # Nose up by 100 deg: the optical axis (body -z) points 10 deg above the horizon; image
+    # up (body x) points up, so the horizon is a row below the image centre.
+    elevation = np.deg2rad(10.0)
+    q = q_from_axis_angle(np.array([0.0, 1.0, 0.0]), -np.deg2rad(100.0))
+    img = r.render_pose(np.array([0.0, 0.0, 1.5]), q)
+    # The ray through row v has elevation e - atan((v - cy)/fy) (camera y points down in the image).
+    v_h = cam.cy + cam.fy * np.tan(elevation)
+    rows_sky = np.arange(0, int(v_h) - 2)
+    rows_ground = np.arange(int(v_h) + 3, cam.height)
+    assert np.all(img[rows_sky] == cam.sky_value)
+    assert img[int(cam.cy), int(cam.cx)] == cam.sky_value  # the optical axis sees sky
+    assert not np.any(img[rows_ground[-20:]] == cam.sky_value)  # near ground at the bottom
+    # Level camera: no sky at all.
+    level = r.render_pose(np.array([0.0, 0.0, 1.5]), q_from_rpy(0.0, 0.0, 0.0))
+    assert not np.any(level == cam.sky_value) or level.std() > 10.0
+    assert (level == cam.sky_value).mean() < 0.01
+
+
+def test_ground_texture_is_seamless_and_multiscale():
+    _, ground, _ = load_camera_config()
+    tex = build_ground_texture(ground).levels[0].astype(float)
+    inner = np.abs(np.diff(tex, axis=1)).mean()
+    wrap = np.abs(tex[:, 0] - tex[:, -1]).mean()  # across the periodic seam
+    assert wrap < 1.3 * inner
+    inner_v = np.abs(np.diff(tex, axis=0)).mean()
+    wrap_v = np.abs(tex[0, :] - tex[-1, :]).mean()
+    assert wrap_v < 1.3 * inner_v
+    # Detail at several scales: block means over 1 m vary (coarse layer), and fine texture is strong.
+    s = int(ground.px_per_m)
+    blocks = tex[: (tex.shape[0] // s) * s, : (tex.shape[1] // s) * s]
+    blocks = blocks.reshape(tex.shape[0] // s, s, -1, s).mean(axis=(1, 3))
+    assert blocks.std() > 5.0
+    assert tex.std() > 25.0
+
+
+def test_textureless_patch_is_uniform_grey_in_the_image():
+    cam, ground, _ = load_camera_config()
+    faults = CameraFaults(textureless_patch=(-3.0, -3.0, 3.0, 3.0))
+    r = make_renderer(dataclasses.replace(cam, noise_std=0.0), ground, faults)
+    img = r.render_pose(np.array([0.0, 0.0, 1.5]), q_from_rpy(0.0, 0.0, 0.0))
+    assert img.std() < 1.0
+
+
+def _truth(t, p=(0.0, 0.0, 1.5)):
+    return TruthState(t, np.array(p, float), np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(4))
+
+
+def test_camera_sensor_delivers_frames_at_rate_after_latency():
+    cam, ground, _ = load_camera_config()
+    camera = Camera(cam, ground)
+    rng = np.random.default_rng(3)
+    camera.start(0.0, rng)
+    got = []
+    for k in range(1, 1001):  # 1 s polled at 1 kHz
+        t = k * 1e-3
+        m = camera.sample(_truth(t), t, rng)
+        if m is not None:
+            got.append((t, m))
+    assert len(got) == 50 - 1 or len(got) == 50  # 50 Hz; the last may still be in flight
+    for t_delivered, m in got:
+        assert m.image.shape == (cam.height, cam.width) and m.image.dtype == np.uint8
+        assert t_delivered - m.t == pytest.approx(cam.latency, abs=1.01e-3)
+    stamps = np.array([m.t for _, m in got])
+    assert np.allclose(np.diff(stamps), 1.0 / cam.frame_rate_hz, atol=1.01e-3)
+
+
+def test_camera_noise_is_seeded_and_faults_apply():
+    cam, ground, _ = load_camera_config()
+    faults = CameraFaults(blackout=(0.1, 0.2))
+    a, b = Camera(cam, ground, faults), Camera(cam, ground, faults)
+    ra, rb = np.random.default_rng(9), np.random.default_rng(9)
+    a.start(0.0, ra)
+    b.start(0.0, rb)
+    ia, ib = a.expose(_truth(0.05), 0.05, ra), b.expose(_truth(0.05), 0.05, rb)
+    assert np.array_equal(ia, ib)
+    clean = make_renderer(dataclasses.replace(cam, noise_std=0.0), ground, faults).render_pose(np.array([0, 0, 1.5]), np.array([1.0, 0, 0, 0]))
+    noise = ia.astype(float) - clean
+    assert 1.0 < noise.std() < 3.0  # noise_std = 2 DN
+    assert not a.expose(_truth(0.15), 0.15, ra).any()  # blacked out
+    ramp = Camera(cam, ground, CameraFaults(gain_ramp=(0.3, 0.4, 0.5, 1.5)))
+    ramp.start(0.0, ra)
+    dark = ramp.expose(_truth(0.25), 0.25, ra).mean()
+    bright = ramp.expose(_truth(0.45), 0.45, ra).mean()
+    assert bright > 2.0 * dark  # dark-to-bright ramp, gain 0.5 -> 1.5
+
+
+def test_motion_blur_smooths_the_image():
+    cam, ground, _ = load_camera_config()
+    sharp = Camera(dataclasses.replace(cam, noise_std=0.0), ground)
+    blurred = Camera(dataclasses.replace(cam, noise_std=0.0, blur_samples=5, exposure=0.01), ground)
+    rng = np.random.default_rng(0)
+    sharp.start(0.0, rng)
+    blurred.start(0.0, rng)
+    truth = _truth(0.0)
+    truth.omega_B = np.array([0.0, 0.0, 8.0])  # fast yaw: about 25 px of motion at the image edge
+    s = sharp.expose(truth, 0.0, rng).astype(float)
+    b = blurred.expose(truth, 0.0, rng).astype(float)
+    grad = lambda im: np.abs(np.diff(im, axis=1)).mean()
+    assert grad(b) < 0.8 * grad(s)
+
+
+def test_config_missing_key_and_bad_values_are_errors():
+    data = load_yaml(PARAMS_DIR / "camera.yaml")["camera"]
+    broken = dict(data)
+    del broken["fx"]
+    with pytest.raises(ConfigError, match="camera.fx"):
+        from_mapping(CameraParams, broken, "camera")
+    with pytest.raises(ConfigError):
+        from_mapping(CameraParams, {**data, "frame_rate_hz": 120.0}, "camera")
+    with pytest.raises(ConfigError):
+        CameraFaults(blackout=(2.0, 1.0))
+
+
+def test_onboard_calibration_equals_the_simulated_camera():
+    cam, _, _ = load_camera_config()
+    cal = load_vision_config().calibration
+    for name in ("width", "height", "fx", "fy", "cx", "cy", "k1", "k2"):
+        assert getattr(cal, name) == getattr(cam, name), name
+    assert tuple(cal.t_BC) == tuple(cam.t_BC)
+    assert np.array_equal(R_BC, R_BC_ONBOARD)
+    assert np.allclose(R_BC @ R_BC.T, np.eye(3)) and np.linalg.det(R_BC) == pytest.approx(1.0)
+    assert np.array_equal(R_BC[:, 2], [0.0, 0.0, -1.0])  # optical axis along body -z

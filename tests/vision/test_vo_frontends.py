@@ -1,0 +1,163 @@
+"""Both VO back-ends behind the one front-end: initialise in flight, track, lose, recover.
+
+Scale alignment: none is fitted. The front-end fixes the metric scale once, at
+initialisation, from the height hint (paper Sec. III-B, stage 3); the estimate p_V is then
+compared directly with the true body position expressed in V (the body frame of the first
+keyframe), so the error includes the scale error of the height-hint initialisation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from quadrecover.messages import ImageFrame
+from quadrecover.onboard.vision.frontend import TrackingState, VisualFrontend, VisualMeasurement
+from quadrecover.world.camera import CameraFaults
+
+from ._sequences import RATE_HZ, blackout_sequence, drift_sequence, render_sequence, run_frontend
+
+BACKENDS = ["own", "svo"]
+
+
+def _first_keyframe_index(frontend, seq) -> int:
+    # V is the body frame of the first keyframe: the first frame fed with a valid height hint.
+    return 0
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_backend_initialises_on_constant_height_drift_and_tracks_5s_within_3_percent(backend):
+    seq = drift_sequence()
+    fe = VisualFrontend(backend=backend)
+    out = run_frontend(fe, seq)
+    idx = [i for i, (_, m) in enumerate(out) if m is not None]
+    assert idx, "never produced a measurement"
+    assert seq.t[idx[0]] < 1.0, f"initialisation took {seq.t[idx[0]]:.2f} s"
+    assert len(idx) > 0.9 * (len(seq.t) - idx[0])  # tracked almost every frame after init
+    assert fe.session == 1
+    p_true, R_true = seq.truth_in_first_body_frame(_first_keyframe_index(fe, seq))
+    est = np.array([out[i][1].p_V for i in idx])
+    err = np.linalg.norm(est - p_true[idx], axis=1)
+    travelled = float(np.sum(np.linalg.norm(np.diff(seq.p_W[idx[0] :], axis=0), axis=1)))
+    assert travelled > 3.0
+    assert err.max() < 0.03 * travelled, f"max error {err.max():.3f} m over {travelled:.2f} m"
+    m = out[idx[-1]][1]
+    assert isinstance(m, VisualMeasurement) and m.session == 1
+    assert m.n_features >= 25 and 0.0 < m.quality <= 1.0
+    assert math.isfinite(m.scale) and abs(m.scale - 1.5) < 0.2  # about the camera height in native units
+    if backend == "own":  # full 6-DoF: the attitude in V too
+        for i in idx[::10]:
+            R_est = _rot(out[i][1].q_V)
+            ang = np.degrees(np.arccos(np.clip((np.trace(R_est.T @ R_true[i]) - 1.0) / 2.0, -1.0, 1.0)))
+            assert ang < 1.0
+    else:
+        assert m.q_V is None  # the SVO binding gives no rotation
+
+
+def _rot(q):
+    from quadrecover.geometry import q_to_rot
+
+    return q_to_rot(np.asarray(q))
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_backend_waits_for_a_height_hint_before_initialising(backend):
+    seq = drift_sequence()
+    fe = VisualFrontend(backend=backend)
+    for frame in seq.frames[:40]:
+        assert fe.update(frame, math.nan) is None
+    assert fe.state is TrackingState.NOT_INITIALIZED and fe.session == 0
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_blackout_goes_lost_then_tracks_again(backend):
+    seq = blackout_sequence()  # black frames for exposures in [1.5, 2.0) s
+    fe = VisualFrontend(backend=backend)
+    out = run_frontend(fe, seq)
+    states = [s for s, _ in out]
+    black = [i for i, t in enumerate(seq.t) if 1.5 <= t < 2.0]
+    assert states[black[0] - 1] is TrackingState.TRACKING
+    assert TrackingState.LOST in [states[i] for i in black]
+    assert all(out[i][1] is None for i in black)  # no measurement from a black frame
+    after = [i for i, t in enumerate(seq.t) if t >= 4.0]
+    assert all(states[i] is TrackingState.TRACKING for i in after)
+    # Back on track: either relocalised in the same map (session 1) or re-initialised (session 2).
+    m = out[after[-1]][1]
+    assert m is not None and m.session in (1, 2)
+    if m.session == 1:  # same V frame: the pose is still right
+        p_true, _ = seq.truth_in_first_body_frame(0)
+        assert np.linalg.norm(m.p_V - p_true[after[-1]]) < 0.1
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_textureless_patch_loses_tracking_or_lowers_quality(backend):
+    # Drift at 1 m/s along x into uniform grey ground starting at x = 2 m; the whole image is
+    # grey once x > 2 + 1.2 m (half the footprint along the image's vertical at 1.5 m).
+    faults = CameraFaults(textureless_patch=(2.0, -5.0, 5.9, 5.0))
+    pose = lambda t: (np.array([1.0 * t, 0.0, 1.5]), np.array([1.0, 0.0, 0.0, 0.0]))
+    seq = render_sequence(4.4, faults, seed=2, pose=pose)
+    fe = VisualFrontend(backend=backend)
+    out = run_frontend(fe, seq)
+    early = [i for i, t in enumerate(seq.t) if 0.8 <= t < 1.2]
+    assert any(out[i][1] is not None for i in early)  # tracked over texture
+    late = [i for i, t in enumerate(seq.t) if t >= 3.6]
+    for i in late:
+        state, m = out[i]
+        assert state is not TrackingState.TRACKING or m is None or m.quality < 0.2
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_bad_frames_do_not_crash_and_tracking_continues(backend):
+    seq = drift_sequence()
+    fe = VisualFrontend(backend=backend)
+    rng = np.random.default_rng(5)
+    for i in range(60):
+        fe.update(seq.frames[i], float(seq.p_W[i, 2]), seq.q_WB[i])
+    assert fe.state is TrackingState.TRACKING
+    t = seq.t[59]
+    bad = [
+        ImageFrame(t + 0.001, np.zeros((100, 100), np.uint8)),  # wrong size
+        ImageFrame(t + 0.002, seq.frames[60].image.astype(np.float32)),  # wrong dtype
+        ImageFrame(t + 0.003, np.stack([seq.frames[60].image] * 3, axis=-1)),  # 3 channels
+        ImageFrame(t + 0.004, None),
+        ImageFrame(float("nan"), seq.frames[60].image),  # no time
+        ImageFrame(t - 1.0, seq.frames[60].image),  # time going back
+    ]
+    for frame in bad:
+        assert fe.update(frame, 1.5, seq.q_WB[60]) is None
+    assert fe.state is TrackingState.TRACKING  # ignored, not fatal
+    garbage = rng.integers(0, 256, size=seq.frames[60].image.shape, dtype=np.uint8)
+    fe.update(ImageFrame(t + 0.005, garbage), 1.5, np.array([np.nan, 0, 0, 0]))  # NaN-free garbage
+    fe.update(ImageFrame(t + 0.006, np.zeros_like(garbage)), float("inf"), None)
+    for i in range(60, 150):
+        fe.update(seq.frames[i], float(seq.p_W[i, 2]), seq.q_WB[i])
+    assert fe.state is TrackingState.TRACKING
+    assert fe.events  # the drops were logged
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_reset_starts_a_new_session(backend):
+    seq = drift_sequence()
+    fe = VisualFrontend(backend=backend)
+    run = lambda lo, hi: [fe.update(seq.frames[i], float(seq.p_W[i, 2]), seq.q_WB[i]) for i in range(lo, hi)]
+    run(0, 50)
+    assert fe.session == 1
+    fe.reset()
+    assert fe.state is TrackingState.NOT_INITIALIZED
+    ms = [m for m in run(50, 120) if m is not None]
+    assert fe.session == 2 and ms and ms[-1].session == 2
+    # The new V is the body frame at frame 50: the first measurements are near its origin.
+    assert np.linalg.norm(ms[0].p_V) < 0.5
+
+
+def test_own_backend_is_deterministic():
+    seq = drift_sequence()
+    a = run_frontend(VisualFrontend(backend="own"), seq)
+    b = run_frontend(VisualFrontend(backend="own"), seq)
+    for (sa, ma), (sb, mb) in zip(a[:120], b[:120]):
+        assert sa is sb
+        assert (ma is None) == (mb is None)
+        if ma is not None:
+            assert np.array_equal(ma.p_V, mb.p_V)
