@@ -32,7 +32,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument(
         "--lever-arm",
         default="params",
-        help="IMU lever arm r for the robust detector: 'params' (params/estimation.yaml, default), 'x,y,z' in m, "
+        help="IMU lever arm r for the robust detector: 'params' (params/estimation.yaml, default), 'x,y,z' in m "
+        "body FLU (write --lever-arm=-0.01,0.01,-0.015 when it starts with a minus), "
         "'fit' (least squares on this log's annotated ballistic phase: in-sample), or the path of another log "
         "of the same vehicle to fit it on",
     )
