@@ -23,8 +23,8 @@ BACKENDS = ["own", "svo"]
 
 
 def _first_keyframe_index(frontend, seq) -> int:
-    # V is the body frame of the first keyframe: the first frame fed with a valid height hint.
-    return 0
+    # V is the body frame of the session's first keyframe, whose time the front-end reports.
+    return int(np.flatnonzero(seq.t == frontend.t_session_keyframe)[0])
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -87,7 +87,7 @@ def test_blackout_goes_lost_then_tracks_again(backend):
     m = out[after[-1]][1]
     assert m is not None and m.session in (1, 2)
     if m.session == 1:  # same V frame: the pose is still right
-        p_true, _ = seq.truth_in_first_body_frame(0)
+        p_true, _ = seq.truth_in_first_body_frame(_first_keyframe_index(fe, seq))
         assert np.linalg.norm(m.p_V - p_true[after[-1]]) < 0.1
 
 
@@ -148,8 +148,11 @@ def test_reset_starts_a_new_session(backend):
     assert fe.state is TrackingState.NOT_INITIALIZED
     ms = [m for m in run(50, 120) if m is not None]
     assert fe.session == 2 and ms and ms[-1].session == 2
-    # The new V is the body frame at frame 50: the first measurements are near its origin.
+    # The new V is the body frame at the new first keyframe (frame 50).
+    assert fe.t_session_keyframe == pytest.approx(seq.t[50])
     assert np.linalg.norm(ms[0].p_V) < 0.5
+    q = fe.q_WB_session
+    assert q is not None and np.allclose(np.abs(q @ seq.q_WB[50]), 1.0, atol=1e-9)
 
 
 def test_own_backend_is_deterministic():

@@ -219,16 +219,20 @@ def _raised_cosine_window(size: int, ramp: int) -> np.ndarray:
 
 
 def _periodic_smooth_field(n: int, cells: int, rng: np.random.Generator) -> np.ndarray:
-    """Unit-std smooth random field on an n x n torus with about ``cells`` blobs per side."""
+    """Unit-std smooth random field on an n x n torus with about ``cells`` blobs per side (float32)."""
     g = rng.standard_normal((cells, cells)).astype(np.float32)
     pad = 2
     gp = np.pad(g, pad, mode="wrap")
-    cell = n / cells
-    big = cv2.resize(gp, (int(round((cells + 2 * pad) * cell)),) * 2, interpolation=cv2.INTER_CUBIC)
+    coarse = 16  # texels per sample of the intermediate grid; the field is smooth at this scale
+    m = n // coarse
+    cell = m / cells
+    mid = cv2.resize(gp, (int(round((cells + 2 * pad) * cell)),) * 2, interpolation=cv2.INTER_CUBIC)
     off = int(round(pad * cell))
-    f = big[off : off + n, off : off + n].astype(np.float64)
-    f -= f.mean()
-    return f / max(f.std(), 1e-9)
+    mid = np.pad(mid[off : off + m, off : off + m], 1, mode="wrap")
+    big = cv2.resize(mid, ((m + 2) * coarse,) * 2, interpolation=cv2.INTER_LINEAR)
+    f = big[coarse : coarse + n, coarse : coarse + n]
+    f = f - f.mean()
+    return f / max(float(f.std()), 1e-9)
 
 
 def _pyramid_level_down(img: np.ndarray) -> np.ndarray:
@@ -247,17 +251,20 @@ def build_ground_texture(ground: GroundParams, textureless_patch: tuple[float, .
     rng = np.random.default_rng(ground.seed)
     photos = []
     for img in (skdata.grass(), skdata.gravel(), skdata.brick()):
-        f = img.astype(np.float64)
+        f = img.astype(np.float32)
         f = (f - f.mean()) / f.std()
         photos.append(f)
     n = int(round(ground.size * ground.px_per_m))
     S = ground.photo_stride
     P = _PHOTO_SIZE
     ramp = P - S
-    w1 = _raised_cosine_window(P, ramp)
+    w1 = _raised_cosine_window(P, ramp).astype(np.float32)
     w = np.outer(w1, w1)
-    acc = np.zeros((n, n))
-    wsq = np.zeros((n, n))
+    w2 = w * w
+    # Accumulate on a canvas with a border of ``ramp`` texels, then fold the border onto the
+    # opposite side: patches that straddle the atlas edge wrap around (a torus).
+    acc = np.zeros((n + ramp, n + ramp), np.float32)
+    wsq = np.zeros((n + ramp, n + ramp), np.float32)
     cells = n // S
     for ci in range(cells):
         for cj in range(cells):
@@ -265,25 +272,38 @@ def build_ground_texture(ground: GroundParams, textureless_patch: tuple[float, .
             patch = np.rot90(photos[k], int(rng.integers(4)))
             if rng.integers(2):
                 patch = patch[:, ::-1]
-            patch = patch * float(rng.uniform(0.8, 1.2))
-            rows = (np.arange(P) + ci * S - ramp // 2) % n
-            cols = (np.arange(P) + cj * S - ramp // 2) % n
-            acc[np.ix_(rows, cols)] += w * patch
-            wsq[np.ix_(rows, cols)] += w * w
-    fine = acc / np.sqrt(np.maximum(wsq, 1e-12))  # variance-preserving blend
+            gain = float(rng.uniform(0.8, 1.2))
+            r0, c0 = ci * S, cj * S  # canvas offset ramp/2 => atlas texel (r0 - ramp/2)
+            acc[r0 : r0 + P, c0 : c0 + P] += (gain * w) * patch
+            wsq[r0 : r0 + P, c0 : c0 + P] += w2
+
+    def fold(a: np.ndarray) -> np.ndarray:
+        h = ramp // 2
+        out = a[h : h + n, h : h + n].copy()
+        out[-h:, :] += a[:h, h : h + n]
+        out[:h, :] += a[n + h :, h : h + n]
+        out[:, -h:] += a[h : h + n, :h]
+        out[:, :h] += a[h : h + n, n + h :]
+        out[-h:, -h:] += a[:h, :h]
+        out[:h, :h] += a[n + h :, n + h :]
+        out[-h:, :h] += a[:h, n + h :]
+        out[:h, -h:] += a[n + h :, :h]
+        return out
+
+    fine = fold(acc) / np.sqrt(np.maximum(fold(wsq), 1e-12))  # variance-preserving blend
     size_m = ground.size
     mod = _periodic_smooth_field(n, max(2, int(round(size_m / 1.0))), rng)  # 1 m-scale contrast
     bright = _periodic_smooth_field(n, max(2, int(round(size_m / 3.0))), rng)  # 3 m-scale brightness
     contrast = ground.contrast * np.clip(1.0 + ground.coarse_contrast_mod * mod, 0.4, None)
-    img = ground.mean_level + contrast * fine + ground.coarse_brightness * bright
+    img = ground.mean_level + contrast * fine + ground.coarse_brightness * bright  # float32
     if textureless_patch:
         x0, y0, x1, y1 = textureless_patch
         c = np.arange(n) / ground.px_per_m - 0.5 * size_m  # world coordinate of texel centres
         edge = 0.05  # m, soft edge of the patch
         wx = np.clip(np.minimum(c - x0, x1 - c) / edge, 0.0, 1.0)
         wy = np.clip(np.minimum(c - y0, y1 - c) / edge, 0.0, 1.0)
-        m = np.outer(wy, wx)  # rows are y, columns x
-        img = img * (1.0 - m) + ground.mean_level * m
+        m = np.outer(wy, wx).astype(np.float32)  # rows are y, columns x
+        img = img * (1.0 - m) + np.float32(ground.mean_level) * m
     level0 = np.clip(np.rint(img), 0, 255).astype(np.uint8)
     levels = [level0]
     while levels[-1].shape[0] >= 64 and len(levels) < 8:

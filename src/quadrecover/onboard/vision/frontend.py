@@ -176,7 +176,7 @@ class OwnVoParams:
         check_range("own.target_features", self.target_features, 20, 2000)
         check_range("own.klt_window", self.klt_window, 5, 101)
         check_range("own.klt_levels", self.klt_levels, 0, 6)
-        check_positive("own.klt_fb_threshold", self.klt_fb_threshold)
+        check_nonnegative("own.klt_fb_threshold", self.klt_fb_threshold)
         check_range("own.init_min_features", self.init_min_features, 8, 2000)
         check_positive("own.init_min_disparity", self.init_min_disparity)
         check_range("own.init_min_inliers", self.init_min_inliers, 8, 2000)
@@ -222,6 +222,7 @@ class BackendResult:
     n_features: int = 0
     quality: float = 0.0
     initialized_now: bool = False  # this frame completed an initialisation (a new map, a new session)
+    first_keyframe_now: bool = False  # this frame was taken as the first keyframe (V will be its body frame)
 
 
 class VoBackend(Protocol):
@@ -283,10 +284,18 @@ class VisualFrontend:
         self._t_lost: float | None = None
         self._R_WB_session: np.ndarray | None = None  # attitude hint at the session's first keyframe
         self._R_WB_first: np.ndarray | None = None  # attitude hint at the first frame of an init
+        self._t_first = math.nan
+        self.t_session_keyframe = math.nan  # s, image time of the current session's first keyframe (V)
 
     @property
     def scale(self) -> float:
+        """Metres per native VO unit, fixed at the last initialisation (NaN before)."""
         return self.backend.scale
+
+    @property
+    def q_WB_session(self) -> np.ndarray | None:
+        """q_WV: the attitude hint at the current session's first keyframe (V's attitude in W), or None."""
+        return None if self._R_WB_session is None else rot_to_q(self._R_WB_session)
 
     def _event(self, t: float, what: str, level: int = logging.INFO) -> None:
         log.log(level, "vision %s t=%.3f: %s", self.backend_name, t, what)
@@ -312,8 +321,6 @@ class VisualFrontend:
         hint = self._ground_hint(height_hint, R_WB)
         if hint is None and self.state in (TrackingState.NOT_INITIALIZED, TrackingState.INITIALIZING):
             return None  # the metric scale needs a height: wait for one (no frame fed)
-        if self.state is TrackingState.NOT_INITIALIZED:
-            self._R_WB_first = R_WB
         try:
             res = self.backend.process(np.ascontiguousarray(img), t, hint)
         except Exception as exc:  # never crash on board: drop the map and start over
@@ -321,9 +328,12 @@ class VisualFrontend:
             self.reset()
             self._t_last = t
             return None
+        if res.first_keyframe_now:
+            self._R_WB_first, self._t_first = R_WB, t
         if res.initialized_now:
             self.session += 1
             self._R_WB_session = self._R_WB_first if self._R_WB_first is not None else R_WB
+            self.t_session_keyframe = self._t_first
             self._event(t, f"initialised session {self.session}, scale {self.backend.scale:.4g} m/unit")
         if res.state is not self.state:
             self._event(t, f"{self.state.name} -> {res.state.name}")

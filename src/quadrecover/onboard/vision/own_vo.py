@@ -44,6 +44,7 @@ _KLT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01)
 _KLT_MIN_EIG = 1e-3  # minimum eigenvalue of the KLT structure tensor (rejects flat patches)
 _PNP_ITERATIONS = 100
 _MIN_DEPTH = 1e-3  # in map units: points closer than this to a camera are rejected
+_RELOC_FB_THRESHOLD = 1.0  # px, forward-backward KLT check always used when relocalising
 _SHIFT_DOWNSAMPLE = 4  # relocalisation: phase correlation on images reduced by this factor
 _MIN_SHIFT_RESPONSE = 0.05  # phase-correlation peak below this = no reliable shift
 
@@ -101,8 +102,11 @@ class OwnVo:
         # image itself is passed (KLT builds its pyramid inside).
         return image
 
-    def _klt(self, pyr0, pyr1, p0: np.ndarray, p1_guess: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Track p0 from pyr0 to pyr1 with a forward-backward check; returns (p1, ok)."""
+    def _klt(
+        self, pyr0, pyr1, p0: np.ndarray, p1_guess: np.ndarray | None = None, fb_threshold: float | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Track p0 from pyr0 to pyr1 (forward-backward checked if the threshold > 0); returns (p1, ok)."""
+        fb_threshold = self.p.klt_fb_threshold if fb_threshold is None else fb_threshold
         if len(p0) == 0:
             return p0.copy(), np.zeros(0, bool)
         p0 = np.ascontiguousarray(p0, np.float32).reshape(-1, 1, 2)
@@ -115,15 +119,17 @@ class OwnVo:
             pyr0, pyr1, p0, guess, winSize=self._win, maxLevel=self.p.klt_levels, criteria=_KLT_CRITERIA,
             flags=flags, minEigThreshold=_KLT_MIN_EIG,
         )
-        p0b, stb, _ = cv2.calcOpticalFlowPyrLK(
-            pyr1, pyr0, p1, p0.copy(), winSize=self._win, maxLevel=self.p.klt_levels, criteria=_KLT_CRITERIA,
-            flags=cv2.OPTFLOW_USE_INITIAL_FLOW, minEigThreshold=_KLT_MIN_EIG,
-        )
+        ok = st.ravel() == 1
+        if fb_threshold > 0.0:  # forward-backward check (doubles the cost)
+            p0b, stb, _ = cv2.calcOpticalFlowPyrLK(
+                pyr1, pyr0, p1, p0.copy(), winSize=self._win, maxLevel=self.p.klt_levels, criteria=_KLT_CRITERIA,
+                flags=cv2.OPTFLOW_USE_INITIAL_FLOW, minEigThreshold=_KLT_MIN_EIG,
+            )
+            fb = np.linalg.norm(p0b.reshape(-1, 2) - p0.reshape(-1, 2), axis=1)
+            ok &= (stb.ravel() == 1) & (fb < fb_threshold)
         p1 = p1.reshape(-1, 2)
-        fb = np.linalg.norm(p0b.reshape(-1, 2) - p0.reshape(-1, 2), axis=1)
         w, h = self.cal.width, self.cal.height
-        inside = (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
-        ok = (st.ravel() == 1) & (stb.ravel() == 1) & (fb < self.p.klt_fb_threshold) & inside
+        ok &= (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
         return p1, ok
 
     def _detect(self, image: np.ndarray, occupied_px: np.ndarray) -> np.ndarray:
@@ -200,7 +206,7 @@ class OwnVo:
         self._ref_normal = hint.normal_C.copy() if hint is not None and hint.normal_C is not None else np.array([0.0, 0.0, 1.0])
         self._init_frames = 0
         self.state = TrackingState.INITIALIZING
-        return self._result(len(corners), 0.0)
+        return BackendResult(self.state, None, None, len(corners), 0.0, False, first_keyframe_now=True)
 
     def _initialise(self, image, pyr, hint: GroundHint | None) -> BackendResult:
         p = self.p
@@ -397,7 +403,7 @@ class OwnVo:
         # the vehicle keeps drifting, beyond what KLT's pyramid alone would catch.
         shift, response = _image_shift(kf_pyr, image)
         guess = kf_px + np.float32(shift) if response > _MIN_SHIFT_RESPONSE else kf_px
-        px, ok = self._klt(kf_pyr, pyr, kf_px, guess)
+        px, ok = self._klt(kf_pyr, pyr, kf_px, guess, fb_threshold=_RELOC_FB_THRESHOLD)
         if ok.sum() < self.p.reloc_min_inliers:
             return self._result(int(ok.sum()), 0.0)
         X = self._X[kf_pid[ok]]

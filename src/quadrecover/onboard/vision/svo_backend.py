@@ -211,13 +211,14 @@ class SvoBackend:
             self.reset()
             return BackendResult(TrackingState.NOT_INITIALIZED, None, None, n_obs, 0.0, False)
         initialized_now = state is TrackingState.TRACKING and self._prev_state is TrackingState.INITIALIZING
+        first_keyframe_now = state is TrackingState.INITIALIZING and self._prev_state is TrackingState.NOT_INITIALIZED
         if initialized_now:
             self.scale = self._config["map_scale"]
         self._prev_state = state
         if c_R is not None and not np.all(np.isfinite(c_R)):
             c_R = None
         quality = min(1.0, n_obs / self.params.max_fts) if state is TrackingState.TRACKING else 0.0
-        return BackendResult(state, c_R, None, n_obs, quality, initialized_now)
+        return BackendResult(state, c_R, None, n_obs, quality, initialized_now, first_keyframe_now)
 
     def close(self) -> None:
         """Destroy this adapter's SVO instance quietly (its destructor logs)."""
