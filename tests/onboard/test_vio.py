@@ -76,16 +76,17 @@ class Trajectory:
     att_mean: tuple = (0.0, 0.0, 0.4)  # rad
     att_amp: tuple = (0.02, 0.02, 0.02)  # rad
     att_freq: tuple = (0.41, 0.37, 0.11)  # Hz
+    drift: tuple = (0.0, 0.0, 0.0)  # m/s, constant velocity added (stage-3 drift)
 
     def position(self, t):
         t = np.asarray(t)[..., None]
         w = 2 * np.pi * np.array(self.pos_freq)
-        return np.array(self.p0) + np.array(self.pos_amp) * np.sin(w * t + 0.3)
+        return np.array(self.p0) + np.array(self.drift) * t + np.array(self.pos_amp) * np.sin(w * t + 0.3)
 
     def velocity(self, t):
         t = np.asarray(t)[..., None]
         w = 2 * np.pi * np.array(self.pos_freq)
-        return np.array(self.pos_amp) * w * np.cos(w * t + 0.3)
+        return np.array(self.drift) + np.array(self.pos_amp) * w * np.cos(w * t + 0.3)
 
     def acceleration(self, t):
         t = np.asarray(t)[..., None]
@@ -529,3 +530,15 @@ def test_filter_measurement_rows_agree_with_the_pure_vision_model(rotation, leve
         np.testing.assert_allclose(r[3:], geo.q_log(geo.q_mul(geo.q_conj(q_hat), meas.q_V)), atol=1e-12)
     else:
         assert H.shape == (3, vio.N_ERR)
+
+
+def test_initialisation_while_drifting_fast_learns_velocity_and_keeps_the_scale():
+    """Stage 3 after a throw: the vehicle still drifts at about 2.7 m/s when vision initialises."""
+    drifting = Trajectory(drift=(2.2, -1.5, 0.0))
+    r = run(make_streams(13, 5.0, drifting, truth=Truth(scale=1.0), rotation=False))
+    i0 = int(np.argmax(r.ready))
+    assert r.ready[i0] and r.t[i0] - r.t[0] < 1.0
+    # at 2.7 m/s the metric velocity is as uncertain as the scale (a few %), see VisualInertialEkf.converged
+    assert r.v_err[r.t >= r.t[i0]].max() < 0.2
+    assert np.abs(r.scale - 1.0).max() < 0.05  # the unknown 2.7 m/s does not leak into the scale
+    assert not r.ekf.diverged

@@ -42,7 +42,7 @@ vio:
   init_height_std: 0.05
   # m/s, horizontal velocity: unknown in stage 3 (the vehicle drifts), learnt from the VO.
   # Assumption: the stage-2 exit keeps it below about 1 m/s.
-  init_velocity_xy_std: 1.0
+  init_velocity_xy_std: 3.0
   # m/s, vertical velocity from the height filter. Assumption.
   init_velocity_z_std: 0.1
   # rad, roll/pitch error of the IMU attitude estimator (22)-(26). Fig. 8 of the paper: a few deg.
@@ -98,11 +98,12 @@ vio:
   # --- divergence detection ---
   max_rejected_in_row: 10  # 1, consecutive gated-out VO measurements (0.2 s at 50 Hz; assumption)
   max_position_std: 1.0  # m, largest admissible position std on any axis (assumption; above the initial 0.05)
-  max_velocity_std: 2.0  # m/s, largest admissible velocity std on any axis (assumption; above the initial 1.0)
+  max_velocity_std: 5.0  # m/s, largest admissible velocity std on any axis (assumption; above the initial 3.0)
   vision_timeout: 0.5  # s, no accepted VO measurement for this long means diverged (assumption)
-  # m/s, `ready` once the velocity std first falls below this after initialisation (latched);
-  # the issue's acceptance asks for velocity errors below 0.1 m/s, and the tilt/bias transient
-  # after initialisation peaks while the std is still near 0.1. Assumption, from the tests.
+  # m/s, `ready` once the velocity std given the scale (see VisualInertialEkf.converged) first
+  # falls below this after initialisation (latched). The issue's acceptance asks for velocity
+  # errors below 0.1 m/s, and the tilt/bias transient after initialisation peaks while the
+  # std is still near 0.1. Assumption, from the tests.
   ready_velocity_std: 0.08
   scale_ratio_bound: 3.0
   # a VO measurement of a new front-end session (the VO re-initialised: new V frame, new

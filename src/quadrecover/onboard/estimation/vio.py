@@ -388,7 +388,7 @@ def kalman_update(
 
 _STATE_FIELDS = (
     "_initialized", "_converged", "_rows", "_seq", "_count", "_p_seq", "_P", "_b_g", "_b_a", "_scale",
-    "_scale0", "_q_WV", "_p_WV", "_queue", "_last_imu", "_t_last_range", "_t_last_vision",
+    "_scale0", "_q_WV", "_p_WV", "_queue", "_last_imu", "_t_last_range", "_t_last_vision", "_pre",
     "_rejected_in_row", "_session", "_diverged", "_reason", "_detail", "counters", "events", "_rows_since_P",
 )
 
@@ -458,6 +458,7 @@ class VisualInertialEkf:
         self._p_WV = np.zeros(3)
         self._queue: list = []  # pending (t, kind, payload), kind "range"
         self._last_imu: tuple | None = None  # (t, gyro, acc) of the newest accepted sample
+        self._pre: deque = deque(maxlen=self._N // 2)  # recent raw samples, to anchor initialize()
         self._t_last_range = -math.inf
         self._t_last_vision = -math.inf
         self._rejected_in_row = 0
@@ -503,30 +504,52 @@ class VisualInertialEkf:
             self._event(t, "init_refused", "non-finite input or non-positive scale")
             return False
         q_WB = geo.q_normalize(q_WB)
+        bg = tuple(float(v) for v in b_g) if b_g is not None else (0.0, 0.0, 0.0)
+        ba = tuple(float(v) for v in b_a) if b_a is not None else (0.0, 0.0, 0.0)
+        # Anchor the first state at the measurement's capture time when the raw IMU samples
+        # since then are at hand: the given attitude is integrated back with the gyro, position
+        # moved back with the given velocity, and the state then re-propagated through those
+        # samples to now, so the first and later frames are all fused at their own times.
+        pre = [x for x in self._pre if x[0] <= t + 1e-9]
+        t0 = min(float(t), float(meas.t))
+        i = len(pre) - 1
+        while i > 0 and pre[i][0] > t0 + 1e-9:
+            i -= 1
+        if pre and pre[i][0] <= t0 + 0.5 * prm.max_imu_dt:
+            t_a, g0, a0 = pre[i]
+            qw, qx, qy, qz = (float(v) for v in q_WB)
+            for j in range(len(pre) - 1, i, -1):  # (22) backwards: q(t_{j-1}) = q(t_j) ⊗ Exp(−ω dt)
+                dt = pre[j][0] - pre[j - 1][0]
+                gj, gp = pre[j][1], pre[j - 1][1]
+                qw, qx, qy, qz = _q_mul_exp(qw, qx, qy, qz, *(-(0.5 * (gj[n] + gp[n]) - bg[n]) * dt for n in range(3)))
+            q_a = np.array([qw, qx, qy, qz])
+            later = pre[i + 1:]
+        else:  # no IMU history: anchor at t0 with the newest sample (or rest) as the first one
+            t_a = t0
+            last = self._last_imu
+            g0, a0 = (last[1], last[2]) if last is not None else ((0.0, 0.0, 0.0), (0.0, 0.0, G))
+            q_a = q_WB
+            later = []
+        back = float(t) - t_a
+        v_W = np.array([float(v_xy[0]), float(v_xy[1]), float(z_dot)])
+        p_W = np.array([float(p_xy[0]), float(p_xy[1]), float(z)]) - v_W * back
         source = "caller" if q_WV is not None else "VO rotation" if meas.q_V is not None else "attitude"
         if q_WV is not None:
             q_WV = geo.q_normalize(np.asarray(q_WV, dtype=float))
         elif meas.q_V is not None:
-            q_WV = geo.q_normalize(geo.q_mul(geo.q_mul(q_WB, self._q_BS), geo.q_conj(np.asarray(meas.q_V, float))))
+            q_WV = geo.q_normalize(geo.q_mul(geo.q_mul(q_a, self._q_BS), geo.q_conj(np.asarray(meas.q_V, float))))
         else:
-            q_WV = geo.q_normalize(geo.q_mul(q_WB, self._q_BS))
-        p_W = np.array([float(p_xy[0]), float(p_xy[1]), float(z)])
-        v_W = np.array([float(v_xy[0]), float(v_xy[1]), float(z_dot)])
-        # S origin at the capture time of the measurement, extrapolated back by v·Δt
-        p_S_W = p_W + geo.q_rotate(q_WB, self._p_BS) - v_W * (t - meas.t)
+            q_WV = geo.q_normalize(geo.q_mul(q_a, self._q_BS))
+        # S origin at the capture time (within a sample of the anchor), and the VO origin from it
+        p_S_W = p_W + geo.q_rotate(q_a, self._p_BS) - v_W * (t_a - float(meas.t))
         p_WV = p_S_W - geo.q_rotate(q_WV, np.asarray(meas.p_V, float)) / scale
-
-        last = self._last_imu
-        g0, a0 = (last[1], last[2]) if last is not None else ((0.0, 0.0, 0.0), (0.0, 0.0, G))
-        bg = tuple(float(v) for v in b_g) if b_g is not None else (0.0, 0.0, 0.0)
-        ba = tuple(float(v) for v in b_a) if b_a is not None else (0.0, 0.0, 0.0)
-        qw, qx, qy, qz = (float(v) for v in q_WB)
+        qw, qx, qy, qz = (float(v) for v in q_a)
         aw = _world_acc(qw, qx, qy, qz, a0[0] - ba[0], a0[1] - ba[1], a0[2] - ba[2])
-        row = (float(t), *(float(v) for v in p_W), *(float(v) for v in v_W), qw, qx, qy, qz, *g0, *a0, *aw)
+        row = (float(t_a), *(float(v) for v in p_W), *(float(v) for v in v_W), qw, qx, qy, qz, *g0, *a0, *aw)
 
-        counters, events = self.counters, self.events
+        counters, events, pre_all, last = self.counters, self.events, self._pre, self._last_imu
         self.reset()
-        self.counters, self.events = counters, events  # keep the history across re-inits
+        self.counters, self.events, self._pre = counters, events, pre_all  # keep history across re-inits
         self._rows[0] = row
         self._seq = 0
         self._count = 1
@@ -535,12 +558,18 @@ class VisualInertialEkf:
         self._scale = self._scale0 = float(scale)
         self._q_WV = q_WV
         self._p_WV = p_WV
-        self._last_imu = (float(t), g0, a0) if last is None else (max(float(t), last[0]), g0, a0)
-        self._t_last_vision = float(t)
+        self._t_last_vision = float(meas.t)
         self._session = getattr(meas, "session", None)
-        self._P = self._initial_covariance(q_WB, q_WV, scale)
+        self._P = self._initial_covariance(q_a, q_WV, scale)
         self._initialized = True
-        self._event(t, "initialized", f"scale {scale:.4g}, q_WV from {source}")
+        for t_j, g_j, a_j in later:  # re-propagate through the samples since the anchor
+            row = propagate_nominal(row, t_j, g_j, a_j, bg, ba)
+            self._seq += 1
+            self._rows[self._seq % self._N] = row
+            self._count = min(self._count + 1, self._N)
+        self._rows_since_P = self._seq
+        self._last_imu = last if last is not None and last[0] >= row[0] else (row[0], tuple(row[11:14]), tuple(row[14:17]))
+        self._event(t, "initialized", f"scale {scale:.4g}, q_WV from {source}, anchored {back * 1e3:.0f} ms back")
         return True
 
     def _initial_covariance(self, q_WB: np.ndarray, q_WV: np.ndarray, scale: float) -> np.ndarray:
@@ -598,6 +627,7 @@ class VisualInertialEkf:
             self._event(t, "imu_dropped", "non-finite sample" if not ok else "time not increasing")
             return
         self._last_imu = (t, g, a)
+        self._pre.append((t, g, a))
         if not self._initialized:
             return
         N = self._N
@@ -690,7 +720,12 @@ class VisualInertialEkf:
 
     @property
     def converged(self) -> bool:
-        """The velocity std fell below ``ready_velocity_std`` once since initialisation (latched)."""
+        """The velocity std given the scale fell below ``ready_velocity_std`` once (latched).
+
+        "Given the scale": the std the velocity would have if λ were known (the Schur
+        complement of P_λλ). Moving at speed |v|, the metric velocity is also uncertain by
+        about |v|·σ_λ/λ until the scale converges; braking needs only the former.
+        """
         return self._converged
 
     @property
@@ -1122,9 +1157,15 @@ class VisualInertialEkf:
             return
         pos_var = max(P[0, 0], P[1, 1], P[2, 2])
         vel_var = max(P[3, 3], P[4, 4], P[5, 5])
-        if not self._converged and vel_var <= prm.ready_velocity_std**2:
-            self._converged = True
-            self._event(t, "converged", f"velocity std {math.sqrt(vel_var):.3g} m/s")
+        if not self._converged:
+            # velocity std given the scale (Schur complement): in fast motion the metric velocity
+            # stays as uncertain as the scale, which converges only with acceleration, e.g.
+            # while braking in stage 4; the velocity in VO units is what must be known first
+            s_ll = P[ILAM, ILAM]
+            cond = max(P[i, i] - P[i, ILAM] * P[i, ILAM] / s_ll for i in (3, 4, 5)) if s_ll > 0.0 else vel_var
+            if cond <= prm.ready_velocity_std**2:
+                self._converged = True
+                self._event(t, "converged", f"velocity std {math.sqrt(vel_var):.3g} m/s, given the scale {math.sqrt(max(cond, 0.0)):.3g} m/s")
         if pos_var > prm.max_position_std**2 or vel_var > prm.max_velocity_std**2:
             self._diverge(t, DivergenceReason.COVARIANCE,
                           f"position std {math.sqrt(pos_var):.3g} m, velocity std {math.sqrt(vel_var):.3g} m/s")
