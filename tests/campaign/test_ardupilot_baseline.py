@@ -124,8 +124,25 @@ def test_throw_mode_overrides_are_split_from_the_stacks():
     from quadrecover.config import ConfigError
     from quadrecover.onboard.baselines.ardupilot_throw import split_overrides
 
-    onboard, mode = split_overrides({"ardupilot_throw.spool_time": 0.0, "ardupilot_throw": {"ascend": 1.0}, "control.x": 1})
-    assert onboard == {"control.x": 1} and mode == {"spool_time": 0.0, "ascend": 1.0}
+    onboard, mode = split_overrides({"ardupilot_throw.spool_time": 0.0, "ardupilot_throw": {"brake_decel": 5.0}, "control.x": 1})
+    assert onboard == {"control.x": 1} and mode == {"spool_time": 0.0, "brake_decel": 5.0}
     assert load_throw_mode_params(overrides=mode).spool_time == 0.0
     with pytest.raises(ConfigError, match="unknown key"):
         load_throw_mode_params(overrides={"spool": 0.0})
+
+
+def test_height_target_climb_rate_is_braked_to_zero():
+    stack = make_stack(spool_time=0.0)
+    t_rel = upward_throw(stack)
+    t, _ = feed(stack, t_rel, 0.7, (0.0, 0.0, 0.0))  # detected and level: height stabilise
+    stack.update_range(RangeSample(t, 2.0))
+    vz0 = stack.telemetry()["v_dr_z"]
+    assert vz0 < -2.0  # falling when the height loop starts
+    z0 = stack.telemetry()["z_ref"]
+    t_stop = -vz0 / PARAMS.brake_decel
+    t, _ = feed(stack, t, t_stop + 0.1, (0.0, 0.0, G))
+    z_ref = stack.telemetry()["z_ref"]
+    # the target stops where a fall braked at brake_decel stops, not back at the start height
+    assert z_ref == pytest.approx(z0 - vz0 * vz0 / (2 * PARAMS.brake_decel), abs=0.02)
+    t, _ = feed(stack, t, 0.5, (0.0, 0.0, G))
+    assert stack.telemetry()["z_ref"] == pytest.approx(z_ref, abs=1e-12)

@@ -23,9 +23,10 @@ ardupilot_throw:
   upright_throttle: 0.5
   # rad, uprighted when the tilt is below 30 deg (rotation matrix c.z > 0.866).
   upright_tilt: 0.5235987755982988
-  # m, height above the uprighting height to hold (THROW_ALT_ASCEND). Assumption: 0, i.e.
-  # hold where uprighted, as the paper's stage 3 does, so both are judged on the same target.
-  ascend: 0.0
+  # m/s^2, deceleration of the height target's climb rate to zero in HgtStabilise/PosHold
+  # (set_pos_target_U_from_climb_rate(0) with the mode's BRAKE_MODE_DECEL_RATE, 750 cm/s/s).
+  # THROW_ALT_ASCEND/DESCEND (extra height) are not modelled: 0, hold where the fall is stopped.
+  brake_decel: 7.5
   # m, "height achieved" when within 50 cm of the demanded height.
   height_window: 0.5
   # Velocity estimate for detection (ArduPilot uses its EKF with GPS; none here): the IMU's

@@ -9,8 +9,10 @@ simulator's stage timeline and hold check apply unchanged):
     Wait_Throttle_     [1]  throw detected: motors spool from idle to full range in
       Unlimited             ``spool_time`` (MOT_SPOOL_TIME); no control output meanwhile
     Uprighting         [1]  level attitude, zero yaw rate, *fixed 50 % throttle* (no angle boost)
-    HgtStabilise       [2]  uprighted (tilt < 30°): hold the height at uprighting (+ ascend)
-    PosHold            [3]  within 0.5 m of that height: keep level and hold height. ArduPilot
+    HgtStabilise       [2]  uprighted (tilt < 30°): climb rate commanded to zero; the height
+                            target starts at the current height and climb rate and is braked
+                            to a stop at BRAKE_MODE_DECEL_RATE, then held
+    PosHold            [3]  within 0.5 m of that target: keep level and hold height. ArduPilot
                             would also hold horizontal position with GPS; there is none here,
                             so the vehicle drifts horizontally, like the paper's stage 3.
 
@@ -27,7 +29,8 @@ Control: the attitude law is the paper's (10)–(20) towards e_z^W with the head
 body-rate law (21) and the saturating allocation (6)–(7), so that only the *logic* differs
 from the paper's stack. Height: the paper's range/IMU filter (27)–(28), initialised on the
 first usable range reading after uprighting, and the vertical terms of the position controller
-(8)–(9). Same interface as ``onboard.stack.OnboardStack``; never crashes on bad input.
+(8)–(9); the filter starts with the dead-reckoned ż, as ArduPilot starts its z controller from the
+EKF climb rate. Same interface as ``onboard.stack.OnboardStack``; never crashes on bad input.
 """
 
 from __future__ import annotations
@@ -80,7 +83,7 @@ class ThrowModeParams:
     spool_time: float  # s
     upright_throttle: float  # fraction of 4 f_max / m
     upright_tilt: float  # rad
-    ascend: float  # m
+    brake_decel: float  # m/s², deceleration of the height target's climb rate
     height_window: float  # m
     zupt_acc: float  # m/s²
     zupt_rate: float  # rad/s
@@ -94,7 +97,7 @@ class ThrowModeParams:
         check_nonnegative("spool_time", self.spool_time)
         check_range("upright_throttle", self.upright_throttle, 0.0, 1.0)
         check_range("upright_tilt", self.upright_tilt, 0.0, math.pi / 2)
-        check_nonnegative("ascend", self.ascend)
+        check_positive("brake_decel", self.brake_decel)
         check_nonnegative("zupt_gain", self.zupt_gain)
 
 
@@ -175,7 +178,9 @@ class ArduPilotThrowStack:
         self._t_possible = -math.inf  # s, start of the current possible-throw window
         self._vz_possible = 0.0  # m/s, vertical velocity at that start
         self._spooled = False
-        self._z_target = NAN
+        self._z_target = NAN  # m, height target (ArduPilot's z position target)
+        self._vz_target = NAN  # m/s, its climb rate, braked to zero
+        self._az_target = 0.0  # m/s², its acceleration (feed-forward of (8))
         self._cmd = RotorCommand(0.0, np.array(self._idle))
         self._q = _quat.IDENTITY
         self._c_des = NAN
@@ -202,10 +207,13 @@ class ArduPilotThrowStack:
                 return
             q = self.attitude.q_WB
             if not self.height.initialized:
-                if self.height.initialize_from_range(sample, q):
-                    if self._z_target != self._z_target:
-                        self._z_target = self.height.z + self.params.ascend
-                    self._event(sample.t, "height_filter", f"initialised at z {self.height.z:.3f} m, target {self._z_target:.3f} m")
+                # ArduPilot initialises its z controller with the EKF's current climb rate
+                # ("init_U_controller_no_descent"); here that is the IMU dead-reckoned ż
+                z = self.height.tilt_compensated_checked(sample.distance, q)
+                if z == z:
+                    self.height.initialize(z, sample.t, z_dot=self._v[2])
+                    self._z_target, self._vz_target = self.height.z, self._v[2]
+                    self._event(sample.t, "height_filter", f"initialised at z {self.height.z:.3f} m, dz/dt {self._v[2]:.2f} m/s")
                 return
             self.height.update_range(sample, q)
         except Exception as exc:
@@ -266,6 +274,22 @@ class ArduPilotThrowStack:
         self._t_stage = t
         self._event(t, f"stage {int(stage)}", why)
 
+    def _brake_target(self, dt: float) -> tuple[float, float, float]:
+        """ArduPilot's set_pos_target_U_from_climb_rate(0): the target's climb rate is braked to
+        zero at ``brake_decel`` and its height integrated, so the vehicle is stopped smoothly and
+        held where the target stops (not pulled back to the uprighting height)."""
+        v = self._vz_target
+        dv = self.params.brake_decel * dt
+        if abs(v) <= dv:
+            a, v_new = 0.0, 0.0
+        else:
+            a = -self.params.brake_decel if v > 0.0 else self.params.brake_decel
+            v_new = v + a * dt
+        self._z_target += 0.5 * (v + v_new) * dt
+        self._vz_target = v_new
+        self._az_target = a
+        return self._z_target, v_new, a
+
     def _tick(self, t, gx, gy, gz, ax, ay, az) -> RotorCommand:
         p = self.params
         dt = t - self.t if self.t == self.t else 0.0
@@ -318,8 +342,8 @@ class ArduPilotThrowStack:
         cos_tilt = _quat.cos_tilt(q)
         if stage == ThrowStage.UPRIGHTING and attitude_good(cos_tilt, p):
             self._enter(ThrowStage.HEIGHT_STABILISE, t, "uprighted - controlling height")
-            hf.reset()  # initialised on the next usable range reading; the target is that height
-            self._z_target = NAN
+            hf.reset()  # initialised on the next usable range reading; the target starts there
+            self._z_target = self._vz_target = NAN
         elif stage == ThrowStage.HEIGHT_STABILISE and hf.initialized and height_good(hf.z, self._z_target, p):
             self._enter(ThrowStage.HOLD, t, "height achieved - holding (no position source)")
         stage = self._stage
@@ -332,7 +356,8 @@ class ArduPilotThrowStack:
             a_des = _LEVEL
             c_des = collective_thrust(a_des, q)  # (9): hold g along the vertical until a range reading
         else:
-            a_des = desired_acceleration((NAN, NAN, self._z_target), (NAN, NAN, hf.z), _ZERO3, (NAN, NAN, hf.z_dot), _ZERO3, ctl.position, _HEIGHT_MASK)  # (8)
+            z_t, v_t, a_t = self._brake_target(dt)
+            a_des = desired_acceleration((NAN, NAN, z_t), (NAN, NAN, hf.z), (0.0, 0.0, v_t), (NAN, NAN, hf.z_dot), (0.0, 0.0, a_t), ctl.position, _HEIGHT_MASK)  # (8)
             a_des = limit_acceleration(a_des, ctl.acceleration)
             c_des = collective_thrust(a_des, q)  # (9)
         if c_des > ctl.thrust.c_max:
