@@ -41,8 +41,9 @@ own:
   corner_quality: 0.01  # 1, goodFeaturesToTrack quality level relative to the best corner in a cell
   min_corner_distance: 10.0  # px
   target_features: 150  # 1, features kept alive; new corners fill empty cells below this
-  klt_window: 15  # px, KLT window side (21 costs 1.5x for no accuracy gain here, bench.py)
-  klt_levels: 2  # 1, pyramid levels above the base image (frame-to-frame motion is a few px at 50 Hz)
+  track_half_resolution: true  # KLT and corner detection on the 376x240 pyrDown image: about 5x faster, drift still < 0.3 % (tests/vision)
+  klt_window: 9  # px of the tracking image (18 full-resolution px), KLT window side
+  klt_levels: 1  # 1, pyramid levels above the tracking image (frame-to-frame motion is a few px at 50 Hz)
   klt_fb_threshold: 0.0  # px, forward-backward KLT check while tracking; 0 = off (PnP-RANSAC rejects outliers; halves the KLT cost)
   init_min_features: 100  # 1, corners needed for a first keyframe (SVO uses 100)
   init_min_disparity: 40.0  # px, median disparity before the homography is decomposed

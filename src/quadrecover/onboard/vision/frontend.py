@@ -155,7 +155,8 @@ class OwnVoParams:
     corner_quality: float
     min_corner_distance: float  # px
     target_features: int
-    klt_window: int  # px
+    track_half_resolution: bool  # KLT and corners on the image reduced 2x (coordinates stay full-res)
+    klt_window: int  # px of the tracking image
     klt_levels: int
     klt_fb_threshold: float  # px
     init_min_features: int

@@ -49,14 +49,15 @@ _SHIFT_DOWNSAMPLE = 4  # relocalisation: phase correlation on images reduced by 
 _MIN_SHIFT_RESPONSE = 0.05  # phase-correlation peak below this = no reliable shift
 
 
-def _image_shift(img0: np.ndarray, img1: np.ndarray) -> tuple[tuple[float, float], float]:
-    """Translation (px, full resolution) that moves img0's content onto img1, and the peak response."""
-    size = (img0.shape[1] // _SHIFT_DOWNSAMPLE, img0.shape[0] // _SHIFT_DOWNSAMPLE)
+def _image_shift(img0: np.ndarray, img1: np.ndarray, downsample: int) -> tuple[tuple[float, float], float]:
+    """Translation (px of the given images) that moves img0's content onto img1, and the peak response."""
+    downsample = max(1, downsample)
+    size = (img0.shape[1] // downsample, img0.shape[0] // downsample)
     a = cv2.resize(img0, size, interpolation=cv2.INTER_AREA).astype(np.float32)
     b = cv2.resize(img1, size, interpolation=cv2.INTER_AREA).astype(np.float32)
     win = cv2.createHanningWindow(size, cv2.CV_32F)
     (dx, dy), response = cv2.phaseCorrelate(a, b, win)
-    return (dx * _SHIFT_DOWNSAMPLE, dy * _SHIFT_DOWNSAMPLE), float(response)
+    return (dx * downsample, dy * downsample), float(response)
 
 
 class OwnVo:
@@ -73,6 +74,8 @@ class OwnVo:
         self._win = (params.klt_window, params.klt_window)
         self._cell_w = calibration.width / params.grid_cols
         self._cell_h = calibration.height / params.grid_rows
+        self._half = params.track_half_resolution
+        self._scale = 0.5 if self._half else 1.0  # tracking-image pixels per full-resolution pixel
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -98,9 +101,11 @@ class OwnVo:
 
     # ------------------------------------------------------------------ helpers
     def _pyramid(self, image: np.ndarray):
-        # The OpenCV 5 Python binding takes no prebuilt pyramids in calcOpticalFlowPyrLK: the
-        # image itself is passed (KLT builds its pyramid inside).
-        return image
+        # The image KLT and the corner detector work on: the OpenCV 5 Python binding takes no
+        # prebuilt pyramids in calcOpticalFlowPyrLK, so this is an image (half resolution by
+        # default: a Gaussian pyrDown, texel i at full-resolution 2i). Pixels elsewhere stay
+        # in full-resolution coordinates.
+        return cv2.pyrDown(image) if self._half else image
 
     def _klt(
         self, pyr0, pyr1, p0: np.ndarray, p1_guess: np.ndarray | None = None, fb_threshold: float | None = None
@@ -109,11 +114,12 @@ class OwnVo:
         fb_threshold = self.p.klt_fb_threshold if fb_threshold is None else fb_threshold
         if len(p0) == 0:
             return p0.copy(), np.zeros(0, bool)
-        p0 = np.ascontiguousarray(p0, np.float32).reshape(-1, 1, 2)
+        s = self._scale
+        p0 = np.ascontiguousarray(np.asarray(p0, np.float32) * s).reshape(-1, 1, 2)
         flags = 0
         guess = None
         if p1_guess is not None:
-            guess = np.ascontiguousarray(p1_guess, np.float32).reshape(-1, 1, 2).copy()
+            guess = np.ascontiguousarray(np.asarray(p1_guess, np.float32) * s).reshape(-1, 1, 2).copy()
             flags = cv2.OPTFLOW_USE_INITIAL_FLOW
         p1, st, _ = cv2.calcOpticalFlowPyrLK(
             pyr0, pyr1, p0, guess, winSize=self._win, maxLevel=self.p.klt_levels, criteria=_KLT_CRITERIA,
@@ -125,30 +131,31 @@ class OwnVo:
                 pyr1, pyr0, p1, p0.copy(), winSize=self._win, maxLevel=self.p.klt_levels, criteria=_KLT_CRITERIA,
                 flags=cv2.OPTFLOW_USE_INITIAL_FLOW, minEigThreshold=_KLT_MIN_EIG,
             )
-            fb = np.linalg.norm(p0b.reshape(-1, 2) - p0.reshape(-1, 2), axis=1)
+            fb = np.linalg.norm(p0b.reshape(-1, 2) - p0.reshape(-1, 2), axis=1) / s
             ok &= (stb.ravel() == 1) & (fb < fb_threshold)
-        p1 = p1.reshape(-1, 2)
+        p1 = p1.reshape(-1, 2) / s
         w, h = self.cal.width, self.cal.height
         ok &= (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
         return p1, ok
 
     def _detect(self, image: np.ndarray, occupied_px: np.ndarray) -> np.ndarray:
-        """At most one corner per grid cell that has no live track."""
+        """At most one corner per grid cell that has no live track (``image``: the tracking image)."""
         p = self.p
+        s = self._scale
         mask = np.full(image.shape, 255, np.uint8)
         if len(occupied_px):
             cells = self._cells(occupied_px)
             for c in np.unique(cells):
                 r, q = divmod(int(c), p.grid_cols)
-                y0, x0 = int(r * self._cell_h), int(q * self._cell_w)
-                mask[y0 : int((r + 1) * self._cell_h), x0 : int((q + 1) * self._cell_w)] = 0
+                y0, x0 = int(r * self._cell_h * s), int(q * self._cell_w * s)
+                mask[y0 : int((r + 1) * self._cell_h * s), x0 : int((q + 1) * self._cell_w * s)] = 0
         corners = cv2.goodFeaturesToTrack(
             image, maxCorners=4 * p.grid_cols * p.grid_rows, qualityLevel=p.corner_quality,
-            minDistance=p.min_corner_distance, mask=mask, blockSize=5,
+            minDistance=p.min_corner_distance * s, mask=mask, blockSize=3 if self._half else 5,
         )
         if corners is None:
             return np.empty((0, 2), np.float32)
-        corners = corners.reshape(-1, 2)
+        corners = corners.reshape(-1, 2) / s
         _, first = np.unique(self._cells(corners), return_index=True)  # strongest first per cell
         return corners[np.sort(first)].astype(np.float32)
 
@@ -198,7 +205,7 @@ class OwnVo:
         return res
 
     def _first_keyframe(self, image, pyr, hint: GroundHint | None) -> BackendResult:
-        corners = self._detect(image, np.empty((0, 2)))
+        corners = self._detect(pyr, np.empty((0, 2)))
         if len(corners) < self.p.init_min_features:
             return self._result(len(corners), 0.0)
         self._ref_px = corners
@@ -379,7 +386,7 @@ class OwnVo:
         """Remember this frame for relocalisation and fill empty grid cells with candidates."""
         is_map = self._pid >= 0
         self._kf = (pyr, self._px[is_map].copy(), self._pid[is_map].copy(), self._rvec.copy(), self._tvec.copy())
-        new = self._detect(image, self._px)
+        new = self._detect(pyr, self._px)
         room = max(0, self.p.target_features + self.p.grid_cols - len(self._px))
         new = new[:room]
         if len(new) == 0:
@@ -401,8 +408,8 @@ class OwnVo:
         # Prior for the tracks: the global image shift to the keyframe (phase correlation at
         # quarter resolution). A down-looking camera mostly translates, and during a blackout
         # the vehicle keeps drifting, beyond what KLT's pyramid alone would catch.
-        shift, response = _image_shift(kf_pyr, image)
-        guess = kf_px + np.float32(shift) if response > _MIN_SHIFT_RESPONSE else kf_px
+        shift, response = _image_shift(kf_pyr, pyr, int(round(_SHIFT_DOWNSAMPLE * self._scale)))
+        guess = kf_px + np.float32(shift) / np.float32(self._scale) if response > _MIN_SHIFT_RESPONSE else kf_px
         px, ok = self._klt(kf_pyr, pyr, kf_px, guess, fb_threshold=_RELOC_FB_THRESHOLD)
         if ok.sum() < self.p.reloc_min_inliers:
             return self._result(int(ok.sum()), 0.0)
