@@ -382,6 +382,7 @@ def _html(numbers: dict, figs: list[tuple[str, str]], title: str) -> str:
             f"<td>{_fmt(r['release_to_final_s']['median'], 2, 1, ' s')} (stage {r['final_stage']})</td><td>{_fmt(r['time_to_upright_s']['median'], 3, 1, ' s')}</td>"
             f"<td>{_fmt(r['launch_latency_s']['median'], 3, 1, ' s')}</td>"
             f"<td>{_fmt(r['height_lost_m']['median'], 2, 1, ' m')}</td><td>{_fmt(r['hold_height_err_max_m']['median'], 3, 1, ' m')}</td>"
+            f"<td>{_fmt(r['ratio_stage2_to_bound']['median'], 1)} / {_fmt(r['ratio_stage3_to_bound']['median'], 1)}</td>"
             f"<td>{r['phys_unrecoverable']}</td></tr>"
         )
     env_rows = []
@@ -416,7 +417,7 @@ held (DESIGN.md). Intervals are 95 % Wilson score intervals; the paper reports a
 within about 2–3 s.</p>
 <h2>Success</h2>
 <table id="success"><tr><th>campaign</th><th>throws</th><th>successes</th><th>success rate</th><th>95 % CI</th><th>vs paper 85 %</th>
-<th>median release→final stage</th><th>median release→upright</th><th>median launch latency</th><th>median height lost</th><th>median height-hold max error</th><th>physically unrecoverable</th></tr>
+<th>median release→final stage</th><th>median release→upright</th><th>median launch latency</th><th>median height lost</th><th>median height-hold max error</th><th>median achieved / physical bound, stage 2 / stage 3</th><th>physically unrecoverable</th></tr>
 {''.join(rows)}</table>
 <h2>Envelope of successful throws (IMU / truth)</h2>
 <table id="envelope"><tr><th>campaign</th><th>max acc (m/s²)</th><th>paper</th><th>max body rate (deg/s)</th><th>paper</th><th>max speed (m/s)</th><th>paper</th></tr>
