@@ -142,6 +142,7 @@ def make_streams(
     gyro_bias=(0.004, -0.003, 0.002),
     acc_bias=(0.05, -0.04, 0.08),
     with_range: bool = True,
+    world_imu: bool = False,
 ) -> Streams:
     rng = np.random.default_rng(seed)
     # IMU
@@ -151,6 +152,22 @@ def make_streams(
     acc_B = _rotate(_qconj(q), acc_W) + np.array(acc_bias) + rng.normal(0, ACC_DENSITY * math.sqrt(IMU_RATE), acc_W.shape)
     gyro_B = traj.body_rate(t_imu) + np.array(gyro_bias) + rng.normal(0, GYRO_DENSITY * math.sqrt(IMU_RATE), acc_W.shape)
     events = [(t, 0, "imu", ImuSample(float(t), gyro_B[i], acc_B[i])) for i, t in enumerate(t_imu)]
+    if world_imu:  # the simulated world's IMU model (noise, random biases, lever arm) on the same truth
+        from quadrecover.world.imu import Imu, load_imu_params
+        from quadrecover.world.truth import TruthState
+
+        imu = Imu(load_imu_params())
+        imu_rng = np.random.default_rng(seed + 1000)
+        imu.start(0.0, imu_rng)
+        omega = traj.body_rate(t_imu)
+        h = 1e-4
+        alpha = (traj.body_rate(t_imu + h) - traj.body_rate(t_imu - h)) / (2 * h)
+        a_W = traj.acceleration(t_imu)  # v̇, the kinematic acceleration (TruthState.a_W)
+        p_W, v_W = traj.position(t_imu), traj.velocity(t_imu)
+        events = [
+            (t, 0, "imu", imu.sample(TruthState(float(t), p_W[i], v_W[i], q[i], omega[i], a_W[i], alpha[i], np.zeros(4)), float(t), imu_rng))
+            for i, t in enumerate(t_imu)
+        ]
     # VO
     q_WV = traj.attitude(truth.t_ref)
     p_WV = traj.position(truth.t_ref)
@@ -541,4 +558,14 @@ def test_initialisation_while_drifting_fast_learns_velocity_and_keeps_the_scale(
     # at 2.7 m/s the metric velocity is as uncertain as the scale (a few %), see VisualInertialEkf.converged
     assert r.v_err[r.t >= r.t[i0]].max() < 0.2
     assert np.abs(r.scale - 1.0).max() < 0.05  # the unknown 2.7 m/s does not leak into the scale
+    assert not r.ekf.diverged
+
+
+def test_issue4_hover_with_the_world_imu_model_position_and_velocity_errors():
+    """Same acceptance with the world's IMU (MPU-6000 densities, random biases, lever arm)."""
+    r = run(make_streams(21, 12.0, world_imu=True))
+    i0 = int(np.argmax(r.ready))
+    assert r.ready[i0] and r.t[i0] - r.t[0] < 0.6
+    window = (r.t >= r.t[i0]) & (r.t <= r.t[i0] + 10.0)
+    assert r.p_err[window].max() < 0.1 and r.v_err[window].max() < 0.1
     assert not r.ekf.diverged

@@ -105,6 +105,9 @@ vio:
   # errors below 0.1 m/s, and the tilt/bias transient after initialisation peaks while the
   # std is still near 0.1. Assumption, from the tests.
   ready_velocity_std: 0.08
+  # true: the std above is the velocity std given the scale (ready while still moving fast, the
+  # metric velocity then uncertain by |v| times the scale's relative std); false: the full std
+  ready_given_scale: true
   scale_ratio_bound: 3.0
   # a VO measurement of a new front-end session (the VO re-initialised: new V frame, new
   # scale) re-aligns V and the scale, keeping p, v, q and the biases (design choice)

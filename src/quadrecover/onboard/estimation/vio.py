@@ -139,6 +139,7 @@ class VioParams:
     scale_ratio_bound: float  # 1
     ready_velocity_std: float  # m/s
     auto_realign: bool  # re-align on a new VO session
+    ready_given_scale: bool  # readiness on the velocity std given the scale (else the full std)
 
     def __post_init__(self) -> None:
         for name in (
@@ -1162,7 +1163,10 @@ class VisualInertialEkf:
             # stays as uncertain as the scale, which converges only with acceleration, e.g.
             # while braking in stage 4; the velocity in VO units is what must be known first
             s_ll = P[ILAM, ILAM]
-            cond = max(P[i, i] - P[i, ILAM] * P[i, ILAM] / s_ll for i in (3, 4, 5)) if s_ll > 0.0 else vel_var
+            if prm.ready_given_scale and s_ll > 0.0:
+                cond = max(P[i, i] - P[i, ILAM] * P[i, ILAM] / s_ll for i in (3, 4, 5))
+            else:
+                cond = vel_var
             if cond <= prm.ready_velocity_std**2:
                 self._converged = True
                 self._event(t, "converged", f"velocity std {math.sqrt(vel_var):.3g} m/s, given the scale {math.sqrt(max(cond, 0.0)):.3g} m/s")
