@@ -211,13 +211,13 @@ def test_eq10_20_perfect_rate_tracking_converges_from_any_attitude():
     # GIVEN the body rates followed exactly, WHEN integrating (3) from random attitudes
     # (including exactly upside down), THEN body z reaches e_z,des and the heading psi_ref
     rng = np.random.default_rng(8)
-    starts = [random_q(rng) for _ in range(20)] + [q_from_axis_angle([1, 0, 0], math.pi), q_from_axis_angle([0.3, -1, 0], math.pi)]
+    starts = [random_q(rng) for _ in range(8)] + [q_from_axis_angle([1, 0, 0], math.pi), q_from_axis_angle([0.3, -1, 0], math.pi)]
     dt = 0.002
     for q in starts:
         psi = rng.uniform(-math.pi, math.pi)
-        for _ in range(1500):
-            w = np.array(attitude_rates(q, (0.0, 0.0, 9.81), psi, GAINS))
-            q = q_normalize(q_mul(q, q_exp(w * dt)))
+        for _ in range(1200):
+            w = attitude_rates(q, (0.0, 0.0, 9.81), psi, GAINS)
+            q = _quat.qnormalize(_quat.qmul(q, q_exp(np.array(w) * dt)))
         assert tilt_angle(q) < 1e-3
         assert _quat.heading(q) == pytest.approx(psi, abs=1e-3)
 

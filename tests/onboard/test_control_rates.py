@@ -49,3 +49,34 @@ def test_rate_gains_are_validated():
         RateGains(p_pq=-1.0, p_r=5.0)
     with pytest.raises(ConfigError):
         RateGains(p_pq=20.0, p_r=float("inf"))
+
+
+def test_spin_lead_zero_is_the_paper_cascade_and_rotates_by_minus_r_T():
+    from quadrecover.onboard.control.rates import spin_lead
+
+    assert spin_lead((1.0, 2.0, 3.0), 10.0, 0.0) == (1.0, 2.0, 3.0)
+    p, q, r = spin_lead((1.0, 0.0, 0.5), 10.0, 0.05)  # spinning +10 rad/s: lead by -0.5 rad
+    assert (p, q, r) == pytest.approx((np.cos(-0.5), np.sin(-0.5), 0.5))
+    assert np.hypot(p, q) == pytest.approx(1.0)  # magnitude kept
+
+
+def test_stage1_thrust_paper_and_tilt_shaped():
+    import math
+
+    from quadrecover.onboard.control.thrust import ThrustParams, stage1_thrust
+    from quadrecover.vehicle import G
+
+    paper = ThrustParams(c_max=20.0, stage1_thrust="paper", stage1_tilt_exponent=1.0)
+    shaped = ThrustParams(c_max=20.0, stage1_thrust="tilt_shaped", stage1_tilt_exponent=1.0)
+    step = ThrustParams(c_max=20.0, stage1_thrust="tilt_shaped", stage1_tilt_exponent=0.0)
+    c_idle = 1.116
+    for cos_t in (1.0, 0.3, 0.0, -1.0):
+        assert stage1_thrust(cos_t, paper, c_idle) == G  # Sec. III-B 1: c = g
+    assert stage1_thrust(1.0, shaped, c_idle) == pytest.approx(G)
+    assert stage1_thrust(0.5, shaped, c_idle) == pytest.approx(G * 0.5)
+    assert stage1_thrust(0.05, shaped, c_idle) == pytest.approx(c_idle)  # never below idle
+    assert stage1_thrust(-0.7, shaped, c_idle) == c_idle  # thrust axis down: idle
+    assert stage1_thrust(math.cos(1.5), step, c_idle) == pytest.approx(G)  # k = 0: g above the horizon
+    assert stage1_thrust(math.cos(1.7), step, c_idle) == c_idle
+    with pytest.raises(ConfigError):
+        ThrustParams(c_max=20.0, stage1_thrust="fast", stage1_tilt_exponent=1.0)

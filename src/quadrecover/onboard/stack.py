@@ -48,7 +48,7 @@ from .control.allocation import Mixer, allocate_thrusts
 from .control.attitude import attitude_rates
 from .control.params import CONTROL_YAML, ControlParams
 from .control.position import collective_thrust, desired_acceleration, limit_acceleration
-from .control.rates import body_torque
+from .control.rates import body_torque, spin_lead
 from .control.thrust import stage1_thrust
 from .estimation.attitude import AttitudeEstimator, AttitudeParams
 from .estimation.height import HeightFilter, HeightParams
@@ -128,6 +128,7 @@ class StackParams:
     # still in the hand (see ``OnboardStack``), so that stage 2 brakes from the first tick.
     height_init_velocity: str
     min_reference_height: float  # m, stage 3 reference height is at least this (0 = paper)
+    spin_lead_time: float  # s, rate-command lead against the yaw spin (rates.spin_lead; 0 = paper)
 
     def __post_init__(self) -> None:
         if self.height_init_velocity not in HEIGHT_INIT_VELOCITY_MODES:
@@ -135,6 +136,7 @@ class StackParams:
                 f"height_init_velocity must be one of {', '.join(HEIGHT_INIT_VELOCITY_MODES)}, got {self.height_init_velocity!r}"
             )
         check_nonnegative("min_reference_height", self.min_reference_height)
+        check_nonnegative("spin_lead_time", self.spin_lead_time)
 
 
 @dataclass(frozen=True, slots=True)
@@ -217,6 +219,7 @@ class OnboardStack:
         self._obs = Observation()
         self._settle = config.supervisor.height_settle_time
         self._c_max = config.control.thrust.c_max
+        self._lead = config.stack.spin_lead_time
         self._masks = [STAGE_GAIN_MASKS[Stage(k)] for k in range(6)]
         self._att_fields = all(
             hasattr(self.attitude, n) for n in ("_qw", "_qx", "_qy", "_qz", "_wx", "_wy", "_wz", "_bx", "_by", "_bz")
@@ -474,6 +477,8 @@ class OnboardStack:
 
         # ---- attitude (10)–(20), body rates (21), allocation (6)–(7)
         omega_des = attitude_rates(q, a_des, self._psi_ref if stage == 5 else NAN, ctl.attitude)
+        if self._lead:
+            omega_des = spin_lead(omega_des, wz, self._lead)
         tau = body_torque(omega_des, omega, self._J, ctl.rates)
         al = allocate_thrusts(c_des, tau, self._mixer)
         f = (al.f1, al.f2, al.f3, al.f4)

@@ -24,16 +24,19 @@ control:
     # braking without losing height at this thrust/weight.
     tilt_max: 0.6109
   attitude:                # (15) and the yaw law after (20)
-    p_rp: 12.0             # 1/s, p_rp. rpg_quadrotor_control krp = 12.
+    # 1/s, p_rp. rpg_quadrotor_control krp = 12; tuned down to 9 on seeded outdoor throws
+    # (12 overshoots after a saturated uprighting with this 30 ms motor lag).
+    p_rp: 9.0
     p_yaw: 5.0             # 1/s, p_yaw. rpg_quadrotor_control kyaw = 5.
-    # rad/s, |[p, q]_des| limit. Assumption: the law itself asks at most 2 p_rp = 24 rad/s;
-    # 20 rad/s keeps the rate loop out of saturation most of the time.
-    omega_xy_max: 20.0
+    # rad/s, |[p, q]_des| limit. Assumption: above the 2 p_rp = 18 rad/s the law itself asks
+    # for, so it only bounds the sum with a spin lead; 25 rad/s is well inside the gyro range.
+    omega_xy_max: 25.0
     omega_z_max: 3.0       # rad/s, |r_des| limit. Assumption: yaw authority is weak (kappa).
   rates:                   # (21) tau = J P_att (omega_des - omega) + omega x J omega
-    # 1/s, p_pq. Assumption: with the 30 ms motor lag of vehicle.yaml, 20/s gives a rate-loop
-    # damping of about 0.65 (s^2 tau_m + s + p_pq = 0).
-    p_pq: 20.0
+    # 1/s, p_pq. Tuned: with the 30 ms motor lag of vehicle.yaml, 30/s gives a rate-loop
+    # damping of about 0.53 (s^2 tau_m + s + p_pq = 0); 20/s was too slow to close the tilt of
+    # a spinning vehicle, 35/s with p_rp = 12 overshot.
+    p_pq: 30.0
     p_r: 5.0               # 1/s, p_r. Assumption: yaw-rate damping only; yaw torque is small.
   thrust:
     # m/s^2, upper limit of c_des. Vehicle: 4 x 2.35 N / 0.43 kg = 21.9; assumption: 20 leaves
@@ -42,7 +45,10 @@ control:
     # "paper": c = g in stage 1 (Sec. III-B 1). "tilt_shaped": c = max(c_idle, g max(0, cos tilt)^k),
     # idle while the thrust axis points down (control/thrust.py). Default: the paper's.
     stage1_thrust: paper
-    stage1_tilt_exponent: 1.0    # 1, k of the tilt-shaped law. Assumption.
+    # 1, k of the tilt-shaped law (control/thrust.py): 0 = the paper's g above the horizon and
+    # idle below it, the smallest change to the paper. Assumption (k = -1, g / cos tilt, did not
+    # save the two throws it was tried on; k = 1 was not measured).
+    stage1_tilt_exponent: 0.0
 supervisor:                # stage thresholds, Sec. III-B
   tilt_threshold: 0.3490658503988659   # rad (20 deg), 1->2. Paper, Sec. III-B 1.
   rate_xy_threshold: 10.0              # rad/s, 1->2 |omega_xy|. Paper, Sec. III-B 1.
@@ -66,3 +72,8 @@ stack:                     # how the stack glues estimators and controllers (onb
   # a throw that stops just above the floor would then hold below the range sensor's 0.2 m
   # minimum. Assumption: 0.5 m.
   min_reference_height: 0.5
+  # s, lead of the desired roll/pitch rates against the yaw spin (control/rates.py spin_lead):
+  # after a throw the vehicle may spin about z at 10 rad/s for a second (weak yaw authority),
+  # and the lagging rate loop then turns the tilt correction around instead of closing it.
+  # About the rate-loop plus motor lag, 1/p_pq + tau_motor. 0 = the paper's cascade. Tuned.
+  spin_lead_time: 0.05

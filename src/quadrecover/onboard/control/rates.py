@@ -7,6 +7,7 @@ The result feeds (6)–(7) through ``allocation.allocate_thrusts``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from ...config import check_nonnegative
@@ -40,3 +41,22 @@ def body_torque(omega_des_B, omega_B, J, gains: RateGains) -> tuple[float, float
         jy * gains.p_pq * (omega_des_B[1] - q) + gy,
         jz * gains.p_r * (omega_des_B[2] - r) + gz,
     )
+
+
+def spin_lead(omega_des_B, r_B: float, lead_time: float) -> tuple[float, float, float]:
+    """Rotate the desired roll/pitch rates about body z by −r̂ T_lead (beyond the paper).
+
+    A tilt correction about a world-fixed horizontal axis appears, in body coordinates, to
+    turn at −r while the vehicle spins about its z axis (common right after a throw: yaw
+    authority is weak, so the spin lasts). The rate loop realises a command only after a lag
+    T (rate-loop and motor time constants); by then the body has turned by r T and the
+    correction lands on the wrong axis, so the tilt circles instead of closing. Commanding
+    the body-frame direction predicted T_lead ahead cancels that lag to first order.
+    ``lead_time`` = 0 is the paper's cascade unchanged."""
+    if lead_time == 0.0:
+        return omega_des_B[0], omega_des_B[1], omega_des_B[2]
+    a = -r_B * lead_time
+    c = math.cos(a)
+    s = math.sin(a)
+    p, q = omega_des_B[0], omega_des_B[1]
+    return (c * p - s * q, s * p + c * q, omega_des_B[2])

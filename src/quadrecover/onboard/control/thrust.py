@@ -5,10 +5,12 @@ mass-normalised thrust c = g. While the thrust axis points below the horizon tha
 accelerates the vehicle towards the ground. ``stage1_thrust`` offers, as a configurable
 alternative, a tilt-shaped thrust
 
-    c = max(c_idle, g · max(0, cos θ)^k),   θ = tilt (angle between e_z^B and e_z^W),
+    c = min(c_max, max(c_idle, g · cos^k θ)) for cos θ > 0, c_idle otherwise,
 
-which is g when level, falls with the vertical component of the thrust axis and is idle
-whenever that axis points down (θ >= 90°). Torque authority is unaffected: the allocation
+θ = tilt (angle between e_z^B and e_z^W). It is g when level and idle whenever the thrust
+axis points down (θ >= 90°); above the horizon k sets the shape: k = 1 follows the vertical
+component of the thrust axis, k = 0 is g (the paper's value) and k = −1 is g / cos θ, the
+thrust whose vertical part holds the vertical speed. Torque authority is unaffected: the allocation
 raises the collective above idle as far as the roll/pitch torque needs (allocation.py, step 2).
 """
 
@@ -16,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ...config import ConfigError, check_nonnegative, check_positive
+from ...config import ConfigError, check_positive, check_range
 from ...vehicle import G
 
 STAGE1_MODES = ("paper", "tilt_shaped")
@@ -28,22 +30,24 @@ class ThrustParams:
 
     c_max: float  # m/s², upper limit of the mass-normalised collective c_des
     stage1_thrust: str  # "paper" (c = g, Sec. III-B 1) or "tilt_shaped" (see module doc)
-    stage1_tilt_exponent: float  # 1, k of the tilt-shaped law (ignored for "paper")
+    stage1_tilt_exponent: float  # 1, k of the tilt-shaped law in [-1, 10] (ignored for "paper")
 
     def __post_init__(self) -> None:
         check_positive("c_max", self.c_max)
         if self.stage1_thrust not in STAGE1_MODES:
             raise ConfigError(f"stage1_thrust must be one of {', '.join(STAGE1_MODES)}, got {self.stage1_thrust!r}")
-        check_nonnegative("stage1_tilt_exponent", self.stage1_tilt_exponent)
+        check_range("stage1_tilt_exponent", self.stage1_tilt_exponent, -1.0, 10.0)
 
 
 def stage1_thrust(cos_tilt: float, params: ThrustParams, c_idle: float) -> float:
     """Mass-normalised collective in stage 1 (m/s²) for the current cos θ = e_z^B · e_z^W.
 
-    "paper": c = g (Sec. III-B 1). "tilt_shaped": c = max(c_idle, g max(0, cos θ)^k)."""
+    "paper": c = g (Sec. III-B 1). "tilt_shaped": see the module doc."""
     if params.stage1_thrust == "paper":
         return G
     if cos_tilt <= 0.0:
         return c_idle
     c = G * cos_tilt**params.stage1_tilt_exponent
+    if c > params.c_max:
+        c = params.c_max
     return c if c > c_idle else c_idle
