@@ -511,7 +511,7 @@ class VisualInertialEkf:
         # since then are at hand: the given attitude is integrated back with the gyro, position
         # moved back with the given velocity, and the state then re-propagated through those
         # samples to now, so the first and later frames are all fused at their own times.
-        pre = [x for x in self._pre if x[0] <= t + 1e-9]
+        pre = list(self._pre)
         t0 = min(float(t), float(meas.t))
         i = len(pre) - 1
         while i > 0 and pre[i][0] > t0 + 1e-9:
@@ -519,7 +519,10 @@ class VisualInertialEkf:
         if pre and pre[i][0] <= t0 + 0.5 * prm.max_imu_dt:
             t_a, g0, a0 = pre[i]
             qw, qx, qy, qz = (float(v) for v in q_WB)
-            for j in range(len(pre) - 1, i, -1):  # (22) backwards: q(t_{j-1}) = q(t_j) ⊗ Exp(−ω dt)
+            i_t = len(pre) - 1  # the newest sample at or before t, where q_WB holds
+            while i_t > i and pre[i_t][0] > t + 1e-9:
+                i_t -= 1
+            for j in range(i_t, i, -1):  # (22) backwards: q(t_{j-1}) = q(t_j) ⊗ Exp(−ω dt)
                 dt = pre[j][0] - pre[j - 1][0]
                 gj, gp = pre[j][1], pre[j - 1][1]
                 qw, qx, qy, qz = _q_mul_exp(qw, qx, qy, qz, *(-(0.5 * (gj[n] + gp[n]) - bg[n]) * dt for n in range(3)))
