@@ -37,10 +37,18 @@ Timing and delay. The nominal state is propagated at every IMU sample (pure floa
 lazily (as MSF does), only up to the time of the next measurement, merging
 ``covariance_steps`` IMU samples into one step. A VO measurement time-stamped t_m (capture
 time, arriving tens of ms later) is applied at the buffered state nearest t_m; the corrected
-state is then re-propagated through the buffered IMU samples to now. Range samples wait in a
-queue for ``fusion_lag`` (longer than the camera latency) so that all updates are applied in
-time order; a VO measurement older than that (late) is applied at the covariance time with
-its position extrapolated back by v·Δt, and counted.
+state is then re-propagated through the buffered IMU samples to now (the posterior at t_m is
+the same as without latency; a test checks it). Range samples wait in a queue for
+``fusion_lag`` (longer than the camera latency) so that all updates are applied in time
+order; those older than a VO measurement are stacked into its update (one covariance step
+and one update per camera frame). A VO measurement older than the covariance time (late) is
+applied there with its position extrapolated back by v·Δt, and counted. ``initialize``
+anchors the first state at the capture time of the first VO measurement, integrating the
+given attitude back through the recent raw IMU samples, then re-propagates to now.
+
+Readiness. ``ready`` becomes true (latched) when the velocity std *given the scale* falls
+below ``ready_velocity_std``: while the vehicle still drifts fast, the metric velocity is as
+uncertain as the scale (|v|·σ_λ/λ), which only acceleration (stage-4 braking) resolves.
 
 Gating and divergence. Each update is gated by the Mahalanobis distance of its innovation
 against a chi-square quantile. ``diverged`` (sticky until ``initialize``/``realign``) is set,
@@ -485,15 +493,18 @@ class VisualInertialEkf:
         b_g: Sequence[float] | None = None,
         b_a: Sequence[float] | None = None,
     ) -> bool:
-        """Start the filter at time ``t`` (stage 3, Sec. III-B: VO initialised with scale from height).
+        """Start the filter (stage 3, Sec. III-B: VO initialised with scale from height).
 
         ``q_WB`` from the IMU attitude estimator (22)-(26), ``z``, ``z_dot`` (m, m/s) from the
-        height filter (27)-(28), ``meas`` the first VO measurement, ``scale`` λ in VO units per
-        metre (e.g. VO depth of the ground over the tilt-compensated height). ``p_xy`` chooses
-        the world origin, ``v_xy`` is a guess of the horizontal velocity (std
+        height filter (27)-(28), all valid at time ``t`` (best: the newest IMU sample's time);
+        ``meas`` the first VO measurement, possibly older (camera latency); ``scale`` λ in VO
+        units per metre (1 for the front-end, which is metric at its initialisation). The state
+        is anchored at ``meas.t`` (attitude integrated back with the buffered gyro samples,
+        position moved back with the velocity) and re-propagated to the newest IMU sample.
+        ``p_xy`` chooses the world origin, ``v_xy`` is a guess of the horizontal velocity (std
         ``init_velocity_xy_std``). The VO frame in the world: ``q_WV`` if given, else from the
         measured VO rotation (q_WV = q_WB ⊗ q_BS ⊗ q_V⁻¹), else V is taken as the S frame at
-        ``t`` (q_WV = q_WB ⊗ q_BS; the front-end's V is the body at the session's first
+        ``meas.t`` (q_WV = q_WB ⊗ q_BS; the front-end's V is the body at the session's first
         keyframe, so pass the attitude estimate of that time as ``q_WV`` when it is known). p_WV
         follows from the first measurement. Returns False (and stays uninitialised) on
         non-finite or unusable input.
