@@ -569,3 +569,48 @@ def test_issue4_hover_with_the_world_imu_model_position_and_velocity_errors():
     window = (r.t >= r.t[i0]) & (r.t <= r.t[i0] + 10.0)
     assert r.p_err[window].max() < 0.1 and r.v_err[window].max() < 0.1
     assert not r.ekf.diverged
+
+
+def test_bad_range_readings_are_dropped_and_a_step_is_gated_out():
+    def bad_range(kind, m):
+        if kind == "range" and 3.0 <= m.t < 3.3:
+            return RangeSample(m.t, math.nan if m.t < 3.1 else (50.0 if m.t < 3.2 else m.distance - 0.5))
+        return m
+
+    r = run(make_streams(14, 5.0), mutate=bad_range)
+    ekf = r.ekf
+    assert ekf.counters.range_rejected >= 1  # the 0.5 m step (a box under the vehicle)
+    assert ekf.ready and r.p_err.max() < 0.1
+
+
+def test_measurement_later_than_the_fusion_lag_is_still_used():
+    params = load_vio_params()
+    latency = params.fusion_lag + 0.03  # beyond the range queue's wait
+    r = run(make_streams(15, 5.0, latency=latency), params=params)
+    ekf = r.ekf
+    assert ekf.counters.vision_late > 100 and ekf.counters.vision_rejected == 0
+    assert ekf.ready and r.p_err.max() < 0.1 and r.v_err[r.ready].max() < 0.15
+
+
+def test_long_outage_without_any_measurement_diverges_and_a_new_session_recovers():
+    """No VO and no range for 2 s (covariance catch-up path), then the VO re-initialises."""
+    first = make_streams(16, 3.0, with_range=False)
+    second = make_streams(16, 8.0, truth=Truth(scale=1.1, t_ref=5.0, session=2), with_range=False)
+    events = first.events + [e for e in second.events if e[0] > 3.0 and (e[2] != "vision" or e[3].t > 5.0)]
+    r = run(Streams(events, second.traj, second.truth, second.q_WV, second.t_imu))
+    ekf = r.ekf
+    kinds = [e.kind for e in ekf.events]
+    assert "diverged" in kinds and "realigned" in kinds
+    assert kinds.index("diverged") < kinds.index("realigned")
+    assert ekf.ready and not ekf.diverged and np.isfinite(ekf.covariance).all()
+    assert r.v_err[r.t > 6.5].max() < 0.1
+
+
+def test_reset_forgets_everything():
+    r = run(make_streams(17, 2.0))
+    ekf = r.ekf
+    assert ekf.initialized
+    ekf.reset()
+    assert not ekf.initialized and not ekf.ready and not ekf.diverged
+    assert np.isnan(ekf.p_W).all() and ekf.counters == vio.VioCounters()
+    assert not ekf.update_vision(VisualMeasurement(3.0, np.zeros(3), None, 100, 1.0))
