@@ -26,6 +26,13 @@ estimate (its metric-scale hint). It calls ``vision.reset()`` at launch, wheneve
 supervisor falls back from stages 4–5 (tracking lost or diverged: re-initialise while
 holding height) and when the estimate reports divergence in stage 3.
 
+Beyond the paper (each one a ``stack`` setting in control.yaml, the paper's behaviour one
+value away): the height filter starts at the 1→2 transition with the vertical velocity
+dead-reckoned from the IMU since the vehicle was last still in the hand
+(``height_init_velocity``; the filter alone needs about 0.5 s to find a 3 m/s fall); the
+stage-3 reference height is at least ``min_reference_height``; the desired roll/pitch rates
+lead the yaw spin by ``spin_lead_time`` (control/rates.py ``spin_lead``).
+
 Never crashes on bad input: a non-finite or out-of-order IMU sample is dropped, the event
 logged, and the previous command repeated; an exception inside a tick does the same.
 """
