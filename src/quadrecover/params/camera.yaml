@@ -18,7 +18,7 @@ camera:
   t_BC: [0.06, 0.0, -0.03]  # m, optical centre in the body frame (front, under the frame). Assumption
   sky_value: 230  # DN, grey level of pixels whose ray misses the ground in front (assumption: bright sky/ceiling)
   poll_rate_hz: 1000.0  # Hz, how often the world asks the camera for a due frame (sets the timing resolution); assumption
-  max_ground_range: 80.0  # m, ground farther than this along the ray shows as the texture's mean grey (haze); assumption
+  max_ground_range: 20.0  # m, ground deeper than this (along the optical axis) shows the texture mean grey (haze); assumption
 
 ground:
   size: 12.0  # m, side of the square texture atlas; the ground repeats periodically (seamless) beyond it

@@ -24,6 +24,7 @@ ground footprint of the central pixel, so far or high views are not aliased.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
@@ -334,8 +335,6 @@ class Renderer:
     _K_render: np.ndarray = field(init=False)
     _render_size: tuple[int, int] = field(init=False)
     _maps: tuple | None = field(init=False)
-    _u: np.ndarray = field(init=False)
-    _v: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
         p = self.params
@@ -347,26 +346,31 @@ class Renderer:
             # Render an ideal pinhole view on a canvas large enough for every distorted pixel,
             # then remap it once through fixed maps.
             uu, vv = np.meshgrid(np.arange(p.width, dtype=np.float64), np.arange(p.height, dtype=np.float64))
-            xu, yu = _undistort_normalised((uu - p.cx) / p.fx, (vv - p.cy) / p.fy, p.k1, p.k2)
+            xd, yd = (uu - p.cx) / p.fx, (vv - p.cy) / p.fy
+            xu, yu = _undistort_normalised(xd, yd, p.k1, p.k2)
+            # Pixels where the polynomial cannot be inverted (beyond its fold-over) see nothing.
+            r2 = xu * xu + yu * yu
+            f = 1.0 + p.k1 * r2 + p.k2 * r2 * r2
+            valid = (np.hypot(xu * f - xd, yu * f - yd) < 1e-6) & (f > 0.0)
             mx, my = p.fx * xu + p.cx, p.fy * yu + p.cy
-            left = int(math.ceil(max(0.0, -mx.min()))) + 2
-            top = int(math.ceil(max(0.0, -my.min()))) + 2
-            right = int(math.ceil(max(0.0, mx.max() - (p.width - 1)))) + 2
-            bottom = int(math.ceil(max(0.0, my.max() - (p.height - 1)))) + 2
+            limit = 0.25 * max(p.width, p.height)  # px, largest margin rendered around the pinhole view
+            valid &= (mx > -limit) & (mx < p.width - 1 + limit) & (my > -limit) & (my < p.height - 1 + limit)
+            mx, my = np.where(valid, mx, -1e4), np.where(valid, my, -1e4)
+            left = int(math.ceil(max(0.0, -mx[valid].min()))) + 2
+            top = int(math.ceil(max(0.0, -my[valid].min()))) + 2
+            right = int(math.ceil(max(0.0, mx[valid].max() - (p.width - 1)))) + 2
+            bottom = int(math.ceil(max(0.0, my[valid].max() - (p.height - 1)))) + 2
             self._K_render[0, 2] += left
             self._K_render[1, 2] += top
             self._render_size = (p.width + left + right, p.height + top + bottom)
             self._maps = cv2.convertMaps((mx + left).astype(np.float32), (my + top).astype(np.float32), cv2.CV_16SC2)
-        w, h = self._render_size
-        self._u = np.arange(w, dtype=np.float32)[None, :]
-        self._v = np.arange(h, dtype=np.float32)[:, None]
 
     def render_pose(self, p_W: np.ndarray, q_WB: np.ndarray) -> np.ndarray:
         """Noise-free image (uint8 H x W) of the ground seen from the body pose (p_W, q_WB)."""
         p_WC, R_WC = camera_pose(np.asarray(p_W, float), np.asarray(q_WB, float), np.asarray(self.params.t_BC))
         img = self._render_camera(p_WC, R_WC)
         if self._maps is not None:
-            img = cv2.remap(img, self._maps[0], self._maps[1], cv2.INTER_LINEAR)
+            img = cv2.remap(img, self._maps[0], self._maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         return img
 
     def _render_camera(self, p_WC: np.ndarray, R_WC: np.ndarray) -> np.ndarray:
@@ -384,22 +388,58 @@ class Renderer:
         ground_range = height / -dz_c if dz_c < -1e-3 else self.params.max_ground_range
         texels = ground_range / K[0, 0] * tex.px_per_m  # texels per pixel at the centre
         level = min(len(tex.levels) - 1, max(0, math.ceil(math.log2(max(texels, 1e-9) / _MAX_TEXELS_PER_PIXEL))))
-        H = ground_homography(K, p_WC, R_WC)
+        # The ground repeats every atlas period: move the camera by whole periods to the period
+        # it sees from the centre of the atlas (same image; keeps warpPerspective off its slow
+        # wrap-around border path).
+        period = tex.n / tex.px_per_m
+        p_shift = p_WC.copy()
+        p_shift[:2] -= period * np.round(p_WC[:2] / period)
+        H = ground_homography(K, p_shift, R_WC)
         M = tex.atlas_from_ground(level) @ np.linalg.inv(H)
-        img = cv2.warpPerspective(
-            tex.levels[level], M, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_WRAP
-        )
-        # Sky and far haze only where the horizon (or the draw distance) enters the image.
-        # dz is linear in (u, v), so its maximum over the image is at a corner; the ray length
-        # |K^-1 u| >= 1, so dz <= far_dz at every corner means no pixel is sky or beyond range.
+        # dz, the world z of the ray (u, v, 1) scaled to unit depth, is linear in (u, v): the
+        # ground point's depth along the optical axis is height / -dz. Ground deeper than
+        # max_ground_range shows the texture mean (haze); dz >= 0 never meets the ground (sky).
+        # Both regions are half-planes of the image, filled as polygons; only the bounding box
+        # of the near ground is warped.
         far_dz = -height / self.params.max_ground_range
-        if max(c, a * (w - 1) + c, b * (h - 1) + c, a * (w - 1) + b * (h - 1) + c) > far_dz:
-            dz = a * self._u + b * self._v + c
-            norm = np.sqrt(((self._u - K[0, 2]) / K[0, 0]) ** 2 + ((self._v - K[1, 2]) / K[1, 1]) ** 2 + 1.0)
-            dzn = dz / norm  # world z of the unit ray; the ground is hit at range height / -dzn
-            img[dzn > far_dz] = int(round(tex.mean_level))
-            img[dzn >= 0.0] = self.params.sky_value
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        if max(c, a * (w - 1) + c, b * (h - 1) + c, a * (w - 1) + b * (h - 1) + c) <= far_dz:
+            return cv2.warpPerspective(tex.levels[level], M, (w, h), flags=flags, borderMode=cv2.BORDER_WRAP)
+        img = np.full((h, w), int(round(tex.mean_level)), np.uint8)
+        near = _half_plane_polygon(w, h, -a, -b, far_dz - c)
+        if near is not None:
+            u0, v0 = (int(max(0, math.floor(x) - 1)) for x in near.min(axis=0))
+            u1, v1 = (int(min(lim, math.ceil(x) + 2)) for x, lim in zip(near.max(axis=0), (w, h)))
+            T = np.array([[1.0, 0.0, u0], [0.0, 1.0, v0], [0.0, 0.0, 1.0]])  # ROI pixel -> image pixel
+            img[v0:v1, u0:u1] = cv2.warpPerspective(
+                tex.levels[level], M @ T, (u1 - u0, v1 - v0), flags=flags, borderMode=cv2.BORDER_WRAP
+            )
+            _fill_half_plane(img, a, b, c - far_dz, int(round(tex.mean_level)))
+        _fill_half_plane(img, a, b, c, self.params.sky_value)
         return img
+
+
+def _half_plane_polygon(w: int, h: int, a: float, b: float, c: float) -> np.ndarray | None:
+    """The part of the image rectangle where a u + b v + c >= 0, as polygon vertices (or None)."""
+    corners = [(0.0, 0.0), (w - 1.0, 0.0), (w - 1.0, h - 1.0), (0.0, h - 1.0)]
+    f = [a * u + b * v + c for u, v in corners]
+    poly = []
+    for i in range(4):  # Sutherland-Hodgman against one edge
+        (u0, v0), (u1, v1) = corners[i], corners[(i + 1) % 4]
+        f0, f1 = f[i], f[(i + 1) % 4]
+        if f0 >= 0.0:
+            poly.append((u0, v0))
+        if (f0 >= 0.0) != (f1 >= 0.0):
+            s = f0 / (f0 - f1)
+            poly.append((u0 + s * (u1 - u0), v0 + s * (v1 - v0)))
+    return np.array(poly) if len(poly) >= 3 else None
+
+
+def _fill_half_plane(img: np.ndarray, a: float, b: float, c: float, value: int) -> None:
+    """Set the pixels with a u + b v + c >= 0 to ``value``."""
+    poly = _half_plane_polygon(img.shape[1], img.shape[0], a, b, c)
+    if poly is not None:
+        cv2.fillPoly(img, [np.round(poly).astype(np.int32)], int(value))
 
 
 @functools.lru_cache(maxsize=4)
@@ -421,23 +461,27 @@ def render(p_W: np.ndarray, q_WB: np.ndarray, renderer: Renderer | None = None) 
 
 
 class _NoiseBank:
-    """Pre-drawn Gaussian noise; each frame takes a random crop (cheap, seeded, never the same crop twice in a row)."""
+    """Pre-drawn Gaussian noise (seeded); each frame adds a random crop of one of a few banks.
+
+    The noise is stored as its positive and negative parts in uint8, so adding it is two
+    saturating OpenCV operations (about 0.1 ms) instead of a per-frame normal draw (5 ms).
+    """
 
     def __init__(self, shape: tuple[int, int], std: float, rng: np.random.Generator, n: int = 2, margin: int = 64):
         h, w = shape
         self.shape = shape
         self.margin = margin
-        self.bank = [
-            np.clip(np.rint(rng.standard_normal((h + margin, w + margin)) * std), -127, 127).astype(np.int16)
-            for _ in range(n)
-        ]
+        self.bank = []
+        for _ in range(n):
+            z = np.clip(np.rint(rng.standard_normal((h + margin, w + margin)) * std), -255, 255)
+            self.bank.append((np.clip(z, 0, 255).astype(np.uint8), np.clip(-z, 0, 255).astype(np.uint8)))
 
     def add(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         h, w = self.shape
         k = int(rng.integers(len(self.bank)))
         dy, dx = (int(v) for v in rng.integers(self.margin, size=2))
-        crop = self.bank[k][dy : dy + h, dx : dx + w]
-        return cv2.add(img, crop, dtype=cv2.CV_8U)
+        pos, neg = self.bank[k]
+        return cv2.subtract(cv2.add(img, pos[dy : dy + h, dx : dx + w]), neg[dy : dy + h, dx : dx + w])
 
 
 class Camera:
@@ -498,3 +542,42 @@ class Camera:
         if self._pending and t >= self._pending[0].t + self.params.latency - 1e-9:
             return self._pending.popleft()
         return None
+
+
+# --------------------------------------------------------------------------- benchmarks
+
+
+def run_benchmarks(n: int = 300):
+    """Render time per 752x480 frame (``quadrecover bench``; the VO times are in
+    ``quadrecover.onboard.vision.bench``). Poses drift at 1.5 m with a small wobble."""
+    from ..benchtools import time_per_call
+    from ..geometry import q_from_rpy
+
+    cam, ground, _ = load_camera_config()
+    k = [0]
+
+    def pose():
+        k[0] += 1
+        t = k[0] * 0.02
+        return np.array([0.7 * t, 0.3 * t, 1.5]), q_from_rpy(0.03 * math.sin(3.1 * t), 0.03 * math.sin(2.3 * t), 0.2)
+
+    out = []
+    plain = make_renderer(dataclasses.replace(cam, noise_std=0.0), ground)
+    out.append(time_per_call("camera render 752x480 (homography warp)", lambda: plain.render_pose(*pose()), n, "aim <= 1500 us"))
+    camera = Camera(cam, ground)
+    rng = np.random.default_rng(0)
+    camera.start(0.0, rng)
+
+    def expose():
+        p, q = pose()
+        truth = TruthState(0.0, p, np.zeros(3), q, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(4))
+        return camera.expose(truth, 0.0, rng)
+
+    out.append(time_per_call("camera frame with sensor noise (default camera)", expose, n, "aim <= 1500 us"))
+    blur = make_renderer(dataclasses.replace(cam, noise_std=0.0, k1=-0.2, k2=0.03), ground)
+    out.append(time_per_call("camera render with radial distortion (remap)", lambda: blur.render_pose(*pose()), n // 3))
+    tilted = q_from_rpy(0.0, -np.deg2rad(80.0), 0.0)
+    out.append(
+        time_per_call("camera render near the horizon (sky mask)", lambda: plain.render_pose(np.array([0, 0, 1.5]), tilted), n // 3)
+    )
+    return out
