@@ -614,3 +614,23 @@ def test_reset_forgets_everything():
     assert not ekf.initialized and not ekf.ready and not ekf.diverged
     assert np.isnan(ekf.p_W).all() and ekf.counters == vio.VioCounters()
     assert not ekf.update_vision(VisualMeasurement(3.0, np.zeros(3), None, 100, 1.0))
+
+
+def test_initialize_at_the_newest_imu_time_with_an_older_frame_anchors_at_the_frame():
+    streams = make_streams(18, 1.2)
+    ekf = VisualInertialEkf()
+    vo = None
+    for t_arr, _, kind, msg in streams.events:
+        if kind == "imu":
+            ekf.update_imu(msg)
+        elif kind == "vision" and t_arr <= 1.2:
+            vo = msg
+    t_now = ekf.t_imu
+    assert t_now == pytest.approx(1.2) and vo.t < t_now - 0.02  # the newest frame is 30 ms old
+    traj = streams.traj
+    assert ekf.initialize(t_now, traj.attitude(t_now), float(traj.position(t_now)[2]), float(traj.velocity(t_now)[2]), vo, 1.04,
+                          p_xy=traj.position(t_now)[:2], v_xy=traj.velocity(t_now)[:2])
+    assert ekf.t == pytest.approx(t_now)  # re-propagated to now
+    p_then, _, q_then = ekf.state_at(vo.t)
+    np.testing.assert_allclose(p_then, traj.position(vo.t), atol=2e-3)
+    assert geo.q_angle(q_then, traj.attitude(vo.t)) < 2e-3  # attitude integrated back with the gyro

@@ -40,8 +40,9 @@ vio:
   init_position_xy_std: 0.05
   # m, height from the range/IMU height filter (27)-(28). Assumption: a few cm.
   init_height_std: 0.05
-  # m/s, horizontal velocity: unknown in stage 3 (the vehicle drifts), learnt from the VO.
-  # Assumption: the stage-2 exit keeps it below about 1 m/s.
+  # m/s, horizontal velocity: unknown in stage 3 (stages 2-3 do not control it, Sec. III-B),
+  # learnt from the VO. Simulated indoor throws still drift at up to about 3 m/s when vision
+  # initialises; a std below the true speed lets the error leak into the scale (measured).
   init_velocity_xy_std: 3.0
   # m/s, vertical velocity from the height filter. Assumption.
   init_velocity_z_std: 0.1

@@ -764,6 +764,11 @@ class VisualInertialEkf:
         return self._rows[self._seq % self._N] if self._initialized else None
 
     @property
+    def t_imu(self) -> float:
+        """s, time of the newest accepted IMU sample (also before initialisation); NaN if none."""
+        return self._last_imu[0] if self._last_imu is not None else math.nan
+
+    @property
     def t(self) -> float:
         """s, time of the current estimate (newest IMU sample); NaN before initialisation."""
         r = self._newest()
