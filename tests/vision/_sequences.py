@@ -37,8 +37,11 @@ def drift_pose(t: float, height: float = 1.5, v=(0.7, 0.3), wobble: float = 0.03
     return p, q
 
 
-def render_sequence(duration: float = 5.0, faults: CameraFaults | None = None, seed: int = 0, pose=drift_pose) -> Sequence:
+def render_sequence(
+    duration: float = 5.0, faults: CameraFaults | None = None, seed: int = 0, pose=drift_pose, **camera_overrides
+) -> Sequence:
     cam_p, ground, _ = load_camera_config()
+    cam_p = dataclasses.replace(cam_p, **camera_overrides)
     camera = Camera(cam_p, ground, faults)
     rng = np.random.default_rng(seed)
     camera.start(0.0, rng)

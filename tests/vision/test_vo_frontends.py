@@ -164,3 +164,22 @@ def test_own_backend_is_deterministic():
         assert (ma is None) == (mb is None)
         if ma is not None:
             assert np.array_equal(ma.p_V, mb.p_V)
+
+
+def test_own_backend_tracks_through_a_distorted_lens_with_its_calibration():
+    import dataclasses
+
+    from quadrecover.onboard.vision.frontend import load_vision_config
+
+    k1, k2 = -0.12, 0.015  # moderate barrel distortion
+    seq = render_sequence(3.0, seed=4, k1=k1, k2=k2)
+    cfg = load_vision_config()
+    cfg = dataclasses.replace(cfg, calibration=dataclasses.replace(cfg.calibration, k1=k1, k2=k2))
+    fe = VisualFrontend(cfg, backend="own")
+    out = run_frontend(fe, seq)
+    idx = [i for i, (_, m) in enumerate(out) if m is not None]
+    assert idx and seq.t[idx[0]] < 1.0 and fe.session == 1
+    p_true, _ = seq.truth_in_first_body_frame(_first_keyframe_index(fe, seq))
+    err = max(np.linalg.norm(out[i][1].p_V - p_true[i]) for i in idx)
+    travelled = float(np.sum(np.linalg.norm(np.diff(seq.p_W[idx[0] :], axis=0), axis=1)))
+    assert err < 0.03 * travelled, f"max error {err:.3f} m over {travelled:.2f} m"
