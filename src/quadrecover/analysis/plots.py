@@ -18,9 +18,49 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from ..geometry import roll_pitch_yaw  # noqa: E402
+from ..geometry import q_from_axis_angle, q_mul, roll_pitch_yaw  # noqa: E402
 
 STAGE_COLOURS = {1: "tab:red", 2: "tab:orange", 3: "tab:olive", 4: "tab:green", 5: "tab:blue"}
+
+
+def align_vision_to_truth(log: pd.DataFrame) -> pd.DataFrame:
+    """The fused estimate expressed in the truth's frame, aligned by a single data point.
+
+    The EKF's world frame has an arbitrary heading and horizontal origin (pinned to the VO
+    frame at initialisation); the paper aligns its on-board estimates to OptiTrack "by a
+    single data point each" (Sec. IV-B). Here: at the first logged sample of stage 4 a yaw
+    rotation and a horizontal shift map the estimate onto the truth; they are then applied
+    to the whole estimate (position, velocity, and the attitude used in stages 4–5). Height
+    is not shifted: both frames put the ground at z = 0. Returns a copy.
+    """
+    out = log.copy()
+    need = ["est_stage", "est_vis_p_x", "est_vis_v_x", "est_q_w"]
+    if not all(c in log for c in need):
+        return out
+    stage = log["est_stage"].to_numpy()
+    ok = (stage >= 4) & np.isfinite(log["est_vis_p_x"].to_numpy())
+    idx = np.flatnonzero(ok)
+    if idx.size == 0:
+        return out
+    i = idx[0]
+    q_est = log[["est_q_w", "est_q_x", "est_q_y", "est_q_z"]].to_numpy(dtype=float)
+    q_true = log[["qw", "qx", "qy", "qz"]].to_numpy(dtype=float)
+    dpsi = roll_pitch_yaw(q_true[i])[2] - roll_pitch_yaw(q_est[i] / np.linalg.norm(q_est[i]))[2]
+    c, s_ = np.cos(dpsi), np.sin(dpsi)
+    R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    for name in ("p", "v"):
+        cols = [f"est_vis_{name}_{a}" for a in "xyz"]
+        out[cols] = log[cols].to_numpy(dtype=float) @ R.T
+    shift = log[["x", "y"]].to_numpy()[i] - out[["est_vis_p_x", "est_vis_p_y"]].to_numpy()[i]
+    out["est_vis_p_x"] += shift[0]
+    out["est_vis_p_y"] += shift[1]
+    q_yaw = q_from_axis_angle([0.0, 0.0, 1.0], dpsi)
+    vision_rows = stage >= 4
+    q_al = q_est.copy()
+    for j in np.flatnonzero(vision_rows):
+        q_al[j] = q_mul(q_yaw, q_est[j])
+    out[["est_q_w", "est_q_x", "est_q_y", "est_q_z"]] = q_al
+    return out
 
 
 def _stage_lines(ax, t_stage: dict[int, float], t0: float) -> None:

@@ -69,7 +69,7 @@ def run(args) -> int:
         config_overrides=overrides or None,
         save_frames=(out / "frames", args.save_frames) if args.save_frames > 0 else None,
     )
-    log = result.log
+    log = plots.align_vision_to_truth(result.log)  # for plots and the estimate's TUM file only
     tr = result.t_release
 
     table = Table(title="stage timeline (s after release)")
@@ -87,7 +87,7 @@ def run(args) -> int:
     if vo != "none":
         plots.fig_velocity(log, result.t_stage, tr, out / "fig7_velocity.png")
         plots.fig_position(log, result.t_stage, tr, out / "position.png")
-    log.to_csv(out / "log.csv", index=False)
+    result.log.to_csv(out / "log.csv", index=False)  # as the stack saw it (its own frame)
     _write_tum(log, out)
     summary = result.summary()
     summary["scenario"] = scenario_dict(scenario)

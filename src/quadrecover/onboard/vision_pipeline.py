@@ -73,7 +73,9 @@ class VisionPipeline:
             return
         if q_hint is None or self._height is None or not self._height.initialized:
             return
-        if ekf.initialize(meas.t, q_hint, self._height.z, self._height.z_dot, meas, 1.0, q_WV=q_WV):
+        # the attitude and height handed over are current: anchor them at the newest IMU time
+        t0 = ekf.t_imu if ekf.t_imu == ekf.t_imu and ekf.t_imu >= meas.t else meas.t
+        if ekf.initialize(t0, q_hint, self._height.z, self._height.z_dot, meas, 1.0, q_WV=q_WV):
             self._session = meas.session
             self.n_init += 1
 
