@@ -7,7 +7,6 @@ import pytest
 
 from quadrecover.geometry import (
     body_z,
-    q_conj,
     q_exp,
     q_from_axis_angle,
     q_from_rpy,
