@@ -44,6 +44,7 @@ _KLT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01)
 _KLT_MIN_EIG = 1e-3  # minimum eigenvalue of the KLT structure tensor (rejects flat patches)
 _PNP_ITERATIONS = 100
 _MIN_DEPTH = 1e-3  # in map units: points closer than this to a camera are rejected
+_MAX_MAP_POINTS = 2000  # map points kept before unobserved ones are dropped (at keyframes)
 _RELOC_FB_THRESHOLD = 1.0  # px, forward-backward KLT check always used when relocalising
 _SHIFT_DOWNSAMPLE = 4  # relocalisation: phase correlation on images reduced by this factor
 _MIN_SHIFT_RESPONSE = 0.05  # phase-correlation peak below this = no reliable shift
@@ -385,6 +386,12 @@ class OwnVo:
     def _keyframe(self, image, pyr) -> None:
         """Remember this frame for relocalisation and fill empty grid cells with candidates."""
         is_map = self._pid >= 0
+        if len(self._X) > _MAX_MAP_POINTS:  # forget points no track sees any more (bounded memory)
+            used = np.unique(self._pid[is_map])
+            remap = np.full(len(self._X), -1, np.int64)
+            remap[used] = np.arange(len(used))
+            self._X = self._X[used]
+            self._pid = np.where(self._pid >= 0, remap[np.maximum(self._pid, 0)], -1)
         self._kf = (pyr, self._px[is_map].copy(), self._pid[is_map].copy(), self._rvec.copy(), self._tvec.copy())
         new = self._detect(pyr, self._px)
         room = max(0, self.p.target_features + self.p.grid_cols - len(self._px))
