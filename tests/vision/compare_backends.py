@@ -49,12 +49,15 @@ SCENARIOS = {
 def evaluate(backend: str, seq) -> dict:
     fe = VisualFrontend(backend=backend)
     times, meas, states = [], [], []
+    t_kf1 = math.nan  # time of session 1's first keyframe (V of session 1)
     for i, frame in enumerate(seq.frames):
         t0 = time.perf_counter()
         m = fe.update(frame, float(seq.p_W[i, 2]), seq.q_WB[i])
         times.append(time.perf_counter() - t0)
         meas.append(m)
         states.append(fe.state)
+        if fe.session == 1 and math.isnan(t_kf1):
+            t_kf1 = fe.t_session_keyframe
     idx = [i for i, m in enumerate(meas) if m is not None]
     out = {"init_s": math.nan, "coverage": 0.0, "err_pct": math.nan, "sessions": fe.session, "ms": 1e3 * float(np.median(times))}
     if not idx:
@@ -62,7 +65,7 @@ def evaluate(backend: str, seq) -> dict:
     out["init_s"] = float(seq.t[idx[0]])
     out["coverage"] = len(idx) / (len(seq.t) - idx[0])
     s1 = [i for i in idx if meas[i].session == 1]
-    i0 = int(np.argmin(np.abs(seq.t - _t_first_keyframe(backend, seq, s1, meas))))
+    i0 = int(np.argmin(np.abs(seq.t - t_kf1)))
     p_true, _ = seq.truth_in_first_body_frame(i0)
     err = max(np.linalg.norm(meas[i].p_V - p_true[i]) for i in s1)
     dist = float(np.sum(np.linalg.norm(np.diff(seq.p_W[s1[0] : s1[-1] + 1], axis=0), axis=1)))
@@ -70,12 +73,6 @@ def evaluate(backend: str, seq) -> dict:
     lost = [i for i, s in enumerate(states) if s is TrackingState.LOST]
     out["lost_frames"] = len(lost)
     return out
-
-
-def _t_first_keyframe(backend, seq, s1, meas) -> float:
-    # The first keyframe of session 1 is the first frame fed (both back-ends take it at once
-    # on textured ground with a valid height): t = 0 here.
-    return 0.0
 
 
 def main() -> None:

@@ -17,7 +17,7 @@ from quadrecover.messages import ImageFrame
 from quadrecover.onboard.vision.frontend import TrackingState, VisualFrontend, VisualMeasurement
 from quadrecover.world.camera import CameraFaults
 
-from ._sequences import RATE_HZ, blackout_sequence, drift_sequence, render_sequence, run_frontend
+from ._sequences import blackout_sequence, drift_sequence, render_sequence, run_frontend
 
 BACKENDS = ["own", "svo"]
 

@@ -25,6 +25,17 @@ Frames and scale (pinned here, used by the EKF):
   the on-board height filter (27)-(28), at the frame's time. ``q_WB_hint`` is the on-board
   attitude estimate (22)-(26), optional. The camera height follows from the lever arm:
   h_C = h_B + (R_WB t_BC)_z. Without a valid height hint initialisation waits.
+
+Use::
+
+    fe = VisualFrontend(load_vision_config(), backend="own")   # or "svo"; default from vision.yaml
+    meas = fe.update(frame, height_hint, q_WB_hint)            # VisualMeasurement or None
+    fe.state, fe.session, fe.scale, fe.n_features, fe.quality  # after every frame
+    fe.t_session_keyframe, fe.q_WB_session                     # time / attitude hint of V's keyframe
+    fe.reset()                                                 # drop the map; next init is a new session
+
+A measurement comes only while TRACKING with quality >= ``frontend.min_quality``. LOST for
+longer than ``frontend.lost_reset_time`` resets the back-end (a new session follows).
 """
 
 from __future__ import annotations
