@@ -65,3 +65,22 @@ def test_ground_contact_nan_and_error_classes():
     assert _classify(m, 5.0, {1: 0.1}, None, False, "ValueError: x")[0] is Outcome.ERROR
     m5 = HoldMonitor(c, final_stage=5)
     assert _classify(m5, 5.0, {1: 0.1, 2: 0.3, 3: 0.6}, None, False, "") == (Outcome.TIMEOUT, "vision_never_initialised")
+
+
+def test_stage5_relock_after_fallback_can_still_recover():
+    c = load_criteria()
+    m = HoldMonitor(c, final_stage=5)
+    samples = [(t, 5, 1.0, (0.0, 0, 1.0)) for t in np.arange(2.0, 2.5, 0.01)]  # locked, then lost
+    samples += [(t, 3, 1.0, (1.0, 0, 1.0)) for t in np.arange(2.5, 3.5, 0.01)]  # fell back, drifted
+    samples += [(t, 5, 1.0, (1.0, 0, 1.0)) for t in np.arange(3.5, 3.5 + c.hold_window + 0.05, 0.01)]
+    _feed(m, samples)
+    assert m.n_locks == 2
+    assert m.held(7.0)
+    assert _classify(m, 7.0, {3: 1.0, 4: 1.5, 5: 2.0}, None, False, "") == (Outcome.RECOVERED, "")
+
+
+def test_stage5_leaving_radius_while_locked_is_diverged():
+    c = load_criteria()
+    m = HoldMonitor(c, final_stage=5)
+    _feed(m, [(t, 5, 1.0, (0.5 * (t - 2.0), 0, 1.0)) for t in np.arange(2.0, 5.5, 0.01)])
+    assert _classify(m, 5.5, {5: 2.0}, None, False, "") == (Outcome.DIVERGED, "left_hold_region")

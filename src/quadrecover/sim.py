@@ -139,27 +139,35 @@ class HoldMonitor:
     """Watches the true state against the success definition while the run goes on.
 
     Stage-3-only runs: from ``settle_time`` after stage 3 is first entered, the largest
-    |z_true − z_ref|. Vision runs: from the first stage-5 entry, the true position is
-    compared with the true position at lock for ``hold_window`` s.
+    |z_true − z_ref|. Vision runs: at every entry into stage 5 the true position becomes the
+    locked point, and the hold window starts again; the throw is held if one window passes
+    with the true position within ``lock_radius`` of its locked point and above
+    ``min_height`` (a fall-back to stage 3 and a re-lock, as the paper's re-initialisation
+    does, may recover a throw; leaving the radius while locked ends that window as failed).
     """
 
     def __init__(self, criteria: SuccessCriteria, final_stage: int):
         self.c = criteria
         self.final_stage = final_stage
         self.t_final: float | None = None  # first entry into the final stage
-        self.p_lock: np.ndarray | None = None
+        self.n_locks = 0  # entries into stage 5 (vision runs)
         self.max_height_err = 0.0  # m, stage-3 runs
-        self.max_lock_dist = 0.0  # m, vision runs, over the hold window
-        self.min_height_hold = math.inf  # m, over the hold window
-        self.left_at: float | None = None  # time the hold bound was first broken
+        self.max_lock_dist = 0.0  # m, vision runs, over the current hold window
+        self.left_at: float | None = None  # time the hold bound was last broken
+        self.held_at: float | None = None  # time a full hold window was completed
+        self._t_window: float | None = None  # start of the current stage-5 window
+        self._p_lock: np.ndarray | None = None
+        self._window_ok = False
+        self._prev_stage = 0
 
     def update(self, t: float, stage: int, z_ref: float, truth) -> None:
-        if self.t_final is None:
-            if stage == self.final_stage:
-                self.t_final = t
-                self.p_lock = truth.p_W.copy()
-            return
+        entered = stage == self.final_stage and self._prev_stage != self.final_stage
+        self._prev_stage = stage
         if self.final_stage == 3:
+            if self.t_final is None:
+                if stage == 3:
+                    self.t_final = t
+                return
             if t < self.t_final + self.c.settle_time or not math.isfinite(z_ref):
                 return
             err = abs(float(truth.p_W[2]) - z_ref)
@@ -167,21 +175,33 @@ class HoldMonitor:
             if err > self.c.height_tolerance and self.left_at is None:
                 self.left_at = t
             return
-        if t > self.t_final + self.c.hold_window:
+        if self.held_at is not None:
             return
-        d = float(np.linalg.norm(truth.p_W - self.p_lock))
+        if entered:
+            self.n_locks += 1
+            if self.t_final is None:
+                self.t_final = t
+            self._t_window, self._p_lock, self._window_ok = t, truth.p_W.copy(), True
+            self.max_lock_dist = 0.0
+        if self._t_window is None or not self._window_ok:
+            return
+        d = float(np.linalg.norm(truth.p_W - self._p_lock))
         self.max_lock_dist = max(self.max_lock_dist, d)
-        self.min_height_hold = min(self.min_height_hold, float(truth.p_W[2]))
-        if (d > self.c.lock_radius or truth.p_W[2] < self.c.min_height) and self.left_at is None:
+        if d > self.c.lock_radius or truth.p_W[2] < self.c.min_height:
+            self._window_ok = False
             self.left_at = t
+        elif stage != 5:
+            self._window_ok = False  # fell back before the window was complete
+        elif t >= self._t_window + self.c.hold_window:
+            self.held_at = t
 
     def held(self, t_end: float) -> bool:
         """Whether the hold criterion was met by the end of the run."""
-        if self.t_final is None or self.left_at is not None:
-            return False
         if self.final_stage == 3:
+            if self.t_final is None or self.left_at is not None:
+                return False
             return t_end >= self.t_final + self.c.settle_time
-        return t_end >= self.t_final + self.c.hold_window
+        return self.held_at is not None
 
 
 def build_world(scenario, vehicle: VehicleParams, rng: np.random.Generator, *, camera: bool):
@@ -330,6 +350,7 @@ def run_throw(
         "height_err_rms": math.sqrt(h_err_sq / h_err_n) if h_err_n else math.nan,
         "hold_height_err_max": monitor.max_height_err if monitor.final_stage == 3 and monitor.t_final is not None else math.nan,
         "hold_lock_dist_max": monitor.max_lock_dist if monitor.final_stage == 5 and monitor.t_final is not None else math.nan,
+        "n_locks": float(monitor.n_locks),
     }
     for k in range(1, 6):
         metrics[f"t_stage{k}"] = t_stage[k] - t_release if k in t_stage else math.nan
@@ -360,6 +381,8 @@ def _classify(monitor: HoldMonitor, t_end, t_stage, t_touch, nan_seen, error) ->
         return Outcome.TIMEOUT, f"timeout_stage{last_stage}"
     if monitor.left_at is not None:
         return Outcome.DIVERGED, "left_hold_region" if monitor.final_stage == 5 else "height_not_held"
+    if monitor.final_stage == 5 and monitor.n_locks > 1:
+        return Outcome.TIMEOUT, "relocked_hold_window_incomplete"
     return Outcome.TIMEOUT, "hold_window_incomplete"
 
 

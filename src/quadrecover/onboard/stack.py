@@ -40,6 +40,7 @@ logged, and the previous command repeated; an exception inside a tick does the s
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -221,7 +222,8 @@ class OnboardStack:
         self._idle = (vehicle.thrust_min,) * 4
         self.attitude = AttitudeEstimator(config.attitude)
         self.height = HeightFilter(config.height)
-        self.launch = LaunchDetector(config.launch)
+        # (29)'s |c_idle| is the vehicle's own idle thrust, not a second copy in estimation.yaml
+        self.launch = LaunchDetector(dataclasses.replace(config.launch, c_idle=vehicle.c_idle))
         self.supervisor = Supervisor(config.supervisor, actions=self)
         self._obs = Observation()
         self._settle = config.supervisor.height_settle_time
@@ -334,6 +336,9 @@ class OnboardStack:
                 return
             if not self.height.update_range(sample, q):
                 self._n_bad_range += 1
+            forward = getattr(self.vision, "update_range", None)
+            if forward is not None:
+                forward(sample)  # the fused estimate's height update (flat ground)
         except Exception as exc:  # never crash on board
             self._internal_error(sample.t, "update_range", exc)
 

@@ -77,7 +77,9 @@ launch:
   window: 0.05
   # m/s^2, t_launch. Paper, Sec. III-A.
   t_launch: 2.0
-  # m/s^2, mass-normalised idle thrust |c_idle| of (29): 4 x thrust_min / mass of
+  # m/s^2, mass-normalised idle thrust |c_idle| of (29). The on-board stack replaces this with
+  # its vehicle's own value (VehicleParams.c_idle); this default is that value for
+  # 4 x thrust_min / mass of
   # params/vehicle.yaml = 4 x 0.12 N / 0.43 kg. The real logs of data/real use 0 (motors
   # off at release); `quadrecover replay` sets it with --c-idle.
   c_idle: 1.116
