@@ -100,6 +100,22 @@ def test_eq23_26_correction_turns_a_fraction_k_of_the_angle():
     assert abs(geo.roll_pitch_yaw(est.q_WB)[2]) < 1e-3
 
 
+def test_in_flight_correction_uses_the_flight_gain():
+    """Beyond the paper: after launch the stack sets in_flight, and (25) uses k_corr_flight."""
+    k, k_flight = 0.05, 0.005
+    est = AttitudeEstimator(params(k_corr=k, k_corr_flight=k_flight, acc_lowpass_hz=0.0, bias_gain=0.0))
+    start_at(est, geo.IDENTITY_Q)
+    est.in_flight = True
+    beta = math.radians(10.0)
+    q_true = geo.q_from_axis_angle([0.0, 1.0, 0.0], beta)
+    est.update_imu(ImuSample(DT, np.zeros(3), gravity_reading(q_true)))
+    assert abs(tilt_error(est.q_WB, q_true) - (1.0 - k_flight) * beta) < 1e-9
+    est.reset()
+    assert not est.in_flight
+    with pytest.raises(ConfigError, match="k_corr_flight"):
+        params(k_corr=0.01, k_corr_flight=0.02)
+
+
 @pytest.mark.parametrize(
     "gyro, acc_norm",
     [([0.0, 0.0, 0.51], G), ([0.3, 0.3, 0.3], G), ([0.0, 0.0, 0.0], G + 1.01), ([0.0, 0.0, 0.0], G - 1.01)],

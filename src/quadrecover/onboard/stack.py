@@ -401,6 +401,7 @@ class OnboardStack:
         launched = launch.launched
         if not launched and launch.update(t, gx, gy, gz, ax, ay, az):  # (29)
             launched = True
+            self.attitude.in_flight = True
             self.t_launch = t
             self._event(t, "launch_detected", f"mean |a| {launch.last_mean:.2f} m/s^2")
             if self.vision is not None:

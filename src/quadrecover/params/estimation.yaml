@@ -10,6 +10,13 @@ attitude:
   # LOG00231 / BROAD 02 / BROAD 07 with the other defaults below: k 0.01: 2.2 / 0.8 / 1.3,
   # k 0.003: 1.2 / 0.9 / 0.8. The first gated sample levels the estimate fully (k = 1).
   k_corr: 0.003
+  # 1, k_corr after launch (beyond the paper; equal to k_corr gives the paper's filter). In
+  # free flight the accelerometer reads thrust plus rotor drag: a vehicle drifting at a few
+  # m/s in stage 3 reads its drag as tilt, which passes the gate (| |a| - g | < 1) and pulls
+  # the estimate off by up to 15 deg (outdoor throws, measured: README). The paper relies on
+  # near-hover, where this is small. Assumption: a tenth of k_corr (time constant ~7 s),
+  # enough against gyro drift of the 0.1 deg/s residual bias over a flight of seconds.
+  k_corr_flight: 0.0003
   # rad/s, correct only when |omega| is below this. Paper, Sec. II-E.
   omega_max: 0.5
   # m/s^2, correct only when | |a| - g | is below this. Paper, Sec. II-E.

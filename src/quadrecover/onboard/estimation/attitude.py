@@ -52,6 +52,7 @@ class AttitudeParams:
     """Gains and gates of (22)–(26). Defaults and sources: params/estimation.yaml."""
 
     k_corr: float  # 1, fraction k_corr of the angle β corrected per gated sample, (25); < 1
+    k_corr_flight: float  # 1, the same once launched (``in_flight``); = k_corr is the paper's filter
     omega_max: float  # rad/s, correct only when |ω| below this (paper: 0.5)
     acc_tolerance: float  # m/s², correct only when | |ã| − g | below this (paper: 1.0)
     g: float  # m/s², gravitational acceleration (paper: 9.81)
@@ -68,6 +69,7 @@ class AttitudeParams:
         check_range("k_corr", self.k_corr, 0.0, 1.0)
         if self.k_corr >= 1.0:
             raise ConfigError(f"k_corr must be < 1 (paper, (25)), got {self.k_corr!r}")
+        check_range("k_corr_flight", self.k_corr_flight, 0.0, self.k_corr)
         check_positive("omega_max", self.omega_max)
         check_positive("acc_tolerance", self.acc_tolerance)
         check_positive("g", self.g)
@@ -101,6 +103,7 @@ class AttitudeState:
     n_gaps: int
     n_outliers: int
     n_relevelled: int
+    in_flight: bool = False
 
 
 def _correction_axis_angle(
@@ -163,6 +166,7 @@ class AttitudeEstimator:
         "n_outliers",
         "n_relevelled",
         "last_corrected",
+        "in_flight",
     )
 
     def __init__(self, params: AttitudeParams) -> None:
@@ -189,6 +193,10 @@ class AttitudeEstimator:
         self.n_outliers = 0  # gated samples rejected because β > outlier_angle
         self.n_relevelled = 0  # full corrections after outlier_reinit_samples outliers in a row
         self.last_corrected = False  # whether the last update applied (23)–(26)
+        # Set by the stack at launch. In free flight the specific force is thrust plus rotor
+        # drag, not -g: a drifting vehicle's drag reads as tilt and passes the gate, so the
+        # correction gain drops to k_corr_flight (beyond the paper; see estimation.yaml).
+        self.in_flight = False
 
     # ------------------------------------------------------------------ read-outs
     @property
@@ -326,7 +334,7 @@ class AttitudeEstimator:
             self.n_relevelled += 1
             self._consecutive_outliers = 0
         else:
-            k = p.k_corr
+            k = p.k_corr_flight if self.in_flight else p.k_corr
             self._consecutive_outliers = 0
         if beta == 0.0:
             return True
@@ -361,6 +369,7 @@ class AttitudeEstimator:
             n_gaps=self.n_gaps,
             n_outliers=self.n_outliers,
             n_relevelled=self.n_relevelled,
+            in_flight=self.in_flight,
         )
 
     def set_state(self, s: AttitudeState) -> None:
@@ -380,3 +389,4 @@ class AttitudeEstimator:
         self.n_gaps = s.n_gaps
         self.n_outliers = s.n_outliers
         self.n_relevelled = s.n_relevelled
+        self.in_flight = bool(s.in_flight)
