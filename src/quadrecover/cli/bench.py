@@ -16,6 +16,7 @@ from ..benchtools import BenchResult
 
 ROOMS = [
     "quadrecover.world.bench",
+    "quadrecover.world.camera",
     "quadrecover.onboard.estimation.bench",
     "quadrecover.onboard.estimation.vio_bench",
     "quadrecover.onboard.bench",

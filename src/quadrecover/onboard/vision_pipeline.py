@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry import rot_to_q
 from ..messages import ImageFrame, ImuSample, RangeSample
 from ..vehicle import VehicleParams
 from .estimation.vio import VisualInertialEkf, load_vio_params
@@ -115,8 +114,7 @@ class VisionPipeline:
 
     def _session_attitude(self) -> np.ndarray | None:
         """q_WV: V is the body frame at the session's first keyframe; its attitude then."""
-        R = self.frontend._R_WB_session  # set by the front-end when a session initialises
-        return rot_to_q(R) if R is not None else None
+        return self.frontend.q_WB_session
 
 
 def make_vision(vo: str, *, vehicle: VehicleParams, config=None) -> VisionPipeline:
