@@ -93,3 +93,16 @@ def test_final_stage_is_lock_only_with_vision_on_the_papers_stack(campaigns):
     g = numbers["groups"]["outdoor/ardupilot/own"]
     finals = [r[0] for r in query(root / "ardupilot", "SELECT dt_stage3 FROM throws WHERE success = 1 AND dt_stage3 IS NOT NULL")]
     assert g["final_stage"] == 3 and g["release_to_final_s"]["median"] == float(np.median(finals))
+
+
+def test_two_variants_of_one_controller_are_kept_apart(campaigns, tmp_path):
+    root, _, _ = campaigns
+    spec = CampaignSpec(envelope="outdoor", throws=20, seed=4, controller="ardupilot")
+    variant = tmp_path / "ardupilot-variant"
+    run_campaign(spec, variant, fly=FakeFlight(spec), workers=1, progress=False)
+    write_report(root / "paper", extra=[variant], figures=False)
+    groups = json.loads((root / "paper" / "report.json").read_text())["groups"]
+    assert groups["outdoor/ardupilot/own [ardupilot]"]["n"] == 150
+    assert groups["outdoor/ardupilot/own [ardupilot-variant]"]["n"] == 20
+    assert groups["outdoor/paper/own"]["n"] == 150
+    write_report(root / "paper")  # leave the shared fixture as it was

@@ -148,16 +148,28 @@ def group_numbers(df: pd.DataFrame, envelope: str, replay_dir: str | None = None
     return out
 
 
+def label_groups(df: pd.DataFrame) -> pd.Series:
+    """Group label of each row: "envelope/controller/vo", plus the campaign directory's name
+    when several campaigns share that key (e.g. two variants of the baseline)."""
+    keys = [k for k in GROUP_KEYS if k in df.columns]
+    base = df[keys].astype(str).agg("/".join, axis=1) if keys else pd.Series("all", index=df.index)
+    if "_campaign" not in df.columns:
+        return base
+    n_dirs = df.groupby(base)["_campaign"].transform("nunique")
+    named = base + " [" + df["_campaign"].map(lambda p: Path(p).name) + "]"
+    return base.where(n_dirs <= 1, named)
+
+
 def compute_report(df: pd.DataFrame, replay_dirs: dict | None = None) -> dict:
     """Report numbers of all groups in `df` (rows of one or several campaigns)."""
     groups = {}
     if len(df):
-        keys = [k for k in GROUP_KEYS if k in df.columns]
-        for key, rows in df.groupby(keys, sort=True):
-            key = key if isinstance(key, tuple) else (key,)
-            name = group_name(key)
+        if "_group" not in df.columns:
+            df = df.assign(_group=label_groups(df))
+        for name, rows in df.groupby("_group", sort=True):
             envelope = str(rows["envelope"].iloc[0]) if "envelope" in rows else "outdoor"
-            groups[name] = group_numbers(rows, envelope, (replay_dirs or {}).get(name))
+            replay = str(rows["_campaign"].iloc[0]) if "_campaign" in rows else (replay_dirs or {}).get(name)
+            groups[name] = group_numbers(rows.drop(columns=["_group", "_campaign"], errors="ignore"), envelope, replay)
     return {"paper": {"success": PAPER_SUCCESS, "recovery_time_s": list(PAPER_RECOVERY_TIME), "envelope": PAPER_ENVELOPE}, "groups": groups}
 
 
@@ -183,19 +195,15 @@ def find_companions(out_dir: Path) -> list[Path]:
     return found
 
 
-def load_campaigns(dirs: list[Path]) -> tuple[pd.DataFrame, dict]:
+def load_campaigns(dirs: list[Path]) -> pd.DataFrame:
+    """Rows of every campaign in `dirs`, with their directory (``_campaign``) and group (``_group``)."""
     from ..campaign.store import load_results
 
-    frames, replay = [], {}
-    for d in dirs:
-        df = load_results(d)
-        frames.append(df)
-        if len(df):
-            keys = [k for k in GROUP_KEYS if k in df.columns]
-            for key, _ in df.groupby(keys):
-                replay.setdefault(group_name(key if isinstance(key, tuple) else (key,)), str(d))
+    frames = [load_results(d).assign(_campaign=str(d)) for d in dirs]
     df = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
-    return df, replay
+    if len(df):
+        df["_group"] = label_groups(df)
+    return df
 
 
 # ----------------------------------------------------------------------------------- figures
@@ -356,8 +364,7 @@ def _figures(numbers: dict, df: pd.DataFrame, out: Path) -> list[tuple[str, str]
 def _rows(df: pd.DataFrame, group: str) -> pd.DataFrame:
     if not len(df):
         return df
-    keys = [k for k in GROUP_KEYS if k in df.columns]
-    label = df[keys].astype(str).agg("/".join, axis=1)
+    label = df["_group"] if "_group" in df.columns else label_groups(df)
     return df[label == group]
 
 
@@ -440,8 +447,9 @@ def write_report(out_dir: str | Path, extra: list[str | Path] = (), companions: 
     dirs = [out_dir] + [Path(d) for d in extra]
     if companions:
         dirs += [d for d in find_companions(out_dir) if d not in dirs]
-    df, replay = load_campaigns(dirs)
-    numbers = compute_report(df, replay)
+    dirs = list(dict.fromkeys(d.resolve() for d in dirs))  # each campaign once
+    df = load_campaigns(dirs)
+    numbers = compute_report(df)
     numbers["campaigns"] = [str(d) for d in dirs]
     (out_dir / "report.json").write_text(json.dumps(numbers, indent=1, sort_keys=False) + "\n")
     figs = _figures(numbers, df, out_dir) if figures and len(df) else []
