@@ -288,7 +288,7 @@ def _figures(numbers: dict, df: pd.DataFrame, out: Path) -> list[tuple[str, str]
             for i, x in enumerate(xc):
                 if n[j, i]:
                     ax.text(x, y, f"{int(k[j, i])}/{int(n[j, i])}", ha="center", va="center", fontsize=7)
-        ax.set_title(g, fontsize=9)
+        ax.set_title(g.replace(" [", "\n["), fontsize=8)
         ax.set_xlabel("release body rate (deg/s)")
         ax.set_ylabel("release speed (m/s)")
     fig.colorbar(im, ax=axes[0].tolist(), label="success (%)")
