@@ -211,9 +211,10 @@ def build_world(scenario, vehicle: VehicleParams, rng: np.random.Generator, *, c
     world = World(scenario, vehicle, default_sensors(), rng)
     if camera:
         from .world.camera import Camera, load_camera_config
+        from .world.faults import camera_faults
 
         params, ground, faults = load_camera_config()
-        world.add_sensor(Camera(params, ground, faults))
+        world.add_sensor(Camera(params, ground, camera_faults(scenario, faults)))
     return world
 
 

@@ -43,7 +43,7 @@ own:
   target_features: 150  # 1, features kept alive; new corners fill empty cells below this
   track_half_resolution: true  # KLT and corner detection on the 376x240 pyrDown image: about 5x faster, drift still < 0.3 % (tests/vision)
   klt_window: 9  # px of the tracking image (18 full-resolution px), KLT window side
-  klt_levels: 1  # 1, pyramid levels above the tracking image (frame-to-frame motion is a few px at 50 Hz)
+  klt_levels: 3  # 1, pyramid levels above the tracking image: braking in stage 4 rotates the camera at several rad/s, tens of px per frame at 50 Hz (1 level lost tracking in 6 of 20 indoor throws)
   klt_fb_threshold: 0.0  # px, forward-backward KLT check while tracking; 0 = off (PnP-RANSAC rejects outliers; halves the KLT cost)
   init_min_features: 100  # 1, corners needed for a first keyframe (SVO uses 100)
   init_min_disparity: 40.0  # px, median disparity before the homography is decomposed
@@ -53,4 +53,8 @@ own:
   pnp_min_inliers: 25  # 1, fewer inliers -> LOST
   triangulation_min_angle: 0.035  # rad (about 2 deg), parallax before a candidate becomes a map point
   max_reprojection_error: 2.0  # px, triangulated points above this are dropped
+  # New corners get their depth from the ground plane fitted to the tracked map points
+  # (own_vo.py, step 5). Without it the map thins out while hovering (no parallax for new
+  # corners) and tracking is lost in stage 5: 6 of 20 indoor throws fell back from lock.
+  ground_plane_prior: true
   reloc_min_inliers: 30  # 1, PnP inliers against the last keyframe to relocalise

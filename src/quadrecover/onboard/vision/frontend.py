@@ -178,6 +178,7 @@ class OwnVoParams:
     pnp_min_inliers: int
     triangulation_min_angle: float  # rad
     max_reprojection_error: float  # px
+    ground_plane_prior: bool  # new corners meet the map's ground plane: map points at once
     reloc_min_inliers: int
 
     def __post_init__(self) -> None:

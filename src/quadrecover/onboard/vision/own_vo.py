@@ -20,7 +20,9 @@ Pipeline (map frame R = camera frame of the first keyframe; x_C = R_CR X_R + t_C
    pose), refined by Levenberg-Marquardt on the inliers. Outlier tracks are dropped.
    Quality = inlier ratio x coverage (inliers / half the feature target), in [0, 1].
 5. Mapping: when tracks fall below ``target_features`` the frame becomes a keyframe and new
-   corners are detected in empty grid cells. They are candidates (SVO's seeds) until their
+   corners are detected in empty grid cells. With ``ground_plane_prior`` a corner whose ray
+   meets the plane fitted to the tracked map points becomes a map point at once (the scene
+   is the ground plane; hovering gives no parallax). Otherwise they are candidates (SVO's seeds) until their
    parallax to the frame they were born in exceeds ``triangulation_min_angle``; then they
    are triangulated (midpoint of the two rays), checked for positive depth and reprojection
    error, and become map points.
@@ -402,11 +404,44 @@ class OwnVo:
         x = self._normalised(new)
         f = np.column_stack((x, np.ones(len(x)))) @ R_RC.T
         f /= np.linalg.norm(f, axis=1, keepdims=True)
+        if self.p.ground_plane_prior:
+            new, f = self._seed_on_ground_plane(new, f, c_R, is_map)
+            if len(new) == 0:
+                return
         self._px = np.vstack((self._px, new)).astype(np.float32)
         self._pid = np.concatenate((self._pid, np.full(len(new), -1)))
         self._cand_f = np.vstack((self._cand_f, f))
         self._cand_c = np.vstack((self._cand_c, np.repeat(c_R[None, :], len(new), axis=0)))
         self._cand_px0 = np.vstack((self._cand_px0, new))
+
+    def _seed_on_ground_plane(self, new: np.ndarray, f: np.ndarray, c_R: np.ndarray, is_map: np.ndarray):
+        """New corners whose ray meets the ground plane of the map become map points at once.
+
+        The scene is the ground plane (the map was initialised from its homography), so a
+        new corner's depth is where its ray meets the plane fitted to the tracked map points.
+        Without it, corners born while hovering never get the parallax to be triangulated,
+        the map thins out as points leave the view, and tracking is lost in stage 5. Returns
+        the corners left as candidates (rays not meeting the plane in front of the camera).
+        """
+        pts = self._X[self._pid[is_map]]
+        if len(pts) < self.p.pnp_min_inliers:
+            return new, f
+        centre = pts.mean(axis=0)
+        _, sv, vt = np.linalg.svd(pts - centre, full_matrices=False)
+        if sv[1] < 1e-9 or sv[2] > 0.05 * sv[1]:  # not a plane: keep the candidate path
+            return new, f
+        n = vt[2]
+        denom = f @ n
+        with np.errstate(divide="ignore", invalid="ignore"):
+            depth = ((centre - c_R) @ n) / denom
+        on_plane = np.isfinite(depth) & (depth > _MIN_DEPTH)
+        if on_plane.any():
+            X = c_R[None, :] + depth[on_plane, None] * f[on_plane]
+            ids = np.arange(len(self._X), len(self._X) + len(X))
+            self._X = np.vstack((self._X, X))
+            self._px = np.vstack((self._px, new[on_plane])).astype(np.float32)
+            self._pid = np.concatenate((self._pid, ids))
+        return new[~on_plane], f[~on_plane]
 
     def _relocalise(self, image, pyr) -> BackendResult:
         if self._kf is None:
