@@ -373,7 +373,8 @@ def _classify(monitor: HoldMonitor, t_end, t_stage, t_touch, nan_seen, error) ->
         return Outcome.NAN, "nan_in_state_or_command"
     last_stage = max(t_stage) if t_stage else 0
     if t_touch is not None:
-        return Outcome.CRASHED, f"ground_contact_stage{last_stage}"
+        at_touch = max((k for k, t in t_stage.items() if t <= t_touch), default=0)
+        return Outcome.CRASHED, f"ground_contact_stage{at_touch}"
     if monitor.held(t_end):
         return Outcome.RECOVERED, ""
     if monitor.t_final is None:
