@@ -42,32 +42,41 @@ def run(args) -> int:
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
     overrides: dict = {}
     if args.stage1_thrust:
-        overrides["stage1_thrust"] = args.stage1_thrust
-    vo = args.vo or default_vo()
-    envelope, master_seed, index = args.envelope, args.master_seed, args.seed
+        overrides["control.thrust.stage1_thrust"] = args.stage1_thrust
+    out: Path = args.out
     if args.campaign is not None:
         if args.index is None:
             raise UserError("--campaign needs --index")
-        from ..campaign.store import load_campaign_settings
+        from ..campaign.store import load_scenario
 
-        settings = load_campaign_settings(args.campaign)
-        envelope, master_seed, index = settings["envelope"], settings["seed"], args.index
-        vo = args.vo or settings.get("vo", vo)
-        if args.controller == "paper":
-            args.controller = settings.get("controller", "paper")
-    scenario = throw_for_index(envelope, master_seed, index)
-    out: Path = args.out
+        try:
+            scenario, settings = load_scenario(args.campaign, args.index)
+        except (ValueError, FileNotFoundError) as exc:
+            raise UserError(str(exc)) from None
+        if overrides:
+            settings["config_overrides"] = {**(settings["config_overrides"] or {}), **overrides}
+        label = f"campaign {args.campaign} throw #{args.index}"
+        envelope, master_seed, index = scenario.envelope, None, args.index
+    else:
+        vo = args.vo or default_vo()
+        envelope, master_seed, index = args.envelope, args.master_seed, args.seed
+        scenario = throw_for_index(envelope, master_seed, index)
+        settings = {
+            "seed": throw_seed(master_seed, index),
+            "vo": vo,
+            "controller": args.controller,
+            "duration": args.duration,
+            "config_overrides": overrides or None,
+        }
+        label = f"{envelope} #{index} (master seed {master_seed})"
+    vo = settings["vo"]
     out.mkdir(parents=True, exist_ok=True)
-    console.print(f"[bold]throw[/] {envelope} #{index} (master seed {master_seed}), vo={vo}, controller={args.controller}")
+    console.print(f"[bold]throw[/] {label}, vo={vo}, controller={settings['controller']}")
     result = run_throw(
         scenario,
-        seed=throw_seed(master_seed, index),
-        vo=vo,
-        controller=args.controller,
-        duration=args.duration,
         record=True,
-        config_overrides=overrides or None,
         save_frames=(out / "frames", args.save_frames) if args.save_frames > 0 else None,
+        **settings,
     )
     log = plots.align_vision_to_truth(result.log)  # for plots and the estimate's TUM file only
     tr = result.t_release
@@ -91,7 +100,7 @@ def run(args) -> int:
     _write_tum(log, out)
     summary = result.summary()
     summary["scenario"] = scenario_dict(scenario)
-    summary["settings"] = {"envelope": envelope, "master_seed": master_seed, "index": index, "vo": vo, "controller": args.controller}
+    summary["settings"] = {"envelope": envelope, "master_seed": master_seed, "index": index, **settings}
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
     console.print(f"wrote {out}/: fig6_height.png fig8_roll_pitch.png overview.png" + (" fig7_velocity.png position.png" if vo != "none" else "")
                   + " log.csv summary.json truth.tum" + (" estimate.tum" if (out / "estimate.tum").exists() else ""))
