@@ -117,11 +117,13 @@ def make_stack(vehicle: VehicleParams, *, vo: str, controller: str, config_overr
     """Build the on-board stack the run flies: the paper's, or a baseline with the same interface."""
     from .onboard.stack import OnboardConfig, OnboardStack
 
-    config = OnboardConfig.load(overrides=config_overrides)
     if controller == "ardupilot":
-        from .onboard.baselines.ardupilot_throw import ArduPilotThrowStack
+        from .onboard.baselines.ardupilot_throw import ArduPilotThrowStack, load_throw_mode_params, split_overrides
 
-        return ArduPilotThrowStack(vehicle, config)
+        onboard_ov, mode_ov = split_overrides(config_overrides)
+        config = OnboardConfig.load(overrides=onboard_ov or None)
+        return ArduPilotThrowStack(vehicle, config, load_throw_mode_params(overrides=mode_ov or None))
+    config = OnboardConfig.load(overrides=config_overrides)
     if controller != "paper":
         raise ValueError(f"controller must be 'paper' or 'ardupilot', got {controller!r}")
     vision = None

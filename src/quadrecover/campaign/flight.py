@@ -35,15 +35,10 @@ def scenario_for(spec: CampaignSpec, index: int):
 
 
 def apply_faults(scenario, faults: tuple[str, ...]):
-    """Return `scenario` with the named faults enabled (the world's scenario decides what they are)."""
-    from ..world import scenario as world_scenario
+    """Return `scenario` with the named faults enabled (``world/faults.py`` says what they are)."""
+    from ..world.faults import with_faults
 
-    hook = getattr(world_scenario, "with_faults", None)
-    if hook is not None:
-        return hook(scenario, faults)
-    if dataclasses.is_dataclass(scenario) and any(f.name == "faults" for f in dataclasses.fields(scenario)):
-        return dataclasses.replace(scenario, faults=tuple(faults))
-    raise ValueError("this world's ThrowScenario has no faults to enable")
+    return with_faults(scenario, faults)
 
 
 def flatten(prefix: str, value, out: dict) -> None:

@@ -81,8 +81,10 @@ class CampaignSpec:
 
 
 def run_seed(master_seed: int, index: int) -> int:
-    """Simulation (sensor-noise) seed of throw `index`: independent of the scenario's stream."""
-    return int(np.random.SeedSequence([master_seed, index, 1]).generate_state(1, np.uint32)[0])
+    """Simulation (sensor-noise) seed of throw `index`: the one ``quadrecover throw`` uses too."""
+    from ..sim import throw_seed
+
+    return throw_seed(master_seed, index)
 
 
 def _git_commit() -> str:

@@ -21,6 +21,7 @@ ROOMS = [
     "quadrecover.onboard.estimation.vio_bench",
     "quadrecover.onboard.bench",
     "quadrecover.onboard.vision.bench",
+    "quadrecover.campaign.bench",
 ]
 
 
