@@ -208,9 +208,13 @@ class HoldMonitor:
 
 def build_world(scenario, vehicle: VehicleParams, rng: np.random.Generator, *, camera: bool):
     """The world of one throw: dynamics, the hand, IMU and range sensor, and the camera if asked."""
-    from .world.world import World, default_sensors
+    from .world.faults import rangefinder_params
+    from .world.imu import Imu, load_imu_params
+    from .world.rangefinder import Rangefinder, load_rangefinder_params
+    from .world.world import World
 
-    world = World(scenario, vehicle, default_sensors(), rng)
+    sensors = [Imu(load_imu_params()), Rangefinder(rangefinder_params(scenario, load_rangefinder_params()))]
+    world = World(scenario, vehicle, sensors, rng)
     if camera:
         from .world.camera import Camera, load_camera_config
         from .world.faults import camera_faults

@@ -36,8 +36,10 @@ def test_load_scenario_gives_throw_i_and_its_run_settings(tmp_path):
 
 
 def test_faults_are_applied_to_the_scenario():
-    spec = CampaignSpec(envelope="outdoor", throws=2, seed=1, faults=("sunlight",))
-    assert scenario_for(spec, 0).faults == ("sunlight",)
+    spec = CampaignSpec(envelope="outdoor", throws=2, seed=1, faults=("range_sunlight",))
+    assert scenario_for(spec, 0).faults == ("range_sunlight",)
+    with pytest.raises(ConfigError, match="unknown fault"):
+        scenario_for(CampaignSpec(envelope="outdoor", throws=2, seed=1, faults=("gremlins",)), 0)
 
 
 def test_spec_rejects_unknown_choices():

@@ -10,6 +10,10 @@ it as text:
 ``camera_gain_ramp[:start:duration:gain]``
     a dark-to-bright transition (the paper names it): image gain ramps from 1 to ``gain``
     (default 4.0 s, 0.3 s, 3.0).
+``range_sunlight[:outlier_prob:dropout_prob]``
+    sunlight disturbing the TeraRanger (the paper's outdoor failures, Sec. IV-C): each range
+    sample is an outlier (uniform over the range) or missing with these probabilities
+    (default 0.05 and 0.2; assumption, the paper gives no rate).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from ..config import ConfigError
 FAULTS = {
     "camera_blackout": (4.0, 0.5),
     "camera_gain_ramp": (4.0, 0.3, 3.0),
+    "range_sunlight": (0.05, 0.2),
 }
 
 
@@ -58,4 +63,14 @@ def camera_faults(scenario, base):
             out = dataclasses.replace(out, blackout=(t_release + v[0], t_release + v[0] + v[1]))
         elif name == "camera_gain_ramp":
             out = dataclasses.replace(out, gain_ramp=(t_release + v[0], t_release + v[0] + v[1], 1.0, v[2]))
+    return out
+
+
+def rangefinder_params(scenario, base):
+    """The range sensor's parameters for this throw: ``base`` with the scenario's range faults."""
+    out = base
+    for f in getattr(scenario, "faults", ()):
+        name, v = parse_fault(f)
+        if name == "range_sunlight":
+            out = dataclasses.replace(out, outlier_prob=min(1.0, v[0]), dropout_prob=min(1.0, v[1]))
     return out
