@@ -84,3 +84,13 @@ def test_stage5_leaving_radius_while_locked_is_diverged():
     m = HoldMonitor(c, final_stage=5)
     _feed(m, [(t, 5, 1.0, (0.5 * (t - 2.0), 0, 1.0)) for t in np.arange(2.0, 5.5, 0.01)])
     assert _classify(m, 5.5, {5: 2.0}, None, False, "") == (Outcome.DIVERGED, "left_hold_region")
+
+
+def test_tilt_error_ignores_heading():
+    from quadrecover.geometry import q_from_axis_angle, q_mul
+    from quadrecover.sim import _tilt_error
+
+    tilt = q_from_axis_angle([1.0, 0.0, 0.0], 1.2)
+    yawed = q_mul(q_from_axis_angle([0.0, 0.0, 1.0], 2.0), tilt)  # same tilt, another heading
+    assert _tilt_error(tilt, yawed) < 1e-9
+    assert abs(_tilt_error(tilt, q_from_axis_angle([1.0, 0.0, 0.0], 1.0)) - 0.2) < 1e-9

@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 
 from .config import PARAMS_DIR, check_nonnegative, check_positive, from_mapping, load_yaml
-from .geometry import body_z, roll_pitch_yaw
+from .geometry import E_Z, q_rotate_inv, roll_pitch_yaw
 from .messages import ImageFrame, ImuSample, RangeSample
 from .vehicle import VehicleParams, load_vehicle
 
@@ -407,8 +407,12 @@ def _save_frame(folder: Path, frame: ImageFrame, i: int) -> None:
 
 
 def _tilt_error(q_hat: np.ndarray, q_true: np.ndarray) -> float:
-    """Angle between the estimated and true body z axes, rad (heading is not observable)."""
-    c = float(np.dot(body_z(q_hat), body_z(q_true)))
+    """Angle between the estimated and true gravity directions in body axes, rad.
+
+    Heading is not observable from the IMU (the estimate's yaw is arbitrary), so the
+    comparison is of q⁻¹ ⊙ e_z, which does not depend on it.
+    """
+    c = float(np.dot(q_rotate_inv(q_hat, E_Z), q_rotate_inv(q_true, E_Z)))
     return math.acos(max(-1.0, min(1.0, c)))
 
 
