@@ -236,7 +236,7 @@ def _figures(numbers: dict, df: pd.DataFrame, out: Path) -> list[tuple[str, str]
         ax.errorbar([i], [100 * r["success_rate"]], yerr=[[100 * (r["success_rate"] - lo)], [100 * (hi - r["success_rate"])]],
                     fmt="o", capsize=6, color=colors[i % len(colors)])
     ax.axhline(100 * PAPER_SUCCESS, ls="--", color="k", label="paper: > 85 %")
-    ax.set_xticks(range(len(names)), names, rotation=15)
+    ax.set_xticks(range(len(names)), names, rotation=25, ha="right")
     ax.set_ylabel("success rate (%) with 95 % Wilson CI")
     ax.set_ylim(0, 100)
     ax.legend(loc="lower right")
