@@ -144,6 +144,19 @@ def test_outlier_directions_rejected_until_they_persist():
     assert tilt_error(est.q_WB, q_true) < 1e-9
 
 
+def test_no_relevelling_in_flight():
+    """In flight a sustained offset is thrust tilted to brake (or drag), not gravity: the
+    outlier re-levelling is off, so a 21 deg braking tilt is not taken for level."""
+    p = params(acc_lowpass_hz=0.0, bias_gain=0.0)
+    est = AttitudeEstimator(p)
+    start_at(est, geo.IDENTITY_Q)
+    est.in_flight = True
+    q_true = geo.q_from_axis_angle([0.0, 1.0, 0.0], math.radians(60.0))
+    for k in range(1, 3 * p.outlier_reinit_samples):
+        est.update_imu(ImuSample(k * DT, np.zeros(3), gravity_reading(q_true)))
+    assert est.n_relevelled == 0 and est.tilt() == 0.0
+
+
 def test_correction_levels_an_upside_down_estimate():
     """Globally valid: an antipodal initial estimate converges to the truth under rest."""
     est = AttitudeEstimator(params(k_corr=0.05, acc_lowpass_hz=0.0))

@@ -246,3 +246,30 @@ def test_reset_returns_to_idle():
     f.launch()
     st.reset()
     assert st.stage == Stage.IDLE and st.events == [] and st.t_launch is None
+
+
+def test_fallback_from_stage5_to_stage1_keeps_the_height_filter_and_a_finite_reference():
+    """Regression (outdoor throw 0, seed 0): vision diverged while braking at 20+ deg tilt,
+    the supervisor went 4 -> 1 -> 2 -> 3 in one tick, and a restarted height filter gave a
+    NaN reference height, NaN thrusts and a crash."""
+    vis = FakeVision()
+    st = new_stack(vision=vis)
+    f = Feeder(st)
+    f.held()
+    f.launch()
+    f.imu(300, range_m=1.2)
+    vis.ready = True
+    vis.v_W = np.array([0.05, 0.0, 0.0])
+    f.imu(2, range_m=1.2)
+    assert st.stage == Stage.POSITION
+    n_events = len(st.events)
+    vis.diverged = True
+    vis.q_WB = np.array([math.cos(0.25), math.sin(0.25), 0.0, 0.0])  # 28.6 deg: not level
+    f.imu(20, range_m=1.2)
+    new = [e[1] for e in st.events[n_events:]]
+    assert "stage 1" in new
+    assert "internal_error" not in new
+    assert st.height.initialized
+    tel = st.telemetry()
+    assert math.isfinite(tel["z_ref"]) and tel["z_ref"] == pytest.approx(1.2, abs=0.1)
+    assert all(np.all(np.isfinite(c.thrusts)) for c in f.cmds)

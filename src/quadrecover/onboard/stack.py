@@ -286,14 +286,23 @@ class OnboardStack:
     # ---- entry actions (called by the supervisor, see recovery/supervisor.py) ------------
 
     def init_height_filter(self, t: float) -> None:
-        """Stage 2 entry: (re)start the height filter on the next usable range reading."""
+        """Stage 2 entry: start the height filter on the next usable range reading.
+
+        A filter that is already running (a fall-back from stages 3–5: range and IMU do not
+        depend on vision) is kept. Restarting it here left stage 2 → 3 in the same tick on a
+        reset filter, with a NaN reference height (outdoor throw 0, 4 → 1 → 2 → 3)."""
+        if self.height.initialized and not self._height_pending:
+            self._event(t, "height_filter", "kept: already running")
+            return
         self.height.reset()
         self._height_pending = True
         self._event(t, "height_filter", "waiting for a range reading to initialise")
 
     def set_reference_height(self, t: float) -> None:
         """Stage 3 entry: the current height estimate becomes the reference."""
-        self._z_ref = max(self.height.z, self.config.stack.min_reference_height)
+        z = self.height.z
+        # never a NaN reference: without a height estimate hold the floor height
+        self._z_ref = max(z, self.config.stack.min_reference_height) if z == z else self.config.stack.min_reference_height
         self._psi_ref = NAN
         self._event(t, "reference_height", f"z_ref {self._z_ref:.3f} m")
 

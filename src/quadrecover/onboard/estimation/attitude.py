@@ -328,7 +328,9 @@ class AttitudeEstimator:
             # shows on every gated sample, so enough of them in a row re-level the estimate
             self._consecutive_outliers += 1
             self.n_outliers += 1
-            if self._consecutive_outliers < p.outlier_reinit_samples:
+            # Not in flight: there a sustained offset is thrust tilted to brake or drag, not
+            # gravity (a 21 deg braking tilt re-levelled the estimate in outdoor throw 0).
+            if self._consecutive_outliers < p.outlier_reinit_samples or self.in_flight:
                 return False
             k = 1.0
             self.n_relevelled += 1
