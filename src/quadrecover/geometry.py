@@ -16,18 +16,24 @@ IDENTITY_Q = np.array([1.0, 0.0, 0.0, 0.0])
 E_Z = np.array([0.0, 0.0, 1.0])
 
 
-def q_mul(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
-    """Hamilton product q1 ⊗ q2."""
+def q_mul_f(q1, q2) -> tuple[float, float, float, float]:
+    """Hamilton product q1 ⊗ q2 of any length-4 sequences, as a float tuple.
+
+    The 500 Hz paths (controllers, EKF propagation, the hand) use this form: no numpy
+    temporaries."""
     w1, x1, y1, z1 = q1
     w2, x2, y2, z2 = q2
-    return np.array(
-        [
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-        ]
+    return (
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
     )
+
+
+def q_mul(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Hamilton product q1 ⊗ q2."""
+    return np.array(q_mul_f(q1, q2))
 
 
 def q_conj(q: np.ndarray) -> np.ndarray:

@@ -113,7 +113,7 @@ def _stage_time(events: list[tuple[float, str, str]]) -> dict[int, float]:
     return out
 
 
-def make_stack(vehicle: VehicleParams, *, vo: str, controller: str, config_overrides: dict | None, rng_seed: int):
+def make_stack(vehicle: VehicleParams, *, vo: str, controller: str, config_overrides: dict | None):
     """Build the on-board stack the run flies: the paper's, or a baseline with the same interface."""
     from .onboard.stack import OnboardConfig, OnboardStack
 
@@ -130,7 +130,7 @@ def make_stack(vehicle: VehicleParams, *, vo: str, controller: str, config_overr
     if vo != "none":
         from .onboard.vision_pipeline import make_vision
 
-        vision = make_vision(vo, vehicle=vehicle, config=config)
+        vision = make_vision(vo)
     stack = OnboardStack(vehicle, config, vision=vision)
     if vision is not None:
         vision.bind(stack.attitude, stack.height)
@@ -249,7 +249,7 @@ def run_throw(
     criteria = criteria or load_criteria()
     rng = np.random.default_rng(seed)
     world = build_world(scenario, vehicle, rng, camera=(vo != "none"))
-    stack = make_stack(vehicle, vo=vo, controller=controller, config_overrides=config_overrides, rng_seed=seed)
+    stack = make_stack(vehicle, vo=vo, controller=controller, config_overrides=config_overrides)
     monitor = HoldMonitor(criteria, final_stage=3 if vo == "none" or controller != "paper" else 5)
 
     t_release = float(world.t_release)

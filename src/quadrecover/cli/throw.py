@@ -109,9 +109,9 @@ def run(args) -> int:
 
 def default_vo() -> str:
     """The project's default VO back-end (chosen by measurement; see README)."""
-    from ..onboard import vision_pipeline
+    from ..onboard.vision_pipeline import default_vo as configured
 
-    return vision_pipeline.DEFAULT_VO
+    return configured()
 
 
 def scenario_dict(scenario) -> dict:

@@ -20,13 +20,15 @@ from __future__ import annotations
 import numpy as np
 
 from ..messages import ImageFrame, ImuSample, RangeSample
-from ..vehicle import VehicleParams
 from .estimation.vio import VisualInertialEkf, load_vio_params
 from .vision.frontend import VisualFrontend, load_vision_config
 
-# Chosen by measurement (README, "Visual odometry back-ends"): see issue 4's closing note.
-DEFAULT_VO = "own"
 VO_BACKENDS = ("own", "svo")
+
+
+def default_vo() -> str:
+    """The default back-end: ``frontend.backend`` of params/vision.yaml (chosen by measurement)."""
+    return load_vision_config().frontend.backend
 
 
 class VisionPipeline:
@@ -117,7 +119,7 @@ class VisionPipeline:
         return self.frontend.q_WB_session
 
 
-def make_vision(vo: str, *, vehicle: VehicleParams, config=None) -> VisionPipeline:
+def make_vision(vo: str) -> VisionPipeline:
     """The vision pipeline with back-end ``vo`` ("own" or "svo") and default parameters."""
     if vo not in VO_BACKENDS:
         raise ValueError(f"vo must be one of {', '.join(VO_BACKENDS)}, got {vo!r}")

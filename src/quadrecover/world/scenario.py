@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import PARAMS_DIR, ConfigError, check_nonnegative, check_positive, from_mapping, load_yaml
-from ..geometry import q_conj, q_exp, q_from_axis_angle, q_log, q_mul
+from ..geometry import q_conj, q_exp, q_from_axis_angle, q_log, q_mul, q_mul_f
 
 DEG = math.pi / 180.0
 MIN_PUSH_DURATION = 0.15  # s, shortest push (a flick of the arm). Assumption.
@@ -334,17 +334,6 @@ def _smootherstep(u: float) -> tuple[float, float, float]:
 # Small float helpers (the hand is evaluated at every IMU sample while held: no numpy here).
 
 
-def _qmul(a, b):
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
 def _qexp(x: float, y: float, z: float):
     """Unit quaternion of the rotation vector (x, y, z)."""
     th = math.sqrt(x * x + y * y + z * z)
@@ -417,7 +406,7 @@ class _Push:
         ds = 20.0 * u3 * (1.0 - u) / T  # s'(u) / T
         (px, py, pz), (vx, vy, vz), (wx, wy, wz) = self.p_start, self.v_rel, self.omega_rel
         TS = T * S
-        q = _qmul(self.q_start, _qexp(TS * wx, TS * wy, TS * wz))
+        q = q_mul_f(self.q_start, _qexp(TS * wx, TS * wy, TS * wz))
         return (
             px + TS * vx, py + TS * vy, pz + TS * vz,
             s * vx, s * vy, s * vz,
@@ -498,7 +487,7 @@ class HandPath:
             p = (p0[0] + sg * dp[0], p0[1] + sg * dp[1], p0[2] + sg * dp[2])
             v = (d1 * dp[0], d1 * dp[1], d1 * dp[2])
             a = (d2 * dp[0], d2 * dp[1], d2 * dp[2])
-            q = _qmul(q0, _qexp(sg * rho[0], sg * rho[1], sg * rho[2]))
+            q = q_mul_f(q0, _qexp(sg * rho[0], sg * rho[1], sg * rho[2]))
             w_seg = (d1 * rho[0], d1 * rho[1], d1 * rho[2])
             dw_seg = (d2 * rho[0], d2 * rho[1], d2 * rho[2])
             wt, dwt, ddwt = wt0 + sg * dwt_, d1 * dwt_, d2 * dwt_
@@ -532,4 +521,4 @@ class HandPath:
         j2 = _jr_times(psi, ddpsi)
         omega = (w_rot[0] + w_psi[0], w_rot[1] + w_psi[1], w_rot[2] + w_psi[2])
         alpha = (dw_rot[0] - c[0] + j2[0], dw_rot[1] - c[1] + j2[1], dw_rot[2] - c[2] + j2[2])
-        return (*p, *v, *a, *_qmul(q, e), *omega, *alpha)
+        return (*p, *v, *a, *q_mul_f(q, e), *omega, *alpha)

@@ -11,22 +11,16 @@ from __future__ import annotations
 
 import math
 
+from ...geometry import q_mul_f
+
 Quat = tuple[float, float, float, float]
 Vec3 = tuple[float, float, float]
 
 IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
 
 
-def qmul(a, b) -> Quat:
-    """Hamilton product a ⊗ b."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
+# Hamilton product a ⊗ b on float tuples (one implementation, in geometry)
+qmul = q_mul_f
 
 
 def qconj(q) -> Quat:

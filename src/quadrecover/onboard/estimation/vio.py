@@ -75,6 +75,7 @@ from typing import Protocol, Sequence
 import numpy as np
 
 from quadrecover import geometry as geo
+from quadrecover.geometry import q_mul_f
 from quadrecover.config import PARAMS_DIR, ConfigError, check_finite, check_nonnegative, check_positive, check_range, from_mapping, load_yaml
 from quadrecover.messages import ImuSample, RangeSample
 from quadrecover.vehicle import G
@@ -293,18 +294,6 @@ def _q_mul_exp(qw: float, qx: float, qy: float, qz: float, rx: float, ry: float,
     nz = qw * dz + qx * dy - qy * dx + qz * dw
     n = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
     return nw * n, nx * n, ny * n, nz * n
-
-
-def _qmul_t(a: tuple, b: tuple) -> tuple:
-    """Hamilton product a ⊗ b of float 4-tuples [w, x, y, z]."""
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return (
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    )
 
 
 def _rot_rows(w: float, x: float, y: float, z: float) -> tuple:
@@ -1122,10 +1111,10 @@ class VisualInertialEkf:
         rotation = meas.q_V is not None
         if rotation:
             # q̂_VS = q_WV⁻¹ ⊗ q_WB ⊗ q_BS; residual Log(q̂_VS⁻¹ ⊗ q̃_VS)
-            q_hat = _qmul_t(_qmul_t((vw, -vx, -vy, -vz), (qw, qx, qy, qz)), self._q_BS_t)
+            q_hat = q_mul_f(q_mul_f((vw, -vx, -vy, -vz), (qw, qx, qy, qz)), self._q_BS_t)
             mw, mx, my, mz = (float(v) for v in meas.q_V)
             n = 1.0 / math.sqrt(mw * mw + mx * mx + my * my + mz * mz)
-            ew, ex, ey, ez = _qmul_t((q_hat[0], -q_hat[1], -q_hat[2], -q_hat[3]), (mw * n, mx * n, my * n, mz * n))
+            ew, ex, ey, ez = q_mul_f((q_hat[0], -q_hat[1], -q_hat[2], -q_hat[3]), (mw * n, mx * n, my * n, mz * n))
             if ew < 0.0:  # the short way
                 ew, ex, ey, ez = -ew, -ex, -ey, -ez
             nv = math.sqrt(ex * ex + ey * ey + ez * ez)
