@@ -122,14 +122,17 @@ def test_quaternion_stays_normalised(bare_vehicle):
 
 def test_axisymmetric_drag_form_equals_general_rotation(vehicle):
     k = dyn.Coeffs.of(dataclasses.replace(vehicle, vertical_drag=0.2), KDT)
-    fast, general = dyn.make_derivative(k), dyn.make_derivative(k, general=True)
-    assert fast is not general
+    assert k.dx == k.dy  # so general=False takes the body-z-axis form
     rng = np.random.default_rng(2)
+    rounded_differently = 0
     for _ in range(50):
         q = rng.standard_normal(4)
         args = (*rng.standard_normal(3), *(q / np.linalg.norm(q)), *rng.standard_normal(3), 9.0,
                 *rng.standard_normal(3) * 0.01, *rng.standard_normal(3))  # fmt: skip
-        np.testing.assert_allclose(fast(*args), general(*args), atol=1e-12)
+        fast, general = dyn.body_derivative(*args, k.vec, False), dyn.body_derivative(*args, k.vec, True)
+        np.testing.assert_allclose(fast, general, atol=1e-12)
+        rounded_differently += fast != general
+    assert rounded_differently > 0  # two different computations, not one path twice
 
 
 def test_rotor_drag_opposes_in_plane_body_velocity_and_acts_on_air_velocity(vehicle):

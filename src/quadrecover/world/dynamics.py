@@ -1,17 +1,25 @@
 """Rigid-body dynamics of the quadrotor, the paper's (1)–(7), plus what the paper leaves out.
 
-State x (13 floats, a tuple): ``[r (3), v (3), q (4, [w, x, y, z]), ω (3)]`` as in
-Sec. II-B: r, v world, q = q_WB, ω body. Motor state: the 4 actual rotor thrusts f (N).
+State x (13 floats): ``[r (3), v (3), q (4, [w, x, y, z]), ω (3)]`` as in Sec. II-B: r, v
+world, q = q_WB, ω body. Motor state: the 4 actual rotor thrusts f (N).
 
-Three separate pieces (STYLE.md: derivative, wrench and step apart, so forces are testable
-without the integrator):
+Every law is written once, as a numba-compiled function on floats (``@njit(cache=True)``,
+no fastmath, so a run is the same bit for bit; compiled once per machine and cached on
+disk). Separate pieces (STYLE.md: derivative, wrench and step apart, so forces are testable
+without the integrator), each callable from Python as well:
 
-- ``make_wrench`` — (6)–(7): mass-normalised thrust c and body torque τ from rotor thrusts.
-- ``make_derivative`` — ẋ of (1)–(4) for a given c, τ, with linear rotor drag acting on the
-  air-relative velocity (wind).
-- ``make_rk4`` — one fixed step of classic RK4, with the motors' first-order lag solved in
-  closed form over the step (so the thrust at each RK4 stage is exact), quaternion renormalised.
-- ``ground_contact`` — the plane z = 0, applied after a step.
+- ``wrench`` — (6)–(7): mass-normalised thrust c and body torque τ from rotor thrusts.
+- ``body_derivative`` — ẋ of (2)–(4) for a given c, τ, with linear rotor drag acting on the
+  air-relative velocity (wind); ṙ = v of (1) needs no code.
+- ``rk4`` — one fixed step of classic RK4, with the motors' first-order lag (``motor_lag``)
+  solved in closed form over the step (so the thrust at each RK4 stage is exact), quaternion
+  renormalised.
+- ``ground_contact`` — the plane z = contact_height, applied after a step.
+- ``physics_step`` — what the world does per step: clip, RK4, ground, ẋ at the end.
+
+The world keeps its whole simulation state in one float vector ``s`` (layout ``S_*`` below:
+state, its derivative, rotor thrusts, wind), so one step is one compiled call. Constants of a
+vehicle at one step size are derived once (``Coeffs``; ``Coeffs.vec`` is what the kernels read).
 
 What is added to the paper's model (issue 2), each with its parameter:
 
@@ -23,22 +31,18 @@ What is added to the paper's model (issue 2), each with its parameter:
 - Ground: inelastic contact of the centre of mass with the plane z = contact_height; while
   in contact, horizontal velocity and body rates are damped (friction), nothing falls through.
   Tipping over on the arms is not modelled.
-
-Everything here is plain Python floats: a 13-vector in numpy costs more in call overhead
-than in arithmetic, and the step must stay under ~30 µs (measured in ``world/bench.py``).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from ..config import check_finite, check_nonnegative, check_positive, ConfigError
 from ..vehicle import G, VehicleParams
-
-State = tuple  # 13 floats: px py pz vx vy vz qw qx qy qz wx wy wz
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,9 +90,26 @@ class GroundParams:
         check_nonnegative("spin_damping_rate", self.spin_damping_rate)
 
 
+NO_GROUND = GroundParams(0.0, 0.0, 0.0)  # for kernels used away from the world: plane z = 0, no friction
+
+# Layout of the coefficient vector ``Coeffs.vec`` the kernels read (globals are compile-time constants).
+K_H, K_INV_M, K_ARM, K_KAPPA, K_IJX, K_IJY, K_IJZ, K_GX, K_GY, K_GZ, K_DX, K_DY, K_DZ = range(13)
+K_F_MIN, K_F_MAX, K_LAG_HALF, K_LAG_FULL, K_Z_CONTACT, K_FRICTION_RATE, K_SPIN_RATE, K_FRICTION, K_SPIN = range(13, 22)
+K_SIZE = 22
+
+# Layout of the world's simulation vector s: state x, its derivative ẋ (dynamic part, FSAL),
+# actual rotor thrusts f, wind at the step start and end. s[:S_WIND0] is the truth of a step.
+S_X = 0  # 13: p (3), v (3), q (4), ω (3)
+S_D = 13  # 10: v̇ (3), q̇ (4), ω̇ (3) at x, f and the wind at the step end
+S_F = 23  # 4: N, actual rotor thrusts
+S_WIND0 = 27  # 3: m/s, wind held over the step's RK4 stages
+S_WIND1 = 30  # 3: m/s, wind at the step end (for ẋ there)
+S_SIZE = 33
+
+
 @dataclass(frozen=True, slots=True)
 class Coeffs:
-    """Constants of one vehicle at one step size, derived once (floats for the hot loop)."""
+    """Constants of one vehicle and ground at one step size, derived once (``vec`` for the kernels)."""
 
     h: float  # s, step
     inv_m: float  # 1/kg
@@ -107,94 +128,77 @@ class Coeffs:
     f_max: float  # N
     lag_half: float  # exp(−h/2 / T_m): motor lag over half a step
     lag_full: float  # exp(−h / T_m)
+    ground: GroundParams
+    vec: np.ndarray = field(compare=False, repr=False)  # (K_SIZE,) the above as floats, layout K_*
 
     @staticmethod
-    def of(vehicle: VehicleParams, h: float) -> "Coeffs":
+    def of(vehicle: VehicleParams, h: float, ground: GroundParams = NO_GROUND) -> "Coeffs":
         check_positive("physics step", h)
         jx, jy, jz = vehicle.inertia
         tm = vehicle.motor_time_constant
         lag_half = math.exp(-0.5 * h / tm) if tm > 0.0 else 0.0
         m = vehicle.mass
-        return Coeffs(
-            h=h,
-            inv_m=1.0 / m,
-            arm=math.sqrt(2.0) / 2.0 * vehicle.arm_length,
-            kappa=vehicle.kappa,
-            inv_jx=1.0 / jx,
-            inv_jy=1.0 / jy,
-            inv_jz=1.0 / jz,
-            gx=(jy - jz) / jx,
-            gy=(jz - jx) / jy,
-            gz=(jx - jy) / jz,
-            dx=vehicle.rotor_drag[0] / m,
-            dy=vehicle.rotor_drag[1] / m,
-            dz=vehicle.vertical_drag / m,
-            f_min=vehicle.thrust_min,
-            f_max=vehicle.thrust_max,
-            lag_half=lag_half,
-            lag_full=lag_half * lag_half,
-        )
+        v = np.zeros(K_SIZE)
+        v[K_H] = h
+        v[K_INV_M] = 1.0 / m
+        v[K_ARM] = math.sqrt(2.0) / 2.0 * vehicle.arm_length
+        v[K_KAPPA] = vehicle.kappa
+        v[K_IJX], v[K_IJY], v[K_IJZ] = 1.0 / jx, 1.0 / jy, 1.0 / jz
+        v[K_GX], v[K_GY], v[K_GZ] = (jy - jz) / jx, (jz - jx) / jy, (jx - jy) / jz
+        v[K_DX], v[K_DY], v[K_DZ] = vehicle.rotor_drag[0] / m, vehicle.rotor_drag[1] / m, vehicle.vertical_drag / m
+        v[K_F_MIN], v[K_F_MAX] = vehicle.thrust_min, vehicle.thrust_max
+        v[K_LAG_HALF], v[K_LAG_FULL] = lag_half, lag_half * lag_half
+        v[K_Z_CONTACT] = ground.contact_height
+        v[K_FRICTION_RATE], v[K_SPIN_RATE] = ground.friction_rate, ground.spin_damping_rate
+        v[K_FRICTION] = math.exp(-ground.friction_rate * h)  # horizontal velocity kept over one step in contact
+        v[K_SPIN] = math.exp(-ground.spin_damping_rate * h)
+        v.flags.writeable = False
+        names = ("h", "inv_m", "arm", "kappa", "inv_jx", "inv_jy", "inv_jz", "gx", "gy", "gz", "dx", "dy", "dz",
+                 "f_min", "f_max", "lag_half", "lag_full")  # fmt: skip
+        return Coeffs(*(float(x) for x in v[: len(names)]), ground, v)
 
 
-def make_wrench(k: Coeffs):
-    """(6)–(7) as a fast closure ``wrench(f1, f2, f3, f4) -> (c, τ_x, τ_y, τ_z)``, c in m/s², τ in N m."""
-    a, kappa, inv_m = k.arm, k.kappa, k.inv_m
-
-    def wrench(f1: float, f2: float, f3: float, f4: float) -> tuple[float, float, float, float]:
-        return (
-            (f1 + f2 + f3 + f4) * inv_m,  # (6) m c = f1 + f2 + f3 + f4
-            a * (f1 - f2 - f3 + f4),  # (7) τ_x = √2/2 l (f1 − f2 − f3 + f4)
-            a * (-f1 - f2 + f3 + f4),  # (7) τ_y = √2/2 l (−f1 − f2 + f3 + f4)
-            kappa * (f1 - f2 + f3 - f4),  # (7) τ_z = κ (f1 − f2 + f3 − f4)
-        )
-
-    return wrench
+# ------------------------------------------------------------------------------ the laws
 
 
-def make_derivative(k: Coeffs, general: bool = False):
-    """The dynamic part of (2)–(4) as a fast closure on scalars (ṙ = v of (1) needs no code).
+@njit(cache=True)
+def wrench(f1, f2, f3, f4, k):
+    """(6)–(7): ``(c, τ_x, τ_y, τ_z)`` of rotor thrusts f (N); c in m/s², τ in N m; k = ``Coeffs.vec``."""
+    a = k[K_ARM]
+    return (
+        (f1 + f2 + f3 + f4) * k[K_INV_M],  # (6) m c = f1 + f2 + f3 + f4
+        a * (f1 - f2 - f3 + f4),  # (7) τ_x = √2/2 l (f1 − f2 − f3 + f4)
+        a * (-f1 - f2 + f3 + f4),  # (7) τ_y = √2/2 l (−f1 − f2 + f3 + f4)
+        k[K_KAPPA] * (f1 - f2 + f3 - f4),  # (7) τ_z = κ (f1 − f2 + f3 − f4)
+    )
 
-    ``deriv(v_x, v_y, v_z, q_w, q_x, q_y, q_z, ω_x, ω_y, ω_z, c, τ_x, τ_y, τ_z, w_x, w_y, w_z)``
-    returns ``(v̇ (3), q̇ (4), ω̇ (3))``. c: mass-normalised thrust (m/s²), τ: body torque
-    (N m), w: wind in world axes (m/s); rotor drag acts on the air-relative velocity.
+
+@njit(cache=True)
+def body_derivative(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, c, tau_x, tau_y, tau_z, wind_x, wind_y, wind_z, k, general):
+    """The dynamic part of (2)–(4): ``(v̇ (3), q̇ (4), ω̇ (3))`` as a 10-tuple.
+
+    c: mass-normalised thrust (m/s²), τ: body torque (N m), wind in world axes (m/s); rotor
+    drag acts on the air-relative velocity u = v − w. k = ``Coeffs.vec``.
 
     When the in-plane drag is the same on x and y (the usual case), D = d_xy I + (d_z − d_xy)
     e_z e_zᵀ in body axes, so only the body z axis b = q ⊙ e_z is needed:
-    v̇ = g + (c − (d_z − d_xy) b·u) b − d_xy u, u = v − w. ``general=True`` forces the full
-    rotation (used by the tests to check both forms agree).
+    v̇ = g + (c − (d_z − d_xy) b·u) b − d_xy u. ``general=True`` forces the full rotation
+    (the tests check both forms agree).
     """
-    dx, dy, dz = k.dx, k.dy, k.dz
-    ijx, ijy, ijz = k.inv_jx, k.inv_jy, k.inv_jz
-    gx, gy, gz = k.gx, k.gy, k.gz
-    g = G
-    dzx = dz - dx
-
-    def deriv_axisym(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, c, tau_x, tau_y, tau_z, wind_x, wind_y, wind_z):
+    dx, dy, dz = k[K_DX], k[K_DY], k[K_DZ]
+    ux = vx - wind_x
+    uy = vy - wind_y
+    uz = vz - wind_z
+    if dx == dy and not general:
         # body z axis b in world coordinates: third column of R_WB
         bx = 2.0 * (qx * qz + qw * qy)
         by = 2.0 * (qy * qz - qw * qx)
         bz = 1.0 - 2.0 * (qx * qx + qy * qy)
-        ux = vx - wind_x
-        uy = vy - wind_y
-        uz = vz - wind_z
-        s = c - dzx * (bx * ux + by * uy + bz * uz)  # thrust minus axial drag, per mass
-        return (
-            s * bx - dx * ux,  # (2) v̇ = g + q ⊙ c (+ drag)
-            s * by - dx * uy,
-            s * bz - dx * uz - g,
-            -0.5 * (qx * wx + qy * wy + qz * wz),  # (3) q̇ = Λ(ω) q with Λ of (5)
-            0.5 * (qw * wx + qy * wz - qz * wy),
-            0.5 * (qw * wy - qx * wz + qz * wx),
-            0.5 * (qw * wz + qx * wy - qy * wx),
-            tau_x * ijx + gx * wy * wz,  # (4) ω̇ = J⁻¹ (τ − ω × Jω), J diagonal
-            tau_y * ijy + gy * wz * wx,
-            tau_z * ijz + gz * wx * wy,
-        )
-
-    if dx == dy and not general:
-        return deriv_axisym
-
-    def deriv(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, c, tau_x, tau_y, tau_z, wind_x, wind_y, wind_z):
+        s = c - (dz - dx) * (bx * ux + by * uy + bz * uz)  # thrust minus axial drag, per mass
+        ax = s * bx - dx * ux  # (2) v̇ = g + q ⊙ c (+ drag)
+        ay = s * by - dx * uy
+        az = s * bz - dx * uz - G
+    else:
         # R_WB of q (q may be slightly off unit inside an RK4 step; RK4 handles that)
         xx = qx * qx
         yy = qy * qy
@@ -214,176 +218,215 @@ def make_derivative(k: Coeffs, general: bool = False):
         r20 = 2.0 * (xz - wyq)
         r21 = 2.0 * (yz + wxq)
         r22 = 1.0 - 2.0 * (xx + yy)
-        # air-relative velocity in body axes, v_B = R_WBᵀ (v − w)
-        ux = vx - wind_x
-        uy = vy - wind_y
-        uz = vz - wind_z
-        # body force per mass: thrust c e_z of (2) and rotor drag −D v_B / m
+        # body force per mass: thrust c e_z of (2) and rotor drag −D v_B / m, v_B = R_WBᵀ u
         fx = -dx * (r00 * ux + r10 * uy + r20 * uz)
         fy = -dy * (r01 * ux + r11 * uy + r21 * uz)
         fz = c - dz * (r02 * ux + r12 * uy + r22 * uz)
-        return (
-            r00 * fx + r01 * fy + r02 * fz,  # (2) v̇ = g + q ⊙ c (+ drag)
-            r10 * fx + r11 * fy + r12 * fz,
-            r20 * fx + r21 * fy + r22 * fz - g,
-            -0.5 * (qx * wx + qy * wy + qz * wz),  # (3) q̇ = Λ(ω) q with Λ of (5)
-            0.5 * (qw * wx + qy * wz - qz * wy),
-            0.5 * (qw * wy - qx * wz + qz * wx),
-            0.5 * (qw * wz + qx * wy - qy * wx),
-            tau_x * ijx + gx * wy * wz,  # (4) ω̇ = J⁻¹ (τ − ω × Jω), J diagonal
-            tau_y * ijy + gy * wz * wx,
-            tau_z * ijz + gz * wx * wy,
-        )
+        ax = r00 * fx + r01 * fy + r02 * fz  # (2) v̇ = g + q ⊙ c (+ drag)
+        ay = r10 * fx + r11 * fy + r12 * fz
+        az = r20 * fx + r21 * fy + r22 * fz - G
+    return (
+        ax,
+        ay,
+        az,
+        -0.5 * (qx * wx + qy * wy + qz * wz),  # (3) q̇ = Λ(ω) q with Λ of (5)
+        0.5 * (qw * wx + qy * wz - qz * wy),
+        0.5 * (qw * wy - qx * wz + qz * wx),
+        0.5 * (qw * wz + qx * wy - qy * wx),
+        tau_x * k[K_IJX] + k[K_GX] * wy * wz,  # (4) ω̇ = J⁻¹ (τ − ω × Jω), J diagonal
+        tau_y * k[K_IJY] + k[K_GY] * wz * wx,
+        tau_z * k[K_IJZ] + k[K_GZ] * wx * wy,
+    )
 
-    return deriv
+
+@njit(cache=True)
+def derivative_into(s, k, wind_at):
+    """s[S_D:S_D+10] = ẋ of (2)–(4) at the state, thrusts and wind (s[wind_at:wind_at+3]) of s."""
+    c, tx, ty, tz = wrench(s[S_F], s[S_F + 1], s[S_F + 2], s[S_F + 3], k)
+    d = body_derivative(s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11], s[12],
+                        c, tx, ty, tz, s[wind_at], s[wind_at + 1], s[wind_at + 2], k, False)  # fmt: skip
+    for i in range(10):
+        s[S_D + i] = d[i]
+
+
+@njit(cache=True)
+def clip_thrust(f, k):
+    """A commanded rotor thrust (N) saturated to [thrust_min, thrust_max]; NaN idles the rotor."""
+    lo = k[K_F_MIN]
+    hi = k[K_F_MAX]
+    # `not f >= lo` is also true for NaN: a broken command idles the rotor
+    return lo if not f >= lo else (hi if f > hi else f)
+
+
+@njit(cache=True)
+def motor_lag(f0, f_cmd, e):
+    """First-order lag ḟ = (f_cmd − f)/T_m in closed form: f after a time τ, e = exp(−τ / T_m)."""
+    return f_cmd + (f0 - f_cmd) * e
+
+
+@njit(cache=True)
+def motor_lag_into(s, f_cmd, k, e):
+    """Rotor thrusts s[S_F:S_F+4] after the lag toward the clipped commands f_cmd (N), e = exp(−τ / T_m)."""
+    for i in range(4):
+        s[S_F + i] = motor_lag(s[S_F + i], clip_thrust(f_cmd[i], k), e)
+
+
+@njit(cache=True)
+def rk4(s, c1, c2, c3, c4, k):
+    """Classic RK4 over one step k[K_H], in place on s: state, thrusts (and ẋ at the start, s[S_D]).
+
+    c: clipped rotor commands (N) held over the step; wind s[S_WIND0] held too. The motor
+    lag is solved in closed form, so each RK4 stage sees the exact thrust (mid-step thrust at
+    stages 2–3, end thrust at stage 4). s[S_D] must hold ẋ at the start (FSAL: the previous
+    step's end value). The quaternion is renormalised. s[S_D] is left stale (see physics_step).
+    """
+    h = k[K_H]
+    hh = 0.5 * h
+    h6 = h / 6.0
+    e_half = k[K_LAG_HALF]
+    e_full = k[K_LAG_FULL]
+    px, py, pz, vx, vy, vz = s[0], s[1], s[2], s[3], s[4], s[5]
+    qw, qx, qy, qz, wx, wy, wz = s[6], s[7], s[8], s[9], s[10], s[11], s[12]
+    a1, a2, a3, a4 = s[S_F], s[S_F + 1], s[S_F + 2], s[S_F + 3]
+    ux, uy, uz = s[S_WIND0], s[S_WIND0 + 1], s[S_WIND0 + 2]
+    b0, b1, b2, b3, b4, b5, b6, b7, b8, b9 = (s[S_D], s[S_D + 1], s[S_D + 2], s[S_D + 3], s[S_D + 4],
+                                              s[S_D + 5], s[S_D + 6], s[S_D + 7], s[S_D + 8], s[S_D + 9])  # fmt: skip
+    wc, wtx, wty, wtz = wrench(motor_lag(a1, c1, e_half), motor_lag(a2, c2, e_half), motor_lag(a3, c3, e_half),
+                               motor_lag(a4, c4, e_half), k)  # fmt: skip
+    n1, n2, n3, n4 = motor_lag(a1, c1, e_full), motor_lag(a2, c2, e_full), motor_lag(a3, c3, e_full), motor_lag(a4, c4, e_full)
+    v2x = vx + hh * b0
+    v2y = vy + hh * b1
+    v2z = vz + hh * b2
+    e0, e1, e2, e3, e4, e5, e6, e7, e8, e9 = body_derivative(
+        v2x, v2y, v2z,
+        qw + hh * b3, qx + hh * b4, qy + hh * b5, qz + hh * b6,
+        wx + hh * b7, wy + hh * b8, wz + hh * b9,
+        wc, wtx, wty, wtz, ux, uy, uz, k, False,
+    )  # fmt: skip
+    v3x = vx + hh * e0
+    v3y = vy + hh * e1
+    v3z = vz + hh * e2
+    g0, g1, g2, g3, g4, g5, g6, g7, g8, g9 = body_derivative(
+        v3x, v3y, v3z,
+        qw + hh * e3, qx + hh * e4, qy + hh * e5, qz + hh * e6,
+        wx + hh * e7, wy + hh * e8, wz + hh * e9,
+        wc, wtx, wty, wtz, ux, uy, uz, k, False,
+    )  # fmt: skip
+    v4x = vx + h * g0
+    v4y = vy + h * g1
+    v4z = vz + h * g2
+    ec, etx, ety, etz = wrench(n1, n2, n3, n4, k)
+    m0, m1, m2, m3, m4, m5, m6, m7, m8, m9 = body_derivative(
+        v4x, v4y, v4z,
+        qw + h * g3, qx + h * g4, qy + h * g5, qz + h * g6,
+        wx + h * g7, wy + h * g8, wz + h * g9,
+        ec, etx, ety, etz, ux, uy, uz, k, False,
+    )  # fmt: skip
+    # y = x + h/6 (k1 + 2 k2 + 2 k3 + k4); the position's k_i are the stage velocities
+    nqw = qw + h6 * (b3 + 2.0 * (e3 + g3) + m3)
+    nqx = qx + h6 * (b4 + 2.0 * (e4 + g4) + m4)
+    nqy = qy + h6 * (b5 + 2.0 * (e5 + g5) + m5)
+    nqz = qz + h6 * (b6 + 2.0 * (e6 + g6) + m6)
+    n = 1.0 / math.sqrt(nqw * nqw + nqx * nqx + nqy * nqy + nqz * nqz)
+    s[0] = px + h6 * (vx + 2.0 * (v2x + v3x) + v4x)
+    s[1] = py + h6 * (vy + 2.0 * (v2y + v3y) + v4y)
+    s[2] = pz + h6 * (vz + 2.0 * (v2z + v3z) + v4z)
+    s[3] = vx + h6 * (b0 + 2.0 * (e0 + g0) + m0)
+    s[4] = vy + h6 * (b1 + 2.0 * (e1 + g1) + m1)
+    s[5] = vz + h6 * (b2 + 2.0 * (e2 + g2) + m2)
+    s[6] = nqw * n
+    s[7] = nqx * n
+    s[8] = nqy * n
+    s[9] = nqz * n
+    s[10] = wx + h6 * (b7 + 2.0 * (e7 + g7) + m7)
+    s[11] = wy + h6 * (b8 + 2.0 * (e8 + g8) + m8)
+    s[12] = wz + h6 * (b9 + 2.0 * (e9 + g9) + m9)
+    s[S_F], s[S_F + 1], s[S_F + 2], s[S_F + 3] = n1, n2, n3, n4
+
+
+@njit(cache=True)
+def ground_contact(s, k):
+    """Apply the ground plane after a step, in place on the state s[:13]; returns the impact speed.
+
+    Below ``contact_height`` the vehicle is put back on it, its downward velocity is removed
+    (inelastic), and horizontal velocity and body rates decay by friction over the step.
+    Returns −1 when not in contact, else the downward speed removed (m/s, 0 when resting).
+    """
+    if s[2] >= k[K_Z_CONTACT]:
+        return -1.0
+    s[2] = k[K_Z_CONTACT]
+    impact = 0.0
+    if s[5] < 0.0:
+        impact = -s[5]
+        s[5] = 0.0
+    fr = k[K_FRICTION]
+    sp = k[K_SPIN]
+    s[3] *= fr
+    s[4] *= fr
+    s[10] *= sp
+    s[11] *= sp
+    s[12] *= sp
+    return impact
+
+
+@njit(cache=True)
+def physics_step(s, f_cmd, k):
+    """One world step in place on s: clip f_cmd (N, 4), RK4, ground, then ẋ at the end (wind s[S_WIND1]).
+
+    Returns the impact speed of ``ground_contact`` (−1: not in contact).
+    """
+    rk4(s, clip_thrust(f_cmd[0], k), clip_thrust(f_cmd[1], k), clip_thrust(f_cmd[2], k), clip_thrust(f_cmd[3], k), k)
+    impact = ground_contact(s, k)
+    derivative_into(s, k, S_WIND1)
+    return impact
+
+
+@njit(cache=True)
+def contact_acceleration(b, k):
+    """In a truth vector b = s[:S_WIND0] in ground contact: add the ground's normal force and friction to ẋ."""
+    fr = k[K_FRICTION_RATE]
+    sp = k[K_SPIN_RATE]
+    b[S_D] -= fr * b[3]
+    b[S_D + 1] -= fr * b[4]
+    b[S_D + 2] = max(b[S_D + 2], 0.0)
+    for i in range(3):
+        b[S_D + 7 + i] -= sp * b[10 + i]
+
+
+# ------------------------------------------------------------------------------ Python conveniences
 
 
 def rotor_wrench(f, k: Coeffs) -> tuple[float, float, float, float]:
-    """(6)–(7): (c, τ_x, τ_y, τ_z) of the rotor thrusts f (N, 4 values); convenience form."""
-    return make_wrench(k)(*(float(v) for v in f))
+    """(6)–(7): (c, τ_x, τ_y, τ_z) of the rotor thrusts f (N, 4 values)."""
+    f1, f2, f3, f4 = (float(v) for v in f)
+    return wrench(f1, f2, f3, f4, k.vec)
 
 
-def derivative(x: State, f, wind, k: Coeffs) -> State:
-    """ẋ of (1)–(4) (13 values) at state x for rotor thrusts f (N) and wind (m/s); convenience form."""
+def derivative(x, f, wind, k: Coeffs, general: bool = False) -> tuple:
+    """ẋ of (1)–(4) (13 values) at state x for rotor thrusts f (N) and wind (m/s)."""
     x = tuple(float(v) for v in x)
-    d = make_derivative(k)(*x[3:], *rotor_wrench(f, k), *(float(w) for w in wind))
+    d = body_derivative(*x[3:], *rotor_wrench(f, k), *(float(w) for w in wind), k.vec, general)
     return (x[3], x[4], x[5], *d)
 
 
 def clip_command(f_cmd, k: Coeffs) -> tuple[float, float, float, float]:
     """Commanded rotor thrusts (4 values, N) saturated to [thrust_min, thrust_max]; NaN commands idle."""
-    lo, hi = k.f_min, k.f_max
-    if isinstance(f_cmd, np.ndarray):
-        f_cmd = f_cmd.tolist()
-    f1, f2, f3, f4 = f_cmd
-    # `not f >= lo` is also true for NaN: a broken command idles the rotor
-    return (
-        lo if not f1 >= lo else (hi if f1 > hi else float(f1)),
-        lo if not f2 >= lo else (hi if f2 > hi else float(f2)),
-        lo if not f3 >= lo else (hi if f3 > hi else float(f3)),
-        lo if not f4 >= lo else (hi if f4 > hi else float(f4)),
-    )
+    return tuple(clip_thrust(float(f), k.vec) for f in f_cmd)
 
 
-def make_rk4(k: Coeffs):
-    """Classic RK4 over one step k.h as a fast closure ``step(x, f0, f_cmd, wind, d1=None)``.
-
-    x: state, f0: actual rotor thrusts (N) at the step start, f_cmd: clipped commands (N),
-    held over the step, wind: (3,) m/s held at its start value. The motor lag
-    ḟ = (f_cmd − f)/T_m is solved in closed form, so each RK4 stage sees the exact thrust.
-    ``d1`` may pass ``deriv`` at the start if known (the previous step's end value, FSAL).
-    Returns (new state with the quaternion renormalised, new thrusts, ``deriv`` at start).
-    Written out on scalars: this is the hot loop of every simulation.
-    """
-    deriv = make_derivative(k)
-    wrench = make_wrench(k)
-    h = k.h
-    hh = 0.5 * h
-    h6 = h / 6.0
-    e_half = k.lag_half
-    e_full = k.lag_full
-    sqrt = math.sqrt
-
-    def step(x, f0, f_cmd, wind, d1=None):
-        px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = x
-        a1, a2, a3, a4 = f0
-        c1, c2, c3, c4 = f_cmd
-        ux, uy, uz = wind
-        if d1 is None:
-            d1 = deriv(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, *wrench(a1, a2, a3, a4), ux, uy, uz)
-        wh = wrench(c1 + (a1 - c1) * e_half, c2 + (a2 - c2) * e_half, c3 + (a3 - c3) * e_half, c4 + (a4 - c4) * e_half)
-        f_end = (c1 + (a1 - c1) * e_full, c2 + (a2 - c2) * e_full, c3 + (a3 - c3) * e_full, c4 + (a4 - c4) * e_full)
-        b0, b1, b2, b3, b4, b5, b6, b7, b8, b9 = d1
-        v2x = vx + hh * b0
-        v2y = vy + hh * b1
-        v2z = vz + hh * b2
-        d2 = deriv(
-            v2x, v2y, v2z,
-            qw + hh * b3, qx + hh * b4, qy + hh * b5, qz + hh * b6,
-            wx + hh * b7, wy + hh * b8, wz + hh * b9,
-            *wh, ux, uy, uz,
-        )  # fmt: skip
-        e0, e1, e2, e3, e4, e5, e6, e7, e8, e9 = d2
-        v3x = vx + hh * e0
-        v3y = vy + hh * e1
-        v3z = vz + hh * e2
-        d3 = deriv(
-            v3x, v3y, v3z,
-            qw + hh * e3, qx + hh * e4, qy + hh * e5, qz + hh * e6,
-            wx + hh * e7, wy + hh * e8, wz + hh * e9,
-            *wh, ux, uy, uz,
-        )  # fmt: skip
-        g0, g1, g2, g3, g4, g5, g6, g7, g8, g9 = d3
-        v4x = vx + h * g0
-        v4y = vy + h * g1
-        v4z = vz + h * g2
-        d4 = deriv(
-            v4x, v4y, v4z,
-            qw + h * g3, qx + h * g4, qy + h * g5, qz + h * g6,
-            wx + h * g7, wy + h * g8, wz + h * g9,
-            *wrench(*f_end), ux, uy, uz,
-        )  # fmt: skip
-        m0, m1, m2, m3, m4, m5, m6, m7, m8, m9 = d4
-        # y = x + h/6 (k1 + 2 k2 + 2 k3 + k4); the position's k_i are the stage velocities
-        nqw = qw + h6 * (b3 + 2.0 * (e3 + g3) + m3)
-        nqx = qx + h6 * (b4 + 2.0 * (e4 + g4) + m4)
-        nqy = qy + h6 * (b5 + 2.0 * (e5 + g5) + m5)
-        nqz = qz + h6 * (b6 + 2.0 * (e6 + g6) + m6)
-        n = 1.0 / sqrt(nqw * nqw + nqx * nqx + nqy * nqy + nqz * nqz)
-        y = (
-            px + h6 * (vx + 2.0 * (v2x + v3x) + v4x),
-            py + h6 * (vy + 2.0 * (v2y + v3y) + v4y),
-            pz + h6 * (vz + 2.0 * (v2z + v3z) + v4z),
-            vx + h6 * (b0 + 2.0 * (e0 + g0) + m0),
-            vy + h6 * (b1 + 2.0 * (e1 + g1) + m1),
-            vz + h6 * (b2 + 2.0 * (e2 + g2) + m2),
-            nqw * n,
-            nqx * n,
-            nqy * n,
-            nqz * n,
-            wx + h6 * (b7 + 2.0 * (e7 + g7) + m7),
-            wy + h6 * (b8 + 2.0 * (e8 + g8) + m8),
-            wz + h6 * (b9 + 2.0 * (e9 + g9) + m9),
-        )
-        return y, f_end, d1
-
-    return step
+def new_sim_vector(x, f, wind0, wind1, k: Coeffs) -> np.ndarray:
+    """The world's simulation vector s (layout S_*) for state x (13), thrusts f (N, clipped) and wind, with ẋ."""
+    s = np.zeros(S_SIZE)
+    s[S_X : S_X + 13] = x
+    s[S_F : S_F + 4] = clip_command(f, k)
+    s[S_WIND0 : S_WIND0 + 3] = wind0
+    s[S_WIND1 : S_WIND1 + 3] = wind1
+    derivative_into(s, k.vec, S_WIND0)
+    return s
 
 
-def ground_contact(x: State, h: float, ground: GroundParams) -> tuple[State, bool, float]:
-    """Apply the ground plane after a step: returns (state, in contact, impact speed m/s).
-
-    Below ``contact_height`` the vehicle is put back on it, its downward velocity is removed
-    (inelastic), and horizontal velocity and body rates decay by friction over the step.
-    The impact speed is the downward speed removed (0 when resting).
-    """
-    if x[2] >= ground.contact_height:
-        return x, False, 0.0
-    y = list(x)
-    y[2] = ground.contact_height
-    impact = -y[5] if y[5] < 0.0 else 0.0
-    if y[5] < 0.0:
-        y[5] = 0.0
-    fr = math.exp(-ground.friction_rate * h)
-    sp = math.exp(-ground.spin_damping_rate * h)
-    y[3] *= fr
-    y[4] *= fr
-    y[10] *= sp
-    y[11] *= sp
-    y[12] *= sp
-    return tuple(y), True, impact
-
-
-def state_from_arrays(p_W, v_W, q_WB, omega_B) -> State:
-    """Pack numpy/sequence parts into the 13-float state tuple (quaternion normalised)."""
+def state_from_arrays(p_W, v_W, q_WB, omega_B) -> tuple:
+    """Pack numpy/sequence parts into the 13-float state (quaternion normalised)."""
     q = np.asarray(q_WB, dtype=float)
     q = q / math.sqrt(float(q @ q))
     return tuple(float(a) for a in (*p_W, *v_W, *q, *omega_B))
-
-
-def motor_lag_over(f0: tuple, f_cmd: tuple, duration: float, time_constant: float) -> tuple:
-    """Rotor thrusts after ``duration`` s of the first-order lag toward the (clipped) command."""
-    if time_constant <= 0.0:
-        return tuple(f_cmd)
-    e = math.exp(-duration / time_constant)
-    return tuple(fc + (fi - fc) * e for fi, fc in zip(f0, f_cmd))

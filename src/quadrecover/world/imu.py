@@ -11,6 +11,9 @@ N are noise densities (unit/√Hz), B the noise bandwidth (Hz; the datasheet's o
 0.005 °/s/√Hz × √(100 Hz) = 0.05 °/s rms "total noise at 100 Hz bandwidth"; default B = f_s/2,
 unfiltered white noise up to Nyquist), n ~ N(0, 1), sat clips to ± range. At rest and level the
 accelerometer reads (0, 0, +g). Parameters and their sources: ``params/sensors.yaml``.
+
+The model is one numba-compiled function (``measure``); standard normals are drawn from the
+sensor's generator in blocks of ``_BLOCK`` samples.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from ..config import PARAMS_DIR, ConfigError, check_finite, check_nonnegative, check_positive, from_mapping, load_yaml
 from ..messages import ImuSample
@@ -74,13 +78,19 @@ def load_imu_params(path: str | Path | None = None) -> ImuParams:
 
 def specific_force_B(truth: TruthState, lever_arm_B) -> tuple[float, float, float]:
     """Ideal accelerometer reading a_S = R_WBᵀ (a_W − g) + ω̇ × r + ω × (ω × r), m/s², body axes."""
-    return _specific_force(truth.q_WB.tolist(), truth.a_W.tolist(), truth.omega_B.tolist(), truth.alpha_B.tolist(),
-                           lever_arm_B)  # fmt: skip
+    r = np.asarray(lever_arm_B, dtype=np.float64)
+    return specific_force(_f64(truth.q_WB), _f64(truth.a_W), _f64(truth.omega_B), _f64(truth.alpha_B), r[0], r[1], r[2])
 
 
-def _specific_force(q, a_W, omega, alpha, lever_arm_B) -> tuple[float, float, float]:
-    qw, qx, qy, qz = q
-    ax, ay, az = a_W
+def _f64(a) -> np.ndarray:
+    return a if type(a) is np.ndarray and a.dtype == np.float64 else np.asarray(a, dtype=np.float64)
+
+
+@njit(cache=True)
+def specific_force(q, a_W, omega, alpha, rx, ry, rz):
+    """a_S = R_WBᵀ (a_W − g) + ω̇ × r + ω × (ω × r) (m/s², body axes) of q_WB, a_W, ω_B, ω̇_B and lever arm r."""
+    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+    ax, ay, az = a_W[0], a_W[1], a_W[2]
     az += G  # a_W − g with g = (0, 0, −G)
     # R_WBᵀ (a_W − g) = q⁻¹ ⊙ (a_W − g), written out
     tx = 2.0 * (-qy * az + qz * ay)
@@ -89,11 +99,10 @@ def _specific_force(q, a_W, omega, alpha, lever_arm_B) -> tuple[float, float, fl
     bx = ax + qw * tx + (-qy * tz + qz * ty)
     by = ay + qw * ty + (-qz * tx + qx * tz)
     bz = az + qw * tz + (-qx * ty + qy * tx)
-    rx, ry, rz = lever_arm_B
     if rx == 0.0 and ry == 0.0 and rz == 0.0:
         return bx, by, bz
-    wx, wy, wz = omega
-    dx, dy, dz = alpha
+    wx, wy, wz = omega[0], omega[1], omega[2]
+    dx, dy, dz = alpha[0], alpha[1], alpha[2]
     # ω × r, then ω × (ω × r), and ω̇ × r
     cx, cy, cz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
     return (
@@ -103,69 +112,84 @@ def _specific_force(q, a_W, omega, alpha, lever_arm_B) -> tuple[float, float, fl
     )
 
 
+# Layout of the IMU's state vector: lever arm, biases (true, now), per-sample constants.
+_R, _BG, _BA = 0, 3, 6  # 3 each: m; rad/s; m/s²
+_SG, _SA, _GR, _AR, _RWG, _RWA = 9, 10, 11, 12, 13, 14  # σ_g, σ_a, gyro/acc range, random-walk step per sample
+_SIZE = 15
+
+
+@njit(cache=True)
+def _sat(x, r):
+    """Saturation to ±r (NaN stays NaN)."""
+    return r if x > r else (-r if x < -r else x)
+
+
+@njit(cache=True)
+def measure(q, a_W, omega, alpha, st, noise, i, out):
+    """One IMU sample into out (6: gyro, acc) from the truth arrays and standard normals n = noise[i] (12).
+
+    gyro = sat(ω + b_g + σ_g n), acc = sat(a_S + b_a + σ_a n), then b += σ_b √Δt n (random walk);
+    st is the IMU's state vector (layout ``_R`` … ``_RWA``), updated in place.
+    """
+    n = noise[i]
+    sx, sy, sz = specific_force(q, a_W, omega, alpha, st[_R], st[_R + 1], st[_R + 2])
+    sg, sa, gr, ar = st[_SG], st[_SA], st[_GR], st[_AR]
+    out[0] = _sat(omega[0] + st[_BG] + sg * n[0], gr)
+    out[1] = _sat(omega[1] + st[_BG + 1] + sg * n[1], gr)
+    out[2] = _sat(omega[2] + st[_BG + 2] + sg * n[2], gr)
+    out[3] = _sat(sx + st[_BA] + sa * n[3], ar)
+    out[4] = _sat(sy + st[_BA + 1] + sa * n[4], ar)
+    out[5] = _sat(sz + st[_BA + 2] + sa * n[5], ar)
+    # bias random walk over one sample period
+    rwg, rwa = st[_RWG], st[_RWA]
+    for i in range(3):
+        st[_BG + i] += rwg * n[6 + i]
+        st[_BA + i] += rwa * n[9 + i]
+
+
 class Imu:
     """An IMU that remembers its biases; plug into ``World.add_sensor``."""
 
     def __init__(self, params: ImuParams):
         self.params = params
         self.rate_hz = params.rate_hz
-        self._bg = (0.0, 0.0, 0.0)  # rad/s, current true gyro bias b_g
-        self._ba = (0.0, 0.0, 0.0)  # m/s², current true accelerometer bias b_a
-        self._noise: list = []
-        self._i = 0
         dt = 1.0 / params.rate_hz
-        self._sg = params.gyro_noise_std
-        self._sa = params.acc_noise_std
-        self._rwg = params.gyro_bias_random_walk * math.sqrt(dt)  # rad/s per sample
-        self._rwa = params.acc_bias_random_walk * math.sqrt(dt)  # m/s² per sample
+        st = np.zeros(_SIZE)
+        st[_R : _R + 3] = params.lever_arm_B
+        st[_SG], st[_SA] = params.gyro_noise_std, params.acc_noise_std
+        st[_GR], st[_AR] = params.gyro_range, params.acc_range
+        st[_RWG] = params.gyro_bias_random_walk * math.sqrt(dt)  # rad/s per sample
+        st[_RWA] = params.acc_bias_random_walk * math.sqrt(dt)  # m/s² per sample
+        self._st = st  # lever arm, biases b_g, b_a (zero until start), constants
+        self._noise = np.empty((0, 12))
+        self._i = 0
 
     @property
     def gyro_bias(self) -> np.ndarray:
         """rad/s, the true gyro bias now (for tests and logs; the on-board stack never sees it)."""
-        return np.array(self._bg)
+        return self._st[_BG : _BG + 3].copy()
 
     @property
     def acc_bias(self) -> np.ndarray:
         """m/s², the true accelerometer bias now."""
-        return np.array(self._ba)
+        return self._st[_BA : _BA + 3].copy()
 
     def start(self, t0: float, rng: np.random.Generator) -> None:
         p = self.params
-        n = rng.standard_normal(6).tolist()
-        self._bg = tuple(p.gyro_bias_std * v for v in n[:3])
-        self._ba = tuple(p.acc_bias_std * v for v in n[3:])
-        self._noise: list = []  # standard normals, drawn in blocks (cheaper than per sample)
+        n = rng.standard_normal(6)
+        self._st[_BG : _BG + 3] = p.gyro_bias_std * n[:3]
+        self._st[_BA : _BA + 3] = p.acc_bias_std * n[3:]
+        self._noise = np.empty((0, 12))  # standard normals, drawn in blocks (cheaper than per sample)
         self._i = 0
 
-    def _draw(self, rng: np.random.Generator) -> list:
-        if self._i >= len(self._noise):
-            self._noise = rng.standard_normal((_BLOCK, 12)).tolist()
-            self._i = 0
-        n = self._noise[self._i]
-        self._i += 1
-        return n
-
     def sample(self, truth: TruthState, t: float, rng: np.random.Generator) -> ImuSample:
-        p = self.params
-        n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11 = self._draw(rng)
-        wx, wy, wz = omega = truth.omega_B.tolist()
-        sx, sy, sz = _specific_force(truth.q_WB.tolist(), truth.a_W.tolist(), omega, truth.alpha_B.tolist(),
-                                     p.lever_arm_B)  # fmt: skip
-        (bgx, bgy, bgz), (bax, bay, baz) = self._bg, self._ba
-        sg, sa, gr, ar = self._sg, self._sa, p.gyro_range, p.acc_range
-        gx, gy, gz = wx + bgx + sg * n0, wy + bgy + sg * n1, wz + bgz + sg * n2
-        ax, ay, az = sx + bax + sa * n3, sy + bay + sa * n4, sz + baz + sa * n5
-        b = np.array((gx, gy, gz, ax, ay, az))  # one allocation, two views
-        gyro, acc = b[:3], b[3:]
-        if not (-gr < gx < gr and -gr < gy < gr and -gr < gz < gr):
-            np.clip(gyro, -gr, gr, out=gyro)  # saturation
-        if not (-ar < ax < ar and -ar < ay < ar and -ar < az < ar):
-            np.clip(acc, -ar, ar, out=acc)
-        # bias random walk over one sample period
-        rwg, rwa = self._rwg, self._rwa
-        self._bg = (bgx + rwg * n6, bgy + rwg * n7, bgz + rwg * n8)
-        self._ba = (bax + rwa * n9, bay + rwa * n10, baz + rwa * n11)
-        return ImuSample(t, gyro, acc)
+        if self._i >= len(self._noise):
+            self._noise = rng.standard_normal((_BLOCK, 12))
+            self._i = 0
+        b = np.empty(6)  # one allocation, two views
+        measure(truth.q_WB, truth.a_W, truth.omega_B, truth.alpha_B, self._st, self._noise, self._i, b)
+        self._i += 1
+        return ImuSample(t, b[:3], b[3:])
 
 
 _BLOCK = 256  # samples of noise drawn at once

@@ -5,7 +5,8 @@ distance d = h_S / cos θ, h_S the sensor's height and θ the tilt (angle betwee
 world −z), so d = h / cos(tilt). "No reading" (NaN) when the beam points at or above the
 horizon, hits at more than ``max_incidence`` from the normal, or d is outside
 [min_range, max_range]; optional dropouts (NaN) and outliers (uniform in range) model
-sunlight. Parameters and sources: ``params/sensors.yaml``.
+sunlight. Parameters and sources: ``params/sensors.yaml``. The beam geometry is compiled
+(``beam_range``); noise, dropouts and outliers are a few float operations per sample.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from ..config import PARAMS_DIR, ConfigError, check_finite, check_nonnegative, check_positive, check_range, from_mapping, load_yaml
 from ..messages import RangeSample
@@ -60,19 +62,30 @@ def load_rangefinder_params(path: str | Path | None = None) -> RangefinderParams
 
 def true_range(truth: TruthState, params: RangefinderParams) -> float:
     """Noise-free distance along body −z to the ground z = 0 (m), NaN if no reading."""
-    qw, qx, qy, qz = truth.q_WB.tolist()
+    return beam_range(truth.q_WB, truth.p_W, _geometry(params))
+
+
+def _geometry(p: RangefinderParams) -> np.ndarray:
+    """The vector ``beam_range`` reads: offset_B (3), cos(max_incidence), min_range, max_range."""
+    return np.array([*p.offset_B, math.cos(p.max_incidence), p.min_range, p.max_range])
+
+
+@njit(cache=True)
+def beam_range(q, p_W, geo):
+    """d = h_S / cos(tilt) along body −z from the sensor at height h_S (m), NaN past the limits in geo."""
+    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
     cos_tilt = 1.0 - 2.0 * (qx * qx + qy * qy)  # world z of body z = cos(tilt)
-    if cos_tilt <= math.cos(params.max_incidence):
-        return NO_READING  # beam above the horizon, or glancing
-    ox, oy, oz = params.offset_B
-    h = float(truth.p_W[2])
-    if ox or oy or oz:  # world z of R_WB offset
+    if cos_tilt <= geo[3]:
+        return np.nan  # beam above the horizon, or glancing
+    ox, oy, oz = geo[0], geo[1], geo[2]
+    h = p_W[2]
+    if ox != 0.0 or oy != 0.0 or oz != 0.0:  # world z of R_WB offset
         h += 2.0 * (qx * qz - qw * qy) * ox + 2.0 * (qy * qz + qw * qx) * oy + cos_tilt * oz
     if h <= 0.0:
-        return NO_READING
+        return np.nan
     d = h / cos_tilt
-    if d < params.min_range or d > params.max_range:
-        return NO_READING
+    if d < geo[4] or d > geo[5]:
+        return np.nan
     return d
 
 
@@ -91,6 +104,7 @@ class Rangefinder:
     def __init__(self, params: RangefinderParams):
         self.params = params
         self.rate_hz = params.rate_hz
+        self._geo = _geometry(params)
         self._u: list = []
         self._i = 0
 
@@ -105,16 +119,15 @@ class Rangefinder:
             self._i = 0
         u_drop, u_out, u_val, u_n = self._u[self._i]
         self._i += 1
-        n = _probit(u_n)
         if u_drop < p.dropout_prob:
             return RangeSample(t, NO_READING)
         if u_out < p.outlier_prob:
             d = p.min_range + u_val * (p.max_range - p.min_range)
         else:
-            d = true_range(truth, p)
+            d = beam_range(truth.q_WB, truth.p_W, self._geo)
             if d != d:
                 return RangeSample(t, NO_READING)
-            d += p.noise_std * n
+            d += p.noise_std * _probit(u_n)
         if p.resolution > 0.0:
             d = round(d / p.resolution) * p.resolution
         d = min(max(d, p.min_range), p.max_range)

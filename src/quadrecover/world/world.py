@@ -21,6 +21,9 @@ kinematically; the motors still follow the commands through their lag. A release
 step is handled exactly: the hand's state at ``t_release`` (also kept as
 ``world.release_truth``) starts the free flight for the rest of that step.
 
+Speed: the whole simulation state is one float vector (layout ``dynamics.S_*``) and a free
+step is one compiled call (``dynamics.physics_step``); the sensors' maths is compiled too.
+
 Randomness: the hand's tremor and each sensor draw from their own generator spawned from
 ``rng`` (hand first, then sensors in the order added), so the same seed gives the same run
 bit for bit, and adding a sensor does not change the others' noise.
@@ -28,6 +31,7 @@ bit for bit, and adding a sensor does not change the others' noise.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -95,17 +99,16 @@ class World:
         self.scenario = scenario
         self.dt = 1.0 / physics_rate_hz
         wind = self.params.wind
-        self._calm = wind.mean_W if not any(wind.gust_W) else None  # constant wind: no per-step evaluation
+        self._gusty = any(wind.gust_W)  # constant wind: set once, no per-step evaluation
         self._contact_height = self.params.ground.contact_height
-        self._k = dyn.Coeffs.of(vehicle, self.dt)
-        self._rk4 = dyn.make_rk4(self._k)
-        self._deriv = dyn.make_derivative(self._k)
-        self._wrench = dyn.make_wrench(self._k)
+        self._k = dyn.Coeffs.of(vehicle, self.dt, self.params.ground)
+        self._kv = self._k.vec
+        tm = vehicle.motor_time_constant
+        self._lag_step = math.exp(-self.dt / tm) if tm > 0.0 else 0.0  # motor lag over one step while held
         self._rng = rng
         (hand_rng,) = rng.spawn(1)
         self._n = 0  # physics steps taken; t = n dt
         idle = vehicle.thrust_min
-        self._f = (idle, idle, idle, idle)
         self._sensors: list[_Scheduled] = []
         self._truth: TruthState | None = None
         self.release_truth: TruthState | None = None
@@ -116,19 +119,25 @@ class World:
             self.t_release = 0.0
             if initial_state is None:
                 z = self.params.ground.contact_height
-                self._x = (0.0, 0.0, z, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                x, f, t0 = (0.0, 0.0, z, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), (idle,) * 4, 0.0
             else:
-                s = initial_state
-                self._x = dyn.state_from_arrays(s.p_W, s.v_W, s.q_WB, s.omega_B)
-                self._f = dyn.clip_command(s.thrusts, self._k)
-                self._n = int(round(s.t / self.dt))
-            self._d = None  # ẋ's dynamic part at the current state (FSAL)
-            self._update_contact_flag()
+                st = initial_state
+                x, f = dyn.state_from_arrays(st.p_W, st.v_W, st.q_WB, st.omega_B), st.thrusts
+                self._n = int(round(st.t / self.dt))
+                t0 = self.t
+            w = self._wind_at(t0)
+            self._s = dyn.new_sim_vector(x, f, w, w, self._k)  # state, ẋ, thrusts, wind (dyn.S_*)
+            self._free = True
+            self.ground_contact = x[2] <= self._contact_height
         else:
             self._hand = scenario.hand_path(self.params.hand, hand_rng)
             self.t_release = self._hand.t_release
-            self._x = None  # held: the state is the hand's
-            self._d = None
+            w = self._wind_at(0.0)
+            self._s = np.zeros(dyn.S_SIZE)  # held: the state is the hand's; thrusts follow the lag
+            self._s[dyn.S_F : dyn.S_F + 4] = idle
+            self._s[dyn.S_WIND0 : dyn.S_WIND0 + 3] = w
+            self._s[dyn.S_WIND1 : dyn.S_WIND1 + 3] = w
+            self._free = False
         for s in sensors:
             self.add_sensor(s)
 
@@ -148,7 +157,7 @@ class World:
     @property
     def thrusts(self) -> tuple[float, float, float, float]:
         """N, actual rotor thrusts f_1..f_4."""
-        return self._f
+        return tuple(self._s[dyn.S_F : dyn.S_F + 4].tolist())
 
     @property
     def truth(self) -> TruthState:
@@ -169,26 +178,28 @@ class World:
 
     def step(self, thrust_cmd_N) -> list:
         """Advance one physics step with rotor thrust commands (N, 4); return the messages due in it."""
-        f_cmd = dyn.clip_command(thrust_cmd_N, self._k)
-        t0 = self._n * self.dt
-        t1 = (self._n + 1) * self.dt
-        if self._x is None:  # the hand holds it
-            if t1 < self.t_release - 1e-12:
-                self._f = dyn.motor_lag_over(self._f, f_cmd, self.dt, self.vehicle.motor_time_constant)
-            else:
-                self._release(f_cmd, t0, t1)
-        else:  # free flight: one RK4 step (what _free_step does, inlined: this is the hot loop)
-            calm = self._calm
-            x, f, _ = self._rk4(self._x, self._f, f_cmd, calm if calm is not None else self.params.wind.at(t0), self._d)
-            if x[2] < self._contact_height:
-                self._after_step(x, f, t1, self.dt)
+        cmd = thrust_cmd_N
+        if type(cmd) is not np.ndarray or cmd.dtype != np.float64:
+            cmd = np.asarray(cmd, dtype=np.float64)
+        n = self._n
+        if self._free:  # one compiled RK4 step with ground contact: the hot loop
+            if self._gusty:
+                self._set_wind(n * self.dt, (n + 1) * self.dt)
+            impact = dyn.physics_step(self._s, cmd, self._kv)
+            if impact >= 0.0:
+                if not self.ground_contact and impact > 0.0:
+                    self.impacts.append(((n + 1) * self.dt, impact))
+                self.ground_contact = True
             else:
                 self.ground_contact = False
-                self._x, self._f = x, f
-                self._d = self._deriv(*x[3:], *self._wrench(*f), *(calm if calm is not None else self.params.wind.at(t1)))
-        self._n += 1
+        elif (n + 1) * self.dt < self.t_release - 1e-12:  # the hand holds it; the motors follow the lag
+            dyn.motor_lag_into(self._s, cmd, self._kv, self._lag_step)
+        else:
+            self._release(cmd, n * self.dt, (n + 1) * self.dt)
+        self._n = n + 1
         self._truth = None
         out = []
+        t1 = self._n * self.dt
         t_due = t1 + 1e-9 * self.dt
         for s in self._sensors:
             if s.t_next <= t_due:
@@ -201,65 +212,47 @@ class World:
         return out
 
     def _wind_at(self, t: float) -> tuple[float, float, float]:
-        return self._calm if self._calm is not None else self.params.wind.at(t)
+        return self.params.wind.at(t) if self._gusty else self.params.wind.mean_W
 
-    def _free_step(self, f_cmd, t0: float) -> None:
-        x, f, _ = self._rk4(self._x, self._f, f_cmd, self._wind_at(t0), self._d)
-        self._after_step(x, f, t0 + self.dt, self.dt)
+    def _set_wind(self, t0: float, t1: float) -> None:
+        self._s[dyn.S_WIND0 : dyn.S_WIND0 + 3] = self._wind_at(t0)
+        self._s[dyn.S_WIND1 : dyn.S_WIND1 + 3] = self._wind_at(t1)
 
-    def _after_step(self, x, f, t1: float, h: float) -> None:
-        if x[2] < self._contact_height:
-            x, contact, impact = dyn.ground_contact(x, h, self.params.ground)
-            if not self.ground_contact and impact > 0.0:
-                self.impacts.append((t1, impact))
-            self.ground_contact = True
-        else:
-            self.ground_contact = False
-        self._x, self._f = x, f
-        self._d = self._deriv(*x[3:], *self._wrench(*f), *self._wind_at(t1))
-
-    def _release(self, f_cmd, t0: float, t1: float) -> None:
+    def _release(self, f_cmd: np.ndarray, t0: float, t1: float) -> None:
+        """The step in which the hand lets go: lag up to t_release, then free flight for the rest."""
         tau = min(max(self.t_release - t0, 0.0), self.dt)
         tm = self.vehicle.motor_time_constant
-        self._f = dyn.motor_lag_over(self._f, f_cmd, tau, tm)
+        s = self._s
+        dyn.motor_lag_into(s, f_cmd, self._kv, math.exp(-tau / tm) if tm > 0.0 else 0.0)
         hs = self._hand.flat(self.t_release)
-        self._x = dyn.state_from_arrays(hs[0:3], hs[3:6], hs[9:13], hs[13:16])
+        s[dyn.S_X : dyn.S_X + 13] = dyn.state_from_arrays(hs[0:3], hs[3:6], hs[9:13], hs[13:16])
+        self._free = True
         self.release_truth = self._hand_truth(self.t_release, hs)
         rest = t1 - self.t_release
         if rest > 1e-12:
-            k = dyn.Coeffs.of(self.vehicle, rest)
-            x, f, _ = dyn.make_rk4(k)(self._x, self._f, f_cmd, self._wind_at(self.t_release))
-            self._after_step(x, f, t1, rest)
+            self._set_wind(self.t_release, t1)
+            dyn.derivative_into(s, self._kv, dyn.S_WIND0)  # ẋ at release (the step's k1)
+            k = dyn.Coeffs.of(self.vehicle, rest, self.params.ground)
+            impact = dyn.physics_step(s, f_cmd, k.vec)
+            if impact > 0.0:
+                self.impacts.append((t1, impact))
+            self.ground_contact = impact >= 0.0
         else:
-            self._d = self._deriv(*self._x[3:], *self._wrench(*self._f), *self._wind_at(t1))
+            self._set_wind(t1, t1)
+            dyn.derivative_into(s, self._kv, dyn.S_WIND1)
             self.ground_contact = False
-
-    def _update_contact_flag(self) -> None:
-        self.ground_contact = self._x[2] <= self._contact_height
 
     # ----------------------------------------------------------------- truth
 
     def _hand_truth(self, t: float, flat: tuple) -> TruthState:
-        b = np.array(flat + self._f)  # [p v a q ω ω̇ f]
+        b = np.array(flat + self.thrusts)  # [p v a q ω ω̇ f]
         return TruthState(t, b[0:3], b[3:6], b[9:13], b[13:16], b[6:9], b[16:19], b[19:23])
 
     def _make_truth(self) -> TruthState:
         t = self.t
-        if self._x is None:
+        if not self._free:
             return self._hand_truth(t, self._hand.flat(t))
-        x = self._x
-        if self._d is None:
-            self._d = self._deriv(*x[3:], *self._wrench(*self._f), *self._wind_at(t))
-        d = self._d
+        b = self._s[: dyn.S_WIND0].copy()  # [p v q ω | a (3) | q̇ (4, unused) | α (3) | f (4)]
         if self.ground_contact:  # the ground's normal force and friction
-            g = self.params.ground
-            d = list(d)
-            d[0] -= g.friction_rate * x[3]
-            d[1] -= g.friction_rate * x[4]
-            d[2] = max(d[2], 0.0)
-            for i in range(3):
-                d[7 + i] -= g.spin_damping_rate * x[10 + i]
-            d = tuple(d)
-        # one allocation, then views: [p v q ω | a (3) | q̇ (4, unused) | α (3) | f (4)]
-        b = np.array(x + d + self._f)
+            dyn.contact_acceleration(b, self._kv)
         return TruthState(t, b[0:3], b[3:6], b[6:10], b[10:13], b[13:16], b[20:23], b[23:27])
