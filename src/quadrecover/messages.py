@@ -39,3 +39,24 @@ class ImageFrame:
 class RotorCommand:
     t: float  # s
     thrusts: np.ndarray  # N, desired thrust per rotor f_1..f_4 (paper's Fig. 3 numbering), shape (4,)
+
+
+# ---- commands from the ground station (issue 4's scenarios); the stack answers with an event
+
+
+@dataclass(frozen=True, slots=True)
+class FlipCommand:
+    """Fly one open-loop flip about a body axis, then recover from wherever it ends (stages 3–5)."""
+
+    t: float  # s, time the command is received
+    axis: str = "roll"  # "roll" (about body x) or "pitch" (about body y)
+    direction: int = 1  # +1 or -1: sense of the rotation
+
+
+@dataclass(frozen=True, slots=True)
+class MoveCommand:
+    """Shift the locked position by (forward, left) metres in the locked heading (stage 5 only)."""
+
+    t: float  # s, time the command is received
+    forward: float  # m, along the locked heading
+    left: float = 0.0  # m, 90° to the left of it

@@ -29,6 +29,7 @@ import pandas as pd
 
 from .config import PARAMS_DIR, check_nonnegative, check_positive, from_mapping, load_yaml
 from .geometry import E_Z, q_rotate_inv, roll_pitch_yaw
+from .world.faults import command_for, scheduled_commands
 from .messages import ImageFrame, ImuSample, RangeSample
 from .vehicle import VehicleParams, load_vehicle
 
@@ -197,6 +198,16 @@ class HoldMonitor:
         elif t >= self._t_window + self.c.hold_window:
             self.held_at = t
 
+    def commanded_move(self, t: float, truth, done: bool) -> None:
+        """The locked point moves on purpose (a ``MoveCommand``): the current hold window ends
+        unjudged; when the move is done, a new window starts at the new locked point."""
+        if self.final_stage != 5 or self.held_at is not None:
+            return
+        self._window_ok = False
+        if done and self._prev_stage == 5:
+            self._t_window, self._p_lock, self._window_ok = t, truth.p_W.copy(), True
+            self.max_lock_dist = 0.0
+
     def held(self, t_end: float) -> bool:
         """Whether the hold criterion was met by the end of the run."""
         if self.final_stage == 3:
@@ -207,7 +218,8 @@ class HoldMonitor:
 
 
 def build_world(scenario, vehicle: VehicleParams, rng: np.random.Generator, *, camera: bool):
-    """The world of one throw: dynamics, the hand, IMU and range sensor, and the camera if asked."""
+    """The world of one throw: dynamics, the hand, IMU and range sensor, and the camera if
+    asked. Returns (world, the camera sensor or None)."""
     from .world.faults import rangefinder_params
     from .world.imu import Imu, load_imu_params
     from .world.rangefinder import Rangefinder, load_rangefinder_params
@@ -215,13 +227,15 @@ def build_world(scenario, vehicle: VehicleParams, rng: np.random.Generator, *, c
 
     sensors = [Imu(load_imu_params()), Rangefinder(rangefinder_params(scenario, load_rangefinder_params()))]
     world = World(scenario, vehicle, sensors, rng)
+    cam = None
     if camera:
         from .world.camera import Camera, load_camera_config
         from .world.faults import camera_faults
 
         params, ground, faults = load_camera_config()
-        world.add_sensor(Camera(params, ground, camera_faults(scenario, faults)))
-    return world
+        cam = Camera(params, ground, camera_faults(scenario, faults))
+        world.add_sensor(cam)
+    return world, cam
 
 
 def run_throw(
@@ -248,7 +262,11 @@ def run_throw(
     vehicle = vehicle or load_vehicle()
     criteria = criteria or load_criteria()
     rng = np.random.default_rng(seed)
-    world = build_world(scenario, vehicle, rng, camera=(vo != "none"))
+    world, camera = build_world(scenario, vehicle, rng, camera=(vo != "none"))
+    # ground-station commands of the scenario's faults (a flip, a move over a textureless patch)
+    commands = deque(scheduled_commands(scenario))
+    watch_moves = any(name == "textureless_patch" for _, name, _ in commands)
+    n_events = 0
     stack = make_stack(vehicle, vo=vo, controller=controller, config_overrides=config_overrides)
     monitor = HoldMonitor(criteria, final_stage=3 if vo == "none" or controller != "paper" else 5)
 
@@ -280,6 +298,14 @@ def run_throw(
             continue
         # truth at sensor times only (500 Hz): enough for peaks and the hold monitor
         truth = world.truth
+        while commands and commands[0][0] <= t + 1e-12:
+            _, name, args = commands.popleft()
+            # along body x the camera sees the image's vertical: height / fy of ground per metre
+            footprint = camera.params.height / camera.params.fy * float(truth.p_W[2]) if camera is not None else 0.0
+            cmd_msg, patch = command_for(name, args, t, truth.p_W, roll_pitch_yaw(truth.q_WB)[2], footprint)
+            if patch is not None and camera is not None:
+                camera.add_textureless_patch(patch)
+            stack.command(cmd_msg)
         px, py, pz = truth.p_W.tolist()
         qw, qx, qy, qz = truth.q_WB.tolist()
         if (px + py + pz + qw + qx + qy + qz) * 0.0 != 0.0:  # NaN or inf somewhere
@@ -301,6 +327,11 @@ def run_throw(
             try:
                 if isinstance(msg, ImuSample):
                     out = stack.update_imu(msg)
+                    if watch_moves and len(stack.events) != n_events:
+                        for _, name, _ in stack.events[n_events:]:
+                            if name in ("move", "move_done"):
+                                monitor.commanded_move(t, truth, done=(name == "move_done"))
+                        n_events = len(stack.events)
                     ax, ay, az = msg.acc_B.tolist()
                     wx, wy, wz = msg.gyro_B.tolist()
                     if not released:

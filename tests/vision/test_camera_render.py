@@ -128,9 +128,39 @@ def test_ground_texture_is_seamless_and_multiscale():
 def test_textureless_patch_is_uniform_grey_in_the_image():
     cam, ground, _ = load_camera_config()
     faults = CameraFaults(textureless_patch=(-3.0, -3.0, 3.0, 3.0))
-    r = make_renderer(dataclasses.replace(cam, noise_std=0.0), ground, faults)
-    img = r.render_pose(np.array([0.0, 0.0, 1.5]), q_from_rpy(0.0, 0.0, 0.0))
+    r = make_renderer(dataclasses.replace(cam, noise_std=0.0), ground)
+    img = r.render_pose(np.array([0.0, 0.0, 1.5]), q_from_rpy(0.0, 0.0, 0.0), faults.patches())
     assert img.std() < 1.0
+
+
+def test_textureless_patch_edge_is_where_the_pinhole_puts_it_also_when_seen_to_the_horizon():
+    # Ground x >= 0.5 m is grey. Level camera at 1.5 m: the patch edge's image is the projection
+    # of the ground line x = 0.5; tilted 80 deg towards +x the patch reaches past the near plane
+    # and must still be clipped to what is in front of the camera (no wrap-around fill).
+    cam, ground, _ = load_camera_config()
+    cam = dataclasses.replace(cam, noise_std=0.0)
+    r = make_renderer(cam, ground)
+    patch = (np.array([[0.5, -50.0], [60.0, -50.0], [60.0, 50.0], [0.5, 50.0]]),)
+    p_W = np.array([0.0, 0.0, 1.5])
+    q = q_from_rpy(0.0, 0.0, 0.0)
+    img = r.render_pose(p_W, q, patch).astype(float)
+    plain = r.render_pose(p_W, q).astype(float)
+    changed = np.abs(img - plain) > 0
+    p_WC, R_WC = camera_pose(p_W, q, np.asarray(cam.t_BC))
+    inside = project_world_point(cam.K, p_WC, R_WC, np.array([0.8, 0.0, 0.0]))
+    outside = project_world_point(cam.K, p_WC, R_WC, np.array([0.2, 0.0, 0.0]))
+    ui, vi = np.round(inside).astype(int)
+    uo, vo = np.round(outside).astype(int)
+    patch_grey = int(round(r.texture.mean_level))
+    assert img[vi - 5 : vi + 5, ui - 5 : ui + 5].std() < 1.0 and abs(img[vi, ui] - patch_grey) <= 1
+    assert plain[vi - 5 : vi + 5, ui - 5 : ui + 5].std() > 5.0  # textured without the patch
+    assert not changed[vo - 5 : vo + 5, uo - 5 : uo + 5].any()
+    tilted = q_from_rpy(0.0, -np.deg2rad(80.0), 0.0)  # camera (body -z) towards +x
+    img_t = r.render_pose(p_W, tilted, patch)
+    plain_t = r.render_pose(p_W, tilted)
+    sky = plain_t == cam.sky_value
+    assert sky.any() and (img_t[sky] == cam.sky_value).all()  # sky stays sky
+    assert (img_t != plain_t).any()
 
 
 def _truth(t, p=(0.0, 0.0, 1.5)):
@@ -165,7 +195,7 @@ def test_camera_noise_is_seeded_and_faults_apply():
     b.start(0.0, rb)
     ia, ib = a.expose(_truth(0.05), 0.05, ra), b.expose(_truth(0.05), 0.05, rb)
     assert np.array_equal(ia, ib)
-    clean = make_renderer(dataclasses.replace(cam, noise_std=0.0), ground, faults).render_pose(np.array([0, 0, 1.5]), np.array([1.0, 0, 0, 0]))
+    clean = make_renderer(dataclasses.replace(cam, noise_std=0.0), ground).render_pose(np.array([0, 0, 1.5]), np.array([1.0, 0, 0, 0]))
     noise = ia.astype(float) - clean
     assert 1.0 < noise.std() < 3.0  # noise_std = 2 DN
     assert not a.expose(_truth(0.15), 0.15, ra).any()  # blacked out
@@ -212,3 +242,18 @@ def test_onboard_calibration_equals_the_simulated_camera():
     assert np.array_equal(R_BC, R_BC_ONBOARD)
     assert np.allclose(R_BC @ R_BC.T, np.eye(3)) and np.linalg.det(R_BC) == pytest.approx(1.0)
     assert np.array_equal(R_BC[:, 2], [0.0, 0.0, -1.0])  # optical axis along body -z
+
+
+def test_a_patch_laid_down_during_the_run_blanks_the_following_frames():
+    cam, ground, _ = load_camera_config()
+    camera = Camera(dataclasses.replace(cam, noise_std=0.0), ground)
+    rng = np.random.default_rng(0)
+    camera.start(0.0, rng)
+    before = camera.expose(_truth(0.1), 0.1, rng)
+    assert before.std() > 10.0
+    camera.add_textureless_patch([(-5.0, -5.0), (5.0, -5.0), (5.0, 5.0), (-5.0, 5.0)])
+    after = camera.expose(_truth(0.2), 0.2, rng)
+    assert after.std() < 1.0
+    for bad in ([(0.0, 0.0), (1.0, 0.0)], [(0.0, 0.0, 0.0)] * 3, [(0.0, np.nan), (1.0, 0.0), (1.0, 1.0)]):
+        with pytest.raises(ConfigError, match="textureless patch"):
+            camera.add_textureless_patch(bad)

@@ -33,6 +33,9 @@ dead-reckoned from the IMU since the vehicle was last still in the hand
 stage-3 reference height is at least ``min_reference_height``; the desired roll/pitch rates
 lead the yaw spin by ``spin_lead_time`` (control/rates.py ``spin_lead``).
 
+Ground-station commands (``command``, onboard/mission.py): a flip (stages 3–5) and a shift of
+the locked position (stage 5), the two flights issue 4 uses to make vision fail on purpose.
+
 Never crashes on bad input: a non-finite or out-of-order IMU sample is dropped, the event
 logged, and the previous command repeated; an exception inside a tick does the same.
 """
@@ -49,7 +52,7 @@ from typing import Any, Mapping, Protocol, runtime_checkable
 import numpy as np
 
 from ..config import ConfigError, check_nonnegative, from_mapping, load_yaml
-from ..messages import ImageFrame, ImuSample, RangeSample, RotorCommand
+from ..messages import FlipCommand, ImageFrame, ImuSample, MoveCommand, RangeSample, RotorCommand
 from ..vehicle import G, VehicleParams
 from .control import _quat
 from .control.allocation import Mixer, allocate_thrusts
@@ -61,6 +64,7 @@ from .control.thrust import stage1_thrust
 from .estimation.attitude import AttitudeEstimator, AttitudeParams
 from .estimation.height import HeightFilter, HeightParams
 from .estimation.params import DEFAULT_PATH as ESTIMATION_YAML
+from .mission import Flip, MissionParams, load_mission_data, mission_params
 from .recovery.launch import LaunchDetector, LaunchParams
 from .recovery.supervisor import STAGE_GAIN_MASKS, Observation, Stage, Supervisor, SupervisorParams
 
@@ -157,18 +161,21 @@ class OnboardConfig:
     control: ControlParams  # (8)–(21) and the stage-1 thrust
     supervisor: SupervisorParams  # Sec. III-B thresholds
     stack: StackParams  # glue: height-filter initialisation, reference height floor
+    mission: MissionParams  # ground-station commands (mission.yaml)
 
     @staticmethod
     def load(
         control_path: str | Path | None = None,
         estimation_path: str | Path | None = None,
         overrides: Mapping[str, Any] | None = None,
+        mission_path: str | Path | None = None,
     ) -> "OnboardConfig":
-        """Read params/estimation.yaml and params/control.yaml (or the given files).
+        """Read params/estimation.yaml, params/control.yaml and params/mission.yaml (or the
+        given files).
 
         ``overrides`` changes values before validation, as a nested mapping or dotted keys
-        over the sections ``attitude``, ``height``, ``launch`` (estimation.yaml) and
-        ``control``, ``supervisor``, ``stack`` (control.yaml), e.g.
+        over the sections ``attitude``, ``height``, ``launch`` (estimation.yaml),
+        ``control``, ``supervisor``, ``stack`` (control.yaml) and ``mission`` (mission.yaml), e.g.
         ``{"control.thrust.stage1_thrust": "tilt_shaped"}``. An unknown key is a ConfigError.
         """
         est = load_yaml(estimation_path or ESTIMATION_YAML)
@@ -183,7 +190,7 @@ class OnboardConfig:
             for s in sections:
                 if not isinstance(data.get(s), dict):
                     raise ConfigError(f"{name} config: missing section {s}")
-        data = {**est, **ctl}
+        data = {**est, **ctl, "mission": load_mission_data(mission_path)}
         if overrides:
             data = _merge(data, overrides)
         return OnboardConfig(
@@ -193,6 +200,7 @@ class OnboardConfig:
             control=from_mapping(ControlParams, data["control"], "control"),
             supervisor=from_mapping(SupervisorParams, data["supervisor"], "supervisor"),
             stack=from_mapping(StackParams, data["stack"], "stack"),
+            mission=mission_params(data["mission"]),
         )
 
 
@@ -252,7 +260,9 @@ class OnboardStack:
         self._vz_dr = 0.0  # m/s, vertical velocity dead-reckoned from the IMU (height-filter init)
         self._z_ref = NAN  # m, reference height (stage 3 on)
         self._p_ref = (NAN, NAN, NAN)  # m, locked position (stage 5)
+        self._move = None  # (t0, start p, unit direction, distance): a commanded move in flight
         self._psi_ref = NAN  # rad, locked heading (stage 5); NaN = heading free
+        self._flip: Flip | None = None  # a commanded flip in progress
         self._n_bad_imu = 0
         self._n_bad_range = 0
         self._n_errors = 0
@@ -276,8 +286,8 @@ class OnboardStack:
     def events(self) -> list[tuple[float, str, str]]:
         """Every event, in time order: (t in s, name, detail). Stage entries are named
         "stage N" (detail: "NAME <- previous: reason"); others: launch_detected,
-        height_filter, reference_height, position_lock, vision_reset, imu_sample_dropped,
-        internal_error."""
+        height_filter, reference_height, position_lock, vision_reset, flip_start, flip_done,
+        move, move_done, command_rejected, imu_sample_dropped, internal_error."""
         return self.supervisor.events
 
     def _event(self, t: float, name: str, detail: str) -> None:
@@ -321,6 +331,7 @@ class OnboardStack:
     def reset_vision(self, t: float) -> None:
         """Leaving stages 4–5 downwards: re-initialise vision while holding height."""
         self._p_ref = (NAN, NAN, NAN)
+        self._move = None
         self._psi_ref = NAN
         if self.vision is not None:
             self.vision.reset()
@@ -359,6 +370,58 @@ class OnboardStack:
             self.vision.update_image(frame, self.height.z if self.height.initialized else NAN)
         except Exception as exc:
             self._internal_error(frame.t, "update_image", exc)
+
+    def command(self, cmd) -> bool:
+        """A ground-station command (``messages.FlipCommand`` or ``MoveCommand``).
+
+        Returns whether it was accepted; either way the answer is an event (flip_start, move,
+        command_rejected). A flip needs stages 3–5 (attitude and height known) and no flip
+        in progress; a move needs stage 5 (a locked position and heading)."""
+        t = getattr(cmd, "t", self.t)
+        try:
+            s = self.supervisor._s
+            if isinstance(cmd, FlipCommand):
+                if s < 3 or self._flip is not None:
+                    return self._reject(t, f"flip: needs stage 3-5 and no flip in progress (stage {s})")
+                try:
+                    self._flip = Flip(self.config.mission.flip, t, cmd.axis, int(cmd.direction))
+                except (ConfigError, TypeError, ValueError) as exc:
+                    return self._reject(t, f"flip: {exc}")
+                self._event(t, "flip_start", f"{cmd.axis} {'+' if cmd.direction > 0 else '-'}")
+                return True
+            if isinstance(cmd, MoveCommand):
+                psi = self._psi_ref
+                px, py, pz = self._p_ref
+                if s != 5 or not math.isfinite(psi + px + py + pz):
+                    return self._reject(t, f"move: needs a locked position (stage {s})")
+                f, l = float(cmd.forward), float(cmd.left)
+                d = math.hypot(f, l)
+                if not d <= self.config.mission.move.max_distance:  # also NaN
+                    return self._reject(t, f"move: distance {d:.2f} m not within move.max_distance")
+                if self._move is not None:  # a move in flight: start from where its reference is
+                    px, py, pz = self._move_reference(t)[0]
+                c, sn = math.cos(psi), math.sin(psi)
+                u = ((c * f - sn * l) / d, (sn * f + c * l) / d) if d > 0.0 else (0.0, 0.0)
+                self._move = (t, (px, py, pz), u, d)
+                self._event(t, "move", f"to ({px + u[0] * d:.3f}, {py + u[1] * d:.3f}, {pz:.3f}) m")
+                return True
+            return self._reject(t, f"unknown command {type(cmd).__name__}")
+        except Exception as exc:  # never crash on board
+            self._internal_error(t, "command", exc)
+            return False
+
+    def _move_reference(self, t: float):
+        """(r_ref, v_ref) of the move in flight: the reference slides along the line at
+        ``move.speed`` (a step of several metres would saturate (8)'s error limits)."""
+        t0, (px, py, pz), (ux, uy), d = self._move
+        speed = self.config.mission.move.speed
+        s = min(d, speed * max(0.0, t - t0))
+        v = speed if s < d else 0.0
+        return (px + ux * s, py + uy * s, pz), (ux * v, uy * v, 0.0)
+
+    def _reject(self, t: float, why: str) -> bool:
+        self._event(t, "command_rejected", why)
+        return False
 
     def update_imu(self, sample: ImuSample) -> RotorCommand:
         """One on-board tick at IMU rate; returns the rotor thrust command."""
@@ -436,6 +499,14 @@ class OnboardStack:
         else:
             self._vz_dr += a_z * dt  # dead reckoning through the push and stage 1
 
+        flip = self._flip
+        phase = ""
+        if flip is not None:
+            phase = flip.update(t, dt, omega)
+            if phase == "done":
+                self._event(t, "flip_done", flip.why)
+                self._flip = None
+
         # ---- supervisor (Sec. III-B)
         wx, wy, wz = omega
         obs = self._obs
@@ -446,6 +517,7 @@ class OnboardStack:
         obs.tilt = math.acos(1.0 if c > 1.0 else (-1.0 if c < -1.0 else c))
         obs.omega_xy = math.sqrt(wx * wx + wy * wy)
         obs.height_ok = hf.initialized and t - hf.t_init >= self._settle
+        obs.manoeuvre = self._flip is not None
         obs.z_dot = hf.z_dot
         v_W = None
         if vision is not None:
@@ -473,7 +545,13 @@ class OnboardStack:
 
         # ---- high level: a_des (8) and c_des (9)
         ctl = self._ctl
-        if stage == 1 or not hf.initialized:
+        if phase == "rotate":  # commanded flip (mission.py): open-loop rates, no thrust downwards
+            a_des = _NAN3
+            c_des = max(self._c_idle, self.config.mission.flip.thrust * max(0.0, c))
+        elif phase == "climb":
+            a_des = _A_LEVEL
+            c_des = self._c_max
+        elif stage == 1 or not hf.initialized:
             # stage 1, or stage 2 before the first usable range reading: e_z,des = e_z^W
             a_des = _A_LEVEL
             if stage == 1:
@@ -482,14 +560,20 @@ class OnboardStack:
                 c_des = G * c  # (9) with a_des = −g
         else:
             use_vision = stage >= 4 and vision is not None
+            v_ref = _ZERO3
             if stage == 5 and use_vision:
                 r_hat = _finite3(vision.p_W) or (NAN, NAN, hf.z)
                 r_ref = self._p_ref
+                if self._move is not None:
+                    r_ref, v_ref = self._move_reference(t)
+                    if v_ref == _ZERO3:  # arrived: the end of the line is the locked position
+                        self._p_ref, self._move = r_ref, None
+                        self._event(t, "move_done", f"p_ref ({r_ref[0]:.3f}, {r_ref[1]:.3f}, {r_ref[2]:.3f}) m")
             else:
                 r_hat = (NAN, NAN, hf.z)
                 r_ref = (NAN, NAN, self._z_ref)
             v_hat = v_W if (use_vision and v_W is not None) else (NAN, NAN, hf.z_dot)
-            a_des = desired_acceleration(r_ref, r_hat, _ZERO3, v_hat, _ZERO3, ctl.position, self._masks[stage])  # (8)
+            a_des = desired_acceleration(r_ref, r_hat, v_ref, v_hat, _ZERO3, ctl.position, self._masks[stage])  # (8)
             a_des = limit_acceleration(a_des, ctl.acceleration)
             c_des = collective_thrust(a_des, q)  # (9)
             self._z = r_hat[2]
@@ -498,8 +582,11 @@ class OnboardStack:
             c_des = self._c_max
 
         # ---- attitude (10)–(20), body rates (21), allocation (6)–(7)
-        omega_des = attitude_rates(q, a_des, self._psi_ref if stage == 5 else NAN, ctl.attitude)
-        if self._lead:
+        if phase == "rotate":
+            omega_des = flip.rate_command()
+        else:
+            omega_des = attitude_rates(q, a_des, self._psi_ref if stage == 5 else NAN, ctl.attitude)
+        if self._lead and phase != "rotate":
             omega_des = spin_lead(omega_des, wz, self._lead)
         tau = body_torque(omega_des, omega, self._J, ctl.rates)
         al = allocate_thrusts(c_des, tau, self._mixer)

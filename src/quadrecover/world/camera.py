@@ -121,7 +121,7 @@ class GroundParams:
 class CameraFaults:
     blackout: tuple[float, ...] = ()  # [t0, t1] s
     gain_ramp: tuple[float, ...] = ()  # [t0, t1, g0, g1]
-    textureless_patch: tuple[float, ...] = ()  # [x_min, y_min, x_max, y_max] m
+    textureless_patch: tuple[float, ...] = ()  # [x_min, y_min, x_max, y_max] m in world
 
     def __post_init__(self) -> None:
         if len(self.blackout) not in (0, 2) or (self.blackout and self.blackout[1] < self.blackout[0]):
@@ -146,6 +146,13 @@ class CameraFaults:
 
     def blacked_out(self, t: float) -> bool:
         return bool(self.blackout) and self.blackout[0] <= t < self.blackout[1]
+
+    def patches(self) -> tuple[np.ndarray, ...]:
+        """The textureless patch as a ground polygon (for ``Renderer.render_pose``), or none."""
+        if not self.textureless_patch:
+            return ()
+        x0, y0, x1, y1 = self.textureless_patch
+        return (np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float),)
 
 
 def load_camera_config(path=None) -> tuple[CameraParams, GroundParams, CameraFaults]:
@@ -245,7 +252,7 @@ def _pyramid_level_down(img: np.ndarray) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=4)
-def build_ground_texture(ground: GroundParams, textureless_patch: tuple[float, ...] = ()) -> GroundTexture:
+def build_ground_texture(ground: GroundParams) -> GroundTexture:
     """The seamless multi-scale ground atlas (cached: built once per process per parameter set)."""
     from skimage import data as skdata
 
@@ -297,14 +304,6 @@ def build_ground_texture(ground: GroundParams, textureless_patch: tuple[float, .
     bright = _periodic_smooth_field(n, max(2, int(round(size_m / 3.0))), rng)  # 3 m-scale brightness
     contrast = ground.contrast * np.clip(1.0 + ground.coarse_contrast_mod * mod, 0.4, None)
     img = ground.mean_level + contrast * fine + ground.coarse_brightness * bright  # float32
-    if textureless_patch:
-        x0, y0, x1, y1 = textureless_patch
-        c = np.arange(n) / ground.px_per_m - 0.5 * size_m  # world coordinate of texel centres
-        edge = 0.05  # m, soft edge of the patch
-        wx = np.clip(np.minimum(c - x0, x1 - c) / edge, 0.0, 1.0)
-        wy = np.clip(np.minimum(c - y0, y1 - c) / edge, 0.0, 1.0)
-        m = np.outer(wy, wx).astype(np.float32)  # rows are y, columns x
-        img = img * (1.0 - m) + np.float32(ground.mean_level) * m
     level0 = np.clip(np.rint(img), 0, 255).astype(np.uint8)
     levels = [level0]
     while levels[-1].shape[0] >= 64 and len(levels) < 8:
@@ -365,15 +364,18 @@ class Renderer:
             self._render_size = (p.width + left + right, p.height + top + bottom)
             self._maps = cv2.convertMaps((mx + left).astype(np.float32), (my + top).astype(np.float32), cv2.CV_16SC2)
 
-    def render_pose(self, p_W: np.ndarray, q_WB: np.ndarray) -> np.ndarray:
-        """Noise-free image (uint8 H x W) of the ground seen from the body pose (p_W, q_WB)."""
+    def render_pose(self, p_W: np.ndarray, q_WB: np.ndarray, patches=()) -> np.ndarray:
+        """Noise-free image (uint8 H x W) of the ground seen from the body pose (p_W, q_WB).
+
+        ``patches``: textureless regions of the ground, convex polygons (N x 2 arrays of world
+        x, y in m) drawn in the texture's mean grey over the warped texture."""
         p_WC, R_WC = camera_pose(np.asarray(p_W, float), np.asarray(q_WB, float), np.asarray(self.params.t_BC))
-        img = self._render_camera(p_WC, R_WC)
+        img = self._render_camera(p_WC, R_WC, patches)
         if self._maps is not None:
             img = cv2.remap(img, self._maps[0], self._maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         return img
 
-    def _render_camera(self, p_WC: np.ndarray, R_WC: np.ndarray) -> np.ndarray:
+    def _render_camera(self, p_WC: np.ndarray, R_WC: np.ndarray, patches=()) -> np.ndarray:
         w, h = self._render_size
         K = self._K_render
         tex = self.texture
@@ -404,7 +406,10 @@ class Renderer:
         far_dz = -height / self.params.max_ground_range
         flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
         if max(c, a * (w - 1) + c, b * (h - 1) + c, a * (w - 1) + b * (h - 1) + c) <= far_dz:
-            return cv2.warpPerspective(tex.levels[level], M, (w, h), flags=flags, borderMode=cv2.BORDER_WRAP)
+            img = cv2.warpPerspective(tex.levels[level], M, (w, h), flags=flags, borderMode=cv2.BORDER_WRAP)
+            for poly in patches:
+                _fill_ground_polygon(img, poly, K, p_WC, R_WC, int(round(tex.mean_level)))
+            return img
         img = np.full((h, w), int(round(tex.mean_level)), np.uint8)
         near = _half_plane_polygon(w, h, -a, -b, far_dz - c)
         if near is not None:
@@ -414,6 +419,8 @@ class Renderer:
             img[v0:v1, u0:u1] = cv2.warpPerspective(
                 tex.levels[level], M @ T, (u1 - u0, v1 - v0), flags=flags, borderMode=cv2.BORDER_WRAP
             )
+            for poly in patches:
+                _fill_ground_polygon(img, poly, K, p_WC, R_WC, int(round(tex.mean_level)))
             _fill_half_plane(img, a, b, c - far_dz, int(round(tex.mean_level)))
         _fill_half_plane(img, a, b, c, self.params.sky_value)
         return img
@@ -435,6 +442,36 @@ def _half_plane_polygon(w: int, h: int, a: float, b: float, c: float) -> np.ndar
     return np.array(poly) if len(poly) >= 3 else None
 
 
+def _fill_ground_polygon(img, poly_W: np.ndarray, K: np.ndarray, p_WC: np.ndarray, R_WC: np.ndarray, value: int) -> None:
+    """Paint the ground polygon ``poly_W`` (N x 2, convex, world x, y in m) with ``value``.
+
+    The polygon is first clipped to the ground in front of the camera (depth along the optical
+    axis >= a few cm; depth is linear on the ground plane), so that the plane homography maps
+    it to a proper image polygon; sky and haze are painted over it afterwards."""
+    r = R_WC[:, 2]  # optical axis in world: depth of ground point X is r . (X - p_WC)
+    d0 = -float(r @ p_WC)
+    min_depth = 0.02  # m
+    pts = [tuple(v) for v in np.asarray(poly_W, float)]
+    f = [r[0] * x + r[1] * y + d0 - min_depth for x, y in pts]
+    clipped = []
+    for i in range(len(pts)):  # Sutherland-Hodgman against the near plane
+        (x0, y0), (x1, y1) = pts[i], pts[(i + 1) % len(pts)]
+        f0, f1 = f[i], f[(i + 1) % len(pts)]
+        if f0 >= 0.0:
+            clipped.append((x0, y0))
+        if (f0 >= 0.0) != (f1 >= 0.0):
+            s = f0 / (f0 - f1)
+            clipped.append((x0 + s * (x1 - x0), y0 + s * (y1 - y0)))
+    if len(clipped) < 3:
+        return
+    H = ground_homography(K, p_WC, R_WC)
+    g = np.column_stack([np.array(clipped), np.ones(len(clipped))]) @ H.T
+    uv = g[:, :2] / g[:, 2:3]
+    lim = 1e5  # px: keeps fixed-point coordinates inside int32
+    uv = np.clip(uv, -lim, lim)
+    cv2.fillPoly(img, [np.round(uv * 16.0).astype(np.int32)], int(value), lineType=cv2.LINE_AA, shift=4)
+
+
 def _fill_half_plane(img: np.ndarray, a: float, b: float, c: float, value: int) -> None:
     """Set the pixels with a u + b v + c >= 0 to ``value``."""
     poly = _half_plane_polygon(img.shape[1], img.shape[0], a, b, c)
@@ -443,13 +480,9 @@ def _fill_half_plane(img: np.ndarray, a: float, b: float, c: float, value: int) 
 
 
 @functools.lru_cache(maxsize=4)
-def _cached_renderer(params: CameraParams, ground: GroundParams, patch: tuple[float, ...]) -> Renderer:
-    return Renderer(params, build_ground_texture(ground, patch))
-
-
-def make_renderer(params: CameraParams, ground: GroundParams, faults: CameraFaults | None = None) -> Renderer:
-    patch = faults.textureless_patch if faults is not None else ()
-    return _cached_renderer(params, ground, tuple(patch))
+def make_renderer(params: CameraParams, ground: GroundParams) -> Renderer:
+    """The renderer of this camera and ground (cached: the atlas takes seconds to build)."""
+    return Renderer(params, build_ground_texture(ground))
 
 
 def render(p_W: np.ndarray, q_WB: np.ndarray, renderer: Renderer | None = None) -> np.ndarray:
@@ -493,13 +526,23 @@ class Camera:
     def __init__(self, params: CameraParams, ground: GroundParams, faults: CameraFaults | None = None):
         self.params = params
         self.faults = faults or CameraFaults()
-        self.renderer = make_renderer(params, ground, self.faults)
+        self.renderer = make_renderer(params, ground)
+        # textureless ground regions (world polygons): the configured one, and any a scenario
+        # lays down during the run (``add_textureless_patch``)
+        self.patches: list[np.ndarray] = list(self.faults.patches())
         self.rate_hz = params.poll_rate_hz
         self._period = 1.0 / params.frame_rate_hz
         self._noise: _NoiseBank | None = None
         self._next_exposure = 0.0
         self._pending: collections.deque = collections.deque()
         self.frames_exposed = 0
+
+    def add_textureless_patch(self, polygon_W) -> None:
+        """Make the convex ground polygon (N x 2 world x, y in m) uniform grey from now on."""
+        poly = np.asarray(polygon_W, float)
+        if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 3 or not np.isfinite(poly).all():
+            raise ConfigError("textureless patch must be N >= 3 finite (x, y) corners")
+        self.patches.append(poly)
 
     def start(self, t0: float, rng: np.random.Generator) -> None:
         self._next_exposure = t0 + self._period
@@ -514,14 +557,14 @@ class Camera:
         if self.faults.blacked_out(t):
             return np.zeros((p.height, p.width), np.uint8)
         if p.blur_samples <= 1 or p.exposure <= 0.0:
-            img = self.renderer.render_pose(truth.p_W, truth.q_WB)
+            img = self.renderer.render_pose(truth.p_W, truth.q_WB, self.patches)
         else:
             # Motion blur: average of homographies over the exposure at constant v_W, omega_B.
             acc = np.zeros((p.height, p.width), np.float32)
             for k in range(p.blur_samples):
                 tau = (k / (p.blur_samples - 1) - 0.5) * p.exposure
                 q = q_mul(truth.q_WB, q_exp(truth.omega_B * tau))
-                acc += self.renderer.render_pose(truth.p_W + truth.v_W * tau, q)
+                acc += self.renderer.render_pose(truth.p_W + truth.v_W * tau, q, self.patches)
             img = np.clip(np.rint(acc / p.blur_samples), 0, 255).astype(np.uint8)
         g = self.faults.gain(t)
         if g != 1.0:

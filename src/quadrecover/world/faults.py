@@ -14,11 +14,25 @@ it as text:
     sunlight disturbing the TeraRanger (the paper's outdoor failures, Sec. IV-C): each range
     sample is an outlier (uniform over the range) or missing with these probabilities
     (default 0.05 and 0.2; assumption, the paper gives no rate).
+
+Two faults are flights that make vision fail on purpose (issue 4); the simulator sends their
+ground-station command (``scheduled_commands``) at ``start`` s after release:
+
+``flip[:start:direction]``
+    a commanded aggressive flip about body x (``messages.FlipCommand``; default 5.0 s, +1).
+``textureless_patch[:start:near:cover:width]``
+    at ``start`` the ground from ``near`` m ahead of the vehicle's true position, for
+    ``cover`` times the camera's along-track ground footprint at its true height (the image's
+    vertical: 1.52 x height for the default camera) and ``width`` m across, becomes uniform
+    grey, and the vehicle is commanded forward to ``near`` m beyond the patch
+    (``messages.MoveCommand``). Default 5.0 s, 1.0 m, 2.0, 8.0 m: the image is completely
+    blank for one footprint of travel, at every height.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 from ..config import ConfigError
 
@@ -26,6 +40,8 @@ FAULTS = {
     "camera_blackout": (4.0, 0.5),
     "camera_gain_ramp": (4.0, 0.3, 3.0),
     "range_sunlight": (0.05, 0.2),
+    "flip": (5.0, 1.0),
+    "textureless_patch": (5.0, 1.0, 2.0, 8.0),
 }
 
 
@@ -41,8 +57,13 @@ def parse_fault(text: str) -> tuple[str, tuple[float, ...]]:
         values = tuple(float(a) for a in args) + defaults[len(args):]
     except ValueError:
         raise ConfigError(f"fault {text!r}: arguments must be numbers") from None
-    if any(v < 0 for v in values):
+    if name == "flip":
+        if values[1] not in (1.0, -1.0):
+            raise ConfigError(f"fault {text!r}: the flip direction must be 1 or -1")
+    elif any(v < 0 for v in values):
         raise ConfigError(f"fault {text!r}: arguments must be >= 0")
+    if name == "textureless_patch" and (values[2] <= 0 or values[3] <= 0):
+        raise ConfigError(f"fault {text!r}: patch length and width must be > 0")
     return name, values
 
 
@@ -74,3 +95,31 @@ def rangefinder_params(scenario, base):
         if name == "range_sunlight":
             out = dataclasses.replace(out, outlier_prob=min(1.0, v[0]), dropout_prob=min(1.0, v[1]))
     return out
+
+
+def scheduled_commands(scenario) -> list[tuple[float, str, tuple[float, ...]]]:
+    """(time, fault name, args) of every ground-station command the scenario's faults send."""
+    t_release = float(scenario.t_release)
+    out = []
+    for f in getattr(scenario, "faults", ()):
+        name, v = parse_fault(f)
+        if name in ("flip", "textureless_patch"):
+            out.append((t_release + v[0], name, v))
+    return sorted(out)
+
+
+def command_for(name: str, args: tuple[float, ...], t: float, p_W, yaw: float, footprint: float = 0.0):
+    """The command of a scheduled fault, sent at ``t`` to a vehicle truly at ``p_W`` with
+    true heading ``yaw``, and the textureless ground polygon it lays down (or None).
+    ``footprint``: m, the camera's along-track ground footprint at the vehicle's height."""
+    from ..messages import FlipCommand, MoveCommand
+
+    if name == "flip":
+        return FlipCommand(t, "roll", int(args[1])), None
+    _, near, cover, width = args
+    length = cover * footprint
+    c, s = math.cos(yaw), math.sin(yaw)
+    corners = []
+    for fwd, left in ((near, -width / 2), (near + length, -width / 2), (near + length, width / 2), (near, width / 2)):
+        corners.append((p_W[0] + c * fwd - s * left, p_W[1] + s * fwd + c * left))
+    return MoveCommand(t, forward=2.0 * near + length), corners

@@ -201,6 +201,11 @@ class ArduPilotThrowStack:
     def update_image(self, frame: ImageFrame) -> None:
         """Throw mode has no camera: frames are ignored."""
 
+    def command(self, cmd) -> bool:
+        """Throw mode takes no ground-station commands: rejected, with an event."""
+        self._events.append((getattr(cmd, "t", math.nan), "command_rejected", f"{type(cmd).__name__}: not supported by throw mode"))
+        return False
+
     def update_range(self, sample: RangeSample) -> None:
         try:
             if self._stage < ThrowStage.HEIGHT_STABILISE:

@@ -21,7 +21,9 @@ Fallbacks (not in the paper, which ends at stage 5; issue 4 asks for them):
 - in stages 2–5, a tilt above ``fallback_tilt`` (range sensor no longer on the ground,
   e.g. after a commanded flip) drops to stage 1;
 - in stages 4–5, vision not ready (tracking lost) or diverged drops to stage 3, or to stage 1
-  if the attitude is not level by the 1→2 guard; the normal guards then climb again.
+  if the attitude is not level by the 1→2 guard; the normal guards then climb again;
+- a commanded open-loop manoeuvre (a flip, issue 4) holds stage 1 while it flies: the
+  stack flies it, and when it ends stage 1 recovers as from a throw.
 
 Gain masks of (8) per stage, exactly as Sec. III-B: stage 2 P_pos = 0 and d_xy = 0 (vertical
 velocity only); stage 3 p_xy = d_xy = 0; stage 4 p_xy = 0; stage 5 all gains.
@@ -97,6 +99,7 @@ class Observation:
     vision_ready: bool = False  # visual-inertial estimate initialised and healthy
     vision_diverged: bool = False  # visual-inertial estimate reports divergence
     v_xy: float = math.nan  # m/s, |v_xy| from the visual-inertial estimate
+    manoeuvre: bool = False  # a commanded open-loop manoeuvre (flip) is flying: hold stage 1
 
 
 # ---- guards: pure predicates named after the paper's thresholds --------------------------
@@ -206,6 +209,10 @@ class Supervisor:
             if not (obs.launched and obs.attitude_ok):
                 return self.stage
             self._enter(Stage.ATTITUDE, t, "launch detected")
+        if obs.manoeuvre:
+            if self._s != 1:
+                self._enter(Stage.ATTITUDE, t, "commanded manoeuvre")
+            return self.stage
         # fallbacks
         if self._s >= 2 and attitude_is_lost(obs.tilt, p):
             self._enter(Stage.ATTITUDE, t, f"attitude lost: tilt {math.degrees(obs.tilt):.1f} deg")
