@@ -73,6 +73,60 @@ def test_issue4_indoor_throws_lock_and_hold(indoor_lock):
     assert df.loc[df.success == 1, "dt_lock"].median() < 3.0
 
 
+def _after(row, t_from):
+    """(t after release, event name, detail) of a stored row's events after ``t_from``."""
+    return [(t - row.t_release, name, detail) for t, name, detail in json.loads(row.events) if t - row.t_release > t_from]
+
+
+def _relocked(events) -> bool:
+    """Fell back from lock, vision re-initialised (stage 4 again), locked again, ends locked."""
+    stages = [(name, detail) for _, name, detail in events if name.startswith("stage ")]
+    fell = next((i for i, (name, _) in enumerate(stages) if name in ("stage 1", "stage 2", "stage 3")), None)
+    if fell is None:
+        return False
+    later = [name for name, _ in stages[fell:]]
+    return "stage 4" in later and "stage 5" in later and later[-1] == "stage 5"
+
+
+def test_issue4_commanded_flip_loses_vision_and_relocks(tmp_path):
+    """A commanded aggressive flip (a 690 deg/s roll) 5 s after release: vision is
+    lost, stage 1 recovers the attitude, vision re-initialises in flight and locks again."""
+    df = fly(tmp_path / "flip", envelope="indoor", throws=30, seed=0, vo="own", duration=10.0, faults=("flip",))
+    flown = relocked = 0
+    for _, row in df.iterrows():
+        ev = _after(row, 4.99)
+        names = [name for _, name, _ in ev]
+        if "flip_start" not in names or "flip_done" not in names:
+            continue
+        flown += 1
+        after_flip = ev[names.index("flip_start"):]
+        relocked += int(_relocked(after_flip) and row.outcome != "crashed")
+    summary = df[["idx", "outcome", "failure_class", "m_n_locks"]].to_string()
+    assert flown >= 28, summary
+    assert relocked >= 27, summary
+
+
+def test_issue4_textureless_patch_loses_vision_and_relocks_beyond_it(tmp_path):
+    """Commanded across a textureless patch 5 s after release: tracking is lost over it, the
+    vehicle holds height (stage 3), re-initialises vision beyond it and locks again."""
+    df = fly(tmp_path / "patch", envelope="indoor", throws=30, seed=0, vo="own", duration=12.0,
+             faults=("textureless_patch",))
+    moved = lost = relocked = 0
+    for _, row in df.iterrows():
+        ev = _after(row, 4.99)
+        names = [name for _, name, _ in ev]
+        if "move" not in names:
+            continue
+        moved += 1
+        after_move = ev[names.index("move"):]
+        lost += any(name == "stage 3" and "vision" in detail for _, name, detail in after_move)
+        relocked += int(_relocked(after_move) and row.outcome != "crashed")
+    summary = df[["idx", "outcome", "failure_class", "m_n_locks"]].to_string()
+    assert moved >= 28, summary
+    assert lost >= 27, summary
+    assert relocked >= 25, summary
+
+
 def test_issue4_blackout_after_lock_reinitialises_and_relocks(tmp_path):
     """A 0.5 s camera blackout 4 s after release (after lock): vision is re-initialised in
     flight and the vehicle locks again, without touching the ground."""

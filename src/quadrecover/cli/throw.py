@@ -26,6 +26,9 @@ def add_parser(sub):
     p.add_argument("--index", type=int, default=None, help="with --campaign: which throw")
     p.add_argument("--master-seed", type=int, default=0, help="master seed the throw is drawn with (default 0)")
     p.add_argument("--save-frames", type=int, default=0, help="save this many camera frames as PNG (vision runs)")
+    p.add_argument("--faults", nargs="*", default=(), metavar="FAULT",
+                   help="faults and commanded flights, e.g. camera_blackout, flip, textureless_patch, "
+                        "range_sunlight (name[:arg:...], see world/faults.py)")
     return p
 
 
@@ -61,6 +64,14 @@ def run(args) -> int:
         vo = args.vo or default_vo()
         envelope, master_seed, index = args.envelope, args.master_seed, args.seed
         scenario = throw_for_index(envelope, master_seed, index)
+        if args.faults:
+            from ..config import ConfigError
+            from ..world.faults import with_faults
+
+            try:
+                scenario = with_faults(scenario, args.faults)
+            except ConfigError as exc:
+                raise UserError(f"--faults: {exc}") from None
         settings = {
             "seed": throw_seed(master_seed, index),
             "vo": vo,

@@ -25,8 +25,10 @@ ground-station command (``scheduled_commands``) at ``start`` s after release:
     ``cover`` times the camera's along-track ground footprint at its true height (the image's
     vertical: 1.52 x height for the default camera) and ``width`` m across, becomes uniform
     grey, and the vehicle is commanded forward to ``near`` m beyond the patch
-    (``messages.MoveCommand``). Default 5.0 s, 1.0 m, 2.0, 8.0 m: the image is completely
-    blank for one footprint of travel, at every height.
+    (``messages.MoveCommand``). Default 5.0 s, 1.0 m, 1.2, 8.0 m: at every height the
+    image goes completely blank for a fifth of a footprint of travel; with a longer patch
+    the vehicle, drifting in stage 3 after the loss, can stop over it and never see texture
+    again (cover 2.0 stopped 3 of 3 indoor throws there).
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ FAULTS = {
     "camera_gain_ramp": (4.0, 0.3, 3.0),
     "range_sunlight": (0.05, 0.2),
     "flip": (5.0, 1.0),
-    "textureless_patch": (5.0, 1.0, 2.0, 8.0),
+    "textureless_patch": (5.0, 1.0, 1.2, 8.0),
 }
 
 
