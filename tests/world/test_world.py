@@ -145,3 +145,29 @@ def test_physics_rate_is_configurable_and_sensors_keep_their_rates(bare_vehicle,
     late = np.array([m.t for m in imu]) - np.arange(1, 501) * 0.002
     assert late.min() >= -1e-12 and late.max() < w.dt
     assert w.truth.p_W[2] == pytest.approx(20.0 + 1.0 - 0.5 * 9.81, abs=1e-9)
+
+
+def test_a_gust_pushes_the_vehicle_only_while_it_blows(vehicle):
+    # GIVEN a hovering vehicle, calm or with a 3 m/s (1 − cos) gust along world y from 0.2 s to 0.7 s
+    import dataclasses
+
+    from quadrecover.world.dynamics import WindParams
+
+    calm = load_world_params()
+    gusty = dataclasses.replace(calm, wind=WindParams((0.0, 0.0, 0.0), (0.0, 3.0, 0.0), 0.2, 0.5))
+    f = np.full(4, vehicle.hover_thrust)
+
+    def fly(params, steps):
+        w = World(None, vehicle, [], np.random.default_rng(0), initial_state=truth(p=(0.0, 0.0, 5.0), f=f), params=params)
+        for _ in range(steps):
+            w.step(f)
+        return w.truth
+
+    # WHEN both fly; THEN before the gust they are the same bit for bit, after it the gusty one drifts along y
+    assert np.array_equal(fly(calm, 200).p_W, fly(gusty, 200).p_W)
+    a, b = fly(calm, 1000), fly(gusty, 1000)
+    assert b.v_W[1] > 0.1 and abs(b.v_W[0]) < 1e-9
+    # and it keeps only the momentum the drag gave it: no air speed after the gust, so drag slows it down
+    c = fly(gusty, 1500)
+    assert 0.0 < c.v_W[1] < b.v_W[1]
+    np.testing.assert_allclose(a.v_W, 0.0, atol=1e-9)

@@ -110,6 +110,7 @@ class World:
         self._n = 0  # physics steps taken; t = n dt
         idle = vehicle.thrust_min
         self._sensors: list[_Scheduled] = []
+        self._t_next = math.inf  # s, earliest due time of any sensor
         self._truth: TruthState | None = None
         self.release_truth: TruthState | None = None
         self.ground_contact = False
@@ -173,6 +174,7 @@ class World:
         (rng,) = self._rng.spawn(1)
         sensor.start(self.t, rng)
         self._sensors.append(_Scheduled(sensor, rng, self.t))
+        self._t_next = min(s.t_next for s in self._sensors)
 
     # ----------------------------------------------------------------- stepping
 
@@ -196,11 +198,14 @@ class World:
             dyn.motor_lag_into(self._s, cmd, self._kv, self._lag_step)
         else:
             self._release(cmd, n * self.dt, (n + 1) * self.dt)
-        self._n = n + 1
+        self._n = n = n + 1
         self._truth = None
-        out = []
-        t1 = self._n * self.dt
+        t1 = n * self.dt
         t_due = t1 + 1e-9 * self.dt
+        if self._t_next > t_due:
+            return []
+        out = []
+        t_next = math.inf
         for s in self._sensors:
             if s.t_next <= t_due:
                 msg = s.sensor.sample(self.truth, t1, s.rng)
@@ -209,6 +214,9 @@ class World:
                 while s.t_next <= t_due:  # a rate above the physics rate samples once per step
                     s.n += 1
                     s.t_next = s.t0 + s.n * s.period
+            if s.t_next < t_next:
+                t_next = s.t_next
+        self._t_next = t_next
         return out
 
     def _wind_at(self, t: float) -> tuple[float, float, float]:
