@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from quadrecover.config import ConfigError
-from quadrecover.onboard.control.allocation import Mixer, allocate_thrusts
+from quadrecover.onboard.control.allocation import AllocationParams, Mixer, allocate_thrusts
 from quadrecover.vehicle import load_vehicle
 
 V = load_vehicle()
@@ -98,3 +98,66 @@ def test_mixer_rejects_inverted_limits():
     with pytest.raises(ConfigError):
         Mixer(0.43, 1.0, 1.0, 2.0, 1.0)
     assert MIXER.inv_4a == pytest.approx(1.0 / (4 * math.sqrt(2) / 2 * V.arm_length))
+
+
+PAIRS = Mixer.of(V, AllocationParams(collective_from_yaw=True))
+
+
+def test_pairwise_allocation_equals_the_default_when_it_fits():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        f = rng.uniform(V.thrust_min + 0.01, V.thrust_max - 0.01, size=4)
+        c, tau = A.wrench(f)
+        a = allocate_thrusts(c, tau, PAIRS)
+        b = allocate_thrusts(c, tau, MIXER)
+        assert tuple(a) == tuple(b)
+
+
+def test_pairwise_allocation_keeps_limits_and_roll_pitch_torque():
+    rng = np.random.default_rng(4)
+    for _ in range(500):
+        c = rng.uniform(-5, 40)
+        tau = rng.normal(size=3) * [0.3, 0.3, 0.1]
+        al = allocate_thrusts(c, tau, PAIRS)
+        ref = allocate_thrusts(c, tau, MIXER)
+        f = np.array([al.f1, al.f2, al.f3, al.f4])
+        assert (f >= V.thrust_min - 1e-12).all() and (f <= V.thrust_max + 1e-12).all()
+        got_c, got = A.wrench(f)
+        np.testing.assert_allclose(got[:2], al.rp_scale * tau[:2], atol=1e-10)
+        assert al.rp_scale == pytest.approx(ref.rp_scale)
+        assert got_c == pytest.approx(al.c)
+        # the collective is never farther from the request than with the common shift
+        assert abs(al.c - c) <= abs(ref.c - c) + 1e-9
+
+
+def test_pairwise_allocation_diagonal_torque_reaches_lower_collective_with_yaw():
+    # GIVEN the largest diagonal torque (rotor 1 full, rotor 3 idle) and an idle collective request
+    f_min, f_max = V.thrust_min, V.thrust_max
+    _, tau = A.wrench(np.array([f_max, f_min, f_min, f_min]))
+    tau = np.array([tau[0], tau[1], 0.0])  # roll/pitch only
+    common = allocate_thrusts(V.c_idle, tau, MIXER)
+    pairs = allocate_thrusts(V.c_idle, tau, PAIRS)
+    # THEN the common shift needs 2 (f_max + f_min), the pairs only f_max + 3 f_min ...
+    assert common.c * V.mass == pytest.approx(2.0 * (f_max + f_min))
+    assert pairs.c * V.mass == pytest.approx(f_max + 3.0 * f_min)
+    # ... at the price of a yaw torque (asked: none)
+    _, got = A.wrench(np.array([pairs.f1, pairs.f2, pairs.f3, pairs.f4]))
+    np.testing.assert_allclose(got[:2], tau[:2], atol=1e-12)
+    assert abs(got[2]) > 0.0
+
+
+def test_pairwise_allocation_near_full_thrust_gives_more_collective():
+    # a diagonal roll/pitch correction while braking at c = 21 m/s^2: only pair (2, 4) needs
+    # a spread, so pair (1, 3) may stay at full thrust
+    tau = (0.05, 0.05, 0.0)
+    common = allocate_thrusts(21.0, tau, MIXER)
+    pairs = allocate_thrusts(21.0, tau, PAIRS)
+    X = 0.05 * MIXER.inv_4a
+    assert common.c * V.mass == pytest.approx(4.0 * (V.thrust_max - 2.0 * X))
+    assert pairs.c * V.mass == pytest.approx(4.0 * (V.thrust_max - X))
+    assert pairs.rp_scale == common.rp_scale == 1.0
+
+
+def test_allocation_params_must_be_boolean():
+    with pytest.raises(ConfigError):
+        AllocationParams(collective_from_yaw="yes")

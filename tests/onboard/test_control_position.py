@@ -1,5 +1,6 @@
 """Position controller (8)-(9): the PD law, its stage masks and the thrust projection."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -21,7 +22,7 @@ from quadrecover.vehicle import G
 GAINS = PositionGains(
     p_xy=10.0, p_z=15.0, d_xy=4.0, d_z=6.0,
     max_position_error_xy=100.0, max_position_error_z=100.0,
-    max_velocity_error_xy=100.0, max_velocity_error_z=100.0,
+    max_velocity_error_xy=100.0, max_velocity_error_z=100.0, d_z_quadratic=0.0,
 )
 NAN3 = (math.nan, math.nan, math.nan)
 
@@ -67,7 +68,7 @@ def test_eq8_each_mask_switches_exactly_its_term():
 
 
 def test_eq8_errors_saturate_before_the_gains():
-    gains = PositionGains(10.0, 15.0, 4.0, 6.0, 0.6, 0.3, 1.0, 0.75)
+    gains = PositionGains(10.0, 15.0, 4.0, 6.0, 0.6, 0.3, 1.0, 0.75, 0.0)
     a = desired_acceleration((10.0, 0.0, 10.0), (0, 0, 0), (0, 0, -10.0), (0, 0, 0), (0, 0, 0), gains, GainMask(True, True, False, True))
     assert a[0] == pytest.approx(10.0 * 0.6)
     assert a[2] == pytest.approx(G + 15.0 * 0.3 - 6.0 * 0.75)
@@ -101,10 +102,38 @@ def test_eq9_projects_on_the_current_body_z_axis():
 
 def test_gains_reject_negative_or_nonfinite_values():
     with pytest.raises(ConfigError):
-        PositionGains(-1.0, 15.0, 4.0, 6.0, 0.6, 0.3, 1.0, 0.75)
+        PositionGains(-1.0, 15.0, 4.0, 6.0, 0.6, 0.3, 1.0, 0.75, 0.0)
     with pytest.raises(ConfigError):
-        PositionGains(10.0, float("nan"), 4.0, 6.0, 0.6, 0.3, 1.0, 0.75)
+        PositionGains(10.0, float("nan"), 4.0, 6.0, 0.6, 0.3, 1.0, 0.75, 0.0)
     with pytest.raises(ConfigError):
         AccelerationLimits(a_z_min=0.0, tilt_max=0.5)
     with pytest.raises(ConfigError):
         AccelerationLimits(a_z_min=1.0, tilt_max=2.0)
+
+
+def test_stage2_quadratic_braking_adds_e_abs_e_only_without_the_height_term():
+    # GIVEN k_q = 2 and a vertical velocity error e = +2 m/s (falling at 2 m/s, v_ref = 0)
+    gains = dataclasses.replace(GAINS, d_z_quadratic=2.0)
+    stage2 = GainMask(p_xy=False, p_z=False, d_xy=False, d_z=True)
+    stage3 = GainMask(p_xy=False, p_z=True, d_xy=False, d_z=True)
+    v_hat = (math.nan, math.nan, -2.0)
+    r_hat = (math.nan, math.nan, 1.0)
+    # WHEN stage 2 runs (no height term) THEN a_z = g + d_z e + k_q e|e|
+    a2 = desired_acceleration(NAN3, r_hat, (0, 0, 0), v_hat, (0, 0, 0), gains, stage2)
+    assert a2[2] == pytest.approx(G + 6.0 * 2.0 + 2.0 * 4.0)
+    # the sign follows e: climbing at 2 m/s brakes downwards by the same amount
+    a2_up = desired_acceleration(NAN3, r_hat, (0, 0, 0), (math.nan, math.nan, 2.0), (0, 0, 0), gains, stage2)
+    assert a2_up[2] == pytest.approx(G - 6.0 * 2.0 - 2.0 * 4.0)
+    # WHEN the height term is on (stage 3) THEN (8) is the paper's, k_q unused
+    a3 = desired_acceleration((0, 0, 1.0), r_hat, (0, 0, 0), v_hat, (0, 0, 0), gains, stage3)
+    assert a3[2] == pytest.approx(G + 6.0 * 2.0)
+    # k_q = 0 is the paper's stage 2
+    a0 = desired_acceleration(NAN3, r_hat, (0, 0, 0), v_hat, (0, 0, 0), GAINS, stage2)
+    assert a0[2] == pytest.approx(G + 6.0 * 2.0)
+
+
+def test_stage2_quadratic_braking_uses_the_clipped_error():
+    gains = dataclasses.replace(GAINS, d_z_quadratic=2.0, max_velocity_error_z=1.0)
+    stage2 = GainMask(p_xy=False, p_z=False, d_xy=False, d_z=True)
+    a = desired_acceleration(NAN3, (0, 0, 1.0), (0, 0, 0), (0, 0, -5.0), (0, 0, 0), gains, stage2)
+    assert a[2] == pytest.approx(G + 6.0 * 1.0 + 2.0 * 1.0)

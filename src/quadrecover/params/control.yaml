@@ -16,6 +16,11 @@ control:
     # a throw stage 2 must brake several m/s with the thrust the vehicle has: 3 m/s allows
     # 18 m/s^2, about the vehicle's full collective. Assumption (recovery needs full braking).
     max_velocity_error_z: 3.0
+    # 1/m, k_q: in stage 2 the vertical velocity term is d_z e + k_q e|e| (control/position.py),
+    # so that braking stays near full thrust down to ~1 m/s instead of fading with time
+    # constant 1/d_z (stopping distance v/d_z). 0 = the paper's (8). Assumption, tuned on the
+    # seeded outdoor throws (issue 3 campaign, seed 0; 3, 6 and 12 measured alike).
+    d_z_quadratic: 6.0
   acceleration:            # bounds on a_des before (9)-(10)
     # m/s^2, smallest vertical a_des: braking a climb never asks for a downward thrust axis.
     # Assumption: 0.2 g.
@@ -49,6 +54,17 @@ control:
     # idle below it, the smallest change to the paper. Assumption (k = -1, g / cos tilt, did not
     # save the two throws it was tried on; k = 1 was not measured).
     stage1_tilt_exponent: 0.0
+    # 1/s, k_b of the "brake" stage-1 law c = clip((g - k_b vz) / cos tilt, c_idle, c_max) while
+    # the thrust axis points up (idle while it points down; control/thrust.py). Assumption:
+    # d_z, the stage-2 gain, so the braking starts with stage 2's law.
+    stage1_brake_gain: 6.0
+  allocation:              # saturation of (6)-(7) (control/allocation.py); the paper does not say
+    # true: when the collective does not fit, shift the diagonal rotor pairs (1,3) and (2,4)
+    # separately (their difference is yaw torque): the collective comes before yaw, and more of
+    # it is reachable with a given roll/pitch torque (e.g. near full thrust while levelling).
+    # false: one common shift of all four rotors, yaw scaled (the earlier behaviour).
+    # Assumption (yaw is the least important axis in recovery); measured on the outdoor throws.
+    collective_from_yaw: true
 supervisor:                # stage thresholds, Sec. III-B
   tilt_threshold: 0.3490658503988659   # rad (20 deg), 1->2. Paper, Sec. III-B 1.
   rate_xy_threshold: 10.0              # rad/s, 1->2 |omega_xy|. Paper, Sec. III-B 1.

@@ -19,6 +19,20 @@ roll/pitch authority is what matters; yaw is weak and least important for recove
 A request that fits is returned unchanged, so unsaturated allocation is exactly (6)–(7)
 inverted.
 
+Pairwise collective (``AllocationParams.collective_from_yaw``, beyond the paper, which does
+not say how it saturates). Steps 2–3 above shift all four rotors by the same amount. But the
+diagonal pairs (1, 3) and (2, 4) can be shifted separately: ``t_13 = t + Z`` and
+``t_24 = t − Z`` leave τ_x and τ_y alone (each pair's difference is fixed by X, Y) and change
+only the collective (their mean) and the yaw torque (their difference). With the option on,
+step 2 becomes: the collective 2 (t_13 + t_24) is the requested one if some pair of shifts
+fits, else the nearest that fits; and step 3: the yaw torque is the nearest to the request
+that keeps this collective (it may be smaller, zero or even of the other sign; yaw is the
+least important axis in recovery). The reachable collective for a given roll/pitch torque
+then grows from [4 f_min − 4 lo, 4 f_max − 4 hi] to [2 f_min − 2 lo_13 + 2 f_min − 2 lo_24,
+...]: e.g. at the largest diagonal torque (one rotor full, the opposite one idle) the
+collective can go down to f_max + 3 f_min instead of 2 (f_max + f_min), and near full thrust
+a roll/pitch correction costs half as much collective. Off: the behaviour above, unchanged.
+
 Pure function on floats; ``Mixer`` holds the coefficients derived once from the vehicle.
 """
 
@@ -33,6 +47,19 @@ from ...vehicle import VehicleParams
 
 
 @dataclass(frozen=True, slots=True)
+class AllocationParams:
+    """How saturation is resolved (source: control.yaml, ``control.allocation``)."""
+
+    # True: the collective may use the yaw mode of the rotor pairs (module doc, "Pairwise
+    # collective"); False: one common shift of all rotors (steps 2–3), the previous behaviour.
+    collective_from_yaw: bool
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.collective_from_yaw, bool):
+            raise ConfigError(f"collective_from_yaw must be true or false, got {self.collective_from_yaw!r}")
+
+
+@dataclass(frozen=True, slots=True)
 class Mixer:
     """Coefficients of (6)–(7) solved for the thrusts, and the rotor thrust limits."""
 
@@ -41,6 +68,7 @@ class Mixer:
     inv_4k: float  # 1/m, 1 / (4 κ) of (7)
     f_min: float  # N, lowest rotor thrust (idle)
     f_max: float  # N, highest rotor thrust
+    pairwise: bool = False  # AllocationParams.collective_from_yaw (module doc)
 
     def __post_init__(self) -> None:
         check_positive("mass", self.mass)
@@ -52,9 +80,11 @@ class Mixer:
             raise ConfigError(f"f_min ({self.f_min}) must be below f_max ({self.f_max})")
 
     @staticmethod
-    def of(vehicle: VehicleParams) -> "Mixer":
+    def of(vehicle: VehicleParams, params: AllocationParams | None = None) -> "Mixer":
+        """The vehicle's mixer; ``params`` None keeps the common-shift saturation (steps 2–3)."""
         a = math.sqrt(2.0) / 2.0 * vehicle.arm_length
-        return Mixer(vehicle.mass, 1.0 / (4.0 * a), 1.0 / (4.0 * vehicle.kappa), vehicle.thrust_min, vehicle.thrust_max)
+        pairwise = bool(params.collective_from_yaw) if params is not None else False
+        return Mixer(vehicle.mass, 1.0 / (4.0 * a), 1.0 / (4.0 * vehicle.kappa), vehicle.thrust_min, vehicle.thrust_max, pairwise)
 
 
 class Allocated(NamedTuple):
@@ -66,7 +96,7 @@ class Allocated(NamedTuple):
     f4: float  # N, rotor 4 (rear-left)
     c: float  # m/s², collective actually applied (after the shift of step 2)
     rp_scale: float  # 1 = roll/pitch torque as asked, < 1 = scaled (step 1)
-    yaw_scale: float  # 1 = yaw torque as asked, < 1 = scaled (step 3)
+    yaw_scale: float  # applied / asked yaw torque: 1 = as asked, < 1 = scaled (step 3); pairwise may give < 0 or > 1
 
 
 _new = tuple.__new__  # builds an Allocated without NamedTuple's Python-level __new__ (hot path)
@@ -127,6 +157,8 @@ def allocate_thrusts(c_des: float, tau_des, mixer: Mixer) -> Allocated:
         r4 *= rp_scale
         lo *= rp_scale
         hi *= rp_scale
+    if mixer.pairwise:
+        return _pairwise(t, Z, r1, r2, r3, r4, rp_scale, mixer)
     r = (r1, r2, r3, r4)
     # keep the collective if some yaw fraction fits with it (steps 2 and 3 in one)
     s_lo, s_hi = _yaw_interval(t, r, Z, f_min, f_max)
@@ -151,3 +183,39 @@ def allocate_thrusts(c_des: float, tau_des, mixer: Mixer) -> Allocated:
     f3 = f_min if f3 < f_min else (f_max if f3 > f_max else f3)
     f4 = f_min if f4 < f_min else (f_max if f4 > f_max else f4)
     return _new(Allocated, (f1, f2, f3, f4, 4.0 * t / mixer.mass, rp_scale, yaw_scale))
+
+
+def _pairwise(t: float, Z: float, r1: float, r2: float, r3: float, r4: float, rp_scale: float, mixer: Mixer) -> Allocated:
+    """Steps 2–3 with separate shifts t_13 = t + z, t_24 = t − z of the diagonal pairs.
+
+    Each pair fits when its shift lies in [f_min − min(r_i, r_j), f_max − max(r_i, r_j)];
+    both intervals are non-empty after step 1 (each pair's spread is at most f_max − f_min).
+    The sum t_13 + t_24 (collective) is clamped first, then the difference (yaw) is clamped
+    within what keeps that sum."""
+    f_min = mixer.f_min
+    f_max = mixer.f_max
+    lo13 = f_min - (r1 if r1 < r3 else r3)
+    hi13 = f_max - (r1 if r1 > r3 else r3)
+    lo24 = f_min - (r2 if r2 < r4 else r4)
+    hi24 = f_max - (r2 if r2 > r4 else r4)
+    s = 2.0 * t  # t_13 + t_24
+    s_lo = lo13 + lo24
+    s_hi = hi13 + hi24
+    s = s_lo if s < s_lo else (s_hi if s > s_hi else s)
+    d = 2.0 * Z  # t_13 − t_24 (yaw)
+    d_lo = max(2.0 * lo13 - s, s - 2.0 * hi24)
+    d_hi = min(2.0 * hi13 - s, s - 2.0 * lo24)
+    d = d_lo if d < d_lo else (d_hi if d > d_hi else d)
+    t13 = 0.5 * (s + d)
+    t24 = 0.5 * (s - d)
+    f1 = t13 + r1
+    f2 = t24 + r2
+    f3 = t13 + r3
+    f4 = t24 + r4
+    # rounding guard only
+    f1 = f_min if f1 < f_min else (f_max if f1 > f_max else f1)
+    f2 = f_min if f2 < f_min else (f_max if f2 > f_max else f2)
+    f3 = f_min if f3 < f_min else (f_max if f3 > f_max else f3)
+    f4 = f_min if f4 < f_min else (f_max if f4 > f_max else f4)
+    yaw_scale = d / (2.0 * Z) if Z != 0.0 else 1.0
+    return _new(Allocated, (f1, f2, f3, f4, 2.0 * s / mixer.mass, rp_scale, yaw_scale))

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ...config import PARAMS_DIR, ConfigError, from_mapping, load_yaml
+from .allocation import AllocationParams
 from .attitude import AttitudeGains
 from .position import AccelerationLimits, PositionGains
 from .rates import RateGains
@@ -14,13 +15,14 @@ from .thrust import ThrustParams
 
 @dataclass(frozen=True, slots=True)
 class ControlParams:
-    """Gains and limits of (8)–(21) and the stage-1 thrust."""
+    """Gains and limits of (8)–(21), the stage-1 thrust and the allocation saturation."""
 
     position: PositionGains  # (8)
     acceleration: AccelerationLimits  # bounds on a_des before (9)–(10)
     attitude: AttitudeGains  # (15), (20)
     rates: RateGains  # (21)
     thrust: ThrustParams  # c_des limit and stage-1 thrust
+    allocation: AllocationParams  # saturation of (6)–(7)
 
     def __post_init__(self) -> None:
         if self.acceleration.a_z_min >= self.thrust.c_max:

@@ -8,6 +8,13 @@ anything nor reads its estimate, so an unknown horizontal position or velocity m
 All functions are pure, take length-3 sequences (tuples or arrays, world frame) and return
 float tuples: the 500 Hz path calls them every tick, and plain float maths is several times
 faster than small numpy calls here.
+
+Stage-2 braking (beyond the paper, ``PositionGains.d_z_quadratic``): while the height term is
+off (stage 2, vertical velocity control), the vertical velocity term is d_z e + k_q e |e|
+instead of d_z e (e = v_ref,z − v̂_z, after the clip). The linear law lets the deceleration
+fade with the speed (time constant 1/d_z, a stopping distance |v|/d_z); the added term keeps
+the braking near full thrust down to lower speeds, so a fast fall stops in about v²/(2 a)
+instead. Small errors (|e| ≪ d_z / k_q) see the paper's law. k_q = 0 is (8) unchanged.
 """
 
 from __future__ import annotations
@@ -33,9 +40,10 @@ class PositionGains:
     max_position_error_z: float  # m, |z_ref − ẑ| clip
     max_velocity_error_xy: float  # m/s, horizontal |v_ref − v̂| clip before D_pos
     max_velocity_error_z: float  # m/s, |v_ref,z − v̂_z| clip
+    d_z_quadratic: float  # 1/m, k_q of the stage-2 braking term k_q e|e| (module doc; 0 = paper)
 
     def __post_init__(self) -> None:
-        for name in ("p_xy", "p_z", "d_xy", "d_z"):
+        for name in ("p_xy", "p_z", "d_xy", "d_z", "d_z_quadratic"):
             check_nonnegative(name, getattr(self, name))
         for name in ("max_position_error_xy", "max_position_error_z", "max_velocity_error_xy", "max_velocity_error_z"):
             check_positive(name, getattr(self, name))
@@ -82,6 +90,7 @@ def desired_acceleration(r_ref, r_hat, v_ref, v_hat, a_ref, gains: PositionGains
     """(8) a_des = P_pos (r_ref − r̂) + D_pos (v_ref − v̂) + a_ref − g, with g = [0, 0, −g].
 
     Errors are saturated (``max_*_error``) before the gains, horizontally as a vector.
+    Without the height term (stage 2) the vertical velocity term adds d_z_quadratic e|e|.
     Terms switched off by ``mask`` are skipped entirely: their estimates are not read.
     Returns a_des in m/s², world frame, before ``limit_acceleration``.
     """
@@ -99,7 +108,10 @@ def desired_acceleration(r_ref, r_hat, v_ref, v_hat, a_ref, gains: PositionGains
         ax += gains.d_xy * ex
         ay += gains.d_xy * ey
     if mask.d_z:
-        az += gains.d_z * _clip(v_ref[2] - v_hat[2], gains.max_velocity_error_z)
+        e = _clip(v_ref[2] - v_hat[2], gains.max_velocity_error_z)
+        az += gains.d_z * e
+        if not mask.p_z:  # stage 2: braking term (module doc)
+            az += gains.d_z_quadratic * e * (e if e > 0.0 else -e)
     return (ax, ay, az)
 
 

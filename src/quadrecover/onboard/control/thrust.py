@@ -12,16 +12,31 @@ axis points down (θ >= 90°); above the horizon k sets the shape: k = 1 follows
 component of the thrust axis, k = 0 is g (the paper's value) and k = −1 is g / cos θ, the
 thrust whose vertical part holds the vertical speed. Torque authority is unaffected: the allocation
 raises the collective above idle as far as the roll/pitch torque needs (allocation.py, step 2).
+
+"brake" (beyond the paper): idle while the thrust axis points down, and as soon as it has an
+upward component, the thrust whose vertical part is stage 2's braking law (8) on the
+vertical velocity,
+
+    c = clip((g − k_b v̂_z) / cos θ, c_idle, c_max)  for cos θ > 0,  c_idle otherwise,
+
+with k_b = ``stage1_brake_gain`` and v̂_z the vertical velocity the stack dead-reckons from
+the IMU since the vehicle was last still in the hand (its ``height_init_velocity`` "imu").
+Without a velocity (v̂_z NaN, the stack does not pass one) the vehicle is taken to be falling,
+c = c_max above the horizon: after a throw stage 1 lasts a few tenths of a second, and the
+lowest throws are the ones that fall while being uprighted. The horizontal part of that thrust
+is not controlled in stage 1 either way (the paper's c = g has one as well).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ...config import ConfigError, check_positive, check_range
+import math
+
+from ...config import ConfigError, check_nonnegative, check_positive, check_range
 from ...vehicle import G
 
-STAGE1_MODES = ("paper", "tilt_shaped")
+STAGE1_MODES = ("paper", "tilt_shaped", "brake")
 
 
 @dataclass(frozen=True, slots=True)
@@ -30,23 +45,34 @@ class ThrustParams:
 
     c_max: float  # m/s², upper limit of the mass-normalised collective c_des
     stage1_thrust: str  # "paper" (c = g, Sec. III-B 1) or "tilt_shaped" (see module doc)
-    stage1_tilt_exponent: float  # 1, k of the tilt-shaped law in [-1, 10] (ignored for "paper")
+    stage1_tilt_exponent: float  # 1, k of the tilt-shaped law in [-1, 10] (only "tilt_shaped")
+    stage1_brake_gain: float  # 1/s, k_b of the "brake" law on the vertical velocity (only "brake")
 
     def __post_init__(self) -> None:
         check_positive("c_max", self.c_max)
+        check_nonnegative("stage1_brake_gain", self.stage1_brake_gain)
         if self.stage1_thrust not in STAGE1_MODES:
             raise ConfigError(f"stage1_thrust must be one of {', '.join(STAGE1_MODES)}, got {self.stage1_thrust!r}")
         check_range("stage1_tilt_exponent", self.stage1_tilt_exponent, -1.0, 10.0)
 
 
-def stage1_thrust(cos_tilt: float, params: ThrustParams, c_idle: float) -> float:
+def stage1_thrust(cos_tilt: float, params: ThrustParams, c_idle: float, vz_hat: float = math.nan) -> float:
     """Mass-normalised collective in stage 1 (m/s²) for the current cos θ = e_z^B · e_z^W.
 
-    "paper": c = g (Sec. III-B 1). "tilt_shaped": see the module doc."""
-    if params.stage1_thrust == "paper":
+    "paper": c = g (Sec. III-B 1). "tilt_shaped", "brake": see the module doc; ``vz_hat``
+    (m/s, world z up, NaN = unknown) is only read by "brake"."""
+    mode = params.stage1_thrust
+    if mode == "paper":
         return G
     if cos_tilt <= 0.0:
         return c_idle
+    if mode == "brake":
+        if vz_hat != vz_hat:  # unknown: assume falling
+            return params.c_max
+        c = (G - params.stage1_brake_gain * vz_hat) / cos_tilt
+        if c > params.c_max:
+            return params.c_max
+        return c if c > c_idle else c_idle
     c = G * cos_tilt**params.stage1_tilt_exponent
     if c > params.c_max:
         c = params.c_max
