@@ -162,7 +162,7 @@ class Imu:
         st[_RWA] = params.acc_bias_random_walk * math.sqrt(dt)  # m/s² per sample
         self._st = st  # lever arm, biases b_g, b_a (zero until start), constants
         self._noise = np.empty((0, 12))
-        self._i = 0
+        self._i = 0  # next row of _noise
 
     @property
     def gyro_bias(self) -> np.ndarray:
@@ -183,12 +183,13 @@ class Imu:
         self._i = 0
 
     def sample(self, truth: TruthState, t: float, rng: np.random.Generator) -> ImuSample:
-        if self._i >= len(self._noise):
+        i = self._i
+        if i >= self._noise.shape[0]:
             self._noise = rng.standard_normal((_BLOCK, 12))
-            self._i = 0
+            i = 0
+        self._i = i + 1
         b = np.empty(6)  # one allocation, two views
-        measure(truth.q_WB, truth.a_W, truth.omega_B, truth.alpha_B, self._st, self._noise, self._i, b)
-        self._i += 1
+        measure(truth.q_WB, truth.a_W, truth.omega_B, truth.alpha_B, self._st, self._noise, i, b)
         return ImuSample(t, b[:3], b[3:])
 
 

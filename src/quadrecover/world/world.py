@@ -69,6 +69,9 @@ def default_sensors() -> list:
     return [Imu(load_imu_params()), Rangefinder(load_rangefinder_params())]
 
 
+_F64 = np.dtype(np.float64)
+
+
 class _Scheduled:
     __slots__ = ("sensor", "rng", "t0", "period", "n", "t_next")
 
@@ -139,6 +142,7 @@ class World:
             self._s[dyn.S_WIND0 : dyn.S_WIND0 + 3] = w
             self._s[dyn.S_WIND1 : dyn.S_WIND1 + 3] = w
             self._free = False
+        self._truth_part = self._s[: dyn.S_WIND0]  # view: state, ẋ, thrusts (what a truth copies)
         for s in sensors:
             self.add_sensor(s)
 
@@ -181,7 +185,7 @@ class World:
     def step(self, thrust_cmd_N) -> list:
         """Advance one physics step with rotor thrust commands (N, 4); return the messages due in it."""
         cmd = thrust_cmd_N
-        if type(cmd) is not np.ndarray or cmd.dtype != np.float64:
+        if type(cmd) is not np.ndarray or cmd.dtype is not _F64:
             cmd = np.asarray(cmd, dtype=np.float64)
         n = self._n
         if self._free:  # one compiled RK4 step with ground contact: the hot loop
@@ -260,7 +264,7 @@ class World:
         t = self.t
         if not self._free:
             return self._hand_truth(t, self._hand.flat(t))
-        b = self._s[: dyn.S_WIND0].copy()  # [p v q ω | a (3) | q̇ (4, unused) | α (3) | f (4)]
+        b = self._truth_part.copy()  # [p v q ω | a (3) | q̇ (4, unused) | α (3) | f (4)]
         if self.ground_contact:  # the ground's normal force and friction
             dyn.contact_acceleration(b, self._kv)
         return TruthState(t, b[0:3], b[3:6], b[6:10], b[10:13], b[13:16], b[20:23], b[23:27])
