@@ -73,7 +73,7 @@ def jit_benchmarks() -> list[BenchResult]:
         warm = first_use_seconds(d)
     note = "one throw world until ground contact (~1.3 s held + fall), incl. its own simulation time"
     return [
-        BenchResult("world: import (numba included)", warm[0], cold[0], "s", 1, "median = filled cache, p90 = empty cache"),
+        BenchResult("world: import of the world modules (numba included)", warm[0], warm[0], "s", 1, "fresh process"),
         BenchResult("world: first use, empty numba cache (compiles every kernel)", cold[1], cold[1], "s", 1, note),
         BenchResult("world: first use, numba cache on disk (loads)", warm[1], warm[1], "s", 1, note),
     ]
@@ -90,7 +90,8 @@ def run_benchmarks(n: int = 20000) -> list[BenchResult]:
     results.append(_mean_per_step("world: mean per step, RK4 + IMU + range over 1 s simulated", w, cmd, 1000, 20,
                                   note="x 1000 = us per simulated s; aim: a few ms per simulated s"))  # fmt: skip
     # CPU time of this process: less disturbed than wall time when the machine is shared
-    results.append(_mean_per_step("world: mean per step, RK4 + IMU + range, CPU time", w, cmd, 1000, 20, time.process_time))
+    results.append(_mean_per_step("world: mean per step, RK4 + IMU + range, CPU time", w, cmd, 1000, 20, time.process_time,
+                                  note="x 1000 = us per simulated s"))  # fmt: skip
     w = _flying_world([])
     results.append(time_per_call("world: physics RK4 step, no sensors (1 kHz)", lambda: w.step(cmd), n))
     w = World(handling_scenario(600.0, np.random.default_rng(1)), v, default_sensors(), np.random.default_rng(0))
