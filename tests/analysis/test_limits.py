@@ -7,6 +7,9 @@ import numpy as np
 import pytest
 
 from quadrecover.analysis.limits import (
+    IDEAL,
+    MOTOR_LAG,
+    detect_29,
     LimitParams,
     ReleaseState,
     alpha_max,
@@ -102,3 +105,106 @@ def test_physically_unrecoverable_takes_a_throw_scenario():
     sc = ThrowScenario.build(1.0, UPSIDE_DOWN, (0.0, 0.0, 0.0), (0.0, 0.0, -6.0))
     bad, detail = physically_unrecoverable(sc, VEHICLE)
     assert bad and detail["release height (m)"] == 1.0
+
+
+# ---- motor lag and the (29) detection-delay variant ----------------------------------------
+
+TAU = VEHICLE.motor_time_constant
+NO_DRAG = dataclasses.replace(VEHICLE, rotor_drag=(0.0, 0.0), vertical_drag=0.0)
+
+
+def lag_integral(t):  # Λ(t) = ∫ (1 − e^{−u/τ}) du
+    return t - TAU * (1.0 - math.exp(-t / TAU))
+
+
+def lag_double_integral(t):  # ∫ Λ
+    return 0.5 * t * t - TAU * t + TAU * TAU * (1.0 - math.exp(-t / TAU))
+
+
+def test_motor_lag_rotation_from_rest_matches_closed_form():
+    # GIVEN rest, no final-rate limit WHEN the rotors lag from idle THEN the angle covered by
+    # T is α ∫Λ(T) (the speed grows as α Λ(t)); the bound T solves α ∫Λ(T) = D
+    for D in (0.3, 1.0, math.pi):
+        T = time_to_level(D, 0.0, ALPHA, 0.0, 1e9, tau=TAU)
+        assert ALPHA * lag_double_integral(T) == pytest.approx(D, rel=1e-3)
+        assert T > math.sqrt(2.0 * D / ALPHA)  # slower than instantaneous motors
+
+
+def test_motor_lag_bound_tends_to_the_ideal_one():
+    for tilt, rate in [(math.pi, 0.0), (2.0, 5.0), (1.0, 30.0)]:
+        ideal = time_to_level(tilt, rate, ALPHA)
+        assert time_to_level(tilt, rate, ALPHA, tau=1e-6) == pytest.approx(ideal, rel=1e-3, abs=1e-5)
+        assert time_to_level(tilt, rate, ALPHA, tau=TAU) > ideal
+
+
+def test_motor_lag_braking_a_level_fall_matches_closed_form():
+    # GIVEN a level vehicle falling at 5 m/s, no drag, rotors at idle at release: the best
+    # vertical acceleration is c_min − g + (c_max − c_min)(1 − e^{−t/τ}), so
+    # v(t) = v0 + (c_min − g) t + (c_max − c_min) Λ(t) and z = z0 + v0 t + (c_min − g) t²/2 + (c_max − c_min) ∫Λ
+    c_min = 4.0 * VEHICLE.thrust_min / VEHICLE.mass
+    c_max = 4.0 * VEHICLE.thrust_max / VEHICLE.mass
+    v0, z0 = -5.0, 3.0
+
+    def v(t):
+        return v0 + (c_min - G) * t + (c_max - c_min) * lag_integral(t)
+
+    lo, hi = 0.0, 2.0
+    for _ in range(100):  # v increases after its minimum; v(0) < 0 < v(2)
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if v(mid) < 0.0 else (lo, mid)
+    t_stop = hi
+    z_stop = z0 + v0 * t_stop + 0.5 * (c_min - G) * t_stop**2 + (c_max - c_min) * lag_double_integral(t_stop)
+    b = recovery_bound(state(vz=v0, height=z0), NO_DRAG, LimitParams(dt=1e-4, motor_lag=True))
+    assert b.z_min_upper == pytest.approx(z_stop, abs=2e-3)
+    assert b.t_z_min == pytest.approx(t_stop, abs=1e-3)
+    ideal = recovery_bound(state(vz=v0, height=z0), NO_DRAG, LimitParams(dt=1e-4))
+    assert b.z_min_upper < ideal.z_min_upper
+
+
+def test_detection_delay_spins_torque_free_then_bounds_from_there():
+    # GIVEN a level release spinning about the body x axis (a principal axis: the torque-free
+    # motion is a constant rotation) WHEN the rotors idle for t_d THEN the tilt at t_d is
+    # p0 t_d with rate p0, and the bound continues from that state (rotor lag from t_d)
+    p0, t_d = 8.0, 0.04
+    b = recovery_bound(state(omega=(p0, 0.0, 0.0)), VEHICLE, detect_29(t_d))
+    expected = t_d + time_to_level(p0 * t_d, p0, ALPHA, tau=TAU)
+    assert b.t_level == pytest.approx(expected, rel=1e-6)
+    assert b.tilt0 == 0.0 and b.rate_xy0 == pytest.approx(p0)  # release values are reported
+
+
+def test_detection_delay_free_fall_matches_closed_form_while_idle():
+    # GIVEN level, at rest, no drag, a long delay WHEN idle THEN z falls as (c_min − g) t²/2
+    c_min = 4.0 * VEHICLE.thrust_min / VEHICLE.mass
+    t_d = 0.3
+    b = recovery_bound(state(height=5.0), NO_DRAG, LimitParams(dt=1e-4, detection_delay=t_d))
+    a = G - c_min
+    # afterwards the instantaneous-motor bound stops the fall at full thrust
+    a_up = 4.0 * VEHICLE.thrust_max / VEHICLE.mass - G
+    v_d = a * t_d
+    assert b.z_min_upper == pytest.approx(5.0 - 0.5 * a * t_d**2 - v_d**2 / (2.0 * a_up), abs=2e-3)
+
+
+def test_variants_only_tighten():
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        st = ReleaseState(rng.uniform(1.0, 2.0), (0.0, 0.0, rng.uniform(-3.0, 1.0)), tuple(q), tuple(rng.normal(size=3) * 6.0))
+        ideal = recovery_bound(st, VEHICLE, IDEAL)
+        lag = recovery_bound(st, VEHICLE, MOTOR_LAG)
+        det = recovery_bound(st, VEHICLE, detect_29(0.04))
+        assert lag.t_stage2 >= ideal.t_stage2 - 1e-9 and lag.z_min_upper <= ideal.z_min_upper + 1e-9
+        assert det.z_min_upper <= lag.z_min_upper + 1e-9
+    assert recovery_bound(st, VEHICLE, detect_29(0.0)) == lag
+
+
+def test_limit_params_reject_negative_delay():
+    with pytest.raises(ValueError):
+        LimitParams(detection_delay=-0.01)
+
+
+def test_physically_unrecoverable_names_its_variant():
+    _, ideal = physically_unrecoverable(state(), VEHICLE)
+    _, det = physically_unrecoverable(state(), VEHICLE, detect_29(0.042))
+    assert ideal["variant"] == "physics, instantaneous rotors"
+    assert "(29)" in det["variant"] and "42.0 ms" in det["variant"]

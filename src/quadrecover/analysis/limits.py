@@ -42,9 +42,37 @@ comparison of ODEs every achievable height and vertical speed stays between the 
 - the vertical motion cannot be stopped (|ż| ≤ ε) before the first t after levelling with
   ż_lo(t) ≤ ε and ż_hi(t) ≥ −ε: the bound `t_stop`.
 
-Idealisations (all optimistic, so the bounds stay lower bounds): instantaneous motors (no lag),
-gyroscopic coupling neglected (above), horizontal-to-vertical drag coupling neglected, ground
-contact only when the centre of mass reaches the clearance height.
+Idealisations (all optimistic, so the bounds stay lower bounds): instantaneous motors (unless
+``motor_lag``, below), gyroscopic coupling neglected (above), horizontal-to-vertical drag
+coupling and wind neglected, ground contact only when the centre of mass reaches the clearance
+height, the release rate counted as turning towards level (its direction is not used), and
+torque and thrust limits taken independently (the rotors cannot give full roll/pitch torque and
+full collective at once; that coupling is not used).
+
+Motor lag (``LimitParams.motor_lag``, physics of the vehicle). Each rotor follows its command
+with the first-order lag ḟ_i = (f_cmd − f_i)/τ_m (vehicle.yaml ``motor_time_constant``), and
+the vehicle leaves the hand with its rotors at idle (the hand-held state of the paper's stack:
+rotors idle until (29) fires). Then, t' after the rotors may first leave idle, every rotor has
+u_i = f_i − f_min ∈ [0, Δ λ(t')] with λ(t') = 1 − exp(−t'/τ_m), whatever was commanded. The
+torque square and the collective range above shrink by λ:
+
+    |ṡ| ≤ α_max λ(t'),   c ≤ c_min + (c_max − c_min) λ(t'),
+
+so s(t) ≤ s_0 + α_max Λ(t') with Λ(t') = ∫λ = t' − τ_m (1 − exp(−t'/τ_m)), and the tilt is at
+least d_0 − s_0 t' − α_max ∫Λ, ∫Λ = t'²/2 − τ_m t' + τ_m² (1 − exp(−t'/τ_m)). The same
+comparison of ODEs then gives the envelopes; `time_to_level` takes τ_m and integrates the
+speed profile min(s_0 + α Λ(t), s_f + α (Λ(T) − Λ(t))) numerically. τ_m → 0 gives the ideal
+bound back. (Reversing a torque also takes time under lag; that is not used.)
+
+Detection delay (``LimitParams.detection_delay``, *not* physics, a separate named variant):
+"unrecoverable for any stack that must first detect the release with (29)" and keeps its
+rotors at idle until then, t_d seconds after release (the detector's latency on that throw,
+or a lower bound on it). Until t_d all four rotors are at idle, so roll, pitch and yaw torque
+are exactly zero (equal thrusts in (7)) and the collective is c_min: the attitude follows the
+torque-free Euler equations J ω̇ = −ω × J ω, integrated exactly (RK4) from the release state,
+and the vertical envelopes use that known tilt with c = c_min. From t_d on the bound above
+applies to the propagated attitude and rates (with the motor lag starting at t_d when
+``motor_lag``). Only the rotors' idling is assumed; the stack's estimates and laws are not.
 """
 
 from __future__ import annotations
@@ -76,6 +104,30 @@ class LimitParams:
     ground_clearance: float = 0.0  # m, centre-of-mass height at which the vehicle touches (optimistic)
     dt: float = 5e-4  # s, integration step of the vertical envelopes
     horizon: float = 20.0  # s, longest time integrated
+    # first-order rotor lag (vehicle.motor_time_constant) from idle at release (module doc)
+    motor_lag: bool = False
+    # s, variant "any stack that must first detect the release with (29)": rotors at idle
+    # (zero torque, c = c_min) for this long after release (module doc). 0 = physics only.
+    detection_delay: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("stage2_tilt", "stage2_rate", "stop_speed", "detection_delay"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if not (self.dt > 0.0 and self.horizon > 0.0):
+            raise ValueError("dt and horizon must be positive")
+
+
+# The named variants of the bound (module doc). IDEAL is the physics with instantaneous motors;
+# MOTOR_LAG adds the vehicle's rotor lag; ``detect_29(t_d)`` adds the release-detection delay.
+IDEAL = LimitParams()
+MOTOR_LAG = LimitParams(motor_lag=True)
+
+
+def detect_29(delay: float, motor_lag: bool = True) -> LimitParams:
+    """Variant "unrecoverable for any stack that must first detect the release with (29)":
+    rotors at idle for ``delay`` s after release (e.g. the throw's measured launch latency)."""
+    return LimitParams(motor_lag=motor_lag, detection_delay=float(delay))
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,9 +171,73 @@ def _area(T: float, s0: float, sf: float, alpha: float) -> float:
     return s0 * t_cross + 0.5 * alpha * t_cross**2 + sf * rest + 0.5 * alpha * rest**2
 
 
-def time_to_level(tilt0: float, rate_xy0: float, alpha: float, tilt_f: float = 0.0, rate_f: float = 0.0) -> float:
-    """Bang-bang lower bound (s) on reaching tilt ≤ tilt_f with |ω_xy| ≤ rate_f (derivation above)."""
+def _lag_integral(t: float, tau: float) -> float:
+    """Λ(t) = ∫_0^t (1 − e^{−u/τ}) du (= t for τ = 0): the speed gain per unit α_max under lag."""
+    if tau <= 0.0:
+        return t
+    return t - tau * (1.0 - math.exp(-t / tau))
+
+
+def _lag_double_integral(t: float, tau: float) -> float:
+    """∫_0^t Λ(u) du = t²/2 − τ t + τ² (1 − e^{−t/τ}) (= t²/2 for τ = 0)."""
+    if tau <= 0.0:
+        return 0.5 * t * t
+    return 0.5 * t * t - tau * t + tau * tau * (1.0 - math.exp(-t / tau))
+
+
+def _area_lag(T: float, s0: float, sf: float, alpha: float, tau: float, n: int = 400) -> float:
+    """``_area`` under the lag envelope |ṡ| ≤ α (1 − e^{−t/τ}): ∫ min(s0 + αΛ(t), sf + α(Λ(T) − Λ(t))).
+
+    Midpoint rule on n panels; the integrand is a minimum of two monotone functions, so the
+    error is O(T²α/n²) (far below the other idealisations; a test checks the τ → 0 limit)."""
+    if T <= 0.0:
+        return 0.0
+    h = T / n
+    LT = _lag_integral(T, tau)
+    total = 0.0
+    for i in range(n):
+        t = (i + 0.5) * h
+        L = _lag_integral(t, tau)
+        a = s0 + alpha * L
+        b = sf + alpha * (LT - L)
+        total += a if a < b else b
+    return total * h
+
+
+def time_to_level(
+    tilt0: float, rate_xy0: float, alpha: float, tilt_f: float = 0.0, rate_f: float = 0.0, tau: float = 0.0
+) -> float:
+    """Bang-bang lower bound (s) on reaching tilt ≤ tilt_f with |ω_xy| ≤ rate_f (derivation above).
+
+    ``tau`` > 0: under the motor-lag envelope |ṡ| ≤ α (1 − e^{−t/τ}) from rotors at idle at t = 0."""
     distance = tilt0 - tilt_f
+    if tau > 0.0:
+        # time just to slow the rotation down: α Λ(T) ≥ s0 − sf (Λ increasing)
+        need = rate_xy0 - rate_f
+        lo = 0.0
+        hi = max(need, 0.0) / alpha + tau + 1e-9
+        while _lag_integral(hi, tau) * alpha < need:
+            hi *= 2.0
+        if need > 0.0:
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                if alpha * _lag_integral(mid, tau) >= need:
+                    hi = mid
+                else:
+                    lo = mid
+            t_min = hi
+        else:
+            t_min = 0.0
+        if distance <= 0.0 or _area_lag(t_min, rate_xy0, rate_f, alpha, tau) >= distance:
+            return t_min
+        lo, hi = t_min, t_min + 2.0 * math.sqrt(max(distance, 0.0) / alpha) + 2.0 * tau + 1.0
+        for _ in range(60):  # _area_lag is increasing in T
+            mid = 0.5 * (lo + hi)
+            if _area_lag(mid, rate_xy0, rate_f, alpha, tau) >= distance:
+                hi = mid
+            else:
+                lo = mid
+        return hi
     t_min = max(0.0, (rate_xy0 - rate_f) / alpha)  # time just to slow the rotation down
     if distance <= 0.0 or _area(t_min, rate_xy0, rate_f, alpha) >= distance:
         return t_min
@@ -147,37 +263,104 @@ def _thrust_vertical_min(d: float, c_min: float, c_max: float) -> float:
     return c_min * c if c >= 0.0 else c_max * c  # H(d): min over c of c cos d
 
 
+def _torque_free_step(q, w, J, h):
+    """One RK4 step of q̇ = ½ q ⊗ [0, ω], J ω̇ = −ω × J ω (all rotors at idle: τ = 0)."""
+    jx, jy, jz = J
+
+    def deriv(q, w):
+        qw, qx, qy, qz = q
+        p, r_, s_ = w
+        dq = (
+            0.5 * (-qx * p - qy * r_ - qz * s_),
+            0.5 * (qw * p + qy * s_ - qz * r_),
+            0.5 * (qw * r_ + qz * p - qx * s_),
+            0.5 * (qw * s_ + qx * r_ - qy * p),
+        )
+        dw = ((jy - jz) * r_ * s_ / jx, (jz - jx) * s_ * p / jy, (jx - jy) * p * r_ / jz)
+        return dq, dw
+
+    def add(a, b, k):
+        return tuple(x + k * y for x, y in zip(a, b))
+
+    k1q, k1w = deriv(q, w)
+    k2q, k2w = deriv(add(q, k1q, 0.5 * h), add(w, k1w, 0.5 * h))
+    k3q, k3w = deriv(add(q, k2q, 0.5 * h), add(w, k2w, 0.5 * h))
+    k4q, k4w = deriv(add(q, k3q, h), add(w, k3w, h))
+    q = tuple(q[i] + h / 6.0 * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i]) for i in range(4))
+    w = tuple(w[i] + h / 6.0 * (k1w[i] + 2.0 * k2w[i] + 2.0 * k3w[i] + k4w[i]) for i in range(3))
+    n = math.sqrt(sum(x * x for x in q))
+    return tuple(x / n for x in q), w
+
+
+def _tilt_of(q) -> float:
+    qw, qx, qy, qz = q
+    c = 1.0 - 2.0 * (qx * qx + qy * qy)
+    return math.acos(max(-1.0, min(1.0, c)))
+
+
 def recovery_bound(state: ReleaseState, vehicle: VehicleParams, params: LimitParams = LimitParams()) -> RecoveryBound:
-    """Lower bounds on levelling and stopping, and whether the throw is physically unrecoverable."""
+    """Lower bounds on levelling and stopping, and whether the throw is physically unrecoverable.
+
+    ``params`` selects the variant (module doc): ``IDEAL`` (default), ``MOTOR_LAG``, or
+    ``detect_29(t_d)``. Times are from release in every variant."""
     q = q_normalize(np.asarray(state.q_WB, dtype=float))
-    tilt0 = float(tilt_angle(q))
-    rate_xy0 = math.hypot(state.omega_B[0], state.omega_B[1])
+    tilt_rel = float(tilt_angle(q))
+    rate_rel = math.hypot(state.omega_B[0], state.omega_B[1])
     alpha = alpha_max(vehicle)
-    t_level = time_to_level(tilt0, rate_xy0, alpha)
-    t_stage2 = time_to_level(tilt0, rate_xy0, alpha, params.stage2_tilt, params.stage2_rate)
+    tau = vehicle.motor_time_constant if params.motor_lag else 0.0
+    t_d = params.detection_delay
 
     m = vehicle.mass
     c_min, c_max = 4.0 * vehicle.thrust_min / m, 4.0 * vehicle.thrust_max / m  # (6)
     drags = (*vehicle.rotor_drag, vehicle.vertical_drag)
     k_big, k_small = max(drags) / m, min(drags) / m
-    d_pos = math.acos(min(1.0, G / c_max))  # below this tilt full thrust out-lifts gravity
 
     dt = params.dt
     z_hi = state.height
     v_hi = v_lo = float(state.v_W[2])
     z_min, t_z_min = z_hi, 0.0
-    t_stop = math.nan
     t = 0.0
+    # ---- detection delay: rotors at idle, torque-free rotation, c = c_min (known tilt)
+    qt = tuple(float(x) for x in q)
+    wt = tuple(float(x) for x in state.omega_B)
+    J = tuple(float(j) for j in vehicle.inertia)
+    while t < t_d - 1e-12:
+        h = min(dt, t_d - t)
+        d_now = _tilt_of(qt)
+        qt, wt = _torque_free_step(qt, wt, J, h)
+        d_mid = 0.5 * (d_now + _tilt_of(qt))
+        a_hi = -G + c_min * math.cos(d_mid) - (k_big if v_hi < 0.0 else k_small) * v_hi
+        a_lo = -G + c_min * math.cos(d_mid) - (k_big if v_lo > 0.0 else k_small) * v_lo
+        z_hi += h * (v_hi + 0.5 * h * a_hi)
+        v_hi += h * a_hi
+        v_lo += h * a_lo
+        t += h
+        if z_hi < z_min:
+            z_min, t_z_min = z_hi, t
+    tilt0 = _tilt_of(qt) if t_d > 0.0 else tilt_rel
+    rate_xy0 = math.hypot(wt[0], wt[1]) if t_d > 0.0 else rate_rel
+    t0 = t  # rotors may leave idle from here on
+
+    t_level = t0 + time_to_level(tilt0, rate_xy0, alpha, tau=tau)
+    t_stage2 = t0 + time_to_level(tilt0, rate_xy0, alpha, params.stage2_tilt, params.stage2_rate, tau=tau)
+
+    t_stop = math.nan
     eps = params.stop_speed
     while t < params.horizon:
         if math.isnan(t_stop) and t >= t_stage2 and v_lo <= eps and v_hi >= -eps:
             t_stop = t
-        d_lb = max(0.0, tilt0 - rate_xy0 * t - 0.5 * alpha * t * t)
-        if not math.isnan(t_stop) and d_lb <= d_pos and v_hi >= 0.0:
-            break  # from here on z_hi only rises
-        d_ub = min(math.pi, tilt0 + rate_xy0 * t + 0.5 * alpha * t * t)
-        a_hi = -G + _thrust_vertical_max(d_lb, c_min, c_max) - (k_big if v_hi < 0.0 else k_small) * v_hi
-        a_lo = -G + _thrust_vertical_min(d_ub, c_min, c_max) - (k_big if v_lo > 0.0 else k_small) * v_lo
+        # end of the step (the most favourable tilt and thrust of the step, keeping a bound),
+        # counted from when the rotors may first leave idle
+        tp = t - t0 + dt
+        sweep = rate_xy0 * tp + alpha * _lag_double_integral(tp, tau)
+        d_lb = max(0.0, tilt0 - sweep)
+        lam = 1.0 - math.exp(-tp / tau) if tau > 0.0 else 1.0
+        c_top = c_min + (c_max - c_min) * lam
+        if not math.isnan(t_stop) and c_top * math.cos(d_lb) >= G and v_hi >= 0.0:
+            break  # thrust and tilt bounds only improve: from here on z_hi only rises
+        d_ub = min(math.pi, tilt0 + sweep)
+        a_hi = -G + _thrust_vertical_max(d_lb, c_min, c_top) - (k_big if v_hi < 0.0 else k_small) * v_hi
+        a_lo = -G + _thrust_vertical_min(d_ub, c_min, c_top) - (k_big if v_lo > 0.0 else k_small) * v_lo
         z_hi += dt * (v_hi + 0.5 * dt * a_hi)
         v_hi += dt * a_hi
         v_lo += dt * a_lo
@@ -186,8 +369,8 @@ def recovery_bound(state: ReleaseState, vehicle: VehicleParams, params: LimitPar
             z_min, t_z_min = z_hi, t
     return RecoveryBound(
         alpha_max=alpha,
-        tilt0=tilt0,
-        rate_xy0=rate_xy0,
+        tilt0=tilt_rel,
+        rate_xy0=rate_rel,
         t_level=t_level,
         t_stage2=t_stage2,
         t_stop=t_stop,
@@ -219,4 +402,13 @@ def physically_unrecoverable(scenario, vehicle: VehicleParams, params: LimitPara
     detail["release height (m)"] = state.height
     detail["release vertical speed (m/s)"] = float(state.v_W[2])
     detail["ground clearance (m)"] = params.ground_clearance
+    detail["variant"] = variant_name(params)
     return bound.unrecoverable, detail
+
+
+def variant_name(params: LimitParams) -> str:
+    """What a bound with ``params`` claims, in words (for reports)."""
+    if params.detection_delay > 0.0:
+        lag = " and the rotor lag" if params.motor_lag else ""
+        return f"any stack that must first detect the release with (29), rotors idle for {params.detection_delay * 1e3:.1f} ms{lag}"
+    return "physics with the rotor lag from idle" if params.motor_lag else "physics, instantaneous rotors"
