@@ -208,3 +208,18 @@ def test_physically_unrecoverable_names_its_variant():
     _, det = physically_unrecoverable(state(), VEHICLE, detect_29(0.042))
     assert ideal["variant"] == "physics, instantaneous rotors"
     assert "(29)" in det["variant"] and "42.0 ms" in det["variant"]
+
+
+def test_rate_pointing_away_from_level_tightens_the_bound_but_stays_below_bang_bang():
+    # GIVEN 90 deg tilt about body x, rolling at 8 rad/s away from level or towards it
+    s0 = 8.0
+    q = tuple(q_from_axis_angle(np.array([1.0, 0.0, 0.0]), math.pi / 2))
+    away = recovery_bound(state(q=q, omega=(s0, 0.0, 0.0)), VEHICLE)
+    toward = recovery_bound(state(q=q, omega=(-s0, 0.0, 0.0)), VEHICLE)
+    # THEN turning around costs time and height the speed bound alone did not see
+    assert away.t_stage2 > toward.t_stage2 + 0.003
+    assert away.z_min_upper < toward.z_min_upper
+    # AND it is still a lower bound: the planar bang-bang (stop the roll at α_max, then level)
+    over = math.pi / 2 + s0 * s0 / (2.0 * ALPHA)
+    planar = s0 / ALPHA + time_to_level(over, 0.0, ALPHA, math.radians(20.0), 10.0)
+    assert away.t_stage2 <= planar

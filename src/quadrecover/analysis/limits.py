@@ -27,8 +27,11 @@ T = max(s_0/α, (−s_0 + 2 √(s_0²/2 + α d_0)) / α); for a vehicle at rest 
 (d_0 = π) it is 2 √(π/α), the time of a π rotation under maximum torque.
 
 Vertical. The thrust c ∈ [c_min, c_max] (c = Σf/m) acts along z_B, so its vertical part
-is c cos d. The tilt at time t is at least d_lb(t) = max(0, d_0 − s_0 t − α t²/2) and at most
-d_ub(t) = min(π, d_0 + s_0 t + α t²/2). Since max_c c cos d is decreasing in d,
+is c cos d. The tilt at time t is at least d_lb(t) = max(0, d_0 − Θ(t), arccos U(t)) and at
+most d_ub(t) = min(π, d_0 + Θ(t)), Θ = ∫ s_max dt the largest angle swept (s_max = s_0 + α t
+without gyroscopic terms; the envelopes integrate ṡ_max = α_max + b_s r_max s_max, which keeps
+the small bracket above as a bound instead of neglecting it) and U the bound of "Rate
+direction" below. Since max_c c cos d is decreasing in d,
 
     z̈ ≤ −g + F(d_lb(t)) − k_hi(ż) ż,   F(x) = c_max cos x (cos x ≥ 0), c_min cos x (else)
     z̈ ≥ −g + H(d_ub(t)) − k_lo(ż) ż,   H(x) = c_min cos x (cos x ≥ 0), c_max cos x (else)
@@ -43,11 +46,27 @@ comparison of ODEs every achievable height and vertical speed stays between the 
   ż_lo(t) ≤ ε and ż_hi(t) ≥ −ε: the bound `t_stop`.
 
 Idealisations (all optimistic, so the bounds stay lower bounds): instantaneous motors (unless
-``motor_lag``, below), gyroscopic coupling neglected (above), horizontal-to-vertical drag
-coupling and wind neglected, ground contact only when the centre of mass reaches the clearance
-height, the release rate counted as turning towards level (its direction is not used), and
-torque and thrust limits taken independently (the rotors cannot give full roll/pitch torque and
-full collective at once; that coupling is not used).
+``motor_lag``, below), the gyroscopic bracket neglected in `time_to_level` (not in the
+envelopes), horizontal-to-vertical drag coupling and wind neglected, ground contact only when
+the centre of mass reaches the clearance height, the speed bound's sweep counted as all towards
+level (only partly corrected by "Rate direction"), the rotation free to stop at level at no
+cost in the envelopes, and torque and thrust limits taken independently: the rotors cannot give
+full roll/pitch torque and full collective at once (from (6)–(7), Σu ≤ 4Δ − max(|τ_x|, |τ_y|)/a,
+so at the largest torque about a body axis c = (2 f_max + 2 f_min)/m, about half of c_max), and
+that coupling is not used. It is the largest gap between these bounds and what a stack flies.
+
+Rate direction (always on). The speed bound above ignores where the release rate points. A
+second bound uses it: with u = cos d = e_z · z_B, z̈_B = ω̇ × z_B + ω × (ω × z_B) and
+ω × (ω × z_B) = r ω_xy − s² z_B (r the body yaw rate, ω_xy the body x/y rate in world axes), so
+
+    ü ≤ |ω̇_xy| + |r| s + s² max(0, −cos d_ub),   |ω̇_xy| ≤ α_max + γ |r| s,
+
+γ = max(|J_zz − J_yy|/J_xx, |J_xx − J_zz|/J_yy) (Euler's equations, no neglect). The speed and
+yaw rate are bounded by ṡ ≤ α_max + b_s |r| s (b_s = |bracket above|/2) and
+|ṙ| ≤ 2 κ Δ / J_zz + |J_yy − J_xx| s² / (2 J_zz). Integrating from the exact u̇_0 = (ω_W × z_B)_z
+gives u ≤ U(t); the tilt is at least max(d_0 − ∫s, arccos U). A throw released rotating
+away from level (u̇_0 < 0) must first turn around, which the speed bound alone does not see.
+The stage-2 bound is also at least the first time this tilt bound reaches the tilt guard.
 
 Motor lag (``LimitParams.motor_lag``, physics of the vehicle). Each rotor follows its command
 with the first-order lag ḟ_i = (f_cmd − f_i)/τ_m (vehicle.yaml ``motor_time_constant``), and
@@ -82,7 +101,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import q_normalize, tilt_angle
+from ..geometry import q_normalize, q_rotate, tilt_angle
 from ..vehicle import G, VehicleParams
 
 
@@ -344,6 +363,22 @@ def recovery_bound(state: ReleaseState, vehicle: VehicleParams, params: LimitPar
     t_level = t0 + time_to_level(tilt0, rate_xy0, alpha, tau=tau)
     t_stage2 = t0 + time_to_level(tilt0, rate_xy0, alpha, params.stage2_tilt, params.stage2_rate, tau=tau)
 
+    # ---- second tilt bound, from the signed rate (module doc, "Rate direction")
+    jx, jy, jz = J
+    gamma = max(abs(jz - jy) / jx, abs(jx - jz) / jy)  # gyroscopic gain on ω̇_xy
+    b_s = 0.5 * abs((jz - jy) / jx + (jx - jz) / jy)  # gyroscopic gain on ṡ (≈ 0 for J_xx = J_yy)
+    b_r = abs(jy - jx) / (2.0 * jz)  # gyroscopic gain on ṙ
+    k_r = 2.0 * vehicle.kappa * (vehicle.thrust_max - vehicle.thrust_min) / jz  # rad/s², largest yaw acceleration
+    qw, qx, qy, qz = qt
+    zb = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
+    w_W = tuple(float(x) for x in q_rotate(np.array(qt), np.array(wt)))
+    u_bound = zb[2]  # cos tilt
+    du_bound = w_W[0] * zb[1] - w_W[1] * zb[0]  # u̇ = (ω_W × z_B)_z, exact at t0
+    s_max = rate_xy0
+    r_max = abs(wt[2])
+    sweep = 0.0
+    t_guard = t0 if tilt0 <= params.stage2_tilt else math.nan  # first time the tilt bound allows the stage-2 guard
+
     t_stop = math.nan
     eps = params.stop_speed
     while t < params.horizon:
@@ -352,13 +387,22 @@ def recovery_bound(state: ReleaseState, vehicle: VehicleParams, params: LimitPar
         # end of the step (the most favourable tilt and thrust of the step, keeping a bound),
         # counted from when the rotors may first leave idle
         tp = t - t0 + dt
-        sweep = rate_xy0 * tp + alpha * _lag_double_integral(tp, tau)
-        d_lb = max(0.0, tilt0 - sweep)
         lam = 1.0 - math.exp(-tp / tau) if tau > 0.0 else 1.0
+        s_max += dt * (alpha * lam + b_s * r_max * s_max)
+        r_max += dt * (k_r * lam + b_r * s_max * s_max)
+        sweep += dt * s_max
+        d_ub = min(math.pi, tilt0 + sweep)
+        ddu = alpha * lam + (1.0 + gamma) * r_max * s_max + s_max * s_max * max(0.0, -math.cos(d_ub))
+        du_bound += dt * ddu
+        u_bound += dt * du_bound
+        d_lb = max(0.0, tilt0 - sweep, math.acos(u_bound) if u_bound < 1.0 else 0.0)
+        if math.isnan(t_guard) and d_lb <= params.stage2_tilt:
+            t_guard = t + dt
+            if t_guard > t_stage2:
+                t_stage2 = t_guard
         c_top = c_min + (c_max - c_min) * lam
         if not math.isnan(t_stop) and c_top * math.cos(d_lb) >= G and v_hi >= 0.0:
             break  # thrust and tilt bounds only improve: from here on z_hi only rises
-        d_ub = min(math.pi, tilt0 + sweep)
         a_hi = -G + _thrust_vertical_max(d_lb, c_min, c_top) - (k_big if v_hi < 0.0 else k_small) * v_hi
         a_lo = -G + _thrust_vertical_min(d_ub, c_min, c_top) - (k_big if v_lo > 0.0 else k_small) * v_lo
         z_hi += dt * (v_hi + 0.5 * dt * a_hi)
