@@ -204,7 +204,7 @@ def _lag_double_integral(t: float, tau: float) -> float:
     return 0.5 * t * t - tau * t + tau * tau * (1.0 - math.exp(-t / tau))
 
 
-def _area_lag(T: float, s0: float, sf: float, alpha: float, tau: float, n: int = 400) -> float:
+def _area_lag(T: float, s0: float, sf: float, alpha: float, tau: float, n: int = 200) -> float:
     """``_area`` under the lag envelope |ṡ| ≤ α (1 − e^{−t/τ}): ∫ min(s0 + αΛ(t), sf + α(Λ(T) − Λ(t))).
 
     Midpoint rule on n panels; the integrand is a minimum of two monotone functions, so the
@@ -250,7 +250,7 @@ def time_to_level(
         if distance <= 0.0 or _area_lag(t_min, rate_xy0, rate_f, alpha, tau) >= distance:
             return t_min
         lo, hi = t_min, t_min + 2.0 * math.sqrt(max(distance, 0.0) / alpha) + 2.0 * tau + 1.0
-        for _ in range(60):  # _area_lag is increasing in T
+        for _ in range(40):  # _area_lag is increasing in T
             mid = 0.5 * (lo + hi)
             if _area_lag(mid, rate_xy0, rate_f, alpha, tau) >= distance:
                 hi = mid
