@@ -115,7 +115,7 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.load(path.read_text(), Loader=_LOADER)
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML: {exc}") from None
     if not isinstance(data, dict):
@@ -124,3 +124,5 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
 
 
 PARAMS_DIR = Path(__file__).with_name("params")
+# libyaml's parser when PyYAML has it (the same documents, ~10x faster: a throw loads 8 files)
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)

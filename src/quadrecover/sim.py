@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 
 from .config import PARAMS_DIR, check_nonnegative, check_positive, from_mapping, load_yaml
-from .geometry import E_Z, q_rotate_inv, roll_pitch_yaw
+from .geometry import roll_pitch_yaw
 from .world.faults import command_for, scheduled_commands
 from .messages import ImageFrame, ImuSample, RangeSample
 from .vehicle import VehicleParams, load_vehicle
@@ -288,8 +288,12 @@ def run_throw(
     frames_saved = 0
     n_imu = 0
 
-    while world.t < t_end - 1e-9 and not (error or nan_seen):
-        msgs = world.step(cmd)
+    step = world.step
+    t_stop = t_end - 1e-9
+    latency = criteria.link_latency
+    t = world.t
+    while t < t_stop and not (error or nan_seen):
+        msgs = step(cmd)
         t = world.t
         released = t >= t_release
         if released and t_touch is None and world.ground_contact:
@@ -339,8 +343,9 @@ def run_throw(
                     peak["rate_imu"] = max(peak["rate_imu"], math.sqrt(wx * wx + wy * wy + wz * wz))
                     if out is not None:
                         thrusts = out.thrusts
-                        if math.isfinite(float(thrusts.sum())):
-                            pending.append((msg.t + criteria.link_latency, thrusts))
+                        f1, f2, f3, f4 = thrusts.tolist()
+                        if (f1 + f2 + f3 + f4) * 0.0 == 0.0:  # all finite
+                            pending.append((msg.t + latency, thrusts))
                         else:
                             nan_seen = True
                     n_imu += 1
@@ -349,7 +354,7 @@ def run_throw(
                     tel = stack.telemetry()
                     stage = int(tel.get("stage", 0))
                     if released and stage >= 1:
-                        e = _tilt_error(np.array([tel["q_w"], tel["q_x"], tel["q_y"], tel["q_z"]]), truth.q_WB)
+                        e = _tilt_error((tel["q_w"], tel["q_x"], tel["q_y"], tel["q_z"]), (qw, qx, qy, qz))
                         att_err_sq += e * e
                         att_err_n += 1
                     if released and stage >= 2 and math.isfinite(tel.get("z_hat", math.nan)):
@@ -437,13 +442,16 @@ def _save_frame(folder: Path, frame: ImageFrame, i: int) -> None:
     cv2.imwrite(str(folder / f"frame_{i:04d}_t{frame.t:.3f}.png"), frame.image)
 
 
-def _tilt_error(q_hat: np.ndarray, q_true: np.ndarray) -> float:
-    """Angle between the estimated and true gravity directions in body axes, rad.
+def _tilt_error(q_hat, q_true) -> float:
+    """Angle between the estimated and true gravity directions in body axes, rad (quaternions as 4 floats).
 
     Heading is not observable from the IMU (the estimate's yaw is arbitrary), so the
-    comparison is of q⁻¹ ⊙ e_z, which does not depend on it.
+    comparison is of q⁻¹ ⊙ e_z (the third row of R_WB), which does not depend on it.
     """
-    c = float(np.dot(q_rotate_inv(q_hat, E_Z), q_rotate_inv(q_true, E_Z)))
+    aw, ax, ay, az = q_hat
+    bw, bx, by, bz = q_true
+    c = (4.0 * (ax * az - aw * ay) * (bx * bz - bw * by) + 4.0 * (ay * az + aw * ax) * (by * bz + bw * bx)
+         + (1.0 - 2.0 * (ax * ax + ay * ay)) * (1.0 - 2.0 * (bx * bx + by * by)))  # fmt: skip
     return math.acos(max(-1.0, min(1.0, c)))
 
 
