@@ -102,14 +102,15 @@ def test_issue4_commanded_flip_loses_vision_and_relocks(tmp_path):
         after_flip = ev[names.index("flip_start"):]
         relocked += int(_relocked(after_flip) and row.outcome != "crashed")
     summary = df[["idx", "outcome", "failure_class", "m_n_locks"]].to_string()
-    assert flown >= 28, summary
+    # measured: 30 flown, 29 re-locked (the other one touched the ground during its throw)
+    assert flown >= 29, summary
     assert relocked >= 27, summary
 
 
 def test_issue4_textureless_patch_loses_vision_and_relocks_beyond_it(tmp_path):
     """Commanded across a textureless patch 5 s after release: tracking is lost over it, the
     vehicle holds height (stage 3), re-initialises vision beyond it and locks again."""
-    df = fly(tmp_path / "patch", envelope="indoor", throws=30, seed=0, vo="own", duration=12.0,
+    df = fly(tmp_path / "patch", envelope="indoor", throws=30, seed=0, vo="own", duration=14.0,
              faults=("textureless_patch",))
     moved = lost = relocked = 0
     for _, row in df.iterrows():
@@ -122,9 +123,11 @@ def test_issue4_textureless_patch_loses_vision_and_relocks_beyond_it(tmp_path):
         lost += any(name == "stage 3" and "vision" in detail for _, name, detail in after_move)
         relocked += int(_relocked(after_move) and row.outcome != "crashed")
     summary = df[["idx", "outcome", "failure_class", "m_n_locks"]].to_string()
-    assert moved >= 28, summary
-    assert lost >= 27, summary
-    assert relocked >= 25, summary
+    # measured: 30 moved, 30 lost vision over the patch, 29 re-locked beyond it (the other
+    # one touched the ground during its throw)
+    assert moved >= 29, summary
+    assert lost >= 28, summary
+    assert relocked >= 27, summary
 
 
 def test_issue4_blackout_after_lock_reinitialises_and_relocks(tmp_path):

@@ -187,3 +187,38 @@ def test_move_is_rejected_unless_locked_and_within_the_distance_limit():
     assert not st.command("land")  # unknown command
     assert [e[1] for e in st.events[-3:]] == ["command_rejected"] * 3
     assert st.command(MoveCommand(f.t, 0.5, left=0.5))
+
+
+def test_stage3_without_vision_initialised_pushes_along_the_heading_for_parallax():
+    p = OnboardConfig.load().stack
+    vis = FakeVision()  # never ready
+    st = new_stack(vision=vis)
+    f = Feeder(st)
+    f.held()
+    f.launch()
+    f.imu(10, range_m=1.2)
+    f.imu(150, range_m=1.2)
+    assert st.stage == Stage.HEIGHT
+    t3 = st.supervisor.t_entry
+    axy = []
+    while f.t < t3 + p.parallax_delay + p.parallax_period + p.parallax_time + 0.1:
+        f.imu(1, range_m=1.2)
+        tel = st.telemetry()
+        axy.append((f.t - t3, math.hypot(tel["a_des_x"], tel["a_des_y"]), tel["a_des_x"], tel["a_des_y"], tel["q_z"], tel["q_w"]))
+    pushing = [a for a in axy if a[1] > 1e-9]
+    assert pushing and min(a[0] for a in pushing) == pytest.approx(p.parallax_delay, abs=2 * DT)
+    assert all(a[1] == pytest.approx(p.parallax_accel) for a in pushing)
+    in_first = [a for a in pushing if a[0] < p.parallax_delay + p.parallax_period]
+    assert len(in_first) == pytest.approx(p.parallax_time / DT, abs=2)
+    _, _, ax, ay, qz, qw = pushing[0]
+    psi = 2.0 * math.atan2(qz, qw)  # level: heading from the yaw quaternion
+    assert math.atan2(ay, ax) == pytest.approx(psi, abs=1e-6)
+    assert sum(e[1] == "parallax_push" for e in st.events) == 2
+    # the paper's stage 3: no push; and no push without a vision estimate to initialise
+    for stack in (new_stack(vision=FakeVision(), **{"stack.parallax_accel": 0.0}), new_stack()):
+        g = Feeder(stack)
+        g.held()
+        g.launch()
+        g.imu(10 + 150 + int((p.parallax_delay + 0.5) / DT), range_m=1.2)
+        tel = stack.telemetry()
+        assert stack.stage == Stage.HEIGHT and tel["a_des_x"] == 0.0 and tel["a_des_y"] == 0.0

@@ -31,7 +31,9 @@ value away): the height filter starts at the 1→2 transition with the vertical 
 dead-reckoned from the IMU since the vehicle was last still in the hand
 (``height_init_velocity``; the filter alone needs about 0.5 s to find a 3 m/s fall); the
 stage-3 reference height is at least ``min_reference_height``; the desired roll/pitch rates
-lead the yaw spin by ``spin_lead_time`` (control/rates.py ``spin_lead``).
+lead the yaw spin by ``spin_lead_time`` (control/rates.py ``spin_lead``); in stage 3 with
+vision plugged in but not initialised, the stack pushes along its heading now and then
+(``parallax_*``) so that the camera sees the parallax monocular initialisation needs.
 
 Ground-station commands (``command``, onboard/mission.py): a flip (stages 3–5) and a shift of
 the locked position (stage 5), the two flights issue 4 uses to make vision fail on purpose.
@@ -51,7 +53,7 @@ from typing import Any, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-from ..config import ConfigError, check_nonnegative, from_mapping, load_yaml
+from ..config import ConfigError, check_nonnegative, check_range, from_mapping, load_yaml
 from ..messages import FlipCommand, ImageFrame, ImuSample, MoveCommand, RangeSample, RotorCommand
 from ..vehicle import G, VehicleParams
 from .control import _quat
@@ -141,6 +143,11 @@ class StackParams:
     height_init_velocity: str
     min_reference_height: float  # m, stage 3 reference height is at least this (0 = paper)
     spin_lead_time: float  # s, rate-command lead against the yaw spin (rates.spin_lead; 0 = paper)
+    # stage 3 without vision initialised: parallax drift along the heading (0 accel = paper)
+    parallax_delay: float  # s in stage 3 before the first push
+    parallax_accel: float  # m/s², horizontal acceleration of a push
+    parallax_time: float  # s, length of a push
+    parallax_period: float  # s, from one push to the next while vision is still not initialised
 
     def __post_init__(self) -> None:
         if self.height_init_velocity not in HEIGHT_INIT_VELOCITY_MODES:
@@ -149,6 +156,10 @@ class StackParams:
             )
         check_nonnegative("min_reference_height", self.min_reference_height)
         check_nonnegative("spin_lead_time", self.spin_lead_time)
+        check_nonnegative("parallax_delay", self.parallax_delay)
+        check_range("parallax_accel", self.parallax_accel, 0.0, 3.0)
+        check_nonnegative("parallax_time", self.parallax_time)
+        check_range("parallax_period", self.parallax_period, self.parallax_time, math.inf)
 
 
 @dataclass(frozen=True, slots=True)
@@ -263,6 +274,7 @@ class OnboardStack:
         self._move = None  # (t0, start p, unit direction, distance): a commanded move in flight
         self._psi_ref = NAN  # rad, locked heading (stage 5); NaN = heading free
         self._flip: Flip | None = None  # a commanded flip in progress
+        self._push = None  # (stage-3 entry time, number) of the last parallax push
         self._n_bad_imu = 0
         self._n_bad_range = 0
         self._n_errors = 0
@@ -287,7 +299,7 @@ class OnboardStack:
         """Every event, in time order: (t in s, name, detail). Stage entries are named
         "stage N" (detail: "NAME <- previous: reason"); others: launch_detected,
         height_filter, reference_height, position_lock, vision_reset, flip_start, flip_done,
-        move, move_done, command_rejected, imu_sample_dropped, internal_error."""
+        move, move_done, command_rejected, parallax_push, imu_sample_dropped, internal_error."""
         return self.supervisor.events
 
     def _event(self, t: float, name: str, detail: str) -> None:
@@ -573,7 +585,8 @@ class OnboardStack:
                 r_hat = (NAN, NAN, hf.z)
                 r_ref = (NAN, NAN, self._z_ref)
             v_hat = v_W if (use_vision and v_W is not None) else (NAN, NAN, hf.z_dot)
-            a_des = desired_acceleration(r_ref, r_hat, v_ref, v_hat, _ZERO3, ctl.position, self._masks[stage])  # (8)
+            a_ref = self._parallax(t, q) if (stage == 3 and vision is not None) else _ZERO3
+            a_des = desired_acceleration(r_ref, r_hat, v_ref, v_hat, a_ref, ctl.position, self._masks[stage])  # (8)
             a_des = limit_acceleration(a_des, ctl.acceleration)
             c_des = collective_thrust(a_des, q)  # (9)
             self._z = r_hat[2]
@@ -601,6 +614,23 @@ class OnboardStack:
         self._alloc = al
         self._cmd = RotorCommand(t, np.array(f))
         return self._cmd
+
+    def _parallax(self, t: float, q) -> tuple[float, float, float]:
+        """a_ref of (8) in stage 3 while vision is not initialised: a push along the heading
+        every ``parallax_period`` s from ``parallax_delay`` s in the stage (StackParams), so
+        that the camera sees parallax to initialise from (the paper relies on throw drift)."""
+        p = self.config.stack
+        since = t - self.supervisor.t_entry - p.parallax_delay
+        if p.parallax_accel == 0.0 or since < 0.0 or since % p.parallax_period >= p.parallax_time:
+            return _ZERO3
+        psi = _quat.heading(q)
+        if psi != psi:  # body x vertical: no heading to push along
+            return _ZERO3
+        k = (self.supervisor.t_entry, int(since // p.parallax_period))
+        if k != self._push:
+            self._push = k
+            self._event(t, "parallax_push", f"{p.parallax_accel:.2f} m/s^2 for {p.parallax_time:.1f} s along heading {math.degrees(psi):.0f} deg")
+        return (p.parallax_accel * math.cos(psi), p.parallax_accel * math.sin(psi), 0.0)
 
     def _vision_attitude(self):
         v = self.vision
