@@ -101,16 +101,24 @@ class ThrowResult:
         }
 
 
-def _stage_time(events: list[tuple[float, str, str]]) -> dict[int, float]:
-    """First entry time of each stage from the stack's transition events ("stage N ...")."""
-    out: dict[int, float] = {}
+def stage_entries(events: list[tuple[float, str, str]]) -> list[tuple[float, int]]:
+    """Every stage entry (t, stage) from the stack's transition events ("stage N ..."), in
+    order, re-entries after a fall-back included."""
+    out: list[tuple[float, int]] = []
     for t, name, _ in events:
         if name.startswith("stage "):
             try:
-                k = int(name.split()[1])
+                out.append((t, int(name.split()[1])))
             except (IndexError, ValueError):
                 continue
-            out.setdefault(k, t)
+    return out
+
+
+def _stage_time(events: list[tuple[float, str, str]]) -> dict[int, float]:
+    """First entry time of each stage."""
+    out: dict[int, float] = {}
+    for t, k in stage_entries(events):
+        out.setdefault(k, t)
     return out
 
 

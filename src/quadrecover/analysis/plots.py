@@ -28,43 +28,53 @@ def align_vision_to_truth(log: pd.DataFrame) -> pd.DataFrame:
 
     The EKF's world frame has an arbitrary heading and horizontal origin (pinned to the VO
     frame at initialisation); the paper aligns its on-board estimates to OptiTrack "by a
-    single data point each" (Sec. IV-B). Here: at the first logged sample of stage 4 a yaw
-    rotation and a horizontal shift map the estimate onto the truth; they are then applied
-    to the whole estimate (position, velocity, and the attitude used in stages 4–5). Height
-    is not shifted: both frames put the ground at z = 0. Returns a copy.
+    single data point each" (Sec. IV-B). Here, per vision session (a run of rows with a
+    vision estimate; a re-initialisation starts a new frame and a new session): at its first
+    sample in stage 4 or 5 a yaw rotation and a horizontal shift map the estimate onto the
+    truth, and are applied to the whole session (position, velocity, and the attitude used in
+    stages 4–5). Height is not shifted: both frames put the ground at z = 0. Returns a copy.
     """
     out = log.copy()
     need = ["est_stage", "est_vis_p_x", "est_vis_v_x", "est_q_w"]
     if not all(c in log for c in need):
         return out
     stage = log["est_stage"].to_numpy()
-    ok = (stage >= 4) & np.isfinite(log["est_vis_p_x"].to_numpy())
-    idx = np.flatnonzero(ok)
-    if idx.size == 0:
-        return out
-    i = idx[0]
+    has = np.isfinite(log["est_vis_p_x"].to_numpy())
     q_est = log[["est_q_w", "est_q_x", "est_q_y", "est_q_z"]].to_numpy(dtype=float)
     q_true = log[["qw", "qx", "qy", "qz"]].to_numpy(dtype=float)
-    dpsi = roll_pitch_yaw(q_true[i])[2] - roll_pitch_yaw(q_est[i] / np.linalg.norm(q_est[i]))[2]
-    c, s_ = np.cos(dpsi), np.sin(dpsi)
-    R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
-    for name in ("p", "v"):
-        cols = [f"est_vis_{name}_{a}" for a in "xyz"]
-        out[cols] = log[cols].to_numpy(dtype=float) @ R.T
-    shift = log[["x", "y"]].to_numpy()[i] - out[["est_vis_p_x", "est_vis_p_y"]].to_numpy()[i]
-    out["est_vis_p_x"] += shift[0]
-    out["est_vis_p_y"] += shift[1]
-    q_yaw = q_from_axis_angle([0.0, 0.0, 1.0], dpsi)
-    vision_rows = stage >= 4
-    q_al = q_est.copy()
-    for j in np.flatnonzero(vision_rows):
-        q_al[j] = q_mul(q_yaw, q_est[j])
+    p_cols = [f"est_vis_p_{a}" for a in "xyz"]
+    v_cols = [f"est_vis_v_{a}" for a in "xyz"]
+    p_est = log[p_cols].to_numpy(dtype=float)
+    v_est = log[v_cols].to_numpy(dtype=float)
+    p_al, v_al, q_al = p_est.copy(), v_est.copy(), q_est.copy()
+    p_true = log[["x", "y"]].to_numpy(dtype=float)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], has.astype(np.int8), [0]])))
+    for a, b in zip(edges[::2], edges[1::2]):  # sessions: rows a..b-1
+        rows = np.arange(a, b)
+        locked = rows[stage[rows] >= 4]
+        if locked.size == 0:
+            continue
+        i = locked[0]
+        dpsi = roll_pitch_yaw(q_true[i])[2] - roll_pitch_yaw(q_est[i] / np.linalg.norm(q_est[i]))[2]
+        c, s_ = np.cos(dpsi), np.sin(dpsi)
+        R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+        p_al[rows] = p_est[rows] @ R.T
+        v_al[rows] = v_est[rows] @ R.T
+        p_al[rows, :2] += p_true[i] - p_al[i, :2]
+        q_yaw = q_from_axis_angle([0.0, 0.0, 1.0], dpsi)
+        for j in locked:
+            q_al[j] = q_mul(q_yaw, q_est[j])
+    out[p_cols] = p_al
+    out[v_cols] = v_al
     out[["est_q_w", "est_q_x", "est_q_y", "est_q_z"]] = q_al
     return out
 
 
-def _stage_lines(ax, t_stage: dict[int, float], t0: float) -> None:
-    for k, ts in sorted(t_stage.items()):
+def _stage_lines(ax, stages, t0: float) -> None:
+    """Dashed lines at stage starts: ``stages`` is {stage: first entry t} or a list of every
+    entry (t, stage), so that a fall-back and re-initialisation shows too."""
+    entries = sorted((t, k) for k, t in stages.items()) if isinstance(stages, dict) else stages
+    for ts, k in entries:
         if 1 <= k <= 5:
             ax.axvline(ts - t0, color="0.3", ls="--", lw=0.8)
             ax.text(ts - t0, 1.0, f" {k}", transform=ax.get_xaxis_transform(), va="top", ha="left", fontsize=8)
@@ -78,7 +88,7 @@ def _masked(log: pd.DataFrame, col: str, min_stage: int = 1) -> np.ndarray:
     return v
 
 
-def fig_height(log: pd.DataFrame, t_stage: dict[int, float], t_release: float, path: Path) -> Path:
+def fig_height(log: pd.DataFrame, stages, t_release: float, path: Path) -> Path:
     """Fig. 6 (height) with the vertical velocity of Fig. 7: range/IMU estimate and fused estimate vs truth."""
     t = log["t"].to_numpy() - t_release
     fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
@@ -100,7 +110,7 @@ def fig_height(log: pd.DataFrame, t_stage: dict[int, float], t_release: float, p
     a2.set_xlabel("time since release [s]")
     a2.legend(loc="best", fontsize=8)
     for a in (a1, a2):
-        _stage_lines(a, t_stage, t_release)
+        _stage_lines(a, stages, t_release)
         a.grid(alpha=0.3)
     fig.suptitle("Height and vertical velocity (cf. paper Fig. 6)")
     fig.tight_layout()
@@ -119,7 +129,7 @@ def _est_rpy(log: pd.DataFrame, prefix: str) -> np.ndarray:
     return out
 
 
-def fig_attitude(log: pd.DataFrame, t_stage: dict[int, float], t_release: float, path: Path) -> Path:
+def fig_attitude(log: pd.DataFrame, stages, t_release: float, path: Path) -> Path:
     """Fig. 8: roll and pitch from the IMU attitude estimator (and the EKF) vs truth."""
     t = log["t"].to_numpy() - t_release
     rpy_imu = _est_rpy(log, "est_q_imu")
@@ -136,7 +146,7 @@ def fig_attitude(log: pd.DataFrame, t_stage: dict[int, float], t_release: float,
         if rpy_vio is not None:
             ax.plot(t, np.degrees(rpy_vio[:, i]), "tab:blue", lw=1, label="vision + IMU (EKF)")
         ax.set_ylabel(f"{name} [deg]")
-        _stage_lines(ax, t_stage, t_release)
+        _stage_lines(ax, stages, t_release)
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
     axes[-1].set_xlabel("time since release [s]")
@@ -147,7 +157,7 @@ def fig_attitude(log: pd.DataFrame, t_stage: dict[int, float], t_release: float,
     return path
 
 
-def fig_velocity(log: pd.DataFrame, t_stage: dict[int, float], t_release: float, path: Path) -> Path:
+def fig_velocity(log: pd.DataFrame, stages, t_release: float, path: Path) -> Path:
     """Fig. 7: velocity estimates from the vision pipeline (and range/IMU in z) vs truth."""
     t = log["t"].to_numpy() - t_release
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
@@ -158,7 +168,7 @@ def fig_velocity(log: pd.DataFrame, t_stage: dict[int, float], t_release: float,
         if axis == "z" and "est_zdot_hat" in log:
             ax.plot(t, _masked(log, "est_zdot_hat", 2), "tab:red", lw=1, label="range / IMU")
         ax.set_ylabel(f"v_{axis} [m/s]")
-        _stage_lines(ax, t_stage, t_release)
+        _stage_lines(ax, stages, t_release)
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
     axes[-1].set_xlabel("time since release [s]")
@@ -169,7 +179,7 @@ def fig_velocity(log: pd.DataFrame, t_stage: dict[int, float], t_release: float,
     return path
 
 
-def fig_position(log: pd.DataFrame, t_stage: dict[int, float], t_release: float, path: Path) -> Path:
+def fig_position(log: pd.DataFrame, stages, t_release: float, path: Path) -> Path:
     """Position estimate (EKF, in the world frame it is aligned to) vs truth, and the top view of the path."""
     t = log["t"].to_numpy() - t_release
     free = t >= 0
@@ -181,7 +191,7 @@ def fig_position(log: pd.DataFrame, t_stage: dict[int, float], t_release: float,
         if f"est_vis_p_{axis}" in log:
             ax.plot(t, _masked(log, f"est_vis_p_{axis}", 4), "tab:blue", lw=1, label="vision + IMU (EKF)")
         ax.set_ylabel(f"{axis} [m]")
-        _stage_lines(ax, t_stage, t_release)
+        _stage_lines(ax, stages, t_release)
         ax.grid(alpha=0.3)
         if i == 0:
             ax.legend(loc="best", fontsize=8)
@@ -210,7 +220,7 @@ def fig_position(log: pd.DataFrame, t_stage: dict[int, float], t_release: float,
     return path
 
 
-def fig_throw_overview(log: pd.DataFrame, t_stage: dict[int, float], t_release: float, path: Path) -> Path:
+def fig_throw_overview(log: pd.DataFrame, stages, t_release: float, path: Path) -> Path:
     """Tilt, body rate and rotor thrusts over the whole run, hand phase included."""
     t = log["t"].to_numpy() - t_release
     tilt = np.degrees(np.arccos(np.clip(1 - 2 * (log["qx"] ** 2 + log["qy"] ** 2), -1, 1)))
@@ -226,7 +236,7 @@ def fig_throw_overview(log: pd.DataFrame, t_stage: dict[int, float], t_release: 
     axes[2].legend(loc="best", fontsize=8, ncol=4)
     axes[2].set_xlabel("time since release [s] (negative: in the hand)")
     for a in axes:
-        _stage_lines(a, t_stage, t_release)
+        _stage_lines(a, stages, t_release)
         a.axvline(0.0, color="g", lw=0.8)
         a.grid(alpha=0.3)
     fig.suptitle("Throw overview")

@@ -37,7 +37,7 @@ def run(args) -> int:
     from rich.table import Table
 
     from ..analysis import plots
-    from ..sim import run_throw, throw_seed
+    from ..sim import run_throw, stage_entries, throw_seed
     from ..world.scenario import throw_for_index
 
     console = Console()
@@ -101,12 +101,13 @@ def run(args) -> int:
     console.print(table)
     console.print(f"outcome: [bold]{result.outcome.value}[/] {result.failure_class}")
 
-    plots.fig_height(log, result.t_stage, tr, out / "fig6_height.png")
-    plots.fig_attitude(log, result.t_stage, tr, out / "fig8_roll_pitch.png")
-    plots.fig_throw_overview(log, result.t_stage, tr, out / "overview.png")
+    stages = stage_entries(result.events)  # every entry: fall-backs show as well
+    plots.fig_height(log, stages, tr, out / "fig6_height.png")
+    plots.fig_attitude(log, stages, tr, out / "fig8_roll_pitch.png")
+    plots.fig_throw_overview(log, stages, tr, out / "overview.png")
     if vo != "none":
-        plots.fig_velocity(log, result.t_stage, tr, out / "fig7_velocity.png")
-        plots.fig_position(log, result.t_stage, tr, out / "position.png")
+        plots.fig_velocity(log, stages, tr, out / "fig7_velocity.png")
+        plots.fig_position(log, stages, tr, out / "position.png")
     result.log.to_csv(out / "log.csv", index=False)  # as the stack saw it (its own frame)
     _write_tum(log, out)
     summary = result.summary()
