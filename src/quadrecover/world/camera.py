@@ -382,48 +382,79 @@ class Renderer:
         height = float(p_WC[2])
         if height < _MIN_CAMERA_HEIGHT:
             return np.full((h, w), int(round(tex.mean_level)), np.uint8)
+        fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
+        # K⁻¹ of a pinhole K in closed form (no LAPACK call per frame).
+        K_inv = np.array([[1.0 / fx, 0.0, -cx / fx], [0.0, 1.0 / fy, -cy / fy], [0.0, 0.0, 1.0]])
         # World z of the (unnormalised) ray through pixel (u, v): a u + b v + c.
-        a, b, c = R_WC[2, :] @ np.linalg.inv(K)
+        a, b, c = (float(x) for x in R_WC[2, :] @ K_inv)
         # Texel footprint of the central pixel picks the pyramid level (anti-aliasing): the
         # optical axis (0, 0, 1)_C has world z R_WC[2, 2] and meets the ground at range h / -z.
-        dz_c = R_WC[2, 2]
+        dz_c = float(R_WC[2, 2])
         ground_range = height / -dz_c if dz_c < -1e-3 else self.params.max_ground_range
-        texels = ground_range / K[0, 0] * tex.px_per_m  # texels per pixel at the centre
+        texels = ground_range / fx * tex.px_per_m  # texels per pixel at the centre
         level = min(len(tex.levels) - 1, max(0, math.ceil(math.log2(max(texels, 1e-9) / _MAX_TEXELS_PER_PIXEL))))
         # The ground repeats every atlas period: move the camera by whole periods to the period
         # it sees from the centre of the atlas (same image; keeps warpPerspective off its slow
         # wrap-around border path).
         period = tex.n / tex.px_per_m
-        p_shift = p_WC.copy()
-        p_shift[:2] -= period * np.round(p_WC[:2] / period)
-        H = ground_homography(K, p_shift, R_WC)
-        M = tex.atlas_from_ground(level) @ np.linalg.inv(H)
+        px = float(p_WC[0]) - period * round(float(p_WC[0]) / period)
+        py = float(p_WC[1]) - period * round(float(p_WC[1]) / period)
+        # H = K R_CW [e_x e_y -p] (ground_homography), so H⁻¹ = [e_x e_y -p]⁻¹ R_WC K⁻¹ with
+        # [e_x e_y -p]⁻¹ = [[1, 0, -p_x/p_z], [0, 1, -p_y/p_z], [0, 0, -1/p_z]].
+        B = np.array([[1.0, 0.0, -px / height], [0.0, 1.0, -py / height], [0.0, 0.0, -1.0 / height]])
+        M = tex.atlas_from_ground(level) @ (B @ (R_WC @ K_inv))
+        n_level = tex.levels[level].shape[0]
         # dz, the world z of the ray (u, v, 1) scaled to unit depth, is linear in (u, v): the
         # ground point's depth along the optical axis is height / -dz. Ground deeper than
         # max_ground_range shows the texture mean (haze); dz >= 0 never meets the ground (sky).
         # Both regions are half-planes of the image, filled as polygons; only the bounding box
         # of the near ground is warped.
         far_dz = -height / self.params.max_ground_range
-        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        mean = int(round(tex.mean_level))
         if max(c, a * (w - 1) + c, b * (h - 1) + c, a * (w - 1) + b * (h - 1) + c) <= far_dz:
-            img = cv2.warpPerspective(tex.levels[level], M, (w, h), flags=flags, borderMode=cv2.BORDER_WRAP)
+            border = _warp_border(M, 0, 0, w - 1, h - 1, n_level)
+            img = cv2.warpPerspective(tex.levels[level], M, (w, h), flags=_WARP_FLAGS, borderMode=border)
             for poly in patches:
-                _fill_ground_polygon(img, poly, K, p_WC, R_WC, int(round(tex.mean_level)))
+                _fill_ground_polygon(img, poly, K, p_WC, R_WC, mean)
             return img
-        img = np.full((h, w), int(round(tex.mean_level)), np.uint8)
+        img = np.full((h, w), mean, np.uint8)
         near = _half_plane_polygon(w, h, -a, -b, far_dz - c)
         if near is not None:
             u0, v0 = (int(max(0, math.floor(x) - 1)) for x in near.min(axis=0))
             u1, v1 = (int(min(lim, math.ceil(x) + 2)) for x, lim in zip(near.max(axis=0), (w, h)))
             T = np.array([[1.0, 0.0, u0], [0.0, 1.0, v0], [0.0, 0.0, 1.0]])  # ROI pixel -> image pixel
-            img[v0:v1, u0:u1] = cv2.warpPerspective(
-                tex.levels[level], M @ T, (u1 - u0, v1 - v0), flags=flags, borderMode=cv2.BORDER_WRAP
+            border = _warp_border(M, u0, v0, u1 - 1, v1 - 1, n_level)
+            cv2.warpPerspective(
+                tex.levels[level], M @ T, (u1 - u0, v1 - v0), dst=img[v0:v1, u0:u1], flags=_WARP_FLAGS, borderMode=border
             )
             for poly in patches:
-                _fill_ground_polygon(img, poly, K, p_WC, R_WC, int(round(tex.mean_level)))
-            _fill_half_plane(img, a, b, c - far_dz, int(round(tex.mean_level)))
+                _fill_ground_polygon(img, poly, K, p_WC, R_WC, mean)
+            _fill_half_plane(img, a, b, c - far_dz, mean)
         _fill_half_plane(img, a, b, c, self.params.sky_value)
         return img
+
+
+_WARP_FLAGS = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+
+
+def _warp_border(M: np.ndarray, u0: float, v0: float, u1: float, v1: float, n: int) -> int:
+    """The border mode for warping the pixel box [u0, u1] x [v0, v1] through M (pixel -> texel).
+
+    When the whole box maps inside the n x n atlas level (every bilinear neighbour a real
+    texel) the border is never read, and OpenCV's vectorised path for BORDER_REPLICATE is
+    about 25 % faster than its BORDER_WRAP path; otherwise the periodic ground needs WRAP.
+    The box maps to a convex quadrilateral when the homography's denominator is positive
+    at its four corners, so checking the corners suffices."""
+    lo, hi = 1.0, n - 3.0  # texels: a margin for the fixed-point rounding of the coordinates
+    for u, v in ((u0, v0), (u1, v0), (u0, v1), (u1, v1)):
+        den = M[2, 0] * u + M[2, 1] * v + M[2, 2]
+        if den <= 1e-12:
+            return cv2.BORDER_WRAP
+        x = (M[0, 0] * u + M[0, 1] * v + M[0, 2]) / den
+        y = (M[1, 0] * u + M[1, 1] * v + M[1, 2]) / den
+        if not (lo <= x <= hi and lo <= y <= hi):
+            return cv2.BORDER_WRAP
+    return cv2.BORDER_REPLICATE
 
 
 def _half_plane_polygon(w: int, h: int, a: float, b: float, c: float) -> np.ndarray | None:
@@ -497,7 +528,8 @@ class _NoiseBank:
     """Pre-drawn Gaussian noise (seeded); each frame adds a random crop of one of a few banks.
 
     The noise is stored as its positive and negative parts in uint8, so adding it is two
-    saturating OpenCV operations (about 0.1 ms) instead of a per-frame normal draw (5 ms).
+    saturating OpenCV operations, in place (about 0.06 ms), instead of a per-frame normal
+    draw (5 ms).
     """
 
     def __init__(self, shape: tuple[int, int], std: float, rng: np.random.Generator, n: int = 2, margin: int = 64):
@@ -510,11 +542,14 @@ class _NoiseBank:
             self.bank.append((np.clip(z, 0, 255).astype(np.uint8), np.clip(-z, 0, 255).astype(np.uint8)))
 
     def add(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Add the noise to ``img`` (uint8, this shape) in place, saturating; returns ``img``."""
         h, w = self.shape
         k = int(rng.integers(len(self.bank)))
         dy, dx = (int(v) for v in rng.integers(self.margin, size=2))
         pos, neg = self.bank[k]
-        return cv2.subtract(cv2.add(img, pos[dy : dy + h, dx : dx + w]), neg[dy : dy + h, dx : dx + w])
+        cv2.add(img, pos[dy : dy + h, dx : dx + w], dst=img)
+        cv2.subtract(img, neg[dy : dy + h, dx : dx + w], dst=img)
+        return img
 
 
 class Camera:
