@@ -3,13 +3,16 @@
 One simulated clock (DESIGN.md, data flow): the world advances in fixed physics steps and
 returns the sensor messages of each step; the on-board stack consumes them in order and
 emits rotor commands, which reach the motors after the autopilot link latency. The stack
-sees only messages; the log records ground truth beside the stack's telemetry.
+sees only messages; the log records ground truth beside the stack's telemetry. A scenario's
+commanded flights (``world/faults.py``: a flip, a move across a textureless patch) reach the
+stack as ground-station commands at their time; the patch is laid down on the true path.
 
 A run never stops at a limit: it is classified (``Outcome``) at the end. The success
 definition is DESIGN.md's, with thresholds in ``params/sim.yaml``:
 
 * with vision (``vo`` != "none"): stage 5 reached, then for ``hold_window`` s the true
-  position stays within ``lock_radius`` of the locked point and above ``min_height``;
+  position stays within ``lock_radius`` of the locked point and above ``min_height`` (a
+  commanded move ends the window unjudged and starts a new one where the move ends);
 * without vision (issue 3: stages 1–3 only): stage 3 reached and, from ``settle_time``
   after its entry to the end of the run, the true height stays within
   ``height_tolerance`` of the stage-3 reference, with no ground contact after release.
