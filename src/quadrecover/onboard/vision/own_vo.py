@@ -16,8 +16,11 @@ Pipeline (map frame R = camera frame of the first keyframe; x_C = R_CR X_R + t_C
 3. Metric scale: with d = 1 the current camera's distance to the plane is 1 - nᵀc (c its
    centre); the map and poses are multiplied by s = h_C / (1 - nᵀc) with h_C the metric
    camera height from the height hint (paper Sec. III-B, stage 3). ``scale`` = s.
-4. Tracking: KLT from the previous frame, then PnP with RANSAC against the map (prior = last
-   pose), refined by Levenberg-Marquardt on the inliers. Outlier tracks are dropped.
+4. Tracking: a constant-velocity motion model predicts the pose; KLT starts each track at
+   its map point's projection under it and so needs only the finest pyramid levels (the full
+   pyramid from the previous position if too many tracks fail). The pose is the prediction
+   refined by Levenberg-Marquardt on all tracks and then on the inliers; PnP-RANSAC only
+   when more than a fifth are outliers. Outlier tracks are dropped.
    Quality = inlier ratio x coverage (inliers / half the feature target), in [0, 1].
 5. Mapping: when tracks fall below ``target_features`` the frame becomes a keyframe and new
    corners are detected in empty grid cells. With ``ground_plane_prior`` a corner whose ray
@@ -44,7 +47,10 @@ from .frontend import BackendResult, CameraCalibration, GroundHint, OwnVoParams,
 
 _KLT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01)
 _KLT_MIN_EIG = 1e-3  # minimum eigenvalue of the KLT structure tensor (rejects flat patches)
-_PNP_ITERATIONS = 100
+_PNP_ITERATIONS = 100  # RANSAC cap (it stops earlier at 99.9 % confidence)
+_KLT_PREDICTED_LEVELS = 1  # pyramid levels above the tracking image when tracks start at the predicted position
+_KLT_PREDICTED_MIN_OK = 0.9  # fewer tracked than this share with the prediction: search the full pyramid
+_PNP_FAST_INLIERS = 0.8  # inlier share at which the prior's LM refinement is the pose without RANSAC
 _MIN_DEPTH = 1e-3  # in map units: points closer than this to a camera are rejected
 _MAX_MAP_POINTS = 2000  # map points kept before unobserved ones are dropped (at keyframes)
 _RELOC_FB_THRESHOLD = 1.0  # px, forward-backward KLT check always used when relocalising
@@ -95,6 +101,9 @@ class OwnVo:
         self._X = np.empty((0, 3))  # map points in R
         self._rvec = np.zeros(3)
         self._tvec = np.zeros(3)
+        self._t = math.nan  # s, time of the frame being processed
+        self._t_pose: float | None = None  # s, time of the frame (rvec, tvec) belongs to
+        self._last_pose = None  # (t, rvec, tvec) of the tracked frame before that, for the motion model
         # initialisation
         self._ref_px = np.empty((0, 2), np.float32)
         self._ref_normal = np.array([0.0, 0.0, 1.0])
@@ -111,10 +120,12 @@ class OwnVo:
         return cv2.pyrDown(image) if self._half else image
 
     def _klt(
-        self, pyr0, pyr1, p0: np.ndarray, p1_guess: np.ndarray | None = None, fb_threshold: float | None = None
+        self, pyr0, pyr1, p0: np.ndarray, p1_guess: np.ndarray | None = None, fb_threshold: float | None = None,
+        levels: int | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Track p0 from pyr0 to pyr1 (forward-backward checked if the threshold > 0); returns (p1, ok)."""
         fb_threshold = self.p.klt_fb_threshold if fb_threshold is None else fb_threshold
+        levels = self.p.klt_levels if levels is None else levels
         if len(p0) == 0:
             return p0.copy(), np.zeros(0, bool)
         s = self._scale
@@ -125,13 +136,13 @@ class OwnVo:
             guess = np.ascontiguousarray(np.asarray(p1_guess, np.float32) * s).reshape(-1, 1, 2).copy()
             flags = cv2.OPTFLOW_USE_INITIAL_FLOW
         p1, st, _ = cv2.calcOpticalFlowPyrLK(
-            pyr0, pyr1, p0, guess, winSize=self._win, maxLevel=self.p.klt_levels, criteria=_KLT_CRITERIA,
+            pyr0, pyr1, p0, guess, winSize=self._win, maxLevel=levels, criteria=_KLT_CRITERIA,
             flags=flags, minEigThreshold=_KLT_MIN_EIG,
         )
         ok = st.ravel() == 1
         if fb_threshold > 0.0:  # forward-backward check (doubles the cost)
             p0b, stb, _ = cv2.calcOpticalFlowPyrLK(
-                pyr1, pyr0, p1, p0.copy(), winSize=self._win, maxLevel=self.p.klt_levels, criteria=_KLT_CRITERIA,
+                pyr1, pyr0, p1, p0.copy(), winSize=self._win, maxLevel=levels, criteria=_KLT_CRITERIA,
                 flags=cv2.OPTFLOW_USE_INITIAL_FLOW, minEigThreshold=_KLT_MIN_EIG,
             )
             fb = np.linalg.norm(p0b.reshape(-1, 2) - p0.reshape(-1, 2), axis=1) / s
@@ -175,11 +186,22 @@ class OwnVo:
             return cv2.undistortPoints(px.reshape(-1, 1, 2), self.K, self.dist).reshape(-1, 2)
         return np.column_stack(((px[:, 0] - self.K[0, 2]) / self.K[0, 0], (px[:, 1] - self.K[1, 2]) / self.K[1, 1]))
 
-    def _project(self, X: np.ndarray, rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
+    def _project(self, X: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, min_depth: float | None = None) -> np.ndarray | None:
+        """Pixels of the map points X at the pose (rvec, tvec), shape (N, 2); with ``min_depth``,
+        None if a point is not at least that far in front of the camera. Without lens
+        distortion the pinhole is evaluated here (cheaper than cv2.projectPoints for ~150 points)."""
         if len(X) == 0:
             return np.empty((0, 2))
-        uv, _ = cv2.projectPoints(X.reshape(-1, 1, 3), rvec, tvec, self.K, self.dist)
-        return uv.reshape(-1, 2)
+        R, _ = cv2.Rodrigues(np.asarray(rvec, np.float64))
+        X_C = X @ R.T + np.asarray(tvec, np.float64).ravel()
+        if min_depth is not None and not np.all(X_C[:, 2] > min_depth):
+            return None
+        if self._distorted:
+            uv, _ = cv2.projectPoints(X.reshape(-1, 1, 3), rvec, tvec, self.K, self.dist)
+            return uv.reshape(-1, 2)
+        K = self.K
+        z = X_C[:, 2]
+        return np.column_stack((K[0, 0] * X_C[:, 0] / z + K[0, 2], K[1, 1] * X_C[:, 1] / z + K[1, 2]))
 
     def _pose_R(self) -> tuple[np.ndarray, np.ndarray]:
         R_CR, _ = cv2.Rodrigues(self._rvec)
@@ -194,6 +216,7 @@ class OwnVo:
     # ------------------------------------------------------------------ per frame
     def process(self, image: np.ndarray, t: float, hint: GroundHint | None) -> BackendResult:
         pyr = self._pyramid(image)
+        self._t = t
         try:
             if self.state is TrackingState.NOT_INITIALIZED:
                 res = self._first_keyframe(image, pyr, hint)
@@ -285,6 +308,7 @@ class OwnVo:
         self._cand_c = np.empty((0, 3))
         self._cand_px0 = np.empty((0, 2))
         self._rvec, self._tvec = rvec.ravel().astype(float), tvec.ravel().astype(float)
+        self._t_pose, self._last_pose = self._t, None
         self.scale = s
         self.state = TrackingState.TRACKING
         self._keyframe(image, pyr)
@@ -296,45 +320,126 @@ class OwnVo:
         return float(ratio * coverage)
 
     def _pnp(self, X: np.ndarray, px: np.ndarray, rvec0: np.ndarray, tvec0: np.ndarray):
-        """PnP-RANSAC from a prior, refined on the inliers; returns (ok, rvec, tvec, inlier mask)."""
-        if len(X) < max(6, self.p.pnp_min_inliers):
-            return False, rvec0, tvec0, np.zeros(len(X), bool)
+        """Pose from a prior, refined on the inliers; returns (ok, rvec, tvec, inlier mask).
+
+        KLT tracks rarely fail (in the indoor throws 88 % of the frames have no outlier and 99 %
+        fewer than 5 %), so the prior is first refined by Levenberg-Marquardt on all points; if
+        at least ``_PNP_FAST_INLIERS`` of them then reproject within ``ransac_threshold`` (once
+        more refined on those) that is the pose. Otherwise PnP-RANSAC from the prior decides.
+        """
+        p = self.p
+        n = len(X)
+        if n < max(6, p.pnp_min_inliers):
+            return False, rvec0, tvec0, np.zeros(n, bool)
+        X = np.ascontiguousarray(X, np.float64)
+        px = np.ascontiguousarray(px, np.float64)
+        rvec, tvec = cv2.solvePnPRefineLM(X, px, self.K, self.dist, rvec0.reshape(3, 1).copy(), tvec0.reshape(3, 1).copy())
+        mask = self._inliers(X, px, rvec, tvec)
+        n_in = int(mask.sum())
+        if n_in >= p.pnp_min_inliers and n_in >= _PNP_FAST_INLIERS * n:
+            if n_in < n:  # drop the outliers' pull on the pose
+                rvec, tvec = cv2.solvePnPRefineLM(X[mask], px[mask], self.K, self.dist, rvec, tvec)
+                mask = self._inliers(X, px, rvec, tvec)
+                n_in = int(mask.sum())
+            if n_in >= p.pnp_min_inliers and n_in >= _PNP_FAST_INLIERS * n and np.all(np.isfinite(tvec)):
+                return True, rvec.ravel().astype(float), tvec.ravel().astype(float), mask
         ok, rvec, tvec, inl = cv2.solvePnPRansac(
-            X.reshape(-1, 1, 3), px.reshape(-1, 1, 2).astype(np.float64), self.K, self.dist,
+            X.reshape(-1, 1, 3), px.reshape(-1, 1, 2), self.K, self.dist,
             rvec0.copy().reshape(3, 1), tvec0.copy().reshape(3, 1), useExtrinsicGuess=True,
-            iterationsCount=_PNP_ITERATIONS, reprojectionError=self.p.ransac_threshold, confidence=0.999,
+            iterationsCount=_PNP_ITERATIONS, reprojectionError=p.ransac_threshold, confidence=0.999,
         )
-        mask = np.zeros(len(X), bool)
-        if not ok or inl is None or len(inl) < self.p.pnp_min_inliers:
+        mask = np.zeros(n, bool)
+        if not ok or inl is None or len(inl) < p.pnp_min_inliers:
             return False, rvec0, tvec0, mask
         mask[inl.ravel()] = True
-        rvec, tvec = cv2.solvePnPRefineLM(X[mask], px[mask].astype(np.float64), self.K, self.dist, rvec, tvec)
-        err = np.linalg.norm(self._project(X, rvec, tvec) - px, axis=1)
-        mask = err < self.p.ransac_threshold
-        if mask.sum() < self.p.pnp_min_inliers or not np.all(np.isfinite(tvec)):
-            return False, rvec0, tvec0, np.zeros(len(X), bool)
+        rvec, tvec = cv2.solvePnPRefineLM(X[mask], px[mask], self.K, self.dist, rvec, tvec)
+        mask = self._inliers(X, px, rvec, tvec)
+        if mask.sum() < p.pnp_min_inliers or not np.all(np.isfinite(tvec)):
+            return False, rvec0, tvec0, np.zeros(n, bool)
         return True, rvec.ravel().astype(float), tvec.ravel().astype(float), mask
 
+    def _inliers(self, X: np.ndarray, px: np.ndarray, rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
+        """Points reprojecting within ``ransac_threshold`` px."""
+        d = self._project(X, rvec, tvec) - px
+        return np.einsum("ij,ij->i", d, d) < self.p.ransac_threshold**2
+
     def _track(self, image, pyr) -> BackendResult:
-        px, ok = self._klt(self._prev_pyr, pyr, self._px)
+        # Tracks start where the constant-velocity pose puts them, so the coarse pyramid levels
+        # are not needed; if too many are lost that way, the full pyramid from the last pose.
+        prior = self._predicted_pose()
+        guess = None if prior is None else self._predicted_px(*prior)
+        px = None
+        if guess is not None:
+            px, ok = self._klt(self._prev_pyr, pyr, self._px, guess, levels=min(_KLT_PREDICTED_LEVELS, self.p.klt_levels))
+            if ok.sum() < _KLT_PREDICTED_MIN_OK * len(ok):
+                px = None
+        if px is None:
+            prior = (self._rvec, self._tvec)
+            px, ok = self._klt(self._prev_pyr, pyr, self._px)
         self._keep(ok)
         self._px = px[ok]
         is_map = self._pid >= 0
-        good, rvec, tvec, inl = self._pnp(self._X[self._pid[is_map]], self._px[is_map], self._rvec, self._tvec)
+        good, rvec, tvec, inl = self._pnp(self._X[self._pid[is_map]], self._px[is_map], *prior)
         if not good:
             self.state = TrackingState.LOST
+            self._last_pose = None
             return self._result(int(inl.sum()), 0.0)
+        self._last_pose = None if self._t_pose is None else (self._t_pose, self._rvec, self._tvec)  # for the motion model
         n_used = int(is_map.sum())
         keep = np.ones(len(self._px), bool)
         keep[np.flatnonzero(is_map)[~inl]] = False
         self._keep(keep)
         self._px = self._px[keep]
         self._rvec, self._tvec = rvec, tvec
+        self._t_pose = self._t
         self._triangulate_candidates()
         if len(self._px) < self.p.target_features:
             self._keyframe(image, pyr)
         n_in = int(inl.sum())
         return self._result(n_in, self._quality(n_in, n_used))
+
+    def _predicted_pose(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """This frame's pose (rvec, tvec) under constant velocity, or None without a motion model.
+
+        With x_C = R_k X + t_k the pose of the last frame and (R_j, t_j) the one before, the
+        frame-to-frame motion is dR = R_k R_jᵀ, dt = t_k - dR t_j; it is scaled to this frame's
+        time step (rotation vector and translation times the ratio of the steps) and applied
+        once more: R = dR R_k, t = dR t_k + dt."""
+        if self._last_pose is None or self._t_pose is None:
+            return None
+        t_j, rvec_j, tvec_j = self._last_pose
+        dt_last = self._t_pose - t_j
+        if not dt_last > 0.0:
+            return None
+        f = (self._t - self._t_pose) / dt_last
+        if not 0.25 <= f <= 2.0:
+            return None
+        R_k, _ = cv2.Rodrigues(self._rvec)
+        R_j, _ = cv2.Rodrigues(rvec_j)
+        dR = R_k @ R_j.T
+        d_t = self._tvec - dR @ tvec_j
+        if f != 1.0:
+            w, _ = cv2.Rodrigues(dR)
+            dR, _ = cv2.Rodrigues(w * f)
+            d_t = d_t * f
+        rvec, _ = cv2.Rodrigues(dR @ R_k)
+        return rvec.ravel(), dR @ self._tvec + d_t
+
+    def _predicted_px(self, rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray | None:
+        """The tracks' pixels at the pose (rvec, tvec): map points projected, candidates moved by
+        the median shift of the map points; None if a map point is not in front of the camera."""
+        is_map = self._pid >= 0
+        if not is_map.any():
+            return None
+        X = self._X[self._pid[is_map]]
+        uv = self._project(X, rvec, tvec, min_depth=_MIN_DEPTH)
+        if uv is None:
+            return None
+        guess = np.empty_like(self._px)
+        guess[is_map] = uv
+        if not is_map.all():
+            guess[~is_map] = self._px[~is_map] + np.median(uv - self._px[is_map], axis=0)
+        return guess if np.all(np.isfinite(guess)) else None
 
     def _keep(self, mask: np.ndarray) -> None:
         """Drop tracks (and candidate data) where mask is False; self._px is filtered by the caller."""
@@ -460,6 +565,7 @@ class OwnVo:
         if not good or inl.sum() < self.p.reloc_min_inliers:
             return self._result(int(inl.sum()), 0.0)
         self._rvec, self._tvec = rvec, tvec
+        self._t_pose, self._last_pose = self._t, None
         self._px = px[ok][inl].astype(np.float32)
         self._pid = kf_pid[ok][inl]
         self._cand_f = np.empty((0, 3))
