@@ -48,7 +48,12 @@ control:
     # rotor headroom for attitude torque.
     c_max: 20.0
     # "paper": c = g in stage 1 (Sec. III-B 1). "tilt_shaped": c = max(c_idle, g max(0, cos tilt)^k),
-    # idle while the thrust axis points down (control/thrust.py). Default: the paper's.
+    # idle while the thrust axis points down (control/thrust.py). "brake": idle while the thrust
+    # axis points down, stage 2's braking law (g - k_b vz) / cos tilt (up to c_max) as soon as it
+    # points up; vz is the IMU dead-reckoned vertical velocity the stack passes (c_max if it
+    # passes none). Default: the paper's. Measured (issue-3 campaign, outdoor, seed 0 / seed 1,
+    # with the stack passing vz and the pairwise allocation): "brake" 96/100 and 294/300,
+    # "paper" 94/100 (notes/out/recovery_report.md).
     stage1_thrust: paper
     # 1, k of the tilt-shaped law (control/thrust.py): 0 = the paper's g above the horizon and
     # idle below it, the smallest change to the paper. Assumption (k = -1, g / cos tilt, did not
