@@ -47,7 +47,7 @@ def new_stack(vision=None, **overrides):
 def test_config_loads_both_files_and_overrides_are_validated():
     cfg = OnboardConfig.load()
     assert cfg.supervisor.tilt_threshold == pytest.approx(math.radians(20))
-    assert cfg.control.thrust.stage1_thrust == "paper"
+    assert cfg.control.thrust.stage1_thrust == "brake"
     cfg = OnboardConfig.load(overrides={"control.thrust.stage1_thrust": "tilt_shaped", "control": {"rates": {"p_pq": 25.0}}})
     assert cfg.control.thrust.stage1_thrust == "tilt_shaped" and cfg.control.rates.p_pq == 25.0
     with pytest.raises(ConfigError, match="stage1_thrust"):
@@ -118,7 +118,7 @@ def test_height_filter_starts_with_the_imu_dead_reckoned_vertical_velocity():
 
 
 def test_stage1_commands_upright_from_upside_down():
-    st = new_stack()
+    st = new_stack(**{"control.thrust.stage1_thrust": "paper"})
     f = Feeder(st)
     f.held()
     # pretend the estimator sees the vehicle upside down (it rotated in the hand)

@@ -19,8 +19,8 @@ def add_parser(sub):
     p.add_argument("--vo", choices=["own", "svo", "none"], default=None,
                    help="visual odometry back-end; 'none' flies stages 1-3 only (default: the project's default back-end)")
     p.add_argument("--duration", type=float, default=10.0, help="simulated seconds after release (default 10)")
-    p.add_argument("--stage1-thrust", choices=["paper", "tilt_shaped"], default=None,
-                   help="stage-1 thrust: the paper's fixed c = g, or shaped by tilt")
+    p.add_argument("--stage1-thrust", choices=["paper", "tilt_shaped", "brake"], default=None,
+                   help="stage-1 thrust: the paper's fixed c = g, shaped by tilt, or tilt-shaped braking (default, control.yaml)")
     p.add_argument("--controller", choices=["paper", "ardupilot"], default="paper", help="on-board logic to fly")
     p.add_argument("--campaign", type=Path, default=None, help="re-fly throw --index of this campaign folder")
     p.add_argument("--index", type=int, default=None, help="with --campaign: which throw")

@@ -236,7 +236,7 @@ class OnboardStack:
         self.vision = vision
         self._ctl = config.control
         self._J = tuple(float(j) for j in vehicle.inertia)
-        self._mixer = Mixer.of(vehicle)
+        self._mixer = Mixer.of(vehicle, config.control.allocation)  # saturation option (allocation.py)
         self._c_idle = vehicle.c_idle
         self._idle = (vehicle.thrust_min,) * 4
         self.attitude = AttitudeEstimator(config.attitude)
@@ -567,7 +567,7 @@ class OnboardStack:
             # stage 1, or stage 2 before the first usable range reading: e_z,des = e_z^W
             a_des = _A_LEVEL
             if stage == 1:
-                c_des = stage1_thrust(c, ctl.thrust, self._c_idle)  # Sec. III-B 1
+                c_des = stage1_thrust(c, ctl.thrust, self._c_idle, self._vz_dr)  # Sec. III-B 1 (vz: "brake" only)
             else:
                 c_des = G * c  # (9) with a_des = −g
         else:

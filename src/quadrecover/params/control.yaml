@@ -51,10 +51,10 @@ control:
     # idle while the thrust axis points down (control/thrust.py). "brake": idle while the thrust
     # axis points down, stage 2's braking law (g - k_b vz) / cos tilt (up to c_max) as soon as it
     # points up; vz is the IMU dead-reckoned vertical velocity the stack passes (c_max if it
-    # passes none). Default: the paper's. Measured (issue-3 campaign, outdoor, seed 0 / seed 1,
-    # with the stack passing vz and the pairwise allocation): "brake" 96/100 and 294/300,
-    # "paper" 94/100 (notes/out/recovery_report.md).
-    stage1_thrust: paper
+    # passes none). Default "brake", by measurement (outdoor, vo none, 100 throws of seed 0 and
+    # 300 each of seeds 1 and 2): "brake" 96/100, 294/300, 290/300; "paper" 94/100, 292/300,
+    # 286/300; brake's failures are a subset of the paper's on all three (README, Results).
+    stage1_thrust: brake
     # 1, k of the tilt-shaped law (control/thrust.py): 0 = the paper's g above the horizon and
     # idle below it, the smallest change to the paper. Assumption (k = -1, g / cos tilt, did not
     # save the two throws it was tried on; k = 1 was not measured).
