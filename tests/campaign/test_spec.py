@@ -62,3 +62,14 @@ def test_flatten_scenario_to_scalar_columns():
     assert {"sc_release_height", "sc_release_q_WB_0", "sc_release_q_WB_3", "sc_release_v_W_2", "sc_envelope"} <= set(row)
     assert all(isinstance(v, (int, float, str)) for v in row.values())
     assert dataclasses.is_dataclass(throw_for_index("outdoor", 0, 0))
+
+
+def test_campaign_set_parses_yaml_values_and_rejects_malformed_items():
+    from quadrecover.cli.campaign import parse_overrides
+    from quadrecover.cli.main import UserError
+
+    assert parse_overrides(["control.thrust.stage1_thrust=paper", "stack.parallax_accel=0", "a.b=1.5e-1"]) == {
+        "control.thrust.stage1_thrust": "paper", "stack.parallax_accel": 0, "a.b": 0.15}
+    for bad in (["nonsense"], ["=3"], ["a.b=[1, 2"]):
+        with pytest.raises(UserError):
+            parse_overrides(bad)

@@ -28,6 +28,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=CONTROLLERS, default=None, help="paper stack (default) or ArduPilot Throw-mode baseline")
     p.add_argument("--faults", nargs="*", default=None, metavar="FAULT", help="world faults to enable on every throw")
     p.add_argument("--duration", type=float, default=None, help="simulated seconds per throw (default 10)")
+    p.add_argument("--set", nargs="*", default=None, metavar="KEY=VALUE", dest="overrides",
+                   help="on-board configuration overrides, e.g. control.thrust.stage1_thrust=paper "
+                        "(dotted keys of estimation.yaml, control.yaml, mission.yaml; values in YAML syntax)")
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -42,7 +45,31 @@ def _spec_from_args(args, stored: CampaignSpec | None) -> CampaignSpec:
     given = {k: getattr(args, k) for k in ("envelope", "throws", "seed", "vo", "controller", "faults", "duration")}
     merged = {**base, **{k: v for k, v in given.items() if v is not None}}
     merged["faults"] = tuple(merged["faults"])
+    if args.overrides is not None:
+        merged["config_overrides"] = parse_overrides(args.overrides)
+        if merged["controller"] == "paper":  # a bad key fails here, not in every worker
+            from ..onboard.stack import OnboardConfig
+
+            OnboardConfig.load(overrides=merged["config_overrides"])
     return CampaignSpec(**merged)
+
+
+def parse_overrides(items) -> dict:
+    """{"a.b.c": value} from ["a.b.c=value", ...]; values are read as YAML scalars."""
+    import yaml
+
+    from .main import UserError
+
+    out = {}
+    for item in items:
+        key, sep, text = str(item).partition("=")
+        if not sep or not key.strip():
+            raise UserError(f"--set {item!r}: expected KEY=VALUE")
+        try:
+            out[key.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise UserError(f"--set {item!r}: value is not valid YAML") from None
+    return out
 
 
 def run(args) -> int:
