@@ -37,8 +37,9 @@ def outdoor_stage3(tmp_path_factory):
 def test_issue3_outdoor_throws_reach_stage3_and_hold_height(outdoor_stage3):
     df = outdoor_stage3
     assert len(df) == 100
-    # measured: 94/100; the 6 failures are low inverted throws that touch the ground in stage 2
-    assert df.success.sum() >= 94, _failures(df)
+    # measured: 96/100 (stage-1 "brake" thrust; the paper's c = g: 94); the 4 failures are low
+    # inverted throws that touch the ground in stage 2, not shown physically unrecoverable
+    assert df.success.sum() >= 96, _failures(df)
     assert set(df.loc[df.success == 0, "outcome"]) <= {"crashed"}, _failures(df)
     held = df[df.success == 1]
     assert (held.m_hold_height_err_max <= 0.1).all()
