@@ -80,6 +80,8 @@ class OwnVo:
         self.K = calibration.K
         self.dist = calibration.dist_coeffs
         self._distorted = bool(calibration.k1 or calibration.k2)
+        self._f = np.array([calibration.fx, calibration.fy])  # px, focal lengths (pinhole projection)
+        self._c = np.array([calibration.cx, calibration.cy])  # px, principal point
         self._win = (params.klt_window, params.klt_window)
         self._cell_w = calibration.width / params.grid_cols
         self._cell_h = calibration.height / params.grid_rows
@@ -193,15 +195,17 @@ class OwnVo:
         if len(X) == 0:
             return np.empty((0, 2))
         R, _ = cv2.Rodrigues(np.asarray(rvec, np.float64))
-        X_C = X @ R.T + np.asarray(tvec, np.float64).ravel()
-        if min_depth is not None and not np.all(X_C[:, 2] > min_depth):
+        X_C = X @ R.T
+        X_C += np.asarray(tvec, np.float64).ravel()
+        if min_depth is not None and not (X_C[:, 2] > min_depth).all():
             return None
         if self._distorted:
             uv, _ = cv2.projectPoints(X.reshape(-1, 1, 3), rvec, tvec, self.K, self.dist)
             return uv.reshape(-1, 2)
-        K = self.K
-        z = X_C[:, 2]
-        return np.column_stack((K[0, 0] * X_C[:, 0] / z + K[0, 2], K[1, 1] * X_C[:, 1] / z + K[1, 2]))
+        uv = X_C[:, :2] * self._f
+        uv /= X_C[:, 2:3]
+        uv += self._c
+        return uv
 
     def _pose_R(self) -> tuple[np.ndarray, np.ndarray]:
         R_CR, _ = cv2.Rodrigues(self._rvec)
@@ -386,10 +390,11 @@ class OwnVo:
             return self._result(int(inl.sum()), 0.0)
         self._last_pose = None if self._t_pose is None else (self._t_pose, self._rvec, self._tvec)  # for the motion model
         n_used = int(is_map.sum())
-        keep = np.ones(len(self._px), bool)
-        keep[np.flatnonzero(is_map)[~inl]] = False
-        self._keep(keep)
-        self._px = self._px[keep]
+        if not inl.all():
+            keep = np.ones(len(self._px), bool)
+            keep[np.flatnonzero(is_map)[~inl]] = False
+            self._keep(keep)
+            self._px = self._px[keep]
         self._rvec, self._tvec = rvec, tvec
         self._t_pose = self._t
         self._triangulate_candidates()
@@ -443,6 +448,8 @@ class OwnVo:
 
     def _keep(self, mask: np.ndarray) -> None:
         """Drop tracks (and candidate data) where mask is False; self._px is filtered by the caller."""
+        if mask.all():
+            return
         cand = self._pid < 0
         cand_keep = mask[cand]
         self._cand_f = self._cand_f[cand_keep]
