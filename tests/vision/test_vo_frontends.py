@@ -183,3 +183,78 @@ def test_own_backend_tracks_through_a_distorted_lens_with_its_calibration():
     err = max(np.linalg.norm(out[i][1].p_V - p_true[i]) for i in idx)
     travelled = float(np.sum(np.linalg.norm(np.diff(seq.p_W[idx[0] :], axis=0), axis=1)))
     assert err < 0.03 * travelled, f"max error {err:.3f} m over {travelled:.2f} m"
+
+
+def _own_vo():
+    from quadrecover.onboard.vision.frontend import load_vision_config
+    from quadrecover.onboard.vision.own_vo import OwnVo
+
+    cfg = load_vision_config()
+    return OwnVo(cfg.calibration, cfg.own)
+
+
+def _ground_points_and_pixels(vo, rng, rvec, tvec, n=150):
+    X = np.column_stack((rng.uniform(-1.5, 1.5, n), rng.uniform(-1.0, 1.0, n), 1.5 + rng.normal(0.0, 0.01, n)))
+    px = vo._project(X, rvec, tvec) + rng.normal(0.0, 0.2, (n, 2))
+    return X, px
+
+
+@pytest.mark.parametrize("outlier_share", [0.05, 0.35])
+def test_own_pose_from_the_prediction_with_few_outliers_and_by_ransac_with_many(outlier_share, monkeypatch):
+    import cv2
+
+    from quadrecover.onboard.vision import own_vo
+
+    vo = _own_vo()
+    rng = np.random.default_rng(11)
+    r_true, t_true = np.array([0.02, -0.03, 0.1]), np.array([0.1, -0.05, 0.02])
+    X, px = _ground_points_and_pixels(vo, rng, r_true, t_true)
+    bad = rng.random(len(X)) < outlier_share
+    px[bad] += rng.uniform(8.0, 40.0, (int(bad.sum()), 2)) * rng.choice([-1.0, 1.0], (int(bad.sum()), 2))
+    ransac_calls = []
+    real_ransac = cv2.solvePnPRansac
+    monkeypatch.setattr(own_vo.cv2, "solvePnPRansac", lambda *a, **k: ransac_calls.append(1) or real_ransac(*a, **k))
+    prior_r, prior_t = r_true + np.array([0.01, -0.01, 0.01]), t_true + np.array([0.02, 0.02, -0.01])
+    ok, rvec, tvec, mask = vo._pnp(X, px, prior_r, prior_t)
+    assert ok
+    assert np.abs(rvec - r_true).max() < 2e-3 and np.abs(tvec - t_true).max() < 2e-3
+    assert not mask[bad].any() and mask[~bad].mean() > 0.95
+    # few outliers: the LM-refined prediction is the pose; many: RANSAC decides
+    assert len(ransac_calls) == (1 if outlier_share > 1.0 - vo.p.pnp_fast_inliers else 0)
+
+
+def test_own_motion_model_extrapolates_constant_velocity_to_the_frame_time():
+    import cv2
+
+    vo = _own_vo()
+    # the camera repeats one frame-to-frame motion x_C <- dR x_C + dt (constant velocity in its frame)
+    dR, _ = cv2.Rodrigues(np.array([0.004, -0.002, 0.01]))
+    dt = np.array([0.008, -0.004, 0.001])
+
+    def step(rvec, tvec):
+        R, _ = cv2.Rodrigues(rvec)
+        r, _ = cv2.Rodrigues(dR @ R)
+        return r.ravel(), dR @ tvec + dt
+
+    r0, t0 = np.array([0.01, 0.02, 0.3]), np.array([0.1, -0.2, 1.5])
+    r1, t1 = step(r0, t0)
+    r2, t2 = step(r1, t1)
+    vo._last_pose, vo._t_pose, vo._rvec, vo._tvec = (0.0, r0, t0), 0.02, r1, t1
+    vo._t = 0.04  # the next frame
+    r_pred, t_pred = vo._predicted_pose()
+    assert np.abs(r_pred - r2).max() < 1e-9 and np.abs(t_pred - t2).max() < 1e-9
+    vo._t = 0.05  # after a dropped half period: 1.5 steps (rotation exact, translation to first order)
+    r_pred, t_pred = vo._predicted_pose()
+    R1, _ = cv2.Rodrigues(r1)
+    w, _ = cv2.Rodrigues(dR)
+    R15, _ = cv2.Rodrigues(1.5 * w)
+    r_true, _ = cv2.Rodrigues(R15 @ R1)
+    assert np.abs(r_pred - r_true.ravel()).max() < 1e-9
+    assert np.abs(t_pred - t1).max() > 0.01 and np.abs(t_pred - (R15 @ t1 + 1.5 * dt)).max() < 1e-9
+    vo._t = 0.2  # too far ahead of the last step for the model: no prediction
+    assert vo._predicted_pose() is None
+    vo._t = 0.04
+    X, px = _ground_points_and_pixels(vo, np.random.default_rng(2), r2, t2)
+    vo._X, vo._pid, vo._px = X, np.arange(len(X)), px.astype(np.float32)
+    guess = vo._predicted_px(*vo._predicted_pose())
+    assert np.abs(guess - vo._project(X, r2, t2)).max() < 1e-3  # px (tracks are float32)

@@ -45,6 +45,15 @@ own:
   klt_window: 9  # px of the tracking image (18 full-resolution px), KLT window side
   klt_levels: 3  # 1, pyramid levels above the tracking image: braking in stage 4 rotates the camera at several rad/s, tens of px per frame at 50 Hz (1 level lost tracking in 6 of 20 indoor throws)
   klt_fb_threshold: 0.0  # px, forward-backward KLT check while tracking; 0 = off (PnP-RANSAC rejects outliers; halves the KLT cost)
+  # While tracking, a constant-velocity motion model predicts each track (own_vo.py, step 4), so
+  # KLT needs fewer levels: 1 level is 0.5 ms instead of 0.75 ms per frame, with drift equal or
+  # lower on the tests/vision sequences (0 levels: 0.3 ms, but drift up to 1.5x). Measured.
+  klt_predicted_levels: 1  # 1, pyramid levels above the tracking image for predicted tracks
+  klt_predicted_min_ok: 0.9  # 1, fewer tracked than this share with the prediction -> full pyramid from the last position (about 1 % of frames). Assumption
+  # PnP: the prediction refined by LM on all tracks, then on the inliers, is the pose when at
+  # least this share are inliers (in the indoor throws 88 % of the frames have no outlier track,
+  # 99 % fewer than 5 %); otherwise PnP-RANSAC. Saves about 0.5 ms per frame. Measured.
+  pnp_fast_inliers: 0.8  # 1
   init_min_features: 100  # 1, corners needed for a first keyframe (SVO uses 100)
   init_min_disparity: 40.0  # px, median disparity before the homography is decomposed
   init_min_inliers: 60  # 1, homography RANSAC inliers

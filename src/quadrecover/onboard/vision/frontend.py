@@ -170,6 +170,9 @@ class OwnVoParams:
     klt_window: int  # px of the tracking image
     klt_levels: int
     klt_fb_threshold: float  # px
+    klt_predicted_levels: int  # pyramid levels when tracks start at the motion model's prediction
+    klt_predicted_min_ok: float  # 1, share of tracks that must succeed that way (else the full pyramid)
+    pnp_fast_inliers: float  # 1, inlier share at which the LM-refined prediction is the pose (no RANSAC)
     init_min_features: int
     init_min_disparity: float  # px
     init_min_inliers: int
@@ -190,6 +193,9 @@ class OwnVoParams:
         check_range("own.klt_window", self.klt_window, 5, 101)
         check_range("own.klt_levels", self.klt_levels, 0, 6)
         check_nonnegative("own.klt_fb_threshold", self.klt_fb_threshold)
+        check_range("own.klt_predicted_levels", self.klt_predicted_levels, 0, 6)
+        check_range("own.klt_predicted_min_ok", self.klt_predicted_min_ok, 0.0, 1.0)
+        check_range("own.pnp_fast_inliers", self.pnp_fast_inliers, 0.5, 1.0)
         check_range("own.init_min_features", self.init_min_features, 8, 2000)
         check_positive("own.init_min_disparity", self.init_min_disparity)
         check_range("own.init_min_inliers", self.init_min_inliers, 8, 2000)

@@ -48,9 +48,6 @@ from .frontend import BackendResult, CameraCalibration, GroundHint, OwnVoParams,
 _KLT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01)
 _KLT_MIN_EIG = 1e-3  # minimum eigenvalue of the KLT structure tensor (rejects flat patches)
 _PNP_ITERATIONS = 100  # RANSAC cap (it stops earlier at 99.9 % confidence)
-_KLT_PREDICTED_LEVELS = 1  # pyramid levels above the tracking image when tracks start at the predicted position
-_KLT_PREDICTED_MIN_OK = 0.9  # fewer tracked than this share with the prediction: search the full pyramid
-_PNP_FAST_INLIERS = 0.8  # inlier share at which the prior's LM refinement is the pose without RANSAC
 _MIN_DEPTH = 1e-3  # in map units: points closer than this to a camera are rejected
 _MAX_MAP_POINTS = 2000  # map points kept before unobserved ones are dropped (at keyframes)
 _RELOC_FB_THRESHOLD = 1.0  # px, forward-backward KLT check always used when relocalising
@@ -328,7 +325,7 @@ class OwnVo:
 
         KLT tracks rarely fail (in the indoor throws 88 % of the frames have no outlier and 99 %
         fewer than 5 %), so the prior is first refined by Levenberg-Marquardt on all points; if
-        at least ``_PNP_FAST_INLIERS`` of them then reproject within ``ransac_threshold`` (once
+        at least the share ``pnp_fast_inliers`` of them then reproject within ``ransac_threshold`` (once
         more refined on those) that is the pose. Otherwise PnP-RANSAC from the prior decides.
         """
         p = self.p
@@ -340,12 +337,12 @@ class OwnVo:
         rvec, tvec = cv2.solvePnPRefineLM(X, px, self.K, self.dist, rvec0.reshape(3, 1).copy(), tvec0.reshape(3, 1).copy())
         mask = self._inliers(X, px, rvec, tvec)
         n_in = int(mask.sum())
-        if n_in >= p.pnp_min_inliers and n_in >= _PNP_FAST_INLIERS * n:
+        if n_in >= p.pnp_min_inliers and n_in >= p.pnp_fast_inliers * n:
             if n_in < n:  # drop the outliers' pull on the pose
                 rvec, tvec = cv2.solvePnPRefineLM(X[mask], px[mask], self.K, self.dist, rvec, tvec)
                 mask = self._inliers(X, px, rvec, tvec)
                 n_in = int(mask.sum())
-            if n_in >= p.pnp_min_inliers and n_in >= _PNP_FAST_INLIERS * n and np.all(np.isfinite(tvec)):
+            if n_in >= p.pnp_min_inliers and n_in >= p.pnp_fast_inliers * n and np.all(np.isfinite(tvec)):
                 return True, rvec.ravel().astype(float), tvec.ravel().astype(float), mask
         ok, rvec, tvec, inl = cv2.solvePnPRansac(
             X.reshape(-1, 1, 3), px.reshape(-1, 1, 2), self.K, self.dist,
@@ -374,8 +371,8 @@ class OwnVo:
         guess = None if prior is None else self._predicted_px(*prior)
         px = None
         if guess is not None:
-            px, ok = self._klt(self._prev_pyr, pyr, self._px, guess, levels=min(_KLT_PREDICTED_LEVELS, self.p.klt_levels))
-            if ok.sum() < _KLT_PREDICTED_MIN_OK * len(ok):
+            px, ok = self._klt(self._prev_pyr, pyr, self._px, guess, levels=min(self.p.klt_predicted_levels, self.p.klt_levels))
+            if ok.sum() < self.p.klt_predicted_min_ok * len(ok):
                 px = None
         if px is None:
             prior = (self._rvec, self._tvec)
