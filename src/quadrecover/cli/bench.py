@@ -39,6 +39,9 @@ def throw_real_time_factor(vo: str, duration: float = 10.0) -> BenchResult:
     from ..world.scenario import throw_for_index
 
     scenario = throw_for_index("indoor", 0, 0)
+    # warm-up: numba's cache load and, with a camera, the ground atlas (about 1.2 s, built once
+    # per process and cached) are one-time costs, not per-throw ones
+    run_throw(scenario, seed=0, vo=vo, duration=0.5)
     t0 = time.perf_counter()
     result = run_throw(scenario, seed=0, vo=vo, duration=duration)
     wall = time.perf_counter() - t0
