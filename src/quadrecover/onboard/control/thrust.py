@@ -29,9 +29,8 @@ is not controlled in stage 1 either way (the paper's c = g has one as well).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 from ...config import ConfigError, check_nonnegative, check_positive, check_range
 from ...vehicle import G
@@ -44,7 +43,7 @@ class ThrustParams:
     """Collective limit and stage-1 thrust (source: control.yaml)."""
 
     c_max: float  # m/s², upper limit of the mass-normalised collective c_des
-    stage1_thrust: str  # "paper" (c = g, Sec. III-B 1) or "tilt_shaped" (see module doc)
+    stage1_thrust: str  # "paper" (c = g, Sec. III-B 1), "tilt_shaped" or "brake" (see module doc)
     stage1_tilt_exponent: float  # 1, k of the tilt-shaped law in [-1, 10] (only "tilt_shaped")
     stage1_brake_gain: float  # 1/s, k_b of the "brake" law on the vertical velocity (only "brake")
 
