@@ -18,8 +18,9 @@ from test_stack import DT, V, FakeVision, Feeder, new_stack
 FLIP = OnboardConfig.load().mission.flip
 
 
-def in_stage3():
-    st = new_stack()
+def in_stage3(vision=None):
+    """A stack thrown level and hovering on a 1.2 m range reading: stage 3."""
+    st = new_stack(vision=vision)
     f = Feeder(st)
     f.held()
     f.launch()
@@ -149,11 +150,7 @@ def locked(st, f, vis):
 
 def test_move_slides_the_reference_along_the_locked_heading_at_the_set_speed():
     vis = FakeVision()
-    st = new_stack(vision=vis)
-    f = Feeder(st)
-    f.held()
-    f.launch()
-    f.imu(300, range_m=1.2)
+    st, f = in_stage3(vis)
     locked(st, f, vis)
     psi = st.telemetry()["psi_ref"]
     p0 = np.array([st.telemetry()[k] for k in ("p_ref_x", "p_ref_y", "p_ref_z")])
@@ -174,11 +171,7 @@ def test_move_slides_the_reference_along_the_locked_heading_at_the_set_speed():
 
 def test_move_is_rejected_unless_locked_and_within_the_distance_limit():
     vis = FakeVision()
-    st = new_stack(vision=vis)
-    f = Feeder(st)
-    f.held()
-    f.launch()
-    f.imu(300, range_m=1.2)
+    st, f = in_stage3(vis)
     assert not st.command(MoveCommand(f.t, 1.0))  # stage 3: nothing locked
     locked(st, f, vis)
     limit = OnboardConfig.load().mission.move.max_distance
