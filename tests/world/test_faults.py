@@ -38,7 +38,8 @@ def test_flip_and_patch_faults_schedule_their_commands_after_release():
     sc = with_faults(throw_for_index("indoor", 0, 3), ["flip:5.5:-1", "textureless_patch", "camera_blackout"])
     cmds = scheduled_commands(sc)
     assert [(name, t - sc.t_release) for t, name, _ in cmds] == [("textureless_patch", pytest.approx(5.0)), ("flip", pytest.approx(5.5))]
-    for bad in ("flip:1:0", "flip:1:2", "textureless_patch:4:1:0:8", "textureless_patch:4:-1"):
+    assert parse_fault("flip:2:-1") == ("flip", (2.0, -1.0))
+    for bad in ("flip:1:0", "flip:1:2", "flip:-1:1", "textureless_patch:4:1:0:8", "textureless_patch:4:-1"):
         with pytest.raises(ConfigError):
             parse_fault(bad)
 

@@ -28,7 +28,8 @@ ground-station command (``scheduled_commands``) at ``start`` s after release:
     (``messages.MoveCommand``). Default 5.0 s, 1.0 m, 1.2, 8.0 m: at every height the
     image goes completely blank for a fifth of a footprint of travel; with a longer patch
     the vehicle, drifting in stage 3 after the loss, can stop over it and never see texture
-    again (cover 2.0 stopped 3 of 3 indoor throws there).
+    again (cover 2.0, before the stack's parallax push existed, stopped 3 of 3 indoor
+    throws there).
 """
 
 from __future__ import annotations
@@ -59,13 +60,13 @@ def parse_fault(text: str) -> tuple[str, tuple[float, ...]]:
         values = tuple(float(a) for a in args) + defaults[len(args):]
     except ValueError:
         raise ConfigError(f"fault {text!r}: arguments must be numbers") from None
-    if name == "flip":
-        if values[1] not in (1.0, -1.0):
-            raise ConfigError(f"fault {text!r}: the flip direction must be 1 or -1")
-    elif any(v < 0 for v in values):
+    signed = values[1:] if name == "flip" else ()  # the flip's direction may be negative
+    if any(v < 0 for v in values[: len(values) - len(signed)]):
         raise ConfigError(f"fault {text!r}: arguments must be >= 0")
+    if name == "flip" and values[1] not in (1.0, -1.0):
+        raise ConfigError(f"fault {text!r}: the flip direction must be 1 or -1")
     if name == "textureless_patch" and (values[2] <= 0 or values[3] <= 0):
-        raise ConfigError(f"fault {text!r}: patch length and width must be > 0")
+        raise ConfigError(f"fault {text!r}: patch cover and width must be > 0")
     return name, values
 
 
