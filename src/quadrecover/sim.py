@@ -315,8 +315,7 @@ def run_throw(
         truth = world.truth
         while commands and commands[0][0] <= t + 1e-12:
             _, name, args = commands.popleft()
-            # along body x the camera sees the image's vertical: height / fy of ground per metre
-            footprint = camera.params.height / camera.params.fy * float(truth.p_W[2]) if camera is not None else 0.0
+            footprint = camera.footprint_along_body_x(float(truth.p_W[2])) if camera is not None else 0.0
             cmd_msg, patch = command_for(name, args, t, truth.p_W, roll_pitch_yaw(truth.q_WB)[2], footprint)
             if patch is not None and camera is not None:
                 camera.add_textureless_patch(patch)

@@ -257,3 +257,13 @@ def test_a_patch_laid_down_during_the_run_blanks_the_following_frames():
     for bad in ([(0.0, 0.0), (1.0, 0.0)], [(0.0, 0.0, 0.0)] * 3, [(0.0, np.nan), (1.0, 0.0), (1.0, 1.0)]):
         with pytest.raises(ConfigError, match="textureless patch"):
             camera.add_textureless_patch(bad)
+
+
+def test_footprint_along_body_x_spans_the_image_from_edge_to_edge():
+    cam, ground, _ = load_camera_config()
+    camera = Camera(cam, ground)
+    p_W, q = np.array([0.0, 0.0, 1.5]), np.array([1.0, 0.0, 0.0, 0.0])
+    p_WC, R_WC = camera_pose(p_W, q, np.asarray(cam.t_BC))
+    fp = camera.footprint_along_body_x(float(p_WC[2]))
+    ends = [project_world_point(cam.K, p_WC, R_WC, np.array([p_WC[0] + s * fp / 2, p_WC[1], 0.0])) for s in (1.0, -1.0)]
+    assert sorted(e[1] for e in ends) == pytest.approx([cam.cy - cam.height / 2, cam.cy + cam.height / 2], abs=1e-6)

@@ -572,6 +572,12 @@ class Camera:
         self._pending: collections.deque = collections.deque()
         self.frames_exposed = 0
 
+    def footprint_along_body_x(self, height: float) -> float:
+        """m of level ground the image spans along the body x axis, seen level from ``height`` m."""
+        p = self.params
+        u, v = np.abs(R_BC.T @ np.array([1.0, 0.0, 0.0]))[:2]  # body x in camera axes
+        return height * (u * p.width / p.fx + v * p.height / p.fy)
+
     def add_textureless_patch(self, polygon_W) -> None:
         """Make the convex ground polygon (N x 2 world x, y in m) uniform grey from now on."""
         poly = np.asarray(polygon_W, float)
