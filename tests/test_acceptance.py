@@ -79,6 +79,13 @@ def _after(row, t_from):
     return [(t - row.t_release, name, detail) for t, name, detail in json.loads(row.events) if t - row.t_release > t_from]
 
 
+def _from(row, trigger: str):
+    """The row's events from its first ``trigger`` event 5 s after release on, or None."""
+    ev = _after(row, 4.99)
+    names = [name for _, name, _ in ev]
+    return ev[names.index(trigger):] if trigger in names else None
+
+
 def _relocked(events) -> bool:
     """Fell back from lock, vision re-initialised (stage 4 again), locked again, ends locked."""
     stages = [(name, detail) for _, name, detail in events if name.startswith("stage ")]
@@ -95,12 +102,10 @@ def test_issue4_commanded_flip_loses_vision_and_relocks(tmp_path):
     df = fly(tmp_path / "flip", envelope="indoor", throws=30, seed=0, vo="own", duration=10.0, faults=("flip",))
     flown = relocked = 0
     for _, row in df.iterrows():
-        ev = _after(row, 4.99)
-        names = [name for _, name, _ in ev]
-        if "flip_start" not in names or "flip_done" not in names:
+        after_flip = _from(row, "flip_start")
+        if after_flip is None or not any(name == "flip_done" for _, name, _ in after_flip):
             continue
         flown += 1
-        after_flip = ev[names.index("flip_start"):]
         relocked += int(_relocked(after_flip) and row.outcome != "crashed")
     summary = df[["idx", "outcome", "failure_class", "m_n_locks"]].to_string()
     # measured: 30 flown, 29 re-locked (the other one touched the ground during its throw)
@@ -115,12 +120,10 @@ def test_issue4_textureless_patch_loses_vision_and_relocks_beyond_it(tmp_path):
              faults=("textureless_patch",))
     moved = lost = relocked = 0
     for _, row in df.iterrows():
-        ev = _after(row, 4.99)
-        names = [name for _, name, _ in ev]
-        if "move" not in names:
+        after_move = _from(row, "move")
+        if after_move is None:
             continue
         moved += 1
-        after_move = ev[names.index("move"):]
         lost += any(name == "stage 3" and "vision" in detail for _, name, detail in after_move)
         relocked += int(_relocked(after_move) and row.outcome != "crashed")
     summary = df[["idx", "outcome", "failure_class", "m_n_locks"]].to_string()

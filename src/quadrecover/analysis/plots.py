@@ -71,10 +71,9 @@ def align_vision_to_truth(log: pd.DataFrame) -> pd.DataFrame:
 
 
 def _stage_lines(ax, stages, t0: float) -> None:
-    """Dashed lines at stage starts: ``stages`` is {stage: first entry t} or a list of every
-    entry (t, stage), so that a fall-back and re-initialisation shows too."""
-    entries = sorted((t, k) for k, t in stages.items()) if isinstance(stages, dict) else stages
-    for ts, k in entries:
+    """Dashed lines at stage starts: ``stages`` lists every entry (t, stage) (``sim.stage_entries``),
+    so that a fall-back and re-initialisation shows too."""
+    for ts, k in stages:
         if 1 <= k <= 5:
             ax.axvline(ts - t0, color="0.3", ls="--", lw=0.8)
             ax.text(ts - t0, 1.0, f" {k}", transform=ax.get_xaxis_transform(), va="top", ha="left", fontsize=8)

@@ -60,8 +60,8 @@ def parse_fault(text: str) -> tuple[str, tuple[float, ...]]:
         values = tuple(float(a) for a in args) + defaults[len(args):]
     except ValueError:
         raise ConfigError(f"fault {text!r}: arguments must be numbers") from None
-    signed = values[1:] if name == "flip" else ()  # the flip's direction may be negative
-    if any(v < 0 for v in values[: len(values) - len(signed)]):
+    unsigned = values[:1] if name == "flip" else values  # the flip's direction may be negative
+    if any(v < 0 for v in unsigned):
         raise ConfigError(f"fault {text!r}: arguments must be >= 0")
     if name == "flip" and values[1] not in (1.0, -1.0):
         raise ConfigError(f"fault {text!r}: the flip direction must be 1 or -1")
