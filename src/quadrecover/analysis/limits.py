@@ -272,6 +272,14 @@ def time_to_level(
     return hi
 
 
+def _envelope_step(z_hi, v_hi, v_lo, up_hi, up_lo, h, k_big, k_small):
+    """One step h of the upper (z_hi, v_hi) and lower (v_lo) vertical envelopes, with the
+    vertical thrust accelerations up_hi / up_lo and drag taken the favourable way for each."""
+    a_hi = -G + up_hi - (k_big if v_hi < 0.0 else k_small) * v_hi
+    a_lo = -G + up_lo - (k_big if v_lo > 0.0 else k_small) * v_lo
+    return z_hi + h * (v_hi + 0.5 * h * a_hi), v_hi + h * a_hi, v_lo + h * a_lo
+
+
 def _thrust_vertical_max(d: float, c_min: float, c_max: float) -> float:
     c = math.cos(d)
     return c_max * c if c >= 0.0 else c_min * c  # F(d): max over c of c cos d
@@ -348,11 +356,8 @@ def recovery_bound(state: ReleaseState, vehicle: VehicleParams, params: LimitPar
         d_now = _tilt_of(qt)
         qt, wt = _torque_free_step(qt, wt, J, h)
         d_mid = 0.5 * (d_now + _tilt_of(qt))
-        a_hi = -G + c_min * math.cos(d_mid) - (k_big if v_hi < 0.0 else k_small) * v_hi
-        a_lo = -G + c_min * math.cos(d_mid) - (k_big if v_lo > 0.0 else k_small) * v_lo
-        z_hi += h * (v_hi + 0.5 * h * a_hi)
-        v_hi += h * a_hi
-        v_lo += h * a_lo
+        up = c_min * math.cos(d_mid)
+        z_hi, v_hi, v_lo = _envelope_step(z_hi, v_hi, v_lo, up, up, h, k_big, k_small)
         t += h
         if z_hi < z_min:
             z_min, t_z_min = z_hi, t
@@ -403,11 +408,9 @@ def recovery_bound(state: ReleaseState, vehicle: VehicleParams, params: LimitPar
         c_top = c_min + (c_max - c_min) * lam
         if not math.isnan(t_stop) and c_top * math.cos(d_lb) >= G and v_hi >= 0.0:
             break  # thrust and tilt bounds only improve: from here on z_hi only rises
-        a_hi = -G + _thrust_vertical_max(d_lb, c_min, c_top) - (k_big if v_hi < 0.0 else k_small) * v_hi
-        a_lo = -G + _thrust_vertical_min(d_ub, c_min, c_top) - (k_big if v_lo > 0.0 else k_small) * v_lo
-        z_hi += dt * (v_hi + 0.5 * dt * a_hi)
-        v_hi += dt * a_hi
-        v_lo += dt * a_lo
+        z_hi, v_hi, v_lo = _envelope_step(
+            z_hi, v_hi, v_lo, _thrust_vertical_max(d_lb, c_min, c_top), _thrust_vertical_min(d_ub, c_min, c_top), dt, k_big, k_small
+        )
         t += dt
         if z_hi < z_min:
             z_min, t_z_min = z_hi, t
