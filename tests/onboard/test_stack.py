@@ -117,6 +117,26 @@ def test_height_filter_starts_with_the_imu_dead_reckoned_vertical_velocity():
     assert st0.height.z_dot == 0.0
 
 
+def test_stage2_brakes_on_the_dead_reckoned_velocity_before_the_first_range_reading():
+    # falling level with no usable range reading (below the sensor's 0.2 m minimum, say):
+    # the dead-reckoned fall is braked at once; "zero" keeps the hover thrust g cos(tilt)
+    st = new_stack()
+    f = Feeder(st)
+    f.held()
+    f.launch(n=100)  # about -1.9 m/s
+    assert st.stage == Stage.VERTICAL_VELOCITY and not st.height.initialized
+    f.imu(1, acc=(0, 0, G))
+    tel = st.telemetry()
+    assert tel["vz_dead_reckoned"] < -1.5
+    assert tel["c_des"] > G + 5.0
+    st0 = new_stack(**{"stack.height_init_velocity": "zero"})
+    f0 = Feeder(st0)
+    f0.held()
+    f0.launch(n=100)
+    f0.imu(1, acc=(0, 0, G))
+    assert st0.telemetry()["c_des"] == pytest.approx(G, rel=0.01)
+
+
 def test_stage1_commands_upright_from_upside_down():
     st = new_stack(**{"control.thrust.stage1_thrust": "paper"})
     f = Feeder(st)

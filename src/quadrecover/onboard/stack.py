@@ -29,7 +29,8 @@ holding height) and when the estimate reports divergence in stage 3.
 Beyond the paper (each one a ``stack`` setting in control.yaml, the paper's behaviour one
 value away): the height filter starts at the 1→2 transition with the vertical velocity
 dead-reckoned from the IMU since the vehicle was last still in the hand
-(``height_init_velocity``; the filter alone needs about 0.5 s to find a 3 m/s fall); the
+(``height_init_velocity``; the filter alone needs about 0.5 s to find a 3 m/s fall), and
+that velocity stands in for ż in stage 2 until the first usable range reading; the
 stage-3 reference height is at least ``min_reference_height``; the desired roll/pitch rates
 lead the yaw spin by ``spin_lead_time`` (control/rates.py ``spin_lead``); in stage 3 with
 vision plugged in but not initialised, the stack pushes along its heading now and then
@@ -247,6 +248,8 @@ class OnboardStack:
         self._obs = Observation()
         self._settle = config.supervisor.height_settle_time
         self._c_max = config.control.thrust.c_max
+        # stage 2 brakes on the dead-reckoned velocity until the height filter's first reading
+        self._vz_stand_in = config.stack.height_init_velocity == "imu"
         self._lead = config.stack.spin_lead_time
         self._masks = [STAGE_GAIN_MASKS[Stage(k)] for k in range(6)]
         self._att_fields = all(
@@ -563,13 +566,22 @@ class OnboardStack:
         elif phase == "climb":
             a_des = _A_LEVEL
             c_des = self._c_max
-        elif stage == 1 or not hf.initialized:
-            # stage 1, or stage 2 before the first usable range reading: e_z,des = e_z^W
+        elif stage == 1 or not (hf.initialized or self._vz_stand_in):
+            # stage 1, or stage 2 before the first usable range reading without a stand-in
+            # velocity: e_z,des = e_z^W
             a_des = _A_LEVEL
             if stage == 1:
                 c_des = stage1_thrust(c, ctl.thrust, self._c_idle, self._vz_dr)  # Sec. III-B 1 (vz: "brake" only)
             else:
                 c_des = G * c  # (9) with a_des = −g
+        elif not hf.initialized:
+            # stage 2 before the first usable range reading (e.g. below the sensor's minimum
+            # range): (8)'s vertical velocity law on the IMU dead-reckoned velocity
+            a_des = desired_acceleration(_ZERO3, _NAN3, _ZERO3, (NAN, NAN, self._vz_dr), _ZERO3, ctl.position, self._masks[2])  # (8)
+            a_des = limit_acceleration(a_des, ctl.acceleration)
+            c_des = collective_thrust(a_des, q)  # (9)
+            self._z = NAN
+            self._z_dot = self._vz_dr
         else:
             use_vision = stage >= 4 and vision is not None
             v_ref = _ZERO3

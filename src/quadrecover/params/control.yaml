@@ -86,8 +86,10 @@ stack:                     # how the stack glues estimators and controllers (onb
   # Initial z_dot of the height filter at the 1->2 transition. "zero": z_dot = 0; the fixed
   # gain of (28) then needs about 0.5 s to find a 3 m/s fall, and stage 2 brakes late.
   # "imu": the vertical velocity dead-reckoned from the IMU (attitude estimate x specific
-  # force - g) since the vehicle was last still in the hand. Assumption (the paper does not
-  # say how z_dot starts); measured in closed loop.
+  # force - g) since the vehicle was last still in the hand; it also stands in for z_dot in
+  # stage 2 until the first usable range reading (e.g. below the 0.2 m minimum range), where
+  # "zero" holds the hover thrust g cos(tilt) instead of braking. Assumption (the paper does
+  # not say how z_dot starts); measured in closed loop.
   height_init_velocity: imu
   # m, the stage-3 reference height is at least this. The paper takes the current height;
   # a throw that stops just above the floor would then hold below the range sensor's 0.2 m
