@@ -96,10 +96,11 @@ def _relocked(events) -> bool:
     return "stage 4" in later and "stage 5" in later and later[-1] == "stage 5"
 
 
-def test_issue4_commanded_flip_loses_vision_and_relocks(tmp_path):
-    """A commanded aggressive flip (a 690 deg/s roll) 5 s after release: vision is
+@pytest.mark.parametrize("fault", ["flip", "pitch_flip"])
+def test_issue4_commanded_flip_loses_vision_and_relocks(tmp_path, fault):
+    """A commanded aggressive flip (a 690 deg/s roll, or pitch) 5 s after release: vision is
     lost, stage 1 recovers the attitude, vision re-initialises in flight and locks again."""
-    df = fly(tmp_path / "flip", envelope="indoor", throws=30, seed=0, vo="own", duration=10.0, faults=("flip",))
+    df = fly(tmp_path / fault, envelope="indoor", throws=30, seed=0, vo="own", duration=10.0, faults=(fault,))
     flown = relocked = 0
     for _, row in df.iterrows():
         after_flip = _from(row, "flip_start")
@@ -108,7 +109,8 @@ def test_issue4_commanded_flip_loses_vision_and_relocks(tmp_path):
         flown += 1
         relocked += int(_relocked(after_flip) and row.outcome != "crashed")
     summary = df[["idx", "outcome", "failure_class", "m_n_locks"]].to_string()
-    # measured: 30 flown, 29 re-locked (the other one touched the ground during its throw)
+    # measured: 30 flown; re-locked 29 (roll; the other one touched the ground during its
+    # throw) and 28 (pitch)
     assert flown >= 29, summary
     assert relocked >= 27, summary
 

@@ -94,3 +94,15 @@ def test_tilt_error_ignores_heading():
     yawed = q_mul(q_from_axis_angle([0.0, 0.0, 1.0], 2.0), tilt)  # same tilt, another heading
     assert _tilt_error(tilt, yawed) < 1e-9
     assert abs(_tilt_error(tilt, q_from_axis_angle([1.0, 0.0, 0.0], 1.0)) - 0.2) < 1e-9
+
+
+def test_a_textureless_patch_laid_in_flight_is_kept_for_the_plots():
+    from quadrecover.sim import run_throw
+    from quadrecover.world.faults import with_faults
+    from quadrecover.world.scenario import throw_for_index
+
+    sc = with_faults(throw_for_index("indoor", 0, 0), ["textureless_patch:0.5"])
+    result = run_throw(sc, seed=0, vo="own", duration=0.6)
+    assert len(result.patches) == 1 and len(result.patches[0]) == 4
+    assert result.summary()["textureless_patches"] == [[list(c) for c in result.patches[0]]]
+    assert run_throw(throw_for_index("indoor", 0, 0), seed=0, vo="own", duration=0.6).patches == []

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -86,6 +86,8 @@ class ThrowResult:
     metrics: dict[str, float]
     events: list[tuple[float, str, str]]
     log: pd.DataFrame | None = None
+    # textureless ground patches laid during the run (world x, y corners in m; for plots)
+    patches: list[list[tuple[float, float]]] = field(default_factory=list)
 
     @property
     def recovered(self) -> bool:
@@ -101,6 +103,7 @@ class ThrowResult:
             "t_lock_s": self.t_lock,
             "metrics": {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in self.metrics.items()},
             "events": [list(e) for e in self.events],
+            "textureless_patches": [[list(c) for c in poly] for poly in self.patches],
         }
 
 
@@ -278,6 +281,7 @@ def run_throw(
     commands = deque(scheduled_commands(scenario))
     watch_moves = any(name == "textureless_patch" for _, name, _ in commands)
     n_events = 0
+    patches: list[list[tuple[float, float]]] = []
     stack = make_stack(vehicle, vo=vo, controller=controller, config_overrides=config_overrides)
     monitor = HoldMonitor(criteria, final_stage=3 if vo == "none" or controller != "paper" else 5)
 
@@ -319,6 +323,7 @@ def run_throw(
             cmd_msg, patch = command_for(name, args, t, truth.p_W, roll_pitch_yaw(truth.q_WB)[2], footprint)
             if patch is not None and camera is not None:
                 camera.add_textureless_patch(patch)
+                patches.append([(float(x), float(y)) for x, y in patch])
             stack.command(cmd_msg)
         px, py, pz = truth.p_W.tolist()
         qw, qx, qy, qz = truth.q_WB.tolist()
@@ -414,7 +419,7 @@ def run_throw(
 
     outcome, failure = _classify(monitor, t_end, t_stage, t_touch, nan_seen, error)
     log = pd.DataFrame(rows) if record else None
-    return ThrowResult(outcome, failure, t_release, t_stage, t_lock, metrics, events, log)
+    return ThrowResult(outcome, failure, t_release, t_stage, t_lock, metrics, events, log, patches)
 
 
 def _classify(monitor: HoldMonitor, t_end, t_stage, t_touch, nan_seen, error) -> tuple[Outcome, str]:

@@ -39,7 +39,8 @@ def test_flip_and_patch_faults_schedule_their_commands_after_release():
     cmds = scheduled_commands(sc)
     assert [(name, t - sc.t_release) for t, name, _ in cmds] == [("textureless_patch", pytest.approx(5.0)), ("flip", pytest.approx(5.5))]
     assert parse_fault("flip:2:-1") == ("flip", (2.0, -1.0))
-    for bad in ("flip:1:0", "flip:1:2", "flip:-1:1", "textureless_patch:4:1:0:8", "textureless_patch:4:-1"):
+    assert parse_fault("pitch_flip:3:-1") == ("pitch_flip", (3.0, -1.0))
+    for bad in ("flip:1:0", "flip:1:2", "flip:-1:1", "pitch_flip:1:0.5", "textureless_patch:4:1:0:8", "textureless_patch:4:-1"):
         with pytest.raises(ConfigError):
             parse_fault(bad)
 
@@ -66,3 +67,5 @@ def test_patch_lies_across_the_true_path_ahead_and_the_move_crosses_it():
     assert not patch.contains_point(ahead(2.0, left=4.1))
     cmd, poly = command_for("flip", (4.0, -1.0), 7.0, p, yaw)
     assert cmd == FlipCommand(7.0, "roll", -1) and poly is None
+    cmd, poly = command_for("pitch_flip", (4.0, 1.0), 7.0, p, yaw)
+    assert cmd == FlipCommand(7.0, "pitch", 1) and poly is None

@@ -178,8 +178,9 @@ def fig_velocity(log: pd.DataFrame, stages, t_release: float, path: Path) -> Pat
     return path
 
 
-def fig_position(log: pd.DataFrame, stages, t_release: float, path: Path) -> Path:
-    """Position estimate (EKF, in the world frame it is aligned to) vs truth, and the top view of the path."""
+def fig_position(log: pd.DataFrame, stages, t_release: float, path: Path, patches=()) -> Path:
+    """Position estimate (EKF, in the world frame it is aligned to) vs truth, and the top view
+    of the path; ``patches``: textureless ground polygons (world x, y corners) to draw there."""
     t = log["t"].to_numpy() - t_release
     free = t >= 0
     fig = plt.figure(figsize=(11, 6))
@@ -197,6 +198,9 @@ def fig_position(log: pd.DataFrame, stages, t_release: float, path: Path) -> Pat
         if i == 2:
             ax.set_xlabel("time since release [s]")
     top = fig.add_subplot(gs[:, 1])
+    for i, poly in enumerate(patches):
+        xy = np.asarray(poly, float)
+        top.fill(xy[:, 0], xy[:, 1], color="0.8", ec="0.5", label="textureless patch" if i == 0 else None)
     top.plot(log["x"][free], log["y"][free], "k", lw=1.2, label="true path after release")
     top.plot(log["x"][free].iloc[:1], log["y"][free].iloc[:1], "go", label="release")
     if "est_stage" in log:

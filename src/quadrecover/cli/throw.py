@@ -110,7 +110,7 @@ def run(args) -> int:
     plots.fig_throw_overview(log, stages, tr, out / "overview.png")
     if vo != "none":
         plots.fig_velocity(log, stages, tr, out / "fig7_velocity.png")
-        plots.fig_position(log, stages, tr, out / "position.png")
+        plots.fig_position(log, stages, tr, out / "position.png", result.patches)
     result.log.to_csv(out / "log.csv", index=False)  # as the stack saw it (its own frame)
     _write_tum(log, out)
     summary = result.summary()

@@ -20,6 +20,8 @@ ground-station command (``scheduled_commands``) at ``start`` s after release:
 
 ``flip[:start:direction]``
     a commanded aggressive flip about body x (``messages.FlipCommand``; default 5.0 s, +1).
+``pitch_flip[:start:direction]``
+    the same flip about body y (the camera's image then sweeps along its short side).
 ``textureless_patch[:start:near:cover:width]``
     at ``start`` the ground from ``near`` m ahead of the vehicle's true position, for
     ``cover`` times the camera's along-track ground footprint at its true height (the image's
@@ -44,6 +46,7 @@ FAULTS = {
     "camera_gain_ramp": (4.0, 0.3, 3.0),
     "range_sunlight": (0.05, 0.2),
     "flip": (5.0, 1.0),
+    "pitch_flip": (5.0, 1.0),
     "textureless_patch": (5.0, 1.0, 1.2, 8.0),
 }
 
@@ -60,10 +63,11 @@ def parse_fault(text: str) -> tuple[str, tuple[float, ...]]:
         values = tuple(float(a) for a in args) + defaults[len(args):]
     except ValueError:
         raise ConfigError(f"fault {text!r}: arguments must be numbers") from None
-    unsigned = values[:1] if name == "flip" else values  # the flip's direction may be negative
+    flip = name in ("flip", "pitch_flip")
+    unsigned = values[:1] if flip else values  # the flip's direction may be negative
     if any(v < 0 for v in unsigned):
         raise ConfigError(f"fault {text!r}: arguments must be >= 0")
-    if name == "flip" and values[1] not in (1.0, -1.0):
+    if flip and values[1] not in (1.0, -1.0):
         raise ConfigError(f"fault {text!r}: the flip direction must be 1 or -1")
     if name == "textureless_patch" and (values[2] <= 0 or values[3] <= 0):
         raise ConfigError(f"fault {text!r}: patch cover and width must be > 0")
@@ -106,7 +110,7 @@ def scheduled_commands(scenario) -> list[tuple[float, str, tuple[float, ...]]]:
     out = []
     for f in getattr(scenario, "faults", ()):
         name, v = parse_fault(f)
-        if name in ("flip", "textureless_patch"):
+        if name in ("flip", "pitch_flip", "textureless_patch"):
             out.append((t_release + v[0], name, v))
     return sorted(out)
 
@@ -117,8 +121,8 @@ def command_for(name: str, args: tuple[float, ...], t: float, p_W, yaw: float, f
     ``footprint``: m, the camera's along-track ground footprint at the vehicle's height."""
     from ..messages import FlipCommand, MoveCommand
 
-    if name == "flip":
-        return FlipCommand(t, "roll", int(args[1])), None
+    if name in ("flip", "pitch_flip"):
+        return FlipCommand(t, "roll" if name == "flip" else "pitch", int(args[1])), None
     _, near, cover, width = args
     length = cover * footprint
     c, s = math.cos(yaw), math.sin(yaw)
