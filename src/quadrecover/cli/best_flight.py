@@ -1,0 +1,70 @@
+"""``quadrecover best-flight``: could any controller have saved these throws?
+
+For each throw, searches for a rotor-command sequence that recovers it through the
+simulator's own dynamics (``analysis/best_flight.py``), starting from the stack's commands.
+Found = recoverable (shown); not found = unknown (the search is local).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from .main import UserError
+
+
+def add_parser(sub):
+    p = sub.add_parser("best-flight", help="search a recovering rotor-command sequence for given throws")
+    p.add_argument("--envelope", choices=["indoor", "outdoor"], default="outdoor", help="throw envelope (default outdoor)")
+    p.add_argument("--master-seed", type=int, default=0, help="master seed of the throws (default 0)")
+    p.add_argument("--index", type=int, nargs="*", default=[], help="throw indices")
+    p.add_argument("--campaign", type=Path, default=None, help="take envelope, seed and the failed throws of this campaign")
+    p.add_argument("--physics-only", action="store_true",
+                   help="rotors may act from release (default: idle for the stack's launch latency first, as (29) needs)")
+    p.add_argument("--workers", type=int, default=1, help="processes searching in parallel (default 1)")
+    p.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
+    return p
+
+
+def run(args) -> int:
+    from rich.console import Console
+    from rich.progress import track
+    from rich.table import Table
+
+    from ..analysis.best_flight import best_flight_of_throw
+
+    envelope, seed, indices = args.envelope, args.master_seed, list(args.index)
+    if args.campaign is not None:
+        from ..campaign.store import load_results
+
+        meta = args.campaign / "campaign.json"
+        if not meta.is_file():
+            raise UserError(f"{args.campaign} is not a campaign folder (no campaign.json)")
+        spec = json.loads(meta.read_text())["spec"]
+        envelope, seed = spec["envelope"], int(spec["seed"])
+        df = load_results(args.campaign)
+        indices += [int(i) for i in df.loc[df.success == 0, "idx"]]
+    if not indices:
+        raise UserError("give --index N ... or --campaign DIR")
+    if args.workers < 1:
+        raise UserError("--workers must be at least 1")
+    todo = sorted(set(indices))
+    search = functools.partial(best_flight_of_throw, envelope, seed, detection=not args.physics_only)
+    if args.workers == 1:
+        rows = [search(i) for i in track(todo, description="searching")]
+    else:
+        with ProcessPoolExecutor(args.workers) as pool:
+            rows = list(track(pool.map(search, todo), total=len(todo), description="searching"))
+    table = Table(title=f"best flight found, {envelope} seed {seed}" + (" (physics only)" if args.physics_only else ""))
+    for col in ("throw", "stack", "rotors idle", "recovers", "lowest", "end: z, vz, tilt"):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(str(r["index"]), r["stack_outcome"], f"{1000 * r['idle_time_s']:.0f} ms",
+                      "yes" if r["best_flight_recovers"] else "not found", f"{r['lowest_height_m']:.3f} m",
+                      f"{r['final_height_m']:.2f} m, {r['final_vz_mps']:+.2f} m/s, {r['final_tilt_deg']:.0f} deg")
+    Console().print(table)
+    if args.json is not None:
+        args.json.write_text(json.dumps(rows, indent=1))
+    return 0

@@ -1,0 +1,69 @@
+"""analysis/best_flight: the search finds a recovery where one is obvious, and none where
+physics forbids it; the flight it reports is the simulator's own."""
+
+import math
+
+import numpy as np
+import pytest
+
+from quadrecover.analysis.best_flight import best_flight
+from quadrecover.geometry import q_from_axis_angle
+from quadrecover.vehicle import load_vehicle
+from quadrecover.world.truth import TruthState
+
+V = load_vehicle()
+
+
+def release(z, vz, tilt=0.0):
+    q = q_from_axis_angle(np.array([1.0, 0.0, 0.0]), tilt)
+    zero = np.zeros(3)
+    return TruthState(0.0, np.array([0.0, 0.0, z]), np.array([0.0, 0.0, vz]), np.asarray(q, float), zero.copy(),
+                      zero.copy(), zero.copy(), np.full(4, V.thrust_min))
+
+
+def test_a_level_release_at_rest_is_held_near_its_height():
+    b = best_flight(release(1.5, 0.0), V, horizon=0.6, max_iter=15)
+    assert b.recovered and not b.touches_ground
+    assert b.lowest_height > 1.4
+    assert b.commands.shape == (20, 4) and ((V.thrust_min <= b.commands) & (b.commands <= V.thrust_max)).all()
+
+
+def test_an_inverted_release_falling_fast_just_above_the_ground_cannot_be_recovered():
+    # stopping 5 m/s within 0.25 m needs 50 m/s^2; the rotors give at most 4 f_max / m - g = 12
+    b = best_flight(release(0.3, -5.0, tilt=math.pi), V, horizon=0.6, max_iter=10)
+    assert b.touches_ground and not b.recovered
+
+
+def test_idle_time_keeps_the_rotors_at_idle_first():
+    # falling level at rest from 1.5 m with the rotors idle for 0.3 s loses about g t^2 / 2
+    b = best_flight(release(1.5, 0.0), V, horizon=0.6, idle_time=0.3, max_iter=5)
+    assert b.idle_time == pytest.approx(0.3)
+    assert b.lowest_height < 1.5 - 0.3
+    with pytest.raises(ValueError, match="shape"):
+        best_flight(release(1.5, 0.0), V, horizon=0.6, starts=[np.zeros((3, 4))])
+
+
+def test_cli_names_what_is_missing(tmp_path, capsys):
+    from quadrecover.cli.main import main
+
+    assert main(["best-flight"]) == 1
+    assert "--index" in capsys.readouterr().err
+    assert main(["best-flight", "--campaign", str(tmp_path)]) == 1
+    assert "campaign.json" in capsys.readouterr().err
+    assert main(["best-flight", "--index", "3", "--workers", "0"]) == 1
+    assert "--workers" in capsys.readouterr().err
+
+
+def test_release_state_is_the_one_a_throw_flies_from():
+    from quadrecover.analysis.best_flight import release_state
+    from quadrecover.sim import build_world, throw_seed
+    from quadrecover.world.scenario import throw_for_index
+
+    sc = throw_for_index("outdoor", 0, 5)
+    seed = throw_seed(0, 5)
+    world, _ = build_world(sc, V, np.random.default_rng(seed), camera=False)
+    while world.release_truth is None:
+        world.step(np.full(4, V.thrust_min))
+    ours = release_state(sc, seed, V)
+    for name in ("p_W", "v_W", "q_WB", "omega_B"):
+        np.testing.assert_array_equal(getattr(ours, name), getattr(world.release_truth, name))
