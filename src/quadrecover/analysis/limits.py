@@ -54,6 +54,8 @@ cost in the envelopes, and torque and thrust limits taken independently: the rot
 full roll/pitch torque and full collective at once (from (6)–(7), Σu ≤ 4Δ − max(|τ_x|, |τ_y|)/a,
 so at the largest torque about a body axis c = (2 f_max + 2 f_min)/m, about half of c_max), and
 that coupling is not used. It is the largest gap between these bounds and what a stack flies.
+(``analysis/best_flight.py`` looks from the other side: a recovering command sequence found
+through the full dynamics shows a throw recoverable.)
 
 Rate direction (always on). The speed bound above ignores where the release rate points. A
 second bound uses it: with u = cos d = e_z · z_B, z̈_B = ω̇ × z_B + ω × (ω × z_B) and
