@@ -15,8 +15,8 @@ flown far above the ground (so that a sequence that would touch it still has a g
 maximised with L-BFGS-B within [f_min, f_max] from a few starting sequences; the result is
 then re-flown exactly, ground included, and its true lowest height reported. The objective
 also penalises (weight ``end_weight``, per unit of each guard) an end state outside 0.8 of
-the paper's stage-3 guards, or below 1.25 of the height ``EndState`` asks for; a flight counts as a recovery only if it never
-touches the ground and ends inside the guards themselves.
+the paper's stage-3 guards, or below 1.25 of the height ``EndState`` asks for. A flight
+counts as a recovery only if it never touches the ground and ends inside ``EndState``.
 
 Omitted: sensing (the commands know the release state exactly), wind (calm, as the default
 world), and anything after the horizon.
@@ -172,7 +172,7 @@ def best_flight(
         lowest_height=lowest,
         touches_ground=bool(touches),
         recovered=bool(not touches and tilt < end.tilt and abs(vz) < end.speed and rate < end.rate and s[dyn.S_X + 2] > end.height),
-        final_height=float(s[2]),
+        final_height=float(s[dyn.S_X + 2]),
         final_vz=vz,
         final_tilt=tilt,
         final_rate_xy=rate,
@@ -210,8 +210,9 @@ def stack_commands(log, t_release: float, idle_time: float, segment: float, n_se
 def best_flight_of_throw(envelope: str, master_seed: int, index: int, *, detection: bool = True,
                          horizons: tuple[float, ...] = (1.5, 1.2), segment: float = 0.03, max_iter: int = 60) -> dict:
     """``best_flight`` for throw ``index`` of a campaign (``sim.throw_seed``), started from the
-    stack's own commands; with ``detection`` the rotors idle for the stack's measured launch
-    latency first. Tries each horizon until one flight recovers. Returns a JSON-safe row."""
+    commands of the default stack (stages 1–3) on that throw; with ``detection`` the rotors
+    idle for its measured launch latency first. Tries each horizon until one flight
+    recovers. Returns a JSON-safe row (``stack_outcome``: that stages-1–3 flight's)."""
     from ..sim import run_throw, throw_seed
     from ..vehicle import load_vehicle
     from ..world.scenario import throw_for_index

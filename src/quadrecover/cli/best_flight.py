@@ -58,7 +58,7 @@ def run(args) -> int:
         with ProcessPoolExecutor(args.workers) as pool:
             rows = list(track(pool.map(search, todo), total=len(todo), description="searching"))
     table = Table(title=f"best flight found, {envelope} seed {seed}" + (" (physics only)" if args.physics_only else ""))
-    for col in ("throw", "stack", "rotors idle", "recovers", "lowest", "end: z, vz, tilt"):
+    for col in ("throw", "stack, stages 1-3", "rotors idle", "best flight recovers", "its lowest", "its end: z, vz, tilt"):
         table.add_column(col)
     for r in rows:
         table.add_row(str(r["index"]), r["stack_outcome"], f"{1000 * r['idle_time_s']:.0f} ms",
