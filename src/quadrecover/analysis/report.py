@@ -435,6 +435,8 @@ within about 2–3 s.</p>
 <h2>Failure classes</h2>
 <table id="failures"><tr><th>campaign</th><th>class</th><th>throws</th><th>of which physically unrecoverable</th><th>indices (first {MAX_REPLAY})</th><th>replay</th></tr>
 {''.join(fail_rows)}</table>
+<p>Whether a controller could have saved a failed throw: <code>quadrecover best-flight --campaign DIR --workers 2</code>
+searches rotor commands that recover it through the simulator's dynamics (found = recoverable).</p>
 {images}
 <p>Numbers: <a href="report.json">report.json</a>.</p>
 </body></html>
