@@ -566,7 +566,7 @@ class OnboardStack:
         elif phase == "climb":
             a_des = _A_LEVEL
             c_des = self._c_max
-        elif stage == 1 or not (hf.initialized or self._vz_stand_in):
+        elif stage == 1 or not (hf.initialized or (stage == 2 and self._vz_stand_in)):
             # stage 1, or stage 2 before the first usable range reading without a stand-in
             # velocity: e_z,des = e_z^W
             a_des = _A_LEVEL
@@ -574,14 +574,6 @@ class OnboardStack:
                 c_des = stage1_thrust(c, ctl.thrust, self._c_idle, self._vz_dr)  # Sec. III-B 1 (vz: "brake" only)
             else:
                 c_des = G * c  # (9) with a_des = −g
-        elif not hf.initialized:
-            # stage 2 before the first usable range reading (e.g. below the sensor's minimum
-            # range): (8)'s vertical velocity law on the IMU dead-reckoned velocity
-            a_des = desired_acceleration(_ZERO3, _NAN3, _ZERO3, (NAN, NAN, self._vz_dr), _ZERO3, ctl.position, self._masks[2])  # (8)
-            a_des = limit_acceleration(a_des, ctl.acceleration)
-            c_des = collective_thrust(a_des, q)  # (9)
-            self._z = NAN
-            self._z_dot = self._vz_dr
         else:
             use_vision = stage >= 4 and vision is not None
             v_ref = _ZERO3
@@ -596,7 +588,9 @@ class OnboardStack:
             else:
                 r_hat = (NAN, NAN, hf.z)
                 r_ref = (NAN, NAN, self._z_ref)
-            v_hat = v_W if (use_vision and v_W is not None) else (NAN, NAN, hf.z_dot)
+            # before the height filter's first reading (stage 2 only): the dead-reckoned velocity
+            z_dot = hf.z_dot if hf.initialized else self._vz_dr
+            v_hat = v_W if (use_vision and v_W is not None) else (NAN, NAN, z_dot)
             a_ref = self._parallax(t, q) if (stage == 3 and vision is not None) else _ZERO3
             a_des = desired_acceleration(r_ref, r_hat, v_ref, v_hat, a_ref, ctl.position, self._masks[stage])  # (8)
             a_des = limit_acceleration(a_des, ctl.acceleration)
