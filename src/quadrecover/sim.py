@@ -86,7 +86,8 @@ class ThrowResult:
     metrics: dict[str, float]
     events: list[tuple[float, str, str]]
     log: pd.DataFrame | None = None
-    # textureless ground patches laid during the run (world x, y corners in m; for plots)
+    # textureless ground patches the camera saw (configured or laid during the run; world
+    # x, y corners in m; for plots)
     patches: list[list[tuple[float, float]]] = field(default_factory=list)
 
     @property
@@ -281,7 +282,6 @@ def run_throw(
     commands = deque(scheduled_commands(scenario))
     watch_moves = any(name == "textureless_patch" for _, name, _ in commands)
     n_events = 0
-    patches: list[list[tuple[float, float]]] = []
     stack = make_stack(vehicle, vo=vo, controller=controller, config_overrides=config_overrides)
     monitor = HoldMonitor(criteria, final_stage=3 if vo == "none" or controller != "paper" else 5)
 
@@ -323,7 +323,6 @@ def run_throw(
             cmd_msg, patch = command_for(name, args, t, truth.p_W, roll_pitch_yaw(truth.q_WB)[2], footprint)
             if patch is not None and camera is not None:
                 camera.add_textureless_patch(patch)
-                patches.append([(float(x), float(y)) for x, y in patch])
             stack.command(cmd_msg)
         px, py, pz = truth.p_W.tolist()
         qw, qx, qy, qz = truth.q_WB.tolist()
@@ -419,6 +418,7 @@ def run_throw(
 
     outcome, failure = _classify(monitor, t_end, t_stage, t_touch, nan_seen, error)
     log = pd.DataFrame(rows) if record else None
+    patches = [[(float(x), float(y)) for x, y in poly] for poly in camera.patches] if camera is not None else []
     return ThrowResult(outcome, failure, t_release, t_stage, t_lock, metrics, events, log, patches)
 
 

@@ -49,6 +49,7 @@ FAULTS = {
     "pitch_flip": (5.0, 1.0),
     "textureless_patch": (5.0, 1.0, 1.2, 8.0),
 }
+FLIP_AXES = {"flip": "roll", "pitch_flip": "pitch"}  # flip faults -> FlipCommand axis
 
 
 def parse_fault(text: str) -> tuple[str, tuple[float, ...]]:
@@ -63,7 +64,7 @@ def parse_fault(text: str) -> tuple[str, tuple[float, ...]]:
         values = tuple(float(a) for a in args) + defaults[len(args):]
     except ValueError:
         raise ConfigError(f"fault {text!r}: arguments must be numbers") from None
-    flip = name in ("flip", "pitch_flip")
+    flip = name in FLIP_AXES
     unsigned = values[:1] if flip else values  # the flip's direction may be negative
     if any(v < 0 for v in unsigned):
         raise ConfigError(f"fault {text!r}: arguments must be >= 0")
@@ -110,7 +111,7 @@ def scheduled_commands(scenario) -> list[tuple[float, str, tuple[float, ...]]]:
     out = []
     for f in getattr(scenario, "faults", ()):
         name, v = parse_fault(f)
-        if name in ("flip", "pitch_flip", "textureless_patch"):
+        if name in FLIP_AXES or name == "textureless_patch":
             out.append((t_release + v[0], name, v))
     return sorted(out)
 
@@ -121,8 +122,8 @@ def command_for(name: str, args: tuple[float, ...], t: float, p_W, yaw: float, f
     ``footprint``: m, the camera's along-track ground footprint at the vehicle's height."""
     from ..messages import FlipCommand, MoveCommand
 
-    if name in ("flip", "pitch_flip"):
-        return FlipCommand(t, "roll" if name == "flip" else "pitch", int(args[1])), None
+    if name in FLIP_AXES:
+        return FlipCommand(t, FLIP_AXES[name], int(args[1])), None
     _, near, cover, width = args
     length = cover * footprint
     c, s = math.cos(yaw), math.sin(yaw)
