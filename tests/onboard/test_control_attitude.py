@@ -25,6 +25,7 @@ from quadrecover.onboard.control.attitude import (
     attitude_rates_composed,
     desired_attitude,
     desired_body_z,
+    predict_attitude,
     roll_pitch_error,
     roll_pitch_rates,
     yaw_error,
@@ -229,3 +230,15 @@ def test_fused_attitude_rates_equal_the_per_equation_composition():
     for q, a, psi in cases:
         for gains in (GAINS, lim):
             np.testing.assert_allclose(attitude_rates(q, a, psi, gains), attitude_rates_composed(q, a, psi, gains), atol=1e-9)
+
+
+def test_predicted_attitude_is_the_constant_rate_rotation_ahead():
+    q = q_from_rpy(0.4, -1.2, 2.0)
+    w = np.array([3.0, -7.0, 9.5])
+    T = 0.05
+    assert np.allclose(predict_attitude(q, w, T), q_mul(q, q_exp(w * T)), atol=1e-12)
+    assert predict_attitude(q, w, 0.0) == tuple(q)
+    assert predict_attitude(q, (0.0, 0.0, 0.0), T) == tuple(q)
+    # tumbling back towards level at 10 rad/s from 100 deg of roll: 0.05 s ahead is 71.4 deg
+    q_roll = q_from_rpy(math.radians(100.0), 0.0, 0.0)
+    assert math.degrees(tilt_angle(np.array(predict_attitude(q_roll, (-10.0, 0.0, 0.0), T)))) == pytest.approx(100.0 - math.degrees(0.5))

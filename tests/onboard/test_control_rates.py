@@ -66,9 +66,9 @@ def test_stage1_thrust_paper_and_tilt_shaped():
     from quadrecover.onboard.control.thrust import ThrustParams, stage1_thrust
     from quadrecover.vehicle import G
 
-    paper = ThrustParams(c_max=20.0, stage1_thrust="paper", stage1_tilt_exponent=1.0, stage1_brake_gain=6.0)
-    shaped = ThrustParams(c_max=20.0, stage1_thrust="tilt_shaped", stage1_tilt_exponent=1.0, stage1_brake_gain=6.0)
-    step = ThrustParams(c_max=20.0, stage1_thrust="tilt_shaped", stage1_tilt_exponent=0.0, stage1_brake_gain=6.0)
+    paper = ThrustParams(c_max=20.0, c_max_recovery=20.0, stage1_thrust="paper", stage1_tilt_exponent=1.0, stage1_brake_gain=6.0)
+    shaped = ThrustParams(c_max=20.0, c_max_recovery=20.0, stage1_thrust="tilt_shaped", stage1_tilt_exponent=1.0, stage1_brake_gain=6.0)
+    step = ThrustParams(c_max=20.0, c_max_recovery=20.0, stage1_thrust="tilt_shaped", stage1_tilt_exponent=0.0, stage1_brake_gain=6.0)
     c_idle = 1.116
     for cos_t in (1.0, 0.3, 0.0, -1.0):
         assert stage1_thrust(cos_t, paper, c_idle) == G  # Sec. III-B 1: c = g
@@ -79,4 +79,4 @@ def test_stage1_thrust_paper_and_tilt_shaped():
     assert stage1_thrust(math.cos(1.5), step, c_idle) == pytest.approx(G)  # k = 0: g above the horizon
     assert stage1_thrust(math.cos(1.7), step, c_idle) == c_idle
     with pytest.raises(ConfigError):
-        ThrustParams(c_max=20.0, stage1_thrust="fast", stage1_tilt_exponent=1.0, stage1_brake_gain=6.0)
+        ThrustParams(c_max=20.0, c_max_recovery=20.0, stage1_thrust="fast", stage1_tilt_exponent=1.0, stage1_brake_gain=6.0)

@@ -137,6 +137,37 @@ def test_stage2_brakes_on_the_dead_reckoned_velocity_before_the_first_range_read
     assert st0.telemetry()["c_des"] == pytest.approx(G, rel=0.01)
 
 
+def test_stages_1_2_may_use_the_full_collective_above_c_max():
+    # falling fast, level, no range reading: stage 2 brakes with all the thrust the
+    # recovery limit allows, not the c_max kept for stages 3-5
+    cfg = OnboardConfig.load()
+    assert cfg.control.thrust.c_max_recovery > cfg.control.thrust.c_max
+    st = new_stack()
+    f = Feeder(st)
+    f.held()
+    f.launch(n=150)  # about -2.9 m/s
+    f.imu(1, acc=(0, 0, G))
+    assert st.stage == Stage.VERTICAL_VELOCITY
+    assert st.telemetry()["c_des"] == pytest.approx(cfg.control.thrust.c_max_recovery)
+
+
+@pytest.mark.parametrize("horizon", [0.0, 0.05])
+def test_stage1_thrust_rises_before_the_thrust_axis_turns_up_with_attitude_prediction(horizon):
+    # GIVEN a falling vehicle rolled to about 97 deg and turning back towards level at 10 rad/s
+    st = new_stack(**{"stack.attitude_prediction_time": horizon})
+    f = Feeder(st)
+    f.held()
+    f.imu(int(math.radians(100.0) / (5.0 * DT)), gyro=(5.0, 0.0, 0.0), acc=(0.0, 0.0, 0.0))
+    f.imu(3, gyro=(-10.0, 0.0, 0.0), acc=(0.0, 0.0, 0.0))
+    tel = st.telemetry()
+    assert st.stage == Stage.ATTITUDE
+    assert math.degrees(st.attitude.tilt()) > 95.0
+    if horizon == 0.0:  # the thrust axis points down: idle
+        assert tel["c_des"] == pytest.approx(V.c_idle)
+    else:  # 0.05 s ahead it points 68 deg from up: the brake law asks for thrust already
+        assert tel["c_des"] > G
+
+
 def test_stage1_commands_upright_from_upside_down():
     st = new_stack(**{"control.thrust.stage1_thrust": "paper"})
     f = Feeder(st)

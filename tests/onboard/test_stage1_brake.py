@@ -10,7 +10,8 @@ from quadrecover.onboard.control.thrust import ThrustParams, stage1_thrust
 from quadrecover.vehicle import G
 
 C_IDLE = 1.116
-BRAKE = ThrustParams(c_max=20.0, stage1_thrust="brake", stage1_tilt_exponent=0.0, stage1_brake_gain=6.0)
+RECOVERY = 21.8  # m/s², the stage-1/2 limit (above c_max = 20)
+BRAKE = ThrustParams(c_max=20.0, c_max_recovery=RECOVERY, stage1_thrust="brake", stage1_tilt_exponent=0.0, stage1_brake_gain=6.0)
 
 
 def test_brake_is_idle_while_the_thrust_axis_points_down():
@@ -30,16 +31,16 @@ def test_brake_vertical_part_is_the_stage2_law():
     assert c * cos_t == pytest.approx(G + 6.0 * 0.5)
 
 
-def test_brake_saturates_at_c_max_and_idle():
-    assert stage1_thrust(0.9, BRAKE, C_IDLE, -3.0) == 20.0  # fast fall: full collective
+def test_brake_saturates_at_the_recovery_limit_and_idle():
+    assert stage1_thrust(0.9, BRAKE, C_IDLE, -3.0) == RECOVERY  # fast fall: full collective, not c_max
     assert stage1_thrust(0.9, BRAKE, C_IDLE, 3.0) == C_IDLE  # fast climb: idle
 
 
 def test_brake_without_a_velocity_assumes_a_fall():
-    assert stage1_thrust(0.05, BRAKE, C_IDLE) == 20.0
-    assert stage1_thrust(0.05, BRAKE, C_IDLE, math.nan) == 20.0
+    assert stage1_thrust(0.05, BRAKE, C_IDLE) == RECOVERY
+    assert stage1_thrust(0.05, BRAKE, C_IDLE, math.nan) == RECOVERY
 
 
 def test_brake_gain_must_be_nonnegative():
     with pytest.raises(ConfigError):
-        ThrustParams(c_max=20.0, stage1_thrust="brake", stage1_tilt_exponent=0.0, stage1_brake_gain=-1.0)
+        ThrustParams(c_max=20.0, c_max_recovery=RECOVERY, stage1_thrust="brake", stage1_tilt_exponent=0.0, stage1_brake_gain=-1.0)

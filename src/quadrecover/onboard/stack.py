@@ -32,7 +32,10 @@ dead-reckoned from the IMU since the vehicle was last still in the hand
 (``height_init_velocity``; the filter alone needs about 0.5 s to find a 3 m/s fall), and
 that velocity stands in for ż in stage 2 until the first usable range reading; the
 stage-3 reference height is at least ``min_reference_height``; the desired roll/pitch rates
-lead the yaw spin by ``spin_lead_time`` (control/rates.py ``spin_lead``); in stage 3 with
+lead the yaw spin by ``spin_lead_time`` (control/rates.py ``spin_lead``); in stages 1–2 the
+attitude and thrust laws act on the attitude ``attitude_prediction_time`` ahead
+(control/attitude.py ``predict_attitude``) and the collective may reach the vehicle's full
+thrust (``control.thrust.c_max_recovery``, against ``c_max`` in stages 3–5); in stage 3 with
 vision plugged in but not initialised, the stack pushes along its heading now and then
 (``parallax_*``) so that the camera sees the parallax monocular initialisation needs.
 
@@ -59,7 +62,7 @@ from ..messages import FlipCommand, ImageFrame, ImuSample, MoveCommand, RangeSam
 from ..vehicle import G, VehicleParams
 from .control import _quat
 from .control.allocation import Mixer, allocate_thrusts
-from .control.attitude import attitude_rates
+from .control.attitude import attitude_rates, predict_attitude
 from .control.params import CONTROL_YAML, ControlParams
 from .control.position import collective_thrust, desired_acceleration, limit_acceleration
 from .control.rates import body_torque, spin_lead
@@ -144,6 +147,9 @@ class StackParams:
     height_init_velocity: str
     min_reference_height: float  # m, stage 3 reference height is at least this (0 = paper)
     spin_lead_time: float  # s, rate-command lead against the yaw spin (rates.spin_lead; 0 = paper)
+    # s, stages 1–2: the attitude and thrust laws act on the attitude predicted this far
+    # ahead from the body rates (control/attitude.py predict_attitude; 0 = paper)
+    attitude_prediction_time: float
     # stage 3 without vision initialised: parallax drift along the heading (0 accel = paper)
     parallax_delay: float  # s in stage 3 before the first push
     parallax_accel: float  # m/s², horizontal acceleration of a push
@@ -157,6 +163,7 @@ class StackParams:
             )
         check_nonnegative("min_reference_height", self.min_reference_height)
         check_nonnegative("spin_lead_time", self.spin_lead_time)
+        check_range("attitude_prediction_time", self.attitude_prediction_time, 0.0, 0.2)
         check_nonnegative("parallax_delay", self.parallax_delay)
         check_range("parallax_accel", self.parallax_accel, 0.0, 3.0)
         check_nonnegative("parallax_time", self.parallax_time)
@@ -248,9 +255,11 @@ class OnboardStack:
         self._obs = Observation()
         self._settle = config.supervisor.height_settle_time
         self._c_max = config.control.thrust.c_max
+        self._c_max_recovery = config.control.thrust.c_max_recovery
         # stage 2 brakes on the dead-reckoned velocity until the height filter's first reading
         self._vz_stand_in = config.stack.height_init_velocity == "imu"
         self._lead = config.stack.spin_lead_time
+        self._t_pred = config.stack.attitude_prediction_time
         self._masks = [STAGE_GAIN_MASKS[Stage(k)] for k in range(6)]
         self._att_fields = all(
             hasattr(self.attitude, n) for n in ("_qw", "_qx", "_qy", "_qz", "_wx", "_wy", "_wz", "_bx", "_by", "_bz")
@@ -558,6 +567,12 @@ class OnboardStack:
             self._cmd = RotorCommand(t, np.array(self._idle))
             return self._cmd
 
+        # stages 1–2 (beyond the paper): the laws act on the attitude the rotors will meet
+        q_ctl, c_ctl = q, c
+        if self._t_pred and stage <= 2 and not phase:
+            q_ctl = predict_attitude(q, omega, self._t_pred)
+            c_ctl = _quat.cos_tilt(q_ctl)
+
         # ---- high level: a_des (8) and c_des (9)
         ctl = self._ctl
         if phase == "rotate":  # commanded flip (mission.py): open-loop rates, no thrust downwards
@@ -571,9 +586,9 @@ class OnboardStack:
             # velocity: e_z,des = e_z^W
             a_des = _A_LEVEL
             if stage == 1:
-                c_des = stage1_thrust(c, ctl.thrust, self._c_idle, self._vz_dr)  # Sec. III-B 1 (vz: "brake" only)
+                c_des = stage1_thrust(c_ctl, ctl.thrust, self._c_idle, self._vz_dr)  # Sec. III-B 1 (vz: "brake" only)
             else:
-                c_des = G * c  # (9) with a_des = −g
+                c_des = G * c_ctl  # (9) with a_des = −g
         else:
             use_vision = stage >= 4 and vision is not None
             v_ref = _ZERO3
@@ -594,17 +609,18 @@ class OnboardStack:
             a_ref = self._parallax(t, q) if (stage == 3 and vision is not None) else _ZERO3
             a_des = desired_acceleration(r_ref, r_hat, v_ref, v_hat, a_ref, ctl.position, self._masks[stage])  # (8)
             a_des = limit_acceleration(a_des, ctl.acceleration)
-            c_des = collective_thrust(a_des, q)  # (9)
+            c_des = collective_thrust(a_des, q_ctl)  # (9)
             self._z = r_hat[2]
             self._z_dot = v_hat[2]
-        if c_des > self._c_max:
-            c_des = self._c_max
+        c_lim = self._c_max_recovery if stage <= 2 else self._c_max
+        if c_des > c_lim:
+            c_des = c_lim
 
         # ---- attitude (10)–(20), body rates (21), allocation (6)–(7)
         if phase == "rotate":
             omega_des = flip.rate_command()
         else:
-            omega_des = attitude_rates(q, a_des, self._psi_ref if stage == 5 else NAN, ctl.attitude)
+            omega_des = attitude_rates(q_ctl, a_des, self._psi_ref if stage == 5 else NAN, ctl.attitude)
         if self._lead and phase != "rotate":
             omega_des = spin_lead(omega_des, wz, self._lead)
         tau = body_torque(omega_des, omega, self._J, ctl.rates)

@@ -47,6 +47,11 @@ control:
     # m/s^2, upper limit of c_des. Vehicle: 4 x 2.35 N / 0.43 kg = 21.9; assumption: 20 leaves
     # rotor headroom for attitude torque.
     c_max: 20.0
+    # m/s^2, the limit of c_des in stages 1-2, where braking a fall needs every bit of thrust
+    # (the allocation keeps roll/pitch torque first either way, so headroom costs nothing
+    # there). Vehicle: 21.9. Measured with stack.attitude_prediction_time (outdoor, vo none):
+    # see that entry.
+    c_max_recovery: 21.8
     # "paper": c = g in stage 1 (Sec. III-B 1). "tilt_shaped": c = max(c_idle, g max(0, cos tilt)^k),
     # idle while the thrust axis points down (control/thrust.py). "brake": idle while the thrust
     # axis points down, stage 2's braking law (g - k_b vz) / cos tilt (up to c_max) as soon as it
@@ -100,6 +105,15 @@ stack:                     # how the stack glues estimators and controllers (onb
   # and the lagging rate loop then turns the tilt correction around instead of closing it.
   # About the rate-loop plus motor lag, 1/p_pq + tau_motor. 0 = the paper's cascade. Tuned.
   spin_lead_time: 0.05
+  # s, T: in stages 1-2 the attitude and thrust laws act on the attitude T ahead at the
+  # current body rates (control/attitude.py predict_attitude). A tumbling vehicle then keeps
+  # the momentum that carries it past the inverted pole instead of braking it, starts thrust
+  # as the thrust axis is about to point up, and stops the uprighting turn early enough for
+  # the rate-loop and motor lags. About 1/p_pq + tau_motor, like spin_lead_time. 0 = paper.
+  # Measured with c_max_recovery 21.8 (outdoor, vo none, 6 s): seed 0, 500 throws: T = 0 (and
+  # c_max 20) 484, T = 0.04: 487, 0.05: 488, 0.06: 486; seed 1 and 2, 300 each: 294 -> 296
+  # and 290 -> 291 with T = 0.05. Every failure with it also failed without it.
+  attitude_prediction_time: 0.05
   # Vision re-initialisation needs parallax: the paper's stage 3 uses the drift a throw
   # leaves, but after a commanded flip, or when drift stops over a textureless patch, the
   # vehicle may hover still and monocular VO never initialises (30 indoor throws, seed 0:

@@ -209,3 +209,22 @@ def attitude_rates_composed(q_WB, a_des, psi_ref: float, gains: AttitudeGains) -
     lim = gains.omega_z_max
     r_des = lim if r_des > lim else (-lim if r_des < -lim else r_des)
     return (p_des, q_des_rate, r_des)
+
+
+def predict_attitude(q_WB, omega_B, horizon: float) -> Quat:
+    """The attitude ``horizon`` s ahead at constant body rates: q̂ ⊗ [cos(|ω|T/2), ω/|ω| sin(|ω|T/2)],
+    the zero-order step of (22) (beyond the paper).
+
+    The stack's stages 1–2 feed it to the attitude and thrust laws: after a throw the vehicle
+    turns at up to 15 rad/s and the rotors answer a command only after the rate loop and motor
+    lags, so a law that acts on the current attitude brakes a tumble that would have carried
+    the vehicle past the inverted pole towards level, and raises thrust only after the thrust
+    axis has already turned up. T = 0 returns q̂."""
+    wx, wy, wz = omega_B
+    n = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if horizon == 0.0 or n == 0.0:
+        return tuple(q_WB)
+    h = 0.5 * n * horizon
+    k = math.sin(h) / n
+    return qmul(q_WB, (math.cos(h), wx * k, wy * k, wz * k))
+

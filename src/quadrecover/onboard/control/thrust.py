@@ -5,7 +5,7 @@ mass-normalised thrust c = g. While the thrust axis points below the horizon tha
 accelerates the vehicle towards the ground. ``stage1_thrust`` offers, as a configurable
 alternative, a tilt-shaped thrust
 
-    c = min(c_max, max(c_idle, g · cos^k θ)) for cos θ > 0, c_idle otherwise,
+    c = min(c_max_recovery, max(c_idle, g · cos^k θ)) for cos θ > 0, c_idle otherwise,
 
 θ = tilt (angle between e_z^B and e_z^W). It is g when level and idle whenever the thrust
 axis points down (θ >= 90°); above the horizon k sets the shape: k = 1 follows the vertical
@@ -17,12 +17,12 @@ raises the collective above idle as far as the roll/pitch torque needs (allocati
 upward component, the thrust whose vertical part is stage 2's braking law (8) on the
 vertical velocity,
 
-    c = clip((g − k_b v̂_z) / cos θ, c_idle, c_max)  for cos θ > 0,  c_idle otherwise,
+    c = clip((g − k_b v̂_z) / cos θ, c_idle, c_max_recovery)  for cos θ > 0,  c_idle otherwise,
 
 with k_b = ``stage1_brake_gain`` and v̂_z the vertical velocity the stack dead-reckons from
 the IMU since the vehicle was last still in the hand (its ``height_init_velocity`` "imu").
 Without a velocity (v̂_z NaN, the stack does not pass one) the vehicle is taken to be falling,
-c = c_max above the horizon: after a throw stage 1 lasts a few tenths of a second, and the
+c = c_max_recovery above the horizon: after a throw stage 1 lasts a few tenths of a second, and the
 lowest throws are the ones that fall while being uprighted. The horizontal part of that thrust
 is not controlled in stage 1 either way (the paper's c = g has one as well).
 """
@@ -43,12 +43,16 @@ class ThrustParams:
     """Collective limit and stage-1 thrust (source: control.yaml)."""
 
     c_max: float  # m/s², upper limit of the mass-normalised collective c_des
+    # m/s², the limit in stages 1–2, where braking the fall needs all the thrust there is
+    # (the allocation keeps roll/pitch torque first either way)
+    c_max_recovery: float
     stage1_thrust: str  # "paper" (c = g, Sec. III-B 1), "tilt_shaped" or "brake" (see module doc)
     stage1_tilt_exponent: float  # 1, k of the tilt-shaped law in [-1, 10] (only "tilt_shaped")
     stage1_brake_gain: float  # 1/s, k_b of the "brake" law on the vertical velocity (only "brake")
 
     def __post_init__(self) -> None:
         check_positive("c_max", self.c_max)
+        check_positive("c_max_recovery", self.c_max_recovery)
         check_nonnegative("stage1_brake_gain", self.stage1_brake_gain)
         if self.stage1_thrust not in STAGE1_MODES:
             raise ConfigError(f"stage1_thrust must be one of {', '.join(STAGE1_MODES)}, got {self.stage1_thrust!r}")
@@ -67,12 +71,12 @@ def stage1_thrust(cos_tilt: float, params: ThrustParams, c_idle: float, vz_hat: 
         return c_idle
     if mode == "brake":
         if vz_hat != vz_hat:  # unknown: assume falling
-            return params.c_max
+            return params.c_max_recovery
         c = (G - params.stage1_brake_gain * vz_hat) / cos_tilt
-        if c > params.c_max:
-            return params.c_max
+        if c > params.c_max_recovery:
+            return params.c_max_recovery
         return c if c > c_idle else c_idle
     c = G * cos_tilt**params.stage1_tilt_exponent
-    if c > params.c_max:
-        c = params.c_max
+    if c > params.c_max_recovery:
+        c = params.c_max_recovery
     return c if c > c_idle else c_idle
