@@ -37,10 +37,11 @@ def outdoor_stage3(tmp_path_factory):
 def test_issue3_outdoor_throws_reach_stage3_and_hold_height(outdoor_stage3):
     df = outdoor_stage3
     assert len(df) == 100
-    # measured: 96/100 (stage-1 "brake" thrust; the paper's c = g: 94); the 4 failures are low
-    # inverted throws that touch the ground in stage 2, and 3 of them (5, 12, 77) are shown
-    # recoverable by `quadrecover best-flight`: the issue's 99 is not met
-    assert df.success.sum() >= 96, _failures(df)
+    # measured: 97/100 (stage-1 "brake" thrust and the stage-1/2 attitude prediction; without
+    # the prediction 96, the paper's c = g 94); the 3 failures (5, 12, 58) are low inverted
+    # throws that touch the ground in stage 2, and 5 and 12 are shown recoverable by
+    # `quadrecover best-flight`: the issue's 99 is not met
+    assert df.success.sum() >= 97, _failures(df)
     assert set(df.loc[df.success == 0, "outcome"]) <= {"crashed"}, _failures(df)
     held = df[df.success == 1]
     assert (held.m_hold_height_err_max <= 0.1).all()

@@ -54,17 +54,18 @@ control:
     c_max_recovery: 21.8
     # "paper": c = g in stage 1 (Sec. III-B 1). "tilt_shaped": c = max(c_idle, g max(0, cos tilt)^k),
     # idle while the thrust axis points down (control/thrust.py). "brake": idle while the thrust
-    # axis points down, stage 2's braking law (g - k_b vz) / cos tilt (up to c_max) as soon as it
-    # points up; vz is the IMU dead-reckoned vertical velocity the stack passes (c_max if it
-    # passes none). Default "brake", by measurement (outdoor, vo none, 100 throws of seed 0 and
-    # 300 each of seeds 1 and 2): "brake" 96/100, 294/300, 290/300; "paper" 94/100, 292/300,
-    # 286/300; brake's failures are a subset of the paper's on all three (README, Results).
+    # axis points down, stage 2's braking law (g - k_b vz) / cos tilt (up to c_max_recovery) as
+    # soon as it points up; vz is the IMU dead-reckoned vertical velocity the stack passes
+    # (c_max_recovery if it passes none). Default "brake", by measurement (outdoor, vo none, 100
+    # throws of seed 0 and 300 each of seeds 1 and 2, before attitude_prediction_time): "brake"
+    # 96/100, 294/300, 290/300; "paper" 94/100, 292/300, 286/300; brake's failures are a subset
+    # of the paper's on all three (README, Results).
     stage1_thrust: brake
     # 1, k of the tilt-shaped law (control/thrust.py): 0 = the paper's g above the horizon and
     # idle below it, the smallest change to the paper. Assumption (k = -1, g / cos tilt, did not
     # save the two throws it was tried on; k = 1 was not measured).
     stage1_tilt_exponent: 0.0
-    # 1/s, k_b of the "brake" stage-1 law c = clip((g - k_b vz) / cos tilt, c_idle, c_max) while
+    # 1/s, k_b of the "brake" stage-1 law c = clip((g - k_b vz) / cos tilt, c_idle, c_max_recovery) while
     # the thrust axis points up (idle while it points down; control/thrust.py). Assumption:
     # d_z, the stage-2 gain, so the braking starts with stage 2's law.
     stage1_brake_gain: 6.0
