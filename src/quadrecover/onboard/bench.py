@@ -41,6 +41,9 @@ def stack_in_stage(stage: int, rng: np.random.Generator) -> tuple[OnboardStack, 
         stack.update_imu(s)
     t = s.t
     if stage >= 3:
+        for s in _samples(rng, t, 40, (-8.0, -6.0, -2.0), (0, 0, 1.0)):  # turned back to level
+            stack.update_imu(s)
+        t = s.t
         for k, s in enumerate(_samples(rng, t, 400, (0, 0, 0), (0, 0, G), noise=0.05)):  # level
             stack.update_imu(s)
             if k % 2 == 0:
