@@ -148,8 +148,11 @@ class StackParams:
     min_reference_height: float  # m, stage 3 reference height is at least this (0 = paper)
     spin_lead_time: float  # s, rate-command lead against the yaw spin (rates.spin_lead; 0 = paper)
     # s, stages 1–2: the attitude and thrust laws act on the attitude predicted this far
-    # ahead from the body rates (control/attitude.py predict_attitude; 0 = paper)
+    # ahead from the body rates (control/attitude.py predict_attitude; 0 = paper) while the
+    # thrust axis is at or below the horizon; the horizon fades linearly to 0 at
+    # ``attitude_prediction_tilt_min`` (rad) of tilt, so that near level (15) acts as the paper's
     attitude_prediction_time: float
+    attitude_prediction_tilt_min: float
     # stage 3 without vision initialised: parallax drift along the heading (0 accel = paper)
     parallax_delay: float  # s in stage 3 before the first push
     parallax_accel: float  # m/s², horizontal acceleration of a push
@@ -164,6 +167,7 @@ class StackParams:
         check_nonnegative("min_reference_height", self.min_reference_height)
         check_nonnegative("spin_lead_time", self.spin_lead_time)
         check_range("attitude_prediction_time", self.attitude_prediction_time, 0.0, 0.2)
+        check_range("attitude_prediction_tilt_min", self.attitude_prediction_tilt_min, 0.0, 1.5)
         check_nonnegative("parallax_delay", self.parallax_delay)
         check_range("parallax_accel", self.parallax_accel, 0.0, 3.0)
         check_nonnegative("parallax_time", self.parallax_time)
@@ -260,6 +264,7 @@ class OnboardStack:
         self._vz_stand_in = config.stack.height_init_velocity == "imu"
         self._lead = config.stack.spin_lead_time
         self._t_pred = config.stack.attitude_prediction_time
+        self._pred_tilt_min = config.stack.attitude_prediction_tilt_min
         self._masks = [STAGE_GAIN_MASKS[Stage(k)] for k in range(6)]
         self._att_fields = all(
             hasattr(self.attitude, n) for n in ("_qw", "_qx", "_qy", "_qz", "_wx", "_wy", "_wz", "_bx", "_by", "_bz")
@@ -569,8 +574,10 @@ class OnboardStack:
 
         # stages 1–2 (beyond the paper): the laws act on the attitude the rotors will meet
         q_ctl, c_ctl = q, c
-        if self._t_pred and stage <= 2 and not phase:
-            q_ctl = predict_attitude(q, omega, self._t_pred)
+        if self._t_pred and stage <= 2 and not phase and obs.tilt > self._pred_tilt_min:
+            lo = self._pred_tilt_min
+            horizon = self._t_pred * min(1.0, (obs.tilt - lo) / (0.5 * math.pi - lo))
+            q_ctl = predict_attitude(q, omega, horizon)
             c_ctl = _quat.cos_tilt(q_ctl)
 
         # ---- high level: a_des (8) and c_des (9)

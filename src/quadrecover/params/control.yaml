@@ -108,13 +108,17 @@ stack:                     # how the stack glues estimators and controllers (onb
   spin_lead_time: 0.05
   # s, T: in stages 1-2 the attitude and thrust laws act on the attitude T ahead at the
   # current body rates (control/attitude.py predict_attitude). A tumbling vehicle then keeps
-  # the momentum that carries it past the inverted pole instead of braking it, starts thrust
-  # as the thrust axis is about to point up, and stops the uprighting turn early enough for
-  # the rate-loop and motor lags. About 1/p_pq + tau_motor, like spin_lead_time. 0 = paper.
-  # Measured with c_max_recovery 21.8 (outdoor, vo none, 6 s): seed 0, 500 throws: T = 0 (and
-  # c_max 20) 484, T = 0.04: 487, 0.05: 488, 0.06: 486; seed 1 and 2, 300 each: 294 -> 296
-  # and 290 -> 291 with T = 0.05. Every failure with it also failed without it.
+  # the momentum that carries it past the inverted pole instead of braking it, and starts
+  # thrust as the thrust axis is about to point up. About 1/p_pq + tau_motor, like
+  # spin_lead_time. 0 = paper. The horizon is T while the thrust axis is at or below the
+  # horizon (tilt >= 90 deg) and fades linearly to 0 at attitude_prediction_tilt_min (rad):
+  # near level the prediction only damps the turn, which slows levelling and spends collective.
+  # Measured with c_max_recovery 21.8 (outdoor, vo none, 6 s; seed 0 500 throws / seed 1 300 /
+  # seed 2 300): T = 0 (and c_max 20): 484 / 294 / 290; T = 0.05 at every tilt: 488 / 296 /
+  # 291 (0.04: 487, 0.06: 486 on seed 0); faded from 20 deg to 90 deg: 489 / 296 / 292, and
+  # every throw lost then was lost at every tilt too; faded from 40 deg: 489 / 295 / 293.
   attitude_prediction_time: 0.05
+  attitude_prediction_tilt_min: 0.3491
   # Vision re-initialisation needs parallax: the paper's stage 3 uses the drift a throw
   # leaves, but after a commanded flip, or when drift stops over a textureless patch, the
   # vehicle may hover still and monocular VO never initialises (30 indoor throws, seed 0:
