@@ -26,6 +26,7 @@ from quadrecover.onboard.control.attitude import (
     desired_attitude,
     desired_body_z,
     predict_attitude,
+    prediction_horizon,
     roll_pitch_error,
     roll_pitch_rates,
     yaw_error,
@@ -242,3 +243,12 @@ def test_predicted_attitude_is_the_constant_rate_rotation_ahead():
     # tumbling back towards level at 10 rad/s from 100 deg of roll: 0.05 s ahead is 71.4 deg
     q_roll = q_from_rpy(math.radians(100.0), 0.0, 0.0)
     assert math.degrees(tilt_angle(np.array(predict_attitude(q_roll, (-10.0, 0.0, 0.0), T)))) == pytest.approx(100.0 - math.degrees(0.5))
+
+
+def test_prediction_horizon_is_full_below_the_horizon_and_fades_to_zero_near_level():
+    lo = math.radians(20.0)
+    assert prediction_horizon(math.radians(170.0), 0.05, lo) == 0.05
+    assert prediction_horizon(math.pi / 2, 0.05, lo) == pytest.approx(0.05)
+    assert prediction_horizon(math.radians(55.0), 0.05, lo) == pytest.approx(0.025)  # halfway from 20 to 90 deg
+    assert prediction_horizon(math.radians(20.0), 0.05, lo) == 0.0
+    assert prediction_horizon(math.radians(5.0), 0.05, lo) == 0.0

@@ -62,7 +62,7 @@ from ..messages import FlipCommand, ImageFrame, ImuSample, MoveCommand, RangeSam
 from ..vehicle import G, VehicleParams
 from .control import _quat
 from .control.allocation import Mixer, allocate_thrusts
-from .control.attitude import attitude_rates, predict_attitude
+from .control.attitude import attitude_rates, predict_attitude, prediction_horizon
 from .control.params import CONTROL_YAML, ControlParams
 from .control.position import collective_thrust, desired_acceleration, limit_acceleration
 from .control.rates import body_torque, spin_lead
@@ -575,9 +575,7 @@ class OnboardStack:
         # stages 1–2 (beyond the paper): the laws act on the attitude the rotors will meet
         q_ctl, c_ctl = q, c
         if self._t_pred and stage <= 2 and not phase and obs.tilt > self._pred_tilt_min:
-            lo = self._pred_tilt_min
-            horizon = self._t_pred * min(1.0, (obs.tilt - lo) / (0.5 * math.pi - lo))
-            q_ctl = predict_attitude(q, omega, horizon)
+            q_ctl = predict_attitude(q, omega, prediction_horizon(obs.tilt, self._t_pred, self._pred_tilt_min))
             c_ctl = _quat.cos_tilt(q_ctl)
 
         # ---- high level: a_des (8) and c_des (9)

@@ -228,3 +228,13 @@ def predict_attitude(q_WB, omega_B, horizon: float) -> Quat:
     k = math.sin(h) / n
     return qmul(q_WB, (math.cos(h), wx * k, wy * k, wz * k))
 
+
+
+def prediction_horizon(tilt: float, horizon: float, tilt_min: float) -> float:
+    """The horizon ``predict_attitude`` is used with in stages 1–2 (beyond the paper): the full
+    ``horizon`` while the thrust axis is at or below the horizon (tilt >= 90°), fading linearly
+    to 0 at ``tilt_min`` (rad) and 0 below it. Near level a prediction only damps the turn,
+    which slows the last degrees of levelling and spends collective on torque."""
+    if tilt <= tilt_min:
+        return 0.0
+    return horizon * min(1.0, (tilt - tilt_min) / (0.5 * math.pi - tilt_min))
