@@ -33,8 +33,9 @@ dead-reckoned from the IMU since the vehicle was last still in the hand
 that velocity stands in for ż in stage 2 until the first usable range reading; the
 stage-3 reference height is at least ``min_reference_height``; the desired roll/pitch rates
 lead the yaw spin by ``spin_lead_time`` (control/rates.py ``spin_lead``); in stages 1–2 the
-attitude and thrust laws act on the attitude ``attitude_prediction_time`` ahead
-(control/attitude.py ``predict_attitude``) and the collective may reach the vehicle's full
+attitude and thrust laws act on the attitude ``attitude_prediction_time`` ahead while the
+thrust axis is at or below the horizon, fading to none at 20° of tilt (control/attitude.py
+``predict_attitude``, ``prediction_horizon``), and the collective may reach the vehicle's full
 thrust (``control.thrust.c_max_recovery``, against ``c_max`` in stages 3–5); in stage 3 with
 vision plugged in but not initialised, the stack pushes along its heading now and then
 (``parallax_*``) so that the camera sees the parallax monocular initialisation needs.
