@@ -229,7 +229,6 @@ def predict_attitude(q_WB, omega_B, horizon: float) -> Quat:
     return qmul(q_WB, (math.cos(h), wx * k, wy * k, wz * k))
 
 
-
 def prediction_horizon(tilt: float, horizon: float, tilt_min: float) -> float:
     """The horizon ``predict_attitude`` is used with in stages 1–2 (beyond the paper): the full
     ``horizon`` while the thrust axis is at or below the horizon (tilt >= 90°), fading linearly
