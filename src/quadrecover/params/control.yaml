@@ -44,13 +44,12 @@ control:
     p_pq: 30.0
     p_r: 5.0               # 1/s, p_r. Assumption: yaw-rate damping only; yaw torque is small.
   thrust:
-    # m/s^2, upper limit of c_des. Vehicle: 4 x 2.35 N / 0.43 kg = 21.9; assumption: 20 leaves
-    # rotor headroom for attitude torque.
+    # m/s^2, upper limit of c_des in stages 3-5. Vehicle: 4 x 2.35 N / 0.43 kg = 21.9;
+    # assumption: 20 leaves rotor headroom for attitude torque in normal flight.
     c_max: 20.0
-    # m/s^2, the limit of c_des in stages 1-2, where braking a fall needs every bit of thrust
-    # (the allocation keeps roll/pitch torque first either way, so headroom costs nothing
-    # there). Vehicle: 21.9. Measured with stack.attitude_prediction_time (outdoor, vo none):
-    # see that entry.
+    # m/s^2, the limit of c_des in stages 1-2, where braking a fall needs every bit of thrust;
+    # the allocation still keeps roll/pitch torque first when the rotors saturate. Vehicle:
+    # 21.9. Measured together with stack.attitude_prediction_time (see that entry).
     c_max_recovery: 21.8
     # "paper": c = g in stage 1 (Sec. III-B 1). "tilt_shaped": c = max(c_idle, g max(0, cos tilt)^k),
     # idle while the thrust axis points down (control/thrust.py). "brake": idle while the thrust
@@ -65,9 +64,10 @@ control:
     # idle below it, the smallest change to the paper. Assumption (k = -1, g / cos tilt, did not
     # save the two throws it was tried on; k = 1 was not measured).
     stage1_tilt_exponent: 0.0
-    # 1/s, k_b of the "brake" stage-1 law c = clip((g - k_b vz) / cos tilt, c_idle, c_max_recovery) while
-    # the thrust axis points up (idle while it points down; control/thrust.py). Assumption:
-    # d_z, the stage-2 gain, so the braking starts with stage 2's law.
+    # 1/s, k_b of the "brake" stage-1 law c = clip((g - k_b vz) / cos tilt, c_idle,
+    # c_max_recovery) while the thrust axis points up (idle while it points down;
+    # control/thrust.py). Assumption: d_z, the stage-2 gain, so the braking starts with
+    # stage 2's law.
     stage1_brake_gain: 6.0
   allocation:              # saturation of (6)-(7) (control/allocation.py); the paper does not say
     # true: when the collective does not fit, shift the diagonal rotor pairs (1,3) and (2,4)
