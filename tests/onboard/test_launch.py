@@ -61,22 +61,56 @@ def test_eq29_condition_uses_abs_c_idle():
     assert not launch_condition(3.0, 1.0, 2.0)
 
 
+def free_fall_after_hold(rng, n=1000, n_hold=500):
+    """Held still (|a| = g), then released into free fall at t = 1 s, with sensor noise."""
+    t = np.arange(n) * DT
+    acc = np.where((t >= n_hold * DT)[:, None], 0.0, G * np.array([0.0, 0.0, 1.0])) + rng.normal(0, 0.2, (n, 3))
+    return t, rng.normal(0, 0.01, (n, 3)), acc
+
+
 @pytest.mark.parametrize("compensated", [False, True])
 def test_eq29_fires_within_the_window_after_release(compensated):
     rng = np.random.default_rng(20)
-    det = LaunchDetector(params(lever_arm_compensation=compensated))
-    t = np.arange(1000) * DT
-    released = t >= 1.0
-    acc = np.where(released[:, None], 0.0, G * np.array([0.0, 0.0, 1.0])) + rng.normal(0, 0.2, (1000, 3))
-    gyro = rng.normal(0, 0.01, (1000, 3))
+    det = LaunchDetector(params(lever_arm_compensation=compensated, fast_window=0.0))
+    t, gyro, acc = free_fall_after_hold(rng)
     fired = feed(det, t, gyro, acc)
     assert len(fired) == 1  # fires once until reset
     latency = fired[0] - 1.0
     # the mean falls below 2 m/s² once ~(g - 2)/g of the window is free fall: ~40 ms
     assert 0.03 < latency <= 0.05
-    assert det.launched and det.t_launch == fired[0]
+    assert det.launched and det.t_launch == fired[0] and det.fired_by == "eq29"
     det.reset()
     assert not det.launched and det.t_launch is None
+
+
+def test_fast_window_fires_about_its_window_after_release_before_eq29():
+    t, gyro, acc = free_fall_after_hold(np.random.default_rng(20))
+    paper = feed(LaunchDetector(params(fast_window=0.0)), t, gyro, acc)
+    det = LaunchDetector(params(fast_window=0.025, fast_t_launch=1.25))
+    fast = feed(det, t, gyro, acc)
+    assert len(fast) == 1 and det.fired_by == "fast_window"
+    # its mean falls below 1.25 m/s² once ~(g - 1.25)/g of its 25 ms is free fall: ~22 ms
+    assert 0.018 < fast[0] - 1.0 <= 0.025
+    assert fast[0] < paper[0] - 0.015
+
+
+def test_fast_window_ignores_a_hand_flick_dip_that_a_free_fall_would_trigger():
+    """A fast hand flick dips |a| to ~1 m/s² for 20 ms (BROAD trial 07, data/real): the
+    stricter threshold keeps the fast window off it; the same level sustained fires it."""
+    t = np.arange(600) * DT
+    acc = np.tile([0.0, 0.0, G], (600, 1))
+    dip = (t >= 0.5) & (t < 0.52)  # 10 samples at 1 m/s², ramps of 6 ms on either side
+    acc[dip, 2] = 1.0
+    for k, v in enumerate((7.0, 5.0, 3.0)):
+        acc[np.flatnonzero(dip)[0] - 3 + k, 2] = v
+        acc[np.flatnonzero(dip)[-1] + 3 - k, 2] = v
+    gyro = np.zeros((600, 3))
+    p = params(lever_arm_compensation=False, fast_window=0.025, fast_t_launch=1.25)
+    assert feed(LaunchDetector(p), t, gyro, acc) == []
+    assert feed(LaunchDetector(replace(p, fast_t_launch=2.0)), t, gyro, acc)  # (29)'s threshold would fire
+    acc[t >= 0.52, 2] = 1.0  # the dip goes on: a release
+    fired = feed(LaunchDetector(p), t, gyro, acc)
+    assert fired and 0.5 < fired[0] < 0.53
 
 
 def test_eq29_with_idle_thrust_fires_on_c_idle_free_fall():
@@ -150,16 +184,17 @@ def test_estimate_lever_arm_recovers_r_from_a_tumble_seeded():
         estimate_lever_arm(t[:3], w[:3], acc[:3])
 
 
-def test_window_must_be_covered_before_firing_and_after_a_gap():
-    det = LaunchDetector(params(lever_arm_compensation=False))
+@pytest.mark.parametrize("fast_window", [0.0, 0.025])
+def test_window_must_be_covered_before_firing_and_after_a_gap(fast_window):
+    det = LaunchDetector(params(lever_arm_compensation=False, fast_window=fast_window))
     assert not det.update_imu(ImuSample(0.0, np.zeros(3), np.zeros(3)))  # first sample: free fall
     t = DT * np.arange(1, 10)
-    assert feed(det, t, np.zeros((9, 3)), np.zeros((9, 3))) == []  # 20 ms < 0.9 x 50 ms
+    assert feed(det, t, np.zeros((9, 3)), np.zeros((9, 3))) == []  # 20 ms < 0.9 x 50 ms and 0.9 x 25 ms
     det.reset()
     feed(det, DT * np.arange(100), np.zeros((100, 3)), np.tile([0, 0, G], (100, 1)))
     # a 60 ms gap, then free-fall samples: the window holds only new samples, not yet covering it
     assert not det.update_imu(ImuSample(0.26, np.zeros(3), np.zeros(3)))
-    assert math.isnan(det.last_mean)
+    assert math.isnan(det.last_mean) and math.isnan(det.last_fast_mean)
 
 
 def test_nan_samples_are_skipped_and_counted():
@@ -178,5 +213,9 @@ def test_params_validation():
         params(window=0.0)
     with pytest.raises(ConfigError, match="lever_arm"):
         params(lever_arm=(0.0, 0.0))
+    with pytest.raises(ConfigError, match="fast_window"):
+        params(fast_window=0.06)  # longer than (29)'s window
+    with pytest.raises(ConfigError, match="fast_t_launch"):
+        params(fast_t_launch=0.0)
     p = load_estimation_params().launch
     assert p.window == 0.05 and p.t_launch == 2.0  # the paper's values

@@ -116,9 +116,10 @@ def test_replay_writes_plots_metrics_and_runs_height_filter_on_range_column(tmp_
     assert (out / "throw_attitude.png").stat().st_size > 10000
     assert (out / "throw_launch.png").stat().st_size > 10000
     m = json.loads((out / "throw_metrics.json").read_text())
-    for det in ("eq29", "robust"):
+    # (29) as written after ~40 ms; the on-board detector's 25 ms fast window after ~22 ms
+    for det, (lo, hi) in {"eq29": (30.0, 50.0), "robust": (18.0, 25.0)}.items():
         lm = m["launch"][det]
-        assert lm["n_false_triggers"] == 0 and 30.0 < lm["latency_after_release_ms"] <= 50.0
+        assert lm["n_false_triggers"] == 0 and lo < lm["latency_after_release_ms"] <= hi
     assert m["attitude"]["ours"]["tilt"]["all"]["max_deg"] < 0.5
     h = m["height"]
     assert h["initialized_at_s"] == 0.0 and h["readings_accepted"] > 150

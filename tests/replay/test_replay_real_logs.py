@@ -4,12 +4,13 @@ The logs live in the sibling ``shared/`` folder of the repository root
 (``<repo>/../shared/data/real``); CI keeps a copy of ``shared/`` beside the clone.
 """
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from quadrecover.analysis.replay import fit_lever_arm_from_log, load_log, paper_attitude_params, replay
+from quadrecover.analysis.replay import fit_lever_arm_from_log, load_log, paper_attitude_params, replay, run_launch
 from quadrecover.onboard.estimation.params import load_estimation_params
 
 DATA = (Path(__file__).resolve().parents[2] / "../shared/data/real").resolve()
@@ -125,3 +126,20 @@ def test_broad_tilt_rmse_beside_references(est, trial):
     assert vqf["rmse_deg"] < ours["rmse_deg"]  # the references correct continuously
     assert att["paper"]["tilt"]["movement"]["rmse_deg"] > ours["rmse_deg"]
     assert 0.2 < att["ours"]["corrected_fraction"] < 0.6
+
+
+@pytest.mark.parametrize(
+    "trial", ["broad_02_undisturbed_slow_rotation_B.csv.gz", "broad_07_undisturbed_fast_rotation_B.csv.gz"]
+)
+def test_onboard_detector_with_its_fast_window_never_fires_on_hand_held_rotations(est, trial):
+    """Trial 07's fast hand flicks dip |a| to 1.0 m/s² for 20-30 ms: a 25 ms window with
+    (29)'s threshold of 2.0 fires there, the on-board fast threshold of 1.25 does not.
+    (Trial 15, shaken at up to 53 m/s², fires (29) itself: no accelerometer test can tell
+    that from a throw; README.)"""
+    log = load_log(data(trial))
+    onboard = replace(est.launch, c_idle=0.0)
+    assert onboard.fast_window > 0.0 and onboard.lever_arm_compensation
+    assert run_launch(log, onboard, "robust").triggers == []
+    assert run_launch(log, replace(onboard, lever_arm_compensation=False), "eq29").triggers == []
+    if "07" in trial:
+        assert run_launch(log, replace(onboard, fast_t_launch=2.0), "fast at (29)'s threshold").triggers

@@ -9,8 +9,9 @@ none of the shared logs has one.
 
 What runs, at the log's own rate and on its own time stamps, sample by sample:
 - the on-board attitude estimator (22)–(26) (``AttitudeEstimator``);
-- launch detection (29) as written (no compensation) and the tumbling-robust variant
-  (lever-arm compensated), both with the given c_idle; a detector that fires is re-armed
+- launch detection (29) as written (no compensation, no fast window) and the on-board
+  detector (lever-arm compensated, with the fast window if configured), both with the given
+  c_idle; a detector that fires is re-armed
   (reset) so that every instant it would have fired is listed;
 - the height filter (27)–(28) where a ``range`` column exists;
 - reference filters (``reference_filters``) on the same samples.
@@ -264,6 +265,8 @@ class LaunchTrace:
     triggers: list[float]  # s, every instant the (re-armed) detector fired
     norm: np.ndarray  # m/s², per-sample (compensated) norm the detector used, NaN if skipped
     mean: np.ndarray  # m/s², window mean, NaN while the window is not covered
+    fast_mean: np.ndarray  # m/s², fast-window mean, NaN while it is off or not covered
+    fast_threshold: float  # m/s², NaN while the fast window is off
     threshold: float  # m/s²
     skipped_nonfinite: int
 
@@ -273,6 +276,7 @@ def run_launch(log: RealLog, params: LaunchParams, name: str) -> LaunchTrace:
     n = len(log.t)
     norm = np.full(n, np.nan)
     mean = np.full(n, np.nan)
+    fast_mean = np.full(n, np.nan)
     triggers: list[float] = []
     skipped = 0
     rows = np.column_stack([log.t, log.gyro_B, log.acc_B]).tolist()
@@ -283,12 +287,14 @@ def run_launch(log: RealLog, params: LaunchParams, name: str) -> LaunchTrace:
             continue
         norm[i] = det.last_norm
         mean[i] = det.last_mean
+        fast_mean[i] = det.last_fast_mean
         if fired:
             triggers.append(t)
             skipped += det.n_skipped_nonfinite
             det.reset()  # re-arm: list every instant it would fire
     skipped += det.n_skipped_nonfinite
-    return LaunchTrace(name, triggers, norm, mean, params.threshold, skipped)
+    fast_thr = params.fast_threshold if params.fast_window > 0.0 else math.nan
+    return LaunchTrace(name, triggers, norm, mean, fast_mean, fast_thr, params.threshold, skipped)
 
 
 def run_height(log: RealLog, params: HeightParams, q_WB: np.ndarray, initialized: np.ndarray, g: float) -> dict[str, Any]:
@@ -462,7 +468,7 @@ def replay(
     from . import reference_filters
 
     r = tuple(lever_arm) if lever_arm is not None else launch_params.lever_arm
-    p29 = replace(launch_params, c_idle=c_idle, lever_arm_compensation=False)
+    p29 = replace(launch_params, c_idle=c_idle, lever_arm_compensation=False, fast_window=0.0)  # as written
     probust = replace(launch_params, c_idle=c_idle, lever_arm_compensation=True, lever_arm=r)
     launch = {"eq29": run_launch(log, p29, "eq29"), "robust": run_launch(log, probust, "robust")}
 
@@ -491,6 +497,8 @@ def replay(
         "c_idle_mps2": c_idle,
         "t_launch_mps2": launch_params.t_launch,
         "window_s": launch_params.window,
+        "fast_window_s": launch_params.fast_window,
+        "fast_t_launch_mps2": launch_params.fast_t_launch,
         "lever_arm_m": list(r),
         "lever_arm_source": lever_arm_source,
         "heading": "excluded: tilt error = angle between estimated and true gravity direction in body "
@@ -561,11 +569,12 @@ def format_table(m: dict[str, Any]) -> str:
     lines = [
         f"replay {m['log']}: {m['samples']} samples, {m['duration_s']:.1f} s at {m['imu_rate_hz']:.1f} Hz",
         f"launch detection: window {m['window_s'] * 1e3:.0f} ms, t_launch {m['t_launch_mps2']} m/s^2, "
+        f"fast window {m['fast_window_s'] * 1e3:.0f} ms (on-board detector only), {m['fast_t_launch_mps2']} m/s^2, "
         f"c_idle = {m['c_idle_mps2']} m/s^2 (used), lever arm r = "
         f"({', '.join(f'{v:+.4f}' for v in m['lever_arm_m'])}) m from {m['lever_arm_source']}",
         f"  {'detector':<28}{'first trigger':>14}{'after release':>15}{'latency':>10}{'false':>7}",
     ]
-    names = {"eq29": "(29) as written", "robust": "(29) lever-arm compensated"}
+    names = {"eq29": "(29) as written", "robust": "on-board (compensated)"}
     for k, v in m["launch"].items():
         lines.append(
             f"  {names.get(k, k):<28}{_fmt(v['first_trigger_s'], '.3f') + ' s':>14}"
@@ -670,11 +679,15 @@ def write_plots(result: ReplayResult, out_dir: Path) -> list[Path]:
         styles = {"eq29": ("tab:red", "-"), "robust": ("tab:blue", "--")}
         for k, tr in result.launch.items():
             c, ls = styles.get(k, ("k", "-"))
-            a.plot(t[sel], tr.mean[sel], color=c, lw=1.2, ls=ls, label=f"{k}: 50-ms mean")
+            a.plot(t[sel], tr.mean[sel], color=c, lw=1.2, ls=ls, label=f"{k}: window mean")
+            if np.isfinite(tr.fast_threshold):
+                a.plot(t[sel], tr.fast_mean[sel], color=c, lw=0.9, ls=":", label=f"{k}: fast-window mean")
             for tt in tr.triggers:
                 if ta <= tt <= tb:
                     a.axvline(tt, color=c, ls=ls, lw=1.5)
         a.axhline(result.launch["eq29"].threshold, color="k", lw=0.8, ls=":", label="|c_idle| + t_launch")
+        if np.isfinite(rb.fast_threshold):
+            a.axhline(rb.fast_threshold, color="tab:blue", lw=0.8, ls=":", label="|c_idle| + fast_t_launch")
         a.set_xlim(ta, tb)
         a.set_ylim(0, min(60.0, np.nanmax(raw[sel]) * 1.05 + 1))
         _mark_events(a, ev, labels=True)

@@ -505,7 +505,8 @@ class OnboardStack:
             launched = True
             self.attitude.in_flight = True
             self.t_launch = t
-            self._event(t, "launch_detected", f"mean |a| {launch.last_mean:.2f} m/s^2")
+            self._event(t, "launch_detected", f"{launch.fired_by}: mean |a| {launch.last_mean:.2f} m/s^2 "
+                        f"over the window, {launch.last_fast_mean:.2f} over the fast window")
             if self.vision is not None:
                 self.vision.reset()
         vision = self.vision

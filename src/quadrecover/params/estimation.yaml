@@ -105,3 +105,17 @@ launch:
   lever_arm: [-0.01, 0.01, -0.015]
   # s, a step longer than this resets the gyro finite difference. Assumption: 10 periods.
   dt_max: 0.02
+  # s and m/s^2: a second window, fast_window, fires when its mean is below |c_idle| +
+  # fast_t_launch, whichever of it and (29) comes first (beyond the paper; fast_window 0 = the
+  # paper). (29) fires ~45 ms after release, and in the tightest throws the rotors are needed
+  # sooner. The threshold keeps the margin (29) has on the real hand-held logs of data/real:
+  # the lowest window mean of BROAD trial 07 (fast hand rotations, up to 25 rad/s) is 2.52 /
+  # 2.36 m/s^2 over 50 ms (as written / compensated: 0.52 / 0.36 above t_launch) and 1.56 /
+  # 1.60 over 25 ms (0.31 / 0.35 above fast_t_launch). BROAD 15 (hand shaken at up to 53
+  # m/s^2) reaches 0.4 m/s^2: neither test can tell that from a throw. LOG00231's handling
+  # stays above 7.1 m/s^2. Simulated (outdoor, vo none, 6 s; seed 0 500 / seed 1 300 / seed 2
+  # 300 throws): detected 20-27 ms after release instead of 38-46 ms; recovered 493 / 297 /
+  # 294 against 489 / 296 / 292 with (29) alone, and every throw lost with the short window
+  # was lost without it. 20 ms / 1.5 also gave 493 on seed 0 but fires on BROAD 07. Tuned.
+  fast_window: 0.025
+  fast_t_launch: 1.25

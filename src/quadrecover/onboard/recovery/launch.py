@@ -15,6 +15,13 @@ difference of the gyro. Where r is unknown, ``estimate_lever_arm`` fits it by le
 on a free-fall segment, where the centre's specific force is zero (up to drag), so that
 ã = (ω̇^∧ + ω^∧ω^∧) r is linear in r.
 
+Beyond the paper (``fast_window``, ``fast_t_launch``): a second, shorter window with a
+stricter threshold may fire first. (29) can fire only once about (g − t_launch)/g of its
+50 ms is free fall, ~45 ms after release, and the rotors start only then. Fast flicks of a
+hand-held IMU dip the norm for 20–30 ms (BROAD trial 07: to 1.0 m/s²); the stricter
+threshold keeps the short window off those dips with the margin (29) keeps on them
+(params/estimation.yaml gives the measurements). ``fast_window`` = 0 is the paper's (29).
+
 Bad samples never raise: a non-finite sample is skipped and counted (it does not enter the
 window, and it resets the finite difference).
 """
@@ -42,6 +49,8 @@ class LaunchParams:
     lever_arm_compensation: bool  # subtract ω̇ × r + ω × (ω × r) before the norm (beyond the paper)
     lever_arm: tuple[float, float, float]  # m, r: IMU position from the centre of mass, body FLU
     dt_max: float  # s, a step longer than this resets the finite difference ω̇ (a data gap)
+    fast_window: float  # s, the shorter window (0: off, the paper's (29) alone)
+    fast_t_launch: float  # m/s², its threshold above |c_idle| (beyond the paper)
 
     def __post_init__(self) -> None:
         check_positive("window", self.window)
@@ -53,11 +62,18 @@ class LaunchParams:
         for i, v in enumerate(self.lever_arm):
             check_range(f"lever_arm[{i}]", v, -0.5, 0.5)
         check_positive("dt_max", self.dt_max)
+        check_range("fast_window", self.fast_window, 0.0, self.window)
+        check_positive("fast_t_launch", self.fast_t_launch)
 
     @property
     def threshold(self) -> float:
         """|c_idle| + t_launch of (29), m/s²."""
         return abs(self.c_idle) + self.t_launch
+
+    @property
+    def fast_threshold(self) -> float:
+        """|c_idle| + fast_t_launch, m/s², the short window's threshold."""
+        return abs(self.c_idle) + self.fast_t_launch
 
 
 def launch_condition(acc_norm_mean: float, c_idle: float, t_launch: float) -> bool:
@@ -72,11 +88,15 @@ def lever_arm_specific_force(omega_B: np.ndarray, omega_dot_B: np.ndarray, r_B: 
 
 
 class LaunchDetector:
-    """Moving-window test of (29), optionally on the lever-arm-compensated accelerometer."""
+    """Moving-window test of (29), optionally on the lever-arm-compensated accelerometer, and
+    optionally a shorter window with a stricter threshold (either fires)."""
 
     __slots__ = (
         "params",
         "_thr",
+        "_fast_thr",
+        "_fast_buf",
+        "_fast_sum",
         "_rx",
         "_ry",
         "_rz",
@@ -93,11 +113,14 @@ class LaunchDetector:
         "n_skipped_time",
         "last_mean",
         "last_norm",
+        "last_fast_mean",
+        "fired_by",
     )
 
     def __init__(self, params: LaunchParams) -> None:
         self.params = params
         self._thr = params.threshold
+        self._fast_thr = params.fast_threshold
         self._rx, self._ry, self._rz = params.lever_arm
         self._comp = params.lever_arm_compensation
         self.reset()
@@ -106,6 +129,8 @@ class LaunchDetector:
         """Forget the window and re-arm (``launched`` False)."""
         self._buf: deque[tuple[float, float]] = deque()
         self._sum = 0.0
+        self._fast_buf: deque[tuple[float, float]] = deque()
+        self._fast_sum = 0.0
         self._t_prev = math.nan
         self._w_prev: tuple[float, float, float] | None = None
         self._n_since_resum = 0
@@ -116,6 +141,8 @@ class LaunchDetector:
         self.n_skipped_time = 0
         self.last_mean = math.nan  # m/s², ||ã||_mean of the last update (NaN while not covered)
         self.last_norm = math.nan  # m/s², (compensated) norm of the last sample
+        self.last_fast_mean = math.nan  # m/s², mean over fast_window (NaN while off or not covered)
+        self.fired_by = ""  # "eq29" or "fast_window": which test fired
 
     def update_imu(self, sample: ImuSample) -> bool:
         """Feed one IMU sample; True on the tick the launch is detected (once until reset)."""
@@ -160,26 +187,46 @@ class LaunchDetector:
         t_start = t - self.params.window
         while buf[0][0] <= t_start:
             self._sum -= buf.popleft()[1]
+        fast_window = self.params.fast_window
+        if fast_window > 0.0:
+            fbuf = self._fast_buf
+            fbuf.append((t, norm))
+            self._fast_sum += norm
+            t_fast = t - fast_window
+            while fbuf[0][0] <= t_fast:
+                self._fast_sum -= fbuf.popleft()[1]
         self._n_since_resum += 1
-        if self._n_since_resum >= 4096:  # bound the round-off of the running sum
+        if self._n_since_resum >= 4096:  # bound the round-off of the running sums
             self._sum = math.fsum(v for _, v in buf)
+            self._fast_sum = math.fsum(v for _, v in self._fast_buf)
             self._n_since_resum = 0
         # covered: the samples in the window span enough of it; the oldest sample stands for
         # one sample period before it, unless it follows a gap
         dt = t - t_prev if t_prev == t_prev else 0.0
-        span = t - buf[0][0] + (dt if dt <= self.params.dt_max else 0.0)
-        if span < self.params.min_coverage * self.params.window:
+        lead = dt if dt <= self.params.dt_max else 0.0
+        min_coverage = self.params.min_coverage
+        fast = False
+        if fast_window > 0.0:
+            fbuf = self._fast_buf
+            if t - fbuf[0][0] + lead < min_coverage * fast_window:
+                self.last_fast_mean = math.nan
+            else:
+                fast_mean = self._fast_sum / len(fbuf)
+                self.last_fast_mean = fast_mean
+                fast = fast_mean < self._fast_thr
+        if t - buf[0][0] + lead < min_coverage * self.params.window:
             self.last_mean = math.nan
+            eq29 = False
+        else:
+            mean = self._sum / len(buf)
+            self.last_mean = mean
+            eq29 = mean < self._thr  # (29)
+        if self.launched or not (eq29 or fast):
             return False
-        mean = self._sum / len(buf)
-        self.last_mean = mean
-        if self.launched:
-            return False
-        if mean < self._thr:  # (29)
-            self.launched = True
-            self.t_launch = t
-            return True
-        return False
+        self.launched = True
+        self.t_launch = t
+        self.fired_by = "eq29" if eq29 else "fast_window"
+        return True
 
 
 @dataclass(frozen=True, slots=True)
