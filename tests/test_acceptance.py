@@ -112,7 +112,7 @@ def test_issue4_commanded_flip_loses_vision_and_relocks(tmp_path, fault):
         flown += 1
         relocked += int(_relocked(after_flip) and row.outcome != "crashed")
     summary = df[["idx", "outcome", "failure_class", "m_n_locks"]].to_string()
-    # measured: 30 flown; re-locked 30 (roll) and 29 (pitch)
+    # measured: 30 flown; re-locked 29 (roll) and 28 (pitch): the others had not re-initialised by 10 s
     assert flown >= 29, summary
     assert relocked >= 27, summary
 
@@ -131,7 +131,7 @@ def test_issue4_textureless_patch_loses_vision_and_relocks_beyond_it(tmp_path):
         lost += any(name == "stage 3" and "vision" in detail for _, name, detail in after_move)
         relocked += int(_relocked(after_move) and row.outcome != "crashed")
     summary = df[["idx", "outcome", "failure_class", "m_n_locks"]].to_string()
-    # measured: 30 moved, 30 lost vision over the patch, 30 re-locked beyond it
+    # measured: 30 moved, 30 lost vision over the patch, 29 re-locked beyond it
     assert moved >= 29, summary
     assert lost >= 28, summary
     assert relocked >= 27, summary
