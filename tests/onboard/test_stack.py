@@ -78,6 +78,19 @@ def test_idle_thrust_before_launch_and_while_held():
         np.testing.assert_array_equal(cmd.thrusts, np.full(4, V.thrust_min))
 
 
+@pytest.mark.parametrize("fast_window, fired_by, latency_ms", [(0.0, "eq29", (30, 50)), (0.025, "fast_window", (15, 25))])
+def test_launch_event_names_the_test_that_fired(fast_window, fired_by, latency_ms):
+    st = new_stack(**{"launch.fast_window": fast_window})
+    f = Feeder(st)
+    f.held()
+    t_free = f.t  # free fall at 0.5 m/s² from here: (29) needs ~72 % of its 50 ms, the fast window ~80 % of 25 ms
+    f.launch()
+    detail = next(d for _, name, d in st.events if name == "launch_detected")
+    assert detail.startswith(fired_by + ";")
+    assert latency_ms[0] < (st.t_launch - t_free) * 1e3 <= latency_ms[1]
+    assert st.stage >= Stage.ATTITUDE
+
+
 def test_throw_level_then_hover_reaches_stage3_with_events_and_reference():
     st = new_stack()
     f = Feeder(st)

@@ -505,8 +505,11 @@ class OnboardStack:
             launched = True
             self.attitude.in_flight = True
             self.t_launch = t
-            self._event(t, "launch_detected", f"{launch.fired_by}: mean |a| {launch.last_mean:.2f} m/s^2 "
-                        f"over the window, {launch.last_fast_mean:.2f} over the fast window")
+            lp = launch.params
+            detail = f"{launch.fired_by}; mean |a| {launch.last_mean:.2f} m/s^2 over {lp.window * 1e3:.0f} ms"
+            if lp.fast_window > 0.0:
+                detail += f", {launch.last_fast_mean:.2f} over {lp.fast_window * 1e3:.0f} ms"
+            self._event(t, "launch_detected", detail)
             if self.vision is not None:
                 self.vision.reset()
         vision = self.vision
