@@ -116,6 +116,7 @@ launch:
   # stays above 7.1 m/s^2. Simulated (outdoor, vo none, 6 s; seed 0 500 / seed 1 300 / seed 2
   # 300 throws): detected 20-27 ms after release instead of 38-46 ms; recovered 493 / 297 /
   # 294 against 489 / 296 / 292 with (29) alone, and every throw lost with the short window
-  # was lost without it. 20 ms / 1.5 also gave 493 on seed 0 but fires on BROAD 07. Tuned.
+  # was lost without it; throws 0-99 of seeds 3-9: 695 against 695 (seed 4 loses one, saves
+  # one). 20 ms / 1.5 also gave 493 on seed 0 but fires on BROAD 07. Tuned.
   fast_window: 0.025
   fast_t_launch: 1.25
