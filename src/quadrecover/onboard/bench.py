@@ -31,12 +31,14 @@ def _samples(rng: np.random.Generator, t0: float, n: int, gyro, acc, noise: floa
 
 
 def stack_in_stage(stage: int, rng: np.random.Generator) -> tuple[OnboardStack, float]:
-    """An OnboardStack driven by synthetic IMU/range messages into stage 1 (tumbling) or 3."""
+    """An OnboardStack driven by synthetic IMU/range messages into stage 0 (held), 1 (tumbling) or 3."""
     stack = OnboardStack(load_vehicle(), OnboardConfig.load())
     t = 0.0
     for s in _samples(rng, t, 500, (0, 0, 0), (0, 0, G), noise=0.05):  # held still: attitude init
         stack.update_imu(s)
     t = s.t
+    if stage == 0:
+        return stack, t
     for s in _samples(rng, t, 40, (8.0, 6.0, 2.0), (0, 0, 1.0)):  # released, tumbling: launch
         stack.update_imu(s)
     t = s.t
@@ -73,6 +75,10 @@ def run_benchmarks() -> list[BenchResult]:
         ),
         _tick_bench(
             "on-board tick, stage 1 tumbling at 800 deg/s (saturated allocation)", 1, (10.0, 8.0, 3.0), (0, 0, 1.2), 2000,
+            "aim <= 50 us median",
+        ),
+        _tick_bench(
+            "on-board tick, held (launch detection (29) and its fast window running)", 0, (0, 0, 0), (0, 0, G), n,
             "aim <= 50 us median",
         ),
     ]
