@@ -187,14 +187,6 @@ class LaunchDetector:
         t_start = t - self.params.window
         while buf[0][0] <= t_start:
             self._sum -= buf.popleft()[1]
-        fast_window = self.params.fast_window
-        if fast_window > 0.0:
-            fbuf = self._fast_buf
-            fbuf.append((t, norm))
-            self._fast_sum += norm
-            t_fast = t - fast_window
-            while fbuf[0][0] <= t_fast:
-                self._fast_sum -= fbuf.popleft()[1]
         self._n_since_resum += 1
         if self._n_since_resum >= 4096:  # bound the round-off of the running sums
             self._sum = math.fsum(v for _, v in buf)
@@ -206,8 +198,14 @@ class LaunchDetector:
         lead = dt if dt <= self.params.dt_max else 0.0
         min_coverage = self.params.min_coverage
         fast = False
-        if fast_window > 0.0:
+        fast_window = self.params.fast_window
+        if fast_window > 0.0:  # the same running mean over the shorter window
             fbuf = self._fast_buf
+            fbuf.append((t, norm))
+            self._fast_sum += norm
+            t_fast = t - fast_window
+            while fbuf[0][0] <= t_fast:
+                self._fast_sum -= fbuf.popleft()[1]
             if t - fbuf[0][0] + lead < min_coverage * fast_window:
                 self.last_fast_mean = math.nan
             else:
