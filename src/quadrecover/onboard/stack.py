@@ -62,12 +62,10 @@ from ..config import ConfigError, check_nonnegative, check_range, from_mapping, 
 from ..messages import FlipCommand, ImageFrame, ImuSample, MoveCommand, RangeSample, RotorCommand
 from ..vehicle import G, VehicleParams
 from .control import _quat
-from .control.allocation import Mixer, allocate_thrusts
-from .control.attitude import attitude_rates, predict_attitude, prediction_horizon
+from .control.allocation import Mixer
+from .control.law import PHASES as _PHASES
+from .control.law import control_law, law_params
 from .control.params import CONTROL_YAML, ControlParams
-from .control.position import collective_thrust, desired_acceleration, limit_acceleration
-from .control.rates import body_torque, spin_lead
-from .control.thrust import stage1_thrust
 from .estimation.attitude import AttitudeEstimator, AttitudeParams
 from .estimation.height import HeightFilter, HeightParams
 from .estimation.params import DEFAULT_PATH as ESTIMATION_YAML
@@ -78,7 +76,6 @@ from .recovery.supervisor import STAGE_GAIN_MASKS, Observation, Stage, Superviso
 NAN = math.nan
 _ZERO3 = (0.0, 0.0, 0.0)
 _NAN3 = (NAN, NAN, NAN)
-_A_LEVEL = (0.0, 0.0, G)  # a_des that asks for e_z,des = e_z^W and c = g
 
 
 @runtime_checkable
@@ -247,10 +244,6 @@ class OnboardStack:
         self.vehicle = vehicle
         self.config = config
         self.vision = vision
-        self._ctl = config.control
-        self._J = tuple(float(j) for j in vehicle.inertia)
-        self._mixer = Mixer.of(vehicle, config.control.allocation)  # saturation option (allocation.py)
-        self._c_idle = vehicle.c_idle
         self._idle = (vehicle.thrust_min,) * 4
         self.attitude = AttitudeEstimator(config.attitude)
         self.height = HeightFilter(config.height)
@@ -259,14 +252,20 @@ class OnboardStack:
         self.supervisor = Supervisor(config.supervisor, actions=self)
         self._obs = Observation()
         self._settle = config.supervisor.height_settle_time
-        self._c_max = config.control.thrust.c_max
-        self._c_max_recovery = config.control.thrust.c_max_recovery
         # stage 2 brakes on the dead-reckoned velocity until the height filter's first reading
         self._vz_stand_in = config.stack.height_init_velocity == "imu"
-        self._lead = config.stack.spin_lead_time
-        self._t_pred = config.stack.attitude_prediction_time
-        self._pred_tilt_min = config.stack.attitude_prediction_tilt_min
-        self._masks = [STAGE_GAIN_MASKS[Stage(k)] for k in range(6)]
+        st = config.stack
+        self._law = law_params(
+            config.control,
+            Mixer.of(vehicle, config.control.allocation),  # saturation option (allocation.py)
+            vehicle.inertia,
+            [STAGE_GAIN_MASKS[Stage(k)] for k in range(6)],
+            c_idle=vehicle.c_idle,
+            prediction_time=st.attitude_prediction_time,
+            prediction_tilt_min=st.attitude_prediction_tilt_min,
+            spin_lead_time=st.spin_lead_time,
+            flip_thrust=config.mission.flip.thrust,
+        )
         self._att_fields = all(
             hasattr(self.attitude, n) for n in ("_qw", "_qx", "_qy", "_qz", "_wx", "_wy", "_wz", "_bx", "_by", "_bz")
         )
@@ -298,11 +297,7 @@ class OnboardStack:
         self._n_errors = 0
         # last values, for telemetry
         self._q = _quat.IDENTITY  # attitude used by the controllers
-        self._a_des = (NAN, NAN, NAN)
-        self._c_des = NAN
-        self._omega_des = (NAN, NAN, NAN)
-        self._tau = (NAN, NAN, NAN)
-        self._alloc = None
+        self._law_out = (NAN,) * 17  # control_law's last result (control/law.py)
         self._z = NAN
         self._z_dot = NAN
         self._vision_p = (NAN, NAN, NAN)
@@ -542,7 +537,7 @@ class OnboardStack:
                 self._flip = None
 
         # ---- supervisor (Sec. III-B)
-        wx, wy, wz = omega
+        wx, wy, _ = omega
         obs = self._obs
         obs.t = t
         obs.launched = launched
@@ -577,29 +572,12 @@ class OnboardStack:
             self._cmd = RotorCommand(t, np.array(self._idle))
             return self._cmd
 
-        # stages 1–2 (beyond the paper): the laws act on the attitude the rotors will meet
-        q_ctl, c_ctl = q, c
-        if self._t_pred and stage <= 2 and not phase and obs.tilt > self._pred_tilt_min:
-            q_ctl = predict_attitude(q, omega, prediction_horizon(obs.tilt, self._t_pred, self._pred_tilt_min))
-            c_ctl = _quat.cos_tilt(q_ctl)
-
-        # ---- high level: a_des (8) and c_des (9)
-        ctl = self._ctl
-        if phase == "rotate":  # commanded flip (mission.py): open-loop rates, no thrust downwards
-            a_des = _NAN3
-            c_des = max(self._c_idle, self.config.mission.flip.thrust * max(0.0, c))
-        elif phase == "climb":
-            a_des = _A_LEVEL
-            c_des = self._c_max
-        elif stage == 1 or not (hf.initialized or (stage == 2 and self._vz_stand_in)):
-            # stage 1, or stage 2 before the first usable range reading without a stand-in
-            # velocity: e_z,des = e_z^W
-            a_des = _A_LEVEL
-            if stage == 1:
-                c_des = stage1_thrust(c_ctl, ctl.thrust, self._c_idle, self._vz_dr)  # Sec. III-B 1 (vz: "brake" only)
-            else:
-                c_des = G * c_ctl  # (9) with a_des = −g
-        else:
+        # ---- the arguments of (8); during a flip the stage is 1 (the supervisor holds it there)
+        # stage 1, or stage 2 before the first usable range reading without a stand-in
+        # velocity: no (8), e_z,des = e_z^W (control/law.py)
+        use_pd = stage != 1 and (hf.initialized or (stage == 2 and self._vz_stand_in))
+        r_ref = r_hat = v_ref = v_hat = a_ref = _NAN3
+        if use_pd:
             use_vision = stage >= 4 and vision is not None
             v_ref = _ZERO3
             if stage == 5 and use_vision:
@@ -617,34 +595,21 @@ class OnboardStack:
             z_dot = hf.z_dot if hf.initialized else self._vz_dr
             v_hat = v_W if (use_vision and v_W is not None) else (NAN, NAN, z_dot)
             a_ref = self._parallax(t, q) if (stage == 3 and vision is not None) else _ZERO3
-            a_des = desired_acceleration(r_ref, r_hat, v_ref, v_hat, a_ref, ctl.position, self._masks[stage])  # (8)
-            a_des = limit_acceleration(a_des, ctl.acceleration)
-            c_des = collective_thrust(a_des, q_ctl)  # (9)
             self._z = r_hat[2]
             self._z_dot = v_hat[2]
-        c_lim = self._c_max_recovery if stage <= 2 else self._c_max
-        if c_des > c_lim:
-            c_des = c_lim
 
-        # ---- attitude (10)–(20), body rates (21), allocation (6)–(7)
-        if phase == "rotate":
-            omega_des = flip.rate_command()
-        else:
-            omega_des = attitude_rates(q_ctl, a_des, self._psi_ref if stage == 5 else NAN, ctl.attitude)
-        if self._lead and phase != "rotate":
-            omega_des = spin_lead(omega_des, wz, self._lead)
-        tau = body_torque(omega_des, omega, self._J, ctl.rates)
-        al = allocate_thrusts(c_des, tau, self._mixer)
-        f = (al.f1, al.f2, al.f3, al.f4)
-        if not math.isfinite(al.f1 + al.f2 + al.f3 + al.f4):
-            self._internal_error(t, "allocation", ValueError(f"non-finite thrusts {f}"))
+        # ---- (8)–(9), attitude (10)–(20), body rates (21), allocation (6)–(7), compiled
+        w_flip = flip.rate_command() if phase == "rotate" else _NAN3
+        out = control_law(
+            self._law, stage, _PHASES[phase], q, omega, c, obs.tilt, self._vz_dr, use_pd,
+            r_ref, r_hat, v_ref, v_hat, a_ref, self._psi_ref, w_flip,
+        )  # fmt: skip
+        f1, f2, f3, f4 = out[0], out[1], out[2], out[3]
+        if not math.isfinite(f1 + f2 + f3 + f4):
+            self._internal_error(t, "allocation", ValueError(f"non-finite thrusts {(f1, f2, f3, f4)}"))
             return self._cmd
-        self._a_des = a_des
-        self._c_des = c_des
-        self._omega_des = omega_des
-        self._tau = tau
-        self._alloc = al
-        self._cmd = RotorCommand(t, np.array(f))
+        self._law_out = out
+        self._cmd = RotorCommand(t, np.array(out[:4]))
         return self._cmd
 
     def _parallax(self, t: float, q) -> tuple[float, float, float]:
@@ -693,11 +658,9 @@ class OnboardStack:
         q = self._q
         qi, _ = self._imu_attitude()
         hf = self.height
-        al = self._alloc
+        # control_law: f1..f4, c applied, rp_scale, yaw_scale, a_des, c_des, ω_des, τ_des
+        law = self._law_out
         f = self._cmd.thrusts.tolist()
-        a = self._a_des
-        w = self._omega_des
-        tau = self._tau
         p_ref = self._p_ref
         v = self.vision
         vp = vv = _NAN3
@@ -728,14 +691,14 @@ class OnboardStack:
             "vision_ready": ready,
             "vis_p_x": vp[0], "vis_p_y": vp[1], "vis_p_z": vp[2],
             "vis_v_x": vv[0], "vis_v_y": vv[1], "vis_v_z": vv[2],
-            "a_des_x": a[0], "a_des_y": a[1], "a_des_z": a[2],
-            "c_des": self._c_des,
-            "omega_des_x": w[0], "omega_des_y": w[1], "omega_des_z": w[2],
-            "tau_x": tau[0], "tau_y": tau[1], "tau_z": tau[2],
+            "a_des_x": law[7], "a_des_y": law[8], "a_des_z": law[9],
+            "c_des": law[10],
+            "omega_des_x": law[11], "omega_des_y": law[12], "omega_des_z": law[13],
+            "tau_x": law[14], "tau_y": law[15], "tau_z": law[16],
             "f1": f[0], "f2": f[1], "f3": f[2], "f4": f[3],
-            "c_applied": al.c if al is not None else NAN,
-            "rp_scale": al.rp_scale if al is not None else NAN,
-            "yaw_scale": al.yaw_scale if al is not None else NAN,
+            "c_applied": law[4],
+            "rp_scale": law[5],
+            "yaw_scale": law[6],
             "n_imu_dropped": float(self._n_bad_imu),
             "n_range_rejected": float(self._n_bad_range),
         }

@@ -2,14 +2,18 @@
 
 ``quadrecover.geometry`` is the reference implementation (numpy arrays, same conventions:
 Hamilton, scalar first ``(w, x, y, z)``, ``q_WB`` rotates body vectors into the world frame).
-These helpers do the same maths on Python floats because a controller tick calls them a few
-dozen times and each small numpy call costs about a microsecond; the control tests check them
-against ``geometry``. They accept any length-4/length-3 sequence and return tuples.
+These helpers do the same maths on scalars because a controller tick calls them a few dozen
+times and each small numpy call costs about a microsecond; the control tests check them
+against ``geometry``. They accept any length-4/length-3 sequence (tuple, list, array) and
+return tuples. They are compiled (numba, no fast-math, so IEEE results equal Python's) because
+the compiled control law (``control/law.py``) calls them; Python callers get the same code.
 """
 
 from __future__ import annotations
 
 import math
+
+from numba import njit
 
 from ...geometry import q_mul_f
 
@@ -19,20 +23,23 @@ Vec3 = tuple[float, float, float]
 IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
 
 
-# Hamilton product a ⊗ b on float tuples (one implementation, in geometry)
-qmul = q_mul_f
+# Hamilton product a ⊗ b on float tuples (one implementation, in geometry, compiled here)
+qmul = njit(cache=True)(q_mul_f)
 
 
+@njit(cache=True)
 def qconj(q) -> Quat:
     return (q[0], -q[1], -q[2], -q[3])
 
 
+@njit(cache=True)
 def qnormalize(q) -> Quat:
     w, x, y, z = q
     n = math.sqrt(w * w + x * x + y * y + z * z)
     return (w / n, x / n, y / n, z / n)
 
 
+@njit(cache=True)
 def rotate(q, v) -> Vec3:
     """q ⊙ v (body → world for q_WB)."""
     w, x, y, z = q
@@ -47,29 +54,34 @@ def rotate(q, v) -> Vec3:
     )
 
 
+@njit(cache=True)
 def rotate_inv(q, v) -> Vec3:
     """q⁻¹ ⊙ v (world → body for q_WB)."""
     w, x, y, z = q
     return rotate((w, -x, -y, -z), v)
 
 
+@njit(cache=True)
 def body_z(q) -> Vec3:
     """World coordinates of the body z axis, q ⊙ e_z."""
     w, x, y, z = q
     return (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
 
 
+@njit(cache=True)
 def cos_tilt(q) -> float:
     """e_z^B · e_z^W: 1 level, -1 upside down."""
     return 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
 
 
+@njit(cache=True)
 def tilt(q) -> float:
     """Angle between e_z^B and e_z^W in rad (as geometry.tilt_angle)."""
     c = cos_tilt(q)
     return math.acos(1.0 if c > 1.0 else (-1.0 if c < -1.0 else c))
 
 
+@njit(cache=True)
 def from_axes(ex, ey, ez) -> Quat:
     """Unit quaternion (w >= 0) of the rotation whose columns are the body axes ex, ey, ez in W.
 
@@ -95,6 +107,7 @@ def from_axes(ex, ey, ez) -> Quat:
     return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
 
 
+@njit(cache=True)
 def heading(q) -> float:
     """Heading ψ in rad as the paper defines it (Sec. II-C 2b, (16)–(18)): the direction of the
     body x axis projected on the world x-y plane. With this definition (18) plus its negation

@@ -33,7 +33,9 @@ then grows from [4 f_min − 4 lo, 4 f_max − 4 hi] to [2 f_min − 2 lo_13 + 2
 collective can go down to f_max + 3 f_min instead of 2 (f_max + f_min), and near full thrust
 a roll/pitch correction costs half as much collective. Off: the behaviour above, unchanged.
 
-Pure function on floats; ``Mixer`` holds the coefficients derived once from the vehicle.
+Pure function on floats; ``Mixer`` holds the coefficients derived once from the vehicle. The
+maths is compiled (numba, ``allocate_k``) so that the stack's compiled control law
+(``law.py``) runs the same code; ``allocate_thrusts`` wraps it.
 """
 
 from __future__ import annotations
@@ -41,6 +43,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
+
+from numba import njit
 
 from ...config import ConfigError, check_nonnegative, check_positive
 from ...vehicle import VehicleParams
@@ -102,6 +106,7 @@ class Allocated(NamedTuple):
 _new = tuple.__new__  # builds an Allocated without NamedTuple's Python-level __new__ (hot path)
 
 
+@njit(cache=True)
 def _yaw_interval(t: float, r: tuple[float, float, float, float], Z: float, f_min: float, f_max: float) -> tuple[float, float]:
     """Range [s_lo, s_hi] of yaw fractions s in [0, 1] with every rotor t + r_i ± s Z within
     limits (rotors 1, 3 get +Z, rotors 2, 4 get −Z); empty when s_lo > s_hi."""
@@ -126,13 +131,18 @@ def _yaw_interval(t: float, r: tuple[float, float, float, float], Z: float, f_mi
 def allocate_thrusts(c_des: float, tau_des, mixer: Mixer) -> Allocated:
     """Rotor thrusts f_1..f_4 (N) that realise c_des (m/s², (6)) and τ_des (N m, (7)),
     saturated in [f_min, f_max] with roll/pitch first, then collective, then yaw."""
-    f_min = mixer.f_min
-    f_max = mixer.f_max
+    m = mixer
+    return _new(Allocated, allocate_k(c_des, tau_des, m.mass, m.inv_4a, m.inv_4k, m.f_min, m.f_max, m.pairwise))
+
+
+@njit(cache=True)
+def allocate_k(c_des, tau_des, mass, inv_4a, inv_4k, f_min, f_max, pairwise):
+    """``allocate_thrusts`` on floats: (f1, f2, f3, f4, c, rp_scale, yaw_scale)."""
     span = f_max - f_min
-    X = tau_des[0] * mixer.inv_4a
-    Y = tau_des[1] * mixer.inv_4a
-    Z = tau_des[2] * mixer.inv_4k
-    t = 0.25 * mixer.mass * c_des
+    X = tau_des[0] * inv_4a
+    Y = tau_des[1] * inv_4a
+    Z = tau_des[2] * inv_4k
+    t = 0.25 * mass * c_des
     # roll/pitch part of each rotor
     r1 = X - Y
     r2 = -X - Y
@@ -145,7 +155,7 @@ def allocate_thrusts(c_des: float, tau_des, mixer: Mixer) -> Allocated:
     if (
         f_min <= f1 <= f_max and f_min <= f2 <= f_max and f_min <= f3 <= f_max and f_min <= f4 <= f_max
     ):  # (6)–(7) inverted exactly
-        return _new(Allocated, (f1, f2, f3, f4, c_des, 1.0, 1.0))
+        return (f1, f2, f3, f4, c_des, 1.0, 1.0)
     lo = min(r1, r2, r3, r4)
     hi = max(r1, r2, r3, r4)
     rp_scale = 1.0
@@ -157,8 +167,8 @@ def allocate_thrusts(c_des: float, tau_des, mixer: Mixer) -> Allocated:
         r4 *= rp_scale
         lo *= rp_scale
         hi *= rp_scale
-    if mixer.pairwise:
-        return _pairwise(t, Z, r1, r2, r3, r4, rp_scale, mixer)
+    if pairwise:
+        return _pairwise(t, Z, r1, r2, r3, r4, rp_scale, mass, f_min, f_max)
     r = (r1, r2, r3, r4)
     # keep the collective if some yaw fraction fits with it (steps 2 and 3 in one)
     s_lo, s_hi = _yaw_interval(t, r, Z, f_min, f_max)
@@ -182,18 +192,17 @@ def allocate_thrusts(c_des: float, tau_des, mixer: Mixer) -> Allocated:
     f2 = f_min if f2 < f_min else (f_max if f2 > f_max else f2)
     f3 = f_min if f3 < f_min else (f_max if f3 > f_max else f3)
     f4 = f_min if f4 < f_min else (f_max if f4 > f_max else f4)
-    return _new(Allocated, (f1, f2, f3, f4, 4.0 * t / mixer.mass, rp_scale, yaw_scale))
+    return (f1, f2, f3, f4, 4.0 * t / mass, rp_scale, yaw_scale)
 
 
-def _pairwise(t: float, Z: float, r1: float, r2: float, r3: float, r4: float, rp_scale: float, mixer: Mixer) -> Allocated:
+@njit(cache=True)
+def _pairwise(t, Z, r1, r2, r3, r4, rp_scale, mass, f_min, f_max):
     """Steps 2–3 with separate shifts t_13 = t + z, t_24 = t − z of the diagonal pairs.
 
     Each pair fits when its shift lies in [f_min − min(r_i, r_j), f_max − max(r_i, r_j)];
     both intervals are non-empty after step 1 (each pair's spread is at most f_max − f_min).
     The sum t_13 + t_24 (collective) is clamped first, then the difference (yaw) is clamped
     within what keeps that sum."""
-    f_min = mixer.f_min
-    f_max = mixer.f_max
     lo13 = f_min - (r1 if r1 < r3 else r3)
     hi13 = f_max - (r1 if r1 > r3 else r3)
     lo24 = f_min - (r2 if r2 < r4 else r4)
@@ -218,4 +227,4 @@ def _pairwise(t: float, Z: float, r1: float, r2: float, r3: float, r4: float, rp
     f3 = f_min if f3 < f_min else (f_max if f3 > f_max else f3)
     f4 = f_min if f4 < f_min else (f_max if f4 > f_max else f4)
     yaw_scale = d / (2.0 * Z) if Z != 0.0 else 1.0
-    return _new(Allocated, (f1, f2, f3, f4, 2.0 * s / mixer.mass, rp_scale, yaw_scale))
+    return (f1, f2, f3, f4, 2.0 * s / mass, rp_scale, yaw_scale)

@@ -18,13 +18,17 @@ Special cases the paper names, each behind a named threshold:
 - e_z,des pointing down (negative z component): the x axis from (18) is negated.
 
 Symbols: p_rp → ``AttitudeGains.p_rp`` (1/s), p_yaw → ``p_yaw`` (1/s). Quaternions are q_WB,
-Hamilton [w, x, y, z]. Pure functions on float sequences, returning tuples (500 Hz path).
+Hamilton [w, x, y, z]. Pure functions on float sequences, returning tuples (500 Hz path),
+compiled with numba so that the stack's compiled control law (``law.py``) calls the same code;
+the functions that take a gains object are thin wrappers around a ``*_k`` kernel on floats.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+from numba import njit
 
 from ...config import check_nonnegative, check_positive
 from ._quat import IDENTITY, Quat, Vec3, from_axes, qconj, qmul, rotate_inv
@@ -53,6 +57,7 @@ class AttitudeGains:
         check_positive("omega_z_max", self.omega_z_max)
 
 
+@njit(cache=True)
 def desired_body_z(a_des) -> Vec3:
     """(10) e_z,des = a_des / |a_des| (world frame). For a_des ≈ 0 the world z axis."""
     ax, ay, az = a_des
@@ -62,6 +67,7 @@ def desired_body_z(a_des) -> Vec3:
     return (ax / n, ay / n, az / n)
 
 
+@njit(cache=True)
 def roll_pitch_error(q_WB, ez_des) -> Quat:
     """(11)–(14) the error quaternion q_e,rp, in body coordinates, with zero z component.
 
@@ -83,6 +89,7 @@ def roll_pitch_error(q_WB, ez_des) -> Quat:
     return (cos_half, -dy * k, dx * k, 0.0)  # (14), z component zero by construction
 
 
+@njit(cache=True)
 def roll_pitch_rates(q_e_rp, p_rp: float) -> tuple[float, float]:
     """(15) [p, q]_des = 2 p_rp q_e,rp^(x,y) if q_e,rp^(w) >= 0, else −2 p_rp q_e,rp^(x,y).
 
@@ -91,6 +98,7 @@ def roll_pitch_rates(q_e_rp, p_rp: float) -> tuple[float, float]:
     return (k * q_e_rp[1], k * q_e_rp[2])
 
 
+@njit(cache=True)
 def desired_attitude(ez_des, psi_ref: float) -> Quat | None:
     """(16)–(19) the full desired attitude q_des from e_z,des and the reference heading ψ_ref.
 
@@ -122,12 +130,14 @@ def desired_attitude(ez_des, psi_ref: float) -> Quat | None:
     return from_axes((xx, xy, xz), (yx / m, yy / m, yz / m), (zx, zy, zz))
 
 
+@njit(cache=True)
 def yaw_error(q_WB, q_e_rp, q_des) -> Quat:
     """(20) q_e,y = (q̂ ⊗ q_e,rp)⁻¹ ⊗ q_des: the rotation about the body z axis that remains
     after the roll/pitch correction; its x and y components are zero (up to rounding)."""
     return qmul(qconj(qmul(q_WB, q_e_rp)), q_des)
 
 
+@njit(cache=True)
 def yaw_rate(q_e_y, p_yaw: float) -> float:
     """Yaw law after (20), like (15): r_des = ±2 p_yaw q_e,y^(z), the sign following q_e,y^(w)."""
     return 2.0 * p_yaw * q_e_y[3] if q_e_y[0] >= 0.0 else -2.0 * p_yaw * q_e_y[3]
@@ -138,11 +148,17 @@ def attitude_rates(q_WB, a_des, psi_ref: float, gains: AttitudeGains) -> Vec3:
 
     The composition ``desired_body_z`` (10) → ``roll_pitch_error`` (11)–(14) →
     ``roll_pitch_rates`` (15), and ``desired_attitude`` (16)–(19) → ``yaw_error`` (20) →
-    ``yaw_rate``, written out in one function body because this runs at 500 Hz and each
-    Python call costs about a microsecond here; a test checks it equals the composition.
+    ``yaw_rate``, written out in one function body (``attitude_rates_k``) because this runs at
+    500 Hz; a test checks it equals the composition.
 
     ``psi_ref`` NaN means "heading free": r_des = 0 (the recovery stages before position lock
     only damp the yaw rate). Limits: [p, q]_des scaled to ``omega_xy_max``, r_des clipped."""
+    return attitude_rates_k(q_WB, a_des, psi_ref, gains.p_rp, gains.p_yaw, gains.omega_xy_max, gains.omega_z_max)
+
+
+@njit(cache=True)
+def attitude_rates_k(q_WB, a_des, psi_ref, p_rp, p_yaw, omega_xy_max, omega_z_max):
+    """``attitude_rates`` with the gains as floats."""
     qw, qx, qy, qz = q_WB
     ax, ay, az = a_des
     # (10) e_z,des = a_des / |a_des|
@@ -173,20 +189,20 @@ def attitude_rates(q_WB, a_des, psi_ref: float, gains: AttitudeGains) -> Vec3:
         k = math.sqrt(0.5 * (1.0 - cos_a)) / s
         ex, ey = -dy * k, dx * k
     # (15), with q_e,rp^(w) >= 0 by construction
-    k = 2.0 * gains.p_rp
+    k = 2.0 * p_rp
     p_des = k * ex
     q_des_rate = k * ey
     r_des = 0.0
     if psi_ref == psi_ref:  # not NaN: yaw law (16)–(20)
         q_des = desired_attitude((zx, zy, zz), psi_ref)
         if q_des is not None:
-            r_des = yaw_rate(yaw_error(q_WB, (ew, ex, ey, 0.0), q_des), gains.p_yaw)
+            r_des = yaw_rate(yaw_error((qw, qx, qy, qz), (ew, ex, ey, 0.0), q_des), p_yaw)
     n = math.sqrt(p_des * p_des + q_des_rate * q_des_rate)
-    if n > gains.omega_xy_max:
-        s = gains.omega_xy_max / n
+    if n > omega_xy_max:
+        s = omega_xy_max / n
         p_des *= s
         q_des_rate *= s
-    lim = gains.omega_z_max
+    lim = omega_z_max
     r_des = lim if r_des > lim else (-lim if r_des < -lim else r_des)
     return (p_des, q_des_rate, r_des)
 
@@ -211,6 +227,7 @@ def attitude_rates_composed(q_WB, a_des, psi_ref: float, gains: AttitudeGains) -
     return (p_des, q_des_rate, r_des)
 
 
+@njit(cache=True)
 def predict_attitude(q_WB, omega_B, horizon: float) -> Quat:
     """The attitude ``horizon`` s ahead at constant body rates: q̂ ⊗ [cos(|ω|T/2), ω/|ω| sin(|ω|T/2)],
     the zero-order step of (22) (beyond the paper).
@@ -223,12 +240,13 @@ def predict_attitude(q_WB, omega_B, horizon: float) -> Quat:
     wx, wy, wz = omega_B
     n = math.sqrt(wx * wx + wy * wy + wz * wz)
     if horizon == 0.0 or n == 0.0:
-        return tuple(q_WB)
+        return (q_WB[0], q_WB[1], q_WB[2], q_WB[3])
     h = 0.5 * n * horizon
     k = math.sin(h) / n
     return qmul(q_WB, (math.cos(h), wx * k, wy * k, wz * k))
 
 
+@njit(cache=True)
 def prediction_horizon(tilt: float, horizon: float, tilt_min: float) -> float:
     """The horizon ``predict_attitude`` is used with in stages 1–2 (beyond the paper): the full
     ``horizon`` while the thrust axis is at or below the horizon (tilt >= 90°), fading linearly

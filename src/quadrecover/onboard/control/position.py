@@ -7,7 +7,9 @@ anything nor reads its estimate, so an unknown horizontal position or velocity m
 
 All functions are pure, take length-3 sequences (tuples or arrays, world frame) and return
 float tuples: the 500 Hz path calls them every tick, and plain float maths is several times
-faster than small numpy calls here.
+faster than small numpy calls here. The maths is compiled (numba, ``*_k`` kernels on floats)
+so that the stack's compiled control law (``law.py``) runs the same code; the functions that
+take gains objects are thin wrappers.
 
 Stage-2 braking (beyond the paper, ``PositionGains.d_z_quadratic``): while the height term is
 off (stage 2, vertical velocity control), the vertical velocity term is d_z e + k_q e |e|
@@ -21,6 +23,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+from numba import njit
 
 from ...config import check_nonnegative, check_positive, check_range
 from ...vehicle import G
@@ -74,10 +78,12 @@ class GainMask:
 FULL_MASK = GainMask(True, True, True, True)
 
 
+@njit(cache=True)
 def _clip(e: float, limit: float) -> float:
     return limit if e > limit else (-limit if e < -limit else e)
 
 
+@njit(cache=True)
 def _clip_xy(ex: float, ey: float, limit: float) -> tuple[float, float]:
     n2 = ex * ex + ey * ey
     if n2 > limit * limit:
@@ -94,24 +100,38 @@ def desired_acceleration(r_ref, r_hat, v_ref, v_hat, a_ref, gains: PositionGains
     Terms switched off by ``mask`` are skipped entirely: their estimates are not read.
     Returns a_des in m/s², world frame, before ``limit_acceleration``.
     """
+    g = gains
+    return desired_acceleration_k(
+        r_ref, r_hat, v_ref, v_hat, a_ref,
+        g.p_xy, g.p_z, g.d_xy, g.d_z,
+        g.max_position_error_xy, g.max_position_error_z, g.max_velocity_error_xy, g.max_velocity_error_z,
+        g.d_z_quadratic, mask.p_xy, mask.p_z, mask.d_xy, mask.d_z,
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def desired_acceleration_k(
+    r_ref, r_hat, v_ref, v_hat, a_ref, p_xy, p_z, d_xy, d_z, max_exy, max_ez, max_vxy, max_vz, k_q, m_pxy, m_pz, m_dxy, m_dz
+):
+    """``desired_acceleration`` with the gains and the mask as scalars."""
     ax = a_ref[0]
     ay = a_ref[1]
     az = a_ref[2] + G  # − g
-    if mask.p_xy:
-        ex, ey = _clip_xy(r_ref[0] - r_hat[0], r_ref[1] - r_hat[1], gains.max_position_error_xy)
-        ax += gains.p_xy * ex
-        ay += gains.p_xy * ey
-    if mask.p_z:
-        az += gains.p_z * _clip(r_ref[2] - r_hat[2], gains.max_position_error_z)
-    if mask.d_xy:
-        ex, ey = _clip_xy(v_ref[0] - v_hat[0], v_ref[1] - v_hat[1], gains.max_velocity_error_xy)
-        ax += gains.d_xy * ex
-        ay += gains.d_xy * ey
-    if mask.d_z:
-        e = _clip(v_ref[2] - v_hat[2], gains.max_velocity_error_z)
-        az += gains.d_z * e
-        if not mask.p_z:  # stage 2: braking term (module doc)
-            az += gains.d_z_quadratic * e * (e if e > 0.0 else -e)
+    if m_pxy:
+        ex, ey = _clip_xy(r_ref[0] - r_hat[0], r_ref[1] - r_hat[1], max_exy)
+        ax += p_xy * ex
+        ay += p_xy * ey
+    if m_pz:
+        az += p_z * _clip(r_ref[2] - r_hat[2], max_ez)
+    if m_dxy:
+        ex, ey = _clip_xy(v_ref[0] - v_hat[0], v_ref[1] - v_hat[1], max_vxy)
+        ax += d_xy * ex
+        ay += d_xy * ey
+    if m_dz:
+        e = _clip(v_ref[2] - v_hat[2], max_vz)
+        az += d_z * e
+        if not m_pz:  # stage 2: braking term (module doc)
+            az += k_q * e * (e if e > 0.0 else -e)
     return (ax, ay, az)
 
 
@@ -122,13 +142,20 @@ def limit_acceleration(a_des, limits: AccelerationLimits) -> Vec3:
     the vehicle over to push it down. The vertical part is raised first, then the horizontal
     part is scaled down to the tilt cone; the vertical part is never reduced.
     """
+    return limit_acceleration_k(a_des, limits.a_z_min, limits.tilt_max)
+
+
+@njit(cache=True)
+def limit_acceleration_k(a_des, a_z_min, tilt_max):
+    """``limit_acceleration`` with the limits as floats."""
     ax, ay, az = a_des
-    if az < limits.a_z_min:
-        az = limits.a_z_min
-    ax, ay = _clip_xy(ax, ay, az * math.tan(limits.tilt_max))
+    if az < a_z_min:
+        az = a_z_min
+    ax, ay = _clip_xy(ax, ay, az * math.tan(tilt_max))
     return (ax, ay, az)
 
 
+@njit(cache=True)
 def collective_thrust(a_des, q_WB) -> float:
     """(9) c_des = a_des · e_z^B: the desired acceleration projected on the current body z
     axis (world coordinates of e_z^B from the attitude estimate q_WB). m/s², mass-normalised."""

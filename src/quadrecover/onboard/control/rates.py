@@ -2,13 +2,16 @@
 
 τ_des = J P_att (ω_des − ω̂) + ω̂ × J ω̂, with P_att = diag(p_pq, p_pq, p_r) and
 J = diag(J_xx, J_yy, J_zz). Symbols: p_pq → ``RateGains.p_pq``, p_r → ``p_r`` (1/s).
-The result feeds (6)–(7) through ``allocation.allocate_thrusts``.
+The result feeds (6)–(7) through ``allocation.allocate_thrusts``. Compiled (numba) so that
+the stack's compiled control law (``law.py``) runs the same code.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+from numba import njit
 
 from ...config import check_nonnegative
 
@@ -30,6 +33,12 @@ def body_torque(omega_des_B, omega_B, J, gains: RateGains) -> tuple[float, float
 
     omega_des_B, omega_B: rad/s, length 3. J: the diagonal (J_xx, J_yy, J_zz) in kg m²
     (``VehicleParams.inertia``). The second term cancels the gyroscopic torque of (4)."""
+    return body_torque_k(omega_des_B, omega_B, J, gains.p_pq, gains.p_r)
+
+
+@njit(cache=True)
+def body_torque_k(omega_des_B, omega_B, J, p_pq, p_r):
+    """``body_torque`` with the gains as floats."""
     jx, jy, jz = J
     p, q, r = omega_B
     # ω̂ × J ω̂ for diagonal J
@@ -37,12 +46,13 @@ def body_torque(omega_des_B, omega_B, J, gains: RateGains) -> tuple[float, float
     gy = r * jx * p - p * jz * r
     gz = p * jy * q - q * jx * p
     return (
-        jx * gains.p_pq * (omega_des_B[0] - p) + gx,
-        jy * gains.p_pq * (omega_des_B[1] - q) + gy,
-        jz * gains.p_r * (omega_des_B[2] - r) + gz,
+        jx * p_pq * (omega_des_B[0] - p) + gx,
+        jy * p_pq * (omega_des_B[1] - q) + gy,
+        jz * p_r * (omega_des_B[2] - r) + gz,
     )
 
 
+@njit(cache=True)
 def spin_lead(omega_des_B, r_B: float, lead_time: float) -> tuple[float, float, float]:
     """Rotate the desired roll/pitch rates about body z by −r̂ T_lead (beyond the paper).
 

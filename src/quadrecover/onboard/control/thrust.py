@@ -32,6 +32,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from numba import njit
+
 from ...config import ConfigError, check_nonnegative, check_positive, check_range
 from ...vehicle import G
 
@@ -64,19 +66,26 @@ def stage1_thrust(cos_tilt: float, params: ThrustParams, c_idle: float, vz_hat: 
 
     "paper": c = g (Sec. III-B 1). "tilt_shaped", "brake": see the module doc; ``vz_hat``
     (m/s, world z up, NaN = unknown) is only read by "brake"."""
-    mode = params.stage1_thrust
-    if mode == "paper":
+    p = params
+    mode = STAGE1_MODES.index(p.stage1_thrust)
+    return stage1_thrust_k(cos_tilt, mode, p.c_max_recovery, p.stage1_brake_gain, p.stage1_tilt_exponent, c_idle, vz_hat)
+
+
+@njit(cache=True)
+def stage1_thrust_k(cos_tilt, mode, c_max_recovery, brake_gain, tilt_exponent, c_idle, vz_hat):
+    """``stage1_thrust`` on scalars; ``mode`` is the index of the law in ``STAGE1_MODES``."""
+    if mode == 0:  # "paper"
         return G
     if cos_tilt <= 0.0:
         return c_idle
-    if mode == "brake":
+    if mode == 2:  # "brake"
         if vz_hat != vz_hat:  # unknown: assume falling
-            return params.c_max_recovery
-        c = (G - params.stage1_brake_gain * vz_hat) / cos_tilt
-        if c > params.c_max_recovery:
-            return params.c_max_recovery
+            return c_max_recovery
+        c = (G - brake_gain * vz_hat) / cos_tilt
+        if c > c_max_recovery:
+            return c_max_recovery
         return c if c > c_idle else c_idle
-    c = G * cos_tilt**params.stage1_tilt_exponent
-    if c > params.c_max_recovery:
-        c = params.c_max_recovery
+    c = G * cos_tilt**tilt_exponent  # "tilt_shaped"
+    if c > c_max_recovery:
+        c = c_max_recovery
     return c if c > c_idle else c_idle
