@@ -48,7 +48,7 @@ def test_eq22_zero_order_integration_exact_for_constant_rate(interval_mean):
     q0 = random_q(rng)
     omega = np.array([3.0, -7.0, 11.0])  # rad/s, 13.4 rad/s: a tumbling throw
     start_at(est, q0)
-    est._wx, est._wy, est._wz = omega  # the previous sample had the same rate
+    est.set_state(replace(est.get_state(), omega_last_B=tuple(omega)))  # the previous sample had the same rate
     n = 500
     for k in range(1, n + 1):
         est.update_imu(ImuSample(k * DT, omega, NO_ACC))

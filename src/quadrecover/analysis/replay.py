@@ -242,8 +242,8 @@ def run_attitude(log: RealLog, params: AttitudeParams, name: str = "ours") -> At
     update = est.update
     for i, (t, gx, gy, gz, ax, ay, az) in enumerate(rows):
         update(t, gx, gy, gz, ax, ay, az)
-        q[i] = (est._qw, est._qx, est._qy, est._qz)
-        init[i] = est._initialized
+        q[i] = est.q_tuple()
+        init[i] = est.initialized
         corr[i] = est.last_corrected
     s = est.get_state()
     stats = {

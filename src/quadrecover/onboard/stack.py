@@ -66,7 +66,7 @@ from .control.allocation import Mixer
 from .control.law import PHASES as _PHASES
 from .control.law import control_law, law_params
 from .control.params import CONTROL_YAML, ControlParams
-from .estimation.attitude import AttitudeEstimator, AttitudeParams
+from .estimation.attitude import A_B, A_Q, A_W, AttitudeEstimator, AttitudeParams
 from .estimation.height import HeightFilter, HeightParams
 from .estimation.params import DEFAULT_PATH as ESTIMATION_YAML
 from .mission import Flip, MissionParams, load_mission_data, mission_params
@@ -74,6 +74,8 @@ from .recovery.launch import LaunchDetector, LaunchParams
 from .recovery.supervisor import STAGE_GAIN_MASKS, Observation, Stage, Supervisor, SupervisorParams
 
 NAN = math.nan
+assert (A_Q, A_W, A_B) == (0, 6, 9)  # _imu_attitude reads q, the raw gyro and the bias in one slice
+_A_END = A_B + 3
 _ZERO3 = (0.0, 0.0, 0.0)
 _NAN3 = (NAN, NAN, NAN)
 
@@ -265,9 +267,6 @@ class OnboardStack:
             prediction_tilt_min=st.attitude_prediction_tilt_min,
             spin_lead_time=st.spin_lead_time,
             flip_thrust=config.mission.flip.thrust,
-        )
-        self._att_fields = all(
-            hasattr(self.attitude, n) for n in ("_qw", "_qx", "_qy", "_qz", "_wx", "_wy", "_wz", "_bx", "_by", "_bz")
         )
         self.reset()
 
@@ -477,14 +476,10 @@ class OnboardStack:
     # ---- the tick -----------------------------------------------------------------------
 
     def _imu_attitude(self) -> tuple[tuple[float, float, float, float], tuple[float, float, float]]:
-        """q̂_WB and ω̂_B (bias-corrected gyro) of the IMU estimator as float tuples.
-
-        Reads the estimator's float fields directly when it has them (the public
-        ``q_WB``/``omega_B`` build numpy arrays, about 3 µs each here); falls back to them."""
-        att = self.attitude
-        if self._att_fields:
-            return (att._qw, att._qx, att._qy, att._qz), (att._wx - att._bx, att._wy - att._by, att._wz - att._bz)
-        return tuple(att.q_WB.tolist()), tuple(att.omega_B.tolist())
+        """q̂_WB and ω̂_B (bias-corrected gyro) of the IMU estimator as float tuples, read from
+        its state vector at once (estimation/attitude.py, layout A_Q, A_W, A_B)."""
+        qw, qx, qy, qz, _, _, wx, wy, wz, bx, by, bz = self.attitude.st[:_A_END].tolist()
+        return (qw, qx, qy, qz), (wx - bx, wy - by, wz - bz)
 
     def _tick(self, t: float, gyro, acc, sample: ImuSample) -> RotorCommand:
         dt = t - self.t if self.t == self.t else 0.0

@@ -50,7 +50,7 @@ from ..control.allocation import Mixer, allocate_thrusts
 from ..control.attitude import attitude_rates
 from ..control.position import GainMask, collective_thrust, desired_acceleration, limit_acceleration
 from ..control.rates import body_torque
-from ..estimation.attitude import AttitudeEstimator
+from ..estimation.attitude import A_B, AttitudeEstimator
 from ..estimation.height import HeightFilter
 
 NAN = math.nan
@@ -245,14 +245,14 @@ class ArduPilotThrowStack:
 
     def telemetry(self) -> dict[str, float]:
         q = self._q
-        att = self.attitude
+        qi = self.attitude.q_tuple()
         return {
             "t": self.t,
             "stage": float(int(self._stage)),
             "time_in_stage": self.t - self._t_stage if self._t_stage == self._t_stage else NAN,
             "launched": float(self.t_launch is not None),
             "q_w": q[0], "q_x": q[1], "q_y": q[2], "q_z": q[3],
-            "q_imu_w": att._qw, "q_imu_x": att._qx, "q_imu_y": att._qy, "q_imu_z": att._qz,
+            "q_imu_w": qi[0], "q_imu_x": qi[1], "q_imu_y": qi[2], "q_imu_z": qi[3],
             "tilt_hat": _quat.tilt(q),
             "z_hat": self.height.z, "zdot_hat": self.height.z_dot,
             "z_ref": self._z_target,
@@ -301,7 +301,7 @@ class ArduPilotThrowStack:
         self.t = t
         att = self.attitude
         att.update(t, gx, gy, gz, ax, ay, az)  # (22)–(26)
-        q = (att._qw, att._qx, att._qy, att._qz)
+        q = att.q_tuple()
         self._q = q
         w, x, y, z = q
         # world-frame specific force q ⊙ ã, and the dead-reckoned velocity (ArduPilot: EKF)
@@ -367,7 +367,8 @@ class ArduPilotThrowStack:
             c_des = collective_thrust(a_des, q)  # (9)
         if c_des > ctl.thrust.c_max:
             c_des = ctl.thrust.c_max
-        omega_B = (gx - att._bx, gy - att._by, gz - att._bz)
+        bx, by, bz = att.st[A_B : A_B + 3].tolist()
+        omega_B = (gx - bx, gy - by, gz - bz)
         omega_des = attitude_rates(q, a_des, NAN, ctl.attitude)  # (10)–(15), heading free
         tau = body_torque(omega_des, omega_B, self._J, ctl.rates)  # (21)
         al = allocate_thrusts(c_des, tau, self._mixer)  # (6)–(7)

@@ -30,7 +30,9 @@ paper_attitude_params`` turns all three off), chosen on the real logs of data/re
   IMU passes the norm gate on wild directions); ``outlier_reinit_samples`` such samples in a
   row re-level the estimate with k = 1, so a truly wrong estimate is still corrected.
 
-The 500 Hz path works on Python floats (no numpy temporaries); no Euler angles anywhere.
+The update is one compiled kernel (``attitude_update``, numba, no fast-math) on a state
+vector (layout ``A_*``), so that the stack's compiled tick runs the same code; the class is
+its Python face. No Euler angles anywhere.
 Bad input never raises: a sample with a non-finite gyro is skipped (counted), a non-finite
 accelerometer only skips the correction (counted), a non-increasing time stamp is skipped
 (counted), a gap longer than ``dt_max`` is integrated but counted.
@@ -42,6 +44,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ...config import ConfigError, check_nonnegative, check_positive, check_range
 from ...messages import ImuSample
@@ -106,9 +109,8 @@ class AttitudeState:
     in_flight: bool = False
 
 
-def _correction_axis_angle(
-    ex: float, ey: float, ez: float, ax: float, ay: float, az: float
-) -> tuple[float, float, float, float]:
+@njit(cache=True)
+def _correction_axis_angle(ex, ey, ez, ax, ay, az):
     """(23)–(24): angle β and unit axis h = â × ê / |â × ê| that turn ê onto â.
 
     ê and â are unit vectors in body coordinates. When they are parallel the axis is
@@ -134,93 +136,250 @@ def _correction_axis_angle(
     return beta, hx / s, hy / s, hz / s
 
 
-class AttitudeEstimator:
-    """Quaternion attitude estimate q_WB from gyro and accelerometer, (22)–(26)."""
+# Layout of the state vector (floats; flags 0/1, counters exact up to 2^53).
+A_Q = 0  # 4: q_WB [w, x, y, z]
+A_INIT = 4  # gravity direction found
+A_T_LAST = 5  # s, last accepted sample (NaN before the first)
+A_W = 6  # 3: rad/s, last accepted raw gyro sample
+A_B = 9  # 3: rad/s, gyro bias estimate
+A_FA = 12  # 3: m/s², low-passed accelerometer
+A_LP_STARTED = 15
+A_CONSECUTIVE_OUTLIERS = 16
+A_LAST_CORRECTED = 17  # the last update applied (23)–(26)
+A_IN_FLIGHT = 18  # set by the stack at launch (k_corr_flight)
+A_N = 19  # 8 counters, in the order of _COUNTERS
+_COUNTERS = (
+    "n_samples", "n_corrections", "n_skipped_nonfinite_gyro", "n_skipped_nonfinite_acc",
+    "n_skipped_time", "n_gaps", "n_outliers", "n_relevelled",
+)  # fmt: skip
+N_SAMPLES, N_CORRECTIONS, N_SKIP_GYRO, N_SKIP_ACC, N_SKIP_TIME, N_GAPS, N_OUTLIERS, N_RELEVELLED = range(A_N, A_N + 8)
+A_SIZE = A_N + 8
 
-    __slots__ = (
-        "params",
-        "_qw",
-        "_qx",
-        "_qy",
-        "_qz",
-        "_initialized",
-        "_t_last",
-        "_wx",
-        "_wy",
-        "_wz",
-        "_bx",
-        "_by",
-        "_bz",
-        "_tau",
-        "_fax",
-        "_fay",
-        "_faz",
-        "_lp_started",
-        "_consecutive_outliers",
-        "n_samples",
-        "n_corrections",
-        "n_skipped_nonfinite_gyro",
-        "n_skipped_nonfinite_acc",
-        "n_skipped_time",
-        "n_gaps",
-        "n_outliers",
-        "n_relevelled",
-        "last_corrected",
-        "in_flight",
-    )
+# Layout of the parameter vector (``attitude_param_vector``).
+P_K_CORR, P_K_CORR_FLIGHT, P_OMEGA_MAX, P_ACC_TOL, P_G, P_MEAN, P_DT_MAX = range(7)
+P_BIAS_GAIN, P_REST_OMEGA, P_REST_ACC, P_TAU, P_OUTLIER_ANGLE, P_OUTLIER_N = range(7, 13)
+P_SIZE = 13
+
+
+def attitude_param_vector(p: AttitudeParams) -> np.ndarray:
+    """The parameters as the kernel reads them; the low-pass is its time constant 1/(2π f_c), 0 = off."""
+    tau = 0.0 if p.acc_lowpass_hz == 0.0 else 1.0 / (2.0 * math.pi * p.acc_lowpass_hz)
+    return np.array([
+        p.k_corr, p.k_corr_flight, p.omega_max, p.acc_tolerance, p.g, float(p.gyro_interval_mean), p.dt_max,
+        p.bias_gain, p.rest_omega_max, p.rest_acc_tolerance, tau, p.outlier_angle, float(p.outlier_reinit_samples),
+    ])  # fmt: skip
+
+
+def new_attitude_state() -> np.ndarray:
+    """The state at power-on: identity attitude, not initialised, no samples."""
+    st = np.zeros(A_SIZE)
+    st[A_Q] = 1.0
+    st[A_T_LAST] = math.nan
+    return st
+
+
+@njit(cache=True)
+def attitude_update(st, pp, t, gx, gy, gz, ax, ay, az):
+    """Predict with the gyro (22); correct with the accelerometer (23)–(26) when gated (module doc)."""
+    st[A_LAST_CORRECTED] = 0.0
+    if not math.isfinite(gx + gy + gz):
+        st[N_SKIP_GYRO] += 1.0
+        return
+    t_last = st[A_T_LAST]
+    dt = 0.0
+    if t_last == t_last:  # not NaN: a previous sample exists
+        dt = t - t_last
+        if not dt > 0.0:  # also catches NaN t
+            st[N_SKIP_TIME] += 1.0
+            return
+        if dt > pp[P_DT_MAX]:
+            st[N_GAPS] += 1.0
+        bx, by, bz = st[A_B], st[A_B + 1], st[A_B + 2]
+        if pp[P_MEAN] != 0.0:
+            wx = 0.5 * (gx + st[A_W]) - bx
+            wy = 0.5 * (gy + st[A_W + 1]) - by
+            wz = 0.5 * (gz + st[A_W + 2]) - bz
+        else:
+            wx, wy, wz = gx - bx, gy - by, gz - bz
+        wn = math.sqrt(wx * wx + wy * wy + wz * wz)
+        if wn > 0.0:  # (22); at |ω| = 0 the prediction keeps q
+            half = 0.5 * wn * dt
+            c = math.cos(half)
+            s = math.sin(half) / wn
+            dx, dy, dz = wx * s, wy * s, wz * s
+            qw, qx, qy, qz = st[A_Q], st[A_Q + 1], st[A_Q + 2], st[A_Q + 3]
+            nw = qw * c - qx * dx - qy * dy - qz * dz  # q ⊗ [c, d]
+            nx = qw * dx + qx * c + qy * dz - qz * dy
+            ny = qw * dy - qx * dz + qy * c + qz * dx
+            nz = qw * dz + qx * dy - qy * dx + qz * c
+            inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+            st[A_Q], st[A_Q + 1], st[A_Q + 2], st[A_Q + 3] = nw * inv, nx * inv, ny * inv, nz * inv
+    elif not t == t:
+        st[N_SKIP_TIME] += 1.0
+        return
+    st[A_T_LAST] = t
+    st[A_W], st[A_W + 1], st[A_W + 2] = gx, gy, gz
+    st[N_SAMPLES] += 1.0
+
+    if not math.isfinite(ax + ay + az):
+        st[N_SKIP_ACC] += 1.0
+        return
+    tau = pp[P_TAU]
+    if tau > 0.0:  # first-order low-pass of the accelerometer (vibration)
+        if st[A_LP_STARTED] != 0.0:
+            alpha = dt / (tau + dt)
+            st[A_FA] += alpha * (ax - st[A_FA])
+            st[A_FA + 1] += alpha * (ay - st[A_FA + 1])
+            st[A_FA + 2] += alpha * (az - st[A_FA + 2])
+        else:
+            st[A_FA], st[A_FA + 1], st[A_FA + 2] = ax, ay, az
+            st[A_LP_STARTED] = 1.0
+        ax, ay, az = st[A_FA], st[A_FA + 1], st[A_FA + 2]
+    an = math.sqrt(ax * ax + ay * ay + az * az)
+    acc_err = abs(an - pp[P_G])
+    k = pp[P_BIAS_GAIN]
+    if k > 0.0 and acc_err < pp[P_REST_ACC]:
+        if gx * gx + gy * gy + gz * gz < pp[P_REST_OMEGA] * pp[P_REST_OMEGA]:
+            st[A_B] += k * (gx - st[A_B])
+            st[A_B + 1] += k * (gy - st[A_B + 1])
+            st[A_B + 2] += k * (gz - st[A_B + 2])
+    # gate of Sec. II-E on the current (bias-corrected) rate and the accelerometer norm
+    cx, cy, cz = gx - st[A_B], gy - st[A_B + 1], gz - st[A_B + 2]
+    if acc_err >= pp[P_ACC_TOL] or cx * cx + cy * cy + cz * cz >= pp[P_OMEGA_MAX] * pp[P_OMEGA_MAX]:
+        return
+    if not _correct(st, pp, ax / an, ay / an, az / an):
+        return
+    st[A_INIT] = 1.0
+    st[A_LAST_CORRECTED] = 1.0
+    st[N_CORRECTIONS] += 1.0
+
+
+@njit(cache=True)
+def _correct(st, pp, ax, ay, az):
+    """(23)–(26) towards the unit vector â; False if the sample was rejected as an outlier."""
+    qw, qx, qy, qz = st[A_Q], st[A_Q + 1], st[A_Q + 2], st[A_Q + 3]
+    # ê = q_pred⁻¹ ⊙ e_z^W: the third row of R_WB
+    ex = 2.0 * (qx * qz - qw * qy)
+    ey = 2.0 * (qy * qz + qw * qx)
+    ez = 1.0 - 2.0 * (qx * qx + qy * qy)
+    # (23), (24) inline (the hot path); parallel vectors go to the helper
+    hx = ay * ez - az * ey
+    hy = az * ex - ax * ez
+    hz = ax * ey - ay * ex
+    sb = math.sqrt(hx * hx + hy * hy + hz * hz)  # sin β
+    if sb < 1e-12:
+        beta, hx, hy, hz = _correction_axis_angle(ex, ey, ez, ax, ay, az)
+    else:
+        beta = math.atan2(sb, ex * ax + ey * ay + ez * az)
+        inv_s = 1.0 / sb
+        hx, hy, hz = hx * inv_s, hy * inv_s, hz * inv_s
+    in_flight = st[A_IN_FLIGHT] != 0.0
+    if st[A_INIT] == 0.0:
+        k = 1.0  # the first gated sample gives the gravity direction
+    elif beta > pp[P_OUTLIER_ANGLE]:
+        # a shaken IMU passes the norm gate on a wild direction; a real attitude error
+        # shows on every gated sample, so enough of them in a row re-level the estimate
+        st[A_CONSECUTIVE_OUTLIERS] += 1.0
+        st[N_OUTLIERS] += 1.0
+        # Not in flight: there a sustained offset is thrust tilted to brake or drag, not
+        # gravity (a 21 deg braking tilt re-levelled the estimate in outdoor throw 0).
+        if st[A_CONSECUTIVE_OUTLIERS] < pp[P_OUTLIER_N] or in_flight:
+            return False
+        k = 1.0
+        st[N_RELEVELLED] += 1.0
+        st[A_CONSECUTIVE_OUTLIERS] = 0.0
+    else:
+        k = pp[P_K_CORR_FLIGHT] if in_flight else pp[P_K_CORR]
+        st[A_CONSECUTIVE_OUTLIERS] = 0.0
+    if beta == 0.0:
+        return True
+    half = 0.5 * k * beta
+    c = math.cos(half)  # (25)
+    s = math.sin(half)
+    dx, dy, dz = hx * s, hy * s, hz * s
+    nw = qw * c - qx * dx - qy * dy - qz * dz  # (26) q = q_pred ⊗ q_corr
+    nx = qw * dx + qx * c + qy * dz - qz * dy
+    ny = qw * dy - qx * dz + qy * c + qz * dx
+    nz = qw * dz + qx * dy - qy * dx + qz * c
+    inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    st[A_Q], st[A_Q + 1], st[A_Q + 2], st[A_Q + 3] = nw * inv, nx * inv, ny * inv, nz * inv
+    return True
+
+
+def _counter(i: int):
+    return property(lambda self: int(self.st[i]), lambda self, v: self.st.__setitem__(i, float(v)))
+
+
+class AttitudeEstimator:
+    """Quaternion attitude estimate q_WB from gyro and accelerometer, (22)–(26).
+
+    The state is the float vector ``st`` (layout ``A_*``), updated in place by the compiled
+    ``attitude_update``; the attributes below read it."""
+
+    __slots__ = ("params", "pp", "st")
 
     def __init__(self, params: AttitudeParams) -> None:
         self.params = params
-        # time constant 1/(2π f_c) of the accelerometer low-pass, 0 when off
-        self._tau = 0.0 if params.acc_lowpass_hz == 0.0 else 1.0 / (2.0 * math.pi * params.acc_lowpass_hz)
-        self.reset()
+        self.pp = attitude_param_vector(params)
+        self.st = new_attitude_state()
 
     def reset(self) -> None:
-        self._qw, self._qx, self._qy, self._qz = 1.0, 0.0, 0.0, 0.0
-        self._initialized = False
-        self._t_last = math.nan
-        self._wx = self._wy = self._wz = 0.0
-        self._bx = self._by = self._bz = 0.0
-        self._fax = self._fay = self._faz = 0.0
-        self._lp_started = False
-        self._consecutive_outliers = 0
-        self.n_samples = 0
-        self.n_corrections = 0
-        self.n_skipped_nonfinite_gyro = 0
-        self.n_skipped_nonfinite_acc = 0
-        self.n_skipped_time = 0
-        self.n_gaps = 0
-        self.n_outliers = 0  # gated samples rejected because β > outlier_angle
-        self.n_relevelled = 0  # full corrections after outlier_reinit_samples outliers in a row
-        self.last_corrected = False  # whether the last update applied (23)–(26)
-        # Set by the stack at launch. In free flight the specific force is thrust plus rotor
-        # drag, not -g: a drifting vehicle's drag reads as tilt and passes the gate, so the
-        # correction gain drops to k_corr_flight (beyond the paper; see estimation.yaml).
-        self.in_flight = False
+        self.st[:] = new_attitude_state()
+
+    n_samples = _counter(N_SAMPLES)
+    n_corrections = _counter(N_CORRECTIONS)
+    n_skipped_nonfinite_gyro = _counter(N_SKIP_GYRO)
+    n_skipped_nonfinite_acc = _counter(N_SKIP_ACC)
+    n_skipped_time = _counter(N_SKIP_TIME)
+    n_gaps = _counter(N_GAPS)
+    n_outliers = _counter(N_OUTLIERS)  # gated samples rejected because β > outlier_angle
+    n_relevelled = _counter(N_RELEVELLED)  # full corrections after outlier_reinit_samples outliers in a row
+
+    @property
+    def last_corrected(self) -> bool:
+        """Whether the last update applied (23)–(26)."""
+        return bool(self.st[A_LAST_CORRECTED])
+
+    @property
+    def in_flight(self) -> bool:
+        """Set by the stack at launch. In free flight the specific force is thrust plus rotor
+        drag, not -g: a drifting vehicle's drag reads as tilt and passes the gate, so the
+        correction gain drops to k_corr_flight (beyond the paper; see estimation.yaml)."""
+        return bool(self.st[A_IN_FLIGHT])
+
+    @in_flight.setter
+    def in_flight(self, value: bool) -> None:
+        self.st[A_IN_FLIGHT] = 1.0 if value else 0.0
 
     # ------------------------------------------------------------------ read-outs
     @property
     def q_WB(self) -> np.ndarray:
         """Unit quaternion [w, x, y, z], body → world (heading arbitrary, unobservable)."""
-        return np.array([self._qw, self._qx, self._qy, self._qz])
+        return self.st[A_Q : A_Q + 4].copy()
+
+    def q_tuple(self) -> tuple[float, float, float, float]:
+        """``q_WB`` as 4 floats (cheaper on the 500 Hz paths)."""
+        st = self.st
+        return (float(st[A_Q]), float(st[A_Q + 1]), float(st[A_Q + 2]), float(st[A_Q + 3]))
 
     @property
     def initialized(self) -> bool:
         """True once the gravity direction was found (first gated accelerometer sample)."""
-        return self._initialized
+        return bool(self.st[A_INIT])
 
     @property
     def omega_B(self) -> np.ndarray:
         """Last accepted gyro sample minus the bias estimate, rad/s."""
-        return np.array([self._wx - self._bx, self._wy - self._by, self._wz - self._bz])
+        return self.st[A_W : A_W + 3] - self.st[A_B : A_B + 3]
 
     @property
     def bias_B(self) -> np.ndarray:
-        return np.array([self._bx, self._by, self._bz])
+        return self.st[A_B : A_B + 3].copy()
 
     def tilt(self) -> float:
         """Angle between e_z^B and e_z^W in rad (0 level, π upside down)."""
-        ez_z = 1.0 - 2.0 * (self._qx * self._qx + self._qy * self._qy)
+        qx, qy = self.st[A_Q + 1], self.st[A_Q + 2]
+        ez_z = 1.0 - 2.0 * (qx * qx + qy * qy)
         return math.acos(max(-1.0, min(1.0, ez_z)))
 
     # ------------------------------------------------------------------ update
@@ -230,165 +389,35 @@ class AttitudeEstimator:
 
     def update(self, t: float, gx: float, gy: float, gz: float, ax: float, ay: float, az: float) -> None:
         """Same as ``update_imu`` on plain floats (the replay's and the benchmark's path)."""
-        p = self.params
-        self.last_corrected = False
-        if not math.isfinite(gx + gy + gz):
-            self.n_skipped_nonfinite_gyro += 1
-            return
-        t_last = self._t_last
-        dt = 0.0
-        if t_last == t_last:  # not NaN: a previous sample exists
-            dt = t - t_last
-            if not dt > 0.0:  # also catches NaN t
-                self.n_skipped_time += 1
-                return
-            if dt > p.dt_max:
-                self.n_gaps += 1
-            bx, by, bz = self._bx, self._by, self._bz
-            if p.gyro_interval_mean:
-                wx = 0.5 * (gx + self._wx) - bx
-                wy = 0.5 * (gy + self._wy) - by
-                wz = 0.5 * (gz + self._wz) - bz
-            else:
-                wx, wy, wz = gx - bx, gy - by, gz - bz
-            wn = math.sqrt(wx * wx + wy * wy + wz * wz)
-            if wn > 0.0:  # (22); at |ω| = 0 the prediction keeps q
-                half = 0.5 * wn * dt
-                c = math.cos(half)
-                s = math.sin(half) / wn
-                dx, dy, dz = wx * s, wy * s, wz * s
-                qw, qx, qy, qz = self._qw, self._qx, self._qy, self._qz
-                nw = qw * c - qx * dx - qy * dy - qz * dz  # q ⊗ [c, d]
-                nx = qw * dx + qx * c + qy * dz - qz * dy
-                ny = qw * dy - qx * dz + qy * c + qz * dx
-                nz = qw * dz + qx * dy - qy * dx + qz * c
-                inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-                self._qw, self._qx, self._qy, self._qz = nw * inv, nx * inv, ny * inv, nz * inv
-        elif not t == t:
-            self.n_skipped_time += 1
-            return
-        self._t_last = t
-        self._wx, self._wy, self._wz = gx, gy, gz
-        self.n_samples += 1
-
-        if not math.isfinite(ax + ay + az):
-            self.n_skipped_nonfinite_acc += 1
-            return
-        if self._tau > 0.0:  # first-order low-pass of the accelerometer (vibration)
-            if self._lp_started:
-                alpha = dt / (self._tau + dt)
-                self._fax += alpha * (ax - self._fax)
-                self._fay += alpha * (ay - self._fay)
-                self._faz += alpha * (az - self._faz)
-            else:
-                self._fax, self._fay, self._faz = ax, ay, az
-                self._lp_started = True
-            ax, ay, az = self._fax, self._fay, self._faz
-        an = math.sqrt(ax * ax + ay * ay + az * az)
-        acc_err = abs(an - p.g)
-        if p.bias_gain > 0.0 and acc_err < p.rest_acc_tolerance:
-            if gx * gx + gy * gy + gz * gz < p.rest_omega_max * p.rest_omega_max:
-                k = p.bias_gain
-                self._bx += k * (gx - self._bx)
-                self._by += k * (gy - self._by)
-                self._bz += k * (gz - self._bz)
-        # gate of Sec. II-E on the current (bias-corrected) rate and the accelerometer norm
-        cx, cy, cz = gx - self._bx, gy - self._by, gz - self._bz
-        if acc_err >= p.acc_tolerance or cx * cx + cy * cy + cz * cz >= p.omega_max * p.omega_max:
-            return
-        if not self._correct(ax / an, ay / an, az / an):
-            return
-        self._initialized = True
-        self.last_corrected = True
-        self.n_corrections += 1
-
-    def _correct(self, ax: float, ay: float, az: float) -> bool:
-        """(23)–(26) towards the unit vector â; False if the sample was rejected as an outlier."""
-        qw, qx, qy, qz = self._qw, self._qx, self._qy, self._qz
-        # ê = q_pred⁻¹ ⊙ e_z^W: the third row of R_WB
-        ex = 2.0 * (qx * qz - qw * qy)
-        ey = 2.0 * (qy * qz + qw * qx)
-        ez = 1.0 - 2.0 * (qx * qx + qy * qy)
-        # (23), (24) inline (the hot path); parallel vectors go to the helper
-        hx = ay * ez - az * ey
-        hy = az * ex - ax * ez
-        hz = ax * ey - ay * ex
-        sb = math.sqrt(hx * hx + hy * hy + hz * hz)  # sin β
-        if sb < 1e-12:
-            beta, hx, hy, hz = _correction_axis_angle(ex, ey, ez, ax, ay, az)
-        else:
-            beta = math.atan2(sb, ex * ax + ey * ay + ez * az)
-            inv_s = 1.0 / sb
-            hx, hy, hz = hx * inv_s, hy * inv_s, hz * inv_s
-        p = self.params
-        if not self._initialized:
-            k = 1.0  # the first gated sample gives the gravity direction
-        elif beta > p.outlier_angle:
-            # a shaken IMU passes the norm gate on a wild direction; a real attitude error
-            # shows on every gated sample, so enough of them in a row re-level the estimate
-            self._consecutive_outliers += 1
-            self.n_outliers += 1
-            # Not in flight: there a sustained offset is thrust tilted to brake or drag, not
-            # gravity (a 21 deg braking tilt re-levelled the estimate in outdoor throw 0).
-            if self._consecutive_outliers < p.outlier_reinit_samples or self.in_flight:
-                return False
-            k = 1.0
-            self.n_relevelled += 1
-            self._consecutive_outliers = 0
-        else:
-            k = p.k_corr_flight if self.in_flight else p.k_corr
-            self._consecutive_outliers = 0
-        if beta == 0.0:
-            return True
-        half = 0.5 * k * beta
-        c = math.cos(half)  # (25)
-        s = math.sin(half)
-        dx, dy, dz = hx * s, hy * s, hz * s
-        nw = qw * c - qx * dx - qy * dy - qz * dz  # (26) q = q_pred ⊗ q_corr
-        nx = qw * dx + qx * c + qy * dz - qz * dy
-        ny = qw * dy - qx * dz + qy * c + qz * dx
-        nz = qw * dz + qx * dy - qy * dx + qz * c
-        inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-        self._qw, self._qx, self._qy, self._qz = nw * inv, nx * inv, ny * inv, nz * inv
-        return True
+        attitude_update(self.st, self.pp, float(t), float(gx), float(gy), float(gz), float(ax), float(ay), float(az))
 
     # ------------------------------------------------------------------ state
     def get_state(self) -> AttitudeState:
+        st = self.st
+        c = {name: int(st[A_N + i]) for i, name in enumerate(_COUNTERS)}
         return AttitudeState(
-            q_WB=(self._qw, self._qx, self._qy, self._qz),
-            initialized=self._initialized,
-            t_last=self._t_last,
-            omega_last_B=(self._wx, self._wy, self._wz),
-            bias_B=(self._bx, self._by, self._bz),
-            acc_filtered_B=(self._fax, self._fay, self._faz),
-            lowpass_started=self._lp_started,
-            consecutive_outliers=self._consecutive_outliers,
-            n_samples=self.n_samples,
-            n_corrections=self.n_corrections,
-            n_skipped_nonfinite_gyro=self.n_skipped_nonfinite_gyro,
-            n_skipped_nonfinite_acc=self.n_skipped_nonfinite_acc,
-            n_skipped_time=self.n_skipped_time,
-            n_gaps=self.n_gaps,
-            n_outliers=self.n_outliers,
-            n_relevelled=self.n_relevelled,
-            in_flight=self.in_flight,
+            q_WB=tuple(st[A_Q : A_Q + 4].tolist()),
+            initialized=bool(st[A_INIT]),
+            t_last=float(st[A_T_LAST]),
+            omega_last_B=tuple(st[A_W : A_W + 3].tolist()),
+            bias_B=tuple(st[A_B : A_B + 3].tolist()),
+            acc_filtered_B=tuple(st[A_FA : A_FA + 3].tolist()),
+            lowpass_started=bool(st[A_LP_STARTED]),
+            consecutive_outliers=int(st[A_CONSECUTIVE_OUTLIERS]),
+            in_flight=bool(st[A_IN_FLIGHT]),
+            **c,
         )
 
     def set_state(self, s: AttitudeState) -> None:
-        self._qw, self._qx, self._qy, self._qz = (float(v) for v in s.q_WB)
-        self._initialized = bool(s.initialized)
-        self._t_last = float(s.t_last)
-        self._wx, self._wy, self._wz = (float(v) for v in s.omega_last_B)
-        self._bx, self._by, self._bz = (float(v) for v in s.bias_B)
-        self._fax, self._fay, self._faz = (float(v) for v in s.acc_filtered_B)
-        self._lp_started = bool(s.lowpass_started)
-        self._consecutive_outliers = s.consecutive_outliers
-        self.n_samples = s.n_samples
-        self.n_corrections = s.n_corrections
-        self.n_skipped_nonfinite_gyro = s.n_skipped_nonfinite_gyro
-        self.n_skipped_nonfinite_acc = s.n_skipped_nonfinite_acc
-        self.n_skipped_time = s.n_skipped_time
-        self.n_gaps = s.n_gaps
-        self.n_outliers = s.n_outliers
-        self.n_relevelled = s.n_relevelled
-        self.in_flight = bool(s.in_flight)
+        st = self.st
+        st[A_Q : A_Q + 4] = [float(v) for v in s.q_WB]
+        st[A_INIT] = float(bool(s.initialized))
+        st[A_T_LAST] = float(s.t_last)
+        st[A_W : A_W + 3] = [float(v) for v in s.omega_last_B]
+        st[A_B : A_B + 3] = [float(v) for v in s.bias_B]
+        st[A_FA : A_FA + 3] = [float(v) for v in s.acc_filtered_B]
+        st[A_LP_STARTED] = float(bool(s.lowpass_started))
+        st[A_CONSECUTIVE_OUTLIERS] = float(s.consecutive_outliers)
+        st[A_IN_FLIGHT] = float(bool(s.in_flight))
+        for i, name in enumerate(_COUNTERS):
+            st[A_N + i] = float(getattr(s, name))
