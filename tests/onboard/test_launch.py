@@ -219,3 +219,20 @@ def test_params_validation():
         params(fast_t_launch=0.0)
     p = load_estimation_params().launch
     assert p.window == 0.05 and p.t_launch == 2.0  # the paper's values
+
+
+def test_exact_resum_of_the_ring_buffer_equals_math_fsum():
+    """The detector's periodic re-sum (``exact_sum``, compiled) rounds as ``math.fsum`` does,
+    on values of mixed magnitudes that start anywhere in the ring and wrap around it."""
+    from quadrecover.onboard.recovery.launch import exact_sum
+
+    rng = np.random.default_rng(0)
+    cap = 64
+    for _ in range(500):
+        x = rng.standard_normal(cap) * 10.0 ** rng.integers(-8, 9, cap)
+        start, n = int(rng.integers(0, cap)), int(rng.integers(0, cap + 1))
+        values = [x[(start + j) % cap] for j in range(n)]
+        assert exact_sum(x, start, n) == math.fsum(values)
+    # a sum plain left-to-right addition gets wrong
+    x = np.array([1e16, 1.0, -1e16, 1.0])
+    assert exact_sum(x, 0, 4) == 2.0 and sum(x) != 2.0

@@ -24,15 +24,19 @@ threshold keeps the short window off those dips with the margin (29) keeps on th
 
 Bad samples never raise: a non-finite sample is skipped and counted (it does not enter the
 window, and it resets the finite difference).
+
+The detector is one compiled kernel (``launch_update``, numba, no fast-math) on a state vector
+(layout ``L_*``) and ring buffers of the two windows, so that the stack's compiled tick runs
+the same code; ``LaunchDetector`` is its Python face.
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ...config import ConfigError, check_finite, check_positive, check_range
 from ...messages import ImuSample
@@ -87,62 +91,219 @@ def lever_arm_specific_force(omega_B: np.ndarray, omega_dot_B: np.ndarray, r_B: 
     return np.cross(omega_dot_B, r_B) + np.cross(omega_B, np.cross(omega_B, r_B))
 
 
+# Layout of the state vector (floats; flags 0/1, NaN = none).
+L_T_PREV = 0  # s, last accepted sample
+L_W_PREV = 1  # 3: rad/s, last gyro sample for the finite difference ω̇
+L_HAS_W_PREV = 4
+L_SUM, L_FAST_SUM = 5, 6  # running sums of the two windows
+L_N_SINCE_RESUM = 7
+L_LAUNCHED, L_T_LAUNCH, L_FIRED_BY = 8, 9, 10  # fired by: 0 not yet, 1 (29), 2 the fast window
+L_N_SAMPLES, L_N_SKIP_NONFINITE, L_N_SKIP_TIME = 11, 12, 13
+L_LAST_MEAN, L_LAST_NORM, L_LAST_FAST_MEAN = 14, 15, 16
+L_HEAD, L_COUNT, L_FAST_HEAD, L_FAST_COUNT = 17, 18, 19, 20  # ring buffers: oldest index, length
+L_SIZE = 21
+FIRED_BY = ("", "eq29", "fast_window")
+
+# Ring buffers ``buf`` (4, BUFFER): rows t, norm of the (29) window, then of the fast window.
+# 4096 samples span the 50 ms window up to 80 kHz; beyond that the oldest sample is dropped.
+BUFFER = 4096
+RESUM_EVERY = 4096  # samples between exact re-sums of the running sums (bounds their round-off)
+
+# Layout of the parameter vector.
+P_WINDOW, P_FAST_WINDOW, P_THR, P_FAST_THR, P_R, P_COMP, P_DT_MAX, P_MIN_COVERAGE = 0, 1, 2, 3, 4, 7, 8, 9
+P_SIZE = 10
+
+
+def launch_param_vector(p: LaunchParams) -> np.ndarray:
+    return np.array(
+        [p.window, p.fast_window, p.threshold, p.fast_threshold, *p.lever_arm, float(p.lever_arm_compensation), p.dt_max, p.min_coverage]
+    )
+
+
+def new_launch_state() -> tuple[np.ndarray, np.ndarray]:
+    """(state vector, ring buffers) of a re-armed detector."""
+    st = np.zeros(L_SIZE)
+    st[L_T_PREV] = st[L_T_LAUNCH] = st[L_LAST_MEAN] = st[L_LAST_NORM] = st[L_LAST_FAST_MEAN] = math.nan
+    return st, np.zeros((4, BUFFER))
+
+
+@njit(cache=True)
+def exact_sum(x, start, n):
+    """Correctly rounded sum of the ring-buffer values x[start], x[start + 1], … (n of them,
+    wrapping): Shewchuk's partials with the final rounding of Python's ``math.fsum``."""
+    partials = np.empty(64)
+    m = 0
+    for j in range(n):
+        v = x[(start + j) % x.shape[0]]
+        i = 0
+        for k in range(m):
+            y = partials[k]
+            if abs(v) < abs(y):
+                v, y = y, v
+            hi = v + y
+            lo = y - (hi - v)
+            if lo != 0.0:
+                partials[i] = lo
+                i += 1
+            v = hi
+        partials[i] = v
+        m = i + 1
+    if m == 0:
+        return 0.0
+    m -= 1
+    hi = partials[m]
+    lo = 0.0
+    while m > 0:
+        v = hi
+        m -= 1
+        y = partials[m]
+        hi = v + y
+        lo = y - (hi - v)
+        if lo != 0.0:
+            break
+    if m > 0 and ((lo < 0.0 and partials[m - 1] < 0.0) or (lo > 0.0 and partials[m - 1] > 0.0)):
+        y = lo * 2.0
+        v = hi + y
+        if y == v - hi:
+            hi = v
+    return hi
+
+
+@njit(cache=True)
+def _push(st, buf, row, i_head, i_count, i_sum, t, norm, t_start):
+    """Append (t, norm) to the window in rows row, row + 1 of buf, drop the samples at or
+    before t_start; returns the time of the oldest sample left."""
+    cap = buf.shape[1]
+    head, count = int(st[i_head]), int(st[i_count])
+    if count == cap:  # full: drop the oldest
+        st[i_sum] -= buf[row + 1, head]
+        head = (head + 1) % cap
+        count -= 1
+    j = (head + count) % cap
+    buf[row, j] = t
+    buf[row + 1, j] = norm
+    count += 1
+    st[i_sum] += norm
+    while buf[row, head] <= t_start:
+        st[i_sum] -= buf[row + 1, head]
+        head = (head + 1) % cap
+        count -= 1
+    st[i_head], st[i_count] = head, count
+    return buf[row, head]
+
+
+@njit(cache=True)
+def launch_update(st, buf, pp, t, gx, gy, gz, ax, ay, az):
+    """Feed one IMU sample (floats); True on the sample the launch is detected (once until re-armed)."""
+    comp = pp[P_COMP] != 0.0
+    if not math.isfinite(ax + ay + az + t) or (comp and not math.isfinite(gx + gy + gz)):
+        st[L_N_SKIP_NONFINITE] += 1.0
+        st[L_HAS_W_PREV] = 0.0  # no finite difference across a bad sample
+        return False
+    t_prev = st[L_T_PREV]
+    if t_prev == t_prev and not t > t_prev:
+        st[L_N_SKIP_TIME] += 1.0
+        return False
+    if comp:
+        if st[L_HAS_W_PREV] != 0.0 and t - t_prev <= pp[P_DT_MAX]:
+            inv_dt = 1.0 / (t - t_prev)
+            dwx = (gx - st[L_W_PREV]) * inv_dt  # backward difference for ω̇
+            dwy = (gy - st[L_W_PREV + 1]) * inv_dt
+            dwz = (gz - st[L_W_PREV + 2]) * inv_dt
+        else:
+            dwx = dwy = dwz = 0.0
+        rx, ry, rz = pp[P_R], pp[P_R + 1], pp[P_R + 2]
+        # ω × r, then ω × (ω × r) + ω̇ × r
+        cx = gy * rz - gz * ry
+        cy = gz * rx - gx * rz
+        cz = gx * ry - gy * rx
+        ax -= gy * cz - gz * cy + dwy * rz - dwz * ry
+        ay -= gz * cx - gx * cz + dwz * rx - dwx * rz
+        az -= gx * cy - gy * cx + dwx * ry - dwy * rx
+        st[L_W_PREV], st[L_W_PREV + 1], st[L_W_PREV + 2] = gx, gy, gz
+        st[L_HAS_W_PREV] = 1.0
+    st[L_T_PREV] = t
+    st[L_N_SAMPLES] += 1.0
+    norm = math.sqrt(ax * ax + ay * ay + az * az)
+    st[L_LAST_NORM] = norm
+
+    window = pp[P_WINDOW]
+    t_oldest = _push(st, buf, 0, L_HEAD, L_COUNT, L_SUM, t, norm, t - window)
+    st[L_N_SINCE_RESUM] += 1.0
+    if st[L_N_SINCE_RESUM] >= RESUM_EVERY:  # bound the round-off of the running sums
+        st[L_SUM] = exact_sum(buf[1], int(st[L_HEAD]), int(st[L_COUNT]))
+        st[L_FAST_SUM] = exact_sum(buf[3], int(st[L_FAST_HEAD]), int(st[L_FAST_COUNT]))
+        st[L_N_SINCE_RESUM] = 0.0
+    # covered: the samples in the window span enough of it; the oldest sample stands for
+    # one sample period before it, unless it follows a gap
+    dt = t - t_prev if t_prev == t_prev else 0.0
+    lead = dt if dt <= pp[P_DT_MAX] else 0.0
+    min_coverage = pp[P_MIN_COVERAGE]
+    fast = False
+    fast_window = pp[P_FAST_WINDOW]
+    if fast_window > 0.0:  # the same running mean over the shorter window
+        f_oldest = _push(st, buf, 2, L_FAST_HEAD, L_FAST_COUNT, L_FAST_SUM, t, norm, t - fast_window)
+        if t - f_oldest + lead < min_coverage * fast_window:
+            st[L_LAST_FAST_MEAN] = math.nan
+        else:
+            fast_mean = st[L_FAST_SUM] / st[L_FAST_COUNT]
+            st[L_LAST_FAST_MEAN] = fast_mean
+            fast = fast_mean < pp[P_FAST_THR]
+    if t - t_oldest + lead < min_coverage * window:
+        st[L_LAST_MEAN] = math.nan
+        eq29 = False
+    else:
+        mean = st[L_SUM] / st[L_COUNT]
+        st[L_LAST_MEAN] = mean
+        eq29 = mean < pp[P_THR]  # (29)
+    if st[L_LAUNCHED] != 0.0 or not (eq29 or fast):
+        return False
+    st[L_LAUNCHED] = 1.0
+    st[L_T_LAUNCH] = t
+    st[L_FIRED_BY] = 1.0 if eq29 else 2.0
+    return True
+
+
+def _read(i: int, kind=float):
+    return property(lambda self: kind(self.st[i]))
+
+
 class LaunchDetector:
     """Moving-window test of (29), optionally on the lever-arm-compensated accelerometer, and
-    optionally a shorter window with a stricter threshold (either fires)."""
+    optionally a shorter window with a stricter threshold (either fires).
 
-    __slots__ = (
-        "params",
-        "_thr",
-        "_fast_thr",
-        "_fast_buf",
-        "_fast_sum",
-        "_rx",
-        "_ry",
-        "_rz",
-        "_comp",
-        "_buf",
-        "_sum",
-        "_t_prev",
-        "_w_prev",
-        "_n_since_resum",
-        "launched",
-        "t_launch",
-        "n_samples",
-        "n_skipped_nonfinite",
-        "n_skipped_time",
-        "last_mean",
-        "last_norm",
-        "last_fast_mean",
-        "fired_by",
-    )
+    The state is ``st`` (layout ``L_*``) and ``buf`` (the windows), updated in place by the
+    compiled ``launch_update``; the attributes below read them."""
+
+    __slots__ = ("params", "pp", "st", "buf")
 
     def __init__(self, params: LaunchParams) -> None:
         self.params = params
-        self._thr = params.threshold
-        self._fast_thr = params.fast_threshold
-        self._rx, self._ry, self._rz = params.lever_arm
-        self._comp = params.lever_arm_compensation
-        self.reset()
+        self.pp = launch_param_vector(params)
+        self.st, self.buf = new_launch_state()
 
     def reset(self) -> None:
         """Forget the window and re-arm (``launched`` False)."""
-        self._buf: deque[tuple[float, float]] = deque()
-        self._sum = 0.0
-        self._fast_buf: deque[tuple[float, float]] = deque()
-        self._fast_sum = 0.0
-        self._t_prev = math.nan
-        self._w_prev: tuple[float, float, float] | None = None
-        self._n_since_resum = 0
-        self.launched = False
-        self.t_launch: float | None = None
-        self.n_samples = 0
-        self.n_skipped_nonfinite = 0
-        self.n_skipped_time = 0
-        self.last_mean = math.nan  # m/s², ||ã||_mean of the last update (NaN while not covered)
-        self.last_norm = math.nan  # m/s², (compensated) norm of the last sample
-        self.last_fast_mean = math.nan  # m/s², mean over fast_window (NaN while off or not covered)
-        self.fired_by = ""  # "eq29" or "fast_window": which test fired
+        self.st[:] = new_launch_state()[0]
+
+    launched = _read(L_LAUNCHED, bool)
+    n_samples = _read(L_N_SAMPLES, int)
+    n_skipped_nonfinite = _read(L_N_SKIP_NONFINITE, int)
+    n_skipped_time = _read(L_N_SKIP_TIME, int)
+    last_mean = _read(L_LAST_MEAN)  # m/s², ||ã||_mean of the last update (NaN while not covered)
+    last_norm = _read(L_LAST_NORM)  # m/s², (compensated) norm of the last sample
+    last_fast_mean = _read(L_LAST_FAST_MEAN)  # m/s², mean over fast_window (NaN while off or not covered)
+
+    @property
+    def t_launch(self) -> float | None:
+        """s, time of the sample the launch was detected on (None before)."""
+        t = float(self.st[L_T_LAUNCH])
+        return t if t == t else None
+
+    @property
+    def fired_by(self) -> str:
+        """Which test fired: "eq29" or "fast_window" ("" before)."""
+        return FIRED_BY[int(self.st[L_FIRED_BY])]
 
     def update_imu(self, sample: ImuSample) -> bool:
         """Feed one IMU sample; True on the tick the launch is detected (once until reset)."""
@@ -150,81 +311,7 @@ class LaunchDetector:
 
     def update(self, t: float, gx: float, gy: float, gz: float, ax: float, ay: float, az: float) -> bool:
         """Same as ``update_imu`` on plain floats."""
-        if not math.isfinite(ax + ay + az + t) or (self._comp and not math.isfinite(gx + gy + gz)):
-            self.n_skipped_nonfinite += 1
-            self._w_prev = None  # no finite difference across a bad sample
-            return False
-        t_prev = self._t_prev
-        if t_prev == t_prev and not t > t_prev:
-            self.n_skipped_time += 1
-            return False
-        if self._comp:
-            w_prev = self._w_prev
-            if w_prev is not None and t - t_prev <= self.params.dt_max:
-                inv_dt = 1.0 / (t - t_prev)
-                dwx = (gx - w_prev[0]) * inv_dt  # backward difference for ω̇
-                dwy = (gy - w_prev[1]) * inv_dt
-                dwz = (gz - w_prev[2]) * inv_dt
-            else:
-                dwx = dwy = dwz = 0.0
-            rx, ry, rz = self._rx, self._ry, self._rz
-            # ω × r, then ω × (ω × r) + ω̇ × r
-            cx = gy * rz - gz * ry
-            cy = gz * rx - gx * rz
-            cz = gx * ry - gy * rx
-            ax -= gy * cz - gz * cy + dwy * rz - dwz * ry
-            ay -= gz * cx - gx * cz + dwz * rx - dwx * rz
-            az -= gx * cy - gy * cx + dwx * ry - dwy * rx
-            self._w_prev = (gx, gy, gz)
-        self._t_prev = t
-        self.n_samples += 1
-        norm = math.sqrt(ax * ax + ay * ay + az * az)
-        self.last_norm = norm
-
-        buf = self._buf
-        buf.append((t, norm))
-        self._sum += norm
-        t_start = t - self.params.window
-        while buf[0][0] <= t_start:
-            self._sum -= buf.popleft()[1]
-        self._n_since_resum += 1
-        if self._n_since_resum >= 4096:  # bound the round-off of the running sums
-            self._sum = math.fsum(v for _, v in buf)
-            self._fast_sum = math.fsum(v for _, v in self._fast_buf)
-            self._n_since_resum = 0
-        # covered: the samples in the window span enough of it; the oldest sample stands for
-        # one sample period before it, unless it follows a gap
-        dt = t - t_prev if t_prev == t_prev else 0.0
-        lead = dt if dt <= self.params.dt_max else 0.0
-        min_coverage = self.params.min_coverage
-        fast = False
-        fast_window = self.params.fast_window
-        if fast_window > 0.0:  # the same running mean over the shorter window
-            fbuf = self._fast_buf
-            fbuf.append((t, norm))
-            self._fast_sum += norm
-            t_fast = t - fast_window
-            while fbuf[0][0] <= t_fast:
-                self._fast_sum -= fbuf.popleft()[1]
-            if t - fbuf[0][0] + lead < min_coverage * fast_window:
-                self.last_fast_mean = math.nan
-            else:
-                fast_mean = self._fast_sum / len(fbuf)
-                self.last_fast_mean = fast_mean
-                fast = fast_mean < self._fast_thr
-        if t - buf[0][0] + lead < min_coverage * self.params.window:
-            self.last_mean = math.nan
-            eq29 = False
-        else:
-            mean = self._sum / len(buf)
-            self.last_mean = mean
-            eq29 = mean < self._thr  # (29)
-        if self.launched or not (eq29 or fast):
-            return False
-        self.launched = True
-        self.t_launch = t
-        self.fired_by = "eq29" if eq29 else "fast_window"
-        return True
+        return launch_update(self.st, self.buf, self.pp, float(t), float(gx), float(gy), float(gz), float(ax), float(ay), float(az))
 
 
 @dataclass(frozen=True, slots=True)
