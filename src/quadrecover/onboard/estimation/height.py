@@ -21,6 +21,10 @@ when it is missing (NaN), outside [range_min, range_max], taken at a tilt above 
 ``innovation_gate``. After ``max_consecutive_rejections`` consecutive outliers the filter
 re-initialises its height on the reading (the ground under the vehicle changed, e.g. it
 flew off a table), keeping ż.
+
+Prediction and update are compiled kernels (numba, no fast-math) on a state vector (layout
+``H_*``), so that the stack's compiled tick runs the same code; ``HeightFilter`` is their
+Python face.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ...config import ConfigError, check_positive, check_range
 from ...messages import RangeSample
@@ -107,57 +112,137 @@ class HeightState:
     consecutive_outliers: int
 
 
-class HeightFilter:
-    """Fixed-gain Kalman filter (27)–(28) on height above ground and vertical velocity."""
+# Layout of the state vector (floats; flags 0/1, counters exact up to 2^53).
+H_Z, H_Z_DOT, H_INIT, H_T_INIT = 0, 1, 2, 3  # m, m/s, initialised, s (NaN before)
+H_N = 4  # 8 counters, in the order of _COUNTERS
+_COUNTERS = (
+    "n_accepted", "n_rejected_missing", "n_rejected_range", "n_rejected_tilt",
+    "n_rejected_outlier", "n_reinitialized", "n_skipped_predict", "consecutive_outliers",
+)  # fmt: skip
+N_ACCEPTED, N_MISSING, N_RANGE, N_TILT, N_OUTLIER, N_REINIT, N_SKIP_PREDICT, H_CONSECUTIVE = range(H_N, H_N + 8)
+H_SIZE = H_N + 8
 
-    __slots__ = (
-        "params",
-        "_kz",
-        "_kzd",
-        "_cos_max_tilt",
-        "z",
-        "z_dot",
-        "initialized",
-        "t_init",
-        "n_accepted",
-        "n_rejected_missing",
-        "n_rejected_range",
-        "n_rejected_tilt",
-        "n_rejected_outlier",
-        "n_reinitialized",
-        "n_skipped_predict",
-        "consecutive_outliers",
+# Layout of the parameter vector.
+P_KZ, P_KZD, P_COS_MAX_TILT, P_DT_MAX, P_GATE, P_MAX_REJECTIONS, P_RANGE_MIN, P_RANGE_MAX = range(8)
+
+
+def height_param_vector(p: HeightParams) -> np.ndarray:
+    kz, kzd = p.K
+    return np.array(
+        [kz, kzd, math.cos(p.max_tilt), p.dt_max, p.innovation_gate, float(p.max_consecutive_rejections), p.range_min, p.range_max]
     )
+
+
+def new_height_state() -> np.ndarray:
+    st = np.zeros(H_SIZE)
+    st[H_Z] = st[H_Z_DOT] = st[H_T_INIT] = math.nan
+    return st
+
+
+@njit(cache=True)
+def height_initialize(st, z, t, z_dot):
+    """Start the filter at height z (m) and vertical velocity z_dot (m/s) at time t."""
+    if not (math.isfinite(z) and math.isfinite(z_dot)):
+        return  # safe fallback: stay uninitialised
+    st[H_Z] = z
+    st[H_Z_DOT] = z_dot
+    st[H_INIT] = 1.0
+    st[H_T_INIT] = t
+    st[H_CONSECUTIVE] = 0.0
+
+
+@njit(cache=True)
+def height_predict(st, pp, acc_z_W, dt):
+    """(27) with the vertical acceleration acc_z_W = (q ⊙ ã)_z − g (m/s²) over dt (s)."""
+    if st[H_INIT] == 0.0:
+        return
+    if not (math.isfinite(acc_z_W) and dt > 0.0):  # NaN dt fails dt > 0 too
+        st[N_SKIP_PREDICT] += 1.0
+        return
+    if dt > pp[P_DT_MAX]:
+        dt = pp[P_DT_MAX]
+        st[N_SKIP_PREDICT] += 1.0
+    st[H_Z] += dt * st[H_Z_DOT] + 0.5 * dt * dt * acc_z_W
+    st[H_Z_DOT] += dt * acc_z_W
+
+
+@njit(cache=True)
+def height_measurement(st, pp, distance, qx, qy):
+    """Tilt-compensated height of a reading (q_x, q_y of q_WB), NaN (and counted) if it is not usable."""
+    if not math.isfinite(distance):
+        st[N_MISSING] += 1.0
+        return math.nan
+    if distance < pp[P_RANGE_MIN] or distance > pp[P_RANGE_MAX]:
+        st[N_RANGE] += 1.0
+        return math.nan
+    cos_tilt = 1.0 - 2.0 * (qx * qx + qy * qy)  # (e_z^B)_z
+    if not cos_tilt >= pp[P_COS_MAX_TILT]:
+        st[N_TILT] += 1.0
+        return math.nan
+    return distance * cos_tilt
+
+
+@njit(cache=True)
+def height_update(st, pp, distance, qx, qy):
+    """(28) on the tilt-compensated reading; False if rejected (nothing changes then)."""
+    if st[H_INIT] == 0.0:
+        return False
+    z_meas = height_measurement(st, pp, distance, qx, qy)
+    if z_meas != z_meas:
+        return False
+    innovation = z_meas - st[H_Z]
+    if abs(innovation) > pp[P_GATE]:
+        st[N_OUTLIER] += 1.0
+        st[H_CONSECUTIVE] += 1.0
+        if st[H_CONSECUTIVE] >= pp[P_MAX_REJECTIONS]:
+            st[H_Z] = z_meas  # the ground moved under us: take the reading, keep ż
+            st[H_CONSECUTIVE] = 0.0
+            st[N_REINIT] += 1.0
+            return True
+        return False
+    st[H_CONSECUTIVE] = 0.0
+    st[H_Z] += pp[P_KZ] * innovation
+    st[H_Z_DOT] += pp[P_KZD] * innovation
+    st[N_ACCEPTED] += 1.0
+    return True
+
+
+def _field(i: int, kind=float):
+    return property(lambda self: kind(self.st[i]), lambda self, v: self.st.__setitem__(i, float(v)))
+
+
+class HeightFilter:
+    """Fixed-gain Kalman filter (27)–(28) on height above ground and vertical velocity.
+
+    The state is the float vector ``st`` (layout ``H_*``), updated in place by the compiled
+    kernels ``height_predict`` and ``height_update``; the attributes below read it."""
+
+    __slots__ = ("params", "pp", "st")
 
     def __init__(self, params: HeightParams) -> None:
         self.params = params
-        self._kz, self._kzd = params.K
-        self._cos_max_tilt = math.cos(params.max_tilt)
-        self.reset()
+        self.pp = height_param_vector(params)
+        self.st = new_height_state()
 
     def reset(self) -> None:
-        self.z = math.nan  # m, height of the range sensor above ground, world z up
-        self.z_dot = math.nan  # m/s
-        self.initialized = False
-        self.t_init = math.nan
-        self.n_accepted = 0
-        self.n_rejected_missing = 0
-        self.n_rejected_range = 0
-        self.n_rejected_tilt = 0
-        self.n_rejected_outlier = 0
-        self.n_reinitialized = 0
-        self.n_skipped_predict = 0
-        self.consecutive_outliers = 0
+        self.st[:] = new_height_state()
+
+    z = _field(H_Z)  # m, height of the range sensor above ground, world z up
+    z_dot = _field(H_Z_DOT)  # m/s
+    initialized = _field(H_INIT, bool)
+    t_init = _field(H_T_INIT)
+    n_accepted = _field(N_ACCEPTED, int)
+    n_rejected_missing = _field(N_MISSING, int)
+    n_rejected_range = _field(N_RANGE, int)
+    n_rejected_tilt = _field(N_TILT, int)
+    n_rejected_outlier = _field(N_OUTLIER, int)
+    n_reinitialized = _field(N_REINIT, int)
+    n_skipped_predict = _field(N_SKIP_PREDICT, int)
+    consecutive_outliers = _field(H_CONSECUTIVE, int)
 
     def initialize(self, z: float, t: float, z_dot: float = 0.0) -> None:
         """Start the filter at height z (m) and vertical velocity z_dot (m/s) at time t."""
-        if not (math.isfinite(z) and math.isfinite(z_dot)):
-            return  # safe fallback: stay uninitialised
-        self.z = float(z)
-        self.z_dot = float(z_dot)
-        self.initialized = True
-        self.t_init = float(t)
-        self.consecutive_outliers = 0
+        height_initialize(self.st, float(z), float(t), float(z_dot))
 
     def initialize_from_range(self, sample: RangeSample, q_WB: np.ndarray) -> bool:
         """Initialise on a usable tilt-compensated reading (ż = 0); False if it is not usable."""
@@ -170,56 +255,20 @@ class HeightFilter:
     # ------------------------------------------------------------------ (27)
     def predict(self, acc_z_W: float, dt: float) -> None:
         """(27) with the vertical acceleration acc_z_W = (q ⊙ ã)_z − g (m/s²) over dt (s)."""
-        if not self.initialized:
-            return
-        if not (math.isfinite(acc_z_W) and dt > 0.0):  # NaN dt fails dt > 0 too
-            self.n_skipped_predict += 1
-            return
-        if dt > self.params.dt_max:
-            dt = self.params.dt_max
-            self.n_skipped_predict += 1
-        self.z += dt * self.z_dot + 0.5 * dt * dt * acc_z_W
-        self.z_dot += dt * acc_z_W
+        height_predict(self.st, self.pp, float(acc_z_W), float(dt))
 
     # ------------------------------------------------------------------ (28)
     def update_range(self, sample: RangeSample, q_WB: np.ndarray) -> bool:
         """(28) on the tilt-compensated reading; False if rejected (nothing changes then)."""
-        if not self.initialized:
+        if not self.st[H_INIT]:
             return False
-        z_meas = self.tilt_compensated_checked(sample.distance, q_WB)
-        if z_meas != z_meas:
-            return False
-        innovation = z_meas - self.z
-        if abs(innovation) > self.params.innovation_gate:
-            self.n_rejected_outlier += 1
-            self.consecutive_outliers += 1
-            if self.consecutive_outliers >= self.params.max_consecutive_rejections:
-                self.z = z_meas  # the ground moved under us: take the reading, keep ż
-                self.consecutive_outliers = 0
-                self.n_reinitialized += 1
-                return True
-            return False
-        self.consecutive_outliers = 0
-        self.z += self._kz * innovation
-        self.z_dot += self._kzd * innovation
-        self.n_accepted += 1
-        return True
+        _, qx, qy, _ = _floats(q_WB)
+        return height_update(self.st, self.pp, float(sample.distance), qx, qy)
 
     def tilt_compensated_checked(self, distance: float, q_WB: np.ndarray) -> float:
         """Tilt-compensated height of a reading, NaN (and counted) if it is not usable."""
-        p = self.params
-        if not math.isfinite(distance):
-            self.n_rejected_missing += 1
-            return math.nan
-        if distance < p.range_min or distance > p.range_max:
-            self.n_rejected_range += 1
-            return math.nan
         _, qx, qy, _ = _floats(q_WB)
-        cos_tilt = 1.0 - 2.0 * (qx * qx + qy * qy)  # (e_z^B)_z
-        if not cos_tilt >= self._cos_max_tilt:
-            self.n_rejected_tilt += 1
-            return math.nan
-        return distance * cos_tilt
+        return height_measurement(self.st, self.pp, float(distance), qx, qy)
 
     @staticmethod
     def tilt_compensated(distance: float, q_WB: np.ndarray, max_tilt: float = 0.5 * math.pi) -> float:
