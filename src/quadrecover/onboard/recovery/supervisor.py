@@ -28,8 +28,11 @@ Fallbacks (not in the paper, which ends at stage 5; issue 4 asks for them):
 Gain masks of (8) per stage, exactly as Sec. III-B: stage 2 P_pos = 0 and d_xy = 0 (vertical
 velocity only); stage 3 p_xy = d_xy = 0; stage 4 p_xy = 0; stage 5 all gains.
 
-The guards are pure predicates; ``Supervisor`` only remembers the stage, its entry time and
-the event log. Time is the simulated clock of the observations.
+The guards are pure predicates; the stage machine is one compiled kernel
+(``supervisor_update``, numba) on a two-float state (stage, entry time) that writes the
+transitions of a tick into a small buffer, so that the stack's compiled tick runs the same
+code. ``Supervisor`` is its Python face: it keeps the event log and calls the entry actions.
+Time is the simulated clock of the observations.
 """
 
 from __future__ import annotations
@@ -38,6 +41,9 @@ import math
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import Protocol
+
+import numpy as np
+from numba import njit
 
 from ...config import check_positive, check_range, check_nonnegative
 from ..control.position import FULL_MASK, GainMask
@@ -103,21 +109,34 @@ class Observation:
 
 
 # ---- guards: pure predicates named after the paper's thresholds --------------------------
+# (each a compiled kernel on floats, ``*_k``, which the stage machine calls, and a wrapper
+# that takes the parameters)
+
+
+@njit(cache=True)
+def attitude_is_level_k(tilt, omega_xy, tilt_threshold, rate_xy_threshold):
+    return tilt < tilt_threshold and omega_xy < rate_xy_threshold
+
+
+@njit(cache=True)
+def vertical_velocity_is_small_k(z_dot, height_ok, z_dot_threshold):
+    return height_ok and abs(z_dot) < z_dot_threshold
+
+
+@njit(cache=True)
+def vision_is_initialised(vision_ready: bool, vision_diverged: bool) -> bool:
+    """3→4 (Sec. III-B 3): the visual-inertial estimate is initialised (and not diverged)."""
+    return vision_ready and not vision_diverged
 
 
 def attitude_is_level(tilt: float, omega_xy: float, p: SupervisorParams) -> bool:
     """1→2 (Sec. III-B 1): tilt < 20° and |ω_xy| < 10 rad/s: the range sensor sees the ground."""
-    return tilt < p.tilt_threshold and omega_xy < p.rate_xy_threshold
+    return attitude_is_level_k(tilt, omega_xy, p.tilt_threshold, p.rate_xy_threshold)
 
 
 def vertical_velocity_is_small(z_dot: float, height_ok: bool, p: SupervisorParams) -> bool:
     """2→3 (Sec. III-B 2): |ż| < 0.3 m/s, from a settled height filter."""
-    return height_ok and abs(z_dot) < p.z_dot_threshold
-
-
-def vision_is_initialised(vision_ready: bool, vision_diverged: bool) -> bool:
-    """3→4 (Sec. III-B 3): the visual-inertial estimate is initialised (and not diverged)."""
-    return vision_ready and not vision_diverged
+    return vertical_velocity_is_small_k(z_dot, height_ok, p.z_dot_threshold)
 
 
 def horizontal_velocity_is_small(v_xy: float, p: SupervisorParams) -> bool:
@@ -128,6 +147,102 @@ def horizontal_velocity_is_small(v_xy: float, p: SupervisorParams) -> bool:
 def attitude_is_lost(tilt: float, p: SupervisorParams) -> bool:
     """Fallback in stages 2–5: tilted beyond ``fallback_tilt`` (or no attitude at all)."""
     return not tilt <= p.fallback_tilt  # NaN counts as lost
+
+
+# ---- the stage machine, compiled --------------------------------------------------------
+
+# Why a stage was entered (column TR_REASON of the transitions buffer); the text is in _why.
+(
+    R_LAUNCH, R_MANOEUVRE, R_ATTITUDE_LOST, R_VISION_LOST, R_VISION_LOST_NOT_LEVEL,
+    R_LEVEL, R_VERTICAL_VELOCITY, R_VISION_INITIALISED, R_HORIZONTAL_VELOCITY,
+) = range(9)  # fmt: skip
+# Transitions buffer: one row per stage entry of a tick (a tick enters at most 7 stages).
+TR_T, TR_NEW, TR_OLD, TR_REASON, TR_V1, TR_V2 = range(6)
+TR_ROWS = 8
+# State: the stage (0..5) and the time it was entered.
+SUP_STAGE, SUP_T_ENTRY = 0, 1
+# Parameters.
+SP_TILT, SP_RATE_XY, SP_Z_DOT, SP_V_XY, SP_FALLBACK_TILT = range(5)
+
+
+def supervisor_param_vector(p: SupervisorParams) -> np.ndarray:
+    return np.array([p.tilt_threshold, p.rate_xy_threshold, p.z_dot_threshold, p.v_xy_threshold, p.fallback_tilt])
+
+
+@njit(cache=True)
+def _enter(st, tr, n, new, t, reason, v1, v2):
+    tr[n, TR_T], tr[n, TR_NEW], tr[n, TR_OLD] = t, new, st[SUP_STAGE]
+    tr[n, TR_REASON], tr[n, TR_V1], tr[n, TR_V2] = reason, v1, v2
+    st[SUP_STAGE] = new
+    st[SUP_T_ENTRY] = t
+    return n + 1
+
+
+@njit(cache=True)
+def supervisor_update(
+    st, pp, tr, t, launched, attitude_ok, tilt, omega_xy, height_ok, z_dot, vision_ready, vision_diverged, v_xy, manoeuvre
+):
+    """Advance the stage machine on one observation (the fields of ``Observation``); writes
+    the stage entries into the rows of ``tr`` and returns how many there were."""
+    n = 0
+    if st[SUP_STAGE] == 0:  # IDLE
+        if not (launched and attitude_ok):
+            return 0
+        n = _enter(st, tr, n, 1, t, R_LAUNCH, 0.0, 0.0)
+    if manoeuvre:
+        if st[SUP_STAGE] != 1:
+            n = _enter(st, tr, n, 1, t, R_MANOEUVRE, 0.0, 0.0)
+        return n
+    level = attitude_is_level_k(tilt, omega_xy, pp[SP_TILT], pp[SP_RATE_XY])
+    # fallbacks
+    s = st[SUP_STAGE]
+    if s >= 2 and not tilt <= pp[SP_FALLBACK_TILT]:  # attitude_is_lost (NaN counts as lost)
+        n = _enter(st, tr, n, 1, t, R_ATTITUDE_LOST, tilt, 0.0)
+    elif s >= 4 and not vision_is_initialised(vision_ready, vision_diverged):
+        d = 1.0 if vision_diverged else 0.0
+        if level:
+            n = _enter(st, tr, n, 3, t, R_VISION_LOST, d, 0.0)
+        else:
+            n = _enter(st, tr, n, 1, t, R_VISION_LOST_NOT_LEVEL, d, 0.0)
+    # normal progression; a stage whose exit condition already holds is skipped
+    while True:
+        s = st[SUP_STAGE]
+        if s == 1 and level:
+            n = _enter(st, tr, n, 2, t, R_LEVEL, tilt, omega_xy)
+        elif s == 2 and vertical_velocity_is_small_k(z_dot, height_ok, pp[SP_Z_DOT]):
+            n = _enter(st, tr, n, 3, t, R_VERTICAL_VELOCITY, z_dot, 0.0)
+        elif s == 3 and vision_is_initialised(vision_ready, vision_diverged):
+            n = _enter(st, tr, n, 4, t, R_VISION_INITIALISED, 0.0, 0.0)
+        elif s == 4 and v_xy < pp[SP_V_XY]:  # horizontal_velocity_is_small
+            n = _enter(st, tr, n, 5, t, R_HORIZONTAL_VELOCITY, v_xy, 0.0)
+        else:
+            return n
+
+
+def _why(reason: int, v1: float, v2: float) -> str:
+    if reason == R_LAUNCH:
+        return "launch detected"
+    if reason == R_MANOEUVRE:
+        return "commanded manoeuvre"
+    if reason == R_ATTITUDE_LOST:
+        return f"attitude lost: tilt {math.degrees(v1):.1f} deg"
+    if reason in (R_VISION_LOST, R_VISION_LOST_NOT_LEVEL):
+        why = "vision diverged" if v1 else "vision lost"
+        return why if reason == R_VISION_LOST else why + " and attitude not level"
+    if reason == R_LEVEL:
+        return f"tilt {math.degrees(v1):.1f} deg, |omega_xy| {v2:.2f} rad/s"
+    if reason == R_VERTICAL_VELOCITY:
+        return f"|z_dot| {abs(v1):.3f} m/s"
+    if reason == R_VISION_INITIALISED:
+        return "vision initialised"
+    return f"|v_xy| {v1:.3f} m/s"
+
+
+def stage_event(row) -> tuple[float, Stage, Stage, tuple[float, str, str]]:
+    """(t, new stage, old stage, log event) of one row of the transitions buffer."""
+    t, new, old = float(row[TR_T]), Stage(int(row[TR_NEW])), Stage(int(row[TR_OLD]))
+    why = _why(int(row[TR_REASON]), float(row[TR_V1]), float(row[TR_V2]))
+    return t, new, old, (t, f"stage {int(new)}", f"{new.name} <- {int(old)} {old.name}: {why}")
 
 
 class StageActions(Protocol):
@@ -164,78 +279,63 @@ class Supervisor:
 
     def __init__(self, params: SupervisorParams, actions: StageActions | None = None) -> None:
         self.params = params
+        self.pp = supervisor_param_vector(params)
         self.actions: StageActions = actions if actions is not None else _NoActions()
         # the event log, in time order; stage entries are named "stage N" (N = 0..5), and
         # the owner (the on-board stack) appends its own events here too
         self.events: list[Event] = []
         self.entries: list[tuple[float, Stage]] = []  # (t, stage entered), in order
+        self.st = np.zeros(2)  # SUP_STAGE, SUP_T_ENTRY
+        self.tr = np.zeros((TR_ROWS, 6))  # the transitions of the last update
         self.reset()
 
     def reset(self) -> None:
-        self.stage = Stage.IDLE
-        self._s = 0  # int copy of the stage: IntEnum comparisons are slow on the 500 Hz path
-        self.t_entry = math.nan
+        self.st[SUP_STAGE] = 0.0
+        self.st[SUP_T_ENTRY] = math.nan
         self.events.clear()
         self.entries.clear()
+
+    @property
+    def stage(self) -> Stage:
+        return Stage(int(self.st[SUP_STAGE]))
+
+    @property
+    def _s(self) -> int:
+        """The stage as an int (IntEnum comparisons are slow on the 500 Hz path)."""
+        return int(self.st[SUP_STAGE])
+
+    @property
+    def t_entry(self) -> float:
+        """s, when the current stage was entered (NaN before launch)."""
+        return float(self.st[SUP_T_ENTRY])
 
     def time_in_stage(self, t: float) -> float:
         """Simulated seconds since the current stage was entered (NaN before launch)."""
         return t - self.t_entry
 
-    # ---- transitions ---------------------------------------------------------------------
-
-    def _enter(self, new: Stage, t: float, why: str) -> None:
-        old = self.stage
-        self.stage = new
-        self._s = int(new)
-        self.t_entry = t
+    def record(self, row) -> tuple[float, Stage, Stage]:
+        """Log one row of the transitions buffer (event and entry); returns (t, new, old)."""
+        t, new, old, event = stage_event(row)
         self.entries.append((t, new))
-        self.events.append((t, f"stage {int(new)}", f"{new.name} <- {int(old)} {old.name}: {why}"))
-        a = self.actions
-        if old >= Stage.VELOCITY and new < Stage.VELOCITY:
-            a.reset_vision(t)
-        if new == Stage.VERTICAL_VELOCITY:
-            a.init_height_filter(t)
-        elif new == Stage.HEIGHT:
-            a.set_reference_height(t)
-        elif new == Stage.POSITION:
-            a.lock_position_and_heading(t)
+        self.events.append(event)
+        return t, new, old
 
     def update(self, obs: Observation) -> Stage:
         """Advance the stage machine on one observation; returns the stage now active."""
-        p = self.params
-        t = obs.t
-        if self._s == 0:  # IDLE
-            if not (obs.launched and obs.attitude_ok):
-                return self.stage
-            self._enter(Stage.ATTITUDE, t, "launch detected")
-        if obs.manoeuvre:
-            if self._s != 1:
-                self._enter(Stage.ATTITUDE, t, "commanded manoeuvre")
-            return self.stage
-        # fallbacks
-        if self._s >= 2 and attitude_is_lost(obs.tilt, p):
-            self._enter(Stage.ATTITUDE, t, f"attitude lost: tilt {math.degrees(obs.tilt):.1f} deg")
-        elif self._s >= 4 and not vision_is_initialised(obs.vision_ready, obs.vision_diverged):
-            why = "vision diverged" if obs.vision_diverged else "vision lost"
-            if attitude_is_level(obs.tilt, obs.omega_xy, p):
-                self._enter(Stage.HEIGHT, t, why)
-            else:
-                self._enter(Stage.ATTITUDE, t, why + " and attitude not level")
-        # normal progression; a stage whose exit condition already holds is skipped
-        while True:
-            s = self._s
-            if s == 1 and attitude_is_level(obs.tilt, obs.omega_xy, p):
-                self._enter(
-                    Stage.VERTICAL_VELOCITY,
-                    t,
-                    f"tilt {math.degrees(obs.tilt):.1f} deg, |omega_xy| {obs.omega_xy:.2f} rad/s",
-                )
-            elif s == 2 and vertical_velocity_is_small(obs.z_dot, obs.height_ok, p):
-                self._enter(Stage.HEIGHT, t, f"|z_dot| {abs(obs.z_dot):.3f} m/s")
-            elif s == 3 and vision_is_initialised(obs.vision_ready, obs.vision_diverged):
-                self._enter(Stage.VELOCITY, t, "vision initialised")
-            elif s == 4 and horizontal_velocity_is_small(obs.v_xy, p):
-                self._enter(Stage.POSITION, t, f"|v_xy| {obs.v_xy:.3f} m/s")
-            else:
-                return self.stage
+        n = supervisor_update(
+            self.st, self.pp, self.tr, float(obs.t), bool(obs.launched), bool(obs.attitude_ok), float(obs.tilt),
+            float(obs.omega_xy), bool(obs.height_ok), float(obs.z_dot), bool(obs.vision_ready),
+            bool(obs.vision_diverged), float(obs.v_xy), bool(obs.manoeuvre),
+        )  # fmt: skip
+        a = self.actions
+        for i in range(n):  # entry actions, in order (the guards do not read what they change)
+            t, new, old = self.record(self.tr[i])
+            if old >= Stage.VELOCITY and new < Stage.VELOCITY:
+                a.reset_vision(t)
+            if new == Stage.VERTICAL_VELOCITY:
+                a.init_height_filter(t)
+            elif new == Stage.HEIGHT:
+                a.set_reference_height(t)
+            elif new == Stage.POSITION:
+                a.lock_position_and_heading(t)
+        return self.stage
