@@ -60,18 +60,19 @@ import numpy as np
 
 from ..config import ConfigError, check_nonnegative, check_range, from_mapping, load_yaml
 from ..messages import FlipCommand, ImageFrame, ImuSample, MoveCommand, RangeSample, RotorCommand
-from ..vehicle import G, VehicleParams
+from ..vehicle import VehicleParams
 from .control import _quat
 from .control.allocation import Mixer
 from .control.law import PHASES as _PHASES
 from .control.law import control_law, law_params
+from . import tick as tk
 from .control.params import CONTROL_YAML, ControlParams
 from .estimation.attitude import A_B, A_Q, A_W, AttitudeEstimator, AttitudeParams
 from .estimation.height import HeightFilter, HeightParams
 from .estimation.params import DEFAULT_PATH as ESTIMATION_YAML
 from .mission import Flip, MissionParams, load_mission_data, mission_params
-from .recovery.launch import LaunchDetector, LaunchParams
-from .recovery.supervisor import STAGE_GAIN_MASKS, Observation, Stage, Supervisor, SupervisorParams
+from .recovery.launch import FIRED_BY, LaunchDetector, LaunchParams
+from .recovery.supervisor import STAGE_GAIN_MASKS, Stage, Supervisor, SupervisorParams
 
 NAN = math.nan
 assert (A_Q, A_W, A_B) == (0, 6, 9)  # _imu_attitude reads q, the raw gyro and the bias in one slice
@@ -251,12 +252,17 @@ class OnboardStack:
         self.height = HeightFilter(config.height)
         # (29)'s |c_idle| is the vehicle's own idle thrust, not a second copy in estimation.yaml
         self.launch = LaunchDetector(dataclasses.replace(config.launch, c_idle=vehicle.c_idle))
-        self.supervisor = Supervisor(config.supervisor, actions=self)
-        self._obs = Observation()
-        self._settle = config.supervisor.height_settle_time
-        # stage 2 brakes on the dead-reckoned velocity until the height filter's first reading
-        self._vz_stand_in = config.stack.height_init_velocity == "imu"
+        self.supervisor = Supervisor(config.supervisor)  # its stage machine; the entry actions are in tick.py
         st = config.stack
+        # stage 2 brakes on the dead-reckoned velocity until the height filter's first reading
+        self._vz_stand_in = st.height_init_velocity == "imu"
+        self._ks = np.zeros(tk.KS_SIZE)  # tick.py's parameters
+        self._ks[tk.KS_SETTLE] = config.supervisor.height_settle_time
+        self._ks[tk.KS_VZ_STAND_IN] = float(self._vz_stand_in)
+        self._ks[tk.KS_MIN_REF_HEIGHT] = st.min_reference_height
+        self._S = tk.new_stack_state()  # what the stack remembers between ticks (tick.py, S_*)
+        self._ev = tk.new_event_buffer()
+        self._compiled = True  # stack_tick when it can (tests compare it with the steps one by one)
         self._law = law_params(
             config.control,
             Mixer.of(vehicle, config.control.allocation),  # saturation option (allocation.py)
@@ -280,27 +286,35 @@ class OnboardStack:
         self.supervisor.reset()
         if self.vision is not None:
             self.vision.reset()
-        self.t = NAN  # s, time of the last accepted IMU sample
-        self.t_launch: float | None = None
+        self._S[:] = tk.new_stack_state()
         self._cmd = RotorCommand(0.0, np.array(self._idle))
-        self._height_pending = False  # stage 2 entered, waiting for a usable range reading
-        self._vz_dr = 0.0  # m/s, vertical velocity dead-reckoned from the IMU (height-filter init)
-        self._z_ref = NAN  # m, reference height (stage 3 on)
-        self._p_ref = (NAN, NAN, NAN)  # m, locked position (stage 5)
         self._move = None  # (t0, start p, unit direction, distance): a commanded move in flight
-        self._psi_ref = NAN  # rad, locked heading (stage 5); NaN = heading free
         self._flip: Flip | None = None  # a commanded flip in progress
         self._push = None  # (stage-3 entry time, number) of the last parallax push
         self._n_bad_imu = 0
         self._n_bad_range = 0
         self._n_errors = 0
-        # last values, for telemetry
-        self._q = _quat.IDENTITY  # attitude used by the controllers
-        self._law_out = (NAN,) * 17  # control_law's last result (control/law.py)
-        self._z = NAN
-        self._z_dot = NAN
-        self._vision_p = (NAN, NAN, NAN)
-        self._vision_v = (NAN, NAN, NAN)
+
+    @property
+    def t(self) -> float:
+        """s, time of the last accepted IMU sample (NaN before the first)."""
+        return float(self._S[tk.S_T])
+
+    @property
+    def t_launch(self) -> float | None:
+        """s, when the launch was detected (None before)."""
+        t = float(self._S[tk.S_T_LAUNCH])
+        return t if t == t else None
+
+    @property
+    def _q(self) -> tuple[float, float, float, float]:
+        """The attitude the controllers used on the last tick (IMU estimator in stages 1–3, vision in 4–5)."""
+        return tuple(self._S[tk.S_Q : tk.S_Q + 4].tolist())
+
+    @property
+    def _p_ref(self) -> tuple[float, float, float]:
+        """m, the locked position (stage 5; NaN before)."""
+        return tuple(self._S[tk.S_P_REF : tk.S_P_REF + 3].tolist())
 
     @property
     def stage(self) -> Stage:
@@ -317,49 +331,37 @@ class OnboardStack:
     def _event(self, t: float, name: str, detail: str) -> None:
         self.supervisor.events.append((t, name, detail))
 
-    # ---- entry actions (called by the supervisor, see recovery/supervisor.py) ------------
-
-    def init_height_filter(self, t: float) -> None:
-        """Stage 2 entry: start the height filter on the next usable range reading.
-
-        A filter that is already running (a fall-back from stages 3–5: range and IMU do not
-        depend on vision) is kept. Restarting it here left stage 2 → 3 in the same tick on a
-        reset filter, with a NaN reference height (outdoor throw 0, 4 → 1 → 2 → 3)."""
-        if self.height.initialized and not self._height_pending:
-            self._event(t, "height_filter", "kept: already running")
-            return
-        self.height.reset()
-        self._height_pending = True
-        self._event(t, "height_filter", "waiting for a range reading to initialise")
-
-    def set_reference_height(self, t: float) -> None:
-        """Stage 3 entry: the current height estimate becomes the reference."""
-        z = self.height.z
-        # never a NaN reference: without a height estimate hold the floor height
-        self._z_ref = max(z, self.config.stack.min_reference_height) if z == z else self.config.stack.min_reference_height
-        self._psi_ref = NAN
-        self._event(t, "reference_height", f"z_ref {self._z_ref:.3f} m")
-
-    def lock_position_and_heading(self, t: float) -> None:
-        """Stage 5 entry: lock the current (fused) position and heading."""
-        v = self.vision
-        p = _finite3(v.p_W) if v is not None else None
-        q = self._q
-        psi = _quat.heading(q)
-        if p is None:  # cannot happen with a ready estimate; keep height control then
-            p = (NAN, NAN, self._z)
-        self._p_ref = p
-        self._psi_ref = psi
-        self._event(t, "position_lock", f"p_ref ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m, psi_ref {math.degrees(psi):.1f} deg")
-
-    def reset_vision(self, t: float) -> None:
-        """Leaving stages 4–5 downwards: re-initialise vision while holding height."""
-        self._p_ref = (NAN, NAN, NAN)
-        self._move = None
-        self._psi_ref = NAN
-        if self.vision is not None:
-            self.vision.reset()
-            self._event(t, "vision_reset", "re-initialising the visual-inertial estimate")
+    def _drain_events(self) -> None:
+        """The event rows of the last kernel calls (tick.py) into the log; vision resets."""
+        S, ev, sup = self._S, self._ev, self.supervisor
+        for i in range(int(S[tk.S_N_EV])):
+            row = ev[i]
+            code, t = int(row[0]), float(row[1])
+            if code == tk.EV_STAGE:
+                sup.record(row[1:7])
+            elif code == tk.EV_LAUNCH:
+                lp = self.launch.params
+                detail = f"{FIRED_BY[int(row[2])]}; mean |a| {row[3]:.2f} m/s^2 over {lp.window * 1e3:.0f} ms"
+                if lp.fast_window > 0.0:
+                    detail += f", {row[4]:.2f} over {lp.fast_window * 1e3:.0f} ms"
+                self._event(t, "launch_detected", detail)
+                if self.vision is not None:
+                    self.vision.reset()
+            elif code == tk.EV_HEIGHT_KEPT:
+                self._event(t, "height_filter", "kept: already running")
+            elif code == tk.EV_HEIGHT_WAITING:
+                self._event(t, "height_filter", "waiting for a range reading to initialise")
+            elif code == tk.EV_REFERENCE_HEIGHT:
+                self._event(t, "reference_height", f"z_ref {row[2]:.3f} m")
+            elif code == tk.EV_POSITION_LOCK:
+                p, psi = row[2:5].tolist(), float(row[5])
+                self._event(t, "position_lock", f"p_ref ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m, psi_ref {math.degrees(psi):.1f} deg")
+            elif code == tk.EV_VISION_RESET:
+                self._move = None
+                if self.vision is not None:
+                    self.vision.reset()
+                    self._event(t, "vision_reset", "re-initialising the visual-inertial estimate")
+        S[tk.S_N_EV] = 0.0
 
     # ---- inputs --------------------------------------------------------------------------
 
@@ -368,14 +370,15 @@ class OnboardStack:
         try:
             if self.supervisor._s < 2:
                 return  # the height filter starts at the 1→2 transition (Sec. III-B 1)
+            S = self._S
             q = self._q  # the attitude in use (IMU in stages 1–3, vision in 4–5)
-            if self._height_pending:
+            if S[tk.S_HEIGHT_PENDING]:
                 hf = self.height
                 z = hf.tilt_compensated_checked(sample.distance, q)
                 if z == z:  # usable reading
-                    z_dot = self._vz_dr if self.config.stack.height_init_velocity == "imu" else 0.0
+                    z_dot = float(S[tk.S_VZ_DR]) if self._vz_stand_in else 0.0
                     hf.initialize(z, sample.t, z_dot if math.isfinite(z_dot) else 0.0)
-                    self._height_pending = False
+                    S[tk.S_HEIGHT_PENDING] = 0.0
                     self._event(sample.t, "height_filter", f"initialised at z {hf.z:.3f} m, z_dot {hf.z_dot:.3f} m/s")
                 return
             if not self.height.update_range(sample, q):
@@ -414,7 +417,7 @@ class OnboardStack:
                 self._event(t, "flip_start", f"{cmd.axis} {'+' if cmd.direction > 0 else '-'}")
                 return True
             if isinstance(cmd, MoveCommand):
-                psi = self._psi_ref
+                psi = float(self._S[tk.S_PSI_REF])
                 px, py, pz = self._p_ref
                 if s != 5 or not math.isfinite(psi + px + py + pz):
                     return self._reject(t, f"move: needs a locked position (stage {s})")
@@ -482,46 +485,30 @@ class OnboardStack:
         return (qw, qx, qy, qz), (wx - bx, wy - by, wz - bz)
 
     def _tick(self, t: float, gyro, acc, sample: ImuSample) -> RotorCommand:
-        dt = t - self.t if self.t == self.t else 0.0
-        self.t = t
         gx, gy, gz = gyro
         ax, ay, az = acc
-        att = self.attitude
-        att.update(t, gx, gy, gz, ax, ay, az)  # (22)–(26)
-        sup = self.supervisor
-        launch = self.launch
-        launched = launch.launched
-        if not launched and launch.update(t, gx, gy, gz, ax, ay, az):  # (29)
-            launched = True
-            self.attitude.in_flight = True
-            self.t_launch = t
-            lp = launch.params
-            detail = f"{launch.fired_by}; mean |a| {launch.last_mean:.2f} m/s^2 over {lp.window * 1e3:.0f} ms"
-            if lp.fast_window > 0.0:
-                detail += f", {launch.last_fast_mean:.2f} over {lp.fast_window * 1e3:.0f} ms"
-            self._event(t, "launch_detected", detail)
-            if self.vision is not None:
-                self.vision.reset()
+        att, lau, hf, sup, S = self.attitude, self.launch, self.height, self.supervisor, self._S
         vision = self.vision
+        if vision is None and self._flip is None and self._compiled:  # tick.py's steps 1, 3, 5 at once
+            code, n_ev = tk.stack_tick(
+                S, self._ks, self._law, att.st, att.pp, lau.st, lau.buf, lau.pp, hf.st, hf.pp,
+                sup.st, sup.pp, sup.tr, self._ev, t, gx, gy, gz, ax, ay, az,
+            )  # fmt: skip
+            if n_ev:
+                self._drain_events()
+            return self._command_of(t, code)
+
+        # ---- with vision or a flip: the steps one by one (tick.py), with Python in between
+        launched_now, dt = tk.tick_estimate(S, att.st, att.pp, lau.st, lau.buf, lau.pp, self._ev, t, gx, gy, gz, ax, ay, az)
+        if launched_now:
+            self._drain_events()  # the launch event; vision restarts
         if vision is not None:
             vision.update_imu(sample)
-
         stage = sup._s  # int: 0 IDLE .. 5 POSITION
         q_imu, omega = self._imu_attitude()
         q = q_imu
         if stage >= 4 and vision is not None:
             q = self._vision_attitude() or q_imu
-
-        hf = self.height
-        w, x, y, z = q
-        a_z = 2.0 * (x * z - w * y) * ax + 2.0 * (y * z + w * x) * ay + (1.0 - 2.0 * (x * x + y * y)) * az - G
-        if hf.initialized:
-            hf.predict(a_z, dt)  # (27) with z̃_imu = (q ⊙ ã)_z − g
-            self._vz_dr = hf.z_dot
-        elif not launched and att.last_corrected:
-            self._vz_dr = 0.0  # still in the hand (the estimator's rest gate passed)
-        else:
-            self._vz_dr += a_z * dt  # dead reckoning through the push and stage 1
 
         flip = self._flip
         phase = ""
@@ -531,80 +518,73 @@ class OnboardStack:
                 self._event(t, "flip_done", flip.why)
                 self._flip = None
 
-        # ---- supervisor (Sec. III-B)
-        wx, wy, _ = omega
-        obs = self._obs
-        obs.t = t
-        obs.launched = launched
-        obs.attitude_ok = att.initialized
-        c = 1.0 - 2.0 * (x * x + y * y)  # cos tilt
-        obs.tilt = math.acos(1.0 if c > 1.0 else (-1.0 if c < -1.0 else c))
-        obs.omega_xy = math.sqrt(wx * wx + wy * wy)
-        obs.height_ok = hf.initialized and t - hf.t_init >= self._settle
-        obs.manoeuvre = self._flip is not None
-        obs.z_dot = hf.z_dot
-        v_W = None
+        ready = diverged = False
+        v_xy = NAN
+        v_W = p_vision = None
         if vision is not None:
             ready = bool(vision.ready)
             diverged = bool(vision.diverged)
-            obs.vision_ready = ready
-            obs.vision_diverged = diverged
             if ready and not diverged:
                 v_W = _finite3(vision.v_W)
                 if v_W is None:
-                    obs.vision_ready = False
+                    ready = False
             if diverged and stage == 3:
                 vision.reset()
                 self._event(t, "vision_reset", "estimate diverged in stage 3")
-            obs.v_xy = math.sqrt(v_W[0] * v_W[0] + v_W[1] * v_W[1]) if v_W is not None else NAN
-        sup.update(obs)
-        if sup._s != stage:
-            stage = sup._s
+            if v_W is not None:
+                v_xy = math.sqrt(v_W[0] * v_W[0] + v_W[1] * v_W[1])
+            if ready and not diverged and stage >= 3:  # a 4 → 5 lock may take it in this tick
+                p_vision = _finite3(vision.p_W)
+        new_stage, c, tilt = tk.tick_supervise(
+            S, self._ks, hf.st, hf.pp, sup.st, sup.pp, sup.tr, self._ev, att.st, lau.st, t, dt, q, omega, ax, ay, az,
+            self._flip is not None, ready, diverged, v_xy, p_vision or _NAN3, p_vision is not None,
+        )  # fmt: skip
+        if S[tk.S_N_EV]:
+            self._drain_events()
+        if new_stage != stage:
+            stage = new_stage
             q = (self._vision_attitude() or q_imu) if (stage >= 4 and vision is not None) else q_imu
-        self._q = q
+        S[tk.S_Q : tk.S_Q + 4] = q
+        if stage == 0:
+            return self._command_of(t, tk.TICK_IDLE)
 
-        if stage == 0:  # IDLE: rotors at idle until launch
-            self._cmd = RotorCommand(t, np.array(self._idle))
-            return self._cmd
-
-        # ---- the arguments of (8); during a flip the stage is 1 (the supervisor holds it there)
-        # stage 1, or stage 2 before the first usable range reading without a stand-in
-        # velocity: no (8), e_z,des = e_z^W (control/law.py)
-        use_pd = stage != 1 and (hf.initialized or (stage == 2 and self._vz_stand_in))
-        r_ref = r_hat = v_ref = v_hat = a_ref = _NAN3
-        if use_pd:
-            use_vision = stage >= 4 and vision is not None
-            v_ref = _ZERO3
-            if stage == 5 and use_vision:
-                r_hat = _finite3(vision.p_W) or (NAN, NAN, hf.z)
+        # ---- the arguments of (8): the height filter's, and vision's where it has them
+        use_pd, r_ref, r_hat, v_ref, v_hat, a_ref = tk.height_references(S, self._ks, hf.st, stage)
+        if use_pd and vision is not None:
+            use_vision = stage >= 4
+            if stage == 5:
+                r_hat = _finite3(vision.p_W) or (NAN, NAN, r_hat[2])
                 r_ref = self._p_ref
                 if self._move is not None:
                     r_ref, v_ref = self._move_reference(t)
                     if v_ref == _ZERO3:  # arrived: the end of the line is the locked position
-                        self._p_ref, self._move = r_ref, None
+                        S[tk.S_P_REF : tk.S_P_REF + 3] = r_ref
+                        self._move = None
                         self._event(t, "move_done", f"p_ref ({r_ref[0]:.3f}, {r_ref[1]:.3f}, {r_ref[2]:.3f}) m")
-            else:
-                r_hat = (NAN, NAN, hf.z)
-                r_ref = (NAN, NAN, self._z_ref)
-            # before the height filter's first reading (stage 2 only): the dead-reckoned velocity
-            z_dot = hf.z_dot if hf.initialized else self._vz_dr
-            v_hat = v_W if (use_vision and v_W is not None) else (NAN, NAN, z_dot)
-            a_ref = self._parallax(t, q) if (stage == 3 and vision is not None) else _ZERO3
-            self._z = r_hat[2]
-            self._z_dot = v_hat[2]
+            if use_vision and v_W is not None:
+                v_hat = v_W
+            if stage == 3:
+                a_ref = self._parallax(t, q)
+        if use_pd:
+            S[tk.S_Z], S[tk.S_Z_DOT] = r_hat[2], v_hat[2]
 
         # ---- (8)–(9), attitude (10)–(20), body rates (21), allocation (6)–(7), compiled
         w_flip = flip.rate_command() if phase == "rotate" else _NAN3
         out = control_law(
-            self._law, stage, _PHASES[phase], q, omega, c, obs.tilt, self._vz_dr, use_pd,
-            r_ref, r_hat, v_ref, v_hat, a_ref, self._psi_ref, w_flip,
+            self._law, stage, _PHASES[phase], q, omega, c, tilt, float(S[tk.S_VZ_DR]), use_pd,
+            r_ref, r_hat, v_ref, v_hat, a_ref, float(S[tk.S_PSI_REF]), w_flip,
         )  # fmt: skip
-        f1, f2, f3, f4 = out[0], out[1], out[2], out[3]
-        if not math.isfinite(f1 + f2 + f3 + f4):
-            self._internal_error(t, "allocation", ValueError(f"non-finite thrusts {(f1, f2, f3, f4)}"))
-            return self._cmd
-        self._law_out = out
-        self._cmd = RotorCommand(t, np.array(out[:4]))
+        return self._command_of(t, tk.store_law(S, out))
+
+    def _command_of(self, t: float, code: int) -> RotorCommand:
+        """The rotor command of a tick from what the kernels left in the state vector."""
+        if code == tk.TICK_THRUSTS:
+            self._cmd = RotorCommand(t, self._S[tk.S_LAW : tk.S_LAW + 4].copy())
+        elif code == tk.TICK_IDLE:  # IDLE: rotors at idle until launch
+            self._cmd = RotorCommand(t, np.array(self._idle))
+        else:  # keep the previous command
+            f = tuple(self._S[tk.S_LAW : tk.S_LAW + 4].tolist())
+            self._internal_error(t, "allocation", ValueError(f"non-finite thrusts {f}"))
         return self._cmd
 
     def _parallax(self, t: float, q) -> tuple[float, float, float]:
@@ -650,13 +630,14 @@ class OnboardStack:
         rp_scale, yaw_scale (allocation saturation); n_imu_dropped, n_range_rejected.
         """
         sup = self.supervisor
-        q = self._q
+        S = self._S.tolist()  # layout tick.S_*
+        q = S[tk.S_Q : tk.S_Q + 4]
         qi, _ = self._imu_attitude()
         hf = self.height
         # control_law: f1..f4, c applied, rp_scale, yaw_scale, a_des, c_des, ω_des, τ_des
-        law = self._law_out
+        law = S[tk.S_LAW : tk.S_LAW + 17]
         f = self._cmd.thrusts.tolist()
-        p_ref = self._p_ref
+        p_ref = S[tk.S_P_REF : tk.S_P_REF + 3]
         v = self.vision
         vp = vv = _NAN3
         ready = 0.0
@@ -678,11 +659,11 @@ class OnboardStack:
             "q_w": q[0], "q_x": q[1], "q_y": q[2], "q_z": q[3],
             "q_imu_w": qi[0], "q_imu_x": qi[1], "q_imu_y": qi[2], "q_imu_z": qi[3],
             "z_hat": hf.z, "zdot_hat": hf.z_dot,
-            "z_ctrl": self._z, "zdot_ctrl": self._z_dot,
-            "z_ref": self._z_ref,
-            "vz_dead_reckoned": self._vz_dr,
+            "z_ctrl": S[tk.S_Z], "zdot_ctrl": S[tk.S_Z_DOT],
+            "z_ref": S[tk.S_Z_REF],
+            "vz_dead_reckoned": S[tk.S_VZ_DR],
             "p_ref_x": p_ref[0], "p_ref_y": p_ref[1], "p_ref_z": p_ref[2],
-            "psi_ref": self._psi_ref,
+            "psi_ref": S[tk.S_PSI_REF],
             "vision_ready": ready,
             "vis_p_x": vp[0], "vis_p_y": vp[1], "vis_p_z": vp[2],
             "vis_v_x": vv[0], "vis_v_y": vv[1], "vis_v_z": vv[2],

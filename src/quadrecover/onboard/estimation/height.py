@@ -133,9 +133,16 @@ def height_param_vector(p: HeightParams) -> np.ndarray:
     )
 
 
+@njit(cache=True)
+def height_reset(st):
+    """Back to uninitialised, counters at zero."""
+    st[:] = 0.0
+    st[H_Z] = st[H_Z_DOT] = st[H_T_INIT] = math.nan
+
+
 def new_height_state() -> np.ndarray:
     st = np.zeros(H_SIZE)
-    st[H_Z] = st[H_Z_DOT] = st[H_T_INIT] = math.nan
+    height_reset(st)
     return st
 
 
@@ -225,7 +232,7 @@ class HeightFilter:
         self.st = new_height_state()
 
     def reset(self) -> None:
-        self.st[:] = new_height_state()
+        height_reset(self.st)
 
     z = _field(H_Z)  # m, height of the range sensor above ground, world z up
     z_dot = _field(H_Z_DOT)  # m/s
