@@ -337,3 +337,20 @@ def test_fallback_from_stage5_to_stage1_keeps_the_height_filter_and_a_finite_ref
     tel = st.telemetry()
     assert math.isfinite(tel["z_ref"]) and tel["z_ref"] == pytest.approx(1.2, abs=0.1)
     assert all(np.all(np.isfinite(c.thrusts)) for c in f.cmds)
+
+
+@pytest.mark.parametrize("index", [0, 3])
+def test_compiled_tick_flies_as_the_steps_one_by_one(monkeypatch, index):
+    """Without vision the stack runs tick.stack_tick (steps 1, 3, 5 in one call); with vision
+    or a flip it runs the same kernels one by one with Python in between. Both must fly the
+    same throw bit for bit: rotor commands, telemetry and events."""
+    from quadrecover.sim import run_throw
+    from quadrecover.world.scenario import throw_for_index
+
+    scenario = throw_for_index("outdoor", 0, index)
+    fast = run_throw(scenario, seed=index, duration=2.5, record=True)
+    monkeypatch.setattr(OnboardStack, "_compiled", False)
+    steps = run_throw(scenario, seed=index, duration=2.5, record=True)
+    assert 3 in fast.t_stage  # the comparison covers stages 0-3 and their transitions
+    assert fast.events == steps.events
+    assert fast.log.equals(steps.log)

@@ -243,6 +243,10 @@ def _finite3(v) -> tuple[float, float, float] | None:
 class OnboardStack:
     """Paper Fig. 2 on one clock: ``update_imu`` → ``RotorCommand``; see the module doc."""
 
+    # tick.stack_tick whenever it can (no vision, no flip in flight); a test sets it False to
+    # check that the steps one by one give the same flight
+    _compiled = True
+
     def __init__(self, vehicle: VehicleParams, config: OnboardConfig, vision: VisionEstimate | None = None) -> None:
         self.vehicle = vehicle
         self.config = config
@@ -262,7 +266,6 @@ class OnboardStack:
         self._ks[tk.KS_MIN_REF_HEIGHT] = st.min_reference_height
         self._S = tk.new_stack_state()  # what the stack remembers between ticks (tick.py, S_*)
         self._ev = tk.new_event_buffer()
-        self._compiled = True  # stack_tick when it can (tests compare it with the steps one by one)
         self._law = law_params(
             config.control,
             Mixer.of(vehicle, config.control.allocation),  # saturation option (allocation.py)
