@@ -303,12 +303,12 @@ def run_throw(
     frames_saved = 0
     n_imu = 0
 
-    step = world.step
+    advance = world.advance
     t_stop = t_end - 1e-9
     latency = criteria.link_latency
     t = world.t
     while t < t_stop and not (error or nan_seen):
-        msgs = step(cmd)
+        msgs = advance(cmd, t_stop)
         t = world.t
         released = t >= t_release
         if released and t_touch is None and world.ground_contact:

@@ -169,3 +169,17 @@ def test_range_sensor_in_the_world_samples_at_its_rate(vehicle):
     assert len(msgs) == int(rf.rate_hz)
     assert all(m.valid for m in msgs[:20])
     assert msgs[0].distance == pytest.approx(3.0, abs=0.1)
+
+
+def test_range_noise_quantile_equals_pythons_normal_inverse_cdf():
+    """The range sensor's compiled probit (AS241) gives what statistics.NormalDist().inv_cdf
+    gives, bit for bit, in the centre and in both tails (both branches of the tail formula)."""
+    from statistics import NormalDist
+
+    from quadrecover.world.rangefinder import probit
+
+    nd = NormalDist()
+    rng = np.random.default_rng(0)
+    us = [*rng.random(20000), 0.075, 0.925, 0.0749, 1e-5, 1 - 1e-5, 1e-12, 1e-20, 1e-300, 1.0 - 1e-16]
+    for u in us:
+        assert probit(u) == nd.inv_cdf(u)

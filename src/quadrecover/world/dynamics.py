@@ -382,6 +382,22 @@ def physics_step(s, f_cmd, k):
 
 
 @njit(cache=True)
+def physics_steps(s, f_cmd, k, n, dt, t_next, t_stop):
+    """``physics_step`` from step n on until a sensor is due (its time t_next), the time
+    reaches t_stop or the ground is touched, whichever comes first (at least one step).
+
+    The due test is ``World.step``'s: t_next ≤ n dt + 10⁻⁹ dt. Returns (steps taken, impact
+    of the last step: −1 = not in contact)."""
+    i = 0
+    while True:
+        impact = physics_step(s, f_cmd, k)
+        i += 1
+        t = (n + i) * dt
+        if impact >= 0.0 or not t_next > t + 1e-9 * dt or not t < t_stop:
+            return i, impact
+
+
+@njit(cache=True)
 def contact_acceleration(b, k):
     """In a truth vector b = s[:S_WIND0] in ground contact: add the ground's normal force and friction to ẋ."""
     fr = k[K_FRICTION_RATE]

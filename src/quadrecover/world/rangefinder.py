@@ -5,14 +5,14 @@ distance d = h_S / cos θ, h_S the sensor's height and θ the tilt (angle betwee
 world −z), so d = h / cos(tilt). "No reading" (NaN) when the beam points at or above the
 horizon, hits at more than ``max_incidence`` from the normal, or d is outside
 [min_range, max_range]; optional dropouts (NaN) and outliers (uniform in range) model
-sunlight. Parameters and sources: ``params/sensors.yaml``. The beam geometry is compiled
-(``beam_range``); noise, dropouts and outliers are a few float operations per sample.
+sunlight. Parameters and sources: ``params/sensors.yaml``. A sample is one compiled call
+(``range_measure``: the beam geometry ``beam_range``, then noise, dropouts and outliers from
+four uniforms), so that the simulator's compiled flight loop runs the same code.
 """
 
 from __future__ import annotations
 
 import math
-from statistics import NormalDist
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -66,8 +66,11 @@ def true_range(truth: TruthState, params: RangefinderParams) -> float:
 
 
 def _geometry(p: RangefinderParams) -> np.ndarray:
-    """The vector ``beam_range`` reads: offset_B (3), cos(max_incidence), min_range, max_range."""
-    return np.array([*p.offset_B, math.cos(p.max_incidence), p.min_range, p.max_range])
+    """The vector ``beam_range`` and ``range_measure`` read: offset_B (3), cos(max_incidence),
+    min_range, max_range, then noise_std, resolution, outlier_prob, dropout_prob."""
+    return np.array(
+        [*p.offset_B, math.cos(p.max_incidence), p.min_range, p.max_range, p.noise_std, p.resolution, p.outlier_prob, p.dropout_prob]
+    )
 
 
 @njit(cache=True)
@@ -89,12 +92,69 @@ def beam_range(q, p_W, geo):
     return d
 
 
-def _probit(u: float) -> float:
-    """Standard normal quantile of u in (0, 1) (so one uniform draw gives the Gaussian noise)."""
-    return _ND.inv_cdf(min(max(u, 1e-300), 1.0 - 1e-16))
+@njit(cache=True)
+def probit(u):
+    """Standard normal quantile of u in (0, 1), Wichura's AS241 as Python's
+    ``statistics.NormalDist().inv_cdf`` computes it (a test checks they agree bit for bit), so
+    that one uniform draw gives the Gaussian noise."""
+    q = u - 0.5
+    if abs(q) <= 0.425:
+        r = 0.180625 - q * q
+        num = (((((((2.5090809287301226727e3 * r + 3.3430575583588128105e4) * r + 6.7265770927008700853e4) * r
+                   + 4.5921953931549871457e4) * r + 1.3731693765509461125e4) * r + 1.9715909503065514427e3) * r
+                + 1.3314166789178437745e2) * r + 3.3871328727963666080e0) * q
+        den = (((((((5.2264952788528545610e3 * r + 2.8729085735721942674e4) * r + 3.9307895800092710610e4) * r
+                   + 2.1213794301586595867e4) * r + 5.3941960214247511077e3) * r + 6.8718700749205790830e2) * r
+                + 4.2313330701600911252e1) * r + 1.0)
+        return 0.0 + (num / den) * 1.0
+    r = u if q <= 0.0 else 1.0 - u
+    r = math.sqrt(-math.log(r))
+    if r <= 5.0:
+        r = r - 1.6
+        num = (((((((7.7454501427834140764e-4 * r + 2.2723844989269184583e-2) * r + 2.4178072517745061177e-1) * r
+                   + 1.2704582524523683826e0) * r + 3.6478483247632046050e0) * r + 5.7694972214606914055e0) * r
+                + 4.6303378461565452959e0) * r + 1.4234371107496835773e0)
+        den = (((((((1.0507500716444168432e-9 * r + 5.4759380849953449460e-4) * r + 1.5198666563616457197e-2) * r
+                   + 1.4810397642748007459e-1) * r + 6.8976733498510000455e-1) * r + 1.6763848301838038494e0) * r
+                + 2.0531916266377588219e0) * r + 1.0)
+    else:
+        r = r - 5.0
+        num = (((((((2.0103343992922881327e-7 * r + 2.7115555687434875782e-5) * r + 1.2426609473880784386e-3) * r
+                   + 2.6532189526576123093e-2) * r + 2.9656057182850489123e-1) * r + 1.7848265399172913358e0) * r
+                + 5.4637849111641143699e0) * r + 6.6579046435011037772e0)
+        den = (((((((2.0442631033899397856e-15 * r + 1.4215117583164458887e-7) * r + 1.8463183175100546818e-5) * r
+                   + 7.8686913114561325910e-4) * r + 1.4875361290850614853e-2) * r + 1.3692988092273580531e-1) * r
+                + 5.9983220655588793769e-1) * r + 1.0)
+    x = num / den
+    if q < 0.0:
+        x = -x
+    return 0.0 + x * 1.0
 
 
-_ND = NormalDist()
+@njit(cache=True)
+def range_measure(q, p_W, geo, u_drop, u_out, u_val, u_n):
+    """One reading (m, NaN = none) from the true attitude and position and four uniforms:
+    dropout, outlier, outlier value, noise (through ``probit``), then the resolution and the
+    range limits. ``geo`` is ``_geometry``'s vector."""
+    lo, hi = geo[4], geo[5]
+    if u_drop < geo[9]:  # dropout
+        return NO_READING
+    if u_out < geo[8]:  # outlier, uniform in the range
+        d = lo + u_val * (hi - lo)
+    else:
+        d = beam_range(q, p_W, geo)
+        if d != d:
+            return NO_READING
+        u = 1e-300 if u_n < 1e-300 else u_n
+        u = 1.0 - 1e-16 if u > 1.0 - 1e-16 else u
+        d += geo[6] * probit(u)
+    res = geo[7]
+    if res > 0.0:
+        d = round(d / res) * res
+    d = lo if lo > d else d
+    return hi if hi < d else d
+
+
 _BLOCK = 256  # samples of random numbers drawn at once
 
 
@@ -105,30 +165,17 @@ class Rangefinder:
         self.params = params
         self.rate_hz = params.rate_hz
         self._geo = _geometry(params)
-        self._u: list = []
+        self._u = np.empty((0, 4))
         self._i = 0
 
     def start(self, t0: float, rng: np.random.Generator) -> None:
-        self._u: list = []  # uniforms (dropout, outlier, outlier value, noise), drawn in blocks
+        self._u = np.empty((0, 4))  # uniforms (dropout, outlier, outlier value, noise), drawn in blocks
         self._i = 0
 
     def sample(self, truth: TruthState, t: float, rng: np.random.Generator) -> RangeSample:
-        p = self.params
-        if self._i >= len(self._u):
-            self._u = rng.random((_BLOCK, 4)).tolist()
+        if self._i >= self._u.shape[0]:
+            self._u = rng.random((_BLOCK, 4))
             self._i = 0
-        u_drop, u_out, u_val, u_n = self._u[self._i]
+        u = self._u[self._i]
         self._i += 1
-        if u_drop < p.dropout_prob:
-            return RangeSample(t, NO_READING)
-        if u_out < p.outlier_prob:
-            d = p.min_range + u_val * (p.max_range - p.min_range)
-        else:
-            d = beam_range(truth.q_WB, truth.p_W, self._geo)
-            if d != d:
-                return RangeSample(t, NO_READING)
-            d += p.noise_std * _probit(u_n)
-        if p.resolution > 0.0:
-            d = round(d / p.resolution) * p.resolution
-        d = min(max(d, p.min_range), p.max_range)
-        return RangeSample(t, d)
+        return RangeSample(t, range_measure(truth.q_WB, truth.p_W, self._geo, u[0], u[1], u[2], u[3]))

@@ -204,6 +204,30 @@ class World:
             self._release(cmd, n * self.dt, (n + 1) * self.dt)
         self._n = n = n + 1
         self._truth = None
+        return self._sample_due(n)
+
+    def advance(self, thrust_cmd_N, t_stop: float = math.inf) -> list:
+        """``step`` until a sensor is due, the time reaches ``t_stop`` or the vehicle touches
+        the ground (the simulator's loop, whose command changes only at sensor samples); in
+        free flight without gusts the steps are one compiled call. Returns the messages due."""
+        if not self._free or self._gusty or self._t_next == math.inf:
+            return self.step(thrust_cmd_N)
+        cmd = thrust_cmd_N
+        if type(cmd) is not np.ndarray or cmd.dtype is not _F64:
+            cmd = np.asarray(cmd, dtype=np.float64)
+        k, impact = dyn.physics_steps(self._s, cmd, self._kv, self._n, self.dt, self._t_next, t_stop)
+        self._n = n = self._n + k
+        if impact >= 0.0:  # the last step touched the ground; the ones before did not
+            if not (self.ground_contact and k == 1) and impact > 0.0:
+                self.impacts.append((n * self.dt, impact))
+            self.ground_contact = True
+        else:
+            self.ground_contact = False
+        self._truth = None
+        return self._sample_due(n)
+
+    def _sample_due(self, n: int) -> list:
+        """The messages of the sensors due at the end of step n (in the order they were added)."""
         t1 = n * self.dt
         t_due = t1 + 1e-9 * self.dt
         if self._t_next > t_due:
