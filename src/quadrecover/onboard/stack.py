@@ -295,7 +295,6 @@ class OnboardStack:
         self._flip: Flip | None = None  # a commanded flip in progress
         self._push = None  # (stage-3 entry time, number) of the last parallax push
         self._n_bad_imu = 0
-        self._n_bad_range = 0
         self._n_errors = 0
 
     @property
@@ -359,6 +358,8 @@ class OnboardStack:
             elif code == tk.EV_POSITION_LOCK:
                 p, psi = row[2:5].tolist(), float(row[5])
                 self._event(t, "position_lock", f"p_ref ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m, psi_ref {math.degrees(psi):.1f} deg")
+            elif code == tk.EV_HEIGHT_INIT:
+                self._event(t, "height_filter", f"initialised at z {row[2]:.3f} m, z_dot {row[3]:.3f} m/s")
             elif code == tk.EV_VISION_RESET:
                 self._move = None
                 if self.vision is not None:
@@ -369,26 +370,15 @@ class OnboardStack:
     # ---- inputs --------------------------------------------------------------------------
 
     def update_range(self, sample: RangeSample) -> None:
-        """Range reading along body −z: height-filter update (28), or its initialisation."""
+        """Range reading along body −z: height-filter update (28), or its start (tick.range_tick)."""
         try:
-            if self.supervisor._s < 2:
-                return  # the height filter starts at the 1→2 transition (Sec. III-B 1)
-            S = self._S
-            q = self._q  # the attitude in use (IMU in stages 1–3, vision in 4–5)
-            if S[tk.S_HEIGHT_PENDING]:
-                hf = self.height
-                z = hf.tilt_compensated_checked(sample.distance, q)
-                if z == z:  # usable reading
-                    z_dot = float(S[tk.S_VZ_DR]) if self._vz_stand_in else 0.0
-                    hf.initialize(z, sample.t, z_dot if math.isfinite(z_dot) else 0.0)
-                    S[tk.S_HEIGHT_PENDING] = 0.0
-                    self._event(sample.t, "height_filter", f"initialised at z {hf.z:.3f} m, z_dot {hf.z_dot:.3f} m/s")
-                return
-            if not self.height.update_range(sample, q):
-                self._n_bad_range += 1
-            forward = getattr(self.vision, "update_range", None)
-            if forward is not None:
-                forward(sample)  # the fused estimate's height update (flat ground)
+            code = tk.range_tick(self._S, self._ks, self.height.st, self.height.pp, self.supervisor.st, self._ev, float(sample.t), float(sample.distance))
+            if code == tk.RANGE_STARTED:
+                self._drain_events()
+            elif code >= tk.RANGE_ACCEPTED:
+                forward = getattr(self.vision, "update_range", None)
+                if forward is not None:
+                    forward(sample)  # the fused estimate's height update (flat ground)
         except Exception as exc:  # never crash on board
             self._internal_error(sample.t, "update_range", exc)
 
@@ -679,5 +669,5 @@ class OnboardStack:
             "rp_scale": law[5],
             "yaw_scale": law[6],
             "n_imu_dropped": float(self._n_bad_imu),
-            "n_range_rejected": float(self._n_bad_range),
+            "n_range_rejected": S[tk.S_N_BAD_RANGE],
         }

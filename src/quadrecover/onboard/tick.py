@@ -47,7 +47,8 @@ S_Q = 9  # 4: the attitude the controllers used on the last tick
 S_Z, S_Z_DOT = 13, 14  # m, m/s: the height estimates (8) used on the last tick
 S_LAW = 15  # 17: control_law's last result (f1..f4, c, rp_scale, yaw_scale, a_des, c_des, ω_des, τ)
 S_N_EV = 32  # rows of ev in use
-S_SIZE = 33
+S_N_BAD_RANGE = 33  # range readings the height filter rejected
+S_SIZE = 34
 
 # ---- its parameters (besides the law's gain vector)
 KS_SETTLE, KS_VZ_STAND_IN, KS_MIN_REF_HEIGHT = 0, 1, 2
@@ -61,6 +62,7 @@ EV_HEIGHT_WAITING = 4  # stage 2 entered: the filter starts on the next usable r
 EV_REFERENCE_HEIGHT = 5  # a: z_ref (m)
 EV_POSITION_LOCK = 6  # a, b, c: p_ref (m), d: psi_ref (rad)
 EV_VISION_RESET = 7  # fell back from stages 4–5: forget the lock, re-initialise vision
+EV_HEIGHT_INIT = 8  # the height filter started on a range reading: a z (m), b ż (m/s)
 EV_ROWS = 32
 
 # what stack_tick returns first
@@ -73,6 +75,7 @@ def new_stack_state() -> np.ndarray:
     s[S_VZ_DR] = 0.0
     s[S_Q : S_Q + 4] = (1.0, 0.0, 0.0, 0.0)
     s[S_N_EV] = 0.0
+    s[S_N_BAD_RANGE] = 0.0
     return s
 
 
@@ -168,6 +171,33 @@ def tick_supervise(
             S[S_P_REF], S[S_P_REF + 1], S[S_P_REF + 2], S[S_PSI_REF] = px, py, pz, psi
             _event(S, ev, EV_POSITION_LOCK, t_i, px, py, pz, psi)
     return int(s_st[SUP_STAGE]), c, tilt
+
+
+# what range_tick returns
+RANGE_IGNORED, RANGE_STARTED, RANGE_UNUSABLE, RANGE_ACCEPTED, RANGE_REJECTED = range(5)
+
+
+@njit(cache=True)
+def range_tick(S, ks, h_st, h_pp, s_st, ev, t, distance):
+    """A range reading along body −z (m, NaN = none) at time t: the height filter's update
+    (28), or its start on the first usable reading after stage 2 was entered, with the
+    vertical velocity dead-reckoned since the hand (``stack.height_init_velocity`` "imu")."""
+    if s_st[SUP_STAGE] < 2:
+        return RANGE_IGNORED  # the height filter starts at the 1→2 transition (Sec. III-B 1)
+    qx, qy = S[S_Q + 1], S[S_Q + 2]  # the attitude in use (IMU in stages 1–3, vision in 4–5)
+    if S[S_HEIGHT_PENDING] != 0.0:
+        z = hgt.height_measurement(h_st, h_pp, distance, qx, qy)
+        if z != z:
+            return RANGE_UNUSABLE
+        z_dot = S[S_VZ_DR] if ks[KS_VZ_STAND_IN] != 0.0 else 0.0
+        hgt.height_initialize(h_st, z, t, z_dot if math.isfinite(z_dot) else 0.0)
+        S[S_HEIGHT_PENDING] = 0.0
+        _event(S, ev, EV_HEIGHT_INIT, t, h_st[hgt.H_Z], h_st[hgt.H_Z_DOT], 0.0, 0.0)
+        return RANGE_STARTED
+    if hgt.height_update(h_st, h_pp, distance, qx, qy):
+        return RANGE_ACCEPTED
+    S[S_N_BAD_RANGE] += 1.0
+    return RANGE_REJECTED
 
 
 @njit(cache=True)
