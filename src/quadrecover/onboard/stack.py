@@ -294,7 +294,6 @@ class OnboardStack:
         self._move = None  # (t0, start p, unit direction, distance): a commanded move in flight
         self._flip: Flip | None = None  # a commanded flip in progress
         self._push = None  # (stage-3 entry time, number) of the last parallax push
-        self._n_bad_imu = 0
         self._n_errors = 0
 
     @property
@@ -360,6 +359,10 @@ class OnboardStack:
                 self._event(t, "position_lock", f"p_ref ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m, psi_ref {math.degrees(psi):.1f} deg")
             elif code == tk.EV_HEIGHT_INIT:
                 self._event(t, "height_filter", f"initialised at z {row[2]:.3f} m, z_dot {row[3]:.3f} m/s")
+            elif code == tk.EV_IMU_DROPPED:
+                self._event(t, "imu_sample_dropped", f"non-finite or out-of-order sample ({int(row[2])} so far)")
+            elif code == tk.EV_NONFINITE:
+                self._internal_error(t, "allocation", ValueError(f"non-finite thrusts {tuple(row[2:6].tolist())}"))
             elif code == tk.EV_VISION_RESET:
                 self._move = None
                 if self.vision is not None:
@@ -447,16 +450,15 @@ class OnboardStack:
         """One on-board tick at IMU rate; returns the rotor thrust command."""
         t = sample.t
         try:
-            gyro = sample.gyro_B.tolist()
-            acc = sample.acc_B.tolist()
-            g_ok = len(gyro) == 3 and len(acc) == 3
-            chk = gyro[0] + gyro[1] + gyro[2] + acc[0] + acc[1] + acc[2] + t
-        except (AttributeError, TypeError, IndexError):
-            g_ok, chk = False, NAN
-        if not g_ok or chk - chk != 0.0 or (self.t == self.t and not t > self.t):  # NaN/inf or out of order
-            self._n_bad_imu += 1
-            if self._n_bad_imu == 1 or self._n_bad_imu % 500 == 0:
-                self._event(t if t == t else self.t, "imu_sample_dropped", f"non-finite or out-of-order sample ({self._n_bad_imu} so far)")
+            gyro = tuple(map(float, sample.gyro_B.tolist()))
+            acc = tuple(map(float, sample.acc_B.tolist()))
+            t = float(t)
+            ok = len(gyro) == 3 and len(acc) == 3
+        except (AttributeError, TypeError, ValueError):
+            ok = False
+        if not (ok and tk.imu_sample_ok(self._S, t, *gyro, *acc)):  # malformed, NaN/inf or out of order
+            tk.drop_imu_sample(self._S, self._ev, t if isinstance(t, float) else NAN)
+            self._drain_events()
             return self._cmd
         try:
             return self._tick(t, gyro, acc, sample)
@@ -576,8 +578,8 @@ class OnboardStack:
         elif code == tk.TICK_IDLE:  # IDLE: rotors at idle until launch
             self._cmd = RotorCommand(t, np.array(self._idle))
         else:  # keep the previous command
-            f = tuple(self._S[tk.S_LAW : tk.S_LAW + 4].tolist())
-            self._internal_error(t, "allocation", ValueError(f"non-finite thrusts {f}"))
+            tk.nonfinite_event(self._S, self._ev, t)
+            self._drain_events()
         return self._cmd
 
     def _parallax(self, t: float, q) -> tuple[float, float, float]:
@@ -668,6 +670,6 @@ class OnboardStack:
             "c_applied": law[4],
             "rp_scale": law[5],
             "yaw_scale": law[6],
-            "n_imu_dropped": float(self._n_bad_imu),
+            "n_imu_dropped": S[tk.S_N_BAD_IMU],
             "n_range_rejected": S[tk.S_N_BAD_RANGE],
         }

@@ -48,7 +48,8 @@ S_Z, S_Z_DOT = 13, 14  # m, m/s: the height estimates (8) used on the last tick
 S_LAW = 15  # 17: control_law's last result (f1..f4, c, rp_scale, yaw_scale, a_des, c_des, ω_des, τ)
 S_N_EV = 32  # rows of ev in use
 S_N_BAD_RANGE = 33  # range readings the height filter rejected
-S_SIZE = 34
+S_N_BAD_IMU = 34  # IMU samples dropped (non-finite or out of order)
+S_SIZE = 35
 
 # ---- its parameters (besides the law's gain vector)
 KS_SETTLE, KS_VZ_STAND_IN, KS_MIN_REF_HEIGHT = 0, 1, 2
@@ -63,6 +64,8 @@ EV_REFERENCE_HEIGHT = 5  # a: z_ref (m)
 EV_POSITION_LOCK = 6  # a, b, c: p_ref (m), d: psi_ref (rad)
 EV_VISION_RESET = 7  # fell back from stages 4–5: forget the lock, re-initialise vision
 EV_HEIGHT_INIT = 8  # the height filter started on a range reading: a z (m), b ż (m/s)
+EV_IMU_DROPPED = 9  # an IMU sample was dropped (logged the first time and every 500th): a count
+EV_NONFINITE = 10  # the law gave non-finite thrusts (a..d), the last command is kept
 EV_ROWS = 32
 
 # what stack_tick returns first
@@ -76,6 +79,7 @@ def new_stack_state() -> np.ndarray:
     s[S_Q : S_Q + 4] = (1.0, 0.0, 0.0, 0.0)
     s[S_N_EV] = 0.0
     s[S_N_BAD_RANGE] = 0.0
+    s[S_N_BAD_IMU] = 0.0
     return s
 
 
@@ -171,6 +175,29 @@ def tick_supervise(
             S[S_P_REF], S[S_P_REF + 1], S[S_P_REF + 2], S[S_PSI_REF] = px, py, pz, psi
             _event(S, ev, EV_POSITION_LOCK, t_i, px, py, pz, psi)
     return int(s_st[SUP_STAGE]), c, tilt
+
+
+@njit(cache=True)
+def imu_sample_ok(S, t, gx, gy, gz, ax, ay, az):
+    """Finite and later than the last accepted sample."""
+    chk = gx + gy + gz + ax + ay + az + t
+    t_last = S[S_T]
+    return chk - chk == 0.0 and not (t_last == t_last and not t > t_last)
+
+
+@njit(cache=True)
+def drop_imu_sample(S, ev, t):
+    """Count a dropped IMU sample; log the first one and every 500th (the last command stays)."""
+    S[S_N_BAD_IMU] += 1.0
+    n = S[S_N_BAD_IMU]
+    if n == 1.0 or n % 500.0 == 0.0:
+        _event(S, ev, EV_IMU_DROPPED, t if t == t else S[S_T], n, 0.0, 0.0, 0.0)
+
+
+@njit(cache=True)
+def nonfinite_event(S, ev, t):
+    """Log the non-finite thrusts the law left in S (the caller keeps the last command)."""
+    _event(S, ev, EV_NONFINITE, t, S[S_LAW], S[S_LAW + 1], S[S_LAW + 2], S[S_LAW + 3])
 
 
 # what range_tick returns
