@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from quadrecover.sim import HoldMonitor, Outcome, _classify, load_criteria
 
@@ -88,7 +89,7 @@ def test_stage5_leaving_radius_while_locked_is_diverged():
 
 def test_tilt_error_ignores_heading():
     from quadrecover.geometry import q_from_axis_angle, q_mul
-    from quadrecover.sim import _tilt_error
+    from quadrecover.simloop import tilt_error as _tilt_error
 
     tilt = q_from_axis_angle([1.0, 0.0, 0.0], 1.2)
     yawed = q_mul(q_from_axis_angle([0.0, 0.0, 1.0], 2.0), tilt)  # same tilt, another heading
@@ -106,3 +107,22 @@ def test_a_textureless_patch_laid_in_flight_is_kept_for_the_plots():
     assert len(result.patches) == 1 and len(result.patches[0]) == 4
     assert result.summary()["textureless_patches"] == [[list(c) for c in result.patches[0]]]
     assert run_throw(throw_for_index("indoor", 0, 0), seed=0, vo="own", duration=0.6).patches == []
+
+
+@pytest.mark.parametrize(
+    "index, overrides",
+    [(2, None), (5, {"control.thrust.stage1_thrust": "paper", "control.allocation.collective_from_yaw": False})],
+)
+def test_compiled_flight_loop_flies_as_the_python_loop(monkeypatch, index, overrides):
+    """Without vision run_throw hands free flight to the compiled loop (simloop.fly_free);
+    the Python loop must give the same throw bit for bit: outcome, metrics (peaks, heights,
+    errors, hold), events. The second case touches the ground (the crash path)."""
+    from quadrecover import sim
+    from quadrecover.world.scenario import throw_for_index
+
+    scenario = throw_for_index("outdoor", 0, index)
+    fast = sim.run_throw(scenario, seed=index, duration=3.0, config_overrides=overrides)
+    monkeypatch.setattr(sim._CompiledFlight, "of", staticmethod(lambda *a: None))
+    slow = sim.run_throw(scenario, seed=index, duration=3.0, config_overrides=overrides)
+    assert fast.summary() == slow.summary()
+    assert (fast.outcome is Outcome.CRASHED) == (index == 5)

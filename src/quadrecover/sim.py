@@ -33,13 +33,16 @@ import pandas as pd
 from .config import PARAMS_DIR, check_nonnegative, check_positive, from_mapping, load_yaml
 from .geometry import roll_pitch_yaw
 from .world.faults import command_for, scheduled_commands
-from .messages import ImageFrame, ImuSample, RangeSample
+from .messages import ImageFrame, ImuSample, RangeSample, RotorCommand
+from .onboard.tick import S_N_EV
+from .simloop import (
+    FLY_NAN, IX_IMU_ROW, IX_N, IX_N_IMPACTS, IX_RANGE_ROW, IX_SIZE,
+    M_ACC_IMU, M_ACC_TRUTH, M_ATT_N, M_ATT_SQ, M_H_N, M_H_SQ, M_N_IMU, M_RATE_IMU, M_RATE_TRUTH,
+    M_SPEED_TRUTH, M_T_TOUCH, M_Z_MIN, M_Z_RELEASE, PENDING_ROWS, TELEMETRY_DECIMATION,
+    fly_free, hold_height, new_measures, observe_estimates, observe_imu, observe_truth,
+    pending_pop_due, pending_push,
+)  # fmt: skip
 from .vehicle import VehicleParams, load_vehicle
-
-
-# Without a full log, metrics and the hold monitor read the stack's telemetry at 100 Hz
-# (every 5th IMU sample): enough for 0.1 m / 0.3 m bounds, and a fifth of the cost.
-TELEMETRY_DECIMATION = 5
 
 
 class Outcome(Enum):
@@ -153,6 +156,11 @@ def make_stack(vehicle: VehicleParams, *, vo: str, controller: str, config_overr
     return stack
 
 
+def _none_if_nan(x) -> float | None:
+    x = float(x)
+    return None if x != x else x
+
+
 class HoldMonitor:
     """Watches the true state against the success definition while the run goes on.
 
@@ -167,31 +175,43 @@ class HoldMonitor:
     def __init__(self, criteria: SuccessCriteria, final_stage: int):
         self.c = criteria
         self.final_stage = final_stage
-        self.t_final: float | None = None  # first entry into the final stage
+        # first entry into the final stage (NaN: none), m: stage-3 runs' largest |z − z_ref|,
+        # time the hold bound was broken (NaN: never); stage-3 runs update it in
+        # ``simloop.hold_height`` (the compiled flight loop calls it too)
+        self.h = np.array([math.nan, 0.0, math.nan])
         self.n_locks = 0  # entries into stage 5 (vision runs)
-        self.max_height_err = 0.0  # m, stage-3 runs
         self.max_lock_dist = 0.0  # m, vision runs, over the current hold window
-        self.left_at: float | None = None  # time the hold bound was last broken
         self.held_at: float | None = None  # time a full hold window was completed
         self._t_window: float | None = None  # start of the current stage-5 window
         self._p_lock: np.ndarray | None = None
         self._window_ok = False
         self._prev_stage = 0
 
+    @property
+    def t_final(self) -> float | None:
+        return _none_if_nan(self.h[0])
+
+    @t_final.setter
+    def t_final(self, t: float | None) -> None:
+        self.h[0] = math.nan if t is None else t
+
+    @property
+    def left_at(self) -> float | None:
+        return _none_if_nan(self.h[2])
+
+    @left_at.setter
+    def left_at(self, t: float | None) -> None:
+        self.h[2] = math.nan if t is None else t
+
+    @property
+    def max_height_err(self) -> float:
+        return float(self.h[1])
+
     def update(self, t: float, stage: int, z_ref: float, truth) -> None:
         entered = stage == self.final_stage and self._prev_stage != self.final_stage
         self._prev_stage = stage
         if self.final_stage == 3:
-            if self.t_final is None:
-                if stage == 3:
-                    self.t_final = t
-                return
-            if t < self.t_final + self.c.settle_time or not math.isfinite(z_ref):
-                return
-            err = abs(float(truth.p_W[2]) - z_ref)
-            self.max_height_err = max(self.max_height_err, err)
-            if err > self.c.height_tolerance and self.left_at is None:
-                self.left_at = t
+            hold_height(self.h, t, stage, z_ref, float(truth.p_W[2]), self.c.settle_time, self.c.height_tolerance)
             return
         if self.held_at is not None:
             return
@@ -253,6 +273,76 @@ def build_world(scenario, vehicle: VehicleParams, rng: np.random.Generator, *, c
     return world, cam
 
 
+class _CompiledFlight:
+    """Hands ``run_throw``'s loop to ``simloop.fly_free`` and back.
+
+    Possible for the paper's stack without vision (stages 1–3), the IMU and the range sensor
+    as the only sensors, no gusts and no full log: then, in free flight with no ground
+    command left and no flip in flight, the compiled loop runs the world, the stack and the
+    loop's measures on the same state (the world's simulation vector and sensor schedules,
+    the sensors' noise blocks, the stack's state vectors), which ``fly`` hands over and
+    takes back around each call."""
+
+    def __init__(self, world, stack, monitor, criteria: SuccessCriteria):
+        self.world, self.stack, self.monitor, self.c = world, stack, monitor, criteria
+        self.imu, self.range = world._sensors[0], world._sensors[1]  # world._Scheduled
+        self.sched = np.zeros((2, 4))  # [t0, period, n, t_next] of the IMU and the range sensor
+        self.ground = np.zeros(1)
+        self.impacts = np.zeros((8, 2))
+        self.last_cmd = np.zeros(4)
+        self.idle = np.array(stack._idle)
+
+    @staticmethod
+    def of(world, stack, monitor, criteria: SuccessCriteria) -> "_CompiledFlight | None":
+        from .onboard.stack import OnboardStack
+        from .world.imu import Imu
+        from .world.rangefinder import Rangefinder
+
+        sensors = [type(s.sensor) for s in world._sensors]
+        if not (type(stack) is OnboardStack and stack.vision is None and stack._compiled) or monitor.final_stage != 3:
+            return None
+        if sensors != [Imu, Rangefinder] or world._gusty:
+            return None
+        return _CompiledFlight(world, stack, monitor, criteria)
+
+    def possible(self, commands) -> bool:
+        return self.world._free and not commands and self.stack._flip is None
+
+    def fly(self, t_stop, t_release, cmd, pq, ix, latency, m) -> bool:
+        """Fly compiled until something needs Python; True if the truth turned non-finite."""
+        w, st, imu, rf = self.world, self.stack, self.imu, self.range
+        for row, sc in zip(self.sched, (imu, rf)):
+            row[:] = sc.t0, sc.period, sc.n, sc.t_next
+        imu.sensor.ensure_noise(imu.rng)
+        rf.sensor.ensure_uniforms(rf.rng)
+        ix[IX_N], ix[IX_IMU_ROW], ix[IX_RANGE_ROW], ix[IX_N_IMPACTS] = w._n, imu.sensor._i, rf.sensor._i, 0
+        self.ground[0] = float(w.ground_contact)
+        self.last_cmd[:] = st._cmd.thrusts
+        att, lau, hf, sup = st.attitude, st.launch, st.height, st.supervisor
+        try:
+            code = fly_free(
+                w._s, w._kv, w.dt, t_stop, t_release, self.ground, self.impacts, cmd, pq, ix, latency, m,
+                self.monitor.h, self.c.settle_time, self.c.height_tolerance,
+                self.sched[0], imu.sensor._st, imu.sensor._noise, self.sched[1], rf.sensor._geo, rf.sensor._u,
+                self.last_cmd, self.idle,
+                st._S, st._ks, st._law, att.st, att.pp, lau.st, lau.buf, lau.pp, hf.st, hf.pp,
+                sup.st, sup.pp, sup.tr, st._ev,
+            )  # fmt: skip
+        finally:  # hand the state back
+            w._n = int(ix[IX_N])
+            w._truth = None
+            w.ground_contact = bool(self.ground[0])
+            w.impacts.extend((float(t), float(v)) for t, v in self.impacts[: ix[IX_N_IMPACTS]])
+            for row, sc in zip(self.sched, (imu, rf)):
+                sc.n, sc.t_next = int(row[2]), float(row[3])
+            w._t_next = min(s.t_next for s in w._sensors)
+            imu.sensor._i, rf.sensor._i = int(ix[IX_IMU_ROW]), int(ix[IX_RANGE_ROW])
+            st._cmd = RotorCommand(st.t, self.last_cmd.copy())
+            if st._S[S_N_EV]:
+                st._drain_events()
+        return code == FLY_NAN
+
+
 def run_throw(
     scenario,
     *,
@@ -287,32 +377,35 @@ def run_throw(
 
     t_release = float(world.t_release)
     t_end = t_release + duration
-    cmd = np.full(4, vehicle.thrust_min)
+    cmd = np.full(4, vehicle.thrust_min)  # N, what the motors are commanded now
     # Commands travel over the autopilot link: a FIFO of (time they take effect, thrusts).
-    pending: deque[tuple[float, np.ndarray]] = deque()
+    pq = np.zeros((PENDING_ROWS, 5))
+    ix = np.zeros(IX_SIZE, dtype=np.int64)
+    m = new_measures()  # peaks, heights, error sums, IMU samples, touch-down (M_*)
+    fast = _CompiledFlight.of(world, stack, monitor, criteria) if not (record or camera is not None) else None
 
     rows: list[dict[str, float]] = []
     error = ""
     nan_seen = False
-    t_touch: float | None = None
-    peak = dict.fromkeys(["acc_imu", "rate_imu", "acc_truth", "rate_truth", "speed_truth"], 0.0)
-    z_release = math.nan
-    z_min = math.inf
-    att_err_sq, att_err_n = 0.0, 0
-    h_err_sq, h_err_n = 0.0, 0
     frames_saved = 0
-    n_imu = 0
 
     advance = world.advance
     t_stop = t_end - 1e-9
     latency = criteria.link_latency
     t = world.t
     while t < t_stop and not (error or nan_seen):
+        if fast is not None and fast.possible(commands):  # free flight without vision: compiled
+            try:
+                nan_seen = fast.fly(t_stop, t_release, cmd, pq, ix, latency, m)
+            except Exception as exc:  # an on-board exception is a result, not a crash of the run
+                error = f"{type(exc).__name__}: {exc}"
+            t = world.t
+            continue
         msgs = advance(cmd, t_stop)
         t = world.t
         released = t >= t_release
-        if released and t_touch is None and world.ground_contact:
-            t_touch = t
+        if released and m[M_T_TOUCH] != m[M_T_TOUCH] and world.ground_contact:
+            m[M_T_TOUCH] = t
         if not msgs:
             continue
         # truth at sensor times only (500 Hz): enough for peaks and the hold monitor
@@ -324,23 +417,9 @@ def run_throw(
             if patch is not None and camera is not None:
                 camera.add_textureless_patch(patch)
             stack.command(cmd_msg)
-        px, py, pz = truth.p_W.tolist()
-        qw, qx, qy, qz = truth.q_WB.tolist()
-        if (px + py + pz + qw + qx + qy + qz) * 0.0 != 0.0:  # NaN or inf somewhere
+        if not observe_truth(m, released, truth.p_W, truth.v_W, truth.q_WB, truth.omega_B, truth.a_W):
             nan_seen = True
             break
-        # the paper reports peaks of the whole throw: the push (in the hand) and the flight
-        if not released:
-            ax, ay, az = truth.a_W.tolist()
-            peak["acc_truth"] = max(peak["acc_truth"], math.sqrt(ax * ax + ay * ay + (az + 9.81) ** 2))
-        wx, wy, wz = truth.omega_B.tolist()
-        vx, vy, vz = truth.v_W.tolist()
-        peak["rate_truth"] = max(peak["rate_truth"], math.sqrt(wx * wx + wy * wy + wz * wz))
-        peak["speed_truth"] = max(peak["speed_truth"], math.sqrt(vx * vx + vy * vy + vz * vz))
-        if released:
-            if math.isnan(z_release):
-                z_release = pz
-            z_min = min(z_min, pz)
         for msg in msgs:
             try:
                 if isinstance(msg, ImuSample):
@@ -350,31 +429,23 @@ def run_throw(
                             if name in ("move", "move_done"):
                                 monitor.commanded_move(t, truth, done=(name == "move_done"))
                         n_events = len(stack.events)
+                    gx, gy, gz = msg.gyro_B.tolist()
                     ax, ay, az = msg.acc_B.tolist()
-                    wx, wy, wz = msg.gyro_B.tolist()
-                    if not released:
-                        peak["acc_imu"] = max(peak["acc_imu"], math.sqrt(ax * ax + ay * ay + az * az))
-                    peak["rate_imu"] = max(peak["rate_imu"], math.sqrt(wx * wx + wy * wy + wz * wz))
+                    observe_imu(m, released, gx, gy, gz, ax, ay, az)
                     if out is not None:
                         thrusts = out.thrusts
                         f1, f2, f3, f4 = thrusts.tolist()
                         if (f1 + f2 + f3 + f4) * 0.0 == 0.0:  # all finite
-                            pending.append((msg.t + latency, thrusts))
+                            pending_push(pq, ix, msg.t + latency, thrusts)
                         else:
                             nan_seen = True
-                    n_imu += 1
-                    if not (record or n_imu % TELEMETRY_DECIMATION == 0):
+                    m[M_N_IMU] += 1.0
+                    if not (record or m[M_N_IMU] % TELEMETRY_DECIMATION == 0.0):
                         continue
                     tel = stack.telemetry()
                     stage = int(tel.get("stage", 0))
-                    if released and stage >= 1:
-                        e = _tilt_error((tel["q_w"], tel["q_x"], tel["q_y"], tel["q_z"]), (qw, qx, qy, qz))
-                        att_err_sq += e * e
-                        att_err_n += 1
-                    if released and stage >= 2 and math.isfinite(tel.get("z_hat", math.nan)):
-                        h = tel["z_hat"] - pz
-                        h_err_sq += h * h
-                        h_err_n += 1
+                    q_hat = (tel["q_w"], tel["q_x"], tel["q_y"], tel["q_z"])
+                    observe_estimates(m, released, stage, q_hat, truth.q_WB, tel.get("z_hat", math.nan), float(truth.p_W[2]))
                     monitor.update(t, stage, tel.get("z_ref", math.nan), truth)
                     if record:
                         rows.append(_log_row(t, truth, tel, world))
@@ -388,23 +459,25 @@ def run_throw(
             except Exception as exc:  # an on-board exception is a result, not a crash of the run
                 error = f"{type(exc).__name__}: {exc}"
                 break
-        while pending and pending[0][0] <= t + 1e-12:
-            cmd = pending.popleft()[1]
+        pending_pop_due(pq, ix, t, cmd)
 
     events = list(stack.events)
     t_stage = _stage_time(events)
+    t_touch = _none_if_nan(m[M_T_TOUCH])
+    z_release, z_min = float(m[M_Z_RELEASE]), float(m[M_Z_MIN])
+    att_n, h_n = m[M_ATT_N], m[M_H_N]
     metrics: dict[str, float] = {
-        "peak_acc_imu": peak["acc_imu"],
-        "peak_acc_truth": peak["acc_truth"],
-        "peak_rate_imu": peak["rate_imu"],
-        "peak_rate_truth": peak["rate_truth"],
-        "peak_speed_truth": peak["speed_truth"],
+        "peak_acc_imu": float(m[M_ACC_IMU]),
+        "peak_acc_truth": float(m[M_ACC_TRUTH]),
+        "peak_rate_imu": float(m[M_RATE_IMU]),
+        "peak_rate_truth": float(m[M_RATE_TRUTH]),
+        "peak_speed_truth": float(m[M_SPEED_TRUTH]),
         "height_release": z_release,
         "height_min": z_min if math.isfinite(z_min) else math.nan,
         "height_lost": (z_release - z_min) if math.isfinite(z_min) else math.nan,
         "t_ground_contact": (t_touch - t_release) if t_touch is not None else math.nan,
-        "att_err_rms_deg": math.degrees(math.sqrt(att_err_sq / att_err_n)) if att_err_n else math.nan,
-        "height_err_rms": math.sqrt(h_err_sq / h_err_n) if h_err_n else math.nan,
+        "att_err_rms_deg": math.degrees(math.sqrt(m[M_ATT_SQ] / att_n)) if att_n else math.nan,
+        "height_err_rms": math.sqrt(m[M_H_SQ] / h_n) if h_n else math.nan,
         "hold_height_err_max": monitor.max_height_err if monitor.final_stage == 3 and monitor.t_final is not None else math.nan,
         "hold_lock_dist_max": monitor.max_lock_dist if monitor.final_stage == 5 and monitor.t_final is not None else math.nan,
         "n_locks": float(monitor.n_locks),
@@ -455,19 +528,6 @@ def _save_frame(folder: Path, frame: ImageFrame, i: int) -> None:
 
     folder.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(folder / f"frame_{i:04d}_t{frame.t:.3f}.png"), frame.image)
-
-
-def _tilt_error(q_hat, q_true) -> float:
-    """Angle between the estimated and true gravity directions in body axes, rad (quaternions as 4 floats).
-
-    Heading is not observable from the IMU (the estimate's yaw is arbitrary), so the
-    comparison is of q⁻¹ ⊙ e_z (the third row of R_WB), which does not depend on it.
-    """
-    aw, ax, ay, az = q_hat
-    bw, bx, by, bz = q_true
-    c = (4.0 * (ax * az - aw * ay) * (bx * bz - bw * by) + 4.0 * (ay * az + aw * ax) * (by * bz + bw * bx)
-         + (1.0 - 2.0 * (ax * ax + ay * ay)) * (1.0 - 2.0 * (bx * bx + by * by)))  # fmt: skip
-    return math.acos(max(-1.0, min(1.0, c)))
 
 
 def _log_row(t: float, truth, tel: dict[str, float], world) -> dict[str, float]:

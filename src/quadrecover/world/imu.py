@@ -182,11 +182,15 @@ class Imu:
         self._noise = np.empty((0, 12))  # standard normals, drawn in blocks (cheaper than per sample)
         self._i = 0
 
-    def sample(self, truth: TruthState, t: float, rng: np.random.Generator) -> ImuSample:
-        i = self._i
-        if i >= self._noise.shape[0]:
+    def ensure_noise(self, rng: np.random.Generator) -> None:
+        """Draw the next block of standard normals when the current one is used up."""
+        if self._i >= self._noise.shape[0]:
             self._noise = rng.standard_normal((_BLOCK, 12))
-            i = 0
+            self._i = 0
+
+    def sample(self, truth: TruthState, t: float, rng: np.random.Generator) -> ImuSample:
+        self.ensure_noise(rng)
+        i = self._i
         self._i = i + 1
         b = np.empty(6)  # one allocation, two views
         measure(truth.q_WB, truth.a_W, truth.omega_B, truth.alpha_B, self._st, self._noise, i, b)

@@ -172,10 +172,14 @@ class Rangefinder:
         self._u = np.empty((0, 4))  # uniforms (dropout, outlier, outlier value, noise), drawn in blocks
         self._i = 0
 
-    def sample(self, truth: TruthState, t: float, rng: np.random.Generator) -> RangeSample:
+    def ensure_uniforms(self, rng: np.random.Generator) -> None:
+        """Draw the next block of uniforms when the current one is used up."""
         if self._i >= self._u.shape[0]:
             self._u = rng.random((_BLOCK, 4))
             self._i = 0
+
+    def sample(self, truth: TruthState, t: float, rng: np.random.Generator) -> RangeSample:
+        self.ensure_uniforms(rng)
         u = self._u[self._i]
         self._i += 1
         return RangeSample(t, range_measure(truth.q_WB, truth.p_W, self._geo, u[0], u[1], u[2], u[3]))
