@@ -16,6 +16,7 @@ from ..messages import ImuSample, RangeSample
 from ..vehicle import G, load_vehicle
 from .control.allocation import Mixer, allocate_thrusts
 from .control.attitude import attitude_rates
+from . import tick as tk
 from .stack import OnboardConfig, OnboardStack
 
 IMU_DT = 0.002  # s, 500 Hz
@@ -66,6 +67,21 @@ def _tick_bench(name: str, stage: int, gyro, acc, n: int, note: str) -> BenchRes
     return res
 
 
+def _kernel_bench(stack: OnboardStack, t: float, n: int) -> BenchResult:
+    """tick.stack_tick alone, called from Python (what update_imu spends beyond its wrapper;
+    the compiled flight loop calls it without the call overhead)."""
+    att, lau, hf, sup = stack.attitude, stack.launch, stack.height, stack.supervisor
+    args = (stack._S, stack._ks, stack._law, att.st, att.pp, lau.st, lau.buf, lau.pp, hf.st, hf.pp, sup.st, sup.pp, sup.tr, stack._ev)
+    clock = [t]
+
+    def tick():
+        clock[0] += IMU_DT
+        tk.stack_tick(*args, clock[0], 0.001, -0.002, 0.0005, 0.02, -0.01, G)
+
+    res = time_per_call("on-board tick, stage 3, the compiled kernel alone (tick.stack_tick)", tick, n)
+    return BenchResult(res.name, res.median, res.p90, res.unit, res.n, f"in stage {int(stack.stage)}")
+
+
 def run_benchmarks() -> list[BenchResult]:
     n = 20000
     out = [
@@ -83,7 +99,8 @@ def run_benchmarks() -> list[BenchResult]:
         ),
     ]
     rng = np.random.default_rng(1)
-    stack, _ = stack_in_stage(3, rng)
+    stack, t = stack_in_stage(3, rng)
+    out.append(_kernel_bench(stack, t, n))
     out.append(time_per_call("on-board telemetry() record", stack.telemetry, n, "per IMU tick in the sim log"))
     gains = stack.config.control.attitude
     q = (math.cos(1.3), math.sin(1.3) * 0.6, math.sin(1.3) * 0.8, 0.0)

@@ -5,7 +5,9 @@
 (Sec. III-B), the position controller (8)–(9), the attitude controller (10)–(20), the
 body-rate controller (21) and the rotor allocation (6)–(7). ``update_range`` runs the
 height-filter update (28); ``update_image`` hands camera frames to the visual-inertial
-estimate (issue 4), if one is plugged in.
+estimate (issue 4), if one is plugged in. The numerics of a tick are compiled kernels on
+state vectors (``tick.py``: the estimators, the supervisor with the stack's entry actions,
+``control/law.py``); this class feeds them, keeps the event log and talks to vision.
 
 Which estimate feeds the controllers, per stage (paper Sec. IV-B, Fig. 6–8):
 
