@@ -12,7 +12,8 @@ Stages (``Stage``) and the guard that leaves each one, with the paper's threshol
 A stage whose exit condition already holds is left in the same tick ("stages 1, 2 and 4 might
 be skipped entirely"), so one ``update`` can enter several stages; every entry is an event.
 
-Entry actions (explicit, in ``_ENTRY``; the stack implements them through ``StageActions``):
+Entry actions (``Supervisor.update`` calls them through ``StageActions``; the on-board stack's
+compiled tick, ``onboard/tick.py``, applies its own after each entry):
 entering 2 initialises the height filter; entering 3 takes the current height as reference;
 entering 5 locks position and heading; leaving 4–5 downwards resets vision so that it
 re-initialises.
