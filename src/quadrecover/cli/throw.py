@@ -83,9 +83,10 @@ def run(args) -> int:
     vo = settings["vo"]
     out.mkdir(parents=True, exist_ok=True)
     console.print(f"[bold]throw[/] {label}, vo={vo}, controller={settings['controller']}")
-    cache = Path(__file__).resolve().parents[1] / "world" / "__pycache__"
-    if not any(cache.glob("*.nbi")):  # numba's on-disk cache of the world kernels
-        console.print("[dim]first run here: compiling the world's kernels (numba, about 10 s, cached after)[/]")
+    root = Path(__file__).resolve().parents[1]
+    cached = [any((root / room / "__pycache__").glob("*.nbi")) for room in ("world", "onboard")]
+    if not all(cached):  # numba's on-disk cache of the world's and the on-board tick's kernels
+        console.print("[dim]first run here: compiling the world's and the on-board kernels (numba, about 30 s, cached after)[/]")
     result = run_throw(
         scenario,
         record=True,
