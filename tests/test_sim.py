@@ -110,19 +110,47 @@ def test_a_textureless_patch_laid_in_flight_is_kept_for_the_plots():
 
 
 @pytest.mark.parametrize(
-    "index, overrides",
-    [(2, None), (5, {"control.thrust.stage1_thrust": "paper", "control.allocation.collective_from_yaw": False})],
+    "index, overrides, latency",
+    [
+        (2, None, None),
+        (5, {"control.thrust.stage1_thrust": "paper", "control.allocation.collective_from_yaw": False}, None),
+        (2, None, 0.05),  # 25 commands on the link at once
+    ],
 )
-def test_compiled_flight_loop_flies_as_the_python_loop(monkeypatch, index, overrides):
+def test_compiled_flight_loop_flies_as_the_python_loop(monkeypatch, index, overrides, latency):
     """Without vision run_throw hands free flight to the compiled loop (simloop.fly_free);
     the Python loop must give the same throw bit for bit: outcome, metrics (peaks, heights,
-    errors, hold), events. The second case touches the ground (the crash path)."""
+    errors, hold), events. The second case touches the ground (the crash path), the third
+    has a long link latency (the vehicle then crashes too)."""
+    from dataclasses import replace
+
     from quadrecover import sim
     from quadrecover.world.scenario import throw_for_index
 
     scenario = throw_for_index("outdoor", 0, index)
-    fast = sim.run_throw(scenario, seed=index, duration=3.0, config_overrides=overrides)
+    criteria = load_criteria() if latency is None else replace(load_criteria(), link_latency=latency)
+    fast = sim.run_throw(scenario, seed=index, duration=3.0, config_overrides=overrides, criteria=criteria)
     monkeypatch.setattr(sim._CompiledFlight, "of", staticmethod(lambda *a: None))
-    slow = sim.run_throw(scenario, seed=index, duration=3.0, config_overrides=overrides)
+    slow = sim.run_throw(scenario, seed=index, duration=3.0, config_overrides=overrides, criteria=criteria)
     assert fast.summary() == slow.summary()
-    assert (fast.outcome is Outcome.CRASHED) == (index == 5)
+    assert (fast.outcome is Outcome.CRASHED) == (index == 5 or latency is not None)
+
+
+def test_link_fifo_delivers_every_command_after_the_latency():
+    """The autopilot link (simloop.pending_*): one command per physics step, each reaches the
+    motors exactly ``latency`` later and in order; none is dropped at a long latency."""
+    from quadrecover.simloop import IX_SIZE, pending_pop_due, pending_push, pending_rows
+
+    dt, latency = 0.001, 0.05
+    pq = np.zeros((pending_rows(latency, dt), 5))
+    ix = np.zeros(IX_SIZE, dtype=np.int64)
+    cmd = np.zeros(4)
+    seen = []
+    for n in range(1, 400):
+        t = n * dt
+        pending_push(pq, ix, t + latency, np.full(4, float(n)))
+        pending_pop_due(pq, ix, t, cmd)
+        seen.append(cmd[0])
+    # the command pushed at step n acts from step n + 50 on (0 before the first arrives)
+    assert seen[:50] == [0.0] * 50
+    assert seen[50:] == [float(n - 50) for n in range(51, 400)]

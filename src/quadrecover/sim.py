@@ -38,9 +38,9 @@ from .onboard.tick import S_N_EV
 from .simloop import (
     FLY_NAN, IX_IMU_ROW, IX_N, IX_N_IMPACTS, IX_RANGE_ROW, IX_SIZE,
     M_ACC_IMU, M_ACC_TRUTH, M_ATT_N, M_ATT_SQ, M_H_N, M_H_SQ, M_N_IMU, M_RATE_IMU, M_RATE_TRUTH,
-    M_SPEED_TRUTH, M_T_TOUCH, M_Z_MIN, M_Z_RELEASE, PENDING_ROWS, TELEMETRY_DECIMATION,
+    M_SPEED_TRUTH, M_T_TOUCH, M_Z_MIN, M_Z_RELEASE, TELEMETRY_DECIMATION,
     fly_free, hold_height, new_measures, observe_estimates, observe_imu, observe_truth,
-    pending_pop_due, pending_push,
+    pending_pop_due, pending_push, pending_rows,
 )  # fmt: skip
 from .vehicle import VehicleParams, load_vehicle
 
@@ -379,7 +379,7 @@ def run_throw(
     t_end = t_release + duration
     cmd = np.full(4, vehicle.thrust_min)  # N, what the motors are commanded now
     # Commands travel over the autopilot link: a FIFO of (time they take effect, thrusts).
-    pq = np.zeros((PENDING_ROWS, 5))
+    pq = np.zeros((pending_rows(criteria.link_latency, world.dt), 5))
     ix = np.zeros(IX_SIZE, dtype=np.int64)
     m = new_measures()  # peaks, heights, error sums, IMU samples, touch-down (M_*)
     fast = _CompiledFlight.of(world, stack, monitor, criteria) if not (record or camera is not None) else None

@@ -131,12 +131,17 @@ def tilt_error(q_hat, q_true):
 
 
 # ---- rotor commands on their way over the autopilot link: a FIFO of (time they take effect, f1..f4)
-PENDING_ROWS = 64
+
+
+def pending_rows(latency: float, dt: float) -> int:
+    """FIFO rows that never fill: at most one command per physics step dt is on the link."""
+    return max(8, int(math.ceil(latency / dt)) + 2)
 
 
 @njit(cache=True)
 def pending_push(pq, ix, t, f):
-    """Append (t, f) to the FIFO pq (ix[IX_HEAD], ix[IX_COUNT]); a full FIFO drops its oldest."""
+    """Append (t, f) to the FIFO pq (ix[IX_HEAD], ix[IX_COUNT]; sized by ``pending_rows``, so
+    it does not fill: if it did, its oldest command would be dropped)."""
     rows = pq.shape[0]
     if ix[IX_COUNT] == rows:
         ix[IX_HEAD] = (ix[IX_HEAD] + 1) % rows
