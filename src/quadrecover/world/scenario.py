@@ -38,6 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from ..config import PARAMS_DIR, ConfigError, check_nonnegative, check_positive, from_mapping, load_yaml
 from ..geometry import q_conj, q_exp, q_from_axis_angle, q_log, q_mul, q_mul_f
@@ -331,9 +332,13 @@ def _smootherstep(u: float) -> tuple[float, float, float]:
     return u2 * u * (10.0 + u * (-15.0 + 6.0 * u)), 30.0 * u2 * (1.0 - u) ** 2, 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
 
 
-# Small float helpers (the hand is evaluated at every IMU sample while held: no numpy here).
+# Small float helpers (the hand is evaluated at every IMU sample while held: no numpy here;
+# compiled, numba without fast-math, so that the hand's pose below is one call).
+
+_qmul = njit(cache=True)(q_mul_f)  # geometry's Hamilton product, compiled
 
 
+@njit(cache=True)
 def _qexp(x: float, y: float, z: float):
     """Unit quaternion of the rotation vector (x, y, z)."""
     th = math.sqrt(x * x + y * y + z * z)
@@ -343,10 +348,12 @@ def _qexp(x: float, y: float, z: float):
     return (math.cos(0.5 * th), x * s, y * s, z * s)
 
 
+@njit(cache=True)
 def _cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
+@njit(cache=True)
 def _rot_inv(q, v):
     """q⁻¹ ⊙ v (world to body) for a unit quaternion q."""
     w, x, y, z = q
@@ -357,6 +364,7 @@ def _rot_inv(q, v):
     return (v[0] + w * tx + (y * tz - z * ty), v[1] + w * ty + (z * tx - x * tz), v[2] + w * tz + (x * ty - y * tx))
 
 
+@njit(cache=True)
 def _jr_times(phi, v):
     """J_r(φ) v, with J_r the right Jacobian of SO(3): body rate ω = J_r(φ) φ̇ of the rotation Exp(φ)."""
     th2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
@@ -368,6 +376,54 @@ def _jr_times(phi, v):
     c1 = _cross(phi, v)
     c2 = _cross(phi, c1)
     return (v[0] - a * c1[0] + b * c2[0], v[1] - a * c1[1] + b * c2[1], v[2] - a * c1[2] + b * c2[2])
+
+
+@njit(cache=True)
+def _segment_pose(p0, dp, q0, rho, sg, d1, d2, wt0, dwt_, wb0, dwb_):
+    """The base pose of a hand segment (min-jerk from its start to its end): s = sg, ṡ = d1,
+    s̈ = d2 of the smootherstep; with the tremor and bob weights and their rates."""
+    p = (p0[0] + sg * dp[0], p0[1] + sg * dp[1], p0[2] + sg * dp[2])
+    v = (d1 * dp[0], d1 * dp[1], d1 * dp[2])
+    a = (d2 * dp[0], d2 * dp[1], d2 * dp[2])
+    q = _qmul(q0, _qexp(sg * rho[0], sg * rho[1], sg * rho[2]))
+    w_seg = (d1 * rho[0], d1 * rho[1], d1 * rho[2])
+    dw_seg = (d2 * rho[0], d2 * rho[1], d2 * rho[2])
+    return p, v, a, q, w_seg, dw_seg, wt0 + sg * dwt_, d1 * dwt_, d2 * dwt_, wb0 + sg * dwb_, d1 * dwb_, d2 * dwb_
+
+
+@njit(cache=True)
+def _tremor_pose(p, v, a, q, w_seg, dw_seg, wt, dwt, ddwt, wb, dwb, ddwb, sn, cs, A, bw, t):
+    """The segment pose with tremor and sway (weight wt; their sums sn = [x, φ, ẍ, φ̈],
+    cs = [ẋ, φ̇]) and the walking bob (weight wb, amplitude A, angular rate bw): product rule
+    on each. Returns the flat hand state [p v a q ω ω̇]."""
+    sb, cb = math.sin(bw * t), math.cos(bw * t)
+    bz, dbz, ddbz = A * sb, A * bw * cb, -A * bw * bw * sb
+    px = p[0] + wt * sn[0]
+    py = p[1] + wt * sn[1]
+    pz = p[2] + wt * sn[2] + wb * bz
+    vx = v[0] + dwt * sn[0] + wt * cs[0]
+    vy = v[1] + dwt * sn[1] + wt * cs[1]
+    vz = v[2] + dwt * sn[2] + wt * cs[2] + dwb * bz + wb * dbz
+    ax = a[0] + ddwt * sn[0] + 2.0 * dwt * cs[0] + wt * sn[6]
+    ay = a[1] + ddwt * sn[1] + 2.0 * dwt * cs[1] + wt * sn[7]
+    az = a[2] + ddwt * sn[2] + 2.0 * dwt * cs[2] + wt * sn[8] + ddwb * bz + 2.0 * dwb * dbz + wb * ddbz
+    psi = (wt * sn[3], wt * sn[4], wt * sn[5])
+    dpsi = (dwt * sn[3] + wt * cs[3], dwt * sn[4] + wt * cs[4], dwt * sn[5] + wt * cs[5])
+    ddpsi = (ddwt * sn[3] + 2.0 * dwt * cs[3] + wt * sn[9], ddwt * sn[4] + 2.0 * dwt * cs[4] + wt * sn[10],
+             ddwt * sn[5] + 2.0 * dwt * cs[5] + wt * sn[11])  # fmt: skip
+    # q = q_seg ⊗ Exp(ψ): ω = R(ψ)ᵀ ω_seg + J_r(ψ) ψ̇,  ω̇ ≈ R(ψ)ᵀ ω̇_seg − (J_r ψ̇) × (R(ψ)ᵀ ω_seg) + J_r ψ̈
+    e = _qexp(psi[0], psi[1], psi[2])
+    w_rot = _rot_inv(e, w_seg)
+    w_psi = _jr_times(psi, dpsi)
+    dw_rot = _rot_inv(e, dw_seg)
+    c = _cross(w_psi, w_rot)
+    j2 = _jr_times(psi, ddpsi)
+    qw, qx, qy, qz = _qmul(q, e)
+    return (
+        px, py, pz, vx, vy, vz, ax, ay, az, qw, qx, qy, qz,
+        w_rot[0] + w_psi[0], w_rot[1] + w_psi[1], w_rot[2] + w_psi[2],
+        dw_rot[0] - c[0] + j2[0], dw_rot[1] - c[1] + j2[1], dw_rot[2] - c[2] + j2[2],
+    )  # fmt: skip
 
 
 @dataclass(frozen=True, slots=True)
@@ -483,42 +539,13 @@ class HandPath:
             t0, T, p0, dp, q0, rho, wt0, dwt_, wb0, dwb_ = self._segs[max(bisect_right(self._starts, t) - 1, 0)]
             u = min(max((t - t0) / T, 0.0), 1.0)
             sg, dsg, ddsg = _smootherstep(u)
-            d1, d2 = dsg / T, ddsg / (T * T)
-            p = (p0[0] + sg * dp[0], p0[1] + sg * dp[1], p0[2] + sg * dp[2])
-            v = (d1 * dp[0], d1 * dp[1], d1 * dp[2])
-            a = (d2 * dp[0], d2 * dp[1], d2 * dp[2])
-            q = q_mul_f(q0, _qexp(sg * rho[0], sg * rho[1], sg * rho[2]))
-            w_seg = (d1 * rho[0], d1 * rho[1], d1 * rho[2])
-            dw_seg = (d2 * rho[0], d2 * rho[1], d2 * rho[2])
-            wt, dwt, ddwt = wt0 + sg * dwt_, d1 * dwt_, d2 * dwt_
-            wb, dwb, ddwb = wb0 + sg * dwb_, d1 * dwb_, d2 * dwb_
+            p, v, a, q, w_seg, dw_seg, wt, dwt, ddwt, wb, dwb, ddwb = _segment_pose(
+                p0, dp, q0, rho, sg, dsg / T, ddsg / (T * T), wt0, dwt_, wb0, dwb_
+            )
         if wt == 0.0 and dwt == 0.0 and ddwt == 0.0 and wb == 0.0 and dwb == 0.0 and ddwb == 0.0:
             return (*p, *v, *a, *q, *w_seg, *dw_seg)
         # tremor and sway (weight wt), walking bob (weight wb, vertical): product rule on each
         arg = self._omega * t + self._phase
         sn = self._m_sin @ np.sin(arg)
         cs = self._m_cos @ np.cos(arg)
-        x, phi, ddx, ddphi = sn[0:3].tolist(), sn[3:6].tolist(), sn[6:9].tolist(), sn[9:12].tolist()
-        dx, dphi = cs[0:3].tolist(), cs[3:6].tolist()
-        A, bw = self.hand.bob_amp, self._bob_w
-        sb, cb = math.sin(bw * t), math.cos(bw * t)
-        bz, dbz, ddbz = A * sb, A * bw * cb, -A * bw * bw * sb
-        p = tuple(p[i] + wt * x[i] for i in range(3))
-        v = tuple(v[i] + dwt * x[i] + wt * dx[i] for i in range(3))
-        a = tuple(a[i] + ddwt * x[i] + 2.0 * dwt * dx[i] + wt * ddx[i] for i in range(3))
-        p = (p[0], p[1], p[2] + wb * bz)
-        v = (v[0], v[1], v[2] + dwb * bz + wb * dbz)
-        a = (a[0], a[1], a[2] + ddwb * bz + 2.0 * dwb * dbz + wb * ddbz)
-        psi = tuple(wt * phi[i] for i in range(3))
-        dpsi = tuple(dwt * phi[i] + wt * dphi[i] for i in range(3))
-        ddpsi = tuple(ddwt * phi[i] + 2.0 * dwt * dphi[i] + wt * ddphi[i] for i in range(3))
-        # q = q_seg ⊗ Exp(ψ): ω = R(ψ)ᵀ ω_seg + J_r(ψ) ψ̇,  ω̇ ≈ R(ψ)ᵀ ω̇_seg − (J_r ψ̇) × (R(ψ)ᵀ ω_seg) + J_r ψ̈
-        e = _qexp(*psi)
-        w_rot = _rot_inv(e, w_seg)
-        w_psi = _jr_times(psi, dpsi)
-        dw_rot = _rot_inv(e, dw_seg)
-        c = _cross(w_psi, w_rot)
-        j2 = _jr_times(psi, ddpsi)
-        omega = (w_rot[0] + w_psi[0], w_rot[1] + w_psi[1], w_rot[2] + w_psi[2])
-        alpha = (dw_rot[0] - c[0] + j2[0], dw_rot[1] - c[1] + j2[1], dw_rot[2] - c[2] + j2[2])
-        return (*p, *v, *a, *q_mul_f(q, e), *omega, *alpha)
+        return _tremor_pose(p, v, a, q, w_seg, dw_seg, wt, dwt, ddwt, wb, dwb, ddwb, sn, cs, self.hand.bob_amp, self._bob_w, t)
