@@ -43,3 +43,22 @@ def test_bad_value_names_the_field():
     del data["kappa"]
     with pytest.raises(ConfigError, match="vehicle.kappa"):
         from_mapping(VehicleParams, data, "vehicle")
+
+
+def test_load_yaml_parses_once_but_sees_edits_and_returns_copies(tmp_path):
+    """load_yaml keeps parsed texts per process: a caller changing its copy changes nothing
+    for the next caller, and an edited file is parsed again."""
+    from quadrecover.config import ConfigError, load_yaml
+
+    f = tmp_path / "p.yaml"
+    f.write_text("a:\n  b: 1.0\n")
+    first = load_yaml(f)
+    first["a"]["b"] = 99.0
+    assert load_yaml(f) == {"a": {"b": 1.0}}
+    f.write_text("a:\n  b: 2.5\n")
+    assert load_yaml(f) == {"a": {"b": 2.5}}
+    f.write_text("a: [1, 2\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_yaml(f)
+    with pytest.raises(ConfigError, match="not found"):
+        load_yaml(tmp_path / "missing.yaml")

@@ -7,6 +7,7 @@ missing key, or a value of the wrong kind, raises ``ConfigError`` naming ``secti
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from pathlib import Path
@@ -111,17 +112,26 @@ def to_mapping(obj: Any) -> dict[str, Any]:
 
 
 def load_yaml(path: str | Path) -> dict[str, Any]:
+    """The mapping in a YAML file (a fresh copy: callers may change it). A text is parsed once
+    per process (a campaign flies thousands of throws on the same 8 files)."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
-    try:
-        data = yaml.load(path.read_text(), Loader=_LOADER)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: top level must be a mapping")
-    return data
+    text = path.read_text()
+    data = _PARSED.get(text)
+    if data is None:
+        try:
+            data = yaml.load(text, Loader=_LOADER)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: top level must be a mapping")
+        if len(_PARSED) < 256:
+            _PARSED[text] = data
+    return copy.deepcopy(data)
 
+
+_PARSED: dict[str, dict[str, Any]] = {}  # load_yaml's parsed texts
 
 PARAMS_DIR = Path(__file__).with_name("params")
 # libyaml's parser when PyYAML has it (the same documents, ~10x faster: a throw loads 8 files)
