@@ -29,7 +29,7 @@ from numba import njit
 
 from ..vehicle import G
 from .control._quat import heading
-from .control.law import K_SIZE, PHASE_NONE, control_law
+from .control.law import PHASE_NONE, control_law
 from .estimation import attitude as att
 from .estimation import height as hgt
 from .recovery import launch as lch
@@ -276,4 +276,4 @@ def stack_tick(S, ks, k, a_st, a_pp, l_st, l_buf, l_pp, h_st, h_pp, s_st, s_pp, 
     return store_law(S, out), int(S[S_N_EV])
 
 
-assert K_SIZE > 0 and TR_ROWS <= EV_ROWS
+assert TR_ROWS <= EV_ROWS  # a tick's stage entries fit in the event buffer
