@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 IDENTITY_Q = np.array([1.0, 0.0, 0.0, 0.0])
 E_Z = np.array([0.0, 0.0, 1.0])
@@ -29,6 +30,11 @@ def q_mul_f(q1, q2) -> tuple[float, float, float, float]:
         w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
         w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
     )
+
+
+# q_mul_f compiled (numba, no fast-math: the same IEEE results), for the compiled kernels of
+# the world (the hand) and of the on-board stack (control/_quat.py)
+q_mul_k = njit(cache=True)(q_mul_f)
 
 
 def q_mul(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:

@@ -188,6 +188,7 @@ def fly_free(
     ``imu_sched``, ``range_sched``: [t0, period, n, t_next] of each sensor; ``last_cmd``: the
     stack's last command (N, 4), kept when a sample is dropped or the law fails."""
     imu_out = np.empty(6)
+    b = np.empty(S_WIND0)  # the truth at a sample time
     while True:
         if ix[IX_IMU_ROW] >= noise.shape[0] or ix[IX_RANGE_ROW] >= uniforms.shape[0]:
             return FLY_REFILL
@@ -217,7 +218,7 @@ def fly_free(
                 return FLY_DONE
             continue
         # ---- the truth at the sample time (World.truth), the samples (World._sample_due)
-        b = s[:S_WIND0].copy()  # [p v q ω | a (3) | q̇ (4) | α (3) | f (4)]
+        b[:] = s[:S_WIND0]  # [p v q ω | a (3) | q̇ (4) | α (3) | f (4)]
         if ground[0] != 0.0:
             contact_acceleration(b, kv)
         p, v, q, omega, a_W, alpha = b[0:3], b[3:6], b[6:10], b[10:13], b[13:16], b[20:23]

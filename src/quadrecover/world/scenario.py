@@ -41,7 +41,7 @@ import numpy as np
 from numba import njit
 
 from ..config import PARAMS_DIR, ConfigError, check_nonnegative, check_positive, from_mapping, load_yaml
-from ..geometry import q_conj, q_exp, q_from_axis_angle, q_log, q_mul, q_mul_f
+from ..geometry import q_conj, q_exp, q_from_axis_angle, q_log, q_mul, q_mul_f, q_mul_k
 
 DEG = math.pi / 180.0
 MIN_PUSH_DURATION = 0.15  # s, shortest push (a flick of the arm). Assumption.
@@ -335,8 +335,6 @@ def _smootherstep(u: float) -> tuple[float, float, float]:
 # Small float helpers (the hand is evaluated at every IMU sample while held: no numpy here;
 # compiled, numba without fast-math, so that the hand's pose below is one call).
 
-_qmul = njit(cache=True)(q_mul_f)  # geometry's Hamilton product, compiled
-
 
 @njit(cache=True)
 def _qexp(x: float, y: float, z: float):
@@ -385,7 +383,7 @@ def _segment_pose(p0, dp, q0, rho, sg, d1, d2, wt0, dwt_, wb0, dwb_):
     p = (p0[0] + sg * dp[0], p0[1] + sg * dp[1], p0[2] + sg * dp[2])
     v = (d1 * dp[0], d1 * dp[1], d1 * dp[2])
     a = (d2 * dp[0], d2 * dp[1], d2 * dp[2])
-    q = _qmul(q0, _qexp(sg * rho[0], sg * rho[1], sg * rho[2]))
+    q = q_mul_k(q0, _qexp(sg * rho[0], sg * rho[1], sg * rho[2]))
     w_seg = (d1 * rho[0], d1 * rho[1], d1 * rho[2])
     dw_seg = (d2 * rho[0], d2 * rho[1], d2 * rho[2])
     return p, v, a, q, w_seg, dw_seg, wt0 + sg * dwt_, d1 * dwt_, d2 * dwt_, wb0 + sg * dwb_, d1 * dwb_, d2 * dwb_
@@ -418,7 +416,7 @@ def _tremor_pose(p, v, a, q, w_seg, dw_seg, wt, dwt, ddwt, wb, dwb, ddwb, sn, cs
     dw_rot = _rot_inv(e, dw_seg)
     c = _cross(w_psi, w_rot)
     j2 = _jr_times(psi, ddpsi)
-    qw, qx, qy, qz = _qmul(q, e)
+    qw, qx, qy, qz = q_mul_k(q, e)
     return (
         px, py, pz, vx, vy, vz, ax, ay, az, qw, qx, qy, qz,
         w_rot[0] + w_psi[0], w_rot[1] + w_psi[1], w_rot[2] + w_psi[2],

@@ -15,7 +15,7 @@ import math
 
 from numba import njit
 
-from ...geometry import q_mul_f
+from ...geometry import q_mul_k
 
 Quat = tuple[float, float, float, float]
 Vec3 = tuple[float, float, float]
@@ -23,8 +23,8 @@ Vec3 = tuple[float, float, float]
 IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
 
 
-# Hamilton product a ⊗ b on float tuples (one implementation, in geometry, compiled here)
-qmul = njit(cache=True)(q_mul_f)
+# Hamilton product a ⊗ b on float tuples (one implementation, geometry.q_mul_f, compiled there)
+qmul = q_mul_k
 
 
 @njit(cache=True)

@@ -114,11 +114,7 @@ class HeightState:
 
 # Layout of the state vector (floats; flags 0/1, counters exact up to 2^53).
 H_Z, H_Z_DOT, H_INIT, H_T_INIT = 0, 1, 2, 3  # m, m/s, initialised, s (NaN before)
-H_N = 4  # 8 counters, in the order of _COUNTERS
-_COUNTERS = (
-    "n_accepted", "n_rejected_missing", "n_rejected_range", "n_rejected_tilt",
-    "n_rejected_outlier", "n_reinitialized", "n_skipped_predict", "consecutive_outliers",
-)  # fmt: skip
+H_N = 4  # 8 counters (the HeightState fields n_accepted … consecutive_outliers)
 N_ACCEPTED, N_MISSING, N_RANGE, N_TILT, N_OUTLIER, N_REINIT, N_SKIP_PREDICT, H_CONSECUTIVE = range(H_N, H_N + 8)
 H_SIZE = H_N + 8
 
