@@ -35,8 +35,9 @@ from .geometry import roll_pitch_yaw
 from .world.faults import command_for, scheduled_commands
 from .messages import ImageFrame, ImuSample, RangeSample, RotorCommand
 from .onboard.tick import S_N_EV
+from .statevec import optional_slot, slot
 from .simloop import (
-    FLY_NAN, IX_IMU_ROW, IX_N, IX_N_IMPACTS, IX_RANGE_ROW, IX_SIZE,
+    FLY_NAN, H_LEFT_AT, H_MAX_ERR, H_T_FINAL, IX_IMU_ROW, IX_N, IX_N_IMPACTS, IX_RANGE_ROW, IX_SIZE,
     M_ACC_IMU, M_ACC_TRUTH, M_ATT_N, M_ATT_SQ, M_H_N, M_H_SQ, M_N_IMU, M_RATE_IMU, M_RATE_TRUTH,
     M_SPEED_TRUTH, M_T_TOUCH, M_Z_MIN, M_Z_RELEASE, TELEMETRY_DECIMATION,
     fly_free, hold_height, new_measures, observe_estimates, observe_imu, observe_truth,
@@ -175,10 +176,9 @@ class HoldMonitor:
     def __init__(self, criteria: SuccessCriteria, final_stage: int):
         self.c = criteria
         self.final_stage = final_stage
-        # first entry into the final stage (NaN: none), m: stage-3 runs' largest |z − z_ref|,
-        # time the hold bound was broken (NaN: never); stage-3 runs update it in
+        # t_final, max_height_err, left_at (layout simloop.H_*); stage-3 runs update it in
         # ``simloop.hold_height`` (the compiled flight loop calls it too)
-        self.h = np.array([math.nan, 0.0, math.nan])
+        self.st = np.array([math.nan, 0.0, math.nan])
         self.n_locks = 0  # entries into stage 5 (vision runs)
         self.max_lock_dist = 0.0  # m, vision runs, over the current hold window
         self.held_at: float | None = None  # time a full hold window was completed
@@ -187,31 +187,15 @@ class HoldMonitor:
         self._window_ok = False
         self._prev_stage = 0
 
-    @property
-    def t_final(self) -> float | None:
-        return _none_if_nan(self.h[0])
-
-    @t_final.setter
-    def t_final(self, t: float | None) -> None:
-        self.h[0] = math.nan if t is None else t
-
-    @property
-    def left_at(self) -> float | None:
-        return _none_if_nan(self.h[2])
-
-    @left_at.setter
-    def left_at(self, t: float | None) -> None:
-        self.h[2] = math.nan if t is None else t
-
-    @property
-    def max_height_err(self) -> float:
-        return float(self.h[1])
+    t_final = optional_slot(H_T_FINAL, "s, first entry into the final stage (None: not yet)")
+    max_height_err = slot(H_MAX_ERR, float, "m, stage-3 runs: the largest |z − z_ref| after settling")
+    left_at = optional_slot(H_LEFT_AT, "s, when the hold bound was broken (None: never)")
 
     def update(self, t: float, stage: int, z_ref: float, truth) -> None:
         entered = stage == self.final_stage and self._prev_stage != self.final_stage
         self._prev_stage = stage
         if self.final_stage == 3:
-            hold_height(self.h, t, stage, z_ref, float(truth.p_W[2]), self.c.settle_time, self.c.height_tolerance)
+            hold_height(self.st, t, stage, z_ref, float(truth.p_W[2]), self.c.settle_time, self.c.height_tolerance)
             return
         if self.held_at is not None:
             return
@@ -322,7 +306,7 @@ class _CompiledFlight:
         try:
             code = fly_free(
                 w._s, w._kv, w.dt, t_stop, t_release, self.ground, self.impacts, cmd, pq, ix, latency, m,
-                self.monitor.h, self.c.settle_time, self.c.height_tolerance,
+                self.monitor.st, self.c.settle_time, self.c.height_tolerance,
                 self.sched[0], imu.sensor._st, imu.sensor._noise, self.sched[1], rf.sensor._geo, rf.sensor._u,
                 self.last_cmd, self.idle,
                 st._S, st._ks, st._law, att.st, att.pp, lau.st, lau.buf, lau.pp, hf.st, hf.pp,

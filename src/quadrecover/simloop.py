@@ -32,22 +32,26 @@ from .world.rangefinder import range_measure
 TELEMETRY_DECIMATION = 5
 
 
+# sim.HoldMonitor's state vector: first entry into the final stage (NaN: none), the largest
+# height error (m, stage-3 runs), when the hold bound was broken (NaN: never)
+H_T_FINAL, H_MAX_ERR, H_LEFT_AT = 0, 1, 2
+
+
 @njit(cache=True)
 def hold_height(h, t, stage, z_ref, z_true, settle_time, tolerance):
-    """Stage-3 runs (``sim.HoldMonitor.h``: first entry into stage 3, largest error, bound
-    broken at): from ``settle_time`` after stage 3 is first entered, the largest
-    |z_true − z_ref| and the first time it exceeded ``tolerance``."""
-    if h[0] != h[0]:
+    """Stage-3 runs: from ``settle_time`` after stage 3 is first entered, the largest
+    |z_true − z_ref| and the first time it exceeded ``tolerance`` (h: layout H_*)."""
+    if h[H_T_FINAL] != h[H_T_FINAL]:
         if stage == 3:
-            h[0] = t
+            h[H_T_FINAL] = t
         return
-    if t < h[0] + settle_time or not math.isfinite(z_ref):
+    if t < h[H_T_FINAL] + settle_time or not math.isfinite(z_ref):
         return
     err = abs(z_true - z_ref)
-    if err > h[1]:
-        h[1] = err
-    if err > tolerance and h[2] != h[2]:
-        h[2] = t
+    if err > h[H_MAX_ERR]:
+        h[H_MAX_ERR] = err
+    if err > tolerance and h[H_LEFT_AT] != h[H_LEFT_AT]:
+        h[H_LEFT_AT] = t
 
 
 # ---- what the loop measures, in one float vector (the compiled flight loop fills it too)

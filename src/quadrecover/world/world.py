@@ -72,6 +72,13 @@ def default_sensors() -> list:
 _F64 = np.dtype(np.float64)
 
 
+def _as_command(cmd) -> np.ndarray:
+    """Rotor thrust commands as the float64 array the compiled step reads (no copy if it is one)."""
+    if type(cmd) is not np.ndarray or cmd.dtype is not _F64:
+        cmd = np.asarray(cmd, dtype=np.float64)
+    return cmd
+
+
 class _Scheduled:
     __slots__ = ("sensor", "rng", "t0", "period", "n", "t_next")
 
@@ -184,9 +191,7 @@ class World:
 
     def step(self, thrust_cmd_N) -> list:
         """Advance one physics step with rotor thrust commands (N, 4); return the messages due in it."""
-        cmd = thrust_cmd_N
-        if type(cmd) is not np.ndarray or cmd.dtype is not _F64:
-            cmd = np.asarray(cmd, dtype=np.float64)
+        cmd = _as_command(thrust_cmd_N)
         n = self._n
         if self._free:  # one compiled RK4 step with ground contact: the hot loop
             if self._gusty:
@@ -212,9 +217,7 @@ class World:
         free flight without gusts the steps are one compiled call. Returns the messages due."""
         if not self._free or self._gusty or self._t_next == math.inf:
             return self.step(thrust_cmd_N)
-        cmd = thrust_cmd_N
-        if type(cmd) is not np.ndarray or cmd.dtype is not _F64:
-            cmd = np.asarray(cmd, dtype=np.float64)
+        cmd = _as_command(thrust_cmd_N)
         k, impact = dyn.physics_steps(self._s, cmd, self._kv, self._n, self.dt, self._t_next, t_stop)
         self._n = n = self._n + k
         if impact >= 0.0:  # the last step touched the ground; the ones before did not

@@ -50,7 +50,7 @@ from ..control.allocation import Mixer, allocate_thrusts
 from ..control.attitude import attitude_rates
 from ..control.position import GainMask, collective_thrust, desired_acceleration, limit_acceleration
 from ..control.rates import body_torque
-from ..estimation.attitude import A_B, AttitudeEstimator
+from ..estimation.attitude import AttitudeEstimator
 from ..estimation.height import HeightFilter
 
 NAN = math.nan
@@ -367,7 +367,7 @@ class ArduPilotThrowStack:
             c_des = collective_thrust(a_des, q)  # (9)
         if c_des > ctl.thrust.c_max:
             c_des = ctl.thrust.c_max
-        bx, by, bz = att.st[A_B : A_B + 3].tolist()
+        bx, by, bz = att.bias_B.tolist()
         omega_B = (gx - bx, gy - by, gz - bz)
         omega_des = attitude_rates(q, a_des, NAN, ctl.attitude)  # (10)–(15), heading free
         tau = body_torque(omega_des, omega_B, self._J, ctl.rates)  # (21)

@@ -48,6 +48,7 @@ from numba import njit
 
 from ...config import ConfigError, check_nonnegative, check_positive, check_range
 from ...messages import ImuSample
+from ...statevec import slot
 
 
 @dataclass(frozen=True, slots=True)
@@ -306,10 +307,6 @@ def _correct(st, pp, ax, ay, az):
     return True
 
 
-def _counter(i: int):
-    return property(lambda self: int(self.st[i]), lambda self, v: self.st.__setitem__(i, float(v)))
-
-
 class AttitudeEstimator:
     """Quaternion attitude estimate q_WB from gyro and accelerometer, (22)–(26).
 
@@ -326,30 +323,23 @@ class AttitudeEstimator:
     def reset(self) -> None:
         self.st[:] = new_attitude_state()
 
-    n_samples = _counter(N_SAMPLES)
-    n_corrections = _counter(N_CORRECTIONS)
-    n_skipped_nonfinite_gyro = _counter(N_SKIP_GYRO)
-    n_skipped_nonfinite_acc = _counter(N_SKIP_ACC)
-    n_skipped_time = _counter(N_SKIP_TIME)
-    n_gaps = _counter(N_GAPS)
-    n_outliers = _counter(N_OUTLIERS)  # gated samples rejected because β > outlier_angle
-    n_relevelled = _counter(N_RELEVELLED)  # full corrections after outlier_reinit_samples outliers in a row
+    n_samples = slot(N_SAMPLES, int)
+    n_corrections = slot(N_CORRECTIONS, int)
+    n_skipped_nonfinite_gyro = slot(N_SKIP_GYRO, int)
+    n_skipped_nonfinite_acc = slot(N_SKIP_ACC, int)
+    n_skipped_time = slot(N_SKIP_TIME, int)
+    n_gaps = slot(N_GAPS, int)
+    n_outliers = slot(N_OUTLIERS, int)  # gated samples rejected because β > outlier_angle
+    n_relevelled = slot(N_RELEVELLED, int)  # full corrections after outlier_reinit_samples outliers in a row
 
-    @property
-    def last_corrected(self) -> bool:
-        """Whether the last update applied (23)–(26)."""
-        return bool(self.st[A_LAST_CORRECTED])
-
-    @property
-    def in_flight(self) -> bool:
+    last_corrected = slot(A_LAST_CORRECTED, bool, "Whether the last update applied (23)–(26).")
+    in_flight = slot(
+        A_IN_FLIGHT,
+        bool,
         """Set by the stack at launch. In free flight the specific force is thrust plus rotor
         drag, not -g: a drifting vehicle's drag reads as tilt and passes the gate, so the
-        correction gain drops to k_corr_flight (beyond the paper; see estimation.yaml)."""
-        return bool(self.st[A_IN_FLIGHT])
-
-    @in_flight.setter
-    def in_flight(self, value: bool) -> None:
-        self.st[A_IN_FLIGHT] = 1.0 if value else 0.0
+        correction gain drops to k_corr_flight (beyond the paper; see estimation.yaml).""",
+    )
 
     # ------------------------------------------------------------------ read-outs
     @property

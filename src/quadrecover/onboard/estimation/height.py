@@ -37,6 +37,7 @@ from numba import njit
 
 from ...config import ConfigError, check_positive, check_range
 from ...messages import RangeSample
+from ...statevec import slot
 
 
 def _floats(v) -> list[float]:
@@ -210,10 +211,6 @@ def height_update(st, pp, distance, qx, qy):
     return True
 
 
-def _field(i: int, kind=float):
-    return property(lambda self: kind(self.st[i]), lambda self, v: self.st.__setitem__(i, float(v)))
-
-
 class HeightFilter:
     """Fixed-gain Kalman filter (27)–(28) on height above ground and vertical velocity.
 
@@ -230,18 +227,18 @@ class HeightFilter:
     def reset(self) -> None:
         height_reset(self.st)
 
-    z = _field(H_Z)  # m, height of the range sensor above ground, world z up
-    z_dot = _field(H_Z_DOT)  # m/s
-    initialized = _field(H_INIT, bool)
-    t_init = _field(H_T_INIT)
-    n_accepted = _field(N_ACCEPTED, int)
-    n_rejected_missing = _field(N_MISSING, int)
-    n_rejected_range = _field(N_RANGE, int)
-    n_rejected_tilt = _field(N_TILT, int)
-    n_rejected_outlier = _field(N_OUTLIER, int)
-    n_reinitialized = _field(N_REINIT, int)
-    n_skipped_predict = _field(N_SKIP_PREDICT, int)
-    consecutive_outliers = _field(H_CONSECUTIVE, int)
+    z = slot(H_Z)  # m, height of the range sensor above ground, world z up
+    z_dot = slot(H_Z_DOT)  # m/s
+    initialized = slot(H_INIT, bool)
+    t_init = slot(H_T_INIT)
+    n_accepted = slot(N_ACCEPTED, int)
+    n_rejected_missing = slot(N_MISSING, int)
+    n_rejected_range = slot(N_RANGE, int)
+    n_rejected_tilt = slot(N_TILT, int)
+    n_rejected_outlier = slot(N_OUTLIER, int)
+    n_reinitialized = slot(N_REINIT, int)
+    n_skipped_predict = slot(N_SKIP_PREDICT, int)
+    consecutive_outliers = slot(H_CONSECUTIVE, int)
 
     def initialize(self, z: float, t: float, z_dot: float = 0.0) -> None:
         """Start the filter at height z (m) and vertical velocity z_dot (m/s) at time t."""

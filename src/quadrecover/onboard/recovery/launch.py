@@ -40,6 +40,7 @@ from numba import njit
 
 from ...config import ConfigError, check_finite, check_positive, check_range
 from ...messages import ImuSample
+from ...statevec import optional_slot, slot
 
 
 @dataclass(frozen=True, slots=True)
@@ -264,10 +265,6 @@ def launch_update(st, buf, pp, t, gx, gy, gz, ax, ay, az):
     return True
 
 
-def _read(i: int, kind=float):
-    return property(lambda self: kind(self.st[i]))
-
-
 class LaunchDetector:
     """Moving-window test of (29), optionally on the lever-arm-compensated accelerometer, and
     optionally a shorter window with a stricter threshold (either fires).
@@ -286,19 +283,15 @@ class LaunchDetector:
         """Forget the window and re-arm (``launched`` False)."""
         self.st[:] = new_launch_state()[0]
 
-    launched = _read(L_LAUNCHED, bool)
-    n_samples = _read(L_N_SAMPLES, int)
-    n_skipped_nonfinite = _read(L_N_SKIP_NONFINITE, int)
-    n_skipped_time = _read(L_N_SKIP_TIME, int)
-    last_mean = _read(L_LAST_MEAN)  # m/s², ||ã||_mean of the last update (NaN while not covered)
-    last_norm = _read(L_LAST_NORM)  # m/s², (compensated) norm of the last sample
-    last_fast_mean = _read(L_LAST_FAST_MEAN)  # m/s², mean over fast_window (NaN while off or not covered)
+    launched = slot(L_LAUNCHED, bool)
+    n_samples = slot(L_N_SAMPLES, int)
+    n_skipped_nonfinite = slot(L_N_SKIP_NONFINITE, int)
+    n_skipped_time = slot(L_N_SKIP_TIME, int)
+    last_mean = slot(L_LAST_MEAN)  # m/s², ||ã||_mean of the last update (NaN while not covered)
+    last_norm = slot(L_LAST_NORM)  # m/s², (compensated) norm of the last sample
+    last_fast_mean = slot(L_LAST_FAST_MEAN)  # m/s², mean over fast_window (NaN while off or not covered)
 
-    @property
-    def t_launch(self) -> float | None:
-        """s, time of the sample the launch was detected on (None before)."""
-        t = float(self.st[L_T_LAUNCH])
-        return t if t == t else None
+    t_launch = optional_slot(L_T_LAUNCH, "s, time of the sample the launch was detected on (None before).")
 
     @property
     def fired_by(self) -> str:
