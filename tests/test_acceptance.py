@@ -31,7 +31,9 @@ def _failures(df) -> str:
 @pytest.fixture(scope="module")
 def outdoor_stage3(tmp_path_factory):
     """Issue 3: 100 outdoor-envelope throws (upside down and 800 deg/s included), stages 1-3 only."""
-    return fly(tmp_path_factory.mktemp("outdoor"), envelope="outdoor", throws=100, seed=0, vo="none", duration=6.0)
+    return fly(
+        tmp_path_factory.mktemp("outdoor"), envelope="outdoor", throws=100, seed=0, vo="none", duration=6.0
+    )
 
 
 def test_issue3_outdoor_throws_reach_stage3_and_hold_height(outdoor_stage3):
@@ -52,7 +54,7 @@ def test_issue3_envelope_reaches_the_papers_extremes(outdoor_stage3):
     df = outdoor_stage3
     assert (df.m_peak_rate_truth > np.radians(700)).any()
     assert (df.m_peak_acc_truth > 35.0).any()
-    upside_down = df.sc_release_q_WB_1 ** 2 + df.sc_release_q_WB_2 ** 2 > 0.5  # tilt > 90 deg
+    upside_down = df.sc_release_q_WB_1**2 + df.sc_release_q_WB_2**2 > 0.5  # tilt > 90 deg
     assert upside_down.sum() >= 30
     assert df.loc[upside_down, "success"].mean() > 0.85
 
@@ -66,7 +68,9 @@ def test_issue3_launch_detected_within_100ms_of_every_release(outdoor_stage3):
 @pytest.fixture(scope="module")
 def indoor_lock(tmp_path_factory):
     """Issue 4: 100 indoor-envelope throws with the full stack (own VO + EKF) to position lock."""
-    return fly(tmp_path_factory.mktemp("indoor"), envelope="indoor", throws=100, seed=0, vo="own", duration=8.0)
+    return fly(
+        tmp_path_factory.mktemp("indoor"), envelope="indoor", throws=100, seed=0, vo="own", duration=8.0
+    )
 
 
 def test_issue4_indoor_throws_lock_and_hold(indoor_lock):
@@ -79,14 +83,18 @@ def test_issue4_indoor_throws_lock_and_hold(indoor_lock):
 
 def _after(row, t_from):
     """(t after release, event name, detail) of a stored row's events after ``t_from``."""
-    return [(t - row.t_release, name, detail) for t, name, detail in json.loads(row.events) if t - row.t_release > t_from]
+    return [
+        (t - row.t_release, name, detail)
+        for t, name, detail in json.loads(row.events)
+        if t - row.t_release > t_from
+    ]
 
 
 def _from(row, trigger: str):
     """The row's events from its first ``trigger`` event 5 s after release on, or None."""
     ev = _after(row, 4.99)
     names = [name for _, name, _ in ev]
-    return ev[names.index(trigger):] if trigger in names else None
+    return ev[names.index(trigger) :] if trigger in names else None
 
 
 def _relocked(events) -> bool:
@@ -120,8 +128,15 @@ def test_issue4_commanded_flip_loses_vision_and_relocks(tmp_path, fault):
 def test_issue4_textureless_patch_loses_vision_and_relocks_beyond_it(tmp_path):
     """Commanded across a textureless patch 5 s after release: tracking is lost over it, the
     vehicle holds height (stage 3), re-initialises vision beyond it and locks again."""
-    df = fly(tmp_path / "patch", envelope="indoor", throws=30, seed=0, vo="own", duration=14.0,
-             faults=("textureless_patch",))
+    df = fly(
+        tmp_path / "patch",
+        envelope="indoor",
+        throws=30,
+        seed=0,
+        vo="own",
+        duration=14.0,
+        faults=("textureless_patch",),
+    )
     moved = lost = relocked = 0
     for _, row in df.iterrows():
         after_move = _from(row, "move")
@@ -140,15 +155,24 @@ def test_issue4_textureless_patch_loses_vision_and_relocks_beyond_it(tmp_path):
 def test_issue4_blackout_after_lock_reinitialises_and_relocks(tmp_path):
     """A 0.5 s camera blackout 4 s after release (after lock): vision is re-initialised in
     flight and the vehicle locks again, without touching the ground."""
-    df = fly(tmp_path / "blackout", envelope="indoor", throws=50, seed=0, vo="own", duration=10.0,
-             faults=("camera_blackout",))
+    df = fly(
+        tmp_path / "blackout",
+        envelope="indoor",
+        throws=50,
+        seed=0,
+        vo="own",
+        duration=10.0,
+        faults=("camera_blackout",),
+    )
     t_blackout = 4.0
     relocked = locked_before = 0
     for _, row in df.iterrows():
         events = json.loads(row.events)
         stage_events = [(t - row.t_release, name) for t, name, _ in events if name.startswith("stage ")]
         locked_before += any(name == "stage 5" and t < t_blackout for t, name in stage_events)
-        fell_back = any(t > t_blackout and name in ("stage 1", "stage 2", "stage 3") for t, name in stage_events)
+        fell_back = any(
+            t > t_blackout and name in ("stage 1", "stage 2", "stage 3") for t, name in stage_events
+        )
         late_lock = any(name == "stage 5" and t > t_blackout for t, name in stage_events)
         ends_locked = bool(stage_events) and stage_events[-1][1] == "stage 5"
         relocked += int(fell_back and late_lock and ends_locked and row.outcome != "crashed")

@@ -35,7 +35,11 @@ def test_product_composes_rotations():
 
 def test_rot_to_q_round_trip_including_half_turns():
     rng = np.random.default_rng(3)
-    qs = [random_q(rng) for _ in range(50)] + [np.array([0.0, 1, 0, 0]), np.array([0.0, 0, 1, 0]), np.array([0.0, 0, 0, 1])]
+    qs = [random_q(rng) for _ in range(50)] + [
+        np.array([0.0, 1, 0, 0]),
+        np.array([0.0, 0, 1, 0]),
+        np.array([0.0, 0, 0, 1]),
+    ]
     for q in qs:
         assert g.q_angle(g.rot_to_q(g.q_to_rot(q)), q) < 1e-9
 

@@ -39,14 +39,20 @@ def test_stage3_height_error_after_settling_is_not_held():
 def test_large_error_during_settling_does_not_count():
     c = load_criteria()
     m = HoldMonitor(c, final_stage=3)
-    _feed(m, [(1.0 + 0.5 * c.settle_time, 3, 1.0, (0, 0, 2.0))] + [(t, 3, 1.0, (0, 0, 1.0)) for t in np.arange(1.0 + c.settle_time, 4, 0.01)])
+    _feed(
+        m,
+        [(1.0 + 0.5 * c.settle_time, 3, 1.0, (0, 0, 2.0))]
+        + [(t, 3, 1.0, (0, 0, 1.0)) for t in np.arange(1.0 + c.settle_time, 4, 0.01)],
+    )
     assert m.held(4.0)
 
 
 def test_stage5_lock_radius_and_window():
     c = load_criteria()
     m = HoldMonitor(c, final_stage=5)
-    _feed(m, [(t, 5, 1.0, (0.05 * (t - 2.0), 0, 1.0)) for t in np.arange(2.0, 2.0 + c.hold_window + 0.1, 0.01)])
+    _feed(
+        m, [(t, 5, 1.0, (0.05 * (t - 2.0), 0, 1.0)) for t in np.arange(2.0, 2.0 + c.hold_window + 0.1, 0.01)]
+    )
     assert m.held(2.0 + c.hold_window + 0.1)  # drifts 0.15 m in the window: inside the radius
     m2 = HoldMonitor(c, final_stage=5)
     _feed(m2, [(t, 5, 1.0, (0.5 * (t - 2.0), 0, 1.0)) for t in np.arange(2.0, 5.5, 0.01)])
@@ -55,7 +61,10 @@ def test_stage5_lock_radius_and_window():
     m3 = HoldMonitor(c, final_stage=5)
     _feed(m3, [(t, 5, 1.0, (0, 0, 1.0)) for t in np.arange(2.0, 3.0, 0.01)])
     assert not m3.held(3.0)
-    assert _classify(m3, 3.0, {3: 1.0, 4: 1.5, 5: 2.0}, None, False, "") == (Outcome.TIMEOUT, "hold_window_incomplete")
+    assert _classify(m3, 3.0, {3: 1.0, 4: 1.5, 5: 2.0}, None, False, "") == (
+        Outcome.TIMEOUT,
+        "hold_window_incomplete",
+    )
 
 
 def test_ground_contact_nan_and_error_classes():
@@ -65,7 +74,10 @@ def test_ground_contact_nan_and_error_classes():
     assert _classify(m, 5.0, {1: 0.1}, None, True, "")[0] is Outcome.NAN
     assert _classify(m, 5.0, {1: 0.1}, None, False, "ValueError: x")[0] is Outcome.ERROR
     m5 = HoldMonitor(c, final_stage=5)
-    assert _classify(m5, 5.0, {1: 0.1, 2: 0.3, 3: 0.6}, None, False, "") == (Outcome.TIMEOUT, "vision_never_initialised")
+    assert _classify(m5, 5.0, {1: 0.1, 2: 0.3, 3: 0.6}, None, False, "") == (
+        Outcome.TIMEOUT,
+        "vision_never_initialised",
+    )
 
 
 def test_stage5_relock_after_fallback_can_still_recover():

@@ -7,8 +7,8 @@ every room's ``run_benchmarks()`` and prints medians, so ratios are measured in 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -23,7 +23,9 @@ class BenchResult:
     note: str = ""  # the target it is compared with, e.g. "aim <= 30 us"
 
 
-def time_per_call(name: str, fn: Callable[[], object], n: int, note: str = "", warmup: int = 10) -> BenchResult:
+def time_per_call(
+    name: str, fn: Callable[[], object], n: int, note: str = "", warmup: int = 10
+) -> BenchResult:
     """Median and p90 wall time of ``fn()`` in microseconds over ``n`` calls."""
     for _ in range(warmup):
         fn()

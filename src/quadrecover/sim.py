@@ -32,18 +32,45 @@ import pandas as pd
 
 from .config import PARAMS_DIR, check_nonnegative, check_positive, from_mapping, load_yaml
 from .geometry import roll_pitch_yaw
-from .world.faults import command_for, scheduled_commands
 from .messages import ImageFrame, ImuSample, RangeSample, RotorCommand
 from .onboard.tick import S_N_EV
-from .statevec import optional_slot, slot
 from .simloop import (
-    FLY_NAN, H_LEFT_AT, H_MAX_ERR, H_T_FINAL, IX_IMU_ROW, IX_N, IX_N_IMPACTS, IX_RANGE_ROW, IX_SIZE,
-    M_ACC_IMU, M_ACC_TRUTH, M_ATT_N, M_ATT_SQ, M_H_N, M_H_SQ, M_N_IMU, M_RATE_IMU, M_RATE_TRUTH,
-    M_SPEED_TRUTH, M_T_TOUCH, M_Z_MIN, M_Z_RELEASE, TELEMETRY_DECIMATION,
-    fly_free, hold_height, new_measures, observe_estimates, observe_imu, observe_truth,
-    pending_pop_due, pending_push, pending_rows,
-)  # fmt: skip
+    FLY_NAN,
+    H_LEFT_AT,
+    H_MAX_ERR,
+    H_T_FINAL,
+    IX_IMU_ROW,
+    IX_N,
+    IX_N_IMPACTS,
+    IX_RANGE_ROW,
+    IX_SIZE,
+    M_ACC_IMU,
+    M_ACC_TRUTH,
+    M_ATT_N,
+    M_ATT_SQ,
+    M_H_N,
+    M_H_SQ,
+    M_N_IMU,
+    M_RATE_IMU,
+    M_RATE_TRUTH,
+    M_SPEED_TRUTH,
+    M_T_TOUCH,
+    M_Z_MIN,
+    M_Z_RELEASE,
+    TELEMETRY_DECIMATION,
+    fly_free,
+    hold_height,
+    new_measures,
+    observe_estimates,
+    observe_imu,
+    observe_truth,
+    pending_pop_due,
+    pending_push,
+    pending_rows,
+)
+from .statevec import optional_slot, slot
 from .vehicle import VehicleParams, load_vehicle
+from .world.faults import command_for, scheduled_commands
 
 
 class Outcome(Enum):
@@ -106,7 +133,10 @@ class ThrowResult:
             "t_release_s": self.t_release,
             "t_stage_s": {str(k): v for k, v in sorted(self.t_stage.items())},
             "t_lock_s": self.t_lock,
-            "metrics": {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in self.metrics.items()},
+            "metrics": {
+                k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in self.metrics.items()
+            },
             "events": [list(e) for e in self.events],
             "textureless_patches": [[list(c) for c in poly] for poly in self.patches],
         }
@@ -138,7 +168,11 @@ def make_stack(vehicle: VehicleParams, *, vo: str, controller: str, config_overr
     from .onboard.stack import OnboardConfig, OnboardStack
 
     if controller == "ardupilot":
-        from .onboard.baselines.ardupilot_throw import ArduPilotThrowStack, load_throw_mode_params, split_overrides
+        from .onboard.baselines.ardupilot_throw import (
+            ArduPilotThrowStack,
+            load_throw_mode_params,
+            split_overrides,
+        )
 
         onboard_ov, mode_ov = split_overrides(config_overrides)
         config = OnboardConfig.load(overrides=onboard_ov or None)
@@ -195,7 +229,9 @@ class HoldMonitor:
         entered = stage == self.final_stage and self._prev_stage != self.final_stage
         self._prev_stage = stage
         if self.final_stage == 3:
-            hold_height(self.st, t, stage, z_ref, float(truth.p_W[2]), self.c.settle_time, self.c.height_tolerance)
+            hold_height(
+                self.st, t, stage, z_ref, float(truth.p_W[2]), self.c.settle_time, self.c.height_tolerance
+            )
             return
         if self.held_at is not None:
             return
@@ -277,13 +313,16 @@ class _CompiledFlight:
         self.idle = np.array(stack._idle)
 
     @staticmethod
-    def of(world, stack, monitor, criteria: SuccessCriteria) -> "_CompiledFlight | None":
+    def of(world, stack, monitor, criteria: SuccessCriteria) -> _CompiledFlight | None:
         from .onboard.stack import OnboardStack
         from .world.imu import Imu
         from .world.rangefinder import Rangefinder
 
         sensors = [type(s.sensor) for s in world._sensors]
-        if not (type(stack) is OnboardStack and stack.vision is None and stack._compiled) or monitor.final_stage != 3:
+        if (
+            not (type(stack) is OnboardStack and stack.vision is None and stack._compiled)
+            or monitor.final_stage != 3
+        ):
             return None
         if sensors != [Imu, Rangefinder] or world._gusty:
             return None
@@ -305,13 +344,44 @@ class _CompiledFlight:
         att, lau, hf, sup = st.attitude, st.launch, st.height, st.supervisor
         try:
             code = fly_free(
-                w._s, w._kv, w.dt, t_stop, t_release, self.ground, self.impacts, cmd, pq, ix, latency, m,
-                self.monitor.st, self.c.settle_time, self.c.height_tolerance,
-                self.sched[0], imu.sensor._st, imu.sensor._noise, self.sched[1], rf.sensor._geo, rf.sensor._u,
-                self.last_cmd, self.idle,
-                st._S, st._ks, st._law, att.st, att.pp, lau.st, lau.buf, lau.pp, hf.st, hf.pp,
-                sup.st, sup.pp, sup.tr, st._ev,
-            )  # fmt: skip
+                w._s,
+                w._kv,
+                w.dt,
+                t_stop,
+                t_release,
+                self.ground,
+                self.impacts,
+                cmd,
+                pq,
+                ix,
+                latency,
+                m,
+                self.monitor.st,
+                self.c.settle_time,
+                self.c.height_tolerance,
+                self.sched[0],
+                imu.sensor._st,
+                imu.sensor._noise,
+                self.sched[1],
+                rf.sensor._geo,
+                rf.sensor._u,
+                self.last_cmd,
+                self.idle,
+                st._S,
+                st._ks,
+                st._law,
+                att.st,
+                att.pp,
+                lau.st,
+                lau.buf,
+                lau.pp,
+                hf.st,
+                hf.pp,
+                sup.st,
+                sup.pp,
+                sup.tr,
+                st._ev,
+            )
         finally:  # hand the state back
             w._n = int(ix[IX_N])
             w._truth = None
@@ -429,7 +499,9 @@ def run_throw(
                     tel = stack.telemetry()
                     stage = int(tel.get("stage", 0))
                     q_hat = (tel["q_w"], tel["q_x"], tel["q_y"], tel["q_z"])
-                    observe_estimates(m, released, stage, q_hat, truth.q_WB, tel.get("z_hat", math.nan), float(truth.p_W[2]))
+                    observe_estimates(
+                        m, released, stage, q_hat, truth.q_WB, tel.get("z_hat", math.nan), float(truth.p_W[2])
+                    )
                     monitor.update(t, stage, tel.get("z_ref", math.nan), truth)
                     if record:
                         rows.append(_log_row(t, truth, tel, world))
@@ -462,8 +534,12 @@ def run_throw(
         "t_ground_contact": (t_touch - t_release) if t_touch is not None else math.nan,
         "att_err_rms_deg": math.degrees(math.sqrt(m[M_ATT_SQ] / att_n)) if att_n else math.nan,
         "height_err_rms": math.sqrt(m[M_H_SQ] / h_n) if h_n else math.nan,
-        "hold_height_err_max": monitor.max_height_err if monitor.final_stage == 3 and monitor.t_final is not None else math.nan,
-        "hold_lock_dist_max": monitor.max_lock_dist if monitor.final_stage == 5 and monitor.t_final is not None else math.nan,
+        "hold_height_err_max": monitor.max_height_err
+        if monitor.final_stage == 3 and monitor.t_final is not None
+        else math.nan,
+        "hold_lock_dist_max": monitor.max_lock_dist
+        if monitor.final_stage == 5 and monitor.t_final is not None
+        else math.nan,
         "n_locks": float(monitor.n_locks),
     }
     for k in range(1, 6):
@@ -475,7 +551,9 @@ def run_throw(
 
     outcome, failure = _classify(monitor, t_end, t_stage, t_touch, nan_seen, error)
     log = pd.DataFrame(rows) if record else None
-    patches = [[(float(x), float(y)) for x, y in poly] for poly in camera.patches] if camera is not None else []
+    patches = (
+        [[(float(x), float(y)) for x, y in poly] for poly in camera.patches] if camera is not None else []
+    )
     return ThrowResult(outcome, failure, t_release, t_stage, t_lock, metrics, events, log, patches)
 
 
@@ -519,12 +597,26 @@ def _log_row(t: float, truth, tel: dict[str, float], world) -> dict[str, float]:
     row = {
         "t": t,
         "phase": {"held": 0.0, "push": 1.0, "free": 2.0}.get(world.phase, -1.0),
-        "x": truth.p_W[0], "y": truth.p_W[1], "z": truth.p_W[2],
-        "vx": truth.v_W[0], "vy": truth.v_W[1], "vz": truth.v_W[2],
-        "qw": truth.q_WB[0], "qx": truth.q_WB[1], "qy": truth.q_WB[2], "qz": truth.q_WB[3],
-        "p": truth.omega_B[0], "q": truth.omega_B[1], "r": truth.omega_B[2],
-        "roll": roll, "pitch": pitch, "yaw": yaw,
-        "f1": truth.thrusts[0], "f2": truth.thrusts[1], "f3": truth.thrusts[2], "f4": truth.thrusts[3],
+        "x": truth.p_W[0],
+        "y": truth.p_W[1],
+        "z": truth.p_W[2],
+        "vx": truth.v_W[0],
+        "vy": truth.v_W[1],
+        "vz": truth.v_W[2],
+        "qw": truth.q_WB[0],
+        "qx": truth.q_WB[1],
+        "qy": truth.q_WB[2],
+        "qz": truth.q_WB[3],
+        "p": truth.omega_B[0],
+        "q": truth.omega_B[1],
+        "r": truth.omega_B[2],
+        "roll": roll,
+        "pitch": pitch,
+        "yaw": yaw,
+        "f1": truth.thrusts[0],
+        "f2": truth.thrusts[1],
+        "f3": truth.thrusts[2],
+        "f4": truth.thrusts[3],
         "contact": float(world.ground_contact),
     }
     for k, v in tel.items():

@@ -20,9 +20,18 @@ from numba import njit
 from .onboard.estimation.height import H_Z
 from .onboard.recovery.supervisor import SUP_STAGE
 from .onboard.tick import (
-    S_LAW, S_N_EV, S_Q, S_Z_REF, TICK_IDLE, TICK_THRUSTS,
-    drop_imu_sample, imu_sample_ok, nonfinite_event, range_tick, stack_tick,
-)  # fmt: skip
+    S_LAW,
+    S_N_EV,
+    S_Q,
+    S_Z_REF,
+    TICK_IDLE,
+    TICK_THRUSTS,
+    drop_imu_sample,
+    imu_sample_ok,
+    nonfinite_event,
+    range_tick,
+    stack_tick,
+)
 from .world.dynamics import S_WIND0, contact_acceleration, physics_steps
 from .world.imu import measure
 from .world.rangefinder import range_measure
@@ -56,9 +65,20 @@ def hold_height(h, t, stage, z_ref, z_true, settle_time, tolerance):
 
 # ---- what the loop measures, in one float vector (the compiled flight loop fills it too)
 (
-    M_ACC_IMU, M_ACC_TRUTH, M_RATE_IMU, M_RATE_TRUTH, M_SPEED_TRUTH, M_Z_RELEASE, M_Z_MIN,
-    M_ATT_SQ, M_ATT_N, M_H_SQ, M_H_N, M_N_IMU, M_T_TOUCH,
-) = range(13)  # fmt: skip
+    M_ACC_IMU,
+    M_ACC_TRUTH,
+    M_RATE_IMU,
+    M_RATE_TRUTH,
+    M_SPEED_TRUTH,
+    M_Z_RELEASE,
+    M_Z_MIN,
+    M_ATT_SQ,
+    M_ATT_N,
+    M_H_SQ,
+    M_H_N,
+    M_N_IMU,
+    M_T_TOUCH,
+) = range(13)
 M_SIZE = 13
 
 
@@ -129,8 +149,11 @@ def tilt_error(q_hat, q_true):
     """
     aw, ax, ay, az = q_hat[0], q_hat[1], q_hat[2], q_hat[3]
     bw, bx, by, bz = q_true[0], q_true[1], q_true[2], q_true[3]
-    c = (4.0 * (ax * az - aw * ay) * (bx * bz - bw * by) + 4.0 * (ay * az + aw * ax) * (by * bz + bw * bx)
-         + (1.0 - 2.0 * (ax * ax + ay * ay)) * (1.0 - 2.0 * (bx * bx + by * by)))  # fmt: skip
+    c = (
+        4.0 * (ax * az - aw * ay) * (bx * bz - bw * by)
+        + 4.0 * (ay * az + aw * ax) * (by * bz + bw * bx)
+        + (1.0 - 2.0 * (ax * ax + ay * ay)) * (1.0 - 2.0 * (bx * bx + by * by))
+    )
     return math.acos(max(-1.0, min(1.0, c)))
 
 
@@ -178,10 +201,44 @@ FLY_DONE, FLY_REFILL, FLY_EVENTS, FLY_NAN, FLY_IMPACTS = range(5)
 
 @njit(cache=True)
 def fly_free(
-    s, kv, dt, t_stop, t_release, ground, impacts, cmd, pq, ix, latency, m, hold, settle, tolerance,
-    imu_sched, imu_st, noise, range_sched, geo, uniforms, last_cmd, idle,
-    S, ks, k, a_st, a_pp, l_st, l_buf, l_pp, h_st, h_pp, s_st, s_pp, tr, ev,
-):  # fmt: skip
+    s,
+    kv,
+    dt,
+    t_stop,
+    t_release,
+    ground,
+    impacts,
+    cmd,
+    pq,
+    ix,
+    latency,
+    m,
+    hold,
+    settle,
+    tolerance,
+    imu_sched,
+    imu_st,
+    noise,
+    range_sched,
+    geo,
+    uniforms,
+    last_cmd,
+    idle,
+    S,
+    ks,
+    k,
+    a_st,
+    a_pp,
+    l_st,
+    l_buf,
+    l_pp,
+    h_st,
+    h_pp,
+    s_st,
+    s_pp,
+    tr,
+    ev,
+):
     """The simulator's loop (``run_throw``) in free flight without vision, compiled: the world
     (``World.advance``: physics, the IMU and the range sensor with the world's schedules), the
     on-board tick (``OnboardStack.update_imu`` / ``update_range`` through tick.py's kernels),
@@ -245,7 +302,29 @@ def fly_free(
         if imu_due:
             gx, gy, gz, ax, ay, az = imu_out[0], imu_out[1], imu_out[2], imu_out[3], imu_out[4], imu_out[5]
             if imu_sample_ok(S, t, gx, gy, gz, ax, ay, az):
-                code, _ = stack_tick(S, ks, k, a_st, a_pp, l_st, l_buf, l_pp, h_st, h_pp, s_st, s_pp, tr, ev, t, gx, gy, gz, ax, ay, az)
+                code, _ = stack_tick(
+                    S,
+                    ks,
+                    k,
+                    a_st,
+                    a_pp,
+                    l_st,
+                    l_buf,
+                    l_pp,
+                    h_st,
+                    h_pp,
+                    s_st,
+                    s_pp,
+                    tr,
+                    ev,
+                    t,
+                    gx,
+                    gy,
+                    gz,
+                    ax,
+                    ay,
+                    az,
+                )
                 if code == TICK_THRUSTS:
                     last_cmd[:] = S[S_LAW : S_LAW + 4]
                 elif code == TICK_IDLE:

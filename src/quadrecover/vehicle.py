@@ -80,7 +80,7 @@ class VehicleParams:
         return self.mass * G / 4.0
 
     @property
-    def allocation(self) -> "Allocation":
+    def allocation(self) -> Allocation:
         return Allocation.of(self)
 
 
@@ -98,7 +98,7 @@ class Allocation:
     A_inv: np.ndarray = field(repr=False)
 
     @staticmethod
-    def of(params: VehicleParams) -> "Allocation":
+    def of(params: VehicleParams) -> Allocation:
         a = math.sqrt(2.0) / 2.0 * params.arm_length
         k = params.kappa
         A = np.array(

@@ -27,15 +27,36 @@ def _log():
         else:
             dpsi, off = None, None
         q = q_from_rpy(0.0, 0.0, yaw_true)
-        row = {"t": t[k], "x": x[k], "y": y[k], "z": 1.0, "qw": q[0], "qx": q[1], "qy": q[2], "qz": q[3], "est_stage": stage[k]}
+        row = {
+            "t": t[k],
+            "x": x[k],
+            "y": y[k],
+            "z": 1.0,
+            "qw": q[0],
+            "qx": q[1],
+            "qy": q[2],
+            "qz": q[3],
+            "est_stage": stage[k],
+        }
         if dpsi is None:
-            row.update({f"est_vis_p_{a}": math.nan for a in "xyz"} | {f"est_vis_v_{a}": math.nan for a in "xyz"})
+            row.update(
+                {f"est_vis_p_{a}": math.nan for a in "xyz"} | {f"est_vis_v_{a}": math.nan for a in "xyz"}
+            )
             qe = q
         else:
             c, s = math.cos(dpsi), math.sin(dpsi)
             px, py = c * x[k] - s * y[k] + off[0], s * x[k] + c * y[k] + off[1]
             vx, vy = c * 0.5 - s * 0.4 * t[k], s * 0.5 + c * 0.4 * t[k]
-            row.update({"est_vis_p_x": px, "est_vis_p_y": py, "est_vis_p_z": 1.0, "est_vis_v_x": vx, "est_vis_v_y": vy, "est_vis_v_z": 0.0})
+            row.update(
+                {
+                    "est_vis_p_x": px,
+                    "est_vis_p_y": py,
+                    "est_vis_p_z": 1.0,
+                    "est_vis_v_x": vx,
+                    "est_vis_v_y": vy,
+                    "est_vis_v_z": 0.0,
+                }
+            )
             qe = q_from_rpy(0.0, 0.0, yaw_true + dpsi)
         row.update({"est_q_w": qe[0], "est_q_x": qe[1], "est_q_y": qe[2], "est_q_z": qe[3]})
         rows.append(row)

@@ -17,8 +17,16 @@ V = load_vehicle()
 def release(z, vz, tilt=0.0):
     q = q_from_axis_angle(np.array([1.0, 0.0, 0.0]), tilt)
     zero = np.zeros(3)
-    return TruthState(0.0, np.array([0.0, 0.0, z]), np.array([0.0, 0.0, vz]), np.asarray(q, float), zero.copy(),
-                      zero.copy(), zero.copy(), np.full(4, V.thrust_min))
+    return TruthState(
+        0.0,
+        np.array([0.0, 0.0, z]),
+        np.array([0.0, 0.0, vz]),
+        np.asarray(q, float),
+        zero.copy(),
+        zero.copy(),
+        zero.copy(),
+        np.full(4, V.thrust_min),
+    )
 
 
 def test_a_level_release_at_rest_is_held_near_its_height():

@@ -9,10 +9,10 @@ import pytest
 from quadrecover.analysis.limits import (
     IDEAL,
     MOTOR_LAG,
-    detect_29,
     LimitParams,
     ReleaseState,
     alpha_max,
+    detect_29,
     physically_unrecoverable,
     recovery_bound,
     time_to_level,
@@ -189,7 +189,12 @@ def test_variants_only_tighten():
     for _ in range(20):
         q = rng.normal(size=4)
         q /= np.linalg.norm(q)
-        st = ReleaseState(rng.uniform(1.0, 2.0), (0.0, 0.0, rng.uniform(-3.0, 1.0)), tuple(q), tuple(rng.normal(size=3) * 6.0))
+        st = ReleaseState(
+            rng.uniform(1.0, 2.0),
+            (0.0, 0.0, rng.uniform(-3.0, 1.0)),
+            tuple(q),
+            tuple(rng.normal(size=3) * 6.0),
+        )
         ideal = recovery_bound(st, VEHICLE, IDEAL)
         lag = recovery_bound(st, VEHICLE, MOTOR_LAG)
         det = recovery_bound(st, VEHICLE, detect_29(0.04))

@@ -33,7 +33,13 @@ def test_report_has_both_controllers_side_by_side(campaigns):
     _, html, numbers = campaigns
     assert set(numbers["groups"]) == {"outdoor/paper/own", "outdoor/ardupilot/own"}
     text = html.read_text()
-    for name in ("success_rate.png", "time_to_lock.png", "grid_rate_speed.png", "success_vs_tilt.png", "failure_classes.png"):
+    for name in (
+        "success_rate.png",
+        "time_to_lock.png",
+        "grid_rate_speed.png",
+        "success_vs_tilt.png",
+        "failure_classes.png",
+    ):
         assert name in text and (html.parent / name).is_file()
 
 
@@ -53,19 +59,29 @@ def test_report_numbers_equal_those_recomputed_from_the_store(campaigns, control
         durs = [r[0] for r in query(d, f"SELECT dur_stage{s} FROM throws WHERE dur_stage{s} IS NOT NULL")]
         assert g["time_in_stage_s"][str(s)]["median"] == float(np.median(durs))
     # failure classes with the throws to replay
-    rows = query(d, "SELECT failure_class, COUNT(*), MIN(idx) FROM throws WHERE success = 0 GROUP BY failure_class")
-    assert {c: (cnt, lo) for c, cnt, lo in rows} == {c: (f["count"], f["indices"][0]) for c, f in g["failure_classes"].items()}
-    for c, f in g["failure_classes"].items():
+    rows = query(
+        d, "SELECT failure_class, COUNT(*), MIN(idx) FROM throws WHERE success = 0 GROUP BY failure_class"
+    )
+    assert {c: (cnt, lo) for c, cnt, lo in rows} == {
+        c: (f["count"], f["indices"][0]) for c, f in g["failure_classes"].items()
+    }
+    for _c, f in g["failure_classes"].items():
         assert f["replay"] == f"quadrecover throw --campaign {d} --index {f['indices'][0]}"
     # the envelope table over successful throws
-    acc, rate, speed = query(d, "SELECT MAX(m_peak_acc_imu), MAX(m_peak_rate_truth), MAX(m_peak_speed_truth) FROM throws WHERE success = 1")[0]
+    acc, rate, speed = query(
+        d,
+        "SELECT MAX(m_peak_acc_imu), MAX(m_peak_rate_truth), MAX(m_peak_speed_truth) FROM throws WHERE success = 1",
+    )[0]
     env = g["envelope_successful"]
     assert env["max_acc_imu"] == acc and env["max_speed_truth"] == speed
     assert env["max_rate_truth_dps"] == pytest.approx(math.degrees(rate), rel=1e-12)
     # one cell of the rate × speed grid, counted in SQL
     r0, r1 = RATE_BINS_DPS["outdoor"][1:3]
     s0, s1 = SPEED_BINS["outdoor"][0:2]
-    cell_n, cell_k = query(d, f"SELECT COUNT(*), COALESCE(SUM(success), 0) FROM throws WHERE rel_rate_dps >= {r0} AND rel_rate_dps < {r1} AND rel_speed >= {s0} AND rel_speed < {s1}")[0]
+    cell_n, cell_k = query(
+        d,
+        f"SELECT COUNT(*), COALESCE(SUM(success), 0) FROM throws WHERE rel_rate_dps >= {r0} AND rel_rate_dps < {r1} AND rel_speed >= {s0} AND rel_speed < {s1}",
+    )[0]
     assert (g["grid_rate_speed"]["n"][0][1], g["grid_rate_speed"]["k"][0][1]) == (cell_n, cell_k)
     assert sum(map(sum, g["grid_rate_speed"]["n"])) == n
     # and the page shows the same rate
@@ -88,10 +104,19 @@ def test_report_verb_on_a_non_campaign_is_one_line_error(tmp_path, capsys):
 def test_final_stage_is_lock_only_with_vision_on_the_papers_stack(campaigns):
     from quadrecover.analysis.report import final_stage
 
-    assert final_stage("paper", "own") == 5 and final_stage("paper", "none") == 3 and final_stage("ardupilot", "own") == 3
+    assert (
+        final_stage("paper", "own") == 5
+        and final_stage("paper", "none") == 3
+        and final_stage("ardupilot", "own") == 3
+    )
     root, _, numbers = campaigns
     g = numbers["groups"]["outdoor/ardupilot/own"]
-    finals = [r[0] for r in query(root / "ardupilot", "SELECT dt_stage3 FROM throws WHERE success = 1 AND dt_stage3 IS NOT NULL")]
+    finals = [
+        r[0]
+        for r in query(
+            root / "ardupilot", "SELECT dt_stage3 FROM throws WHERE success = 1 AND dt_stage3 IS NOT NULL"
+        )
+    ]
     assert g["final_stage"] == 3 and g["release_to_final_s"]["median"] == float(np.median(finals))
 
 

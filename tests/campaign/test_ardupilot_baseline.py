@@ -79,7 +79,9 @@ def test_spool_up_then_fixed_50_percent_throttle_while_uprighting():
     c_half = PARAMS.upright_throttle * 4 * VEHICLE.thrust_max / VEHICLE.mass
     assert stack.telemetry()["c_des"] == pytest.approx(c_half, rel=1e-12)
     # full righting torque: the allocation keeps roll/pitch first (rotors at idle and full)
-    assert cmd.thrusts.min() == pytest.approx(VEHICLE.thrust_min) and cmd.thrusts.max() == pytest.approx(VEHICLE.thrust_max)
+    assert cmd.thrusts.min() == pytest.approx(VEHICLE.thrust_min) and cmd.thrusts.max() == pytest.approx(
+        VEHICLE.thrust_max
+    )
 
 
 def test_level_vehicle_goes_to_height_stabilise_and_hold():
@@ -124,7 +126,9 @@ def test_throw_mode_overrides_are_split_from_the_stacks():
     from quadrecover.config import ConfigError
     from quadrecover.onboard.baselines.ardupilot_throw import split_overrides
 
-    onboard, mode = split_overrides({"ardupilot_throw.spool_time": 0.0, "ardupilot_throw": {"brake_decel": 5.0}, "control.x": 1})
+    onboard, mode = split_overrides(
+        {"ardupilot_throw.spool_time": 0.0, "ardupilot_throw": {"brake_decel": 5.0}, "control.x": 1}
+    )
     assert onboard == {"control.x": 1} and mode == {"spool_time": 0.0, "brake_decel": 5.0}
     assert load_throw_mode_params(overrides=mode).spool_time == 0.0
     with pytest.raises(ConfigError, match="unknown key"):

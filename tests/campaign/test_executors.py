@@ -22,6 +22,12 @@ def test_dask_local_cluster_equals_local_executor(tmp_path):
     from dask.distributed import LocalCluster
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        run = run_campaign(SPEC, tmp_path / "dask", fly=FakeFlight(SPEC, delay=0.002), scheduler=cluster.scheduler_address, progress=False)
+        run = run_campaign(
+            SPEC,
+            tmp_path / "dask",
+            fly=FakeFlight(SPEC, delay=0.002),
+            scheduler=cluster.scheduler_address,
+            progress=False,
+        )
     assert run.executor == "dask" and run.workers == 2
     assert store_frames_equal(load_results(tmp_path / "dask"), serial_store(tmp_path))

@@ -118,23 +118,67 @@ def test_resume_verb_takes_unspecified_options_from_campaign_json(tmp_path):
 
     from quadrecover.cli.campaign import _spec_from_args
 
-    stored = CampaignSpec(envelope="indoor", throws=40, seed=3, vo="none", controller="ardupilot", duration=5.0)
-    args = argparse.Namespace(envelope=None, throws=None, seed=None, vo=None, controller=None, faults=None, duration=None, overrides=None)
+    stored = CampaignSpec(
+        envelope="indoor", throws=40, seed=3, vo="none", controller="ardupilot", duration=5.0
+    )
+    args = argparse.Namespace(
+        envelope=None,
+        throws=None,
+        seed=None,
+        vo=None,
+        controller=None,
+        faults=None,
+        duration=None,
+        overrides=None,
+    )
     assert _spec_from_args(args, stored) == stored
     args.throws = 80
     assert _spec_from_args(args, stored).throws == 80
-    fresh = _spec_from_args(argparse.Namespace(envelope=None, throws=5, seed=None, vo=None, controller=None, faults=None, duration=None, overrides=None), None)
-    assert (fresh.envelope, fresh.seed, fresh.vo, fresh.controller, fresh.duration) == ("outdoor", 0, "own", "paper", 10.0)
+    fresh = _spec_from_args(
+        argparse.Namespace(
+            envelope=None,
+            throws=5,
+            seed=None,
+            vo=None,
+            controller=None,
+            faults=None,
+            duration=None,
+            overrides=None,
+        ),
+        None,
+    )
+    assert (fresh.envelope, fresh.seed, fresh.vo, fresh.controller, fresh.duration) == (
+        "outdoor",
+        0,
+        "own",
+        "paper",
+        10.0,
+    )
     assert fresh.config_overrides == {}
-    varied = _spec_from_args(argparse.Namespace(envelope=None, throws=5, seed=None, vo="none", controller=None, faults=None, duration=None,
-                                                overrides=["control.thrust.stage1_thrust=paper"]), None)
+    varied = _spec_from_args(
+        argparse.Namespace(
+            envelope=None,
+            throws=5,
+            seed=None,
+            vo="none",
+            controller=None,
+            faults=None,
+            duration=None,
+            overrides=["control.thrust.stage1_thrust=paper"],
+        ),
+        None,
+    )
     assert varied.config_overrides == {"control.thrust.stage1_thrust": "paper"}
-    assert _spec_from_args(argparse.Namespace(**{**vars(args), "throws": None}), varied) == varied  # kept on resume
+    assert (
+        _spec_from_args(argparse.Namespace(**{**vars(args), "throws": None}), varied) == varied
+    )  # kept on resume
 
 
 def test_retry_errors_flies_the_broken_throws_again(tmp_path):
     out = tmp_path / "c"
     run_campaign(SPEC, out, fly=FakeFlight(SPEC, raise_at=4), workers=1, progress=False)
-    run = run_campaign(SPEC, out, fly=FakeFlight(SPEC), workers=1, resume=True, retry_errors=True, progress=False)
+    run = run_campaign(
+        SPEC, out, fly=FakeFlight(SPEC), workers=1, resume=True, retry_errors=True, progress=False
+    )
     assert run.flown == 1
     assert store_frames_equal(load_results(out), uninterrupted(tmp_path))

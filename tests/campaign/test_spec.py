@@ -30,7 +30,13 @@ def test_load_scenario_gives_throw_i_and_its_run_settings(tmp_path):
     run_campaign(spec, tmp_path, fly=FakeFlight(spec), workers=1, progress=False)
     scenario, settings = load_scenario(tmp_path, 3)
     assert scenario == throw_for_index("indoor", 9, 3)
-    assert settings == {"seed": run_seed(9, 3), "vo": "none", "controller": "paper", "duration": 4.0, "config_overrides": None}
+    assert settings == {
+        "seed": run_seed(9, 3),
+        "vo": "none",
+        "controller": "paper",
+        "duration": 4.0,
+        "config_overrides": None,
+    }
     with pytest.raises(ValueError):
         load_scenario(tmp_path, 5)
 
@@ -59,7 +65,13 @@ def test_spec_json_round_trip():
 def test_flatten_scenario_to_scalar_columns():
     row = {}
     flatten("sc", throw_for_index("outdoor", 0, 0), row)
-    assert {"sc_release_height", "sc_release_q_WB_0", "sc_release_q_WB_3", "sc_release_v_W_2", "sc_envelope"} <= set(row)
+    assert {
+        "sc_release_height",
+        "sc_release_q_WB_0",
+        "sc_release_q_WB_3",
+        "sc_release_v_W_2",
+        "sc_envelope",
+    } <= set(row)
     assert all(isinstance(v, (int, float, str)) for v in row.values())
     assert dataclasses.is_dataclass(throw_for_index("outdoor", 0, 0))
 
@@ -68,8 +80,9 @@ def test_campaign_set_parses_yaml_values_and_rejects_malformed_items():
     from quadrecover.cli.campaign import parse_overrides
     from quadrecover.cli.main import UserError
 
-    assert parse_overrides(["control.thrust.stage1_thrust=paper", "stack.parallax_accel=0", "a.b=1.5e-1"]) == {
-        "control.thrust.stage1_thrust": "paper", "stack.parallax_accel": 0, "a.b": 0.15}
+    assert parse_overrides(
+        ["control.thrust.stage1_thrust=paper", "stack.parallax_accel=0", "a.b=1.5e-1"]
+    ) == {"control.thrust.stage1_thrust": "paper", "stack.parallax_accel": 0, "a.b": 0.15}
     for bad in (["nonsense"], ["=3"], ["a.b=[1, 2"]):
         with pytest.raises(UserError):
             parse_overrides(bad)

@@ -11,7 +11,9 @@ from quadrecover.campaign.store import ResultStore, read_frame, store_frames_equ
 def test_store_round_trip_keeps_values_and_nan(tmp_path):
     with ResultStore(tmp_path / "s.sqlite") as store:
         store.append({"idx": 1, "outcome": "crashed", "success": 0, "m_x": math.nan, "dt_lock": math.nan})
-        store.append({"idx": 0, "outcome": "recovered", "success": 1, "m_x": 0.1 + 0.2, "dt_lock": 2.5, "m_new": 3})
+        store.append(
+            {"idx": 0, "outcome": "recovered", "success": 1, "m_x": 0.1 + 0.2, "dt_lock": 2.5, "m_new": 3}
+        )
     df = read_frame(tmp_path / "s.sqlite")
     assert list(df["idx"]) == [0, 1]
     assert df.loc[0, "m_x"] == 0.1 + 0.2  # bit-exact float

@@ -48,7 +48,9 @@ def test_eq22_zero_order_integration_exact_for_constant_rate(interval_mean):
     q0 = random_q(rng)
     omega = np.array([3.0, -7.0, 11.0])  # rad/s, 13.4 rad/s: a tumbling throw
     start_at(est, q0)
-    est.set_state(replace(est.get_state(), omega_last_B=tuple(omega)))  # the previous sample had the same rate
+    est.set_state(
+        replace(est.get_state(), omega_last_B=tuple(omega))
+    )  # the previous sample had the same rate
     n = 500
     for k in range(1, n + 1):
         est.update_imu(ImuSample(k * DT, omega, NO_ACC))
@@ -186,7 +188,11 @@ def test_rest_bias_estimate_converges_to_the_gyro_bias():
     est = AttitudeEstimator(params())
     bias = np.array([0.004, -0.003, 0.006])
     for k in range(3000):
-        est.update_imu(ImuSample(k * DT, bias + rng.normal(0, 0.001, 3), np.array([0.0, 0.0, G]) + rng.normal(0, 0.02, 3)))
+        est.update_imu(
+            ImuSample(
+                k * DT, bias + rng.normal(0, 0.001, 3), np.array([0.0, 0.0, G]) + rng.normal(0, 0.02, 3)
+            )
+        )
     np.testing.assert_allclose(est.bias_B, bias, atol=3e-4)
     np.testing.assert_allclose(est.omega_B, est.get_state().omega_last_B - est.bias_B)
 
@@ -229,7 +235,8 @@ def test_nan_and_bad_time_samples_are_skipped_and_counted():
 def test_split_run_equals_one_run_bit_for_bit():
     rng = np.random.default_rng(10)
     samples = [
-        ImuSample(k * DT, rng.normal(0, 0.3, 3), np.array([0.0, 0.0, G]) + rng.normal(0, 0.5, 3)) for k in range(400)
+        ImuSample(k * DT, rng.normal(0, 0.3, 3), np.array([0.0, 0.0, G]) + rng.normal(0, 0.5, 3))
+        for k in range(400)
     ]
     one = AttitudeEstimator(params())
     for s in samples:

@@ -84,7 +84,9 @@ def test_saturation_scales_roll_pitch_last_keeping_its_direction():
     _, got = wrench(al)
     assert al.rp_scale < 1.0
     assert 0.0 <= al.yaw_scale < 1.0  # yaw only in what room is left
-    np.testing.assert_allclose(got[:2] / np.linalg.norm(got[:2]), tau[:2] / np.linalg.norm(tau[:2]), atol=1e-12)
+    np.testing.assert_allclose(
+        got[:2] / np.linalg.norm(got[:2]), tau[:2] / np.linalg.norm(tau[:2]), atol=1e-12
+    )
     spread = max(al.f1, al.f2, al.f3, al.f4) - min(al.f1, al.f2, al.f3, al.f4)
     assert spread == pytest.approx(V.thrust_max - V.thrust_min)
 

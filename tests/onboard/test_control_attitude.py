@@ -191,7 +191,9 @@ def test_eq20_yaw_error_has_zero_xy():
 
 def test_eq20_yaw_law_turns_towards_the_reference_heading_the_short_way():
     level_heading_0 = LEVEL
-    r = yaw_rate(yaw_error(level_heading_0, (1.0, 0.0, 0.0, 0.0), desired_attitude((0, 0, 1), 0.5)), GAINS.p_yaw)
+    r = yaw_rate(
+        yaw_error(level_heading_0, (1.0, 0.0, 0.0, 0.0), desired_attitude((0, 0, 1), 0.5)), GAINS.p_yaw
+    )
     assert r == pytest.approx(2 * GAINS.p_yaw * math.sin(0.25))
     # 350 deg away is 10 deg the other way
     q = q_from_axis_angle([0, 0, 1], math.radians(175))
@@ -212,7 +214,10 @@ def test_eq10_20_perfect_rate_tracking_converges_from_any_attitude():
     # GIVEN the body rates followed exactly, WHEN integrating (3) from random attitudes
     # (including exactly upside down), THEN body z reaches e_z,des and the heading psi_ref
     rng = np.random.default_rng(8)
-    starts = [random_q(rng) for _ in range(8)] + [q_from_axis_angle([1, 0, 0], math.pi), q_from_axis_angle([0.3, -1, 0], math.pi)]
+    starts = [random_q(rng) for _ in range(8)] + [
+        q_from_axis_angle([1, 0, 0], math.pi),
+        q_from_axis_angle([0.3, -1, 0], math.pi),
+    ]
     dt = 0.002
     for q in starts:
         psi = rng.uniform(-math.pi, math.pi)
@@ -227,10 +232,16 @@ def test_fused_attitude_rates_equal_the_per_equation_composition():
     rng = np.random.default_rng(9)
     lim = AttitudeGains(p_rp=12.0, p_yaw=5.0, omega_xy_max=20.0, omega_z_max=3.0)
     cases = [(random_q(rng), rng.normal(size=3) * 5, rng.uniform(-4, 4)) for _ in range(300)]
-    cases += [(q_from_axis_angle([1, 1, 0], math.pi), (0, 0, 9.81), 0.2), (LEVEL, (0, 0, 9.81), math.nan), (LEVEL, (0, 0, 0), 1.0)]
+    cases += [
+        (q_from_axis_angle([1, 1, 0], math.pi), (0, 0, 9.81), 0.2),
+        (LEVEL, (0, 0, 9.81), math.nan),
+        (LEVEL, (0, 0, 0), 1.0),
+    ]
     for q, a, psi in cases:
         for gains in (GAINS, lim):
-            np.testing.assert_allclose(attitude_rates(q, a, psi, gains), attitude_rates_composed(q, a, psi, gains), atol=1e-9)
+            np.testing.assert_allclose(
+                attitude_rates(q, a, psi, gains), attitude_rates_composed(q, a, psi, gains), atol=1e-9
+            )
 
 
 def test_predicted_attitude_is_the_constant_rate_rotation_ahead():
@@ -242,13 +253,17 @@ def test_predicted_attitude_is_the_constant_rate_rotation_ahead():
     assert predict_attitude(q, (0.0, 0.0, 0.0), T) == tuple(q)
     # tumbling back towards level at 10 rad/s from 100 deg of roll: 0.05 s ahead is 71.4 deg
     q_roll = q_from_rpy(math.radians(100.0), 0.0, 0.0)
-    assert math.degrees(tilt_angle(np.array(predict_attitude(q_roll, (-10.0, 0.0, 0.0), T)))) == pytest.approx(100.0 - math.degrees(0.5))
+    assert math.degrees(
+        tilt_angle(np.array(predict_attitude(q_roll, (-10.0, 0.0, 0.0), T)))
+    ) == pytest.approx(100.0 - math.degrees(0.5))
 
 
 def test_prediction_horizon_is_full_below_the_horizon_and_fades_to_zero_near_level():
     lo = math.radians(20.0)
     assert prediction_horizon(math.radians(170.0), 0.05, lo) == 0.05
     assert prediction_horizon(math.pi / 2, 0.05, lo) == pytest.approx(0.05)
-    assert prediction_horizon(math.radians(55.0), 0.05, lo) == pytest.approx(0.025)  # halfway from 20 to 90 deg
+    assert prediction_horizon(math.radians(55.0), 0.05, lo) == pytest.approx(
+        0.025
+    )  # halfway from 20 to 90 deg
     assert prediction_horizon(math.radians(20.0), 0.05, lo) == 0.0
     assert prediction_horizon(math.radians(5.0), 0.05, lo) == 0.0

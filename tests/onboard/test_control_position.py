@@ -20,9 +20,15 @@ from quadrecover.onboard.control.position import (
 from quadrecover.vehicle import G
 
 GAINS = PositionGains(
-    p_xy=10.0, p_z=15.0, d_xy=4.0, d_z=6.0,
-    max_position_error_xy=100.0, max_position_error_z=100.0,
-    max_velocity_error_xy=100.0, max_velocity_error_z=100.0, d_z_quadratic=0.0,
+    p_xy=10.0,
+    p_z=15.0,
+    d_xy=4.0,
+    d_z=6.0,
+    max_position_error_xy=100.0,
+    max_position_error_z=100.0,
+    max_velocity_error_xy=100.0,
+    max_velocity_error_z=100.0,
+    d_z_quadratic=0.0,
 )
 NAN3 = (math.nan, math.nan, math.nan)
 
@@ -69,11 +75,27 @@ def test_eq8_each_mask_switches_exactly_its_term():
 
 def test_eq8_errors_saturate_before_the_gains():
     gains = PositionGains(10.0, 15.0, 4.0, 6.0, 0.6, 0.3, 1.0, 0.75, 0.0)
-    a = desired_acceleration((10.0, 0.0, 10.0), (0, 0, 0), (0, 0, -10.0), (0, 0, 0), (0, 0, 0), gains, GainMask(True, True, False, True))
+    a = desired_acceleration(
+        (10.0, 0.0, 10.0),
+        (0, 0, 0),
+        (0, 0, -10.0),
+        (0, 0, 0),
+        (0, 0, 0),
+        gains,
+        GainMask(True, True, False, True),
+    )
     assert a[0] == pytest.approx(10.0 * 0.6)
     assert a[2] == pytest.approx(G + 15.0 * 0.3 - 6.0 * 0.75)
     # horizontal errors saturate as a vector, keeping direction
-    a = desired_acceleration((3.0, 4.0, 0.0), (0, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0, 0), gains, GainMask(True, False, False, False))
+    a = desired_acceleration(
+        (3.0, 4.0, 0.0),
+        (0, 0, 0),
+        (0, 0, 0),
+        (0, 0, 0),
+        (0, 0, 0),
+        gains,
+        GainMask(True, False, False, False),
+    )
     assert math.hypot(a[0], a[1]) == pytest.approx(10.0 * 0.6)
     assert a[1] / a[0] == pytest.approx(4.0 / 3.0)
 
@@ -97,7 +119,9 @@ def test_eq9_projects_on_the_current_body_z_axis():
         assert collective_thrust(a, q) == pytest.approx(float(a @ body_z(q)), abs=1e-12)
     # level: c = a_z; 90 deg roll: vertical a_des gives no thrust
     assert collective_thrust((0, 0, G), (1.0, 0.0, 0.0, 0.0)) == pytest.approx(G)
-    assert collective_thrust((0, 0, G), q_from_axis_angle([1, 0, 0], math.pi / 2)) == pytest.approx(0.0, abs=1e-12)
+    assert collective_thrust((0, 0, G), q_from_axis_angle([1, 0, 0], math.pi / 2)) == pytest.approx(
+        0.0, abs=1e-12
+    )
 
 
 def test_gains_reject_negative_or_nonfinite_values():

@@ -29,7 +29,9 @@ def test_eq21_matches_the_matrix_form():
     P = np.diag([GAINS.p_pq, GAINS.p_pq, GAINS.p_r])
     for _ in range(20):
         w_des, w = rng.normal(size=(2, 3)) * 10
-        np.testing.assert_allclose(body_torque(w_des, w, J, GAINS), Jm @ P @ (w_des - w) + np.cross(w, Jm @ w), atol=1e-12)
+        np.testing.assert_allclose(
+            body_torque(w_des, w, J, GAINS), Jm @ P @ (w_des - w) + np.cross(w, Jm @ w), atol=1e-12
+        )
 
 
 def test_eq21_feedback_linearises_the_rotational_dynamics_of_eq4():
@@ -66,9 +68,27 @@ def test_stage1_thrust_paper_and_tilt_shaped():
     from quadrecover.onboard.control.thrust import ThrustParams, stage1_thrust
     from quadrecover.vehicle import G
 
-    paper = ThrustParams(c_max=20.0, c_max_recovery=20.0, stage1_thrust="paper", stage1_tilt_exponent=1.0, stage1_brake_gain=6.0)
-    shaped = ThrustParams(c_max=20.0, c_max_recovery=20.0, stage1_thrust="tilt_shaped", stage1_tilt_exponent=1.0, stage1_brake_gain=6.0)
-    step = ThrustParams(c_max=20.0, c_max_recovery=20.0, stage1_thrust="tilt_shaped", stage1_tilt_exponent=0.0, stage1_brake_gain=6.0)
+    paper = ThrustParams(
+        c_max=20.0,
+        c_max_recovery=20.0,
+        stage1_thrust="paper",
+        stage1_tilt_exponent=1.0,
+        stage1_brake_gain=6.0,
+    )
+    shaped = ThrustParams(
+        c_max=20.0,
+        c_max_recovery=20.0,
+        stage1_thrust="tilt_shaped",
+        stage1_tilt_exponent=1.0,
+        stage1_brake_gain=6.0,
+    )
+    step = ThrustParams(
+        c_max=20.0,
+        c_max_recovery=20.0,
+        stage1_thrust="tilt_shaped",
+        stage1_tilt_exponent=0.0,
+        stage1_brake_gain=6.0,
+    )
     c_idle = 1.116
     for cos_t in (1.0, 0.3, 0.0, -1.0):
         assert stage1_thrust(cos_t, paper, c_idle) == G  # Sec. III-B 1: c = g
@@ -79,4 +99,10 @@ def test_stage1_thrust_paper_and_tilt_shaped():
     assert stage1_thrust(math.cos(1.5), step, c_idle) == pytest.approx(G)  # k = 0: g above the horizon
     assert stage1_thrust(math.cos(1.7), step, c_idle) == c_idle
     with pytest.raises(ConfigError):
-        ThrustParams(c_max=20.0, c_max_recovery=20.0, stage1_thrust="fast", stage1_tilt_exponent=1.0, stage1_brake_gain=6.0)
+        ThrustParams(
+            c_max=20.0,
+            c_max_recovery=20.0,
+            stage1_thrust="fast",
+            stage1_tilt_exponent=1.0,
+            stage1_brake_gain=6.0,
+        )

@@ -53,7 +53,10 @@ def test_onboard_sources_import_nothing_from_world_or_sim():
 
 def test_the_import_walk_resolves_relative_imports():
     # GIVEN a file of quadrecover.onboard.control importing ..world and sim, THEN the walk names them
-    names = _imported_modules("from ...world import World\nfrom ... import sim\nimport quadrecover.sim\n", "quadrecover.onboard.control")
+    names = _imported_modules(
+        "from ...world import World\nfrom ... import sim\nimport quadrecover.sim\n",
+        "quadrecover.onboard.control",
+    )
     assert "quadrecover.world" in names and "quadrecover.sim" in names
     assert all(_forbidden(n) for n in ("quadrecover.world.world", "quadrecover.sim"))
     assert not _forbidden("quadrecover.simulation_free")

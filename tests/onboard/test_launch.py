@@ -64,7 +64,9 @@ def test_eq29_condition_uses_abs_c_idle():
 def free_fall_after_hold(rng, n=1000, n_hold=500):
     """Held still (|a| = g), then released into free fall at t = 1 s, with sensor noise."""
     t = np.arange(n) * DT
-    acc = np.where((t >= n_hold * DT)[:, None], 0.0, G * np.array([0.0, 0.0, 1.0])) + rng.normal(0, 0.2, (n, 3))
+    acc = np.where((t >= n_hold * DT)[:, None], 0.0, G * np.array([0.0, 0.0, 1.0])) + rng.normal(
+        0, 0.2, (n, 3)
+    )
     return t, rng.normal(0, 0.01, (n, 3)), acc
 
 
@@ -133,7 +135,9 @@ def hand_motion(rng, duration):
         f = rng.uniform(0.3, 3.0)
         amp = rng.uniform(0.2, 1.5)
         a_W += amp * np.sin(2 * np.pi * f * t[:, None] + rng.uniform(0, 2 * np.pi, 3))
-        w_B += rng.uniform(0.05, 0.8) * np.sin(2 * np.pi * rng.uniform(0.2, 2.0) * t[:, None] + rng.uniform(0, 2 * np.pi, 3))
+        w_B += rng.uniform(0.05, 0.8) * np.sin(
+            2 * np.pi * rng.uniform(0.2, 2.0) * t[:, None] + rng.uniform(0, 2 * np.pi, 3)
+        )
     for t_down in rng.uniform(1.0, duration - 1.0, 8):  # put down: brief lowering, then impact
         sel = (t >= t_down) & (t < t_down + 0.15)
         a_W[sel, 2] -= 3.0
@@ -163,7 +167,9 @@ def test_lever_arm_compensation_fires_in_a_13_rad_s_tumble_where_eq29_does_not()
     assert 12.0 < np.linalg.norm(w_fall[0]) < 14.0
     gyro = np.vstack([np.zeros((n_rest, 3)), w_fall]) + rng.normal(0, 0.005, (n_rest + n_fall, 3))
     acc_fall = np.array([lever_arm_specific_force(w, wd, R_IMU) for w, wd in zip(w_fall, wd_fall)])
-    acc = np.vstack([np.tile([0.0, 0.0, G], (n_rest, 1)), acc_fall]) + rng.normal(0, 0.2, (n_rest + n_fall, 3))
+    acc = np.vstack([np.tile([0.0, 0.0, G], (n_rest, 1)), acc_fall]) + rng.normal(
+        0, 0.2, (n_rest + n_fall, 3)
+    )
     assert np.linalg.norm(acc_fall, axis=1).mean() > 2.5  # what the IMU reads in free fall
     t = np.arange(n_rest + n_fall) * DT
     t_release = n_rest * DT
@@ -175,7 +181,9 @@ def test_lever_arm_compensation_fires_in_a_13_rad_s_tumble_where_eq29_does_not()
 def test_estimate_lever_arm_recovers_r_from_a_tumble_seeded():
     rng = np.random.default_rng(23)
     w, wd = tumble(np.array([8.0, -9.0, 3.0]), 125)  # 0.25 s ballistic
-    acc = np.array([lever_arm_specific_force(a, b, R_IMU) for a, b in zip(w, wd)]) + rng.normal(0, 0.3, (125, 3))
+    acc = np.array([lever_arm_specific_force(a, b, R_IMU) for a, b in zip(w, wd)]) + rng.normal(
+        0, 0.3, (125, 3)
+    )
     t = np.arange(125) * DT
     fit = estimate_lever_arm(t, w + rng.normal(0, 0.005, (125, 3)), acc)
     np.testing.assert_allclose(fit.r_B, R_IMU, atol=1.5e-3)

@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from test_stack import DT, FakeVision, Feeder, V, new_stack
 
 from quadrecover.config import ConfigError
 from quadrecover.messages import FlipCommand, MoveCommand
@@ -12,8 +13,6 @@ from quadrecover.onboard.mission import Flip, MissionParams, load_mission_data, 
 from quadrecover.onboard.recovery.supervisor import Observation, Stage, Supervisor
 from quadrecover.onboard.stack import OnboardConfig
 from quadrecover.vehicle import G
-
-from test_stack import DT, V, FakeVision, Feeder, new_stack
 
 FLIP = OnboardConfig.load().mission.flip
 
@@ -75,7 +74,9 @@ def test_supervisor_holds_stage1_while_a_manoeuvre_flies():
     from quadrecover.onboard.stack import OnboardConfig
 
     sup = Supervisor(OnboardConfig.load().supervisor)
-    obs = Observation(t=0.0, launched=True, attitude_ok=True, tilt=0.0, omega_xy=0.0, height_ok=True, z_dot=0.0)
+    obs = Observation(
+        t=0.0, launched=True, attitude_ok=True, tilt=0.0, omega_xy=0.0, height_ok=True, z_dot=0.0
+    )
     sup.update(obs)
     assert sup.stage == Stage.HEIGHT
     obs.manoeuvre = True
@@ -197,7 +198,16 @@ def test_stage3_without_vision_initialised_pushes_along_the_heading_for_parallax
     while f.t < t3 + p.parallax_delay + p.parallax_period + p.parallax_time + 0.1:
         f.imu(1, range_m=1.2)
         tel = st.telemetry()
-        axy.append((f.t - t3, math.hypot(tel["a_des_x"], tel["a_des_y"]), tel["a_des_x"], tel["a_des_y"], tel["q_z"], tel["q_w"]))
+        axy.append(
+            (
+                f.t - t3,
+                math.hypot(tel["a_des_x"], tel["a_des_y"]),
+                tel["a_des_x"],
+                tel["a_des_y"],
+                tel["q_z"],
+                tel["q_w"],
+            )
+        )
     pushing = [a for a in axy if a[1] > 1e-9]
     assert pushing and min(a[0] for a in pushing) == pytest.approx(p.parallax_delay, abs=2 * DT)
     assert all(a[1] == pytest.approx(p.parallax_accel) for a in pushing)

@@ -28,7 +28,11 @@ class Feeder:
     def imu(self, n, gyro=(0, 0, 0), acc=(0, 0, G), noise=0.02, range_m=None):
         for k in range(n):
             self.t += DT
-            s = ImuSample(self.t, np.asarray(gyro, float) + self.rng.normal(0, 1e-3, 3), np.asarray(acc, float) + self.rng.normal(0, noise, 3))
+            s = ImuSample(
+                self.t,
+                np.asarray(gyro, float) + self.rng.normal(0, 1e-3, 3),
+                np.asarray(acc, float) + self.rng.normal(0, noise, 3),
+            )
             self.cmds.append(self.stack.update_imu(s))
             if range_m is not None and k % 2 == 0:
                 self.stack.update_range(RangeSample(self.t, range_m))
@@ -48,7 +52,9 @@ def test_config_loads_both_files_and_overrides_are_validated():
     cfg = OnboardConfig.load()
     assert cfg.supervisor.tilt_threshold == pytest.approx(math.radians(20))
     assert cfg.control.thrust.stage1_thrust == "brake"
-    cfg = OnboardConfig.load(overrides={"control.thrust.stage1_thrust": "tilt_shaped", "control": {"rates": {"p_pq": 25.0}}})
+    cfg = OnboardConfig.load(
+        overrides={"control.thrust.stage1_thrust": "tilt_shaped", "control": {"rates": {"p_pq": 25.0}}}
+    )
     assert cfg.control.thrust.stage1_thrust == "tilt_shaped" and cfg.control.rates.p_pq == 25.0
     with pytest.raises(ConfigError, match="stage1_thrust"):
         OnboardConfig.load(overrides={"control.thrust.stage1_thrust": "fast"})
@@ -78,12 +84,16 @@ def test_idle_thrust_before_launch_and_while_held():
         np.testing.assert_array_equal(cmd.thrusts, np.full(4, V.thrust_min))
 
 
-@pytest.mark.parametrize("fast_window, fired_by, latency_ms", [(0.0, "eq29", (30, 50)), (0.025, "fast_window", (15, 25))])
+@pytest.mark.parametrize(
+    "fast_window, fired_by, latency_ms", [(0.0, "eq29", (30, 50)), (0.025, "fast_window", (15, 25))]
+)
 def test_launch_event_names_the_test_that_fired(fast_window, fired_by, latency_ms):
     st = new_stack(**{"launch.fast_window": fast_window})
     f = Feeder(st)
     f.held()
-    t_free = f.t  # free fall at 0.5 m/s² from here: (29) needs ~72 % of its 50 ms, the fast window ~80 % of 25 ms
+    t_free = (
+        f.t
+    )  # free fall at 0.5 m/s² from here: (29) needs ~72 % of its 50 ms, the fast window ~80 % of 25 ms
     f.launch()
     detail = next(d for _, name, d in st.events if name == "launch_detected")
     assert detail.startswith(fired_by + ";")
@@ -102,7 +112,12 @@ def test_throw_level_then_hover_reaches_stage3_with_events_and_reference():
     f.imu(300, range_m=1.2)
     assert st.stage == Stage.HEIGHT
     names = [e[1] for e in st.events]
-    assert names.index("launch_detected") < names.index("stage 1") < names.index("stage 2") < names.index("stage 3")
+    assert (
+        names.index("launch_detected")
+        < names.index("stage 1")
+        < names.index("stage 2")
+        < names.index("stage 3")
+    )
     assert "reference_height" in names
     tel = st.telemetry()
     assert tel["stage"] == 3.0

@@ -11,7 +11,13 @@ from quadrecover.vehicle import G
 
 C_IDLE = 1.116
 RECOVERY = 21.8  # m/s², the stage-1/2 limit (above c_max = 20)
-BRAKE = ThrustParams(c_max=20.0, c_max_recovery=RECOVERY, stage1_thrust="brake", stage1_tilt_exponent=0.0, stage1_brake_gain=6.0)
+BRAKE = ThrustParams(
+    c_max=20.0,
+    c_max_recovery=RECOVERY,
+    stage1_thrust="brake",
+    stage1_tilt_exponent=0.0,
+    stage1_brake_gain=6.0,
+)
 
 
 def test_brake_is_idle_while_the_thrust_axis_points_down():
@@ -43,4 +49,10 @@ def test_brake_without_a_velocity_assumes_a_fall():
 
 def test_brake_gain_must_be_nonnegative():
     with pytest.raises(ConfigError):
-        ThrustParams(c_max=20.0, c_max_recovery=RECOVERY, stage1_thrust="brake", stage1_tilt_exponent=0.0, stage1_brake_gain=-1.0)
+        ThrustParams(
+            c_max=20.0,
+            c_max_recovery=RECOVERY,
+            stage1_thrust="brake",
+            stage1_tilt_exponent=0.0,
+            stage1_brake_gain=-1.0,
+        )

@@ -54,7 +54,9 @@ def tumbling(t, **kw):
 
 
 def level(t, **kw):
-    base = dict(t=t, launched=True, attitude_ok=True, tilt=math.radians(5), omega_xy=1.0, height_ok=False, z_dot=2.0)
+    base = dict(
+        t=t, launched=True, attitude_ok=True, tilt=math.radians(5), omega_xy=1.0, height_ok=False, z_dot=2.0
+    )
     base.update(kw)
     return Observation(**base)
 
@@ -84,8 +86,12 @@ def test_stage_gain_masks_are_exactly_section_IIIB():
 
 def test_waits_in_idle_until_launch_and_attitude():
     s = Supervisor(P)
-    assert s.update(Observation(t=0.0, launched=False, attitude_ok=True, tilt=0.0, omega_xy=0.0)) == Stage.IDLE
-    assert s.update(Observation(t=0.1, launched=True, attitude_ok=False, tilt=0.0, omega_xy=0.0)) == Stage.IDLE
+    assert (
+        s.update(Observation(t=0.0, launched=False, attitude_ok=True, tilt=0.0, omega_xy=0.0)) == Stage.IDLE
+    )
+    assert (
+        s.update(Observation(t=0.1, launched=True, attitude_ok=False, tilt=0.0, omega_xy=0.0)) == Stage.IDLE
+    )
     assert s.events == []
     assert math.isnan(s.time_in_stage(0.2))
 
@@ -106,7 +112,11 @@ def test_full_sequence_with_entry_actions_and_events():
     assert s.update(level(2.9, height_ok=True, z_dot=0.0, vision_ready=True, v_xy=0.1)) == Stage.POSITION
     assert rec.calls[-1] == ("lock_position_and_heading", 2.9)
     assert [(t, st) for t, st in s.entries] == [
-        (1.0, Stage.ATTITUDE), (1.3, Stage.VERTICAL_VELOCITY), (1.7, Stage.HEIGHT), (2.5, Stage.VELOCITY), (2.9, Stage.POSITION)
+        (1.0, Stage.ATTITUDE),
+        (1.3, Stage.VERTICAL_VELOCITY),
+        (1.7, Stage.HEIGHT),
+        (2.5, Stage.VELOCITY),
+        (2.9, Stage.POSITION),
     ]
     names = [name for _, name, _ in s.events]
     assert names == ["stage 1", "stage 2", "stage 3", "stage 4", "stage 5"]
@@ -167,7 +177,15 @@ def test_vision_diverged_with_bad_attitude_drops_to_stage1():
     rec = Recorder()
     s = Supervisor(P, rec)
     to_stage5(s)
-    obs = level(2.0, tilt=math.radians(40), omega_xy=12.0, height_ok=True, z_dot=0.0, vision_ready=True, vision_diverged=True)
+    obs = level(
+        2.0,
+        tilt=math.radians(40),
+        omega_xy=12.0,
+        height_ok=True,
+        z_dot=0.0,
+        vision_ready=True,
+        vision_diverged=True,
+    )
     assert s.update(obs) == Stage.ATTITUDE
     assert ("reset_vision", 2.0) in rec.calls
     assert "vision diverged" in s.events[-1][2]

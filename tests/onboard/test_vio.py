@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from quadrecover import geometry as geo
-from quadrecover.config import ConfigError, PARAMS_DIR, from_mapping, load_yaml
+from quadrecover.config import PARAMS_DIR, ConfigError, from_mapping, load_yaml
 from quadrecover.messages import ImuSample, RangeSample
 from quadrecover.onboard.estimation import vio
 from quadrecover.onboard.estimation.vio import DivergenceReason, VioParams, VisualInertialEkf, load_vio_params
@@ -61,7 +61,12 @@ def _q_rpy(roll, pitch, yaw):
     cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
     cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
     return np.stack(
-        [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy],
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ],
         axis=-1,
     )
 
@@ -107,7 +112,10 @@ class Trajectory:
 
 
 MOTION = Trajectory(
-    pos_amp=(0.6, 0.5, 0.25), pos_freq=(0.23, 0.31, 0.19), att_amp=(0.15, 0.12, 0.3), att_freq=(0.29, 0.33, 0.07)
+    pos_amp=(0.6, 0.5, 0.25),
+    pos_freq=(0.23, 0.31, 0.19),
+    att_amp=(0.15, 0.12, 0.3),
+    att_freq=(0.29, 0.33, 0.07),
 )
 
 
@@ -149,8 +157,16 @@ def make_streams(
     t_imu = np.arange(1, int(duration * IMU_RATE) + 1) / IMU_RATE
     q = traj.attitude(t_imu)
     acc_W = traj.acceleration(t_imu) - np.array([0.0, 0.0, -G])
-    acc_B = _rotate(_qconj(q), acc_W) + np.array(acc_bias) + rng.normal(0, ACC_DENSITY * math.sqrt(IMU_RATE), acc_W.shape)
-    gyro_B = traj.body_rate(t_imu) + np.array(gyro_bias) + rng.normal(0, GYRO_DENSITY * math.sqrt(IMU_RATE), acc_W.shape)
+    acc_B = (
+        _rotate(_qconj(q), acc_W)
+        + np.array(acc_bias)
+        + rng.normal(0, ACC_DENSITY * math.sqrt(IMU_RATE), acc_W.shape)
+    )
+    gyro_B = (
+        traj.body_rate(t_imu)
+        + np.array(gyro_bias)
+        + rng.normal(0, GYRO_DENSITY * math.sqrt(IMU_RATE), acc_W.shape)
+    )
     events = [(t, 0, "imu", ImuSample(float(t), gyro_B[i], acc_B[i])) for i, t in enumerate(t_imu)]
     if world_imu:  # the simulated world's IMU model (noise, random biases, lever arm) on the same truth
         from quadrecover.world.imu import Imu, load_imu_params
@@ -165,7 +181,16 @@ def make_streams(
         a_W = traj.acceleration(t_imu)  # v̇, the kinematic acceleration (TruthState.a_W)
         p_W, v_W = traj.position(t_imu), traj.velocity(t_imu)
         events = [
-            (t, 0, "imu", imu.sample(TruthState(float(t), p_W[i], v_W[i], q[i], omega[i], a_W[i], alpha[i], np.zeros(4)), float(t), imu_rng))
+            (
+                t,
+                0,
+                "imu",
+                imu.sample(
+                    TruthState(float(t), p_W[i], v_W[i], q[i], omega[i], a_W[i], alpha[i], np.zeros(4)),
+                    float(t),
+                    imu_rng,
+                ),
+            )
             for i, t in enumerate(t_imu)
         ]
     # VO
@@ -183,7 +208,9 @@ def make_streams(
         events.append((t + latency, 1, "vision", meas))
     # range
     if with_range:
-        t_r = np.arange(1, int(duration * RANGE_RATE)) / RANGE_RATE + 0.003  # not synchronised with the camera
+        t_r = (
+            np.arange(1, int(duration * RANGE_RATE)) / RANGE_RATE + 0.003
+        )  # not synchronised with the camera
         qr = traj.attitude(t_r)
         cos_tilt = 1.0 - 2.0 * (qr[:, 1] ** 2 + qr[:, 2] ** 2)
         d = traj.position(t_r)[:, 2] / cos_tilt + rng.normal(0, 0.02, len(t_r))
@@ -235,7 +262,9 @@ def run(
         if kind == "imu":
             ekf.update_imu(msg)
             if not ekf.initialized and t_arr >= t_init and last_vo is not None:
-                q_err = geo.q_exp(np.array([0.02, -0.015, 0.03]))  # about 2 deg from the IMU attitude estimator
+                q_err = geo.q_exp(
+                    np.array([0.02, -0.015, 0.03])
+                )  # about 2 deg from the IMU attitude estimator
                 ekf.initialize(
                     msg.t,
                     geo.q_mul(q_true[i_imu], q_err),
@@ -265,8 +294,15 @@ def run(
     ps, vs, qs = np.array(ps), np.array(vs), np.array(qs)
     att = np.array([geo.q_angle(a, b) for a, b in zip(qs, q_true[idx])])
     return RunResult(
-        t_all[idx], np.linalg.norm(ps - p_true[idx], axis=1), np.linalg.norm(vs - v_true[idx], axis=1), att, ps,
-        np.array(sc), np.array(rd), ekf, posterior,
+        t_all[idx],
+        np.linalg.norm(ps - p_true[idx], axis=1),
+        np.linalg.norm(vs - v_true[idx], axis=1),
+        att,
+        ps,
+        np.array(sc),
+        np.array(rd),
+        ekf,
+        posterior,
     )
 
 
@@ -293,7 +329,9 @@ def test_params_load_from_yaml_and_missing_key_is_an_error():
     with pytest.raises(ConfigError, match="vio.gate_chi2_range"):
         from_mapping(VioParams, data, "vio")
     with pytest.raises(ConfigError):
-        dataclasses.replace(params, max_velocity_std=params.init_velocity_xy_std)  # bound below the initial std
+        dataclasses.replace(
+            params, max_velocity_std=params.init_velocity_xy_std
+        )  # bound below the initial std
 
 
 def test_vision_jacobians_match_finite_differences():
@@ -309,8 +347,13 @@ def test_vision_jacobians_match_finite_differences():
         d = np.zeros(vio.N_ERR)
         d[i] = eps
         p1, q1, _, _ = vio.vision_prediction(
-            p_W + d[0:3], geo.q_mul(q_WB, geo.q_exp(d[6:9])), lam + d[15], geo.q_mul(q_WV, geo.q_exp(d[16:19])),
-            p_WV + d[19:22], p_BS, q_BS,
+            p_W + d[0:3],
+            geo.q_mul(q_WB, geo.q_exp(d[6:9])),
+            lam + d[15],
+            geo.q_mul(q_WV, geo.q_exp(d[16:19])),
+            p_WV + d[19:22],
+            p_BS,
+            q_BS,
         )
         num_p[:, i] = (p1 - p0) / eps
         num_q[:, i] = geo.q_log(geo.q_mul(geo.q_conj(q0), q1)) / eps
@@ -376,6 +419,7 @@ def test_scale_converges_from_20_percent_wrong_initial_guess_under_motion(factor
 
 def test_delayed_measurements_give_the_undelayed_result():
     """40 ms camera latency, fused at the capture time, matches zero latency; ignoring it does not."""
+
     # both runs initialise at 1.0 s from the frame captured at 0.94 s and skip the frames of
     # [0.95, 1.0), which only the delayed run would receive after initialising
     def same_frames(kind, m):
@@ -384,8 +428,13 @@ def test_delayed_measurements_give_the_undelayed_result():
     undelayed = run(make_streams(7, 8.0, MOTION, latency=0.0), init_vo_before=0.95, mutate=same_frames)
     delayed = run(make_streams(7, 8.0, MOTION, latency=0.04), init_vo_before=0.95, mutate=same_frames)
     # the same streams, but each measurement stamped with its arrival time (delay ignored)
-    naive = run(make_streams(7, 8.0, MOTION, latency=0.04), init_vo_before=0.95,
-                mutate=lambda kind, m: dataclasses.replace(m, t=m.t + 0.04) if kind == "vision" and m.t >= 1.0 else same_frames(kind, m))
+    naive = run(
+        make_streams(7, 8.0, MOTION, latency=0.04),
+        init_vo_before=0.95,
+        mutate=lambda kind, m: (
+            dataclasses.replace(m, t=m.t + 0.04) if kind == "vision" and m.t >= 1.0 else same_frames(kind, m)
+        ),
+    )
     assert delayed.ekf.counters.vision_late == 0 and delayed.ekf.counters.vision_accepted > 300
     # the posterior at each capture time is the same with and without latency ...
     common = sorted(set(undelayed.posterior) & set(delayed.posterior))
@@ -424,7 +473,10 @@ def test_lost_vision_stream_triggers_diverged_by_timeout():
     streams = make_streams(4, 7.0)
     r = run(streams, mutate=lambda kind, m: None if kind == "vision" and m.t > 4.0 else m)
     ekf = r.ekf
-    assert ekf.diverged and ekf.divergence_reason in (DivergenceReason.VISION_TIMEOUT, DivergenceReason.COVARIANCE)
+    assert ekf.diverged and ekf.divergence_reason in (
+        DivergenceReason.VISION_TIMEOUT,
+        DivergenceReason.COVARIANCE,
+    )
     t_div = next(e.t for e in ekf.events if e.kind == "diverged")
     assert 4.0 < t_div < 4.0 + ekf.params.vision_timeout + 0.1
 
@@ -466,7 +518,9 @@ def test_initialize_refuses_non_finite_input():
     ekf = VisualInertialEkf()
     meas = VisualMeasurement(0.0, np.zeros(3), None, 100, 1.0)
     assert not ekf.initialize(0.0, np.array([np.nan, 0, 0, 0]), 1.0, 0.0, meas)
-    assert not ekf.initialize(0.0, geo.IDENTITY_Q, 1.0, 0.0, VisualMeasurement(0.0, np.full(3, np.nan), None, 100, 1.0))
+    assert not ekf.initialize(
+        0.0, geo.IDENTITY_Q, 1.0, 0.0, VisualMeasurement(0.0, np.full(3, np.nan), None, 100, 1.0)
+    )
     assert not ekf.initialized and not ekf.ready
     assert np.isnan(ekf.p_W).all()
 
@@ -496,7 +550,7 @@ def test_split_run_with_get_and_set_state_equals_one_run():
     snapshot = ekf.get_state()
     other = VisualInertialEkf()
     other.set_state(snapshot)
-    for _, _, kind, msg in streams.events[len(half):]:
+    for _, _, kind, msg in streams.events[len(half) :]:
         {"imu": other.update_imu, "vision": other.update_vision, "range": other.update_range}[kind](msg)
     np.testing.assert_array_equal(other.p_W, whole.ekf.p_W)
     np.testing.assert_array_equal(other.covariance, whole.ekf.covariance)
@@ -513,7 +567,9 @@ def test_range_height_update_corrects_a_wrong_initial_height():
             ekf.update_imu(msg)
             if not ekf.initialized and t_arr >= 1.0:
                 vo = [e[3] for e in streams.events if e[2] == "vision" and e[0] <= t_arr][-1]
-                ekf.initialize(msg.t, traj.attitude(msg.t), float(traj.position(msg.t)[2]) + 0.1, 0.0, vo, 1.04)
+                ekf.initialize(
+                    msg.t, traj.attitude(msg.t), float(traj.position(msg.t)[2]) + 0.1, 0.0, vo, 1.04
+                )
         elif kind == "vision":
             ekf.update_vision(msg)
         else:
@@ -528,16 +584,26 @@ def test_filter_measurement_rows_agree_with_the_pure_vision_model(rotation, leve
     rng = np.random.default_rng(12)
     params = load_vio_params()
     if lever:
-        params = dataclasses.replace(params, sensor_position_B=(0.06, 0.01, -0.03),
-                                     sensor_rotation_BS=tuple(geo.q_normalize(rng.normal(size=4))))
+        params = dataclasses.replace(
+            params,
+            sensor_position_B=(0.06, 0.01, -0.03),
+            sensor_rotation_BS=tuple(geo.q_normalize(rng.normal(size=4))),
+        )
     ekf = VisualInertialEkf(params)
     q_WB, q_WV = geo.q_normalize(rng.normal(size=4)), geo.q_normalize(rng.normal(size=4))
-    meas = VisualMeasurement(0.0, rng.normal(size=3), geo.q_normalize(rng.normal(size=4)) if rotation else None, 100, 1.0)
+    meas = VisualMeasurement(
+        0.0, rng.normal(size=3), geo.q_normalize(rng.normal(size=4)) if rotation else None, 100, 1.0
+    )
     assert ekf.initialize(0.0, q_WB, 1.2, 0.1, meas, 0.9, q_WV=q_WV)
     row = ekf._rows[0]
     r, H, R, _ = ekf._vision_rows(row, meas, 0.0)
     p_hat, q_hat, H_p, H_q = vio.vision_prediction(
-        np.array(row[1:4]), np.array(row[7:11]), ekf.scale, ekf.q_WV, ekf.p_WV, np.array(params.sensor_position_B),
+        np.array(row[1:4]),
+        np.array(row[7:11]),
+        ekf.scale,
+        ekf.q_WV,
+        ekf.p_WV,
+        np.array(params.sensor_position_B),
         np.array(params.sensor_rotation_BS),
     )
     np.testing.assert_allclose(r[:3], meas.p_V - p_hat, atol=1e-12)
@@ -628,8 +694,16 @@ def test_initialize_at_the_newest_imu_time_with_an_older_frame_anchors_at_the_fr
     t_now = ekf.t_imu
     assert t_now == pytest.approx(1.2) and vo.t < t_now - 0.02  # the newest frame is 30 ms old
     traj = streams.traj
-    assert ekf.initialize(t_now, traj.attitude(t_now), float(traj.position(t_now)[2]), float(traj.velocity(t_now)[2]), vo, 1.04,
-                          p_xy=traj.position(t_now)[:2], v_xy=traj.velocity(t_now)[:2])
+    assert ekf.initialize(
+        t_now,
+        traj.attitude(t_now),
+        float(traj.position(t_now)[2]),
+        float(traj.velocity(t_now)[2]),
+        vo,
+        1.04,
+        p_xy=traj.position(t_now)[:2],
+        v_xy=traj.velocity(t_now)[:2],
+    )
     assert ekf.t == pytest.approx(t_now)  # re-propagated to now
     p_then, _, q_then = ekf.state_at(vo.t)
     np.testing.assert_allclose(p_then, traj.position(vo.t), atol=2e-3)

@@ -44,7 +44,9 @@ def run_cli(capsys, *args):
 
 
 def test_missing_column_names_the_column(tmp_path, capsys):
-    lines = [HEADER.replace("acc_z,", "")] + [",".join(r.split(",")[:6] + r.split(",")[7:]) for r in synthetic_rows()]
+    lines = [HEADER.replace("acc_z,", "")] + [
+        ",".join(r.split(",")[:6] + r.split(",")[7:]) for r in synthetic_rows()
+    ]
     code, _, err = run_cli(capsys, write(tmp_path, lines))
     assert code == 1
     assert "missing column(s) 'acc_z'" in err and "Traceback" not in err
@@ -65,7 +67,9 @@ def test_nan_imu_row_names_row_and_column(tmp_path, capsys):
     assert "data row 42 (file line 43), column 'gyro_y' is empty or NaN" in err
     assert "2 row(s)" in err
     # with --allow-nan the rows reach the on-board code, which skips and counts them
-    code, out, _ = run_cli(capsys, path, "--allow-nan", "--json", "--no-plots", "--references", "none", "--out", tmp_path / "o")
+    code, out, _ = run_cli(
+        capsys, path, "--allow-nan", "--json", "--no-plots", "--references", "none", "--out", tmp_path / "o"
+    )
     assert code == 0
     m = json.loads(out)
     assert m["nonfinite_imu_rows"] == 2
@@ -89,7 +93,9 @@ def test_non_numeric_cell_and_bad_ground_truth_are_named(tmp_path):
     parts = rows[5].split(",")
     parts[4] = "abc"
     bad = rows[:5] + [",".join(parts)] + rows[6:]
-    with pytest.raises(LogFormatError, match=r"data row 6 \(file line 7\), column 'acc_x': 'abc' is not a number"):
+    with pytest.raises(
+        LogFormatError, match=r"data row 6 \(file line 7\), column 'acc_x': 'abc' is not a number"
+    ):
         load_log(write(tmp_path, [HEADER] + bad))
     rows[20] = rows[20].replace(",1,1,0,0,0", ",1,2,0,0,0")
     with pytest.raises(LogFormatError, match="data row 21 .*not a finite unit quaternion"):

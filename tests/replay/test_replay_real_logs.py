@@ -10,7 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadrecover.analysis.replay import fit_lever_arm_from_log, load_log, paper_attitude_params, replay, run_launch
+from quadrecover.analysis.replay import (
+    fit_lever_arm_from_log,
+    load_log,
+    paper_attitude_params,
+    replay,
+    run_launch,
+)
 from quadrecover.onboard.estimation.params import load_estimation_params
 
 DATA = (Path(__file__).resolve().parents[2] / "../shared/data/real").resolve()

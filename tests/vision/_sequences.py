@@ -38,7 +38,11 @@ def drift_pose(t: float, height: float = 1.5, v=(0.7, 0.3), wobble: float = 0.03
 
 
 def render_sequence(
-    duration: float = 5.0, faults: CameraFaults | None = None, seed: int = 0, pose=drift_pose, **camera_overrides
+    duration: float = 5.0,
+    faults: CameraFaults | None = None,
+    seed: int = 0,
+    pose=drift_pose,
+    **camera_overrides,
 ) -> Sequence:
     cam_p, ground, _ = load_camera_config()
     cam_p = dataclasses.replace(cam_p, **camera_overrides)
@@ -57,12 +61,12 @@ def render_sequence(
     return Sequence(ts, np.array(P), np.array(Q), tuple(frames))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def drift_sequence() -> Sequence:
     return render_sequence(5.0)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def blackout_sequence() -> Sequence:
     return render_sequence(5.0, CameraFaults(blackout=(1.5, 2.0)), seed=1)
 

@@ -59,7 +59,13 @@ def evaluate(backend: str, seq) -> dict:
         if fe.session == 1 and math.isnan(t_kf1):
             t_kf1 = fe.t_session_keyframe
     idx = [i for i, m in enumerate(meas) if m is not None]
-    out = {"init_s": math.nan, "coverage": 0.0, "err_pct": math.nan, "sessions": fe.session, "ms": 1e3 * float(np.median(times))}
+    out = {
+        "init_s": math.nan,
+        "coverage": 0.0,
+        "err_pct": math.nan,
+        "sessions": fe.session,
+        "ms": 1e3 * float(np.median(times)),
+    }
     if not idx:
         return out
     out["init_s"] = float(seq.t[idx[0]])

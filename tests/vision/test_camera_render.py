@@ -7,9 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from quadrecover.config import ConfigError, from_mapping, load_yaml, PARAMS_DIR
+from quadrecover.config import PARAMS_DIR, ConfigError, from_mapping, load_yaml
 from quadrecover.geometry import q_from_axis_angle, q_from_rpy
-from quadrecover.onboard.vision.frontend import R_BC as R_BC_ONBOARD, load_vision_config
+from quadrecover.onboard.vision.frontend import R_BC as R_BC_ONBOARD
+from quadrecover.onboard.vision.frontend import load_vision_config
 from quadrecover.world.camera import (
     R_BC,
     Camera,
@@ -164,7 +165,16 @@ def test_textureless_patch_edge_is_where_the_pinhole_puts_it_also_when_seen_to_t
 
 
 def _truth(t, p=(0.0, 0.0, 1.5)):
-    return TruthState(t, np.array(p, float), np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(4))
+    return TruthState(
+        t,
+        np.array(p, float),
+        np.zeros(3),
+        np.array([1.0, 0, 0, 0]),
+        np.zeros(3),
+        np.zeros(3),
+        np.zeros(3),
+        np.zeros(4),
+    )
 
 
 def test_camera_sensor_delivers_frames_at_rate_after_latency():
@@ -195,7 +205,9 @@ def test_camera_noise_is_seeded_and_faults_apply():
     b.start(0.0, rb)
     ia, ib = a.expose(_truth(0.05), 0.05, ra), b.expose(_truth(0.05), 0.05, rb)
     assert np.array_equal(ia, ib)
-    clean = make_renderer(dataclasses.replace(cam, noise_std=0.0), ground).render_pose(np.array([0, 0, 1.5]), np.array([1.0, 0, 0, 0]))
+    clean = make_renderer(dataclasses.replace(cam, noise_std=0.0), ground).render_pose(
+        np.array([0, 0, 1.5]), np.array([1.0, 0, 0, 0])
+    )
     noise = ia.astype(float) - clean
     assert 1.0 < noise.std() < 3.0  # noise_std = 2 DN
     assert not a.expose(_truth(0.15), 0.15, ra).any()  # blacked out
@@ -217,7 +229,10 @@ def test_motion_blur_smooths_the_image():
     truth.omega_B = np.array([0.0, 0.0, 8.0])  # fast yaw: about 25 px of motion at the image edge
     s = sharp.expose(truth, 0.0, rng).astype(float)
     b = blurred.expose(truth, 0.0, rng).astype(float)
-    grad = lambda im: np.abs(np.diff(im, axis=1)).mean()
+
+    def grad(im):
+        return np.abs(np.diff(im, axis=1)).mean()
+
     assert grad(b) < 0.8 * grad(s)
 
 
@@ -265,5 +280,10 @@ def test_footprint_along_body_x_spans_the_image_from_edge_to_edge():
     p_W, q = np.array([0.0, 0.0, 1.5]), np.array([1.0, 0.0, 0.0, 0.0])
     p_WC, R_WC = camera_pose(p_W, q, np.asarray(cam.t_BC))
     fp = camera.footprint_along_body_x(float(p_WC[2]))
-    ends = [project_world_point(cam.K, p_WC, R_WC, np.array([p_WC[0] + s * fp / 2, p_WC[1], 0.0])) for s in (1.0, -1.0)]
-    assert sorted(e[1] for e in ends) == pytest.approx([cam.cy - cam.height / 2, cam.cy + cam.height / 2], abs=1e-6)
+    ends = [
+        project_world_point(cam.K, p_WC, R_WC, np.array([p_WC[0] + s * fp / 2, p_WC[1], 0.0]))
+        for s in (1.0, -1.0)
+    ]
+    assert sorted(e[1] for e in ends) == pytest.approx(
+        [cam.cy - cam.height / 2, cam.cy + cam.height / 2], abs=1e-6
+    )

@@ -96,7 +96,10 @@ def test_textureless_patch_loses_tracking_or_lowers_quality(backend):
     # Drift at 1 m/s along x into uniform grey ground starting at x = 2 m; the whole image is
     # grey once x > 2 + 1.2 m (half the footprint along the image's vertical at 1.5 m).
     faults = CameraFaults(textureless_patch=(2.0, -5.0, 5.9, 5.0))
-    pose = lambda t: (np.array([1.0 * t, 0.0, 1.5]), np.array([1.0, 0.0, 0.0, 0.0]))
+
+    def pose(t):
+        return (np.array([1.0 * t, 0.0, 1.5]), np.array([1.0, 0.0, 0.0, 0.0]))
+
     seq = render_sequence(4.4, faults, seed=2, pose=pose)
     fe = VisualFrontend(backend=backend)
     out = run_frontend(fe, seq)
@@ -141,7 +144,10 @@ def test_bad_frames_do_not_crash_and_tracking_continues(backend):
 def test_reset_starts_a_new_session(backend):
     seq = drift_sequence()
     fe = VisualFrontend(backend=backend)
-    run = lambda lo, hi: [fe.update(seq.frames[i], float(seq.p_W[i, 2]), seq.q_WB[i]) for i in range(lo, hi)]
+
+    def run(lo, hi):
+        return [fe.update(seq.frames[i], float(seq.p_W[i, 2]), seq.q_WB[i]) for i in range(lo, hi)]
+
     run(0, 50)
     assert fe.session == 1
     fe.reset()
@@ -194,7 +200,9 @@ def _own_vo():
 
 
 def _ground_points_and_pixels(vo, rng, rvec, tvec, n=150):
-    X = np.column_stack((rng.uniform(-1.5, 1.5, n), rng.uniform(-1.0, 1.0, n), 1.5 + rng.normal(0.0, 0.01, n)))
+    X = np.column_stack(
+        (rng.uniform(-1.5, 1.5, n), rng.uniform(-1.0, 1.0, n), 1.5 + rng.normal(0.0, 0.01, n))
+    )
     px = vo._project(X, rvec, tvec) + rng.normal(0.0, 0.2, (n, 2))
     return X, px
 
@@ -213,7 +221,9 @@ def test_own_pose_from_the_prediction_with_few_outliers_and_by_ransac_with_many(
     px[bad] += rng.uniform(8.0, 40.0, (int(bad.sum()), 2)) * rng.choice([-1.0, 1.0], (int(bad.sum()), 2))
     ransac_calls = []
     real_ransac = cv2.solvePnPRansac
-    monkeypatch.setattr(own_vo.cv2, "solvePnPRansac", lambda *a, **k: ransac_calls.append(1) or real_ransac(*a, **k))
+    monkeypatch.setattr(
+        own_vo.cv2, "solvePnPRansac", lambda *a, **k: ransac_calls.append(1) or real_ransac(*a, **k)
+    )
     prior_r, prior_t = r_true + np.array([0.01, -0.01, 0.01]), t_true + np.array([0.02, 0.02, -0.01])
     ok, rvec, tvec, mask = vo._pnp(X, px, prior_r, prior_t)
     assert ok

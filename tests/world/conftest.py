@@ -24,7 +24,17 @@ def bare_vehicle():
     return dataclasses.replace(load_vehicle(), thrust_min=0.0, rotor_drag=(0.0, 0.0), vertical_drag=0.0)
 
 
-def truth(p=(0.0, 0.0, 10.0), v=(0.0, 0.0, 0.0), q=(1.0, 0.0, 0.0, 0.0), w=(0.0, 0.0, 0.0), f=(0.0,) * 4, t=0.0):
+def truth(
+    p=(0.0, 0.0, 10.0), v=(0.0, 0.0, 0.0), q=(1.0, 0.0, 0.0, 0.0), w=(0.0, 0.0, 0.0), f=(0.0,) * 4, t=0.0
+):
     q = np.asarray(q, float)
-    return TruthState(t, np.array(p, float), np.array(v, float), q / np.linalg.norm(q), np.array(w, float),
-                      np.zeros(3), np.zeros(3), np.array(f, float))  # fmt: skip
+    return TruthState(
+        t,
+        np.array(p, float),
+        np.array(v, float),
+        q / np.linalg.norm(q),
+        np.array(w, float),
+        np.zeros(3),
+        np.zeros(3),
+        np.array(f, float),
+    )

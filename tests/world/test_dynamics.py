@@ -25,8 +25,13 @@ def test_eq1_2_ballistic_fall_after_1s_matches_closed_form_within_1mm(bare_vehic
     # GIVEN a tumbling body thrown with motors off, no drag
     p0, v0 = np.array([0.3, -0.2, 20.0]), np.array([1.5, -2.0, 4.0])
     imu = quiet_imu()
-    w = World(None, bare_vehicle, [imu], np.random.default_rng(0),
-              initial_state=truth(p0, v0, q=(0.8, 0.2, -0.3, 0.1), w=(4.0, -3.0, 6.0)))  # fmt: skip
+    w = World(
+        None,
+        bare_vehicle,
+        [imu],
+        np.random.default_rng(0),
+        initial_state=truth(p0, v0, q=(0.8, 0.2, -0.3, 0.1), w=(4.0, -3.0, 6.0)),
+    )
     msgs = []
     # WHEN it falls for 1 s (1000 steps at 1 kHz)
     for _ in range(1000):
@@ -79,8 +84,9 @@ def test_eq6_7_rotor_wrench_reproduces_allocation(vehicle):
         f = rng.uniform(0.1, 2.0, 4)
         c, tau = alloc.wrench(f)
         np.testing.assert_allclose(dyn.rotor_wrench(f, k), [c, *tau], rtol=1e-12, atol=1e-15)
-        np.testing.assert_allclose(alloc.thrusts(*dyn.rotor_wrench(f, k)[:1], np.array(dyn.rotor_wrench(f, k)[1:])), f,
-                                   atol=1e-12)  # fmt: skip
+        np.testing.assert_allclose(
+            alloc.thrusts(*dyn.rotor_wrench(f, k)[:1], np.array(dyn.rotor_wrench(f, k)[1:])), f, atol=1e-12
+        )
 
 
 def test_eq7_roll_torque_from_thrust_difference_rolls_the_body(vehicle):
@@ -127,8 +133,14 @@ def test_axisymmetric_drag_form_equals_general_rotation(vehicle):
     rounded_differently = 0
     for _ in range(50):
         q = rng.standard_normal(4)
-        args = (*rng.standard_normal(3), *(q / np.linalg.norm(q)), *rng.standard_normal(3), 9.0,
-                *rng.standard_normal(3) * 0.01, *rng.standard_normal(3))  # fmt: skip
+        args = (
+            *rng.standard_normal(3),
+            *(q / np.linalg.norm(q)),
+            *rng.standard_normal(3),
+            9.0,
+            *rng.standard_normal(3) * 0.01,
+            *rng.standard_normal(3),
+        )
         fast, general = dyn.body_derivative(*args, k.vec, False), dyn.body_derivative(*args, k.vec, True)
         np.testing.assert_allclose(fast, general, atol=1e-12)
         rounded_differently += fast != general
@@ -178,7 +190,9 @@ def test_motor_lag_is_first_order_and_saturates(vehicle):
 def test_ground_stops_a_falling_vehicle_and_records_the_impact(bare_vehicle):
     hc = load_world_params().ground.contact_height
     imu = quiet_imu()
-    w = World(None, bare_vehicle, [imu], np.random.default_rng(0), initial_state=truth(p=(0, 0, 1.0), v=(1.0, 0, 0)))
+    w = World(
+        None, bare_vehicle, [imu], np.random.default_rng(0), initial_state=truth(p=(0, 0, 1.0), v=(1.0, 0, 0))
+    )
     lowest = 10.0
     msgs = []
     for _ in range(2000):

@@ -29,7 +29,10 @@ def test_range_sunlight_sets_outliers_and_dropouts():
     sc = with_faults(throw_for_index("outdoor", 0, 1), ["range_sunlight:0.1:0.3"])
     p = rangefinder_params(sc, load_rangefinder_params())
     assert (p.outlier_prob, p.dropout_prob) == (0.1, 0.3)
-    assert rangefinder_params(throw_for_index("outdoor", 0, 1), load_rangefinder_params()) == load_rangefinder_params()
+    assert (
+        rangefinder_params(throw_for_index("outdoor", 0, 1), load_rangefinder_params())
+        == load_rangefinder_params()
+    )
 
 
 def test_flip_and_patch_faults_schedule_their_commands_after_release():
@@ -37,10 +40,20 @@ def test_flip_and_patch_faults_schedule_their_commands_after_release():
 
     sc = with_faults(throw_for_index("indoor", 0, 3), ["flip:5.5:-1", "textureless_patch", "camera_blackout"])
     cmds = scheduled_commands(sc)
-    assert [(name, t - sc.t_release) for t, name, _ in cmds] == [("textureless_patch", pytest.approx(5.0)), ("flip", pytest.approx(5.5))]
+    assert [(name, t - sc.t_release) for t, name, _ in cmds] == [
+        ("textureless_patch", pytest.approx(5.0)),
+        ("flip", pytest.approx(5.5)),
+    ]
     assert parse_fault("flip:2:-1") == ("flip", (2.0, -1.0))
     assert parse_fault("pitch_flip:3:-1") == ("pitch_flip", (3.0, -1.0))
-    for bad in ("flip:1:0", "flip:1:2", "flip:-1:1", "pitch_flip:1:0.5", "textureless_patch:4:1:0:8", "textureless_patch:4:-1"):
+    for bad in (
+        "flip:1:0",
+        "flip:1:2",
+        "flip:-1:1",
+        "pitch_flip:1:0.5",
+        "textureless_patch:4:1:0:8",
+        "textureless_patch:4:-1",
+    ):
         with pytest.raises(ConfigError):
             parse_fault(bad)
 
@@ -60,7 +73,13 @@ def test_patch_lies_across_the_true_path_ahead_and_the_move_crosses_it():
     assert isinstance(cmd, MoveCommand) and cmd.t == 7.0 and cmd.left == 0.0
     length = 2.0 * 2.28
     assert cmd.forward == pytest.approx(1.0 + length + 1.0)
-    ahead = lambda d, left=0.0: (p[0] + d * math.cos(yaw) - left * math.sin(yaw), p[1] + d * math.sin(yaw) + left * math.cos(yaw))
+
+    def ahead(d, left=0.0):
+        return (
+            p[0] + d * math.cos(yaw) - left * math.sin(yaw),
+            p[1] + d * math.sin(yaw) + left * math.cos(yaw),
+        )
+
     patch = Path(np.array(poly))
     assert patch.contains_point(ahead(1.1)) and patch.contains_point(ahead(1.0 + length - 0.1, left=3.9))
     assert not patch.contains_point(ahead(0.9)) and not patch.contains_point(ahead(1.0 + length + 0.1))

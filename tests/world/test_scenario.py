@@ -34,7 +34,9 @@ def run_to_release(sc, vehicle, seed=0):
     return w, states
 
 
-@pytest.mark.parametrize("envelope,index", [("indoor", 0), ("indoor", 1), ("outdoor", 2), ("outdoor", 3), ("outdoor", 4)])
+@pytest.mark.parametrize(
+    "envelope,index", [("indoor", 0), ("indoor", 1), ("outdoor", 2), ("outdoor", 3), ("outdoor", 4)]
+)
 def test_sampled_throw_reproduces_its_release_state_in_world_truth(vehicle, envelope, index):
     sc = throw_for_index(envelope, 1234, index)
     w, states = run_to_release(sc, vehicle)
@@ -60,7 +62,9 @@ def test_sampled_throw_reproduces_its_release_state_in_world_truth(vehicle, enve
 
 
 def test_a_throw_released_on_the_grid_is_exact_in_the_step_truth(vehicle):
-    sc = ThrowScenario.build(1.5, [0.0, 1.0, 0.0, 0.0], [5.0, -3.0, 2.0], [1.0, 0.5, 3.0], hold_duration=0.5, max_push_acc=1e3)
+    sc = ThrowScenario.build(
+        1.5, [0.0, 1.0, 0.0, 0.0], [5.0, -3.0, 2.0], [1.0, 0.5, 3.0], hold_duration=0.5, max_push_acc=1e3
+    )
     assert sc.push_duration == MIN_PUSH_DURATION  # 0.15 s: release at 0.65 s, on the 1 ms grid
     w = World(sc, vehicle, [], np.random.default_rng(0))
     while w.t < sc.t_release - 1e-9:
@@ -83,7 +87,9 @@ def test_phases_follow_the_scenario_and_motors_lag_while_held(vehicle):
             seen.append((w.phase, w.t))
         if w.t == pytest.approx(vehicle.motor_time_constant):
             e = math.exp(-1.0)
-            assert w.thrusts[0] == pytest.approx(vehicle.hover_thrust + (vehicle.thrust_min - vehicle.hover_thrust) * e)
+            assert w.thrusts[0] == pytest.approx(
+                vehicle.hover_thrust + (vehicle.thrust_min - vehicle.hover_thrust) * e
+            )
     assert [p for p, _ in seen] == ["held", "push", "free"]
     assert seen[1][1] == pytest.approx(sc.hold_duration, abs=w.dt)
     assert seen[2][1] == pytest.approx(sc.t_release, abs=w.dt)
@@ -116,7 +122,9 @@ def test_hand_path_is_kinematically_consistent(kind):
         np.testing.assert_allclose((b.p_W - a.p_W) / (2 * e), c.v_W, atol=1e-6)
         np.testing.assert_allclose((b.v_W - a.v_W) / (2 * e), c.a_W, atol=1e-5)
         np.testing.assert_allclose(q_log(q_mul(q_conj(a.q_WB), b.q_WB)) / (2 * e), c.omega_B, atol=1e-6)
-        np.testing.assert_allclose((b.omega_B - a.omega_B) / (2 * e), c.alpha_B, atol=2e-3)  # J̇_r term dropped
+        np.testing.assert_allclose(
+            (b.omega_B - a.omega_B) / (2 * e), c.alpha_B, atol=2e-3
+        )  # J̇_r term dropped
 
 
 def _truth_of(hs, t):
@@ -181,7 +189,9 @@ def test_handling_never_releases_goes_to_the_ground_and_never_looks_like_free_fa
     hp = w._hand
     ts = np.arange(0.0, 60.0, 0.004)  # 250 Hz
     states = [hp.state(t) for t in ts]
-    f = np.array([np.linalg.norm(specific_force_B(_truth_of(s, t), (-0.01, -0.01, 0.015))) for s, t in zip(states, ts)])
+    f = np.array(
+        [np.linalg.norm(specific_force_B(_truth_of(s, t), (-0.01, -0.01, 0.015))) for s, t in zip(states, ts)]
+    )
     z = np.array([s.p_W[2] for s in states])
     tilt = np.array([math.degrees(math.acos(np.clip(body_z(s.q_WB)[2], -1, 1))) for s in states])
     assert all(hp.phase(t) == "held" for t in ts[::50])

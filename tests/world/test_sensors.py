@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from quadrecover.config import ConfigError, from_mapping, load_yaml, PARAMS_DIR
+from quadrecover.config import PARAMS_DIR, ConfigError, from_mapping, load_yaml
 from quadrecover.geometry import q_from_axis_angle, q_to_rot
 from quadrecover.vehicle import G
 from quadrecover.world.imu import Imu, ImuParams, load_imu_params, specific_force_B
@@ -69,8 +69,13 @@ def test_imu_at_rest_reads_gravity_plus_noise_with_configured_statistics():
 
 
 def test_imu_bias_random_walk_has_the_configured_rate():
-    p = dataclasses.replace(load_imu_params(), gyro_noise_density=0.0, acc_noise_density=0.0,
-                            gyro_bias_random_walk=1e-3, acc_bias_random_walk=1e-2)  # fmt: skip
+    p = dataclasses.replace(
+        load_imu_params(),
+        gyro_noise_density=0.0,
+        acc_noise_density=0.0,
+        gyro_bias_random_walk=1e-3,
+        acc_bias_random_walk=1e-2,
+    )
     rng = np.random.default_rng(4)
     ends_g, ends_a = [], []
     s = at_rest()
@@ -96,7 +101,11 @@ def test_imu_lever_arm_adds_euler_and_centripetal_terms():
         s.alpha_B[:] = rng.standard_normal(3) * 20
         r = rng.standard_normal(3) * 0.03
         R = q_to_rot(s.q_WB)
-        expected = R.T @ (s.a_W - np.array([0.0, 0.0, -G])) + np.cross(s.alpha_B, r) + np.cross(s.omega_B, np.cross(s.omega_B, r))
+        expected = (
+            R.T @ (s.a_W - np.array([0.0, 0.0, -G]))
+            + np.cross(s.alpha_B, r)
+            + np.cross(s.omega_B, np.cross(s.omega_B, r))
+        )
         np.testing.assert_allclose(specific_force_B(s, tuple(r)), expected, atol=1e-12)
 
 
@@ -114,7 +123,9 @@ def test_imu_saturates_at_its_range():
 
 
 def test_imu_upside_down_at_rest_reads_minus_g():
-    p = dataclasses.replace(load_imu_params(), gyro_noise_density=0.0, acc_noise_density=0.0, acc_bias_std=0.0)
+    p = dataclasses.replace(
+        load_imu_params(), gyro_noise_density=0.0, acc_noise_density=0.0, acc_bias_std=0.0
+    )
     imu = Imu(p)
     imu.start(0.0, np.random.default_rng(0))
     m = imu.sample(at_rest(q=q_from_axis_angle([1, 0, 0], math.pi)), 0.0, np.random.default_rng(0))
@@ -138,13 +149,19 @@ def test_range_gives_no_reading_past_its_limits():
     p = exact_range()
     assert math.isnan(true_range(at_rest(q=q_from_axis_angle([1, 0, 0], math.radians(75))), p))  # glancing
     assert math.isnan(true_range(at_rest(q=q_from_axis_angle([1, 0, 0], math.radians(90))), p))  # horizon
-    assert math.isnan(true_range(at_rest(q=q_from_axis_angle([0, 1, 0], math.radians(160))), p))  # upside down
+    assert math.isnan(
+        true_range(at_rest(q=q_from_axis_angle([0, 1, 0], math.radians(160))), p)
+    )  # upside down
     assert math.isnan(true_range(at_rest(z=14.5), p))  # too high
     assert math.isnan(true_range(at_rest(z=0.1), p))  # too close
     assert math.isnan(true_range(at_rest(z=-0.1), p))  # below ground
     assert true_range(at_rest(z=13.9), p) == pytest.approx(13.9)
-    assert true_range(at_rest(q=q_from_axis_angle([0, 1, 0], math.radians(45)), z=9.8), p) != true_range(at_rest(z=9.8), p)
-    assert math.isnan(true_range(at_rest(q=q_from_axis_angle([0, 1, 0], math.radians(45)), z=10.0), p))  # 14.1 m slant
+    assert true_range(at_rest(q=q_from_axis_angle([0, 1, 0], math.radians(45)), z=9.8), p) != true_range(
+        at_rest(z=9.8), p
+    )
+    assert math.isnan(
+        true_range(at_rest(q=q_from_axis_angle([0, 1, 0], math.radians(45)), z=10.0), p)
+    )  # 14.1 m slant
 
 
 def test_range_noise_dropouts_and_outliers_have_the_configured_rates():

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from quadrecover.config import ConfigError, from_mapping, load_yaml, PARAMS_DIR
+from quadrecover.config import PARAMS_DIR, ConfigError, from_mapping, load_yaml
 from quadrecover.messages import ImuSample, RangeSample
 from quadrecover.world.imu import Imu, load_imu_params
 from quadrecover.world.scenario import handling_scenario, throw_for_index
@@ -55,7 +55,9 @@ def test_same_seed_gives_the_same_run_bit_for_bit(vehicle):
 
 
 def test_sensors_are_sampled_at_their_rates_on_the_clock(vehicle):
-    w = World(None, vehicle, default_sensors(), np.random.default_rng(0), initial_state=truth(p=(0.0, 0.0, 2.0)))
+    w = World(
+        None, vehicle, default_sensors(), np.random.default_rng(0), initial_state=truth(p=(0.0, 0.0, 2.0))
+    )
     msgs = [m for _ in range(1000) for m in w.step(np.full(4, vehicle.hover_thrust))]
     imu = [m for m in msgs if isinstance(m, ImuSample)]
     rng_ = [m for m in msgs if isinstance(m, RangeSample)]
@@ -84,7 +86,13 @@ class CountingCamera:
 
 def test_a_plugged_in_sensor_is_scheduled_and_does_not_change_the_others(vehicle):
     def world(with_camera):
-        w = World(None, vehicle, [Imu(load_imu_params())], np.random.default_rng(1), initial_state=truth(p=(0.0, 0.0, 2.0)))
+        w = World(
+            None,
+            vehicle,
+            [Imu(load_imu_params())],
+            np.random.default_rng(1),
+            initial_state=truth(p=(0.0, 0.0, 2.0)),
+        )
         cam = CountingCamera()
         if with_camera:
             w.add_sensor(cam)
@@ -111,7 +119,9 @@ def test_messages_of_a_step_have_that_steps_time(vehicle):
 
 
 def test_handling_world_stays_held_for_a_long_time(vehicle):
-    w = World(handling_scenario(5.0, np.random.default_rng(2)), vehicle, default_sensors(), np.random.default_rng(0))
+    w = World(
+        handling_scenario(5.0, np.random.default_rng(2)), vehicle, default_sensors(), np.random.default_rng(0)
+    )
     assert math.isinf(w.t_release)
     for _ in range(2000):
         w.step(np.full(4, vehicle.thrust_min))
@@ -134,8 +144,14 @@ def test_world_params_load_and_a_missing_key_names_itself():
 
 @pytest.mark.parametrize("rate", [2000.0, 1250.0])
 def test_physics_rate_is_configurable_and_sensors_keep_their_rates(bare_vehicle, rate):
-    w = World(None, bare_vehicle, default_sensors(), np.random.default_rng(0), physics_rate_hz=rate,
-              initial_state=truth(p=(0.0, 0.0, 20.0), v=(0.0, 0.0, 1.0)))  # fmt: skip
+    w = World(
+        None,
+        bare_vehicle,
+        default_sensors(),
+        np.random.default_rng(0),
+        physics_rate_hz=rate,
+        initial_state=truth(p=(0.0, 0.0, 20.0), v=(0.0, 0.0, 1.0)),
+    )
     msgs = []
     while w.t < 1.0 - 1e-9:
         msgs += w.step(np.zeros(4))
@@ -158,7 +174,14 @@ def test_a_gust_pushes_the_vehicle_only_while_it_blows(vehicle):
     f = np.full(4, vehicle.hover_thrust)
 
     def fly(params, steps):
-        w = World(None, vehicle, [], np.random.default_rng(0), initial_state=truth(p=(0.0, 0.0, 5.0), f=f), params=params)
+        w = World(
+            None,
+            vehicle,
+            [],
+            np.random.default_rng(0),
+            initial_state=truth(p=(0.0, 0.0, 5.0), f=f),
+            params=params,
+        )
         for _ in range(steps):
             w.step(f)
         return w.truth

@@ -80,7 +80,9 @@ def _steps(horizon: float, segment: float, idle_time: float, dt: float) -> tuple
     return per, n_idle, max(1, int(math.ceil((horizon - n_idle * dt) / (per * dt) - 1e-9)))
 
 
-def n_segments(horizon: float, segment: float = 0.03, idle_time: float = 0.0, physics_rate_hz: float = 1000.0) -> int:
+def n_segments(
+    horizon: float, segment: float = 0.03, idle_time: float = 0.0, physics_rate_hz: float = 1000.0
+) -> int:
     """Rows of a command sequence (a starting sequence must have this many) for these settings."""
     return _steps(horizon, segment, idle_time, 1.0 / physics_rate_hz)[2]
 
@@ -92,13 +94,13 @@ def _rollout(s0, commands, steps_per_segment, n_idle, idle, k, z_out):
     s = s0.copy()
     f = np.empty(4)
     n = 0
-    for i in range(n_idle):
+    for _i in range(n_idle):
         f[:] = idle
         dyn.physics_step(s, f, k)
         z_out[n] = s[2]
         n += 1
     for j in range(commands.shape[0]):
-        for i in range(steps_per_segment):
+        for _i in range(steps_per_segment):
             dyn.physics_step(s, commands[j], k)
             z_out[n] = s[2]
             n += 1
@@ -130,7 +132,9 @@ def best_flight(
     lift = 1000.0  # m
     aim = 0.8  # the end-state terms aim inside the guards, so that the optimum is not on them
     x = dyn.state_from_arrays(release.p_W, release.v_W, release.q_WB, release.omega_B)
-    s0 = dyn.new_sim_vector(x, tuple(np.asarray(release.thrusts, float)), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), coeffs)
+    s0 = dyn.new_sim_vector(
+        x, tuple(np.asarray(release.thrusts, float)), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), coeffs
+    )
     per, n_idle, n_seg = _steps(horizon, segment, idle_time, dt)
     z = np.empty(n_idle + n_seg * per)
     lo, hi = vehicle.thrust_min, vehicle.thrust_max
@@ -147,7 +151,9 @@ def best_flight(
         m = float(z.min()) - lift
         soft = m - math.log(float(np.mean(np.exp(-beta * (z - lift - m))))) / beta
         tilt, vz, rate = _end_state(s)
-        over = (max(0.0, tilt - aim * end.tilt) / end.tilt) ** 2 + (max(0.0, abs(vz) - aim * end.speed) / end.speed) ** 2
+        over = (max(0.0, tilt - aim * end.tilt) / end.tilt) ** 2 + (
+            max(0.0, abs(vz) - aim * end.speed) / end.speed
+        ) ** 2
         over += (max(0.0, rate - aim * end.rate) / end.rate) ** 2
         over += (max(0.0, end.height / aim - (float(s[dyn.S_X + 2]) - lift)) / end.height) ** 2
         return -soft + end_weight * over
@@ -160,8 +166,13 @@ def best_flight(
         guesses.append(g)
     best_u, best_c = None, math.inf
     for g in guesses:
-        res = minimize(cost, np.clip(g, lo, hi).ravel(), method="L-BFGS-B", bounds=[(lo, hi)] * (4 * n_seg),
-                       options={"maxiter": max_iter, "eps": 1e-4})
+        res = minimize(
+            cost,
+            np.clip(g, lo, hi).ravel(),
+            method="L-BFGS-B",
+            bounds=[(lo, hi)] * (4 * n_seg),
+            options={"maxiter": max_iter, "eps": 1e-4},
+        )
         if res.fun < best_c:
             best_c, best_u = float(res.fun), res.x
     s = fly(best_u, s0, coeffs.vec)  # the exact flight, ground included
@@ -171,7 +182,13 @@ def best_flight(
     return BestFlight(
         lowest_height=lowest,
         touches_ground=bool(touches),
-        recovered=bool(not touches and tilt < end.tilt and abs(vz) < end.speed and rate < end.rate and s[dyn.S_X + 2] > end.height),
+        recovered=bool(
+            not touches
+            and tilt < end.tilt
+            and abs(vz) < end.speed
+            and rate < end.rate
+            and s[dyn.S_X + 2] > end.height
+        ),
         final_height=float(s[dyn.S_X + 2]),
         final_vz=vz,
         final_tilt=tilt,
@@ -194,7 +211,9 @@ def release_state(scenario, world_seed: int, vehicle: VehicleParams):
     return world.release_truth
 
 
-def stack_commands(log, t_release: float, idle_time: float, segment: float, n_seg: int, vehicle: VehicleParams) -> np.ndarray:
+def stack_commands(
+    log, t_release: float, idle_time: float, segment: float, n_seg: int, vehicle: VehicleParams
+) -> np.ndarray:
     """The stack's rotor commands of a recorded run (``ThrowResult.log``), averaged per
     segment after release + ``idle_time``: a starting sequence for ``best_flight``."""
     t = log["t"].to_numpy() - t_release
@@ -207,8 +226,16 @@ def stack_commands(log, t_release: float, idle_time: float, segment: float, n_se
     return np.clip(out, vehicle.thrust_min, vehicle.thrust_max)
 
 
-def best_flight_of_throw(envelope: str, master_seed: int, index: int, *, detection: bool = True,
-                         horizons: tuple[float, ...] = (1.5, 1.2), segment: float = 0.03, max_iter: int = 60) -> dict:
+def best_flight_of_throw(
+    envelope: str,
+    master_seed: int,
+    index: int,
+    *,
+    detection: bool = True,
+    horizons: tuple[float, ...] = (1.5, 1.2),
+    segment: float = 0.03,
+    max_iter: int = 60,
+) -> dict:
     """``best_flight`` for throw ``index`` of a campaign (``sim.throw_seed``), started from the
     commands of the default stack (stages 1–3) on that throw; with ``detection`` the rotors
     idle for its measured launch latency first. Tries each horizon until one flight
@@ -226,8 +253,12 @@ def best_flight_of_throw(envelope: str, master_seed: int, index: int, *, detecti
     release = release_state(scenario, seed, vehicle)
     best = None
     for h in horizons:
-        start = stack_commands(flown.log, flown.t_release, idle, segment, n_segments(h, segment, idle), vehicle)
-        b = best_flight(release, vehicle, horizon=h, segment=segment, idle_time=idle, max_iter=max_iter, starts=[start])
+        start = stack_commands(
+            flown.log, flown.t_release, idle, segment, n_segments(h, segment, idle), vehicle
+        )
+        b = best_flight(
+            release, vehicle, horizon=h, segment=segment, idle_time=idle, max_iter=max_iter, starts=[start]
+        )
         if best is None or (b.recovered, b.lowest_height) > (best.recovered, best.lowest_height):
             best = b
         if b.recovered:

@@ -327,7 +327,9 @@ def _tilt_of(q) -> float:
     return math.acos(max(-1.0, min(1.0, c)))
 
 
-def recovery_bound(state: ReleaseState, vehicle: VehicleParams, params: LimitParams = LimitParams()) -> RecoveryBound:
+def recovery_bound(
+    state: ReleaseState, vehicle: VehicleParams, params: LimitParams = LimitParams()
+) -> RecoveryBound:
     """Lower bounds on levelling and stopping, and whether the throw is physically unrecoverable.
 
     ``params`` selects the variant (module doc): ``IDEAL`` (default), ``MOTOR_LAG``, or
@@ -375,7 +377,9 @@ def recovery_bound(state: ReleaseState, vehicle: VehicleParams, params: LimitPar
     gamma = max(abs(jz - jy) / jx, abs(jx - jz) / jy)  # gyroscopic gain on ω̇_xy
     b_s = 0.5 * abs((jz - jy) / jx + (jx - jz) / jy)  # gyroscopic gain on ṡ (≈ 0 for J_xx = J_yy)
     b_r = abs(jy - jx) / (2.0 * jz)  # gyroscopic gain on ṙ
-    k_r = 2.0 * vehicle.kappa * (vehicle.thrust_max - vehicle.thrust_min) / jz  # rad/s², largest yaw acceleration
+    k_r = (
+        2.0 * vehicle.kappa * (vehicle.thrust_max - vehicle.thrust_min) / jz
+    )  # rad/s², largest yaw acceleration
     qw, qx, qy, qz = qt
     zb = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
     w_W = tuple(float(x) for x in q_rotate(np.array(qt), np.array(wt)))
@@ -384,7 +388,9 @@ def recovery_bound(state: ReleaseState, vehicle: VehicleParams, params: LimitPar
     s_max = rate_xy0
     r_max = abs(wt[2])
     sweep = 0.0
-    t_guard = t0 if tilt0 <= params.stage2_tilt else math.nan  # first time the tilt bound allows the stage-2 guard
+    t_guard = (
+        t0 if tilt0 <= params.stage2_tilt else math.nan
+    )  # first time the tilt bound allows the stage-2 guard
 
     t_stop = math.nan
     eps = params.stop_speed
@@ -411,7 +417,14 @@ def recovery_bound(state: ReleaseState, vehicle: VehicleParams, params: LimitPar
         if not math.isnan(t_stop) and c_top * math.cos(d_lb) >= G and v_hi >= 0.0:
             break  # thrust and tilt bounds only improve: from here on z_hi only rises
         z_hi, v_hi, v_lo = _envelope_step(
-            z_hi, v_hi, v_lo, _thrust_vertical_max(d_lb, c_min, c_top), _thrust_vertical_min(d_ub, c_min, c_top), dt, k_big, k_small
+            z_hi,
+            v_hi,
+            v_lo,
+            _thrust_vertical_max(d_lb, c_min, c_top),
+            _thrust_vertical_min(d_ub, c_min, c_top),
+            dt,
+            k_big,
+            k_small,
         )
         t += dt
         if z_hi < z_min:
@@ -439,7 +452,9 @@ def release_state_of(scenario) -> ReleaseState:
     )
 
 
-def physically_unrecoverable(scenario, vehicle: VehicleParams, params: LimitParams = LimitParams()) -> tuple[bool, dict]:
+def physically_unrecoverable(
+    scenario, vehicle: VehicleParams, params: LimitParams = LimitParams()
+) -> tuple[bool, dict]:
     """(True, detail) when even the best possible actuation cannot keep the vehicle off the ground.
 
     ``scenario`` is a ThrowScenario or a ReleaseState. The detail dict gives the computation:

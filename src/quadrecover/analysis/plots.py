@@ -76,7 +76,9 @@ def _stage_lines(ax, stages, t0: float) -> None:
     for ts, k in stages:
         if 1 <= k <= 5:
             ax.axvline(ts - t0, color="0.3", ls="--", lw=0.8)
-            ax.text(ts - t0, 1.0, f" {k}", transform=ax.get_xaxis_transform(), va="top", ha="left", fontsize=8)
+            ax.text(
+                ts - t0, 1.0, f" {k}", transform=ax.get_xaxis_transform(), va="top", ha="left", fontsize=8
+            )
 
 
 def _masked(log: pd.DataFrame, col: str, min_stage: int = 1) -> np.ndarray:
@@ -209,7 +211,9 @@ def fig_position(log: pd.DataFrame, stages, t_release: float, path: Path, patche
             idx = np.flatnonzero(stage >= k)
             if idx.size:
                 j = idx[0]
-                top.plot(log["x"].iloc[j], log["y"].iloc[j], "o", color=STAGE_COLOURS[k], label=f"stage {k} starts")
+                top.plot(
+                    log["x"].iloc[j], log["y"].iloc[j], "o", color=STAGE_COLOURS[k], label=f"stage {k} starts"
+                )
     top.set_aspect("equal", adjustable="datalim")
     top.set_xlabel("x [m]")
     top.set_ylabel("y [m]")
@@ -255,6 +259,7 @@ def write_tum(path: Path, t: np.ndarray, p: np.ndarray, q_wxyz: np.ndarray) -> P
     with open(path, "w") as f:
         f.write("# timestamp tx ty tz qx qy qz qw\n")
         for ti, pi, qi in zip(t[ok], p[ok], q_wxyz[ok]):
-            f.write(f"{ti:.6f} {pi[0]:.6f} {pi[1]:.6f} {pi[2]:.6f} {qi[1]:.9f} {qi[2]:.9f} {qi[3]:.9f} {qi[0]:.9f}\n")
+            f.write(
+                f"{ti:.6f} {pi[0]:.6f} {pi[1]:.6f} {pi[2]:.6f} {qi[1]:.9f} {qi[2]:.9f} {qi[3]:.9f} {qi[0]:.9f}\n"
+            )
     return path
-

@@ -13,7 +13,7 @@ Heading is unobservable without a magnetometer, so only the tilt is compared.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -45,9 +45,7 @@ def run_vqf(t: np.ndarray, gyro_B: np.ndarray, acc_B: np.ndarray) -> np.ndarray:
     from vqf import VQF
 
     f = VQF(1.0 / _rate_hz(t))
-    out = f.updateBatch(
-        np.ascontiguousarray(gyro_B, dtype=float), np.ascontiguousarray(acc_B, dtype=float)
-    )
+    out = f.updateBatch(np.ascontiguousarray(gyro_B, dtype=float), np.ascontiguousarray(acc_B, dtype=float))
     return np.asarray(out["quat6D"], dtype=float)
 
 

@@ -31,10 +31,10 @@ from typing import Any
 
 import numpy as np
 
+from ..messages import RangeSample
 from ..onboard.estimation.attitude import AttitudeEstimator, AttitudeParams
 from ..onboard.estimation.height import HeightFilter, HeightParams
 from ..onboard.recovery.launch import LaunchDetector, LaunchParams, LeverArmFit, estimate_lever_arm
-from ..messages import RangeSample
 
 IMU_COLUMNS = ("t", "gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y", "acc_z")
 GT_Q_COLUMNS = ("gt_qw", "gt_qx", "gt_qy", "gt_qz")
@@ -138,7 +138,9 @@ def load_log(path: str | Path, allow_nan: bool = False) -> RealLog:
     bad_t = ~np.isfinite(t)
     if bad_t.any():
         i = int(np.flatnonzero(bad_t)[0])
-        raise LogFormatError(f"{path.name}: data row {i + 1} (file line {i + 2}), column 't' is empty or not finite")
+        raise LogFormatError(
+            f"{path.name}: data row {i + 1} (file line {i + 2}), column 't' is empty or not finite"
+        )
     dt = np.diff(t)
     if (dt <= 0).any():
         i = int(np.flatnonzero(dt <= 0)[0]) + 1
@@ -166,7 +168,9 @@ def load_log(path: str | Path, allow_nan: bool = False) -> RealLog:
         bad_gv = ~np.isin(gv, (0.0, 1.0))
         if bad_gv.any():
             i = int(np.flatnonzero(bad_gv)[0])
-            raise LogFormatError(f"{path.name}: data row {i + 1} (file line {i + 2}), column 'gt_valid' must be 0 or 1")
+            raise LogFormatError(
+                f"{path.name}: data row {i + 1} (file line {i + 2}), column 'gt_valid' must be 0 or 1"
+            )
         gt_valid = gv == 1.0
         if gt_valid.any():
             missing_q = [c for c in GT_Q_COLUMNS if c not in df.columns]
@@ -297,7 +301,9 @@ def run_launch(log: RealLog, params: LaunchParams, name: str) -> LaunchTrace:
     return LaunchTrace(name, triggers, norm, mean, fast_mean, fast_thr, params.threshold, skipped)
 
 
-def run_height(log: RealLog, params: HeightParams, q_WB: np.ndarray, initialized: np.ndarray, g: float) -> dict[str, Any]:
+def run_height(
+    log: RealLog, params: HeightParams, q_WB: np.ndarray, initialized: np.ndarray, g: float
+) -> dict[str, Any]:
     """(27)–(28) on the ``range`` column with the on-board attitude; initialised on the first
     usable reading once the attitude estimator has found gravity."""
     hf = HeightFilter(params)
@@ -482,7 +488,9 @@ def replay(
     finite = np.isfinite(log.gyro_B).all(axis=1) & np.isfinite(log.acc_B).all(axis=1)
     for name in references:
         if name not in reference_filters.RUNNERS:
-            raise ValueError(f"unknown reference filter {name!r} (known: {', '.join(reference_filters.RUNNERS)})")
+            raise ValueError(
+                f"unknown reference filter {name!r} (known: {', '.join(reference_filters.RUNNERS)})"
+            )
         q = np.full((len(log.t), 4), np.nan)
         q[finite] = reference_filters.RUNNERS[name](log.t[finite], log.gyro_B[finite], log.acc_B[finite])
         attitude[name] = q
@@ -505,7 +513,11 @@ def replay(
         "coordinates (heading is unobservable without a magnetometer)",
         "launch": {k: launch_metrics(v, log.events) for k, v in launch.items()},
     }
-    if log.events and log.events.get("t_release_s") is not None and log.events.get("t_motors_start_after_release_s"):
+    if (
+        log.events
+        and log.events.get("t_release_s") is not None
+        and log.events.get("t_motors_start_after_release_s")
+    ):
         fit = fit_lever_arm_from_log(log)
         metrics["lever_arm_fit_this_log"] = {
             "r_m": list(fit.r_B),
@@ -530,7 +542,9 @@ def replay(
         if has_gt and i0 is not None:
             err = tilt_error_rad(q, log.gt_q_WB)
             base = log.gt_valid & (np.arange(len(log.t)) >= i0)
-            entry["tilt"] = {w: error_stats(err, base & _in_windows(log.t, spans)) for w, spans in windows.items()}
+            entry["tilt"] = {
+                w: error_stats(err, base & _in_windows(log.t, spans)) for w, spans in windows.items()
+            }
         att[name] = entry
     metrics["attitude"] = att
     metrics["attitude_note"] = (
@@ -583,9 +597,17 @@ def format_table(m: dict[str, Any]) -> str:
             f"{_fmt(v.get('n_false_triggers'), 'd') if 'n_false_triggers' in v else '-':>7}"
         )
         if v.get("false_triggers_before_release_s"):
-            lines.append("      false triggers at " + ", ".join(f"{t:.3f}" for t in v["false_triggers_before_release_s"][:10]) + " s")
+            lines.append(
+                "      false triggers at "
+                + ", ".join(f"{t:.3f}" for t in v["false_triggers_before_release_s"][:10])
+                + " s"
+            )
         elif "release_s" not in v and v["n_triggers"]:
-            lines.append(f"      {v['n_triggers']} trigger(s) (no annotated release): " + ", ".join(f"{t:.3f}" for t in v["triggers_s"][:8]) + " s")
+            lines.append(
+                f"      {v['n_triggers']} trigger(s) (no annotated release): "
+                + ", ".join(f"{t:.3f}" for t in v["triggers_s"][:8])
+                + " s"
+            )
     if "lever_arm_fit_this_log" in m:
         f = m["lever_arm_fit_this_log"]
         lines.append(
@@ -605,7 +627,9 @@ def format_table(m: dict[str, Any]) -> str:
             cells = []
             for w in wins:
                 s = entry.get("tilt", {}).get(w)
-                cells.append(f"{_fmt(s and s['rmse_deg'], '.2f')} / {_fmt(s and s['max_deg'], '.2f')}" if s else "-")
+                cells.append(
+                    f"{_fmt(s and s['rmse_deg'], '.2f')} / {_fmt(s and s['max_deg'], '.2f')}" if s else "-"
+                )
             lines.append("  " + f"{name:<12}" + "".join(f"{c:>24}" for c in cells))
         o = att.get("ours", {})
         lines.append(
@@ -715,7 +739,16 @@ def _mark_events(ax, ev: dict[str, Any], labels: bool = False) -> None:
             continue
         ax.axvline(v, color="tab:green", lw=0.8, ls="-." if key != "t_release_s" else "-")
         if labels:
-            ax.text(v, ax.get_ylim()[1] * 0.97, label, rotation=90, va="top", ha="right", fontsize=7, color="tab:green")
+            ax.text(
+                v,
+                ax.get_ylim()[1] * 0.97,
+                label,
+                rotation=90,
+                va="top",
+                ha="right",
+                fontsize=7,
+                color="tab:green",
+            )
 
 
 def write_outputs(result: ReplayResult, out_dir: Path, plots: bool = True) -> dict[str, Path]:

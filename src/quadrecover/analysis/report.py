@@ -53,7 +53,9 @@ def _finite(x: float):
 
 
 def _col(df: pd.DataFrame, name: str) -> pd.Series:
-    return pd.to_numeric(df[name], errors="coerce") if name in df.columns else pd.Series(np.nan, index=df.index)
+    return (
+        pd.to_numeric(df[name], errors="coerce") if name in df.columns else pd.Series(np.nan, index=df.index)
+    )
 
 
 def _summary(values) -> dict:
@@ -73,9 +75,22 @@ def _grid(df: pd.DataFrame, x: str, x_bins, y: str | None = None, y_bins=None) -
     yv = _col(df, y).to_numpy()
     yi = np.clip(np.digitize(yv, y_bins[1:-1], right=False), 0, len(y_bins) - 2)
     valid &= np.isfinite(yv)
-    n = [[int(np.sum(valid & (xi == i) & (yi == j))) for i in range(len(x_bins) - 1)] for j in range(len(y_bins) - 1)]
-    k = [[int(np.sum(valid & ok & (xi == i) & (yi == j))) for i in range(len(x_bins) - 1)] for j in range(len(y_bins) - 1)]
-    return {"x": x, "y": y, "x_edges": [float(e) for e in x_bins], "y_edges": [float(e) for e in y_bins], "n": n, "k": k}
+    n = [
+        [int(np.sum(valid & (xi == i) & (yi == j))) for i in range(len(x_bins) - 1)]
+        for j in range(len(y_bins) - 1)
+    ]
+    k = [
+        [int(np.sum(valid & ok & (xi == i) & (yi == j))) for i in range(len(x_bins) - 1)]
+        for j in range(len(y_bins) - 1)
+    ]
+    return {
+        "x": x,
+        "y": y,
+        "x_edges": [float(e) for e in x_bins],
+        "y_edges": [float(e) for e in y_bins],
+        "n": n,
+        "k": k,
+    }
 
 
 def _max(series: pd.Series):
@@ -115,7 +130,9 @@ def group_numbers(df: pd.DataFrame, envelope: str, replay_dir: str | None = None
     # failure classes with the throws to replay
     failures = {}
     bad = df[success == 0]
-    for cls, rows in sorted(bad.groupby(bad["failure_class"].fillna("").astype(str)), key=lambda kv: (-len(kv[1]), kv[0])):
+    for cls, rows in sorted(
+        bad.groupby(bad["failure_class"].fillna("").astype(str)), key=lambda kv: (-len(kv[1]), kv[0])
+    ):
         idx = sorted(int(i) for i in rows["idx"])
         failures[cls or "unclassified"] = {
             "count": len(idx),
@@ -133,7 +150,9 @@ def group_numbers(df: pd.DataFrame, envelope: str, replay_dir: str | None = None
         "max_speed_truth": _max(_col(ok, "m_peak_speed_truth")),
         "paper": PAPER_ENVELOPE.get(envelope),
     }
-    out["grid_rate_speed"] = _grid(df, "rel_rate_dps", RATE_BINS_DPS[envelope], "rel_speed", SPEED_BINS[envelope])
+    out["grid_rate_speed"] = _grid(
+        df, "rel_rate_dps", RATE_BINS_DPS[envelope], "rel_speed", SPEED_BINS[envelope]
+    )
     out["grid_tilt"] = _grid(df, "rel_tilt_deg", TILT_BINS_DEG)
     # what the baseline comparison needs: uprighting, height lost, height hold
     out["time_to_upright_s"] = _summary(_col(df, "dt_stage2"))
@@ -169,8 +188,17 @@ def compute_report(df: pd.DataFrame, replay_dirs: dict | None = None) -> dict:
         for name, rows in df.groupby("_group", sort=True):
             envelope = str(rows["envelope"].iloc[0]) if "envelope" in rows else "outdoor"
             replay = str(rows["_campaign"].iloc[0]) if "_campaign" in rows else (replay_dirs or {}).get(name)
-            groups[name] = group_numbers(rows.drop(columns=["_group", "_campaign"], errors="ignore"), envelope, replay)
-    return {"paper": {"success": PAPER_SUCCESS, "recovery_time_s": list(PAPER_RECOVERY_TIME), "envelope": PAPER_ENVELOPE}, "groups": groups}
+            groups[name] = group_numbers(
+                rows.drop(columns=["_group", "_campaign"], errors="ignore"), envelope, replay
+            )
+    return {
+        "paper": {
+            "success": PAPER_SUCCESS,
+            "recovery_time_s": list(PAPER_RECOVERY_TIME),
+            "envelope": PAPER_ENVELOPE,
+        },
+        "groups": groups,
+    }
 
 
 # ----------------------------------------------------------------------------------- loading
@@ -185,12 +213,17 @@ def find_companions(out_dir: Path) -> list[Path]:
     except (FileNotFoundError, ValueError):
         return []
     found = []
-    for d in sorted(p for p in out_dir.resolve().parent.iterdir() if p.is_dir() and p.resolve() != out_dir.resolve()):
+    for d in sorted(
+        p for p in out_dir.resolve().parent.iterdir() if p.is_dir() and p.resolve() != out_dir.resolve()
+    ):
         try:
             other = read_spec(d)
         except (FileNotFoundError, ValueError, TypeError):
             continue
-        if (other.envelope, other.seed) == (me.envelope, me.seed) and (other.controller, other.vo) != (me.controller, me.vo):
+        if (other.envelope, other.seed) == (me.envelope, me.seed) and (other.controller, other.vo) != (
+            me.controller,
+            me.vo,
+        ):
             found.append(d)
     return found
 
@@ -233,14 +266,24 @@ def _figures(numbers: dict, df: pd.DataFrame, out: Path) -> list[tuple[str, str]
         if r["success_rate"] is None:
             continue
         lo, hi = r["wilson95"]
-        ax.errorbar([i], [100 * r["success_rate"]], yerr=[[100 * (r["success_rate"] - lo)], [100 * (hi - r["success_rate"])]],
-                    fmt="o", capsize=6, color=colors[i % len(colors)])
+        ax.errorbar(
+            [i],
+            [100 * r["success_rate"]],
+            yerr=[[100 * (r["success_rate"] - lo)], [100 * (hi - r["success_rate"])]],
+            fmt="o",
+            capsize=6,
+            color=colors[i % len(colors)],
+        )
     ax.axhline(100 * PAPER_SUCCESS, ls="--", color="k", label="paper: > 85 %")
     ax.set_xticks(range(len(names)), names, rotation=25, ha="right")
     ax.set_ylabel("success rate (%) with 95 % Wilson CI")
     ax.set_ylim(0, 100)
     ax.legend(loc="lower right")
-    save(fig, "success_rate.png", "Success rate per campaign with 95 % Wilson interval, against the paper's 85 %.")
+    save(
+        fig,
+        "success_rate.png",
+        "Success rate per campaign with 95 % Wilson interval, against the paper's 85 %.",
+    )
 
     # release-to-lock time
     fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -249,12 +292,22 @@ def _figures(numbers: dict, df: pd.DataFrame, out: Path) -> list[tuple[str, str]
         final = groups[g]["final_stage"]
         x = _col(rows[_col(rows, "success") > 0], f"dt_stage{final}").dropna()
         if len(x):
-            ax.hist(x, bins=30, alpha=0.5, label=f"{g}: stage {final} (median {np.median(x):.2f} s)", color=colors[i % len(colors)])
+            ax.hist(
+                x,
+                bins=30,
+                alpha=0.5,
+                label=f"{g}: stage {final} (median {np.median(x):.2f} s)",
+                color=colors[i % len(colors)],
+            )
     ax.axvspan(*PAPER_RECOVERY_TIME, color="grey", alpha=0.2, label="paper: 2–3 s")
     ax.set_xlabel("release → final stage (s): 5 = position lock, 3 = height hold; successful throws")
     ax.set_ylabel("throws")
     ax.legend(fontsize=8)
-    save(fig, "time_to_lock.png", "Time from release to the final stage (position lock, stage 5; height hold, stage 3, for runs without a position source) over successful throws.")
+    save(
+        fig,
+        "time_to_lock.png",
+        "Time from release to the final stage (position lock, stage 5; height hold, stage 3, for runs without a position source) over successful throws.",
+    )
 
     # time in each stage
     fig, ax = plt.subplots(figsize=(7, 3.5))
@@ -265,7 +318,13 @@ def _figures(numbers: dict, df: pd.DataFrame, out: Path) -> list[tuple[str, str]
         pos = [s + (i - (len(names) - 1) / 2) * width for s in STAGES[:-1]]
         keep = [(p, d) for p, d in zip(pos, data) if len(d)]
         if keep:
-            bp = ax.boxplot([d for _, d in keep], positions=[p for p, _ in keep], widths=width * 0.9, showfliers=False, patch_artist=True)
+            bp = ax.boxplot(
+                [d for _, d in keep],
+                positions=[p for p, _ in keep],
+                widths=width * 0.9,
+                showfliers=False,
+                patch_artist=True,
+            )
             for b in bp["boxes"]:
                 b.set_facecolor(colors[i % len(colors)])
                 b.set_alpha(0.5)
@@ -295,7 +354,13 @@ def _figures(numbers: dict, df: pd.DataFrame, out: Path) -> list[tuple[str, str]
     figs_before = len(figs)
     fig.savefig(out / "grid_rate_speed.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
-    figs.insert(figs_before, ("grid_rate_speed.png", "Success over release body rate × release speed (successes/throws per cell)."))
+    figs.insert(
+        figs_before,
+        (
+            "grid_rate_speed.png",
+            "Success over release body rate × release speed (successes/throws per cell).",
+        ),
+    )
 
     # success over release tilt
     fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -305,9 +370,18 @@ def _figures(numbers: dict, df: pd.DataFrame, out: Path) -> list[tuple[str, str]
         centres = 0.5 * (edges[1:] + edges[:-1])
         ps = [proportion(k, n) for k, n in zip(grid["k"], grid["n"])]
         m = [p.n > 0 for p in ps]
-        ax.errorbar(centres[m], [100 * p.rate for p, mm in zip(ps, m) if mm],
-                    yerr=[[100 * (p.rate - p.lo) for p, mm in zip(ps, m) if mm], [100 * (p.hi - p.rate) for p, mm in zip(ps, m) if mm]],
-                    fmt="o-", capsize=4, label=g, color=colors[i % len(colors)])
+        ax.errorbar(
+            centres[m],
+            [100 * p.rate for p, mm in zip(ps, m) if mm],
+            yerr=[
+                [100 * (p.rate - p.lo) for p, mm in zip(ps, m) if mm],
+                [100 * (p.hi - p.rate) for p, mm in zip(ps, m) if mm],
+            ],
+            fmt="o-",
+            capsize=4,
+            label=g,
+            color=colors[i % len(colors)],
+        )
     ax.axhline(100 * PAPER_SUCCESS, ls="--", color="k", lw=1)
     ax.set_xlabel("release tilt (deg; 180 = upside down)")
     ax.set_ylabel("success (%) with 95 % CI")
@@ -316,7 +390,9 @@ def _figures(numbers: dict, df: pd.DataFrame, out: Path) -> list[tuple[str, str]
     save(fig, "success_vs_tilt.png", "Success over release attitude (tilt of the thrust axis from vertical).")
 
     # failure classes
-    fig, ax = plt.subplots(figsize=(7, 0.5 + 0.35 * max(1, sum(len(groups[g]["failure_classes"]) for g in names))))
+    fig, ax = plt.subplots(
+        figsize=(7, 0.5 + 0.35 * max(1, sum(len(groups[g]["failure_classes"]) for g in names)))
+    )
     labels, counts, cols = [], [], []
     for i, g in enumerate(names):
         for cls, f in groups[g]["failure_classes"].items():
@@ -345,7 +421,11 @@ def _figures(numbers: dict, df: pd.DataFrame, out: Path) -> list[tuple[str, str]
             ax.boxplot([d for _, d in keep], showfliers=False)
             ax.set_xticks(range(1, len(keep) + 1), [g for g, _ in keep], rotation=15, fontsize=8)
         ax.set_ylabel(label)
-    save(fig, "uprighting_height.png", "Side by side: launch detection, time to upright, height lost, height hold (max true height error after settling, throws that reached the hold stage).")
+    save(
+        fig,
+        "uprighting_height.png",
+        "Side by side: launch detection, time to upright, height lost, height hold (max true height error after settling, throws that reached the hold stage).",
+    )
 
     # achieved / physical bound
     fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -353,7 +433,13 @@ def _figures(numbers: dict, df: pd.DataFrame, out: Path) -> list[tuple[str, str]
         x = _col(_rows(df, g), "ratio_stage2").dropna()
         x = x[np.isfinite(x)]
         if len(x):
-            ax.hist(np.clip(x, 0, 50), bins=40, alpha=0.5, label=f"{g} (median {np.median(x):.1f})", color=colors[i % len(colors)])
+            ax.hist(
+                np.clip(x, 0, 50),
+                bins=40,
+                alpha=0.5,
+                label=f"{g} (median {np.median(x):.1f})",
+                color=colors[i % len(colors)],
+            )
     ax.set_xlabel("achieved release → stage 2 time / physical lower bound (clipped at 50)")
     ax.set_ylabel("throws")
     ax.legend(fontsize=8)
@@ -413,7 +499,9 @@ def _html(numbers: dict, figs: list[tuple[str, str]], title: str) -> str:
                 f"<tr><td>{e(name)}</td><td>{e(cls)}</td><td>{f['count']}</td><td>{f['physically_unrecoverable']}</td>"
                 f"<td>{e(', '.join(map(str, f['indices'])))}</td><td><code>{e(f['replay'])}</code></td></tr>"
             )
-    images = "\n".join(f'<figure><img src="{e(n)}" alt="{e(c)}"><figcaption>{e(c)}</figcaption></figure>' for n, c in figs)
+    images = "\n".join(
+        f'<figure><img src="{e(n)}" alt="{e(c)}"><figcaption>{e(c)}</figcaption></figure>' for n, c in figs
+    )
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{e(title)}</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}table{{border-collapse:collapse;margin:1em 0}}
@@ -425,16 +513,16 @@ within about 2–3 s.</p>
 <h2>Success</h2>
 <table id="success"><tr><th>campaign</th><th>throws</th><th>successes</th><th>success rate</th><th>95 % CI</th><th>vs paper 85 %</th>
 <th>median release→final stage</th><th>median release→upright</th><th>median launch latency</th><th>median height lost</th><th>median height-hold max error</th><th>median achieved / physical bound, stage 2 / stage 3</th><th>physically unrecoverable</th></tr>
-{''.join(rows)}</table>
+{"".join(rows)}</table>
 <h2>Envelope of successful throws (IMU / truth)</h2>
 <table id="envelope"><tr><th>campaign</th><th>max acc (m/s²)</th><th>paper</th><th>max body rate (deg/s)</th><th>paper</th><th>max speed (m/s)</th><th>paper</th></tr>
-{''.join(env_rows)}</table>
+{"".join(env_rows)}</table>
 <h2>Stage timing (medians, s)</h2>
-<table id="stages"><tr><th>campaign</th>{''.join(f'<th>in stage {s}</th>' for s in STAGES[:-1])}{''.join(f'<th>release→stage {s}</th>' for s in STAGES)}</tr>
-{''.join(stage_rows)}</table>
+<table id="stages"><tr><th>campaign</th>{"".join(f"<th>in stage {s}</th>" for s in STAGES[:-1])}{"".join(f"<th>release→stage {s}</th>" for s in STAGES)}</tr>
+{"".join(stage_rows)}</table>
 <h2>Failure classes</h2>
 <table id="failures"><tr><th>campaign</th><th>class</th><th>throws</th><th>of which physically unrecoverable</th><th>indices (first {MAX_REPLAY})</th><th>replay</th></tr>
-{''.join(fail_rows)}</table>
+{"".join(fail_rows)}</table>
 <p>Whether a controller could have saved a failed throw: <code>quadrecover best-flight --campaign DIR --workers 2</code>
 searches rotor commands that recover it through the simulator's dynamics (found = recoverable).</p>
 {images}
@@ -443,7 +531,9 @@ searches rotor commands that recover it through the simulator's dynamics (found 
 """
 
 
-def write_report(out_dir: str | Path, extra: list[str | Path] = (), companions: bool = True, figures: bool = True) -> Path:
+def write_report(
+    out_dir: str | Path, extra: list[str | Path] = (), companions: bool = True, figures: bool = True
+) -> Path:
     """Write report.json, the PNG figures and report.html into `out_dir`; returns the HTML path."""
     out_dir = Path(out_dir)
     dirs = [out_dir] + [Path(d) for d in extra]

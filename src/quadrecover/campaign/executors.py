@@ -102,7 +102,9 @@ class DaskExecutor:
         client = self._client
         [fly_remote] = client.scatter([fly], broadcast=True)
         it = iter(indices)
-        first = [client.submit(guarded, fly_remote, i, pure=False) for _, i in zip(range(self.window), it)]  # range first: zip must not swallow an index
+        first = [
+            client.submit(guarded, fly_remote, i, pure=False) for _, i in zip(range(self.window), it)
+        ]  # range first: zip must not swallow an index
         pending = as_completed(first)
         try:
             for future in pending:

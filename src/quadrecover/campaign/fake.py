@@ -94,7 +94,9 @@ class FakeFlight:
         row["ratio_stage2"] = row["dt_stage2"] / row["bound_t_stage2"]
         row["ratio_stage3"] = row["dt_stage3"] / row["bound_t_stop"]
         row["n_events"] = reached
-        row["events"] = json.dumps([[float(entries[k]), "supervisor", f"stage {k + 1}"] for k in range(reached)])
+        row["events"] = json.dumps(
+            [[float(entries[k]), "supervisor", f"stage {k + 1}"] for k in range(reached)]
+        )
         row["error"] = ""
         row["wall_s"] = self.delay
         return row

@@ -93,7 +93,13 @@ def bound_columns(state: ReleaseState, vehicle, row: dict) -> dict:
 
 
 def _ratio(achieved, bound) -> float:
-    if achieved is None or bound is None or not (achieved == achieved) or not (bound == bound) or bound <= 1e-9:
+    if (
+        achieved is None
+        or bound is None
+        or not (achieved == achieved)
+        or not (bound == bound)
+        or bound <= 1e-9
+    ):
         return math.nan
     return float(achieved) / float(bound)
 

@@ -16,7 +16,7 @@ from pathlib import Path
 from ..config import ConfigError
 from .executors import make_executor
 from .flight import ThrowFlight
-from .spec import SPEC_FILE, CampaignSpec, read_campaign_json, read_spec, write_spec, versions
+from .spec import SPEC_FILE, CampaignSpec, read_campaign_json, read_spec, versions, write_spec
 from .store import STORE_FILE, ResultStore
 
 
@@ -38,7 +38,9 @@ def prepare(spec: CampaignSpec, out_dir: Path, resume: bool) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     has_spec = (out_dir / SPEC_FILE).is_file()
     if has_spec and not resume:
-        raise ConfigError(f"{out_dir} already holds a campaign; use --resume to continue it or pick another --out")
+        raise ConfigError(
+            f"{out_dir} already holds a campaign; use --resume to continue it or pick another --out"
+        )
     if not has_spec:
         if (out_dir / STORE_FILE).is_file():
             raise ConfigError(f"{out_dir} has a result store but no {SPEC_FILE}; refusing to mix campaigns")
@@ -50,7 +52,9 @@ def prepare(spec: CampaignSpec, out_dir: Path, resume: bool) -> None:
         raise ConfigError(f"--resume: {', '.join(differing)} differ from {out_dir / SPEC_FILE}")
     old_version = read_campaign_json(out_dir).get("versions", {}).get("quadrecover")
     if old_version != versions()["quadrecover"]:
-        raise ConfigError(f"--resume: campaign made with quadrecover {old_version}, this is {versions()['quadrecover']}")
+        raise ConfigError(
+            f"--resume: campaign made with quadrecover {old_version}, this is {versions()['quadrecover']}"
+        )
     if spec.throws > old.throws:
         write_spec(out_dir, spec)  # a campaign may grow; throw i stays throw i
 
@@ -126,7 +130,7 @@ class _Progress:
         rate = 100.0 * self.successes / self.done if self.done else 0.0
         return f"success {self.successes}/{self.done} ({rate:.1f} %)"
 
-    def __enter__(self) -> "_Progress":
+    def __enter__(self) -> _Progress:
         if self.enabled:
             from rich.progress import (
                 BarColumn,
@@ -147,7 +151,9 @@ class _Progress:
                 TimeRemainingColumn(),
             )
             self._progress.__enter__()
-            self._task = self._progress.add_task("campaign", total=self.total, completed=self.done, success=self._text())
+            self._task = self._progress.add_task(
+                "campaign", total=self.total, completed=self.done, success=self._text()
+            )
         return self
 
     def advance(self, success: int) -> None:

@@ -18,7 +18,7 @@ import json
 import platform
 import subprocess
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -64,14 +64,14 @@ class CampaignSpec:
         return d
 
     @staticmethod
-    def from_json(d: dict) -> "CampaignSpec":
+    def from_json(d: dict) -> CampaignSpec:
         known = {f.name for f in dataclasses.fields(CampaignSpec)}
         unknown = set(d) - known
         if unknown:
             raise ConfigError(f"campaign.json: unknown spec key(s) {sorted(unknown)}")
         return CampaignSpec(**{**d, "faults": tuple(d.get("faults", ()))})
 
-    def same_campaign(self, other: "CampaignSpec") -> list[str]:
+    def same_campaign(self, other: CampaignSpec) -> list[str]:
         """Fields (other than `throws`) that differ: a resume needs an empty list."""
         return [
             f.name
@@ -113,7 +113,7 @@ def write_spec(out_dir: Path, spec: CampaignSpec) -> None:
     doc = {
         "spec": spec.to_json(),
         "versions": versions(),
-        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
     }
     tmp = out_dir / (SPEC_FILE + ".tmp")
     tmp.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")

@@ -56,7 +56,17 @@ import pandas as pd
 STORE_FILE = "throws.sqlite"
 TABLE = "throws"
 NONDETERMINISTIC_COLUMNS = ("wall_s", "cpu_s")
-LEADING_COLUMNS = ("idx", "seed", "run_seed", "envelope", "vo", "controller", "outcome", "success", "failure_class")
+LEADING_COLUMNS = (
+    "idx",
+    "seed",
+    "run_seed",
+    "envelope",
+    "vo",
+    "controller",
+    "outcome",
+    "success",
+    "failure_class",
+)
 
 
 INTEGER_COLUMNS = frozenset({"idx", "seed", "run_seed", "success", "phys_unrecoverable", "n_events"})
@@ -101,7 +111,7 @@ class ResultStore:
         self._columns = self._read_columns()
 
     @classmethod
-    def in_dir(cls, out_dir: str | Path) -> "ResultStore":
+    def in_dir(cls, out_dir: str | Path) -> ResultStore:
         return cls(Path(out_dir) / STORE_FILE)
 
     def _read_columns(self) -> set[str]:
@@ -139,7 +149,9 @@ class ResultStore:
             names = list(row)
             cols = ", ".join(f'"{n}"' for n in names)
             marks = ", ".join("?" for _ in names)
-            self._con.execute(f"INSERT INTO {TABLE} ({cols}) VALUES ({marks})", [_sql_value(row[n]) for n in names])
+            self._con.execute(
+                f"INSERT INTO {TABLE} ({cols}) VALUES ({marks})", [_sql_value(row[n]) for n in names]
+            )
 
     def frame(self) -> pd.DataFrame:
         return read_frame(self.path, con=self._con)
@@ -147,7 +159,7 @@ class ResultStore:
     def close(self) -> None:
         self._con.close()
 
-    def __enter__(self) -> "ResultStore":
+    def __enter__(self) -> ResultStore:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -208,8 +220,8 @@ def load_scenario(out_dir: str | Path, index: int):
     controller, duration, config_overrides. ``quadrecover throw --campaign DIR --index i``
     calls ``run_throw(scenario, **settings, record=True)``.
     """
-    from .spec import read_spec, run_seed
     from .flight import scenario_for
+    from .spec import read_spec, run_seed
 
     spec = read_spec(out_dir)
     if not 0 <= index < spec.throws:

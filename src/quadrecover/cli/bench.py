@@ -26,8 +26,12 @@ ROOMS = [
 
 
 def add_parser(sub):
-    p = sub.add_parser("bench", help="time the physics step, the on-board tick, rendering, VO and whole throws")
-    p.add_argument("--only", default="", help="comma-separated substrings of room modules to run (default all)")
+    p = sub.add_parser(
+        "bench", help="time the physics step, the on-board tick, rendering, VO and whole throws"
+    )
+    p.add_argument(
+        "--only", default="", help="comma-separated substrings of room modules to run (default all)"
+    )
     p.add_argument("--no-throws", action="store_true", help="skip the whole-throw real-time factors")
     p.add_argument("--json", type=Path, default=None, help="also write the results to this JSON file")
     return p
@@ -48,7 +52,9 @@ def throw_real_time_factor(vo: str, duration: float = 10.0) -> BenchResult:
     simulated = duration + result.t_release
     factor = simulated / wall
     aim = "aim >= 100x" if vo == "none" else "aim >= 10x"
-    return BenchResult(f"whole throw, vo={vo} ({simulated:.1f} s simulated)", factor, factor, "x real time", 1, aim)
+    return BenchResult(
+        f"whole throw, vo={vo} ({simulated:.1f} s simulated)", factor, factor, "x real time", 1, aim
+    )
 
 
 def run(args) -> int:

@@ -17,12 +17,25 @@ from .main import UserError
 
 def add_parser(sub):
     p = sub.add_parser("best-flight", help="search a recovering rotor-command sequence for given throws")
-    p.add_argument("--envelope", choices=["indoor", "outdoor"], default="outdoor", help="throw envelope (default outdoor)")
+    p.add_argument(
+        "--envelope",
+        choices=["indoor", "outdoor"],
+        default="outdoor",
+        help="throw envelope (default outdoor)",
+    )
     p.add_argument("--master-seed", type=int, default=0, help="master seed of the throws (default 0)")
     p.add_argument("--index", type=int, nargs="*", default=[], help="throw indices")
-    p.add_argument("--campaign", type=Path, default=None, help="take envelope, seed and the failed throws of this campaign")
-    p.add_argument("--physics-only", action="store_true",
-                   help="rotors may act from release (default: idle for the stack's launch latency first, as (29) needs)")
+    p.add_argument(
+        "--campaign",
+        type=Path,
+        default=None,
+        help="take envelope, seed and the failed throws of this campaign",
+    )
+    p.add_argument(
+        "--physics-only",
+        action="store_true",
+        help="rotors may act from release (default: idle for the stack's launch latency first, as (29) needs)",
+    )
     p.add_argument("--workers", type=int, default=1, help="processes searching in parallel (default 1)")
     p.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
     return p
@@ -57,13 +70,27 @@ def run(args) -> int:
     else:
         with ProcessPoolExecutor(args.workers) as pool:
             rows = list(track(pool.map(search, todo), total=len(todo), description="searching"))
-    table = Table(title=f"best flight found, {envelope} seed {seed}" + (" (physics only)" if args.physics_only else ""))
-    for col in ("throw", "stack, stages 1-3", "rotors idle", "best flight recovers", "its lowest", "its end: z, vz, tilt"):
+    table = Table(
+        title=f"best flight found, {envelope} seed {seed}" + (" (physics only)" if args.physics_only else "")
+    )
+    for col in (
+        "throw",
+        "stack, stages 1-3",
+        "rotors idle",
+        "best flight recovers",
+        "its lowest",
+        "its end: z, vz, tilt",
+    ):
         table.add_column(col)
     for r in rows:
-        table.add_row(str(r["index"]), r["stack_outcome"], f"{1000 * r['idle_time_s']:.0f} ms",
-                      "yes" if r["best_flight_recovers"] else "not found", f"{r['lowest_height_m']:.3f} m",
-                      f"{r['final_height_m']:.2f} m, {r['final_vz_mps']:+.2f} m/s, {r['final_tilt_deg']:.0f} deg")
+        table.add_row(
+            str(r["index"]),
+            r["stack_outcome"],
+            f"{1000 * r['idle_time_s']:.0f} ms",
+            "yes" if r["best_flight_recovers"] else "not found",
+            f"{r['lowest_height_m']:.3f} m",
+            f"{r['final_height_m']:.2f} m, {r['final_vz_mps']:+.2f} m/s, {r['final_tilt_deg']:.0f} deg",
+        )
     Console().print(table)
     if args.json is not None:
         args.json.write_text(json.dumps(rows, indent=1))

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+from ..analysis.stats import proportion
 from ..campaign.runner import run_campaign
 from ..campaign.spec import CONTROLLERS, ENVELOPES, VOS, CampaignSpec
-from ..analysis.stats import proportion
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -17,32 +17,76 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "append one row per finished throw to DIR/throws.sqlite, then write DIR/report.html.",
     )
     p.add_argument("--envelope", choices=ENVELOPES, default=None, help="throw envelope (default: outdoor)")
-    p.add_argument("--throws", type=int, default=None, help="number of throws N (required for a new campaign)")
-    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: all CPUs; 1 = in this process)")
-    p.add_argument("--seed", type=int, default=None, help="master seed (default 0): throw i is always the same throw")
-    p.add_argument("--out", default=None, help="campaign directory (default: campaigns/<envelope>-<controller>-s<seed>)")
-    p.add_argument("--resume", action="store_true", help="continue the campaign in --out (no throw lost or run twice)")
-    p.add_argument("--retry-errors", action="store_true", help="with --resume: fly again the throws whose flight raised")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786")
-    p.add_argument("--vo", choices=VOS, default=None, help="visual odometry front-end; none = stages 1-3 only (default: own)")
-    p.add_argument("--controller", choices=CONTROLLERS, default=None, help="paper stack (default) or ArduPilot Throw-mode baseline")
-    p.add_argument("--faults", nargs="*", default=None, metavar="FAULT", help="world faults to enable on every throw")
+    p.add_argument(
+        "--throws", type=int, default=None, help="number of throws N (required for a new campaign)"
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="local worker processes (default: all CPUs; 1 = in this process)",
+    )
+    p.add_argument(
+        "--seed", type=int, default=None, help="master seed (default 0): throw i is always the same throw"
+    )
+    p.add_argument(
+        "--out", default=None, help="campaign directory (default: campaigns/<envelope>-<controller>-s<seed>)"
+    )
+    p.add_argument(
+        "--resume", action="store_true", help="continue the campaign in --out (no throw lost or run twice)"
+    )
+    p.add_argument(
+        "--retry-errors", action="store_true", help="with --resume: fly again the throws whose flight raised"
+    )
+    p.add_argument(
+        "--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786"
+    )
+    p.add_argument(
+        "--vo",
+        choices=VOS,
+        default=None,
+        help="visual odometry front-end; none = stages 1-3 only (default: own)",
+    )
+    p.add_argument(
+        "--controller",
+        choices=CONTROLLERS,
+        default=None,
+        help="paper stack (default) or ArduPilot Throw-mode baseline",
+    )
+    p.add_argument(
+        "--faults", nargs="*", default=None, metavar="FAULT", help="world faults to enable on every throw"
+    )
     p.add_argument("--duration", type=float, default=None, help="simulated seconds per throw (default 10)")
-    p.add_argument("--set", nargs="*", default=None, metavar="KEY=VALUE", dest="overrides",
-                   help="on-board configuration overrides, e.g. control.thrust.stage1_thrust=paper "
-                        "(dotted keys of estimation.yaml, control.yaml, mission.yaml; values in YAML syntax)")
+    p.add_argument(
+        "--set",
+        nargs="*",
+        default=None,
+        metavar="KEY=VALUE",
+        dest="overrides",
+        help="on-board configuration overrides, e.g. control.thrust.stage1_thrust=paper "
+        "(dotted keys of estimation.yaml, control.yaml, mission.yaml; values in YAML syntax)",
+    )
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
-DEFAULTS = {"envelope": "outdoor", "seed": 0, "vo": "own", "controller": "paper", "faults": (), "duration": 10.0}
+DEFAULTS = {
+    "envelope": "outdoor",
+    "seed": 0,
+    "vo": "own",
+    "controller": "paper",
+    "faults": (),
+    "duration": 10.0,
+}
 
 
 def _spec_from_args(args, stored: CampaignSpec | None) -> CampaignSpec:
     """Options given on the command line; the rest from the campaign being resumed, or defaults."""
     base = stored.to_json() if stored is not None else {**DEFAULTS, "throws": None}
-    given = {k: getattr(args, k) for k in ("envelope", "throws", "seed", "vo", "controller", "faults", "duration")}
+    given = {
+        k: getattr(args, k) for k in ("envelope", "throws", "seed", "vo", "controller", "faults", "duration")
+    }
     merged = {**base, **{k: v for k, v in given.items() if v is not None}}
     merged["faults"] = tuple(merged["faults"])
     if args.overrides is not None:
@@ -92,7 +136,15 @@ def run(args) -> int:
         raise UserError("--throws is required for a new campaign")
     spec = _spec_from_args(args, stored)
     out = args.out or f"campaigns/{spec.envelope}-{spec.controller}-{spec.vo}-s{spec.seed}"
-    result = run_campaign(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume, progress=not args.quiet, retry_errors=args.retry_errors)
+    result = run_campaign(
+        spec,
+        out,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        resume=args.resume,
+        progress=not args.quiet,
+        retry_errors=args.retry_errors,
+    )
     p = proportion(result.successes, result.stored)
     print(
         f"campaign {out}: {result.stored} throws stored ({result.flown} flown now, {result.executor} x{result.workers}, "

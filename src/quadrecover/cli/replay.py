@@ -20,8 +20,17 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
             "filters; write plots and metrics."
         ),
     )
-    p.add_argument("file", type=Path, help="log file (.csv or .csv.gz); sidecars <name>.events.json / .meta.json are read if present")
-    p.add_argument("--out", type=Path, default=None, help="output directory (default: replay-<log name> in the current directory)")
+    p.add_argument(
+        "file",
+        type=Path,
+        help="log file (.csv or .csv.gz); sidecars <name>.events.json / .meta.json are read if present",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output directory (default: replay-<log name> in the current directory)",
+    )
     p.add_argument("--json", action="store_true", help="print the metrics as JSON instead of the table")
     p.add_argument(
         "--c-idle",
@@ -42,8 +51,17 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         default="madgwick,vqf",
         help="comma-separated reference filters among madgwick, mahony, vqf ('none' for none; mahony is slow)",
     )
-    p.add_argument("--params", type=Path, default=None, help="estimation parameter YAML (default: params/estimation.yaml)")
-    p.add_argument("--allow-nan", action="store_true", help="keep rows with empty IMU cells: the on-board code skips and counts them")
+    p.add_argument(
+        "--params",
+        type=Path,
+        default=None,
+        help="estimation parameter YAML (default: params/estimation.yaml)",
+    )
+    p.add_argument(
+        "--allow-nan",
+        action="store_true",
+        help="keep rows with empty IMU cells: the on-board code skips and counts them",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     return p
 
@@ -78,7 +96,14 @@ def _lever_arm(spec: str, log, default: tuple[float, float, float], allow_nan: b
 
 def run(args: argparse.Namespace) -> int:
     from ..analysis.reference_filters import REFERENCE_FILTERS
-    from ..analysis.replay import LogFormatError, format_table, load_log, paper_attitude_params, replay, write_outputs
+    from ..analysis.replay import (
+        LogFormatError,
+        format_table,
+        load_log,
+        paper_attitude_params,
+        replay,
+        write_outputs,
+    )
     from ..onboard.estimation.params import load_estimation_params
 
     try:
@@ -89,7 +114,9 @@ def run(args: argparse.Namespace) -> int:
     refs = tuple(r.strip() for r in args.references.split(",") if r.strip() and r.strip() != "none")
     unknown = [r for r in refs if r not in REFERENCE_FILTERS]
     if unknown:
-        raise UserError(f"unknown reference filter(s) {', '.join(unknown)}; known: {', '.join(REFERENCE_FILTERS)}")
+        raise UserError(
+            f"unknown reference filter(s) {', '.join(unknown)}; known: {', '.join(REFERENCE_FILTERS)}"
+        )
     r, source = _lever_arm(args.lever_arm, log, est.launch.lever_arm, args.allow_nan)
     # the paper's (22)-(26) exactly as written, beside our defaults
     paper = paper_attitude_params(est.attitude)

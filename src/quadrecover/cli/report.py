@@ -14,8 +14,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "with the same envelope and seed (e.g. the ArduPilot baseline) are shown on the same figures.",
     )
     p.add_argument("dir", help="campaign directory")
-    p.add_argument("--compare", nargs="*", default=[], metavar="DIR", help="further campaign directories to include")
-    p.add_argument("--no-companions", action="store_true", help="do not pick up sibling campaigns automatically")
+    p.add_argument(
+        "--compare", nargs="*", default=[], metavar="DIR", help="further campaign directories to include"
+    )
+    p.add_argument(
+        "--no-companions", action="store_true", help="do not pick up sibling campaigns automatically"
+    )
     return p
 
 

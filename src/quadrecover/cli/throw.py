@@ -12,23 +12,48 @@ from .main import UserError
 
 
 def add_parser(sub):
-    p = sub.add_parser("throw", help="simulate one throw: stage timeline, Fig. 6-8 plots, CSV log, JSON summary")
+    p = sub.add_parser(
+        "throw", help="simulate one throw: stage timeline, Fig. 6-8 plots, CSV log, JSON summary"
+    )
     p.add_argument("--seed", type=int, default=0, help="throw index / random seed (default 0)")
-    p.add_argument("--envelope", choices=["indoor", "outdoor"], default="indoor", help="throw envelope to draw from")
+    p.add_argument(
+        "--envelope", choices=["indoor", "outdoor"], default="indoor", help="throw envelope to draw from"
+    )
     p.add_argument("--out", type=Path, default=Path("runs/throw"), help="output folder (default runs/throw)")
-    p.add_argument("--vo", choices=["own", "svo", "none"], default=None,
-                   help="visual odometry back-end; 'none' flies stages 1-3 only (default: the project's default back-end)")
-    p.add_argument("--duration", type=float, default=10.0, help="simulated seconds after release (default 10)")
-    p.add_argument("--stage1-thrust", choices=["paper", "tilt_shaped", "brake"], default=None,
-                   help="stage-1 thrust: the paper's fixed c = g, shaped by tilt, or tilt-shaped braking (default, control.yaml)")
-    p.add_argument("--controller", choices=["paper", "ardupilot"], default="paper", help="on-board logic to fly")
+    p.add_argument(
+        "--vo",
+        choices=["own", "svo", "none"],
+        default=None,
+        help="visual odometry back-end; 'none' flies stages 1-3 only (default: the project's default back-end)",
+    )
+    p.add_argument(
+        "--duration", type=float, default=10.0, help="simulated seconds after release (default 10)"
+    )
+    p.add_argument(
+        "--stage1-thrust",
+        choices=["paper", "tilt_shaped", "brake"],
+        default=None,
+        help="stage-1 thrust: the paper's fixed c = g, shaped by tilt, or tilt-shaped braking (default, control.yaml)",
+    )
+    p.add_argument(
+        "--controller", choices=["paper", "ardupilot"], default="paper", help="on-board logic to fly"
+    )
     p.add_argument("--campaign", type=Path, default=None, help="re-fly throw --index of this campaign folder")
     p.add_argument("--index", type=int, default=None, help="with --campaign: which throw")
-    p.add_argument("--master-seed", type=int, default=0, help="master seed the throw is drawn with (default 0)")
-    p.add_argument("--save-frames", type=int, default=0, help="save this many camera frames as PNG (vision runs)")
-    p.add_argument("--faults", nargs="*", default=(), metavar="FAULT",
-                   help="faults and commanded flights, e.g. camera_blackout, flip, textureless_patch, "
-                        "range_sunlight (name[:arg:...], see world/faults.py)")
+    p.add_argument(
+        "--master-seed", type=int, default=0, help="master seed the throw is drawn with (default 0)"
+    )
+    p.add_argument(
+        "--save-frames", type=int, default=0, help="save this many camera frames as PNG (vision runs)"
+    )
+    p.add_argument(
+        "--faults",
+        nargs="*",
+        default=(),
+        metavar="FAULT",
+        help="faults and commanded flights, e.g. camera_blackout, flip, textureless_patch, "
+        "range_sunlight (name[:arg:...], see world/faults.py)",
+    )
     return p
 
 
@@ -86,7 +111,9 @@ def run(args) -> int:
     root = Path(__file__).resolve().parents[1]
     cached = [any((root / room / "__pycache__").glob("*.nbi")) for room in ("world", "onboard")]
     if not all(cached):  # numba's on-disk cache of the world's and the on-board tick's kernels
-        console.print("[dim]first run here: compiling the world's and the on-board kernels (numba, about 30 s, cached after)[/]")
+        console.print(
+            "[dim]first run here: compiling the world's and the on-board kernels (numba, about 30 s, cached after)[/]"
+        )
     result = run_throw(
         scenario,
         record=True,
@@ -118,8 +145,12 @@ def run(args) -> int:
     summary["scenario"] = scenario_dict(scenario)
     summary["settings"] = {"envelope": envelope, "master_seed": master_seed, "index": index, **settings}
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
-    console.print(f"wrote {out}/: fig6_height.png fig8_roll_pitch.png overview.png" + (" fig7_velocity.png position.png" if vo != "none" else "")
-                  + " log.csv summary.json truth.tum" + (" estimate.tum" if (out / "estimate.tum").exists() else ""))
+    console.print(
+        f"wrote {out}/: fig6_height.png fig8_roll_pitch.png overview.png"
+        + (" fig7_velocity.png position.png" if vo != "none" else "")
+        + " log.csv summary.json truth.tum"
+        + (" estimate.tum" if (out / "estimate.tum").exists() else "")
+    )
     return 0
 
 

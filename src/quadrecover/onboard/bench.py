@@ -14,9 +14,9 @@ import numpy as np
 from ..benchtools import BenchResult, time_per_call
 from ..messages import ImuSample, RangeSample
 from ..vehicle import G, load_vehicle
+from . import tick as tk
 from .control.allocation import Mixer, allocate_thrusts
 from .control.attitude import attitude_rates
-from . import tick as tk
 from .stack import OnboardConfig, OnboardStack
 
 IMU_DT = 0.002  # s, 500 Hz
@@ -71,7 +71,22 @@ def _kernel_bench(stack: OnboardStack, t: float, n: int) -> BenchResult:
     """tick.stack_tick alone, called from Python (what update_imu spends beyond its wrapper;
     the compiled flight loop calls it without the call overhead)."""
     att, lau, hf, sup = stack.attitude, stack.launch, stack.height, stack.supervisor
-    args = (stack._S, stack._ks, stack._law, att.st, att.pp, lau.st, lau.buf, lau.pp, hf.st, hf.pp, sup.st, sup.pp, sup.tr, stack._ev)
+    args = (
+        stack._S,
+        stack._ks,
+        stack._law,
+        att.st,
+        att.pp,
+        lau.st,
+        lau.buf,
+        lau.pp,
+        hf.st,
+        hf.pp,
+        sup.st,
+        sup.pp,
+        sup.tr,
+        stack._ev,
+    )
     clock = [t]
 
     def tick():
@@ -86,27 +101,51 @@ def run_benchmarks() -> list[BenchResult]:
     n = 20000
     out = [
         _tick_bench(
-            "on-board tick, stage 3 (estimator+height+supervisor+control+allocation)", 3, (0, 0, 0), (0, 0, G), n,
+            "on-board tick, stage 3 (estimator+height+supervisor+control+allocation)",
+            3,
+            (0, 0, 0),
+            (0, 0, G),
+            n,
             "aim <= 50 us median",
         ),
         _tick_bench(
-            "on-board tick, stage 1 tumbling at 800 deg/s (saturated allocation)", 1, (10.0, 8.0, 3.0), (0, 0, 1.2), 2000,
+            "on-board tick, stage 1 tumbling at 800 deg/s (saturated allocation)",
+            1,
+            (10.0, 8.0, 3.0),
+            (0, 0, 1.2),
+            2000,
             "aim <= 50 us median",
         ),
         _tick_bench(
-            "on-board tick, held (launch detection (29) and its fast window running)", 0, (0, 0, 0), (0, 0, G), n,
+            "on-board tick, held (launch detection (29) and its fast window running)",
+            0,
+            (0, 0, 0),
+            (0, 0, G),
+            n,
             "aim <= 50 us median",
         ),
     ]
     rng = np.random.default_rng(1)
     stack, t = stack_in_stage(3, rng)
     out.append(_kernel_bench(stack, t, n))
-    out.append(time_per_call("on-board telemetry() record", stack.telemetry, n, "per IMU tick in the sim log"))
+    out.append(
+        time_per_call("on-board telemetry() record", stack.telemetry, n, "per IMU tick in the sim log")
+    )
     gains = stack.config.control.attitude
     q = (math.cos(1.3), math.sin(1.3) * 0.6, math.sin(1.3) * 0.8, 0.0)
-    out.append(time_per_call("attitude controller (10)-(20), heading locked", lambda: attitude_rates(q, (0.5, -0.3, 9.81), 0.4, gains), n))
+    out.append(
+        time_per_call(
+            "attitude controller (10)-(20), heading locked",
+            lambda: attitude_rates(q, (0.5, -0.3, 9.81), 0.4, gains),
+            n,
+        )
+    )
     mixer = Mixer.of(stack.vehicle)
-    out.append(time_per_call("allocation (6)-(7), saturated", lambda: allocate_thrusts(9.81, (0.3, -0.2, 0.05), mixer), n))
+    out.append(
+        time_per_call(
+            "allocation (6)-(7), saturated", lambda: allocate_thrusts(9.81, (0.3, -0.2, 0.05), mixer), n
+        )
+    )
     return out
 
 

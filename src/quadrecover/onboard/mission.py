@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..config import ConfigError, PARAMS_DIR, check_positive, check_range, from_mapping, load_yaml
+from ..config import PARAMS_DIR, ConfigError, check_positive, check_range, from_mapping, load_yaml
 
 MISSION_YAML = PARAMS_DIR / "mission.yaml"
 

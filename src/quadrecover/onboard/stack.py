@@ -54,20 +54,21 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from ..config import ConfigError, check_nonnegative, check_range, from_mapping, load_yaml
 from ..messages import FlipCommand, ImageFrame, ImuSample, MoveCommand, RangeSample, RotorCommand
 from ..vehicle import VehicleParams
+from . import tick as tk
 from .control import _quat
 from .control.allocation import Mixer
 from .control.law import PHASES as _PHASES
 from .control.law import control_law, law_params
-from . import tick as tk
 from .control.params import CONTROL_YAML, ControlParams
 from .estimation.attitude import A_B, A_Q, A_W, AttitudeEstimator, AttitudeParams
 from .estimation.height import HeightFilter, HeightParams
@@ -94,6 +95,7 @@ class VisionEstimate(Protocol):
     def update_imu(self, sample: ImuSample) -> None: ...  # every valid IMU sample
 
     def update_image(self, frame: ImageFrame, height_hint: float) -> None: ...  # stages 3–5;
+
     # height_hint: m, tilt-compensated height above ground from the range/IMU filter (NaN if unknown)
 
     @property
@@ -195,7 +197,7 @@ class OnboardConfig:
         estimation_path: str | Path | None = None,
         overrides: Mapping[str, Any] | None = None,
         mission_path: str | Path | None = None,
-    ) -> "OnboardConfig":
+    ) -> OnboardConfig:
         """Read params/estimation.yaml, params/control.yaml and params/mission.yaml (or the
         given files).
 
@@ -249,7 +251,9 @@ class OnboardStack:
     # check that the steps one by one give the same flight
     _compiled = True
 
-    def __init__(self, vehicle: VehicleParams, config: OnboardConfig, vision: VisionEstimate | None = None) -> None:
+    def __init__(
+        self, vehicle: VehicleParams, config: OnboardConfig, vision: VisionEstimate | None = None
+    ) -> None:
         self.vehicle = vehicle
         self.config = config
         self.vision = vision
@@ -358,13 +362,21 @@ class OnboardStack:
                 self._event(t, "reference_height", f"z_ref {row[2]:.3f} m")
             elif code == tk.EV_POSITION_LOCK:
                 p, psi = row[2:5].tolist(), float(row[5])
-                self._event(t, "position_lock", f"p_ref ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m, psi_ref {math.degrees(psi):.1f} deg")
+                self._event(
+                    t,
+                    "position_lock",
+                    f"p_ref ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m, psi_ref {math.degrees(psi):.1f} deg",
+                )
             elif code == tk.EV_HEIGHT_INIT:
                 self._event(t, "height_filter", f"initialised at z {row[2]:.3f} m, z_dot {row[3]:.3f} m/s")
             elif code == tk.EV_IMU_DROPPED:
-                self._event(t, "imu_sample_dropped", f"non-finite or out-of-order sample ({int(row[2])} so far)")
+                self._event(
+                    t, "imu_sample_dropped", f"non-finite or out-of-order sample ({int(row[2])} so far)"
+                )
             elif code == tk.EV_NONFINITE:
-                self._internal_error(t, "allocation", ValueError(f"non-finite thrusts {tuple(row[2:6].tolist())}"))
+                self._internal_error(
+                    t, "allocation", ValueError(f"non-finite thrusts {tuple(row[2:6].tolist())}")
+                )
             elif code == tk.EV_VISION_RESET:
                 self._move = None
                 if self.vision is not None:
@@ -377,7 +389,16 @@ class OnboardStack:
     def update_range(self, sample: RangeSample) -> None:
         """Range reading along body −z: height-filter update (28), or its start (tick.range_tick)."""
         try:
-            code = tk.range_tick(self._S, self._ks, self.height.st, self.height.pp, self.supervisor.st, self._ev, float(sample.t), float(sample.distance))
+            code = tk.range_tick(
+                self._S,
+                self._ks,
+                self.height.st,
+                self.height.pp,
+                self.supervisor.st,
+                self._ev,
+                float(sample.t),
+                float(sample.distance),
+            )
             if code == tk.RANGE_STARTED:
                 self._drain_events()
             elif code >= tk.RANGE_ACCEPTED:
@@ -488,15 +509,36 @@ class OnboardStack:
         vision = self.vision
         if vision is None and self._flip is None and self._compiled:  # tick.py's steps 1, 3, 5 at once
             code, n_ev = tk.stack_tick(
-                S, self._ks, self._law, att.st, att.pp, lau.st, lau.buf, lau.pp, hf.st, hf.pp,
-                sup.st, sup.pp, sup.tr, self._ev, t, gx, gy, gz, ax, ay, az,
-            )  # fmt: skip
+                S,
+                self._ks,
+                self._law,
+                att.st,
+                att.pp,
+                lau.st,
+                lau.buf,
+                lau.pp,
+                hf.st,
+                hf.pp,
+                sup.st,
+                sup.pp,
+                sup.tr,
+                self._ev,
+                t,
+                gx,
+                gy,
+                gz,
+                ax,
+                ay,
+                az,
+            )
             if n_ev:
                 self._drain_events()
             return self._command_of(t, code)
 
         # ---- with vision or a flip: the steps one by one (tick.py), with Python in between
-        launched_now, dt = tk.tick_estimate(S, att.st, att.pp, lau.st, lau.buf, lau.pp, self._ev, t, gx, gy, gz, ax, ay, az)
+        launched_now, dt = tk.tick_estimate(
+            S, att.st, att.pp, lau.st, lau.buf, lau.pp, self._ev, t, gx, gy, gz, ax, ay, az
+        )
         if launched_now:
             self._drain_events()  # the launch event; vision restarts
         if vision is not None:
@@ -533,9 +575,30 @@ class OnboardStack:
             if ready and not diverged and stage >= 3:  # a 4 → 5 lock may take it in this tick
                 p_vision = _finite3(vision.p_W)
         new_stage, c, tilt = tk.tick_supervise(
-            S, self._ks, hf.st, hf.pp, sup.st, sup.pp, sup.tr, self._ev, att.st, lau.st, t, dt, q, omega, ax, ay, az,
-            self._flip is not None, ready, diverged, v_xy, p_vision or _NAN3, p_vision is not None,
-        )  # fmt: skip
+            S,
+            self._ks,
+            hf.st,
+            hf.pp,
+            sup.st,
+            sup.pp,
+            sup.tr,
+            self._ev,
+            att.st,
+            lau.st,
+            t,
+            dt,
+            q,
+            omega,
+            ax,
+            ay,
+            az,
+            self._flip is not None,
+            ready,
+            diverged,
+            v_xy,
+            p_vision or _NAN3,
+            p_vision is not None,
+        )
         if S[tk.S_N_EV]:
             self._drain_events()
         if new_stage != stage:
@@ -557,7 +620,9 @@ class OnboardStack:
                     if v_ref == _ZERO3:  # arrived: the end of the line is the locked position
                         S[tk.S_P_REF : tk.S_P_REF + 3] = r_ref
                         self._move = None
-                        self._event(t, "move_done", f"p_ref ({r_ref[0]:.3f}, {r_ref[1]:.3f}, {r_ref[2]:.3f}) m")
+                        self._event(
+                            t, "move_done", f"p_ref ({r_ref[0]:.3f}, {r_ref[1]:.3f}, {r_ref[2]:.3f}) m"
+                        )
             if use_vision and v_W is not None:
                 v_hat = v_W
             if stage == 3:
@@ -568,9 +633,23 @@ class OnboardStack:
         # ---- (8)–(9), attitude (10)–(20), body rates (21), allocation (6)–(7), compiled
         w_flip = flip.rate_command() if phase == "rotate" else _NAN3
         out = control_law(
-            self._law, stage, _PHASES[phase], q, omega, c, tilt, float(S[tk.S_VZ_DR]), use_pd,
-            r_ref, r_hat, v_ref, v_hat, a_ref, float(S[tk.S_PSI_REF]), w_flip,
-        )  # fmt: skip
+            self._law,
+            stage,
+            _PHASES[phase],
+            q,
+            omega,
+            c,
+            tilt,
+            float(S[tk.S_VZ_DR]),
+            use_pd,
+            r_ref,
+            r_hat,
+            v_ref,
+            v_hat,
+            a_ref,
+            float(S[tk.S_PSI_REF]),
+            w_flip,
+        )
         return self._command_of(t, tk.store_law(S, out))
 
     def _command_of(self, t: float, code: int) -> RotorCommand:
@@ -598,7 +677,11 @@ class OnboardStack:
         k = (self.supervisor.t_entry, int(since // p.parallax_period))
         if k != self._push:
             self._push = k
-            self._event(t, "parallax_push", f"{p.parallax_accel:.2f} m/s^2 for {p.parallax_time:.1f} s along heading {math.degrees(psi):.0f} deg")
+            self._event(
+                t,
+                "parallax_push",
+                f"{p.parallax_accel:.2f} m/s^2 for {p.parallax_time:.1f} s along heading {math.degrees(psi):.0f} deg",
+            )
         return (p.parallax_accel * math.cos(psi), p.parallax_accel * math.sin(psi), 0.0)
 
     def _vision_attitude(self):
@@ -653,22 +736,45 @@ class OnboardStack:
             "stage": float(sup._s),
             "time_in_stage": t - sup.t_entry,
             "launched": 1.0 if self.launch.launched else 0.0,
-            "q_w": q[0], "q_x": q[1], "q_y": q[2], "q_z": q[3],
-            "q_imu_w": qi[0], "q_imu_x": qi[1], "q_imu_y": qi[2], "q_imu_z": qi[3],
-            "z_hat": hf.z, "zdot_hat": hf.z_dot,
-            "z_ctrl": S[tk.S_Z], "zdot_ctrl": S[tk.S_Z_DOT],
+            "q_w": q[0],
+            "q_x": q[1],
+            "q_y": q[2],
+            "q_z": q[3],
+            "q_imu_w": qi[0],
+            "q_imu_x": qi[1],
+            "q_imu_y": qi[2],
+            "q_imu_z": qi[3],
+            "z_hat": hf.z,
+            "zdot_hat": hf.z_dot,
+            "z_ctrl": S[tk.S_Z],
+            "zdot_ctrl": S[tk.S_Z_DOT],
             "z_ref": S[tk.S_Z_REF],
             "vz_dead_reckoned": S[tk.S_VZ_DR],
-            "p_ref_x": p_ref[0], "p_ref_y": p_ref[1], "p_ref_z": p_ref[2],
+            "p_ref_x": p_ref[0],
+            "p_ref_y": p_ref[1],
+            "p_ref_z": p_ref[2],
             "psi_ref": S[tk.S_PSI_REF],
             "vision_ready": ready,
-            "vis_p_x": vp[0], "vis_p_y": vp[1], "vis_p_z": vp[2],
-            "vis_v_x": vv[0], "vis_v_y": vv[1], "vis_v_z": vv[2],
-            "a_des_x": law[7], "a_des_y": law[8], "a_des_z": law[9],
+            "vis_p_x": vp[0],
+            "vis_p_y": vp[1],
+            "vis_p_z": vp[2],
+            "vis_v_x": vv[0],
+            "vis_v_y": vv[1],
+            "vis_v_z": vv[2],
+            "a_des_x": law[7],
+            "a_des_y": law[8],
+            "a_des_z": law[9],
             "c_des": law[10],
-            "omega_des_x": law[11], "omega_des_y": law[12], "omega_des_z": law[13],
-            "tau_x": law[14], "tau_y": law[15], "tau_z": law[16],
-            "f1": f[0], "f2": f[1], "f3": f[2], "f4": f[3],
+            "omega_des_x": law[11],
+            "omega_des_y": law[12],
+            "omega_des_z": law[13],
+            "tau_x": law[14],
+            "tau_y": law[15],
+            "tau_z": law[16],
+            "f1": f[0],
+            "f2": f[1],
+            "f3": f[2],
+            "f4": f[3],
             "c_applied": law[4],
             "rp_scale": law[5],
             "yaw_scale": law[6],

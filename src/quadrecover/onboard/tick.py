@@ -106,16 +106,39 @@ def tick_estimate(S, a_st, a_pp, l_st, l_buf, l_pp, ev, t, gx, gy, gz, ax, ay, a
     if l_st[lch.L_LAUNCHED] == 0.0 and lch.launch_update(l_st, l_buf, l_pp, t, gx, gy, gz, ax, ay, az):
         a_st[att.A_IN_FLIGHT] = 1.0
         S[S_T_LAUNCH] = t
-        _event(S, ev, EV_LAUNCH, t, l_st[lch.L_FIRED_BY], l_st[lch.L_LAST_MEAN], l_st[lch.L_LAST_FAST_MEAN], 0.0)
+        _event(
+            S, ev, EV_LAUNCH, t, l_st[lch.L_FIRED_BY], l_st[lch.L_LAST_MEAN], l_st[lch.L_LAST_FAST_MEAN], 0.0
+        )
         return True, dt
     return False, dt
 
 
 @njit(cache=True)
 def tick_supervise(
-    S, ks, h_st, h_pp, s_st, s_pp, tr, ev, a_st, l_st, t, dt, q, omega, ax, ay, az,
-    manoeuvre, vision_ready, vision_diverged, v_xy, p_vision, p_vision_ok,
-):  # fmt: skip
+    S,
+    ks,
+    h_st,
+    h_pp,
+    s_st,
+    s_pp,
+    tr,
+    ev,
+    a_st,
+    l_st,
+    t,
+    dt,
+    q,
+    omega,
+    ax,
+    ay,
+    az,
+    manoeuvre,
+    vision_ready,
+    vision_diverged,
+    v_xy,
+    p_vision,
+    p_vision_ok,
+):
     """Step 3: (27) (or dead reckoning), the supervisor and the entry actions.
 
     ``q``: the attitude in use (the IMU estimator's, or vision's in stages 4–5); ``omega``:
@@ -140,9 +163,21 @@ def tick_supervise(
     h_init = h_st[hgt.H_INIT] != 0.0
     height_ok = h_init and t - h_st[hgt.H_T_INIT] >= ks[KS_SETTLE]
     n = supervisor_update(
-        s_st, s_pp, tr, t, launched, a_st[att.A_INIT] != 0.0, tilt, omega_xy, height_ok, h_st[hgt.H_Z_DOT],
-        vision_ready, vision_diverged, v_xy, manoeuvre,
-    )  # fmt: skip
+        s_st,
+        s_pp,
+        tr,
+        t,
+        launched,
+        a_st[att.A_INIT] != 0.0,
+        tilt,
+        omega_xy,
+        height_ok,
+        h_st[hgt.H_Z_DOT],
+        vision_ready,
+        vision_diverged,
+        v_xy,
+        manoeuvre,
+    )
     for i in range(n):  # entry actions, in order, each after its stage event
         _event(S, ev, EV_STAGE, tr[i, 0], tr[i, 1], tr[i, 2], tr[i, 3], tr[i, 4])
         ev[int(S[S_N_EV]) - 1, 6] = tr[i, 5]
@@ -240,7 +275,14 @@ def height_references(S, ks, h_st, stage):
         return False, (nan, nan, nan), (nan, nan, nan), (nan, nan, nan), (nan, nan, nan), (nan, nan, nan)
     # before the height filter's first reading (stage 2 only): the dead-reckoned velocity
     z_dot = h_st[hgt.H_Z_DOT] if h_init else S[S_VZ_DR]
-    return True, (nan, nan, S[S_Z_REF]), (nan, nan, h_st[hgt.H_Z]), (0.0, 0.0, 0.0), (nan, nan, z_dot), (0.0, 0.0, 0.0)
+    return (
+        True,
+        (nan, nan, S[S_Z_REF]),
+        (nan, nan, h_st[hgt.H_Z]),
+        (0.0, 0.0, 0.0),
+        (nan, nan, z_dot),
+        (0.0, 0.0, 0.0),
+    )
 
 
 @njit(cache=True)
@@ -252,7 +294,9 @@ def store_law(S, out):
 
 
 @njit(cache=True)
-def stack_tick(S, ks, k, a_st, a_pp, l_st, l_buf, l_pp, h_st, h_pp, s_st, s_pp, tr, ev, t, gx, gy, gz, ax, ay, az):
+def stack_tick(
+    S, ks, k, a_st, a_pp, l_st, l_buf, l_pp, h_st, h_pp, s_st, s_pp, tr, ev, t, gx, gy, gz, ax, ay, az
+):
     """Steps 1, 3 and 5 of the module doc in one call (no vision, no flip in flight).
 
     Returns (TICK_IDLE: rotors at idle before launch | TICK_THRUSTS: thrusts in S[S_LAW:S_LAW+4] |
@@ -263,16 +307,54 @@ def stack_tick(S, ks, k, a_st, a_pp, l_st, l_buf, l_pp, h_st, h_pp, s_st, s_pp, 
     b = att.A_B
     omega = (a_st[att.A_W] - a_st[b], a_st[att.A_W + 1] - a_st[b + 1], a_st[att.A_W + 2] - a_st[b + 2])
     stage, c, tilt = tick_supervise(
-        S, ks, h_st, h_pp, s_st, s_pp, tr, ev, a_st, l_st, t, dt, q, omega, ax, ay, az,
-        False, False, False, nan, (nan, nan, nan), False,
-    )  # fmt: skip
+        S,
+        ks,
+        h_st,
+        h_pp,
+        s_st,
+        s_pp,
+        tr,
+        ev,
+        a_st,
+        l_st,
+        t,
+        dt,
+        q,
+        omega,
+        ax,
+        ay,
+        az,
+        False,
+        False,
+        False,
+        nan,
+        (nan, nan, nan),
+        False,
+    )
     S[S_Q], S[S_Q + 1], S[S_Q + 2], S[S_Q + 3] = q
     if stage == 0:
         return TICK_IDLE, int(S[S_N_EV])
     use_pd, r_ref, r_hat, v_ref, v_hat, a_ref = height_references(S, ks, h_st, stage)
     if use_pd:
         S[S_Z], S[S_Z_DOT] = r_hat[2], v_hat[2]
-    out = control_law(k, stage, PHASE_NONE, q, omega, c, tilt, S[S_VZ_DR], use_pd, r_ref, r_hat, v_ref, v_hat, a_ref, S[S_PSI_REF], (nan, nan, nan))
+    out = control_law(
+        k,
+        stage,
+        PHASE_NONE,
+        q,
+        omega,
+        c,
+        tilt,
+        S[S_VZ_DR],
+        use_pd,
+        r_ref,
+        r_hat,
+        v_ref,
+        v_hat,
+        a_ref,
+        S[S_PSI_REF],
+        (nan, nan, nan),
+    )
     return store_law(S, out), int(S[S_N_EV])
 
 

@@ -126,4 +126,3 @@ def make_vision(vo: str) -> VisionPipeline:
     frontend = VisualFrontend(load_vision_config(), backend=vo)
     ekf = VisualInertialEkf(load_vio_params())
     return VisionPipeline(frontend, ekf)
-

@@ -32,7 +32,15 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from ..config import PARAMS_DIR, ConfigError, check_nonnegative, check_positive, check_range, from_mapping, load_yaml
+from ..config import (
+    PARAMS_DIR,
+    ConfigError,
+    check_nonnegative,
+    check_positive,
+    check_range,
+    from_mapping,
+    load_yaml,
+)
 from ..geometry import q_exp, q_mul, q_to_rot
 from ..messages import ImageFrame
 from .truth import TruthState
@@ -186,7 +194,9 @@ def ground_homography(K: np.ndarray, p_WC: np.ndarray, R_WC: np.ndarray) -> np.n
     return K @ G
 
 
-def project_world_point(K: np.ndarray, p_WC: np.ndarray, R_WC: np.ndarray, X_W: np.ndarray) -> np.ndarray | None:
+def project_world_point(
+    K: np.ndarray, p_WC: np.ndarray, R_WC: np.ndarray, X_W: np.ndarray
+) -> np.ndarray | None:
     """Ideal pinhole pixel of the world point X_W, or None when it is behind the camera."""
     X_C = R_WC.T @ (X_W - p_WC)
     if X_C[2] <= 0.0:
@@ -248,7 +258,9 @@ def _pyramid_level_down(img: np.ndarray) -> np.ndarray:
     pad = 8
     p = np.pad(img, pad, mode="wrap")
     d = cv2.pyrDown(p)
-    return np.ascontiguousarray(d[pad // 2 : pad // 2 + img.shape[0] // 2, pad // 2 : pad // 2 + img.shape[1] // 2])
+    return np.ascontiguousarray(
+        d[pad // 2 : pad // 2 + img.shape[0] // 2, pad // 2 : pad // 2 + img.shape[1] // 2]
+    )
 
 
 @functools.lru_cache(maxsize=4)
@@ -314,7 +326,9 @@ def build_ground_texture(ground: GroundParams) -> GroundTexture:
 # --------------------------------------------------------------------------- rendering
 
 
-def _undistort_normalised(xd: np.ndarray, yd: np.ndarray, k1: float, k2: float) -> tuple[np.ndarray, np.ndarray]:
+def _undistort_normalised(
+    xd: np.ndarray, yd: np.ndarray, k1: float, k2: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Invert r_d = r (1 + k1 r² + k2 r⁴) by fixed-point iteration."""
     xu, yu = xd.copy(), yd.copy()
     for _ in range(20):
@@ -362,17 +376,28 @@ class Renderer:
             self._K_render[0, 2] += left
             self._K_render[1, 2] += top
             self._render_size = (p.width + left + right, p.height + top + bottom)
-            self._maps = cv2.convertMaps((mx + left).astype(np.float32), (my + top).astype(np.float32), cv2.CV_16SC2)
+            self._maps = cv2.convertMaps(
+                (mx + left).astype(np.float32), (my + top).astype(np.float32), cv2.CV_16SC2
+            )
 
     def render_pose(self, p_W: np.ndarray, q_WB: np.ndarray, patches=()) -> np.ndarray:
         """Noise-free image (uint8 H x W) of the ground seen from the body pose (p_W, q_WB).
 
         ``patches``: textureless regions of the ground, convex polygons (N x 2 arrays of world
         x, y in m) drawn in the texture's mean grey over the warped texture."""
-        p_WC, R_WC = camera_pose(np.asarray(p_W, float), np.asarray(q_WB, float), np.asarray(self.params.t_BC))
+        p_WC, R_WC = camera_pose(
+            np.asarray(p_W, float), np.asarray(q_WB, float), np.asarray(self.params.t_BC)
+        )
         img = self._render_camera(p_WC, R_WC, patches)
         if self._maps is not None:
-            img = cv2.remap(img, self._maps[0], self._maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            img = cv2.remap(
+                img,
+                self._maps[0],
+                self._maps[1],
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=0,
+            )
         return img
 
     def _render_camera(self, p_WC: np.ndarray, R_WC: np.ndarray, patches=()) -> np.ndarray:
@@ -392,7 +417,9 @@ class Renderer:
         dz_c = float(R_WC[2, 2])
         ground_range = height / -dz_c if dz_c < -1e-3 else self.params.max_ground_range
         texels = ground_range / fx * tex.px_per_m  # texels per pixel at the centre
-        level = min(len(tex.levels) - 1, max(0, math.ceil(math.log2(max(texels, 1e-9) / _MAX_TEXELS_PER_PIXEL))))
+        level = min(
+            len(tex.levels) - 1, max(0, math.ceil(math.log2(max(texels, 1e-9) / _MAX_TEXELS_PER_PIXEL)))
+        )
         # The ground repeats every atlas period: move the camera by whole periods to the period
         # it sees from the centre of the atlas (same image; keeps warpPerspective off its slow
         # wrap-around border path).
@@ -425,7 +452,12 @@ class Renderer:
             T = np.array([[1.0, 0.0, u0], [0.0, 1.0, v0], [0.0, 0.0, 1.0]])  # ROI pixel -> image pixel
             border = _warp_border(M, u0, v0, u1 - 1, v1 - 1, n_level)
             cv2.warpPerspective(
-                tex.levels[level], M @ T, (u1 - u0, v1 - v0), dst=img[v0:v1, u0:u1], flags=_WARP_FLAGS, borderMode=border
+                tex.levels[level],
+                M @ T,
+                (u1 - u0, v1 - v0),
+                dst=img[v0:v1, u0:u1],
+                flags=_WARP_FLAGS,
+                borderMode=border,
             )
             for poly in patches:
                 _fill_ground_polygon(img, poly, K, p_WC, R_WC, mean)
@@ -473,7 +505,9 @@ def _half_plane_polygon(w: int, h: int, a: float, b: float, c: float) -> np.ndar
     return np.array(poly) if len(poly) >= 3 else None
 
 
-def _fill_ground_polygon(img, poly_W: np.ndarray, K: np.ndarray, p_WC: np.ndarray, R_WC: np.ndarray, value: int) -> None:
+def _fill_ground_polygon(
+    img, poly_W: np.ndarray, K: np.ndarray, p_WC: np.ndarray, R_WC: np.ndarray, value: int
+) -> None:
     """Paint the ground polygon ``poly_W`` (N x 2, convex, world x, y in m) with ``value``.
 
     The polygon is first clipped to the ground in front of the camera (depth along the optical
@@ -532,7 +566,9 @@ class _NoiseBank:
     draw (5 ms).
     """
 
-    def __init__(self, shape: tuple[int, int], std: float, rng: np.random.Generator, n: int = 2, margin: int = 64):
+    def __init__(
+        self, shape: tuple[int, int], std: float, rng: np.random.Generator, n: int = 2, margin: int = 64
+    ):
         h, w = shape
         self.shape = shape
         self.margin = margin
@@ -643,11 +679,17 @@ def run_benchmarks(n: int = 300):
     def pose():
         k[0] += 1
         t = k[0] * 0.02
-        return np.array([0.7 * t, 0.3 * t, 1.5]), q_from_rpy(0.03 * math.sin(3.1 * t), 0.03 * math.sin(2.3 * t), 0.2)
+        return np.array([0.7 * t, 0.3 * t, 1.5]), q_from_rpy(
+            0.03 * math.sin(3.1 * t), 0.03 * math.sin(2.3 * t), 0.2
+        )
 
     out = []
     plain = make_renderer(dataclasses.replace(cam, noise_std=0.0), ground)
-    out.append(time_per_call("camera render 752x480 (homography warp)", lambda: plain.render_pose(*pose()), n, "aim <= 1500 us"))
+    out.append(
+        time_per_call(
+            "camera render 752x480 (homography warp)", lambda: plain.render_pose(*pose()), n, "aim <= 1500 us"
+        )
+    )
     camera = Camera(cam, ground)
     rng = np.random.default_rng(0)
     camera.start(0.0, rng)
@@ -659,9 +701,17 @@ def run_benchmarks(n: int = 300):
 
     out.append(time_per_call("camera frame with sensor noise (default camera)", expose, n, "aim <= 1500 us"))
     blur = make_renderer(dataclasses.replace(cam, noise_std=0.0, k1=-0.2, k2=0.03), ground)
-    out.append(time_per_call("camera render with radial distortion (remap)", lambda: blur.render_pose(*pose()), n // 3))
+    out.append(
+        time_per_call(
+            "camera render with radial distortion (remap)", lambda: blur.render_pose(*pose()), n // 3
+        )
+    )
     tilted = q_from_rpy(0.0, -np.deg2rad(80.0), 0.0)
     out.append(
-        time_per_call("camera render near the horizon (sky mask)", lambda: plain.render_pose(np.array([0, 0, 1.5]), tilted), n // 3)
+        time_per_call(
+            "camera render near the horizon (sky mask)",
+            lambda: plain.render_pose(np.array([0, 0, 1.5]), tilted),
+            n // 3,
+        )
     )
     return out

@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from ..config import check_finite, check_nonnegative, check_positive, ConfigError
+from ..config import ConfigError, check_finite, check_nonnegative, check_positive
 from ..vehicle import G, VehicleParams
 
 
@@ -94,7 +94,9 @@ NO_GROUND = GroundParams(0.0, 0.0, 0.0)  # for kernels used away from the world:
 
 # Layout of the coefficient vector ``Coeffs.vec`` the kernels read (globals are compile-time constants).
 K_H, K_INV_M, K_ARM, K_KAPPA, K_IJX, K_IJY, K_IJZ, K_GX, K_GY, K_GZ, K_DX, K_DY, K_DZ = range(13)
-K_F_MIN, K_F_MAX, K_LAG_HALF, K_LAG_FULL, K_Z_CONTACT, K_FRICTION_RATE, K_SPIN_RATE, K_FRICTION, K_SPIN = range(13, 22)
+K_F_MIN, K_F_MAX, K_LAG_HALF, K_LAG_FULL, K_Z_CONTACT, K_FRICTION_RATE, K_SPIN_RATE, K_FRICTION, K_SPIN = (
+    range(13, 22)
+)
 K_SIZE = 22
 
 # Layout of the world's simulation vector s: state x, its derivative ẋ (dynamic part, FSAL),
@@ -132,7 +134,7 @@ class Coeffs:
     vec: np.ndarray = field(compare=False, repr=False)  # (K_SIZE,) the above as floats, layout K_*
 
     @staticmethod
-    def of(vehicle: VehicleParams, h: float, ground: GroundParams = NO_GROUND) -> "Coeffs":
+    def of(vehicle: VehicleParams, h: float, ground: GroundParams = NO_GROUND) -> Coeffs:
         check_positive("physics step", h)
         jx, jy, jz = vehicle.inertia
         tm = vehicle.motor_time_constant
@@ -145,16 +147,39 @@ class Coeffs:
         v[K_KAPPA] = vehicle.kappa
         v[K_IJX], v[K_IJY], v[K_IJZ] = 1.0 / jx, 1.0 / jy, 1.0 / jz
         v[K_GX], v[K_GY], v[K_GZ] = (jy - jz) / jx, (jz - jx) / jy, (jx - jy) / jz
-        v[K_DX], v[K_DY], v[K_DZ] = vehicle.rotor_drag[0] / m, vehicle.rotor_drag[1] / m, vehicle.vertical_drag / m
+        v[K_DX], v[K_DY], v[K_DZ] = (
+            vehicle.rotor_drag[0] / m,
+            vehicle.rotor_drag[1] / m,
+            vehicle.vertical_drag / m,
+        )
         v[K_F_MIN], v[K_F_MAX] = vehicle.thrust_min, vehicle.thrust_max
         v[K_LAG_HALF], v[K_LAG_FULL] = lag_half, lag_half * lag_half
         v[K_Z_CONTACT] = ground.contact_height
         v[K_FRICTION_RATE], v[K_SPIN_RATE] = ground.friction_rate, ground.spin_damping_rate
-        v[K_FRICTION] = math.exp(-ground.friction_rate * h)  # horizontal velocity kept over one step in contact
+        v[K_FRICTION] = math.exp(
+            -ground.friction_rate * h
+        )  # horizontal velocity kept over one step in contact
         v[K_SPIN] = math.exp(-ground.spin_damping_rate * h)
         v.flags.writeable = False
-        names = ("h", "inv_m", "arm", "kappa", "inv_jx", "inv_jy", "inv_jz", "gx", "gy", "gz", "dx", "dy", "dz",
-                 "f_min", "f_max", "lag_half", "lag_full")  # fmt: skip
+        names = (
+            "h",
+            "inv_m",
+            "arm",
+            "kappa",
+            "inv_jx",
+            "inv_jy",
+            "inv_jz",
+            "gx",
+            "gy",
+            "gz",
+            "dx",
+            "dy",
+            "dz",
+            "f_min",
+            "f_max",
+            "lag_half",
+            "lag_full",
+        )
         return Coeffs(*(float(x) for x in v[: len(names)]), ground, v)
 
 
@@ -174,7 +199,9 @@ def wrench(f1, f2, f3, f4, k):
 
 
 @njit(cache=True)
-def body_derivative(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, c, tau_x, tau_y, tau_z, wind_x, wind_y, wind_z, k, general):
+def body_derivative(
+    vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, c, tau_x, tau_y, tau_z, wind_x, wind_y, wind_z, k, general
+):
     """The dynamic part of (2)–(4): ``(v̇ (3), q̇ (4), ω̇ (3))`` as a 10-tuple.
 
     c: mass-normalised thrust (m/s²), τ: body torque (N m), wind in world axes (m/s); rotor
@@ -243,8 +270,27 @@ def body_derivative(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, c, tau_x, tau_y, tau
 def derivative_into(s, k, wind_at):
     """s[S_D:S_D+10] = ẋ of (2)–(4) at the state, thrusts and wind (s[wind_at:wind_at+3]) of s."""
     c, tx, ty, tz = wrench(s[S_F], s[S_F + 1], s[S_F + 2], s[S_F + 3], k)
-    d = body_derivative(s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11], s[12],
-                        c, tx, ty, tz, s[wind_at], s[wind_at + 1], s[wind_at + 2], k, False)  # fmt: skip
+    d = body_derivative(
+        s[3],
+        s[4],
+        s[5],
+        s[6],
+        s[7],
+        s[8],
+        s[9],
+        s[10],
+        s[11],
+        s[12],
+        c,
+        tx,
+        ty,
+        tz,
+        s[wind_at],
+        s[wind_at + 1],
+        s[wind_at + 2],
+        k,
+        False,
+    )
     for i in range(10):
         s[S_D + i] = d[i]
 
@@ -289,39 +335,104 @@ def rk4(s, c1, c2, c3, c4, k):
     qw, qx, qy, qz, wx, wy, wz = s[6], s[7], s[8], s[9], s[10], s[11], s[12]
     a1, a2, a3, a4 = s[S_F], s[S_F + 1], s[S_F + 2], s[S_F + 3]
     ux, uy, uz = s[S_WIND0], s[S_WIND0 + 1], s[S_WIND0 + 2]
-    b0, b1, b2, b3, b4, b5, b6, b7, b8, b9 = (s[S_D], s[S_D + 1], s[S_D + 2], s[S_D + 3], s[S_D + 4],
-                                              s[S_D + 5], s[S_D + 6], s[S_D + 7], s[S_D + 8], s[S_D + 9])  # fmt: skip
-    wc, wtx, wty, wtz = wrench(motor_lag(a1, c1, e_half), motor_lag(a2, c2, e_half), motor_lag(a3, c3, e_half),
-                               motor_lag(a4, c4, e_half), k)  # fmt: skip
-    n1, n2, n3, n4 = motor_lag(a1, c1, e_full), motor_lag(a2, c2, e_full), motor_lag(a3, c3, e_full), motor_lag(a4, c4, e_full)
+    b0, b1, b2, b3, b4, b5, b6, b7, b8, b9 = (
+        s[S_D],
+        s[S_D + 1],
+        s[S_D + 2],
+        s[S_D + 3],
+        s[S_D + 4],
+        s[S_D + 5],
+        s[S_D + 6],
+        s[S_D + 7],
+        s[S_D + 8],
+        s[S_D + 9],
+    )
+    wc, wtx, wty, wtz = wrench(
+        motor_lag(a1, c1, e_half),
+        motor_lag(a2, c2, e_half),
+        motor_lag(a3, c3, e_half),
+        motor_lag(a4, c4, e_half),
+        k,
+    )
+    n1, n2, n3, n4 = (
+        motor_lag(a1, c1, e_full),
+        motor_lag(a2, c2, e_full),
+        motor_lag(a3, c3, e_full),
+        motor_lag(a4, c4, e_full),
+    )
     v2x = vx + hh * b0
     v2y = vy + hh * b1
     v2z = vz + hh * b2
     e0, e1, e2, e3, e4, e5, e6, e7, e8, e9 = body_derivative(
-        v2x, v2y, v2z,
-        qw + hh * b3, qx + hh * b4, qy + hh * b5, qz + hh * b6,
-        wx + hh * b7, wy + hh * b8, wz + hh * b9,
-        wc, wtx, wty, wtz, ux, uy, uz, k, False,
-    )  # fmt: skip
+        v2x,
+        v2y,
+        v2z,
+        qw + hh * b3,
+        qx + hh * b4,
+        qy + hh * b5,
+        qz + hh * b6,
+        wx + hh * b7,
+        wy + hh * b8,
+        wz + hh * b9,
+        wc,
+        wtx,
+        wty,
+        wtz,
+        ux,
+        uy,
+        uz,
+        k,
+        False,
+    )
     v3x = vx + hh * e0
     v3y = vy + hh * e1
     v3z = vz + hh * e2
     g0, g1, g2, g3, g4, g5, g6, g7, g8, g9 = body_derivative(
-        v3x, v3y, v3z,
-        qw + hh * e3, qx + hh * e4, qy + hh * e5, qz + hh * e6,
-        wx + hh * e7, wy + hh * e8, wz + hh * e9,
-        wc, wtx, wty, wtz, ux, uy, uz, k, False,
-    )  # fmt: skip
+        v3x,
+        v3y,
+        v3z,
+        qw + hh * e3,
+        qx + hh * e4,
+        qy + hh * e5,
+        qz + hh * e6,
+        wx + hh * e7,
+        wy + hh * e8,
+        wz + hh * e9,
+        wc,
+        wtx,
+        wty,
+        wtz,
+        ux,
+        uy,
+        uz,
+        k,
+        False,
+    )
     v4x = vx + h * g0
     v4y = vy + h * g1
     v4z = vz + h * g2
     ec, etx, ety, etz = wrench(n1, n2, n3, n4, k)
     m0, m1, m2, m3, m4, m5, m6, m7, m8, m9 = body_derivative(
-        v4x, v4y, v4z,
-        qw + h * g3, qx + h * g4, qy + h * g5, qz + h * g6,
-        wx + h * g7, wy + h * g8, wz + h * g9,
-        ec, etx, ety, etz, ux, uy, uz, k, False,
-    )  # fmt: skip
+        v4x,
+        v4y,
+        v4z,
+        qw + h * g3,
+        qx + h * g4,
+        qy + h * g5,
+        qz + h * g6,
+        wx + h * g7,
+        wy + h * g8,
+        wz + h * g9,
+        ec,
+        etx,
+        ety,
+        etz,
+        ux,
+        uy,
+        uz,
+        k,
+        False,
+    )
     # y = x + h/6 (k1 + 2 k2 + 2 k3 + k4); the position's k_i are the stage velocities
     nqw = qw + h6 * (b3 + 2.0 * (e3 + g3) + m3)
     nqx = qx + h6 * (b4 + 2.0 * (e4 + g4) + m4)
@@ -375,7 +486,14 @@ def physics_step(s, f_cmd, k):
 
     Returns the impact speed of ``ground_contact`` (−1: not in contact).
     """
-    rk4(s, clip_thrust(f_cmd[0], k), clip_thrust(f_cmd[1], k), clip_thrust(f_cmd[2], k), clip_thrust(f_cmd[3], k), k)
+    rk4(
+        s,
+        clip_thrust(f_cmd[0], k),
+        clip_thrust(f_cmd[1], k),
+        clip_thrust(f_cmd[2], k),
+        clip_thrust(f_cmd[3], k),
+        k,
+    )
     impact = ground_contact(s, k)
     derivative_into(s, k, S_WIND1)
     return impact

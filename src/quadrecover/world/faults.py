@@ -61,7 +61,7 @@ def parse_fault(text: str) -> tuple[str, tuple[float, ...]]:
     if len(args) > len(defaults):
         raise ConfigError(f"fault {text!r}: at most {len(defaults)} arguments")
     try:
-        values = tuple(float(a) for a in args) + defaults[len(args):]
+        values = tuple(float(a) for a in args) + defaults[len(args) :]
     except ValueError:
         raise ConfigError(f"fault {text!r}: arguments must be numbers") from None
     flip = name in FLIP_AXES
@@ -128,6 +128,11 @@ def command_for(name: str, args: tuple[float, ...], t: float, p_W, yaw: float, f
     length = cover * footprint
     c, s = math.cos(yaw), math.sin(yaw)
     corners = []
-    for fwd, left in ((near, -width / 2), (near + length, -width / 2), (near + length, width / 2), (near, width / 2)):
+    for fwd, left in (
+        (near, -width / 2),
+        (near + length, -width / 2),
+        (near + length, width / 2),
+        (near, width / 2),
+    ):
         corners.append((p_W[0] + c * fwd - s * left, p_W[1] + s * fwd + c * left))
     return MoveCommand(t, forward=2.0 * near + length), corners

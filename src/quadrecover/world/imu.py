@@ -25,7 +25,15 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from ..config import PARAMS_DIR, ConfigError, check_finite, check_nonnegative, check_positive, from_mapping, load_yaml
+from ..config import (
+    PARAMS_DIR,
+    ConfigError,
+    check_finite,
+    check_nonnegative,
+    check_positive,
+    from_mapping,
+    load_yaml,
+)
 from ..messages import ImuSample
 from ..vehicle import G
 from .truth import TruthState
@@ -47,12 +55,20 @@ class ImuParams:
 
     def __post_init__(self) -> None:
         check_positive("rate_hz", self.rate_hz)
-        for name in ("gyro_noise_density", "gyro_bias_std", "gyro_bias_random_walk",
-                     "acc_noise_density", "acc_bias_std", "acc_bias_random_walk"):  # fmt: skip
+        for name in (
+            "gyro_noise_density",
+            "gyro_bias_std",
+            "gyro_bias_random_walk",
+            "acc_noise_density",
+            "acc_bias_std",
+            "acc_bias_random_walk",
+        ):
             check_nonnegative(name, getattr(self, name))
         check_positive("noise_bandwidth", self.noise_bandwidth)
         if self.noise_bandwidth > 0.5 * self.rate_hz:
-            raise ConfigError(f"noise_bandwidth ({self.noise_bandwidth} Hz) must not exceed rate_hz / 2 (Nyquist)")
+            raise ConfigError(
+                f"noise_bandwidth ({self.noise_bandwidth} Hz) must not exceed rate_hz / 2 (Nyquist)"
+            )
         check_positive("gyro_range", self.gyro_range)
         check_positive("acc_range", self.acc_range)
         if len(self.lever_arm_B) != 3:
@@ -79,7 +95,9 @@ def load_imu_params(path: str | Path | None = None) -> ImuParams:
 def specific_force_B(truth: TruthState, lever_arm_B) -> tuple[float, float, float]:
     """Ideal accelerometer reading a_S = R_WBᵀ (a_W − g) + ω̇ × r + ω × (ω × r), m/s², body axes."""
     r = np.asarray(lever_arm_B, dtype=np.float64)
-    return specific_force(_f64(truth.q_WB), _f64(truth.a_W), _f64(truth.omega_B), _f64(truth.alpha_B), r[0], r[1], r[2])
+    return specific_force(
+        _f64(truth.q_WB), _f64(truth.a_W), _f64(truth.omega_B), _f64(truth.alpha_B), r[0], r[1], r[2]
+    )
 
 
 def _f64(a) -> np.ndarray:
@@ -114,7 +132,14 @@ def specific_force(q, a_W, omega, alpha, rx, ry, rz):
 
 # Layout of the IMU's state vector: lever arm, biases (true, now), per-sample constants.
 _R, _BG, _BA = 0, 3, 6  # 3 each: m; rad/s; m/s²
-_SG, _SA, _GR, _AR, _RWG, _RWA = 9, 10, 11, 12, 13, 14  # σ_g, σ_a, gyro/acc range, random-walk step per sample
+_SG, _SA, _GR, _AR, _RWG, _RWA = (
+    9,
+    10,
+    11,
+    12,
+    13,
+    14,
+)  # σ_g, σ_a, gyro/acc range, random-walk step per sample
 _SIZE = 15
 
 

@@ -172,7 +172,7 @@ class ThrowScenario:
         hold_duration: float = DEFAULT_HOLD_DURATION,
         max_push_acc: float = 25.0,
         envelope: str = "",
-    ) -> "ThrowScenario":
+    ) -> ThrowScenario:
         """A throw whose push lasts max(MIN_PUSH_DURATION, PUSH_PEAK_FACTOR |v| / max_push_acc)."""
         v = tuple(float(x) for x in release_v_W)
         speed = math.sqrt(sum(x * x for x in v))
@@ -190,7 +190,7 @@ class ThrowScenario:
             envelope=envelope,
         )
 
-    def hand_path(self, hand: HandParams, rng: np.random.Generator) -> "HandPath":
+    def hand_path(self, hand: HandParams, rng: np.random.Generator) -> HandPath:
         T = self.push_duration
         v = np.array(self.release_v_W)
         w = np.array(self.release_omega_B)
@@ -227,8 +227,10 @@ class HandlingScenario:
     def duration(self) -> float:
         return sum(s.duration for s in self.segments)
 
-    def hand_path(self, hand: HandParams, rng: np.random.Generator) -> "HandPath":
-        return HandPath(hand, rng, np.array(self.initial_p_W), np.array(self.initial_q_WB), 1.0, self.segments, None)
+    def hand_path(self, hand: HandParams, rng: np.random.Generator) -> HandPath:
+        return HandPath(
+            hand, rng, np.array(self.initial_p_W), np.array(self.initial_q_WB), 1.0, self.segments, None
+        )
 
 
 # --------------------------------------------------------------------------- sampling
@@ -246,7 +248,9 @@ def uniform_direction(rng: np.random.Generator) -> np.ndarray:
     return d / np.linalg.norm(d)
 
 
-def sample_throw(envelope: str | Envelope, rng: np.random.Generator, hold_duration: float = DEFAULT_HOLD_DURATION) -> ThrowScenario:
+def sample_throw(
+    envelope: str | Envelope, rng: np.random.Generator, hold_duration: float = DEFAULT_HOLD_DURATION
+) -> ThrowScenario:
     """One throw from the issue's fixed distribution inside ``envelope`` (module docstring)."""
     env = envelope_named(envelope)
     height = rng.uniform(*HEIGHT_RANGE)
@@ -257,7 +261,11 @@ def sample_throw(envelope: str | Envelope, rng: np.random.Generator, hold_durati
     azimuth = rng.uniform(0.0, 2.0 * math.pi)
     elevation = rng.uniform(*ELEVATION_RANGE)
     v = speed * np.array(
-        [math.cos(elevation) * math.cos(azimuth), math.cos(elevation) * math.sin(azimuth), math.sin(elevation)]
+        [
+            math.cos(elevation) * math.cos(azimuth),
+            math.cos(elevation) * math.sin(azimuth),
+            math.sin(elevation),
+        ]
     )
     return ThrowScenario.build(height, q, omega, v, hold_duration, env.max_push_acc, env.name)
 
@@ -287,7 +295,11 @@ def handling_scenario(
 
     def add(duration, p_end, q_end, tremor, bob=0.0):
         nonlocal total
-        segs.append(HandSegment(float(duration), tuple(float(x) for x in p_end), tuple(float(x) for x in q_end), tremor, bob))
+        segs.append(
+            HandSegment(
+                float(duration), tuple(float(x) for x in p_end), tuple(float(x) for x in q_end), tremor, bob
+            )
+        )
         total += duration
 
     def level(yaw_angle):
@@ -310,7 +322,9 @@ def handling_scenario(
             tilt = rng.uniform(20.0 * DEG, 70.0 * DEG)
             axis_az = rng.uniform(-math.pi, math.pi)
             yaw += rng.uniform(-math.pi / 2, math.pi / 2)
-            q = q_mul(level(yaw), q_from_axis_angle(np.array([math.cos(axis_az), math.sin(axis_az), 0.0]), tilt))
+            q = q_mul(
+                level(yaw), q_from_axis_angle(np.array([math.cos(axis_az), math.sin(axis_az), 0.0]), tilt)
+            )
             add(rng.uniform(1.0, 2.0), p, q, 1.0)
         else:  # put down, let go, pick up again
             yaw += rng.uniform(-0.5, 0.5)
@@ -329,7 +343,11 @@ def handling_scenario(
 def _smootherstep(u: float) -> tuple[float, float, float]:
     """σ(u) = 6u⁵ − 15u⁴ + 10u³ and its first two derivatives (min-jerk, zero slope and curvature at 0, 1)."""
     u2 = u * u
-    return u2 * u * (10.0 + u * (-15.0 + 6.0 * u)), 30.0 * u2 * (1.0 - u) ** 2, 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
+    return (
+        u2 * u * (10.0 + u * (-15.0 + 6.0 * u)),
+        30.0 * u2 * (1.0 - u) ** 2,
+        60.0 * u * (1.0 - u) * (1.0 - 2.0 * u),
+    )
 
 
 # Small float helpers (the hand is evaluated at every IMU sample while held: no numpy here;
@@ -359,7 +377,11 @@ def _rot_inv(q, v):
     tx = 2.0 * (y * v[2] - z * v[1])
     ty = 2.0 * (z * v[0] - x * v[2])
     tz = 2.0 * (x * v[1] - y * v[0])
-    return (v[0] + w * tx + (y * tz - z * ty), v[1] + w * ty + (z * tx - x * tz), v[2] + w * tz + (x * ty - y * tx))
+    return (
+        v[0] + w * tx + (y * tz - z * ty),
+        v[1] + w * ty + (z * tx - x * tz),
+        v[2] + w * tz + (x * ty - y * tx),
+    )
 
 
 @njit(cache=True)
@@ -386,7 +408,20 @@ def _segment_pose(p0, dp, q0, rho, sg, d1, d2, wt0, dwt_, wb0, dwb_):
     q = q_mul_k(q0, _qexp(sg * rho[0], sg * rho[1], sg * rho[2]))
     w_seg = (d1 * rho[0], d1 * rho[1], d1 * rho[2])
     dw_seg = (d2 * rho[0], d2 * rho[1], d2 * rho[2])
-    return p, v, a, q, w_seg, dw_seg, wt0 + sg * dwt_, d1 * dwt_, d2 * dwt_, wb0 + sg * dwb_, d1 * dwb_, d2 * dwb_
+    return (
+        p,
+        v,
+        a,
+        q,
+        w_seg,
+        dw_seg,
+        wt0 + sg * dwt_,
+        d1 * dwt_,
+        d2 * dwt_,
+        wb0 + sg * dwb_,
+        d1 * dwb_,
+        d2 * dwb_,
+    )
 
 
 @njit(cache=True)
@@ -407,8 +442,11 @@ def _tremor_pose(p, v, a, q, w_seg, dw_seg, wt, dwt, ddwt, wb, dwb, ddwb, sn, cs
     az = a[2] + ddwt * sn[2] + 2.0 * dwt * cs[2] + wt * sn[8] + ddwb * bz + 2.0 * dwb * dbz + wb * ddbz
     psi = (wt * sn[3], wt * sn[4], wt * sn[5])
     dpsi = (dwt * sn[3] + wt * cs[3], dwt * sn[4] + wt * cs[4], dwt * sn[5] + wt * cs[5])
-    ddpsi = (ddwt * sn[3] + 2.0 * dwt * cs[3] + wt * sn[9], ddwt * sn[4] + 2.0 * dwt * cs[4] + wt * sn[10],
-             ddwt * sn[5] + 2.0 * dwt * cs[5] + wt * sn[11])  # fmt: skip
+    ddpsi = (
+        ddwt * sn[3] + 2.0 * dwt * cs[3] + wt * sn[9],
+        ddwt * sn[4] + 2.0 * dwt * cs[4] + wt * sn[10],
+        ddwt * sn[5] + 2.0 * dwt * cs[5] + wt * sn[11],
+    )
     # q = q_seg ⊗ Exp(ψ): ω = R(ψ)ᵀ ω_seg + J_r(ψ) ψ̇,  ω̇ ≈ R(ψ)ᵀ ω̇_seg − (J_r ψ̇) × (R(ψ)ᵀ ω_seg) + J_r ψ̈
     e = _qexp(psi[0], psi[1], psi[2])
     w_rot = _rot_inv(e, w_seg)
@@ -418,10 +456,26 @@ def _tremor_pose(p, v, a, q, w_seg, dw_seg, wt, dwt, ddwt, wb, dwb, ddwb, sn, cs
     j2 = _jr_times(psi, ddpsi)
     qw, qx, qy, qz = q_mul_k(q, e)
     return (
-        px, py, pz, vx, vy, vz, ax, ay, az, qw, qx, qy, qz,
-        w_rot[0] + w_psi[0], w_rot[1] + w_psi[1], w_rot[2] + w_psi[2],
-        dw_rot[0] - c[0] + j2[0], dw_rot[1] - c[1] + j2[1], dw_rot[2] - c[2] + j2[2],
-    )  # fmt: skip
+        px,
+        py,
+        pz,
+        vx,
+        vy,
+        vz,
+        ax,
+        ay,
+        az,
+        qw,
+        qx,
+        qy,
+        qz,
+        w_rot[0] + w_psi[0],
+        w_rot[1] + w_psi[1],
+        w_rot[2] + w_psi[2],
+        dw_rot[0] - c[0] + j2[0],
+        dw_rot[1] - c[1] + j2[1],
+        dw_rot[2] - c[2] + j2[2],
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -436,7 +490,7 @@ class HandState:
     alpha_B: np.ndarray  # rad/s²
 
     @staticmethod
-    def of(flat) -> "HandState":
+    def of(flat) -> HandState:
         b = np.array(flat)
         return HandState(b[0:3], b[3:6], b[6:9], b[9:13], b[13:16], b[16:19])
 
@@ -462,13 +516,23 @@ class _Push:
         TS = T * S
         q = q_mul_f(self.q_start, _qexp(TS * wx, TS * wy, TS * wz))
         return (
-            px + TS * vx, py + TS * vy, pz + TS * vz,
-            s * vx, s * vy, s * vz,
-            ds * vx, ds * vy, ds * vz,
+            px + TS * vx,
+            py + TS * vy,
+            pz + TS * vz,
+            s * vx,
+            s * vy,
+            s * vz,
+            ds * vx,
+            ds * vy,
+            ds * vz,
             *q,
-            s * wx, s * wy, s * wz,
-            ds * wx, ds * wy, ds * wz,
-        )  # fmt: skip
+            s * wx,
+            s * wy,
+            s * wz,
+            ds * wx,
+            ds * wy,
+            ds * wz,
+        )
 
 
 class HandPath:
@@ -493,8 +557,20 @@ class HandPath:
         for s in segments:
             p1, q1 = np.array(s.p_W), np.array(s.q_WB)
             rho = q_log(q_mul(q_conj(q), q1))  # rotation from start to end, body axes
-            self._segs.append((t, s.duration, tuple(p.tolist()), tuple((p1 - p).tolist()), tuple(q.tolist()),
-                               tuple(rho.tolist()), wt, s.tremor - wt, wb, s.bob - wb))  # fmt: skip
+            self._segs.append(
+                (
+                    t,
+                    s.duration,
+                    tuple(p.tolist()),
+                    tuple((p1 - p).tolist()),
+                    tuple(q.tolist()),
+                    tuple(rho.tolist()),
+                    wt,
+                    s.tremor - wt,
+                    wb,
+                    s.bob - wb,
+                )
+            )
             self._starts.append(t)
             t, p, q, wt, wb = t + s.duration, p1, q1, s.tremor, s.bob
         self._t_end = t
@@ -503,7 +579,9 @@ class HandPath:
         waves = [(f, hand.tremor_pos_amp, hand.tremor_rot_amp) for f in hand.tremor_freqs]
         waves += [(f, hand.sway_pos_amp, hand.sway_rot_amp) for f in hand.sway_freqs]
         nw = len(waves)
-        self._omega = np.repeat([2.0 * math.pi * f for f, _, _ in waves], 6)  # (nw*6,), order wave, (pos xyz, rot xyz)
+        self._omega = np.repeat(
+            [2.0 * math.pi * f for f, _, _ in waves], 6
+        )  # (nw*6,), order wave, (pos xyz, rot xyz)
         self._phase = rng.uniform(0.0, 2.0 * math.pi, size=nw * 6)
         amp = np.array([[a_p] * 3 + [a_r] * 3 for _, a_p, a_r in waves]).ravel()
         # signal rows: value = Σ A sin, rate = Σ A ω cos, accel = −Σ A ω² sin, per channel (6)
@@ -534,7 +612,9 @@ class HandPath:
             v = a = w_seg = dw_seg = (0.0, 0.0, 0.0)
             dwt = ddwt = dwb = ddwb = 0.0
         else:
-            t0, T, p0, dp, q0, rho, wt0, dwt_, wb0, dwb_ = self._segs[max(bisect_right(self._starts, t) - 1, 0)]
+            t0, T, p0, dp, q0, rho, wt0, dwt_, wb0, dwb_ = self._segs[
+                max(bisect_right(self._starts, t) - 1, 0)
+            ]
             u = min(max((t - t0) / T, 0.0), 1.0)
             sg, dsg, ddsg = _smootherstep(u)
             p, v, a, q, w_seg, dw_seg, wt, dwt, ddwt, wb, dwb, ddwb = _segment_pose(
@@ -546,4 +626,6 @@ class HandPath:
         arg = self._omega * t + self._phase
         sn = self._m_sin @ np.sin(arg)
         cs = self._m_cos @ np.cos(arg)
-        return _tremor_pose(p, v, a, q, w_seg, dw_seg, wt, dwt, ddwt, wb, dwb, ddwb, sn, cs, self.hand.bob_amp, self._bob_w, t)
+        return _tremor_pose(
+            p, v, a, q, w_seg, dw_seg, wt, dwt, ddwt, wb, dwb, ddwb, sn, cs, self.hand.bob_amp, self._bob_w, t
+        )

@@ -28,7 +28,7 @@ class TruthState:
     alpha_B: np.ndarray  # rad/s², angular acceleration ω̇ in body axes, shape (3,)
     thrusts: np.ndarray  # N, actual rotor thrusts f_1..f_4 after motor lag, shape (4,)
 
-    def copy(self) -> "TruthState":
+    def copy(self) -> TruthState:
         return TruthState(
             self.t,
             self.p_W.copy(),

@@ -32,9 +32,9 @@ bit for bit, and adding a sensor does not change the others' noise.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -44,7 +44,7 @@ from . import dynamics as dyn
 from .dynamics import GroundParams, WindParams
 from .imu import Imu, load_imu_params
 from .rangefinder import Rangefinder, load_rangefinder_params
-from .scenario import HandParams, HandlingScenario, ThrowScenario
+from .scenario import HandlingScenario, HandParams, ThrowScenario
 from .sensor import Sensor
 from .truth import TruthState
 

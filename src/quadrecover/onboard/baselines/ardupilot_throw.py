@@ -42,7 +42,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ...config import PARAMS_DIR, ConfigError, check_nonnegative, check_positive, check_range, from_mapping, load_yaml
+from ...config import (
+    PARAMS_DIR,
+    ConfigError,
+    check_nonnegative,
+    check_positive,
+    check_range,
+    from_mapping,
+    load_yaml,
+)
 from ...messages import ImageFrame, ImuSample, RangeSample, RotorCommand
 from ...vehicle import G, VehicleParams
 from ..control import _quat
@@ -92,7 +100,17 @@ class ThrowModeParams:
     def __post_init__(self) -> None:
         if self.throw_type not in ("upward", "drop"):
             raise ConfigError(f"throw_type must be 'upward' or 'drop', got {self.throw_type!r}")
-        for name in ("high_speed", "vertical_speed", "free_fall_acc", "no_throw_acc", "confirm_window", "confirm_delta_v", "height_window", "zupt_acc", "zupt_rate"):
+        for name in (
+            "high_speed",
+            "vertical_speed",
+            "free_fall_acc",
+            "no_throw_acc",
+            "confirm_window",
+            "confirm_delta_v",
+            "height_window",
+            "zupt_acc",
+            "zupt_rate",
+        ):
             check_positive(name, getattr(self, name))
         check_nonnegative("spool_time", self.spool_time)
         check_range("upright_throttle", self.upright_throttle, 0.0, 1.0)
@@ -203,7 +221,13 @@ class ArduPilotThrowStack:
 
     def command(self, cmd) -> bool:
         """Throw mode takes no ground-station commands: rejected, with an event."""
-        self._events.append((getattr(cmd, "t", math.nan), "command_rejected", f"{type(cmd).__name__}: not supported by throw mode"))
+        self._events.append(
+            (
+                getattr(cmd, "t", math.nan),
+                "command_rejected",
+                f"{type(cmd).__name__}: not supported by throw mode",
+            )
+        )
         return False
 
     def update_range(self, sample: RangeSample) -> None:
@@ -218,7 +242,11 @@ class ArduPilotThrowStack:
                 if z == z:
                     self.height.initialize(z, sample.t, z_dot=self._v[2])
                     self._z_target, self._vz_target = self.height.z, self._v[2]
-                    self._event(sample.t, "height_filter", f"initialised at z {self.height.z:.3f} m, dz/dt {self._v[2]:.2f} m/s")
+                    self._event(
+                        sample.t,
+                        "height_filter",
+                        f"initialised at z {self.height.z:.3f} m, dz/dt {self._v[2]:.2f} m/s",
+                    )
                 return
             self.height.update_range(sample, q)
         except Exception as exc:
@@ -231,11 +259,19 @@ class ArduPilotThrowStack:
             ax, ay, az = (float(v) for v in sample.acc_B)
         except (TypeError, ValueError):
             gx = NAN
-        ok = math.isfinite(gx + gy + gz + ax + ay + az) and t == t and not (self.t == self.t and not t > self.t)
+        ok = (
+            math.isfinite(gx + gy + gz + ax + ay + az)
+            and t == t
+            and not (self.t == self.t and not t > self.t)
+        )
         if not ok:
             self._n_bad_imu += 1
             if self._n_bad_imu == 1 or self._n_bad_imu % 500 == 0:
-                self._event(t if t == t else self.t, "imu_sample_dropped", f"non-finite or out-of-order sample ({self._n_bad_imu} so far)")
+                self._event(
+                    t if t == t else self.t,
+                    "imu_sample_dropped",
+                    f"non-finite or out-of-order sample ({self._n_bad_imu} so far)",
+                )
             return self._cmd
         try:
             return self._tick(t, gx, gy, gz, ax, ay, az)
@@ -251,16 +287,30 @@ class ArduPilotThrowStack:
             "stage": float(int(self._stage)),
             "time_in_stage": self.t - self._t_stage if self._t_stage == self._t_stage else NAN,
             "launched": float(self.t_launch is not None),
-            "q_w": q[0], "q_x": q[1], "q_y": q[2], "q_z": q[3],
-            "q_imu_w": qi[0], "q_imu_x": qi[1], "q_imu_y": qi[2], "q_imu_z": qi[3],
+            "q_w": q[0],
+            "q_x": q[1],
+            "q_y": q[2],
+            "q_z": q[3],
+            "q_imu_w": qi[0],
+            "q_imu_x": qi[1],
+            "q_imu_y": qi[2],
+            "q_imu_z": qi[3],
             "tilt_hat": _quat.tilt(q),
-            "z_hat": self.height.z, "zdot_hat": self.height.z_dot,
+            "z_hat": self.height.z,
+            "zdot_hat": self.height.z_dot,
             "z_ref": self._z_target,
-            "v_dr_x": self._v[0], "v_dr_y": self._v[1], "v_dr_z": self._v[2],
+            "v_dr_x": self._v[0],
+            "v_dr_y": self._v[1],
+            "v_dr_z": self._v[2],
             "spooled": float(self._spooled),
             "c_des": self._c_des,
-            "omega_des_x": self._omega_des[0], "omega_des_y": self._omega_des[1], "omega_des_z": self._omega_des[2],
-            "f1": self._cmd.thrusts[0], "f2": self._cmd.thrusts[1], "f3": self._cmd.thrusts[2], "f4": self._cmd.thrusts[3],
+            "omega_des_x": self._omega_des[0],
+            "omega_des_y": self._omega_des[1],
+            "omega_des_z": self._omega_des[2],
+            "f1": self._cmd.thrusts[0],
+            "f2": self._cmd.thrusts[1],
+            "f3": self._cmd.thrusts[2],
+            "f4": self._cmd.thrusts[3],
             "n_imu_dropped": float(self._n_bad_imu),
         }
 
@@ -318,7 +368,11 @@ class ArduPilotThrowStack:
         v[0] += fx * dt
         v[1] += fy * dt
         v[2] += (fz - G) * dt
-        if self._stage == ThrowStage.DETECTING and abs(acc_norm - G) < p.zupt_acc and gx * gx + gy * gy + gz * gz < p.zupt_rate**2:
+        if (
+            self._stage == ThrowStage.DETECTING
+            and abs(acc_norm - G) < p.zupt_acc
+            and gx * gx + gy * gy + gz * gz < p.zupt_rate**2
+        ):
             k = min(1.0, p.zupt_gain * dt)  # zero-velocity update while the IMU looks still
             v[0] -= k * v[0]
             v[1] -= k * v[1]
@@ -331,7 +385,11 @@ class ArduPilotThrowStack:
                 self._vz_possible = v[2]
             if t - self._t_possible < p.confirm_window and v[2] - self._vz_possible < -p.confirm_delta_v:
                 self.t_launch = t
-                self._event(t, "launch_detected", f"vertical velocity fell {self._vz_possible - v[2]:.2f} m/s since {self._t_possible:.3f} s")
+                self._event(
+                    t,
+                    "launch_detected",
+                    f"vertical velocity fell {self._vz_possible - v[2]:.2f} m/s since {self._t_possible:.3f} s",
+                )
                 self._enter(ThrowStage.UPRIGHTING, t, "throw detected - spooling motors")
             else:
                 self._cmd = RotorCommand(t, np.array(self._idle))
@@ -362,7 +420,15 @@ class ArduPilotThrowStack:
             c_des = collective_thrust(a_des, q)  # (9): hold g along the vertical until a range reading
         else:
             z_t, v_t, a_t = self._brake_target(dt)
-            a_des = desired_acceleration((NAN, NAN, z_t), (NAN, NAN, hf.z), (0.0, 0.0, v_t), (NAN, NAN, hf.z_dot), (0.0, 0.0, a_t), ctl.position, _HEIGHT_MASK)  # (8)
+            a_des = desired_acceleration(
+                (NAN, NAN, z_t),
+                (NAN, NAN, hf.z),
+                (0.0, 0.0, v_t),
+                (NAN, NAN, hf.z_dot),
+                (0.0, 0.0, a_t),
+                ctl.position,
+                _HEIGHT_MASK,
+            )  # (8)
             a_des = limit_acceleration(a_des, ctl.acceleration)
             c_des = collective_thrust(a_des, q)  # (9)
         if c_des > ctl.thrust.c_max:

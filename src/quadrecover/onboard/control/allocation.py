@@ -84,11 +84,18 @@ class Mixer:
             raise ConfigError(f"f_min ({self.f_min}) must be below f_max ({self.f_max})")
 
     @staticmethod
-    def of(vehicle: VehicleParams, params: AllocationParams | None = None) -> "Mixer":
+    def of(vehicle: VehicleParams, params: AllocationParams | None = None) -> Mixer:
         """The vehicle's mixer; ``params`` None keeps the common-shift saturation (steps 2–3)."""
         a = math.sqrt(2.0) / 2.0 * vehicle.arm_length
         pairwise = bool(params.collective_from_yaw) if params is not None else False
-        return Mixer(vehicle.mass, 1.0 / (4.0 * a), 1.0 / (4.0 * vehicle.kappa), vehicle.thrust_min, vehicle.thrust_max, pairwise)
+        return Mixer(
+            vehicle.mass,
+            1.0 / (4.0 * a),
+            1.0 / (4.0 * vehicle.kappa),
+            vehicle.thrust_min,
+            vehicle.thrust_max,
+            pairwise,
+        )
 
 
 class Allocated(NamedTuple):
@@ -100,14 +107,18 @@ class Allocated(NamedTuple):
     f4: float  # N, rotor 4 (rear-left)
     c: float  # m/s², collective actually applied (after the shift of step 2)
     rp_scale: float  # 1 = roll/pitch torque as asked, < 1 = scaled (step 1)
-    yaw_scale: float  # applied / asked yaw torque: 1 = as asked, < 1 = scaled (step 3); pairwise may give < 0 or > 1
+    yaw_scale: (
+        float  # applied / asked yaw torque: 1 = as asked, < 1 = scaled (step 3); pairwise may give < 0 or > 1
+    )
 
 
 _new = tuple.__new__  # builds an Allocated without NamedTuple's Python-level __new__ (hot path)
 
 
 @njit(cache=True)
-def _yaw_interval(t: float, r: tuple[float, float, float, float], Z: float, f_min: float, f_max: float) -> tuple[float, float]:
+def _yaw_interval(
+    t: float, r: tuple[float, float, float, float], Z: float, f_min: float, f_max: float
+) -> tuple[float, float]:
     """Range [s_lo, s_hi] of yaw fractions s in [0, 1] with every rotor t + r_i ± s Z within
     limits (rotors 1, 3 get +Z, rotors 2, 4 get −Z); empty when s_lo > s_hi."""
     s_lo, s_hi = 0.0, 1.0
@@ -132,7 +143,9 @@ def allocate_thrusts(c_des: float, tau_des, mixer: Mixer) -> Allocated:
     """Rotor thrusts f_1..f_4 (N) that realise c_des (m/s², (6)) and τ_des (N m, (7)),
     saturated in [f_min, f_max] with roll/pitch first, then collective, then yaw."""
     m = mixer
-    return _new(Allocated, allocate_k(c_des, tau_des, m.mass, m.inv_4a, m.inv_4k, m.f_min, m.f_max, m.pairwise))
+    return _new(
+        Allocated, allocate_k(c_des, tau_des, m.mass, m.inv_4a, m.inv_4k, m.f_min, m.f_max, m.pairwise)
+    )
 
 
 @njit(cache=True)

@@ -153,7 +153,9 @@ def attitude_rates(q_WB, a_des, psi_ref: float, gains: AttitudeGains) -> Vec3:
 
     ``psi_ref`` NaN means "heading free": r_des = 0 (the recovery stages before position lock
     only damp the yaw rate). Limits: [p, q]_des scaled to ``omega_xy_max``, r_des clipped."""
-    return attitude_rates_k(q_WB, a_des, psi_ref, gains.p_rp, gains.p_yaw, gains.omega_xy_max, gains.omega_z_max)
+    return attitude_rates_k(
+        q_WB, a_des, psi_ref, gains.p_rp, gains.p_yaw, gains.omega_xy_max, gains.omega_z_max
+    )
 
 
 @njit(cache=True)

@@ -19,8 +19,8 @@ import numpy as np
 from numba import njit
 
 from ...vehicle import G
-from .allocation import Mixer, allocate_k
 from ._quat import cos_tilt as _cos_tilt
+from .allocation import Mixer, allocate_k
 from .attitude import attitude_rates_k, predict_attitude, prediction_horizon
 from .params import ControlParams
 from .position import GainMask, collective_thrust, desired_acceleration_k, limit_acceleration_k
@@ -62,14 +62,25 @@ def law_params(
     k = np.zeros(K_SIZE)
     th, pos, att = ctl.thrust, ctl.position, ctl.attitude
     k[K_T_PRED], k[K_PRED_TILT_MIN] = prediction_time, prediction_tilt_min
-    k[K_C_IDLE], k[K_C_MAX], k[K_C_MAX_RECOVERY], k[K_FLIP_THRUST] = c_idle, th.c_max, th.c_max_recovery, flip_thrust
+    k[K_C_IDLE], k[K_C_MAX], k[K_C_MAX_RECOVERY], k[K_FLIP_THRUST] = (
+        c_idle,
+        th.c_max,
+        th.c_max_recovery,
+        flip_thrust,
+    )
     k[K_S1_MODE] = STAGE1_MODES.index(th.stage1_thrust)
     k[K_S1_BRAKE_GAIN], k[K_S1_EXPONENT] = th.stage1_brake_gain, th.stage1_tilt_exponent
     k[K_POS : K_POS + 9] = (
-        pos.p_xy, pos.p_z, pos.d_xy, pos.d_z,
-        pos.max_position_error_xy, pos.max_position_error_z, pos.max_velocity_error_xy, pos.max_velocity_error_z,
+        pos.p_xy,
+        pos.p_z,
+        pos.d_xy,
+        pos.d_z,
+        pos.max_position_error_xy,
+        pos.max_position_error_z,
+        pos.max_velocity_error_xy,
+        pos.max_velocity_error_z,
         pos.d_z_quadratic,
-    )  # fmt: skip
+    )
     for stage, m in enumerate(masks):
         if m is not None:
             k[K_MASK + 4 * stage : K_MASK + 4 * stage + 4] = (m.p_xy, m.p_z, m.d_xy, m.d_z)
@@ -83,7 +94,24 @@ def law_params(
 
 
 @njit(cache=True)
-def control_law(k, stage, phase, q, omega, cos_tilt, tilt, vz_dr, use_pd, r_ref, r_hat, v_ref, v_hat, a_ref, psi_ref, omega_flip):
+def control_law(
+    k,
+    stage,
+    phase,
+    q,
+    omega,
+    cos_tilt,
+    tilt,
+    vz_dr,
+    use_pd,
+    r_ref,
+    r_hat,
+    v_ref,
+    v_hat,
+    a_ref,
+    psi_ref,
+    omega_flip,
+):
     """Rotor thrusts of one tick in stages 1–5.
 
     ``q`` (4), ``omega`` (3): the attitude in use and the bias-corrected body rates;
@@ -113,17 +141,34 @@ def control_law(k, stage, phase, q, omega, cos_tilt, tilt, vz_dr, use_pd, r_ref,
     elif not use_pd:  # stage 1, or stage 2 before the height filter has a reading: e_z,des = e_z^W
         a_des = (0.0, 0.0, G)
         if stage == 1:  # Sec. III-B 1 (vz_dr: "brake" only)
-            c_des = stage1_thrust_k(c_ctl, k[K_S1_MODE], k[K_C_MAX_RECOVERY], k[K_S1_BRAKE_GAIN], k[K_S1_EXPONENT], c_idle, vz_dr)
+            c_des = stage1_thrust_k(
+                c_ctl, k[K_S1_MODE], k[K_C_MAX_RECOVERY], k[K_S1_BRAKE_GAIN], k[K_S1_EXPONENT], c_idle, vz_dr
+            )
         else:
             c_des = G * c_ctl  # (9) with a_des = −g
     else:
         m = K_MASK + 4 * stage
         p = K_POS
         a_des = desired_acceleration_k(
-            r_ref, r_hat, v_ref, v_hat, a_ref,
-            k[p], k[p + 1], k[p + 2], k[p + 3], k[p + 4], k[p + 5], k[p + 6], k[p + 7], k[p + 8],
-            k[m] != 0.0, k[m + 1] != 0.0, k[m + 2] != 0.0, k[m + 3] != 0.0,
-        )  # (8)  # fmt: skip
+            r_ref,
+            r_hat,
+            v_ref,
+            v_hat,
+            a_ref,
+            k[p],
+            k[p + 1],
+            k[p + 2],
+            k[p + 3],
+            k[p + 4],
+            k[p + 5],
+            k[p + 6],
+            k[p + 7],
+            k[p + 8],
+            k[m] != 0.0,
+            k[m + 1] != 0.0,
+            k[m + 2] != 0.0,
+            k[m + 3] != 0.0,
+        )  # (8)
         a_des = limit_acceleration_k(a_des, k[K_A_Z_MIN], k[K_TILT_MAX])
         c_des = collective_thrust(a_des, q_ctl)  # (9)
     c_lim = k[K_C_MAX_RECOVERY] if stage <= 2 else k[K_C_MAX]
@@ -134,14 +179,32 @@ def control_law(k, stage, phase, q, omega, cos_tilt, tilt, vz_dr, use_pd, r_ref,
         omega_des = (omega_flip[0], omega_flip[1], omega_flip[2])
     else:
         a = K_ATT
-        omega_des = attitude_rates_k(q_ctl, a_des, psi_ref if stage == 5 else nan, k[a], k[a + 1], k[a + 2], k[a + 3])
+        omega_des = attitude_rates_k(
+            q_ctl, a_des, psi_ref if stage == 5 else nan, k[a], k[a + 1], k[a + 2], k[a + 3]
+        )
         if k[K_LEAD] != 0.0:
             omega_des = spin_lead(omega_des, omega[2], k[K_LEAD])
     tau = body_torque_k(omega_des, omega, (k[K_J], k[K_J + 1], k[K_J + 2]), k[K_P_PQ], k[K_P_R])
     x = K_MIX
-    f1, f2, f3, f4, c_app, rp_scale, yaw_scale = allocate_k(c_des, tau, k[x], k[x + 1], k[x + 2], k[x + 3], k[x + 4], k[x + 5] != 0.0)
+    f1, f2, f3, f4, c_app, rp_scale, yaw_scale = allocate_k(
+        c_des, tau, k[x], k[x + 1], k[x + 2], k[x + 3], k[x + 4], k[x + 5] != 0.0
+    )
     return (
-        f1, f2, f3, f4, c_app, rp_scale, yaw_scale,
-        a_des[0], a_des[1], a_des[2], c_des,
-        omega_des[0], omega_des[1], omega_des[2], tau[0], tau[1], tau[2],
-    )  # fmt: skip
+        f1,
+        f2,
+        f3,
+        f4,
+        c_app,
+        rp_scale,
+        yaw_scale,
+        a_des[0],
+        a_des[1],
+        a_des[2],
+        c_des,
+        omega_des[0],
+        omega_des[1],
+        omega_des[2],
+        tau[0],
+        tau[1],
+        tau[2],
+    )

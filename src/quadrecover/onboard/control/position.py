@@ -49,7 +49,12 @@ class PositionGains:
     def __post_init__(self) -> None:
         for name in ("p_xy", "p_z", "d_xy", "d_z", "d_z_quadratic"):
             check_nonnegative(name, getattr(self, name))
-        for name in ("max_position_error_xy", "max_position_error_z", "max_velocity_error_xy", "max_velocity_error_z"):
+        for name in (
+            "max_position_error_xy",
+            "max_position_error_z",
+            "max_velocity_error_xy",
+            "max_velocity_error_z",
+        ):
             check_positive(name, getattr(self, name))
 
 
@@ -92,7 +97,9 @@ def _clip_xy(ex: float, ey: float, limit: float) -> tuple[float, float]:
     return ex, ey
 
 
-def desired_acceleration(r_ref, r_hat, v_ref, v_hat, a_ref, gains: PositionGains, mask: GainMask = FULL_MASK) -> Vec3:
+def desired_acceleration(
+    r_ref, r_hat, v_ref, v_hat, a_ref, gains: PositionGains, mask: GainMask = FULL_MASK
+) -> Vec3:
     """(8) a_des = P_pos (r_ref − r̂) + D_pos (v_ref − v̂) + a_ref − g, with g = [0, 0, −g].
 
     Errors are saturated (``max_*_error``) before the gains, horizontally as a vector.
@@ -102,16 +109,47 @@ def desired_acceleration(r_ref, r_hat, v_ref, v_hat, a_ref, gains: PositionGains
     """
     g = gains
     return desired_acceleration_k(
-        r_ref, r_hat, v_ref, v_hat, a_ref,
-        g.p_xy, g.p_z, g.d_xy, g.d_z,
-        g.max_position_error_xy, g.max_position_error_z, g.max_velocity_error_xy, g.max_velocity_error_z,
-        g.d_z_quadratic, mask.p_xy, mask.p_z, mask.d_xy, mask.d_z,
-    )  # fmt: skip
+        r_ref,
+        r_hat,
+        v_ref,
+        v_hat,
+        a_ref,
+        g.p_xy,
+        g.p_z,
+        g.d_xy,
+        g.d_z,
+        g.max_position_error_xy,
+        g.max_position_error_z,
+        g.max_velocity_error_xy,
+        g.max_velocity_error_z,
+        g.d_z_quadratic,
+        mask.p_xy,
+        mask.p_z,
+        mask.d_xy,
+        mask.d_z,
+    )
 
 
 @njit(cache=True)
 def desired_acceleration_k(
-    r_ref, r_hat, v_ref, v_hat, a_ref, p_xy, p_z, d_xy, d_z, max_exy, max_ez, max_vxy, max_vz, k_q, m_pxy, m_pz, m_dxy, m_dz
+    r_ref,
+    r_hat,
+    v_ref,
+    v_hat,
+    a_ref,
+    p_xy,
+    p_z,
+    d_xy,
+    d_z,
+    max_exy,
+    max_ez,
+    max_vxy,
+    max_vz,
+    k_q,
+    m_pxy,
+    m_pz,
+    m_dxy,
+    m_dz,
 ):
     """``desired_acceleration`` with the gains and the mask as scalars."""
     ax = a_ref[0]

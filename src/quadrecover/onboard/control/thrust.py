@@ -57,7 +57,9 @@ class ThrustParams:
         check_positive("c_max_recovery", self.c_max_recovery)
         check_nonnegative("stage1_brake_gain", self.stage1_brake_gain)
         if self.stage1_thrust not in STAGE1_MODES:
-            raise ConfigError(f"stage1_thrust must be one of {', '.join(STAGE1_MODES)}, got {self.stage1_thrust!r}")
+            raise ConfigError(
+                f"stage1_thrust must be one of {', '.join(STAGE1_MODES)}, got {self.stage1_thrust!r}"
+            )
         check_range("stage1_tilt_exponent", self.stage1_tilt_exponent, -1.0, 10.0)
 
 
@@ -68,7 +70,9 @@ def stage1_thrust(cos_tilt: float, params: ThrustParams, c_idle: float, vz_hat: 
     (m/s, world z up, NaN = unknown) is only read by "brake"."""
     p = params
     mode = STAGE1_MODES.index(p.stage1_thrust)
-    return stage1_thrust_k(cos_tilt, mode, p.c_max_recovery, p.stage1_brake_gain, p.stage1_tilt_exponent, c_idle, vz_hat)
+    return stage1_thrust_k(
+        cos_tilt, mode, p.c_max_recovery, p.stage1_brake_gain, p.stage1_tilt_exponent, c_idle, vz_hat
+    )
 
 
 @njit(cache=True)

@@ -150,10 +150,18 @@ A_LAST_CORRECTED = 17  # the last update applied (23)–(26)
 A_IN_FLIGHT = 18  # set by the stack at launch (k_corr_flight)
 A_N = 19  # 8 counters, in the order of _COUNTERS
 _COUNTERS = (
-    "n_samples", "n_corrections", "n_skipped_nonfinite_gyro", "n_skipped_nonfinite_acc",
-    "n_skipped_time", "n_gaps", "n_outliers", "n_relevelled",
-)  # fmt: skip
-N_SAMPLES, N_CORRECTIONS, N_SKIP_GYRO, N_SKIP_ACC, N_SKIP_TIME, N_GAPS, N_OUTLIERS, N_RELEVELLED = range(A_N, A_N + 8)
+    "n_samples",
+    "n_corrections",
+    "n_skipped_nonfinite_gyro",
+    "n_skipped_nonfinite_acc",
+    "n_skipped_time",
+    "n_gaps",
+    "n_outliers",
+    "n_relevelled",
+)
+N_SAMPLES, N_CORRECTIONS, N_SKIP_GYRO, N_SKIP_ACC, N_SKIP_TIME, N_GAPS, N_OUTLIERS, N_RELEVELLED = range(
+    A_N, A_N + 8
+)
 A_SIZE = A_N + 8
 
 # Layout of the parameter vector (``attitude_param_vector``).
@@ -165,10 +173,23 @@ P_SIZE = 13
 def attitude_param_vector(p: AttitudeParams) -> np.ndarray:
     """The parameters as the kernel reads them; the low-pass is its time constant 1/(2π f_c), 0 = off."""
     tau = 0.0 if p.acc_lowpass_hz == 0.0 else 1.0 / (2.0 * math.pi * p.acc_lowpass_hz)
-    return np.array([
-        p.k_corr, p.k_corr_flight, p.omega_max, p.acc_tolerance, p.g, float(p.gyro_interval_mean), p.dt_max,
-        p.bias_gain, p.rest_omega_max, p.rest_acc_tolerance, tau, p.outlier_angle, float(p.outlier_reinit_samples),
-    ])  # fmt: skip
+    return np.array(
+        [
+            p.k_corr,
+            p.k_corr_flight,
+            p.omega_max,
+            p.acc_tolerance,
+            p.g,
+            float(p.gyro_interval_mean),
+            p.dt_max,
+            p.bias_gain,
+            p.rest_omega_max,
+            p.rest_acc_tolerance,
+            tau,
+            p.outlier_angle,
+            float(p.outlier_reinit_samples),
+        ]
+    )
 
 
 def new_attitude_state() -> np.ndarray:
@@ -379,7 +400,9 @@ class AttitudeEstimator:
 
     def update(self, t: float, gx: float, gy: float, gz: float, ax: float, ay: float, az: float) -> None:
         """Same as ``update_imu`` on plain floats (the replay's and the benchmark's path)."""
-        attitude_update(self.st, self.pp, float(t), float(gx), float(gy), float(gz), float(ax), float(ay), float(az))
+        attitude_update(
+            self.st, self.pp, float(t), float(gx), float(gy), float(gz), float(ax), float(ay), float(az)
+        )
 
     # ------------------------------------------------------------------ state
     def get_state(self) -> AttitudeState:

@@ -52,7 +52,9 @@ def run_benchmarks(n: int = 20000) -> list[BenchResult]:
         hf.predict(HeightFilter.vertical_acceleration(acc[0], q), DT)
         hf.update_range(rs, q)
 
-    results.append(time_per_call("height vertical acc + predict (27) + update (28)", height_step, n, "aim a few us"))
+    results.append(
+        time_per_call("height vertical acc + predict (27) + update (28)", height_step, n, "aim a few us")
+    )
 
     for comp in (False, True):
         det = LaunchDetector(replace(est_p.launch, lever_arm_compensation=comp))

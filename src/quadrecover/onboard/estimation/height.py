@@ -45,7 +45,9 @@ def _floats(v) -> list[float]:
     return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
 
 
-def steady_state_gain(acc_noise_std: float, range_noise_std: float, range_period: float) -> tuple[float, float]:
+def steady_state_gain(
+    acc_noise_std: float, range_noise_std: float, range_period: float
+) -> tuple[float, float]:
     """Steady-state Kalman gain K = (K_z, K_ż) of (28) for the model in the module docstring."""
     from scipy.linalg import solve_discrete_are
 
@@ -88,7 +90,9 @@ class HeightParams:
         check_range("max_tilt", self.max_tilt, 0.0, 0.5 * math.pi - 1e-3)
         check_positive("innovation_gate", self.innovation_gate)
         if self.max_consecutive_rejections < 1:
-            raise ConfigError(f"max_consecutive_rejections must be >= 1, got {self.max_consecutive_rejections}")
+            raise ConfigError(
+                f"max_consecutive_rejections must be >= 1, got {self.max_consecutive_rejections}"
+            )
         check_positive("dt_max", self.dt_max)
 
     @property
@@ -116,7 +120,9 @@ class HeightState:
 # Layout of the state vector (floats; flags 0/1, counters exact up to 2^53).
 H_Z, H_Z_DOT, H_INIT, H_T_INIT = 0, 1, 2, 3  # m, m/s, initialised, s (NaN before)
 H_N = 4  # 8 counters (the HeightState fields n_accepted … consecutive_outliers)
-N_ACCEPTED, N_MISSING, N_RANGE, N_TILT, N_OUTLIER, N_REINIT, N_SKIP_PREDICT, H_CONSECUTIVE = range(H_N, H_N + 8)
+N_ACCEPTED, N_MISSING, N_RANGE, N_TILT, N_OUTLIER, N_REINIT, N_SKIP_PREDICT, H_CONSECUTIVE = range(
+    H_N, H_N + 8
+)
 H_SIZE = H_N + 8
 
 # Layout of the parameter vector.
@@ -126,7 +132,16 @@ P_KZ, P_KZD, P_COS_MAX_TILT, P_DT_MAX, P_GATE, P_MAX_REJECTIONS, P_RANGE_MIN, P_
 def height_param_vector(p: HeightParams) -> np.ndarray:
     kz, kzd = p.K
     return np.array(
-        [kz, kzd, math.cos(p.max_tilt), p.dt_max, p.innovation_gate, float(p.max_consecutive_rejections), p.range_min, p.range_max]
+        [
+            kz,
+            kzd,
+            math.cos(p.max_tilt),
+            p.dt_max,
+            p.innovation_gate,
+            float(p.max_consecutive_rejections),
+            p.range_min,
+            p.range_max,
+        ]
     )
 
 
@@ -286,7 +301,9 @@ class HeightFilter:
         """z̃_imu of (27): (q ⊙ ã)_z − g in m/s², from the third row of R_WB."""
         w, x, y, z = _floats(q_WB)
         ax, ay, az = _floats(acc_B)
-        return 2.0 * (x * z - w * y) * ax + 2.0 * (y * z + w * x) * ay + (1.0 - 2.0 * (x * x + y * y)) * az - g
+        return (
+            2.0 * (x * z - w * y) * ax + 2.0 * (y * z + w * x) * ay + (1.0 - 2.0 * (x * x + y * y)) * az - g
+        )
 
     # ------------------------------------------------------------------ state
     def get_state(self) -> HeightState:

@@ -68,15 +68,25 @@ import enum
 import logging
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol, Sequence
+from typing import Protocol
 
 import numpy as np
 
 from quadrecover import geometry as geo
+from quadrecover.config import (
+    PARAMS_DIR,
+    ConfigError,
+    check_finite,
+    check_nonnegative,
+    check_positive,
+    check_range,
+    from_mapping,
+    load_yaml,
+)
 from quadrecover.geometry import q_mul_f
-from quadrecover.config import PARAMS_DIR, ConfigError, check_finite, check_nonnegative, check_positive, check_range, from_mapping, load_yaml
 from quadrecover.messages import ImuSample, RangeSample
 from quadrecover.vehicle import G
 
@@ -152,19 +162,43 @@ class VioParams:
 
     def __post_init__(self) -> None:
         for name in (
-            "gyro_noise_density", "acc_noise_density", "vision_position_std", "vision_rotation_std",
-            "range_std", "init_position_xy_std", "init_height_std", "init_velocity_xy_std",
-            "init_velocity_z_std", "init_tilt_std", "init_yaw_std", "init_scale_rel_std",
-            "init_alignment_tilt_std", "init_alignment_yaw_std", "init_alignment_position_std",
-            "gate_chi2_position", "gate_chi2_pose", "gate_chi2_range", "range_min", "range_max",
-            "fusion_lag", "max_imu_dt", "max_position_std", "max_velocity_std", "vision_timeout",
+            "gyro_noise_density",
+            "acc_noise_density",
+            "vision_position_std",
+            "vision_rotation_std",
+            "range_std",
+            "init_position_xy_std",
+            "init_height_std",
+            "init_velocity_xy_std",
+            "init_velocity_z_std",
+            "init_tilt_std",
+            "init_yaw_std",
+            "init_scale_rel_std",
+            "init_alignment_tilt_std",
+            "init_alignment_yaw_std",
+            "init_alignment_position_std",
+            "gate_chi2_position",
+            "gate_chi2_pose",
+            "gate_chi2_range",
+            "range_min",
+            "range_max",
+            "fusion_lag",
+            "max_imu_dt",
+            "max_position_std",
+            "max_velocity_std",
+            "vision_timeout",
             "ready_velocity_std",
         ):
             check_positive(name, getattr(self, name))
         for name in (
-            "gyro_bias_random_walk", "acc_bias_random_walk", "scale_random_walk",
-            "alignment_rotation_random_walk", "alignment_position_random_walk",
-            "init_gyro_bias_std", "init_acc_bias_std", "range_min_period",
+            "gyro_bias_random_walk",
+            "acc_bias_random_walk",
+            "scale_random_walk",
+            "alignment_rotation_random_walk",
+            "alignment_position_random_walk",
+            "init_gyro_bias_std",
+            "init_acc_bias_std",
+            "range_min_period",
         ):
             check_nonnegative(name, getattr(self, name))
         check_range("range_max_tilt", self.range_max_tilt, 0.0, math.pi / 2)
@@ -272,11 +306,25 @@ def propagate_nominal(row: tuple, t1: float, g1: tuple, a1: tuple, b_g: tuple, b
     nvz = vz + 0.5 * (aw0z + aw1z) * dt
     return (
         t1,
-        px + 0.5 * (vx + nvx) * dt, py + 0.5 * (vy + nvy) * dt, pz + 0.5 * (vz + nvz) * dt,
-        nvx, nvy, nvz,
-        nw, nx, ny, nz,
-        g1[0], g1[1], g1[2], a1[0], a1[1], a1[2],
-        aw1x, aw1y, aw1z,
+        px + 0.5 * (vx + nvx) * dt,
+        py + 0.5 * (vy + nvy) * dt,
+        pz + 0.5 * (vz + nvz) * dt,
+        nvx,
+        nvy,
+        nvz,
+        nw,
+        nx,
+        ny,
+        nz,
+        g1[0],
+        g1[1],
+        g1[2],
+        a1[0],
+        a1[1],
+        a1[2],
+        aw1x,
+        aw1y,
+        aw1z,
     )
 
 
@@ -385,9 +433,32 @@ def kalman_update(
 # ---------------------------------------------------------------------------------------
 
 _STATE_FIELDS = (
-    "_initialized", "_converged", "_rows", "_seq", "_count", "_p_seq", "_P", "_b_g", "_b_a", "_scale",
-    "_scale0", "_q_WV", "_p_WV", "_queue", "_last_imu", "_t_last_range", "_t_last_vision", "_pre",
-    "_rejected_in_row", "_session", "_diverged", "_reason", "_detail", "counters", "events", "_rows_since_P",
+    "_initialized",
+    "_converged",
+    "_rows",
+    "_seq",
+    "_count",
+    "_p_seq",
+    "_P",
+    "_b_g",
+    "_b_a",
+    "_scale",
+    "_scale0",
+    "_q_WV",
+    "_p_WV",
+    "_queue",
+    "_last_imu",
+    "_t_last_range",
+    "_t_last_vision",
+    "_pre",
+    "_rejected_in_row",
+    "_session",
+    "_diverged",
+    "_reason",
+    "_detail",
+    "counters",
+    "events",
+    "_rows_since_P",
 )
 
 
@@ -525,9 +596,11 @@ class VisualInertialEkf:
             for j in range(i_t, i, -1):  # (22) backwards: q(t_{j-1}) = q(t_j) ⊗ Exp(−ω dt)
                 dt = pre[j][0] - pre[j - 1][0]
                 gj, gp = pre[j][1], pre[j - 1][1]
-                qw, qx, qy, qz = _q_mul_exp(qw, qx, qy, qz, *(-(0.5 * (gj[n] + gp[n]) - bg[n]) * dt for n in range(3)))
+                qw, qx, qy, qz = _q_mul_exp(
+                    qw, qx, qy, qz, *(-(0.5 * (gj[n] + gp[n]) - bg[n]) * dt for n in range(3))
+                )
             q_a = np.array([qw, qx, qy, qz])
-            later = pre[i + 1:]
+            later = pre[i + 1 :]
         else:  # no IMU history: anchor at t0 with the newest sample (or rest) as the first one
             t_a = t0
             last = self._last_imu
@@ -541,7 +614,9 @@ class VisualInertialEkf:
         if q_WV is not None:
             q_WV = geo.q_normalize(np.asarray(q_WV, dtype=float))
         elif meas.q_V is not None:
-            q_WV = geo.q_normalize(geo.q_mul(geo.q_mul(q_a, self._q_BS), geo.q_conj(np.asarray(meas.q_V, float))))
+            q_WV = geo.q_normalize(
+                geo.q_mul(geo.q_mul(q_a, self._q_BS), geo.q_conj(np.asarray(meas.q_V, float)))
+            )
         else:
             q_WV = geo.q_normalize(geo.q_mul(q_a, self._q_BS))
         # S origin at the capture time (within a sample of the anchor), and the VO origin from it
@@ -572,8 +647,12 @@ class VisualInertialEkf:
             self._rows[self._seq % self._N] = row
             self._count = min(self._count + 1, self._N)
         self._rows_since_P = self._seq
-        self._last_imu = last if last is not None and last[0] >= row[0] else (row[0], tuple(row[11:14]), tuple(row[14:17]))
-        self._event(t, "initialized", f"scale {scale:.4g}, q_WV from {source}, anchored {back * 1e3:.0f} ms back")
+        self._last_imu = (
+            last if last is not None and last[0] >= row[0] else (row[0], tuple(row[11:14]), tuple(row[14:17]))
+        )
+        self._event(
+            t, "initialized", f"scale {scale:.4g}, q_WV from {source}, anchored {back * 1e3:.0f} ms back"
+        )
         return True
 
     def _initial_covariance(self, q_WB: np.ndarray, q_WV: np.ndarray, scale: float) -> np.ndarray:
@@ -591,13 +670,17 @@ class VisualInertialEkf:
         P[IBA, IBA] = np.eye(3) * prm.init_acc_bias_std**2
         P[ILAM, ILAM] = (prm.init_scale_rel_std * scale) ** 2
         R_WV = geo.q_to_rot(q_WV)
-        D = np.diag([prm.init_alignment_tilt_std**2, prm.init_alignment_tilt_std**2, prm.init_alignment_yaw_std**2])
+        D = np.diag(
+            [prm.init_alignment_tilt_std**2, prm.init_alignment_tilt_std**2, prm.init_alignment_yaw_std**2]
+        )
         P[IPHI, IPHI] = R_WV.T @ D @ R_WV
         P[19, 19] = P[20, 20] = prm.init_alignment_position_std**2
         P[21, 21] = prm.init_height_std**2
         return P
 
-    def realign(self, meas: VisualMeasurementLike, scale: float = 1.0, *, q_WV: np.ndarray | None = None) -> bool:
+    def realign(
+        self, meas: VisualMeasurementLike, scale: float = 1.0, *, q_WV: np.ndarray | None = None
+    ) -> bool:
         """Re-initialise scale and VO alignment after the VO re-initialised, keeping p, v, q, biases.
 
         The current nominal IMU state continues (so a locked position stays meaningful); the
@@ -610,8 +693,17 @@ class VisualInertialEkf:
         if not all(math.isfinite(v) for v in row):
             return False
         return self.initialize(
-            row[0], np.array(row[7:11]), row[3], row[6], meas, scale,
-            p_xy=row[1:3], v_xy=row[4:6], q_WV=q_WV, b_g=self._b_g, b_a=self._b_a,
+            row[0],
+            np.array(row[7:11]),
+            row[3],
+            row[6],
+            meas,
+            scale,
+            p_xy=row[1:3],
+            v_xy=row[4:6],
+            q_WV=q_WV,
+            b_g=self._b_g,
+            b_a=self._b_a,
         )
 
     # -- sensor inputs ---------------------------------------------------------------
@@ -622,7 +714,12 @@ class VisualInertialEkf:
         try:
             g = sample.gyro_B.tolist()
             a = sample.acc_B.tolist()
-            ok = len(g) == 3 and len(a) == 3 and math.isfinite(t) and math.isfinite(g[0] + g[1] + g[2] + a[0] + a[1] + a[2])
+            ok = (
+                len(g) == 3
+                and len(a) == 3
+                and math.isfinite(t)
+                and math.isfinite(g[0] + g[1] + g[2] + a[0] + a[1] + a[2])
+            )
         except (AttributeError, TypeError, ValueError):
             ok = False
         last = self._last_imu
@@ -659,7 +756,9 @@ class VisualInertialEkf:
                 self._propagate_cov(k)
                 self._check_health(t)
         if not self._diverged and t - self._t_last_vision > self.params.vision_timeout:
-            self._diverge(t, DivergenceReason.VISION_TIMEOUT, f"last accepted VO at {self._t_last_vision:.3f} s")
+            self._diverge(
+                t, DivergenceReason.VISION_TIMEOUT, f"last accepted VO at {self._t_last_vision:.3f} s"
+            )
 
     def update_range(self, sample: RangeSample) -> None:
         """Queue a range reading for a height update (applied ``fusion_lag`` later, in time order)."""
@@ -670,7 +769,10 @@ class VisualInertialEkf:
         if not (math.isfinite(sample.t) and math.isfinite(d)) or not prm.range_min <= d <= prm.range_max:
             self.counters.range_dropped += 1
             return
-        if sample.t - self._t_last_range < prm.range_min_period or sample.t < self._rows[self._p_seq % self._N][0]:
+        if (
+            sample.t - self._t_last_range < prm.range_min_period
+            or sample.t < self._rows[self._p_seq % self._N][0]
+        ):
             self.counters.range_dropped += 1
             return
         self._t_last_range = sample.t
@@ -688,10 +790,17 @@ class VisualInertialEkf:
         if not self._meas_finite(meas):
             self.counters.vision_dropped += 1
             t = getattr(meas, "t", math.nan)
-            self._event(t if isinstance(t, (int, float)) else math.nan, "vision_dropped", "non-finite measurement")
+            self._event(
+                t if isinstance(t, (int, float)) else math.nan, "vision_dropped", "non-finite measurement"
+            )
             return False
         session = getattr(meas, "session", None)
-        if session is not None and self._session is not None and session != self._session and self.params.auto_realign:
+        if (
+            session is not None
+            and self._session is not None
+            and session != self._session
+            and self.params.auto_realign
+        ):
             old = self._session
             if self.realign(meas, 1.0):
                 self._event(meas.t, "realigned", f"VO session {old} -> {session}")
@@ -930,17 +1039,115 @@ class VisualInertialEkf:
             (r0, r1, r2), (a0, a1, a2), (t0, t1, t2) = R, RA, Th
             g = -dt
             # error-state transition over dt: rows p, v, θ of F, columns p, v, θ, b_g, b_a
-            A = np.array((
-                (1.0, 0.0, 0.0, dt, 0.0, 0.0, h2 * a0[0], h2 * a0[1], h2 * a0[2], 0.0, 0.0, 0.0, h2 * r0[0], h2 * r0[1], h2 * r0[2]),
-                (0.0, 1.0, 0.0, 0.0, dt, 0.0, h2 * a1[0], h2 * a1[1], h2 * a1[2], 0.0, 0.0, 0.0, h2 * r1[0], h2 * r1[1], h2 * r1[2]),
-                (0.0, 0.0, 1.0, 0.0, 0.0, dt, h2 * a2[0], h2 * a2[1], h2 * a2[2], 0.0, 0.0, 0.0, h2 * r2[0], h2 * r2[1], h2 * r2[2]),
-                (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, g * a0[0], g * a0[1], g * a0[2], 0.0, 0.0, 0.0, g * r0[0], g * r0[1], g * r0[2]),
-                (0.0, 0.0, 0.0, 0.0, 1.0, 0.0, g * a1[0], g * a1[1], g * a1[2], 0.0, 0.0, 0.0, g * r1[0], g * r1[1], g * r1[2]),
-                (0.0, 0.0, 0.0, 0.0, 0.0, 1.0, g * a2[0], g * a2[1], g * a2[2], 0.0, 0.0, 0.0, g * r2[0], g * r2[1], g * r2[2]),
-                (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, t0[0], t0[1], t0[2], g, 0.0, 0.0, 0.0, 0.0, 0.0),
-                (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, t1[0], t1[1], t1[2], 0.0, g, 0.0, 0.0, 0.0, 0.0),
-                (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, t2[0], t2[1], t2[2], 0.0, 0.0, g, 0.0, 0.0, 0.0),
-            ))
+            A = np.array(
+                (
+                    (
+                        1.0,
+                        0.0,
+                        0.0,
+                        dt,
+                        0.0,
+                        0.0,
+                        h2 * a0[0],
+                        h2 * a0[1],
+                        h2 * a0[2],
+                        0.0,
+                        0.0,
+                        0.0,
+                        h2 * r0[0],
+                        h2 * r0[1],
+                        h2 * r0[2],
+                    ),
+                    (
+                        0.0,
+                        1.0,
+                        0.0,
+                        0.0,
+                        dt,
+                        0.0,
+                        h2 * a1[0],
+                        h2 * a1[1],
+                        h2 * a1[2],
+                        0.0,
+                        0.0,
+                        0.0,
+                        h2 * r1[0],
+                        h2 * r1[1],
+                        h2 * r1[2],
+                    ),
+                    (
+                        0.0,
+                        0.0,
+                        1.0,
+                        0.0,
+                        0.0,
+                        dt,
+                        h2 * a2[0],
+                        h2 * a2[1],
+                        h2 * a2[2],
+                        0.0,
+                        0.0,
+                        0.0,
+                        h2 * r2[0],
+                        h2 * r2[1],
+                        h2 * r2[2],
+                    ),
+                    (
+                        0.0,
+                        0.0,
+                        0.0,
+                        1.0,
+                        0.0,
+                        0.0,
+                        g * a0[0],
+                        g * a0[1],
+                        g * a0[2],
+                        0.0,
+                        0.0,
+                        0.0,
+                        g * r0[0],
+                        g * r0[1],
+                        g * r0[2],
+                    ),
+                    (
+                        0.0,
+                        0.0,
+                        0.0,
+                        0.0,
+                        1.0,
+                        0.0,
+                        g * a1[0],
+                        g * a1[1],
+                        g * a1[2],
+                        0.0,
+                        0.0,
+                        0.0,
+                        g * r1[0],
+                        g * r1[1],
+                        g * r1[2],
+                    ),
+                    (
+                        0.0,
+                        0.0,
+                        0.0,
+                        0.0,
+                        0.0,
+                        1.0,
+                        g * a2[0],
+                        g * a2[1],
+                        g * a2[2],
+                        0.0,
+                        0.0,
+                        0.0,
+                        g * r2[0],
+                        g * r2[1],
+                        g * r2[2],
+                    ),
+                    (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, t0[0], t0[1], t0[2], g, 0.0, 0.0, 0.0, 0.0, 0.0),
+                    (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, t1[0], t1[1], t1[2], 0.0, g, 0.0, 0.0, 0.0, 0.0),
+                    (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, t2[0], t2[1], t2[2], 0.0, 0.0, g, 0.0, 0.0, 0.0),
+                )
+            )
             T = A @ P[0:15, :]  # rows p, v, θ of F P
             P[0:9, 9:] = T[:, 9:]
             P[9:, 0:9] = T[:, 9:].T
@@ -950,7 +1157,9 @@ class VisualInertialEkf:
             P.flat[:: N_ERR + 1] += q_diag * dt
             if abs(dt - self._q_pv_dt) > 1e-9:  # p, v block of the white acceleration; dt rarely changes
                 self._q_pv_dt = dt
-                self._q_pv = sa2 * np.kron(np.array([[dt**3 / 3.0, dt * dt / 2.0], [dt * dt / 2.0, dt]]), np.eye(3))
+                self._q_pv = sa2 * np.kron(
+                    np.array([[dt**3 / 3.0, dt * dt / 2.0], [dt * dt / 2.0, dt]]), np.eye(3)
+                )
             P[0:6, 0:6] += self._q_pv
             k = j
         self._P = P
@@ -1062,7 +1271,9 @@ class VisualInertialEkf:
                 self._rejected_in_row += 1
                 self._event(meas.t, "vision_rejected", f"d2 {d2:.3g} > {chi2:.3g}")
                 if self._rejected_in_row >= prm.max_rejected_in_row:
-                    self._diverge(meas.t, DivergenceReason.REJECTED_INNOVATIONS, f"{self._rejected_in_row} in a row")
+                    self._diverge(
+                        meas.t, DivergenceReason.REJECTED_INNOVATIONS, f"{self._rejected_in_row} in a row"
+                    )
         if r_list:
             r = np.concatenate(r_list) if len(r_list) > 1 else r_list[0]
             H = np.vstack(H_list) if len(H_list) > 1 else H_list[0]
@@ -1101,9 +1312,54 @@ class VisualInertialEkf:
         L = lam
         Z3 = (0.0, 0.0, 0.0)
         rows = [
-            (L * c00, L * c01, L * c02, *Z3, *Z3, *Z3, *Z3, w0, 0.0, -L * w2, L * w1, -L * c00, -L * c01, -L * c02),
-            (L * c10, L * c11, L * c12, *Z3, *Z3, *Z3, *Z3, w1, L * w2, 0.0, -L * w0, -L * c10, -L * c11, -L * c12),
-            (L * c20, L * c21, L * c22, *Z3, *Z3, *Z3, *Z3, w2, -L * w1, L * w0, 0.0, -L * c20, -L * c21, -L * c22),
+            (
+                L * c00,
+                L * c01,
+                L * c02,
+                *Z3,
+                *Z3,
+                *Z3,
+                *Z3,
+                w0,
+                0.0,
+                -L * w2,
+                L * w1,
+                -L * c00,
+                -L * c01,
+                -L * c02,
+            ),
+            (
+                L * c10,
+                L * c11,
+                L * c12,
+                *Z3,
+                *Z3,
+                *Z3,
+                *Z3,
+                w1,
+                L * w2,
+                0.0,
+                -L * w0,
+                -L * c10,
+                -L * c11,
+                -L * c12,
+            ),
+            (
+                L * c20,
+                L * c21,
+                L * c22,
+                *Z3,
+                *Z3,
+                *Z3,
+                *Z3,
+                w2,
+                -L * w1,
+                L * w0,
+                0.0,
+                -L * c20,
+                -L * c21,
+                -L * c22,
+            ),
         ]
         m = meas.p_V
         r = [float(m[0]) - L * w0, float(m[1]) - L * w1, float(m[2]) - L * w2]
@@ -1114,7 +1370,9 @@ class VisualInertialEkf:
             q_hat = q_mul_f(q_mul_f((vw, -vx, -vy, -vz), (qw, qx, qy, qz)), self._q_BS_t)
             mw, mx, my, mz = (float(v) for v in meas.q_V)
             n = 1.0 / math.sqrt(mw * mw + mx * mx + my * my + mz * mz)
-            ew, ex, ey, ez = q_mul_f((q_hat[0], -q_hat[1], -q_hat[2], -q_hat[3]), (mw * n, mx * n, my * n, mz * n))
+            ew, ex, ey, ez = q_mul_f(
+                (q_hat[0], -q_hat[1], -q_hat[2], -q_hat[3]), (mw * n, mx * n, my * n, mz * n)
+            )
             if ew < 0.0:  # the short way
                 ew, ex, ey, ez = -ew, -ex, -ey, -ez
             nv = math.sqrt(ex * ex + ey * ey + ez * ez)
@@ -1146,8 +1404,19 @@ class VisualInertialEkf:
         ba = (self._b_a[0] + d[12], self._b_a[1] + d[13], self._b_a[2] + d[14])
         aw = _world_acc(qw, qx, qy, qz, row[14] - ba[0], row[15] - ba[1], row[16] - ba[2])
         self._rows[k % N] = (
-            row[0], row[1] + d[0], row[2] + d[1], row[3] + d[2], row[4] + d[3], row[5] + d[4], row[6] + d[5],
-            qw, qx, qy, qz, *row[11:17], *aw,
+            row[0],
+            row[1] + d[0],
+            row[2] + d[1],
+            row[3] + d[2],
+            row[4] + d[3],
+            row[5] + d[4],
+            row[6] + d[5],
+            qw,
+            qx,
+            qy,
+            qz,
+            *row[11:17],
+            *aw,
         )
         self._b_g, self._b_a = bg, ba
         self._scale += d[15]
@@ -1177,11 +1446,20 @@ class VisualInertialEkf:
                 cond = vel_var
             if cond <= prm.ready_velocity_std**2:
                 self._converged = True
-                self._event(t, "converged", f"velocity std {math.sqrt(vel_var):.3g} m/s, given the scale {math.sqrt(max(cond, 0.0)):.3g} m/s")
+                self._event(
+                    t,
+                    "converged",
+                    f"velocity std {math.sqrt(vel_var):.3g} m/s, given the scale {math.sqrt(max(cond, 0.0)):.3g} m/s",
+                )
         if pos_var > prm.max_position_std**2 or vel_var > prm.max_velocity_std**2:
-            self._diverge(t, DivergenceReason.COVARIANCE,
-                          f"position std {math.sqrt(pos_var):.3g} m, velocity std {math.sqrt(vel_var):.3g} m/s")
+            self._diverge(
+                t,
+                DivergenceReason.COVARIANCE,
+                f"position std {math.sqrt(pos_var):.3g} m, velocity std {math.sqrt(vel_var):.3g} m/s",
+            )
             return
         r = prm.scale_ratio_bound
         if not self._scale0 / r <= self._scale <= self._scale0 * r:
-            self._diverge(t, DivergenceReason.SCALE_BOUNDS, f"scale {self._scale:.4g}, initial {self._scale0:.4g}")
+            self._diverge(
+                t, DivergenceReason.SCALE_BOUNDS, f"scale {self._scale:.4g}, initial {self._scale0:.4g}"
+            )

@@ -41,7 +41,9 @@ def _stream(duration: float, rng: np.random.Generator, rotation: bool) -> list[t
     n = int(duration * IMU_RATE)
     gyro = rng.normal(0.0, 8.7e-5 * math.sqrt(IMU_RATE), (n, 3))
     acc = np.array([0.0, 0.0, G]) + rng.normal(0.0, 3.9e-3 * math.sqrt(IMU_RATE), (n, 3))
-    ev: list[tuple[float, int, object]] = [((k + 1) / IMU_RATE, 0, ImuSample((k + 1) / IMU_RATE, gyro[k], acc[k])) for k in range(n)]
+    ev: list[tuple[float, int, object]] = [
+        ((k + 1) / IMU_RATE, 0, ImuSample((k + 1) / IMU_RATE, gyro[k], acc[k])) for k in range(n)
+    ]
     q = np.array([1.0, 0.0, 0.0, 0.0]) if rotation else None
     for k in range(int(duration * VO_RATE)):
         t = (k + 1) / VO_RATE
@@ -53,7 +55,9 @@ def _stream(duration: float, rng: np.random.Generator, rotation: bool) -> list[t
     return ev
 
 
-def _timed_run(duration: float, rotation: bool) -> tuple[dict[int, np.ndarray], float, float, VisualInertialEkf]:
+def _timed_run(
+    duration: float, rotation: bool
+) -> tuple[dict[int, np.ndarray], float, float, VisualInertialEkf]:
     """Per-call wall times (µs) by message kind, and wall and CPU seconds per simulated second."""
     ekf = VisualInertialEkf(load_vio_params())
     events = _stream(duration, np.random.default_rng(0), rotation)
@@ -91,20 +95,29 @@ def run_benchmarks(duration: float = 12.0) -> list[BenchResult]:
             raise RuntimeError(f"vio bench stream diverged: {ekf.divergence_reason}")
         names = {
             0: ("vio update_imu (nominal propagation, 500 Hz)", "aim <= 20 us"),
-            1: (f"vio update_vision ({label}, 30 ms latency: cov. propagation + update + re-propagation)", "aim <= 500 us"),
+            1: (
+                f"vio update_vision ({label}, 30 ms latency: cov. propagation + update + re-propagation)",
+                "aim <= 500 us",
+            ),
             2: ("vio update_range (queue; fused with the next VO frame)", "aim <= 5 us"),
         }
         for kind, (name, note) in names.items():
             if kind != 1 and not rotation:
                 continue  # the IMU and range paths do not depend on the VO kind
             x = times[kind]
-            results.append(BenchResult(name, float(np.median(x)), float(np.percentile(x, 90)), "us", len(x), note))
+            results.append(
+                BenchResult(name, float(np.median(x)), float(np.percentile(x, 90)), "us", len(x), note)
+            )
         span = int(duration - 2.0)
         for what, x in (("wall", wall), ("CPU", cpu)):
             results.append(
                 BenchResult(
                     f"vio per simulated second ({label}: 500 IMU + 50 VO + 100 range), {what} time",
-                    x * 1e3, x * 1e3, "ms", span, f"{1.0 / x:.0f}x real time; aim <= 30 ms",
+                    x * 1e3,
+                    x * 1e3,
+                    "ms",
+                    span,
+                    f"{1.0 / x:.0f}x real time; aim <= 30 ms",
                 )
             )
     return results

@@ -117,7 +117,16 @@ P_SIZE = 10
 
 def launch_param_vector(p: LaunchParams) -> np.ndarray:
     return np.array(
-        [p.window, p.fast_window, p.threshold, p.fast_threshold, *p.lever_arm, float(p.lever_arm_compensation), p.dt_max, p.min_coverage]
+        [
+            p.window,
+            p.fast_window,
+            p.threshold,
+            p.fast_threshold,
+            *p.lever_arm,
+            float(p.lever_arm_compensation),
+            p.dt_max,
+            p.min_coverage,
+        ]
     )
 
 
@@ -304,7 +313,18 @@ class LaunchDetector:
 
     def update(self, t: float, gx: float, gy: float, gz: float, ax: float, ay: float, az: float) -> bool:
         """Same as ``update_imu`` on plain floats."""
-        return launch_update(self.st, self.buf, self.pp, float(t), float(gx), float(gy), float(gz), float(ax), float(ay), float(az))
+        return launch_update(
+            self.st,
+            self.buf,
+            self.pp,
+            float(t),
+            float(gx),
+            float(gy),
+            float(gz),
+            float(ax),
+            float(ay),
+            float(az),
+        )
 
 
 @dataclass(frozen=True, slots=True)

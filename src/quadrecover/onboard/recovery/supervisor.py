@@ -46,7 +46,7 @@ from typing import Protocol
 import numpy as np
 from numba import njit
 
-from ...config import check_positive, check_range, check_nonnegative
+from ...config import check_nonnegative, check_positive, check_range
 from ..control.position import FULL_MASK, GainMask
 
 
@@ -154,9 +154,16 @@ def attitude_is_lost(tilt: float, p: SupervisorParams) -> bool:
 
 # Why a stage was entered (column TR_REASON of the transitions buffer); the text is in _why.
 (
-    R_LAUNCH, R_MANOEUVRE, R_ATTITUDE_LOST, R_VISION_LOST, R_VISION_LOST_NOT_LEVEL,
-    R_LEVEL, R_VERTICAL_VELOCITY, R_VISION_INITIALISED, R_HORIZONTAL_VELOCITY,
-) = range(9)  # fmt: skip
+    R_LAUNCH,
+    R_MANOEUVRE,
+    R_ATTITUDE_LOST,
+    R_VISION_LOST,
+    R_VISION_LOST_NOT_LEVEL,
+    R_LEVEL,
+    R_VERTICAL_VELOCITY,
+    R_VISION_INITIALISED,
+    R_HORIZONTAL_VELOCITY,
+) = range(9)
 # Transitions buffer: one row per stage entry of a tick (a tick enters at most 7 stages).
 TR_T, TR_NEW, TR_OLD, TR_REASON, TR_V1, TR_V2 = range(6)
 TR_ROWS = 8
@@ -167,7 +174,9 @@ SP_TILT, SP_RATE_XY, SP_Z_DOT, SP_V_XY, SP_FALLBACK_TILT = range(5)
 
 
 def supervisor_param_vector(p: SupervisorParams) -> np.ndarray:
-    return np.array([p.tilt_threshold, p.rate_xy_threshold, p.z_dot_threshold, p.v_xy_threshold, p.fallback_tilt])
+    return np.array(
+        [p.tilt_threshold, p.rate_xy_threshold, p.z_dot_threshold, p.v_xy_threshold, p.fallback_tilt]
+    )
 
 
 @njit(cache=True)
@@ -181,7 +190,20 @@ def _enter(st, tr, n, new, t, reason, v1, v2):
 
 @njit(cache=True)
 def supervisor_update(
-    st, pp, tr, t, launched, attitude_ok, tilt, omega_xy, height_ok, z_dot, vision_ready, vision_diverged, v_xy, manoeuvre
+    st,
+    pp,
+    tr,
+    t,
+    launched,
+    attitude_ok,
+    tilt,
+    omega_xy,
+    height_ok,
+    z_dot,
+    vision_ready,
+    vision_diverged,
+    v_xy,
+    manoeuvre,
 ):
     """Advance the stage machine on one observation (the fields of ``Observation``); writes
     the stage entries into the rows of ``tr`` and returns how many there were."""
@@ -324,10 +346,21 @@ class Supervisor:
     def update(self, obs: Observation) -> Stage:
         """Advance the stage machine on one observation; returns the stage now active."""
         n = supervisor_update(
-            self.st, self.pp, self.tr, float(obs.t), bool(obs.launched), bool(obs.attitude_ok), float(obs.tilt),
-            float(obs.omega_xy), bool(obs.height_ok), float(obs.z_dot), bool(obs.vision_ready),
-            bool(obs.vision_diverged), float(obs.v_xy), bool(obs.manoeuvre),
-        )  # fmt: skip
+            self.st,
+            self.pp,
+            self.tr,
+            float(obs.t),
+            bool(obs.launched),
+            bool(obs.attitude_ok),
+            float(obs.tilt),
+            float(obs.omega_xy),
+            bool(obs.height_ok),
+            float(obs.z_dot),
+            bool(obs.vision_ready),
+            bool(obs.vision_diverged),
+            float(obs.v_xy),
+            bool(obs.manoeuvre),
+        )
         a = self.actions
         for i in range(n):  # entry actions, in order (the guards do not read what they change)
             t, new, old = self.record(self.tr[i])

@@ -53,8 +53,11 @@ def bench_frames(duration: float = 5.0, seed: int = 0) -> tuple[list[ImageFrame]
         p_WC = p + R_WB @ t_BC
         H = K @ np.column_stack((R_CW[:, 0], R_CW[:, 1], -R_CW @ p_WC))  # ground (x, y, 1) -> pixel
         img = cv2.warpPerspective(
-            ground, A @ np.linalg.inv(H), (cal.width, cal.height),
-            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_WRAP,
+            ground,
+            A @ np.linalg.inv(H),
+            (cal.width, cal.height),
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_WRAP,
         )
         img = np.clip(img + rng.normal(0.0, 2.0, img.shape), 0, 255).astype(np.uint8)
         frames.append(ImageFrame(t, img))
@@ -90,16 +93,24 @@ def run_benchmarks() -> list[BenchResult]:
             us = tracking * 1e6
             out.append(
                 BenchResult(
-                    f"VO {backend} per frame while tracking (752x480)", float(np.median(us)),
-                    float(np.percentile(us, 90)), "us", len(us), "aim <= 5000 us (>= 4x the 50 Hz frame budget)",
+                    f"VO {backend} per frame while tracking (752x480)",
+                    float(np.median(us)),
+                    float(np.percentile(us, 90)),
+                    "us",
+                    len(us),
+                    "aim <= 5000 us (>= 4x the 50 Hz frame budget)",
                 )
             )
         if len(initialising):
             us = initialising * 1e6
             out.append(
                 BenchResult(
-                    f"VO {backend} per frame before tracking", float(np.median(us)), float(np.max(us)), "us",
-                    len(us), "p90 column = slowest frame (map creation)",
+                    f"VO {backend} per frame before tracking",
+                    float(np.median(us)),
+                    float(np.max(us)),
+                    "us",
+                    len(us),
+                    "p90 column = slowest frame (map creation)",
                 )
             )
     return out

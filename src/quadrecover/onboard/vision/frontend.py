@@ -48,7 +48,15 @@ from typing import Protocol
 
 import numpy as np
 
-from ...config import PARAMS_DIR, ConfigError, check_nonnegative, check_positive, check_range, from_mapping, load_yaml
+from ...config import (
+    PARAMS_DIR,
+    ConfigError,
+    check_nonnegative,
+    check_positive,
+    check_range,
+    from_mapping,
+    load_yaml,
+)
 from ...geometry import q_to_rot, rot_to_q
 from ...messages import ImageFrame
 
@@ -228,7 +236,9 @@ class GroundHint:
     """What the height filter and attitude estimate say about the ground, in the camera frame."""
 
     plane_distance: float  # m, perpendicular distance of the optical centre to the ground
-    normal_C: np.ndarray | None  # unit vector from the camera toward the ground, camera frame; None if unknown
+    normal_C: (
+        np.ndarray | None
+    )  # unit vector from the camera toward the ground, camera frame; None if unknown
 
 
 @dataclass(frozen=True, slots=True)

@@ -119,7 +119,12 @@ class OwnVo:
         return cv2.pyrDown(image) if self._half else image
 
     def _klt(
-        self, pyr0, pyr1, p0: np.ndarray, p1_guess: np.ndarray | None = None, fb_threshold: float | None = None,
+        self,
+        pyr0,
+        pyr1,
+        p0: np.ndarray,
+        p1_guess: np.ndarray | None = None,
+        fb_threshold: float | None = None,
         levels: int | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Track p0 from pyr0 to pyr1 (forward-backward checked if the threshold > 0); returns (p1, ok)."""
@@ -135,14 +140,28 @@ class OwnVo:
             guess = np.ascontiguousarray(np.asarray(p1_guess, np.float32) * s).reshape(-1, 1, 2).copy()
             flags = cv2.OPTFLOW_USE_INITIAL_FLOW
         p1, st, _ = cv2.calcOpticalFlowPyrLK(
-            pyr0, pyr1, p0, guess, winSize=self._win, maxLevel=levels, criteria=_KLT_CRITERIA,
-            flags=flags, minEigThreshold=_KLT_MIN_EIG,
+            pyr0,
+            pyr1,
+            p0,
+            guess,
+            winSize=self._win,
+            maxLevel=levels,
+            criteria=_KLT_CRITERIA,
+            flags=flags,
+            minEigThreshold=_KLT_MIN_EIG,
         )
         ok = st.ravel() == 1
         if fb_threshold > 0.0:  # forward-backward check (doubles the cost)
             p0b, stb, _ = cv2.calcOpticalFlowPyrLK(
-                pyr1, pyr0, p1, p0.copy(), winSize=self._win, maxLevel=levels, criteria=_KLT_CRITERIA,
-                flags=cv2.OPTFLOW_USE_INITIAL_FLOW, minEigThreshold=_KLT_MIN_EIG,
+                pyr1,
+                pyr0,
+                p1,
+                p0.copy(),
+                winSize=self._win,
+                maxLevel=levels,
+                criteria=_KLT_CRITERIA,
+                flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+                minEigThreshold=_KLT_MIN_EIG,
             )
             fb = np.linalg.norm(p0b.reshape(-1, 2) - p0.reshape(-1, 2), axis=1) / s
             ok &= (stb.ravel() == 1) & (fb < fb_threshold)
@@ -163,8 +182,12 @@ class OwnVo:
                 y0, x0 = int(r * self._cell_h * s), int(q * self._cell_w * s)
                 mask[y0 : int((r + 1) * self._cell_h * s), x0 : int((q + 1) * self._cell_w * s)] = 0
         corners = cv2.goodFeaturesToTrack(
-            image, maxCorners=4 * p.grid_cols * p.grid_rows, qualityLevel=p.corner_quality,
-            minDistance=p.min_corner_distance * s, mask=mask, blockSize=3 if self._half else 5,
+            image,
+            maxCorners=4 * p.grid_cols * p.grid_rows,
+            qualityLevel=p.corner_quality,
+            minDistance=p.min_corner_distance * s,
+            mask=mask,
+            blockSize=3 if self._half else 5,
         )
         if corners is None:
             return np.empty((0, 2), np.float32)
@@ -183,9 +206,13 @@ class OwnVo:
         px = np.asarray(px, np.float64).reshape(-1, 2)
         if self._distorted:
             return cv2.undistortPoints(px.reshape(-1, 1, 2), self.K, self.dist).reshape(-1, 2)
-        return np.column_stack(((px[:, 0] - self.K[0, 2]) / self.K[0, 0], (px[:, 1] - self.K[1, 2]) / self.K[1, 1]))
+        return np.column_stack(
+            ((px[:, 0] - self.K[0, 2]) / self.K[0, 0], (px[:, 1] - self.K[1, 2]) / self.K[1, 1])
+        )
 
-    def _project(self, X: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, min_depth: float | None = None) -> np.ndarray | None:
+    def _project(
+        self, X: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, min_depth: float | None = None
+    ) -> np.ndarray | None:
         """Pixels of the map points X at the pose (rvec, tvec), shape (N, 2); with ``min_depth``,
         None if a point is not at least that far in front of the camera. Without lens
         distortion the pinhole is evaluated here (cheaper than cv2.projectPoints for ~150 points)."""
@@ -237,7 +264,11 @@ class OwnVo:
             return self._result(len(corners), 0.0)
         self._ref_px = corners
         self._px = corners.copy()
-        self._ref_normal = hint.normal_C.copy() if hint is not None and hint.normal_C is not None else np.array([0.0, 0.0, 1.0])
+        self._ref_normal = (
+            hint.normal_C.copy()
+            if hint is not None and hint.normal_C is not None
+            else np.array([0.0, 0.0, 1.0])
+        )
         self._init_frames = 0
         self.state = TrackingState.INITIALIZING
         return BackendResult(self.state, None, None, len(corners), 0.0, False, first_keyframe_now=True)
@@ -266,7 +297,10 @@ class OwnVo:
         inl = inl.ravel().astype(bool)
         n_sol, Rs, ts, ns = cv2.decomposeHomographyMat(H, np.eye(3))
         good = cv2.filterHomographyDecompByVisibleRefpoints(
-            Rs, ns, x_ref[inl].reshape(-1, 1, 2).astype(np.float32), x_cur[inl].reshape(-1, 1, 2).astype(np.float32)
+            Rs,
+            ns,
+            x_ref[inl].reshape(-1, 1, 2).astype(np.float32),
+            x_cur[inl].reshape(-1, 1, 2).astype(np.float32),
         )
         candidates = range(n_sol) if good is None else [int(i) for i in np.ravel(good)]
         best, best_dot = None, -2.0
@@ -297,7 +331,9 @@ class OwnVo:
         keep = inl & np.all(np.isfinite(X), axis=1) & (X[:, 2] > _MIN_DEPTH)
         if keep.sum() < p.init_min_inliers:
             return self._result(len(self._px), 0.0)
-        rvec, tvec = cv2.solvePnPRefineLM(X[keep], self._px[keep].astype(np.float64), self.K, self.dist, rvec, tvec)
+        rvec, tvec = cv2.solvePnPRefineLM(
+            X[keep], self._px[keep].astype(np.float64), self.K, self.dist, rvec, tvec
+        )
         err = np.linalg.norm(self._project(X[keep], rvec, tvec) - self._px[keep], axis=1)
         idx = np.flatnonzero(keep)[err < p.max_reprojection_error]
         if len(idx) < p.init_min_inliers:
@@ -334,7 +370,9 @@ class OwnVo:
             return False, rvec0, tvec0, np.zeros(n, bool)
         X = np.ascontiguousarray(X, np.float64)
         px = np.ascontiguousarray(px, np.float64)
-        rvec, tvec = cv2.solvePnPRefineLM(X, px, self.K, self.dist, rvec0.reshape(3, 1).copy(), tvec0.reshape(3, 1).copy())
+        rvec, tvec = cv2.solvePnPRefineLM(
+            X, px, self.K, self.dist, rvec0.reshape(3, 1).copy(), tvec0.reshape(3, 1).copy()
+        )
         mask = self._inliers(X, px, rvec, tvec)
         n_in = int(mask.sum())
         if n_in >= p.pnp_min_inliers and n_in >= p.pnp_fast_inliers * n:
@@ -345,9 +383,16 @@ class OwnVo:
             if n_in >= p.pnp_min_inliers and n_in >= p.pnp_fast_inliers * n and np.all(np.isfinite(tvec)):
                 return True, rvec.ravel().astype(float), tvec.ravel().astype(float), mask
         ok, rvec, tvec, inl = cv2.solvePnPRansac(
-            X.reshape(-1, 1, 3), px.reshape(-1, 1, 2), self.K, self.dist,
-            rvec0.copy().reshape(3, 1), tvec0.copy().reshape(3, 1), useExtrinsicGuess=True,
-            iterationsCount=_PNP_ITERATIONS, reprojectionError=p.ransac_threshold, confidence=0.999,
+            X.reshape(-1, 1, 3),
+            px.reshape(-1, 1, 2),
+            self.K,
+            self.dist,
+            rvec0.copy().reshape(3, 1),
+            tvec0.copy().reshape(3, 1),
+            useExtrinsicGuess=True,
+            iterationsCount=_PNP_ITERATIONS,
+            reprojectionError=p.ransac_threshold,
+            confidence=0.999,
         )
         mask = np.zeros(n, bool)
         if not ok or inl is None or len(inl) < p.pnp_min_inliers:
@@ -371,7 +416,13 @@ class OwnVo:
         guess = None if prior is None else self._predicted_px(*prior)
         px = None
         if guess is not None:
-            px, ok = self._klt(self._prev_pyr, pyr, self._px, guess, levels=min(self.p.klt_predicted_levels, self.p.klt_levels))
+            px, ok = self._klt(
+                self._prev_pyr,
+                pyr,
+                self._px,
+                guess,
+                levels=min(self.p.klt_predicted_levels, self.p.klt_levels),
+            )
             if ok.sum() < self.p.klt_predicted_min_ok * len(ok):
                 px = None
         if px is None:
@@ -385,7 +436,9 @@ class OwnVo:
             self.state = TrackingState.LOST
             self._last_pose = None
             return self._result(int(inl.sum()), 0.0)
-        self._last_pose = None if self._t_pose is None else (self._t_pose, self._rvec, self._tvec)  # for the motion model
+        self._last_pose = (
+            None if self._t_pose is None else (self._t_pose, self._rvec, self._tvec)
+        )  # for the motion model
         n_used = int(is_map.sum())
         if not inl.all():
             keep = np.ones(len(self._px), bool)
@@ -478,7 +531,12 @@ class OwnVo:
         b = (d12 * e1 - e2) / denom
         X = 0.5 * ((c1 + a[:, None] * f1r) + (c_R[None, :] + b[:, None] * f2r))
         err = np.linalg.norm(self._project(X, self._rvec, self._tvec) - self._px[cand[ready]], axis=1)
-        valid = (a > _MIN_DEPTH) & (b > _MIN_DEPTH) & (err < self.p.max_reprojection_error) & np.all(np.isfinite(X), axis=1)
+        valid = (
+            (a > _MIN_DEPTH)
+            & (b > _MIN_DEPTH)
+            & (err < self.p.max_reprojection_error)
+            & np.all(np.isfinite(X), axis=1)
+        )
         rows = cand[ready]
         new_ids = np.arange(len(self._X), len(self._X) + int(valid.sum()))
         self._X = np.vstack((self._X, X[valid]))
@@ -503,7 +561,13 @@ class OwnVo:
             remap[used] = np.arange(len(used))
             self._X = self._X[used]
             self._pid = np.where(self._pid >= 0, remap[np.maximum(self._pid, 0)], -1)
-        self._kf = (pyr, self._px[is_map].copy(), self._pid[is_map].copy(), self._rvec.copy(), self._tvec.copy())
+        self._kf = (
+            pyr,
+            self._px[is_map].copy(),
+            self._pid[is_map].copy(),
+            self._rvec.copy(),
+            self._tvec.copy(),
+        )
         new = self._detect(pyr, self._px)
         room = max(0, self.p.target_features + self.p.grid_cols - len(self._px))
         new = new[:room]
@@ -560,7 +624,9 @@ class OwnVo:
         # quarter resolution). A down-looking camera mostly translates, and during a blackout
         # the vehicle keeps drifting, beyond what KLT's pyramid alone would catch.
         shift, response = _image_shift(kf_pyr, pyr, int(round(_SHIFT_DOWNSAMPLE * self._scale)))
-        guess = kf_px + np.float32(shift) / np.float32(self._scale) if response > _MIN_SHIFT_RESPONSE else kf_px
+        guess = (
+            kf_px + np.float32(shift) / np.float32(self._scale) if response > _MIN_SHIFT_RESPONSE else kf_px
+        )
         px, ok = self._klt(kf_pyr, pyr, kf_px, guess, fb_threshold=_RELOC_FB_THRESHOLD)
         if ok.sum() < self.p.reloc_min_inliers:
             return self._result(int(ok.sum()), 0.0)

@@ -122,7 +122,12 @@ class _SvoSlot:
 
     @classmethod
     def held_by(cls, owner, generation: int) -> bool:
-        return cls.instance is not None and cls.generation == generation and cls.owner is not None and cls.owner() is owner
+        return (
+            cls.instance is not None
+            and cls.generation == generation
+            and cls.owner is not None
+            and cls.owner() is owner
+        )
 
     @classmethod
     def release(cls, owner, generation: int) -> None:
@@ -188,7 +193,10 @@ class SvoBackend:
 
     def process(self, image: np.ndarray, t: float, hint: GroundHint | None) -> BackendResult:
         svo = self._instance()
-        if self._prev_state in (TrackingState.NOT_INITIALIZED, TrackingState.INITIALIZING) and hint is not None:
+        if (
+            self._prev_state in (TrackingState.NOT_INITIALIZED, TrackingState.INITIALIZING)
+            and hint is not None
+        ):
             n_z = float(hint.normal_C[2]) if hint.normal_C is not None else 1.0
             self._config["map_scale"] = hint.plane_distance / max(n_z, 0.2)
         with _LOCK, _silenced():
@@ -204,14 +212,20 @@ class SvoBackend:
                 c_R = np.asarray(svo.lastFrame().T_f_w.inverse().translation(), dtype=float).reshape(3)
         del svo  # only _SvoSlot keeps the instance alive (so a reset destroys it right away)
         state = self._stage_map[stage]
-        if state is TrackingState.TRACKING and self._prev_state is TrackingState.LOST and not self.params.trust_relocalisation:
+        if (
+            state is TrackingState.TRACKING
+            and self._prev_state is TrackingState.LOST
+            and not self.params.trust_relocalisation
+        ):
             # SVO relocalises by aligning to the nearest keyframe from that keyframe's pose; after
             # a blackout with drift it can converge to a wrong pose and extend its map from there
             # (measured: a lasting 0.46 m offset after 0.5 s dark at 0.76 m/s). Start over instead.
             self.reset()
             return BackendResult(TrackingState.NOT_INITIALIZED, None, None, n_obs, 0.0, False)
         initialized_now = state is TrackingState.TRACKING and self._prev_state is TrackingState.INITIALIZING
-        first_keyframe_now = state is TrackingState.INITIALIZING and self._prev_state is TrackingState.NOT_INITIALIZED
+        first_keyframe_now = (
+            state is TrackingState.INITIALIZING and self._prev_state is TrackingState.NOT_INITIALIZED
+        )
         if initialized_now:
             self.scale = self._config["map_scale"]
         self._prev_state = state
