@@ -141,27 +141,30 @@ def test_compiled_flight_loop_flies_as_the_python_loop(monkeypatch, index, overr
 
     scenario = throw_for_index("outdoor", 0, index)
     criteria = load_criteria() if latency is None else replace(load_criteria(), link_latency=latency)
+    calls = []
+    compiled = sim.fly_free
+    monkeypatch.setattr(sim, "fly_free", lambda *a: calls.append(1) or compiled(*a))
     fast = sim.run_throw(scenario, seed=index, duration=3.0, config_overrides=overrides, criteria=criteria)
-    monkeypatch.setattr(sim._CompiledFlight, "of", staticmethod(lambda *a: None))
+    assert calls  # the compiled loop flew part of it
+    monkeypatch.setattr(sim, "_flies_compiled", lambda *a: False)
     slow = sim.run_throw(scenario, seed=index, duration=3.0, config_overrides=overrides, criteria=criteria)
     assert fast.summary() == slow.summary()
     assert (fast.outcome is Outcome.CRASHED) == (index == 5 or latency is not None)
 
 
 def test_link_fifo_delivers_every_command_after_the_latency():
-    """The autopilot link (simloop.pending_*): one command per physics step, each reaches the
+    """The autopilot link (simloop.link_*): one command per physics step, each reaches the
     motors exactly ``latency`` later and in order; none is dropped at a long latency."""
-    from quadrecover.simloop import IX_SIZE, pending_pop_due, pending_push, pending_rows
+    from quadrecover.simloop import link_command, link_deliver, link_send, new_link
 
     dt, latency = 0.001, 0.05
-    pq = np.zeros((pending_rows(latency, dt), 5))
-    ix = np.zeros(IX_SIZE, dtype=np.int64)
-    cmd = np.zeros(4)
+    link = new_link(latency, dt, np.zeros(4))
+    cmd = link_command(link)
     seen = []
     for n in range(1, 400):
         t = n * dt
-        pending_push(pq, ix, t + latency, np.full(4, float(n)))
-        pending_pop_due(pq, ix, t, cmd)
+        link_send(link, t, np.full(4, float(n)))
+        link_deliver(link, t)
         seen.append(cmd[0])
     # the command pushed at step n acts from step n + 50 on (0 before the first arrives)
     assert seen[:50] == [0.0] * 50

@@ -32,18 +32,12 @@ import pandas as pd
 
 from .config import PARAMS_DIR, check_nonnegative, check_positive, from_mapping, load_yaml
 from .geometry import roll_pitch_yaw
-from .messages import ImageFrame, ImuSample, RangeSample, RotorCommand
-from .onboard.tick import S_N_EV
+from .messages import ImageFrame, ImuSample, RangeSample
 from .simloop import (
     FLY_NAN,
     H_LEFT_AT,
     H_MAX_ERR,
     H_T_FINAL,
-    IX_IMU_ROW,
-    IX_N,
-    IX_N_IMPACTS,
-    IX_RANGE_ROW,
-    IX_SIZE,
     M_ACC_IMU,
     M_ACC_TRUTH,
     M_ATT_N,
@@ -60,13 +54,17 @@ from .simloop import (
     TELEMETRY_DECIMATION,
     fly_free,
     hold_height,
-    new_measures,
+    link_command,
+    link_deliver,
+    link_send,
+    monitor_hold,
+    monitor_measures,
+    new_link,
+    new_monitor,
     observe_estimates,
     observe_imu,
     observe_truth,
-    pending_pop_due,
-    pending_push,
-    pending_rows,
+    touch_time,
 )
 from .statevec import optional_slot, slot
 from .vehicle import VehicleParams, load_vehicle
@@ -207,12 +205,12 @@ class HoldMonitor:
     does, may recover a throw; leaving the radius while locked ends that window as failed).
     """
 
-    def __init__(self, criteria: SuccessCriteria, final_stage: int):
+    def __init__(self, criteria: SuccessCriteria, final_stage: int, st: np.ndarray | None = None):
         self.c = criteria
         self.final_stage = final_stage
-        # t_final, max_height_err, left_at (layout simloop.H_*); stage-3 runs update it in
-        # ``simloop.hold_height`` (the compiled flight loop calls it too)
-        self.st = np.array([math.nan, 0.0, math.nan])
+        # t_final, max_height_err, left_at (layout simloop.H_*): a view of the loop's monitor
+        # vector; stage-3 runs update it in ``simloop.hold_height`` (so does the compiled loop)
+        self.st = st if st is not None else monitor_hold(new_monitor(criteria.settle_time, criteria.height_tolerance, 0.0))
         self.n_locks = 0  # entries into stage 5 (vision runs)
         self.max_lock_dist = 0.0  # m, vision runs, over the current hold window
         self.held_at: float | None = None  # time a full hold window was completed
@@ -293,108 +291,19 @@ def build_world(scenario, vehicle: VehicleParams, rng: np.random.Generator, *, c
     return world, cam
 
 
-class _CompiledFlight:
-    """Hands ``run_throw``'s loop to ``simloop.fly_free`` and back.
+def _flies_compiled(world, stack, monitor: HoldMonitor, commands) -> bool:
+    """Whether ``simloop.fly_free`` can fly from here: the paper's stack without vision and no
+    flip in flight, a world of an IMU and a range sensor in free flight without gusts, a
+    stage-3 run, no ground command left (and no full log: the caller decides that)."""
+    from .onboard.stack import OnboardStack
 
-    Possible for the paper's stack without vision (stages 1–3), the IMU and the range sensor
-    as the only sensors, no gusts and no full log: then, in free flight with no ground
-    command left and no flip in flight, the compiled loop runs the world, the stack and the
-    loop's measures on the same state (the world's simulation vector and sensor schedules,
-    the sensors' noise blocks, the stack's state vectors), which ``fly`` hands over and
-    takes back around each call."""
-
-    def __init__(self, world, stack, monitor, criteria: SuccessCriteria):
-        self.world, self.stack, self.monitor, self.c = world, stack, monitor, criteria
-        self.imu, self.range = world._sensors[0], world._sensors[1]  # world._Scheduled
-        self.sched = np.zeros((2, 4))  # [t0, period, n, t_next] of the IMU and the range sensor
-        self.ground = np.zeros(1)
-        self.impacts = np.zeros((8, 2))
-        self.last_cmd = np.zeros(4)
-        self.idle = np.array(stack._idle)
-
-    @staticmethod
-    def of(world, stack, monitor, criteria: SuccessCriteria) -> _CompiledFlight | None:
-        from .onboard.stack import OnboardStack
-        from .world.imu import Imu
-        from .world.rangefinder import Rangefinder
-
-        sensors = [type(s.sensor) for s in world._sensors]
-        if (
-            not (type(stack) is OnboardStack and stack.vision is None and stack._compiled)
-            or monitor.final_stage != 3
-        ):
-            return None
-        if sensors != [Imu, Rangefinder] or world._gusty:
-            return None
-        return _CompiledFlight(world, stack, monitor, criteria)
-
-    def possible(self, commands) -> bool:
-        return self.world._free and not commands and self.stack._flip is None
-
-    def fly(self, t_stop, t_release, cmd, pq, ix, latency, m) -> bool:
-        """Fly compiled until something needs Python; True if the truth turned non-finite."""
-        w, st, imu, rf = self.world, self.stack, self.imu, self.range
-        for row, sc in zip(self.sched, (imu, rf)):
-            row[:] = sc.t0, sc.period, sc.n, sc.t_next
-        imu.sensor.ensure_noise(imu.rng)
-        rf.sensor.ensure_uniforms(rf.rng)
-        ix[IX_N], ix[IX_IMU_ROW], ix[IX_RANGE_ROW], ix[IX_N_IMPACTS] = w._n, imu.sensor._i, rf.sensor._i, 0
-        self.ground[0] = float(w.ground_contact)
-        self.last_cmd[:] = st._cmd.thrusts
-        att, lau, hf, sup = st.attitude, st.launch, st.height, st.supervisor
-        try:
-            code = fly_free(
-                w._s,
-                w._kv,
-                w.dt,
-                t_stop,
-                t_release,
-                self.ground,
-                self.impacts,
-                cmd,
-                pq,
-                ix,
-                latency,
-                m,
-                self.monitor.st,
-                self.c.settle_time,
-                self.c.height_tolerance,
-                self.sched[0],
-                imu.sensor._st,
-                imu.sensor._noise,
-                self.sched[1],
-                rf.sensor._geo,
-                rf.sensor._u,
-                self.last_cmd,
-                self.idle,
-                st._S,
-                st._ks,
-                st._law,
-                att.st,
-                att.pp,
-                lau.st,
-                lau.buf,
-                lau.pp,
-                hf.st,
-                hf.pp,
-                sup.st,
-                sup.pp,
-                sup.tr,
-                st._ev,
-            )
-        finally:  # hand the state back
-            w._n = int(ix[IX_N])
-            w._truth = None
-            w.ground_contact = bool(self.ground[0])
-            w.impacts.extend((float(t), float(v)) for t, v in self.impacts[: ix[IX_N_IMPACTS]])
-            for row, sc in zip(self.sched, (imu, rf)):
-                sc.n, sc.t_next = int(row[2]), float(row[3])
-            w._t_next = min(s.t_next for s in w._sensors)
-            imu.sensor._i, rf.sensor._i = int(ix[IX_IMU_ROW]), int(ix[IX_RANGE_ROW])
-            st._cmd = RotorCommand(st.t, self.last_cmd.copy())
-            if st._S[S_N_EV]:
-                st._drain_events()
-        return code == FLY_NAN
+    return (
+        type(stack) is OnboardStack
+        and stack.flies_compiled
+        and world.flies_compiled
+        and monitor.final_stage == 3
+        and not commands
+    )
 
 
 def run_throw(
@@ -427,16 +336,19 @@ def run_throw(
     watch_moves = any(name == "textureless_patch" for _, name, _ in commands)
     n_events = 0
     stack = make_stack(vehicle, vo=vo, controller=controller, config_overrides=config_overrides)
-    monitor = HoldMonitor(criteria, final_stage=3 if vo == "none" or controller != "paper" else 5)
+    final_stage = 3 if vo == "none" or controller != "paper" else 5
 
     t_release = float(world.t_release)
     t_end = t_release + duration
-    cmd = np.full(4, vehicle.thrust_min)  # N, what the motors are commanded now
-    # Commands travel over the autopilot link: a FIFO of (time they take effect, thrusts).
-    pq = np.zeros((pending_rows(criteria.link_latency, world.dt), 5))
-    ix = np.zeros(IX_SIZE, dtype=np.int64)
-    m = new_measures()  # peaks, heights, error sums, IMU samples, touch-down (M_*)
-    fast = _CompiledFlight.of(world, stack, monitor, criteria) if not (record or camera is not None) else None
+    # Commands travel over the autopilot link: a FIFO of (time they take effect, thrusts);
+    # ``cmd`` is what the motors are commanded now (N).
+    link = new_link(criteria.link_latency, world.dt, np.full(4, vehicle.thrust_min))
+    cmd = link_command(link)
+    # peaks, heights, error sums, IMU samples, touch-down (M_*) and the hold state (H_*)
+    mon = new_monitor(criteria.settle_time, criteria.height_tolerance, t_release)
+    m = monitor_measures(mon)
+    monitor = HoldMonitor(criteria, final_stage, monitor_hold(mon))
+    may_compile = not (record or camera is not None)
 
     rows: list[dict[str, float]] = []
     error = ""
@@ -445,21 +357,22 @@ def run_throw(
 
     advance = world.advance
     t_stop = t_end - 1e-9
-    latency = criteria.link_latency
     t = world.t
     while t < t_stop and not (error or nan_seen):
-        if fast is not None and fast.possible(commands):  # free flight without vision: compiled
+        if may_compile and _flies_compiled(world, stack, monitor, commands):  # compiled, to a hand-back
+            world.refill()
             try:
-                nan_seen = fast.fly(t_stop, t_release, cmd, pq, ix, latency, m)
+                nan_seen = fly_free(world.kernel, stack.kernel, link, mon, t_stop) == FLY_NAN
             except Exception as exc:  # an on-board exception is a result, not a crash of the run
                 error = f"{type(exc).__name__}: {exc}"
+            world.after_compiled_flight()
+            stack.after_compiled_flight()
             t = world.t
             continue
         msgs = advance(cmd, t_stop)
         t = world.t
         released = t >= t_release
-        if released and m[M_T_TOUCH] != m[M_T_TOUCH] and world.ground_contact:
-            m[M_T_TOUCH] = t
+        touch_time(mon, t, world.ground_contact)
         if not msgs:
             continue
         # truth at sensor times only (500 Hz): enough for peaks and the hold monitor
@@ -490,7 +403,7 @@ def run_throw(
                         thrusts = out.thrusts
                         f1, f2, f3, f4 = thrusts.tolist()
                         if (f1 + f2 + f3 + f4) * 0.0 == 0.0:  # all finite
-                            pending_push(pq, ix, msg.t + latency, thrusts)
+                            link_send(link, msg.t, thrusts)
                         else:
                             nan_seen = True
                     m[M_N_IMU] += 1.0
@@ -515,7 +428,7 @@ def run_throw(
             except Exception as exc:  # an on-board exception is a result, not a crash of the run
                 error = f"{type(exc).__name__}: {exc}"
                 break
-        pending_pop_due(pq, ix, t, cmd)
+        link_deliver(link, t)
 
     events = list(stack.events)
     t_stage = _stage_time(events)

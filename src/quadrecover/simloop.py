@@ -1,13 +1,15 @@
-"""The compiled parts of the simulator's loop (``sim.run_throw``).
+"""The compiled parts of the simulator's loop (``sim.run_throw``), and the loop itself.
 
-What the loop measures while it runs (peaks, heights, estimate errors: ``observe_*`` into one
-float vector, layout ``M_*``), the FIFO of rotor commands on their way over the autopilot
-link (``pending_*``), and ``fly_free``: the whole loop compiled for the common case of free
-flight without vision, calling the same kernels as the Python loop does through the world's
-and the stack's classes (physics ``world.dynamics``, IMU ``world.imu.measure``, range
-``world.rangefinder.range_measure``, the on-board tick ``onboard.tick``). ``sim.run_throw``
-hands over to it whenever it can and takes back whenever something needs Python; a test
-checks that both loops fly a throw the same, bit for bit.
+What the loop measures while it runs (peaks, heights, estimate errors) and the hold monitor's
+state are one float vector, the monitor (layout ``MONITOR``, measures ``M_*``); the rotor
+commands on their way over the autopilot link are another, the link (layout ``LINK``, a
+FIFO). ``fly_free`` is the whole loop compiled for the common case of free flight without
+vision, composed of the components' own compiled steps on their own vectors: the world's
+(``world.world_advance``), the stack's (``onboard.tick.stack_imu``, ``range_tick``), the
+link's and the monitor's below. ``sim.run_throw`` runs the same steps in Python whenever
+something needs Python (vision, a flip, a ground command, the hand, a full log), and hands
+over to ``fly_free`` whenever it can; a test checks that both fly a throw the same, bit for
+bit (docs/ARCHITECTURE.md).
 """
 
 from __future__ import annotations
@@ -19,31 +21,18 @@ from numba import njit
 
 from .onboard.estimation.height import H_Z
 from .onboard.recovery.supervisor import SUP_STAGE
-from .onboard.tick import (
-    S_LAW,
-    S_N_EV,
-    S_Q,
-    S_Z_REF,
-    TICK_IDLE,
-    TICK_THRUSTS,
-    drop_imu_sample,
-    imu_sample_ok,
-    nonfinite_event,
-    range_tick,
-    stack_tick,
-)
-from .world.dynamics import S_WIND0, contact_acceleration, physics_steps
-from .world.imu import measure
-from .world.rangefinder import range_measure
+from .onboard.tick import S_N_EV, S_Q, S_Z_REF, STACK, range_tick, stack_imu, stack_parts
+from .statevec import slots
+from .world.world import ADVANCE_REFILL, W, world_advance, world_parts
 
 # Without a full log, metrics and the hold monitor read the stack's telemetry at 100 Hz
 # (every 5th IMU sample): enough for 0.1 m / 0.3 m bounds, and a fifth of the cost.
 TELEMETRY_DECIMATION = 5
 
 
-# sim.HoldMonitor's state vector: first entry into the final stage (NaN: none), the largest
-# height error (m, stage-3 runs), when the hold bound was broken (NaN: never)
-H_T_FINAL, H_MAX_ERR, H_LEFT_AT = 0, 1, 2
+# sim.HoldMonitor's state: first entry into the final stage (s, NaN: none), the largest
+# height error (m, stage-3 runs), when the hold bound was broken (s, NaN: never)
+H_T_FINAL, H_MAX_ERR, H_LEFT_AT, H_SIZE = slots("hold state", t_final=1, max_err=1, left_at=1)
 
 
 @njit(cache=True)
@@ -65,28 +54,61 @@ def hold_height(h, t, stage, z_ref, z_true, settle_time, tolerance):
 
 # ---- what the loop measures, in one float vector (the compiled flight loop fills it too)
 (
-    M_ACC_IMU,
-    M_ACC_TRUTH,
-    M_RATE_IMU,
-    M_RATE_TRUTH,
-    M_SPEED_TRUTH,
-    M_Z_RELEASE,
-    M_Z_MIN,
-    M_ATT_SQ,
+    M_ACC_IMU,  # m/s², peak IMU acceleration in the hand
+    M_ACC_TRUTH,  # m/s², peak true acceleration in the hand
+    M_RATE_IMU,  # rad/s, peak IMU rate
+    M_RATE_TRUTH,  # rad/s, peak true rate
+    M_SPEED_TRUTH,  # m/s, peak true speed
+    M_Z_RELEASE,  # m, true height at release
+    M_Z_MIN,  # m, lowest true height after release
+    M_ATT_SQ,  # sums for the tilt-error RMS (rad²; count)
     M_ATT_N,
-    M_H_SQ,
+    M_H_SQ,  # sums for the height-error RMS (m²; count)
     M_H_N,
-    M_N_IMU,
-    M_T_TOUCH,
-) = range(13)
-M_SIZE = 13
+    M_N_IMU,  # IMU samples so far
+    M_T_TOUCH,  # s, first ground contact after release (NaN: none)
+    M_SIZE,
+) = slots(
+    "measures",
+    acc_imu=1,
+    acc_truth=1,
+    rate_imu=1,
+    rate_truth=1,
+    speed_truth=1,
+    z_release=1,
+    z_min=1,
+    att_sq=1,
+    att_n=1,
+    h_sq=1,
+    h_n=1,
+    n_imu=1,
+    t_touch=1,
+)
+
+# The monitor: the measures, the hold state, and what the stage-3 hold needs: settle time and
+# height tolerance (s, m), and the release time (s).
+MONITOR = slots("monitor", m=M_SIZE, hold=H_SIZE, settle=1, tolerance=1, t_release=1)
 
 
-def new_measures() -> np.ndarray:
-    m = np.zeros(M_SIZE)
-    m[M_Z_RELEASE] = m[M_T_TOUCH] = math.nan
-    m[M_Z_MIN] = math.inf
-    return m
+def new_monitor(settle: float, tolerance: float, t_release: float) -> np.ndarray:
+    """A monitor vector (layout ``MONITOR``) before the run: nothing measured yet."""
+    b = np.zeros(MONITOR.size)
+    m = MONITOR.m
+    b[m + M_Z_RELEASE] = b[m + M_T_TOUCH] = math.nan
+    b[m + M_Z_MIN] = math.inf
+    b[MONITOR.hold + H_T_FINAL] = b[MONITOR.hold + H_LEFT_AT] = math.nan
+    b[MONITOR.settle], b[MONITOR.tolerance], b[MONITOR.t_release] = settle, tolerance, t_release
+    return b
+
+
+def monitor_measures(b: np.ndarray) -> np.ndarray:
+    """The measures of a monitor vector (layout ``M_*``), a view."""
+    return b[MONITOR.m : MONITOR.m + M_SIZE]
+
+
+def monitor_hold(b: np.ndarray) -> np.ndarray:
+    """The hold state of a monitor vector (layout ``H_*``), a view."""
+    return b[MONITOR.hold : MONITOR.hold + H_SIZE]
 
 
 @njit(cache=True)
@@ -159,194 +181,116 @@ def tilt_error(q_hat, q_true):
 
 # ---- rotor commands on their way over the autopilot link: a FIFO of (time they take effect, f1..f4)
 
+# The link vector: FIFO head and length, the latency (s), the motors' command now (N, 4),
+# then the FIFO's rows [t, f1..f4] (as many as ``link_rows``).
+LINK = slots("link", head=1, count=1, latency=1, cmd=4)
 
-def pending_rows(latency: float, dt: float) -> int:
+
+def link_rows(latency: float, dt: float) -> int:
     """FIFO rows that never fill: at most one command per physics step dt is on the link."""
     return max(8, int(math.ceil(latency / dt)) + 2)
 
 
+def new_link(latency: float, dt: float, cmd0) -> np.ndarray:
+    """A link vector with an empty FIFO; the motors start at ``cmd0`` (N, 4)."""
+    b = np.zeros(LINK.size + 5 * link_rows(latency, dt))
+    b[LINK.latency] = latency
+    b[LINK.cmd : LINK.cmd + 4] = cmd0
+    return b
+
+
+def link_command(b: np.ndarray) -> np.ndarray:
+    """The motors' command now (N, 4), a view of the link vector."""
+    return b[LINK.cmd : LINK.cmd + 4]
+
+
 @njit(cache=True)
-def pending_push(pq, ix, t, f):
-    """Append (t, f) to the FIFO pq (ix[IX_HEAD], ix[IX_COUNT]; sized by ``pending_rows``, so
-    it does not fill: if it did, its oldest command would be dropped)."""
+def link_send(b, t, f):
+    """A command sent at t: it takes effect one latency later (if the FIFO were full, its
+    oldest command would be dropped; ``link_rows`` sizes it so that it never is)."""
+    pq = b[LINK.size :].reshape((-1, 5))
     rows = pq.shape[0]
-    if ix[IX_COUNT] == rows:
-        ix[IX_HEAD] = (ix[IX_HEAD] + 1) % rows
-        ix[IX_COUNT] -= 1
-    j = (ix[IX_HEAD] + ix[IX_COUNT]) % rows
-    pq[j, 0] = t
+    if b[LINK.count] == rows:
+        b[LINK.head] = (b[LINK.head] + 1) % rows
+        b[LINK.count] -= 1
+    j = int(b[LINK.head] + b[LINK.count]) % rows
+    pq[j, 0] = t + b[LINK.latency]
     for i in range(4):
         pq[j, 1 + i] = f[i]
-    ix[IX_COUNT] += 1
+    b[LINK.count] += 1
 
 
 @njit(cache=True)
-def pending_pop_due(pq, ix, t, cmd):
-    """The commands that take effect by t (within 10⁻¹² s) become the motor command, in order."""
-    while ix[IX_COUNT] > 0 and pq[ix[IX_HEAD], 0] <= t + 1e-12:
+def link_deliver(b, t):
+    """The commands that take effect by t (within 10⁻¹² s) become the motors' command, in order."""
+    pq = b[LINK.size :].reshape((-1, 5))
+    while b[LINK.count] > 0 and pq[int(b[LINK.head]), 0] <= t + 1e-12:
+        h = int(b[LINK.head])
         for i in range(4):
-            cmd[i] = pq[ix[IX_HEAD], 1 + i]
-        ix[IX_HEAD] = (ix[IX_HEAD] + 1) % pq.shape[0]
-        ix[IX_COUNT] -= 1
+            b[LINK.cmd + i] = pq[h, 1 + i]
+        b[LINK.head] = (h + 1) % pq.shape[0]
+        b[LINK.count] -= 1
 
-
-# int state of the loop: FIFO head and length; world step; IMU noise row; range uniform row;
-# touch-downs in the impacts buffer
-IX_HEAD, IX_COUNT, IX_N, IX_IMU_ROW, IX_RANGE_ROW, IX_N_IMPACTS = range(6)
-IX_SIZE = 6
 
 # why fly_free returned
 FLY_DONE, FLY_REFILL, FLY_EVENTS, FLY_NAN, FLY_IMPACTS = range(5)
 
 
 @njit(cache=True)
-def fly_free(
-    s,
-    kv,
-    dt,
-    t_stop,
-    t_release,
-    ground,
-    impacts,
-    cmd,
-    pq,
-    ix,
-    latency,
-    m,
-    hold,
-    settle,
-    tolerance,
-    imu_sched,
-    imu_st,
-    noise,
-    range_sched,
-    geo,
-    uniforms,
-    last_cmd,
-    idle,
-    S,
-    ks,
-    k,
-    a_st,
-    a_pp,
-    l_st,
-    l_buf,
-    l_pp,
-    h_st,
-    h_pp,
-    s_st,
-    s_pp,
-    tr,
-    ev,
-):
-    """The simulator's loop (``run_throw``) in free flight without vision, compiled: the world
-    (``World.advance``: physics, the IMU and the range sensor with the world's schedules), the
-    on-board tick (``OnboardStack.update_imu`` / ``update_range`` through tick.py's kernels),
-    the link latency and what the loop measures, until something needs Python: the end
-    (t ≥ t_stop), a used-up noise block, events to log, a non-finite truth, or touch-downs
-    for the world's list (rows of ``impacts``: t, speed; ``ground``: [in contact]).
+def touch_time(mb, t, ground):
+    """The first ground contact after release (``M_T_TOUCH``)."""
+    m = MONITOR.m + M_T_TOUCH
+    if t >= mb[MONITOR.t_release] and mb[m] != mb[m] and ground:
+        mb[m] = t
 
-    ``imu_sched``, ``range_sched``: [t0, period, n, t_next] of each sensor; ``last_cmd``: the
-    stack's last command (N, 4), kept when a sample is dropped or the law fails."""
-    imu_out = np.empty(6)
-    b = np.empty(S_WIND0)  # the truth at a sample time
+
+@njit(cache=True)
+def fly_free(wb, sb, lb, mb, t_stop):
+    """The simulator's loop (``run_throw``) in free flight without vision, compiled, on the
+    world's, the stack's, the link's and the monitor's vectors: the world's step
+    (``world_advance``), the stack's (``stack_imu``, ``range_tick``), the link's and the
+    measures, until something needs Python: the end (t ≥ t_stop), a used-up block of random
+    numbers, events to log, a non-finite truth, or touch-downs for the world's list."""
+    w, sk = world_parts(wb), stack_parts(sb)
+    m, hold = mb[MONITOR.m : MONITOR.m + M_SIZE], mb[MONITOR.hold : MONITOR.hold + H_SIZE]
+    cmd = lb[LINK.cmd : LINK.cmd + 4]
+    imu, rng_ = int(w.clock[W.imu]), int(w.clock[W.range])
     while True:
-        if ix[IX_IMU_ROW] >= noise.shape[0] or ix[IX_RANGE_ROW] >= uniforms.shape[0]:
+        k = world_advance(wb, cmd, t_stop)
+        if k == ADVANCE_REFILL:
             return FLY_REFILL
-        t_next = min(imu_sched[3], range_sched[3])
-        n0 = ix[IX_N]
-        steps, impact = physics_steps(s, cmd, kv, n0, dt, t_next, t_stop)
-        n = n0 + steps
-        ix[IX_N] = n
-        t = n * dt
-        if impact >= 0.0:  # the last step touched the ground; the ones before did not
-            if not (ground[0] != 0.0 and steps == 1) and impact > 0.0:  # a touch-down (World.impacts)
-                j = ix[IX_N_IMPACTS]
-                impacts[j, 0], impacts[j, 1] = t, impact
-                ix[IX_N_IMPACTS] = j + 1
-            ground[0] = 1.0
-        else:
-            ground[0] = 0.0
-        if t >= t_release and m[M_T_TOUCH] != m[M_T_TOUCH] and ground[0] != 0.0:
-            m[M_T_TOUCH] = t
-        t_due = t + 1e-9 * dt
-        imu_due = imu_sched[3] <= t_due
-        range_due = range_sched[3] <= t_due
-        if not (imu_due or range_due):
-            if ix[IX_N_IMPACTS] > 0:
+        c = w.clock
+        t = int(c[W.n]) * c[W.dt]
+        touch_time(mb, t, c[W.ground] != 0.0)
+        if k == 0:
+            if c[W.n_impacts] > 0:
                 return FLY_IMPACTS
             if not t < t_stop:
                 return FLY_DONE
             continue
-        # ---- the truth at the sample time (World.truth), the samples (World._sample_due)
-        b[:] = s[:S_WIND0]  # [p v q ω | a (3) | q̇ (4) | α (3) | f (4)]
-        if ground[0] != 0.0:
-            contact_acceleration(b, kv)
-        p, v, q, omega, a_W, alpha = b[0:3], b[3:6], b[6:10], b[10:13], b[13:16], b[20:23]
-        released = t >= t_release
-        if imu_due:
-            measure(q, a_W, omega, alpha, imu_st, noise, ix[IX_IMU_ROW], imu_out)
-            ix[IX_IMU_ROW] += 1
-            while imu_sched[3] <= t_due:
-                imu_sched[2] += 1.0
-                imu_sched[3] = imu_sched[0] + imu_sched[2] * imu_sched[1]
-        if range_due:
-            u = uniforms[ix[IX_RANGE_ROW]]
-            distance = range_measure(q, p, geo, u[0], u[1], u[2], u[3])
-            ix[IX_RANGE_ROW] += 1
-            while range_sched[3] <= t_due:
-                range_sched[2] += 1.0
-                range_sched[3] = range_sched[0] + range_sched[2] * range_sched[1]
+        released = t >= mb[MONITOR.t_release]
+        b = w.truth  # [p v q ω | a (3) | q̇ (4) | α (3) | f (4)]
+        p, v, q, omega, a_W = b[0:3], b[3:6], b[6:10], b[10:13], b[13:16]
         if not observe_truth(m, released, p, v, q, omega, a_W):
             return FLY_NAN
-        if imu_due:
-            gx, gy, gz, ax, ay, az = imu_out[0], imu_out[1], imu_out[2], imu_out[3], imu_out[4], imu_out[5]
-            if imu_sample_ok(S, t, gx, gy, gz, ax, ay, az):
-                code, _ = stack_tick(
-                    S,
-                    ks,
-                    k,
-                    a_st,
-                    a_pp,
-                    l_st,
-                    l_buf,
-                    l_pp,
-                    h_st,
-                    h_pp,
-                    s_st,
-                    s_pp,
-                    tr,
-                    ev,
-                    t,
-                    gx,
-                    gy,
-                    gz,
-                    ax,
-                    ay,
-                    az,
-                )
-                if code == TICK_THRUSTS:
-                    last_cmd[:] = S[S_LAW : S_LAW + 4]
-                elif code == TICK_IDLE:
-                    last_cmd[:] = idle
-                else:
-                    nonfinite_event(S, ev, t)
-            else:
-                drop_imu_sample(S, ev, t)
-            observe_imu(m, released, gx, gy, gz, ax, ay, az)
-            pending_push(pq, ix, t + latency, last_cmd)
+        if w.due[imu] != 0.0:
+            g = w.imu_out
+            stack_imu(sb, t, g[0], g[1], g[2], g[3], g[4], g[5])
+            observe_imu(m, released, g[0], g[1], g[2], g[3], g[4], g[5])
+            link_send(lb, t, sk.cmd)
             m[M_N_IMU] += 1.0
             if m[M_N_IMU] % TELEMETRY_DECIMATION == 0.0:
-                stage = int(s_st[SUP_STAGE])
-                q_hat = S[S_Q : S_Q + 4]
-                observe_estimates(m, released, stage, q_hat, q, h_st[H_Z], p[2])
-                hold_height(hold, t, stage, S[S_Z_REF], p[2], settle, tolerance)
-        if range_due:
-            range_tick(S, ks, h_st, h_pp, s_st, ev, t, distance)
-        pending_pop_due(pq, ix, t, cmd)
-        if S[S_N_EV] > 0.0:
+                stage = int(sk.sup[SUP_STAGE])
+                S = sk.S
+                observe_estimates(m, released, stage, S[S_Q : S_Q + 4], q, sk.hgt[H_Z], p[2])
+                hold_height(hold, t, stage, S[S_Z_REF], p[2], mb[MONITOR.settle], mb[MONITOR.tolerance])
+        if w.due[rng_] != 0.0:
+            range_tick(sb, t, w.range_out[0])
+        link_deliver(lb, t)
+        if sk.S[S_N_EV] > 0.0:
             return FLY_EVENTS
-        if ix[IX_N_IMPACTS] > 0:
+        if c[W.n_impacts] > 0:
             return FLY_IMPACTS
         if not t < t_stop:
             return FLY_DONE
+

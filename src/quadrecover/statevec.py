@@ -8,6 +8,9 @@ monitor) show the slots as typed attributes with these two helpers.
 from __future__ import annotations
 
 import math
+from collections import namedtuple
+
+import numpy as np
 
 
 def slot(i: int, kind=float, doc: str | None = None) -> property:
@@ -26,3 +29,45 @@ def optional_slot(i: int, doc: str | None = None) -> property:
         self.st[i] = math.nan if v is None else float(v)
 
     return property(get, put, doc=doc)
+
+
+def slots(name: str, **shapes):
+    """The layout of a float vector: each keyword is a named slot, of that many floats or of
+    a (rows, cols) block, laid out one after the other in the order given (so they never
+    overlap), plus ``size``, the vector's length.
+
+    Returns a namedtuple of offsets. Compiled kernels read it as constants (``S[L.z_ref]``)
+    or modules unpack it into ``S_*`` names; ``views`` gives the slots of a vector as arrays.
+    ``docs/ARCHITECTURE.md`` says how to add a slot."""
+    if "size" in shapes:
+        raise ValueError(f"layout {name}: 'size' is reserved for the vector's length")
+    offsets, i = [], 0
+    for key, shape in shapes.items():
+        dims = shape if isinstance(shape, tuple) else (shape,)
+        if not dims or len(dims) > 2 or any(type(d) is not int or d < 1 for d in dims):
+            raise ValueError(f"layout {name}: slot {key} must be a positive int or (rows, cols), got {shape!r}")
+        offsets.append(i)
+        i += math.prod(dims)
+    layout = namedtuple(f"{name.title().replace(' ', '')}Slots", [*shapes, "size"])(*offsets, i)
+    _SHAPES[layout] = dict(shapes)
+    return layout
+
+
+_SHAPES: dict = {}  # layout -> {slot: shape}, for ``views`` and the layout tests
+
+
+def shapes(layout) -> dict:
+    """{slot: its size or (rows, cols)} of a layout made by ``slots``."""
+    return dict(_SHAPES[layout])
+
+
+def views(layout, vec: np.ndarray) -> dict[str, np.ndarray]:
+    """The slots of ``vec`` (a float vector of ``layout.size``) as arrays sharing its memory."""
+    if vec.shape != (layout.size,):
+        raise ValueError(f"a vector of {layout.size} floats is needed for this layout, got shape {vec.shape}")
+    out = {}
+    for key, shape in _SHAPES[layout].items():
+        i = getattr(layout, key)
+        dims = shape if isinstance(shape, tuple) else (shape,)
+        out[key] = vec[i : i + math.prod(dims)].reshape(dims)
+    return out

@@ -364,7 +364,7 @@ def test_compiled_tick_flies_as_the_steps_one_by_one(monkeypatch, index):
 
     scenario = throw_for_index("outdoor", 0, index)
     fast = run_throw(scenario, seed=index, duration=2.5, record=True)
-    monkeypatch.setattr(OnboardStack, "_compiled", False)
+    monkeypatch.setattr(OnboardStack, "compiled_tick", False)
     steps = run_throw(scenario, seed=index, duration=2.5, record=True)
     assert 3 in fast.t_stage  # the comparison covers stages 0-3 and their transitions
     assert fast.events == steps.events

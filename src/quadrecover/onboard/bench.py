@@ -68,30 +68,14 @@ def _tick_bench(name: str, stage: int, gyro, acc, n: int, note: str) -> BenchRes
 
 
 def _kernel_bench(stack: OnboardStack, t: float, n: int) -> BenchResult:
-    """tick.stack_tick alone, called from Python (what update_imu spends beyond its wrapper;
-    the compiled flight loop calls it without the call overhead)."""
-    att, lau, hf, sup = stack.attitude, stack.launch, stack.height, stack.supervisor
-    args = (
-        stack._S,
-        stack._ks,
-        stack._law,
-        att.st,
-        att.pp,
-        lau.st,
-        lau.buf,
-        lau.pp,
-        hf.st,
-        hf.pp,
-        sup.st,
-        sup.pp,
-        sup.tr,
-        stack._ev,
-    )
+    """tick.stack_tick alone on the stack's vector, called from Python (what update_imu
+    spends beyond its wrapper; the compiled flight loop calls it without the call overhead)."""
+    b = stack.kernel
     clock = [t]
 
     def tick():
         clock[0] += IMU_DT
-        tk.stack_tick(*args, clock[0], 0.001, -0.002, 0.0005, 0.02, -0.01, G)
+        tk.stack_tick(b, clock[0], 0.001, -0.002, 0.0005, 0.02, -0.01, G)
 
     res = time_per_call("on-board tick, stage 3, the compiled kernel alone (tick.stack_tick)", tick, n)
     return BenchResult(res.name, res.median, res.p90, res.unit, res.n, f"in stage {int(stack.stage)}")

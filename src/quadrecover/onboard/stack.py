@@ -63,14 +63,15 @@ import numpy as np
 
 from ..config import ConfigError, check_nonnegative, check_range, from_mapping, load_yaml
 from ..messages import FlipCommand, ImageFrame, ImuSample, MoveCommand, RangeSample, RotorCommand
+from ..statevec import views
 from ..vehicle import VehicleParams
 from . import tick as tk
 from .control import _quat
 from .control.allocation import Mixer
+from .control.law import LAW, Refs, law_params
 from .control.law import PHASES as _PHASES
-from .control.law import control_law, law_params
 from .control.params import CONTROL_YAML, ControlParams
-from .estimation.attitude import A_B, A_Q, A_W, AttitudeEstimator, AttitudeParams
+from .estimation.attitude import A_Q, AttitudeEstimator, AttitudeParams
 from .estimation.height import HeightFilter, HeightParams
 from .estimation.params import DEFAULT_PATH as ESTIMATION_YAML
 from .mission import Flip, MissionParams, load_mission_data, mission_params
@@ -78,8 +79,6 @@ from .recovery.launch import FIRED_BY, LaunchDetector, LaunchParams
 from .recovery.supervisor import STAGE_GAIN_MASKS, Stage, Supervisor, SupervisorParams
 
 NAN = math.nan
-assert (A_Q, A_W, A_B) == (0, 6, 9)  # _imu_attitude reads q, the raw gyro and the bias in one slice
-_A_END = A_B + 3
 _ZERO3 = (0.0, 0.0, 0.0)
 _NAN3 = (NAN, NAN, NAN)
 
@@ -249,7 +248,7 @@ class OnboardStack:
 
     # tick.stack_tick whenever it can (no vision, no flip in flight); a test sets it False to
     # check that the steps one by one give the same flight
-    _compiled = True
+    compiled_tick = True
 
     def __init__(
         self, vehicle: VehicleParams, config: OnboardConfig, vision: VisionEstimate | None = None
@@ -257,7 +256,6 @@ class OnboardStack:
         self.vehicle = vehicle
         self.config = config
         self.vision = vision
-        self._idle = (vehicle.thrust_min,) * 4
         self.attitude = AttitudeEstimator(config.attitude)
         self.height = HeightFilter(config.height)
         # (29)'s |c_idle| is the vehicle's own idle thrust, not a second copy in estimation.yaml
@@ -266,13 +264,12 @@ class OnboardStack:
         st = config.stack
         # stage 2 brakes on the dead-reckoned velocity until the height filter's first reading
         self._vz_stand_in = st.height_init_velocity == "imu"
-        self._ks = np.zeros(tk.KS_SIZE)  # tick.py's parameters
-        self._ks[tk.KS_SETTLE] = config.supervisor.height_settle_time
-        self._ks[tk.KS_VZ_STAND_IN] = float(self._vz_stand_in)
-        self._ks[tk.KS_MIN_REF_HEIGHT] = st.min_reference_height
-        self._S = tk.new_stack_state()  # what the stack remembers between ticks (tick.py, S_*)
-        self._ev = tk.new_event_buffer()
-        self._law = law_params(
+        ks = np.zeros(tk.KS_SIZE)  # tick.py's parameters
+        ks[tk.KS_SETTLE] = config.supervisor.height_settle_time
+        ks[tk.KS_VZ_STAND_IN] = float(self._vz_stand_in)
+        ks[tk.KS_MIN_REF_HEIGHT] = st.min_reference_height
+        ks[tk.KS_IDLE] = vehicle.thrust_min
+        law = law_params(
             config.control,
             Mixer.of(vehicle, config.control.allocation),  # saturation option (allocation.py)
             vehicle.inertia,
@@ -283,6 +280,19 @@ class OnboardStack:
             spin_lead_time=st.spin_lead_time,
             flip_thrust=config.mission.flip.thrust,
         )
+        # everything the compiled tick reads and writes: one vector (tick.STACK); the
+        # estimators keep their vectors as views of it, with the values they were built with
+        self.kernel = np.zeros(tk.STACK.size)
+        v = views(tk.STACK, self.kernel)
+        v["ks"][:], v["k"][:] = ks, law
+        owned = {"att": "attitude.st", "att_p": "attitude.pp", "lau": "launch.st", "lau_buf": "launch.buf"}
+        owned |= {"lau_p": "launch.pp", "hgt": "height.st", "hgt_p": "height.pp"}
+        owned |= {"sup": "supervisor.st", "sup_p": "supervisor.pp", "tr": "supervisor.tr"}
+        for slot, path in owned.items():
+            obj, name = path.split(".")
+            v[slot][...] = getattr(getattr(self, obj), name)
+            setattr(getattr(self, obj), name, v[slot])
+        self._S, self._ev, self._cmd_now = v["S"], v["ev"], v["cmd"]
         self.reset()
 
     # ---- state -------------------------------------------------------------------------
@@ -296,7 +306,8 @@ class OnboardStack:
         if self.vision is not None:
             self.vision.reset()
         self._S[:] = tk.new_stack_state()
-        self._cmd = RotorCommand(0.0, np.array(self._idle))
+        self._cmd_now[:] = self.vehicle.thrust_min
+        self._cmd = RotorCommand(0.0, self._cmd_now.copy())
         self._move = None  # (t0, start p, unit direction, distance): a commanded move in flight
         self._flip: Flip | None = None  # a commanded flip in progress
         self._push = None  # (stage-3 entry time, number) of the last parallax push
@@ -326,6 +337,19 @@ class OnboardStack:
     @property
     def stage(self) -> Stage:
         return self.supervisor.stage
+
+    @property
+    def flies_compiled(self) -> bool:
+        """Whether a tick is one compiled call (``tick.stack_imu``): no vision, no flip in
+        flight. Then a compiled flight loop may run the stack on ``kernel`` by itself, and
+        calls ``after_compiled_flight`` when it hands back."""
+        return self.vision is None and self._flip is None and self.compiled_tick
+
+    def after_compiled_flight(self) -> None:
+        """Take back from a compiled flight loop: its events into the log, its last rotor command."""
+        self._cmd = RotorCommand(self.t, self._cmd_now.copy())
+        if self._S[tk.S_N_EV]:
+            self._drain_events()
 
     @property
     def events(self) -> list[tuple[float, str, str]]:
@@ -389,16 +413,7 @@ class OnboardStack:
     def update_range(self, sample: RangeSample) -> None:
         """Range reading along body −z: height-filter update (28), or its start (tick.range_tick)."""
         try:
-            code = tk.range_tick(
-                self._S,
-                self._ks,
-                self.height.st,
-                self.height.pp,
-                self.supervisor.st,
-                self._ev,
-                float(sample.t),
-                float(sample.distance),
-            )
+            code = tk.range_tick(self.kernel, float(sample.t), float(sample.distance))
             if code == tk.RANGE_STARTED:
                 self._drain_events()
             elif code >= tk.RANGE_ACCEPTED:
@@ -410,7 +425,7 @@ class OnboardStack:
 
     def update_image(self, frame: ImageFrame) -> None:
         """Camera frame: to the visual-inertial estimate in stages 3–5, with the height hint."""
-        if self.vision is None or self.supervisor._s < 3:
+        if self.vision is None or self.supervisor.stage_index < 3:
             return
         try:
             self.vision.update_image(frame, self.height.z if self.height.initialized else NAN)
@@ -425,7 +440,7 @@ class OnboardStack:
         in progress; a move needs stage 5 (a locked position and heading)."""
         t = getattr(cmd, "t", self.t)
         try:
-            s = self.supervisor._s
+            s = self.supervisor.stage_index
             if isinstance(cmd, FlipCommand):
                 if s < 3 or self._flip is not None:
                     return self._reject(t, f"flip: needs stage 3-5 and no flip in progress (stage {s})")
@@ -480,7 +495,7 @@ class OnboardStack:
         except (AttributeError, TypeError, ValueError):
             ok = False
         if not (ok and tk.imu_sample_ok(self._S, t, *gyro, *acc)):  # malformed, NaN/inf or out of order
-            tk.drop_imu_sample(self._S, self._ev, t if isinstance(t, float) else NAN)
+            tk.drop_imu_sample(self.kernel, t if isinstance(t, float) else NAN)
             self._drain_events()
             return self._cmd
         try:
@@ -496,55 +511,24 @@ class OnboardStack:
 
     # ---- the tick -----------------------------------------------------------------------
 
-    def _imu_attitude(self) -> tuple[tuple[float, float, float, float], tuple[float, float, float]]:
-        """q̂_WB and ω̂_B (bias-corrected gyro) of the IMU estimator as float tuples, read from
-        its state vector at once (estimation/attitude.py, layout A_Q, A_W, A_B)."""
-        qw, qx, qy, qz, _, _, wx, wy, wz, bx, by, bz = self.attitude.st[:_A_END].tolist()
-        return (qw, qx, qy, qz), (wx - bx, wy - by, wz - bz)
-
     def _tick(self, t: float, gyro, acc, sample: ImuSample) -> RotorCommand:
         gx, gy, gz = gyro
         ax, ay, az = acc
-        att, lau, hf, sup, S = self.attitude, self.launch, self.height, self.supervisor, self._S
+        sk, sup, S = self.kernel, self.supervisor, self._S
         vision = self.vision
-        if vision is None and self._flip is None and self._compiled:  # tick.py's steps 1, 3, 5 at once
-            code, n_ev = tk.stack_tick(
-                S,
-                self._ks,
-                self._law,
-                att.st,
-                att.pp,
-                lau.st,
-                lau.buf,
-                lau.pp,
-                hf.st,
-                hf.pp,
-                sup.st,
-                sup.pp,
-                sup.tr,
-                self._ev,
-                t,
-                gx,
-                gy,
-                gz,
-                ax,
-                ay,
-                az,
-            )
-            if n_ev:
+        if vision is None and self._flip is None and self.compiled_tick:  # tick.py's steps 1, 3, 5 at once
+            code = tk.stack_tick(sk, t, gx, gy, gz, ax, ay, az)
+            if S[tk.S_N_EV]:
                 self._drain_events()
             return self._command_of(t, code)
 
         # ---- with vision or a flip: the steps one by one (tick.py), with Python in between
-        launched_now, dt = tk.tick_estimate(
-            S, att.st, att.pp, lau.st, lau.buf, lau.pp, self._ev, t, gx, gy, gz, ax, ay, az
-        )
+        launched_now, dt, q_imu, omega = tk.tick_estimate(sk, t, gx, gy, gz, ax, ay, az)
         if launched_now:
             self._drain_events()  # the launch event; vision restarts
         if vision is not None:
             vision.update_imu(sample)
-        stage = sup._s  # int: 0 IDLE .. 5 POSITION
-        q_imu, omega = self._imu_attitude()
+        stage = sup.stage_index  # int: 0 IDLE .. 5 POSITION
         q = q_imu
         if stage >= 4 and vision is not None:
             q = self._vision_attitude() or q_imu
@@ -574,44 +558,17 @@ class OnboardStack:
                 v_xy = math.sqrt(v_W[0] * v_W[0] + v_W[1] * v_W[1])
             if ready and not diverged and stage >= 3:  # a 4 → 5 lock may take it in this tick
                 p_vision = _finite3(vision.p_W)
-        new_stage, c, tilt = tk.tick_supervise(
-            S,
-            self._ks,
-            hf.st,
-            hf.pp,
-            sup.st,
-            sup.pp,
-            sup.tr,
-            self._ev,
-            att.st,
-            lau.st,
-            t,
-            dt,
-            q,
-            omega,
-            ax,
-            ay,
-            az,
-            self._flip is not None,
-            ready,
-            diverged,
-            v_xy,
-            p_vision or _NAN3,
-            p_vision is not None,
-        )
+        readings = tk.Readings(self._flip is not None, ready, diverged, v_xy, p_vision or _NAN3, p_vision is not None)
+        new_stage, c, tilt = tk.tick_supervise(sk, t, dt, q, omega, acc, readings)
         if S[tk.S_N_EV]:
             self._drain_events()
         if new_stage != stage:
             stage = new_stage
             q = (self._vision_attitude() or q_imu) if (stage >= 4 and vision is not None) else q_imu
-        S[tk.S_Q : tk.S_Q + 4] = q
-        if stage == 0:
-            return self._command_of(t, tk.TICK_IDLE)
-
         # ---- the arguments of (8): the height filter's, and vision's where it has them
-        use_pd, r_ref, r_hat, v_ref, v_hat, a_ref = tk.height_references(S, self._ks, hf.st, stage)
-        if use_pd and vision is not None:
-            use_vision = stage >= 4
+        refs = tk.height_references(sk, stage)
+        if refs.use_pd and vision is not None and stage >= 3:
+            r_ref, r_hat, v_ref, v_hat, a_ref = refs.r_ref, refs.r_hat, refs.v_ref, refs.v_hat, refs.a_ref
             if stage == 5:
                 r_hat = _finite3(vision.p_W) or (NAN, NAN, r_hat[2])
                 r_ref = self._p_ref
@@ -623,44 +580,22 @@ class OnboardStack:
                         self._event(
                             t, "move_done", f"p_ref ({r_ref[0]:.3f}, {r_ref[1]:.3f}, {r_ref[2]:.3f}) m"
                         )
-            if use_vision and v_W is not None:
+            if stage >= 4 and v_W is not None:
                 v_hat = v_W
             if stage == 3:
                 a_ref = self._parallax(t, q)
-        if use_pd:
-            S[tk.S_Z], S[tk.S_Z_DOT] = r_hat[2], v_hat[2]
+            refs = Refs(True, r_ref, r_hat, v_ref, v_hat, a_ref)
 
         # ---- (8)–(9), attitude (10)–(20), body rates (21), allocation (6)–(7), compiled
         w_flip = flip.rate_command() if phase == "rotate" else _NAN3
-        out = control_law(
-            self._law,
-            stage,
-            _PHASES[phase],
-            q,
-            omega,
-            c,
-            tilt,
-            float(S[tk.S_VZ_DR]),
-            use_pd,
-            r_ref,
-            r_hat,
-            v_ref,
-            v_hat,
-            a_ref,
-            float(S[tk.S_PSI_REF]),
-            w_flip,
-        )
-        return self._command_of(t, tk.store_law(S, out))
+        return self._command_of(t, tk.tick_control(sk, t, stage, _PHASES[phase], q, omega, c, tilt, refs, w_flip))
 
     def _command_of(self, t: float, code: int) -> RotorCommand:
-        """The rotor command of a tick from what the kernels left in the state vector."""
-        if code == tk.TICK_THRUSTS:
-            self._cmd = RotorCommand(t, self._S[tk.S_LAW : tk.S_LAW + 4].copy())
-        elif code == tk.TICK_IDLE:  # IDLE: rotors at idle until launch
-            self._cmd = RotorCommand(t, np.array(self._idle))
-        else:  # keep the previous command
-            tk.nonfinite_event(self._S, self._ev, t)
+        """The rotor command of a tick (``tick.stack_command`` has set it in the kernel)."""
+        if code == tk.TICK_NONFINITE:  # the last command is kept; the kernel logged why
             self._drain_events()
+        else:
+            self._cmd = RotorCommand(t, self._cmd_now.copy())
         return self._cmd
 
     def _parallax(self, t: float, q) -> tuple[float, float, float]:
@@ -712,10 +647,9 @@ class OnboardStack:
         sup = self.supervisor
         S = self._S.tolist()  # layout tick.S_*
         q = S[tk.S_Q : tk.S_Q + 4]
-        qi, _ = self._imu_attitude()
+        qi = self.attitude.st[A_Q : A_Q + 4].tolist()
         hf = self.height
-        # control_law: f1..f4, c applied, rp_scale, yaw_scale, a_des, c_des, ω_des, τ_des
-        law = S[tk.S_LAW : tk.S_LAW + 17]
+        law = S[tk.S_LAW : tk.S_LAW + LAW.size]  # control.law.LawOutput
         f = self._cmd.thrusts.tolist()
         p_ref = S[tk.S_P_REF : tk.S_P_REF + 3]
         v = self.vision
@@ -725,7 +659,7 @@ class OnboardStack:
             try:
                 if v.ready:
                     ready = 1.0
-                    if sup._s >= 3:
+                    if sup.stage_index >= 3:
                         vp = _finite3(v.p_W) or _NAN3
                         vv = _finite3(v.v_W) or _NAN3
             except Exception:
@@ -733,7 +667,7 @@ class OnboardStack:
         t = self.t
         return {
             "t": t,
-            "stage": float(sup._s),
+            "stage": float(sup.stage_index),
             "time_in_stage": t - sup.t_entry,
             "launched": 1.0 if self.launch.launched else 0.0,
             "q_w": q[0],
@@ -761,23 +695,23 @@ class OnboardStack:
             "vis_v_x": vv[0],
             "vis_v_y": vv[1],
             "vis_v_z": vv[2],
-            "a_des_x": law[7],
-            "a_des_y": law[8],
-            "a_des_z": law[9],
-            "c_des": law[10],
-            "omega_des_x": law[11],
-            "omega_des_y": law[12],
-            "omega_des_z": law[13],
-            "tau_x": law[14],
-            "tau_y": law[15],
-            "tau_z": law[16],
+            "a_des_x": law[LAW.a_des],
+            "a_des_y": law[LAW.a_des + 1],
+            "a_des_z": law[LAW.a_des + 2],
+            "c_des": law[LAW.c_des],
+            "omega_des_x": law[LAW.omega_des],
+            "omega_des_y": law[LAW.omega_des + 1],
+            "omega_des_z": law[LAW.omega_des + 2],
+            "tau_x": law[LAW.tau],
+            "tau_y": law[LAW.tau + 1],
+            "tau_z": law[LAW.tau + 2],
             "f1": f[0],
             "f2": f[1],
             "f3": f[2],
             "f4": f[3],
-            "c_applied": law[4],
-            "rp_scale": law[5],
-            "yaw_scale": law[6],
+            "c_applied": law[LAW.c_applied],
+            "rp_scale": law[LAW.rp_scale],
+            "yaw_scale": law[LAW.yaw_scale],
             "n_imu_dropped": S[tk.S_N_BAD_IMU],
             "n_range_rejected": S[tk.S_N_BAD_RANGE],
         }

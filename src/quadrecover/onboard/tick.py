@@ -23,37 +23,59 @@ rows of the buffer ``ev`` (codes ``EV_*``), which the stack turns into its event
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
 
+from ..statevec import slots
 from ..vehicle import G
 from .control._quat import heading
-from .control.law import PHASE_NONE, control_law
+from .control.law import K_SIZE, LAW, PHASE_NONE, Refs, control_law
 from .estimation import attitude as att
 from .estimation import height as hgt
 from .recovery import launch as lch
-from .recovery.supervisor import SUP_STAGE, TR_ROWS, supervisor_update
+from .recovery.supervisor import SP_SIZE, SUP_SIZE, SUP_STAGE, TR_ROWS, TR_SIZE, supervisor_update
 
-# ---- the stack's state vector
-S_T = 0  # s, last accepted IMU sample (NaN before the first)
-S_T_LAUNCH = 1  # s, launch detected at (NaN before)
-S_HEIGHT_PENDING = 2  # stage 2 entered, the height filter waits for a usable range reading
-S_VZ_DR = 3  # m/s, vertical velocity dead-reckoned from the IMU (height-filter start)
-S_Z_REF = 4  # m, reference height (stage 3 on)
-S_P_REF = 5  # 3: m, locked position (stage 5)
-S_PSI_REF = 8  # rad, locked heading (stage 5); NaN = heading free
-S_Q = 9  # 4: the attitude the controllers used on the last tick
-S_Z, S_Z_DOT = 13, 14  # m, m/s: the height estimates (8) used on the last tick
-S_LAW = 15  # 17: control_law's last result (f1..f4, c, rp_scale, yaw_scale, a_des, c_des, ω_des, τ)
-S_N_EV = 32  # rows of ev in use
-S_N_BAD_RANGE = 33  # range readings the height filter rejected
-S_N_BAD_IMU = 34  # IMU samples dropped (non-finite or out of order)
-S_SIZE = 35
+# ---- the stack's state vector (its slots are added here only; docs/ARCHITECTURE.md)
+(
+    S_T,  # s, last accepted IMU sample (NaN before the first)
+    S_T_LAUNCH,  # s, launch detected at (NaN before)
+    S_HEIGHT_PENDING,  # stage 2 entered, the height filter waits for a usable range reading
+    S_VZ_DR,  # m/s, vertical velocity dead-reckoned from the IMU (height-filter start)
+    S_Z_REF,  # m, reference height (stage 3 on)
+    S_P_REF,  # 3: m, locked position (stage 5)
+    S_PSI_REF,  # rad, locked heading (stage 5); NaN = heading free
+    S_Q,  # 4: the attitude the controllers used on the last tick
+    S_Z,  # m: the height estimate (8) used on the last tick
+    S_Z_DOT,  # m/s: the vertical velocity estimate (8) used on the last tick
+    S_LAW,  # control_law's last result (layout control.law.LAW)
+    S_N_EV,  # rows of ev in use
+    S_N_BAD_RANGE,  # range readings the height filter rejected
+    S_N_BAD_IMU,  # IMU samples dropped (non-finite or out of order)
+    S_SIZE,
+) = slots(
+    "stack state",
+    t=1,
+    t_launch=1,
+    height_pending=1,
+    vz_dr=1,
+    z_ref=1,
+    p_ref=3,
+    psi_ref=1,
+    q=4,
+    z=1,
+    z_dot=1,
+    law=LAW.size,
+    n_ev=1,
+    n_bad_range=1,
+    n_bad_imu=1,
+)
 
 # ---- its parameters (besides the law's gain vector)
-KS_SETTLE, KS_VZ_STAND_IN, KS_MIN_REF_HEIGHT = 0, 1, 2
-KS_SIZE = 3
+KS_SETTLE, KS_VZ_STAND_IN, KS_MIN_REF_HEIGHT, KS_IDLE, KS_SIZE = slots(
+    "stack parameters", settle=1, vz_stand_in=1, min_ref_height=1, idle=1
+)
 
 # ---- the event buffer: rows [code, t, a, b, c, d, e, f]
 EV_STAGE = 1  # columns 1..6: a row of the supervisor's transitions buffer (TR_*)
@@ -68,8 +90,62 @@ EV_IMU_DROPPED = 9  # an IMU sample was dropped (logged the first time and every
 EV_NONFINITE = 10  # the law gave non-finite thrusts (a..d), the last command is kept
 EV_ROWS = 32
 
-# what stack_tick returns first
+# what stack_tick returns
 TICK_IDLE, TICK_THRUSTS, TICK_NONFINITE = 0, 1, 2
+
+# The stack's compiled state, one float vector (``OnboardStack.kernel``, layout ``STACK``):
+# its state vector S (S_*), its parameters ks (KS_*) and the law's gains k (control.law.K_*),
+# each estimator's state and parameter vectors (attitude, launch with its ring buffers,
+# height, supervisor with its transitions buffer), the event buffer ev (EV_*) and the rotor
+# command now (N, 4). The kernels below take the vector; ``stack_parts`` gives its slots.
+STACK = slots(
+    "stack kernel",
+    S=S_SIZE,
+    ks=KS_SIZE,
+    k=K_SIZE,
+    att=att.A_SIZE,
+    att_p=att.P_SIZE,
+    lau=lch.L_SIZE,
+    lau_buf=(4, lch.BUFFER),
+    lau_p=lch.P_SIZE,
+    hgt=hgt.H_SIZE,
+    hgt_p=hgt.P_SIZE,
+    sup=SUP_SIZE,
+    sup_p=SP_SIZE,
+    tr=(TR_ROWS, TR_SIZE),
+    ev=(EV_ROWS, 8),
+    cmd=4,
+)
+StackKernel = namedtuple("StackKernel", [f for f in STACK._fields if f != "size"])
+
+
+@njit(cache=True)
+def stack_parts(b):
+    """The slots of a stack vector as arrays (layout ``STACK``)."""
+    L = STACK
+    return StackKernel(
+        b[L.S : L.S + S_SIZE],
+        b[L.ks : L.ks + KS_SIZE],
+        b[L.k : L.k + K_SIZE],
+        b[L.att : L.att + att.A_SIZE],
+        b[L.att_p : L.att_p + att.P_SIZE],
+        b[L.lau : L.lau + lch.L_SIZE],
+        b[L.lau_buf : L.lau_buf + 4 * lch.BUFFER].reshape((4, lch.BUFFER)),
+        b[L.lau_p : L.lau_p + lch.P_SIZE],
+        b[L.hgt : L.hgt + hgt.H_SIZE],
+        b[L.hgt_p : L.hgt_p + hgt.P_SIZE],
+        b[L.sup : L.sup + SUP_SIZE],
+        b[L.sup_p : L.sup_p + SP_SIZE],
+        b[L.tr : L.tr + TR_ROWS * TR_SIZE].reshape((TR_ROWS, TR_SIZE)),
+        b[L.ev : L.ev + EV_ROWS * 8].reshape((EV_ROWS, 8)),
+        b[L.cmd : L.cmd + 4],
+    )
+
+
+# What the supervisor needs from outside the estimators on a tick: a commanded flip is flying,
+# and the vision readings of ``recovery.supervisor.Observation`` (p: the fused position a 4→5
+# lock takes, if p_ok).
+Readings = namedtuple("Readings", "manoeuvre vision_ready vision_diverged v_xy p p_ok")
 
 
 def new_stack_state() -> np.ndarray:
@@ -97,66 +173,47 @@ def _event(S, ev, code, t, a, b, c, d):
 
 
 @njit(cache=True)
-def tick_estimate(S, a_st, a_pp, l_st, l_buf, l_pp, ev, t, gx, gy, gz, ax, ay, az):
-    """Step 1: (22)–(26), then (29) until launch. Returns (launched on this tick, Δt since the last tick)."""
+def _estimate(sk, t, gx, gy, gz, ax, ay, az):
+    """Step 1: (22)–(26), then (29) until launch. Returns (launched on this tick, Δt since the
+    last tick, the IMU estimator's q̂_WB and ω̂_B: its bias-corrected body rates)."""
+    S, a_st, l_st = sk.S, sk.att, sk.lau
     t_prev = S[S_T]
     dt = t - t_prev if t_prev == t_prev else 0.0
     S[S_T] = t
-    att.attitude_update(a_st, a_pp, t, gx, gy, gz, ax, ay, az)
-    if l_st[lch.L_LAUNCHED] == 0.0 and lch.launch_update(l_st, l_buf, l_pp, t, gx, gy, gz, ax, ay, az):
+    att.attitude_update(a_st, sk.att_p, t, gx, gy, gz, ax, ay, az)
+    if l_st[lch.L_LAUNCHED] == 0.0 and lch.launch_update(l_st, sk.lau_buf, sk.lau_p, t, gx, gy, gz, ax, ay, az):
         a_st[att.A_IN_FLIGHT] = 1.0
         S[S_T_LAUNCH] = t
-        _event(
-            S, ev, EV_LAUNCH, t, l_st[lch.L_FIRED_BY], l_st[lch.L_LAST_MEAN], l_st[lch.L_LAST_FAST_MEAN], 0.0
-        )
-        return True, dt
-    return False, dt
+        fired, mean, fast = l_st[lch.L_FIRED_BY], l_st[lch.L_LAST_MEAN], l_st[lch.L_LAST_FAST_MEAN]
+        _event(S, sk.ev, EV_LAUNCH, t, fired, mean, fast, 0.0)
+        launched = True
+    else:
+        launched = False
+    a, q, w, b = a_st, att.A_Q, att.A_W, att.A_B
+    q_hat = (a[q], a[q + 1], a[q + 2], a[q + 3])
+    return launched, dt, q_hat, (a[w] - a[b], a[w + 1] - a[b + 1], a[w + 2] - a[b + 2])
 
 
 @njit(cache=True)
-def tick_supervise(
-    S,
-    ks,
-    h_st,
-    h_pp,
-    s_st,
-    s_pp,
-    tr,
-    ev,
-    a_st,
-    l_st,
-    t,
-    dt,
-    q,
-    omega,
-    ax,
-    ay,
-    az,
-    manoeuvre,
-    vision_ready,
-    vision_diverged,
-    v_xy,
-    p_vision,
-    p_vision_ok,
-):
+def _supervise(sk, t, dt, q, omega, acc, rd):
     """Step 3: (27) (or dead reckoning), the supervisor and the entry actions.
 
     ``q``: the attitude in use (the IMU estimator's, or vision's in stages 4–5); ``omega``:
-    the bias-corrected body rates; ``manoeuvre``: a commanded flip is flying;
-    ``vision_*``, ``v_xy``: the vision readings of ``Observation``; ``p_vision``: the fused
-    position the 4→5 lock takes (if ``p_vision_ok``). Returns (stage, cos tilt, tilt) of ``q``."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    launched = l_st[lch.L_LAUNCHED] != 0.0
-    a_z = 2.0 * (x * z - w * y) * ax + 2.0 * (y * z + w * x) * ay + (1.0 - 2.0 * (x * x + y * y)) * az - G
+    the bias-corrected body rates; ``acc``: the accelerometer sample; ``rd``: ``Readings``.
+    Returns (stage, cos tilt, tilt) of ``q``."""
+    S, ks, h_st, s_st, tr, ev = sk.S, sk.ks, sk.hgt, sk.sup, sk.tr, sk.ev
+    launched = sk.lau[lch.L_LAUNCHED] != 0.0
+    a_z = hgt.vertical_acceleration(q, acc[0], acc[1], acc[2], G)  # z̃_imu of (27)
     if h_st[hgt.H_INIT] != 0.0:
-        hgt.height_predict(h_st, h_pp, a_z, dt)  # (27) with z̃_imu = (q ⊙ ã)_z − g
+        hgt.height_predict(h_st, sk.hgt_p, a_z, dt)  # (27)
         S[S_VZ_DR] = h_st[hgt.H_Z_DOT]
-    elif not launched and a_st[att.A_LAST_CORRECTED] != 0.0:
+    elif not launched and sk.att[att.A_LAST_CORRECTED] != 0.0:
         S[S_VZ_DR] = 0.0  # still in the hand (the estimator's rest gate passed)
     else:
         S[S_VZ_DR] += a_z * dt  # dead reckoning through the push and stage 1
 
     # ---- supervisor (Sec. III-B)
+    x, y = q[1], q[2]
     c = 1.0 - 2.0 * (x * x + y * y)  # cos tilt
     tilt = math.acos(1.0 if c > 1.0 else (-1.0 if c < -1.0 else c))
     omega_xy = math.sqrt(omega[0] * omega[0] + omega[1] * omega[1])
@@ -164,19 +221,19 @@ def tick_supervise(
     height_ok = h_init and t - h_st[hgt.H_T_INIT] >= ks[KS_SETTLE]
     n = supervisor_update(
         s_st,
-        s_pp,
+        sk.sup_p,
         tr,
         t,
         launched,
-        a_st[att.A_INIT] != 0.0,
+        sk.att[att.A_INIT] != 0.0,
         tilt,
         omega_xy,
         height_ok,
         h_st[hgt.H_Z_DOT],
-        vision_ready,
-        vision_diverged,
-        v_xy,
-        manoeuvre,
+        rd.vision_ready,
+        rd.vision_diverged,
+        rd.v_xy,
+        rd.manoeuvre,
     )
     for i in range(n):  # entry actions, in order, each after its stage event
         _event(S, ev, EV_STAGE, tr[i, 0], tr[i, 1], tr[i, 2], tr[i, 3], tr[i, 4])
@@ -202,8 +259,8 @@ def tick_supervise(
             S[S_PSI_REF] = math.nan
             _event(S, ev, EV_REFERENCE_HEIGHT, t_i, S[S_Z_REF], 0.0, 0.0, 0.0)
         elif new == 5:  # lock the fused position and the heading of the attitude in use
-            if p_vision_ok:
-                px, py, pz = p_vision[0], p_vision[1], p_vision[2]
+            if rd.p_ok:
+                px, py, pz = rd.p[0], rd.p[1], rd.p[2]
             else:  # cannot happen with a ready estimate; keep height control then
                 px, py, pz = math.nan, math.nan, S[S_Z]
             psi = heading((S[S_Q], S[S_Q + 1], S[S_Q + 2], S[S_Q + 3]))
@@ -221,18 +278,13 @@ def imu_sample_ok(S, t, gx, gy, gz, ax, ay, az):
 
 
 @njit(cache=True)
-def drop_imu_sample(S, ev, t):
+def _drop(sk, t):
     """Count a dropped IMU sample; log the first one and every 500th (the last command stays)."""
+    S = sk.S
     S[S_N_BAD_IMU] += 1.0
     n = S[S_N_BAD_IMU]
     if n == 1.0 or n % 500.0 == 0.0:
-        _event(S, ev, EV_IMU_DROPPED, t if t == t else S[S_T], n, 0.0, 0.0, 0.0)
-
-
-@njit(cache=True)
-def nonfinite_event(S, ev, t):
-    """Log the non-finite thrusts the law left in S (the caller keeps the last command)."""
-    _event(S, ev, EV_NONFINITE, t, S[S_LAW], S[S_LAW + 1], S[S_LAW + 2], S[S_LAW + 3])
+        _event(S, sk.ev, EV_IMU_DROPPED, t if t == t else S[S_T], n, 0.0, 0.0, 0.0)
 
 
 # what range_tick returns
@@ -240,21 +292,22 @@ RANGE_IGNORED, RANGE_STARTED, RANGE_UNUSABLE, RANGE_ACCEPTED, RANGE_REJECTED = r
 
 
 @njit(cache=True)
-def range_tick(S, ks, h_st, h_pp, s_st, ev, t, distance):
+def _range(sk, t, distance):
     """A range reading along body −z (m, NaN = none) at time t: the height filter's update
     (28), or its start on the first usable reading after stage 2 was entered, with the
     vertical velocity dead-reckoned since the hand (``stack.height_init_velocity`` "imu")."""
-    if s_st[SUP_STAGE] < 2:
+    S, h_st, h_pp = sk.S, sk.hgt, sk.hgt_p
+    if sk.sup[SUP_STAGE] < 2:
         return RANGE_IGNORED  # the height filter starts at the 1→2 transition (Sec. III-B 1)
     qx, qy = S[S_Q + 1], S[S_Q + 2]  # the attitude in use (IMU in stages 1–3, vision in 4–5)
     if S[S_HEIGHT_PENDING] != 0.0:
         z = hgt.height_measurement(h_st, h_pp, distance, qx, qy)
         if z != z:
             return RANGE_UNUSABLE
-        z_dot = S[S_VZ_DR] if ks[KS_VZ_STAND_IN] != 0.0 else 0.0
+        z_dot = S[S_VZ_DR] if sk.ks[KS_VZ_STAND_IN] != 0.0 else 0.0
         hgt.height_initialize(h_st, z, t, z_dot if math.isfinite(z_dot) else 0.0)
         S[S_HEIGHT_PENDING] = 0.0
-        _event(S, ev, EV_HEIGHT_INIT, t, h_st[hgt.H_Z], h_st[hgt.H_Z_DOT], 0.0, 0.0)
+        _event(S, sk.ev, EV_HEIGHT_INIT, t, h_st[hgt.H_Z], h_st[hgt.H_Z_DOT], 0.0, 0.0)
         return RANGE_STARTED
     if hgt.height_update(h_st, h_pp, distance, qx, qy):
         return RANGE_ACCEPTED
@@ -263,99 +316,148 @@ def range_tick(S, ks, h_st, h_pp, s_st, ev, t, distance):
 
 
 @njit(cache=True)
-def height_references(S, ks, h_st, stage):
-    """The arguments of (8) from the height filter (stages 2–3, and height in 4–5).
-
-    Returns (use (8), r_ref, r_hat, v_ref, v_hat, a_ref): without (8) (stage 1, or stage 2
-    before the first usable range reading without a stand-in velocity) e_z,des = e_z^W."""
+def _refs(sk, stage):
+    """The arguments of (8) from the height filter (stages 2–3, and height in 4–5), as
+    ``Refs``: without (8) (stage 1, or stage 2 before the first usable range reading without
+    a stand-in velocity) ``use_pd`` is False and e_z,des = e_z^W."""
+    S, h_st = sk.S, sk.hgt
     nan = math.nan
     h_init = h_st[hgt.H_INIT] != 0.0
-    use_pd = stage != 1 and (h_init or (stage == 2 and ks[KS_VZ_STAND_IN] != 0.0))
+    use_pd = stage != 1 and (h_init or (stage == 2 and sk.ks[KS_VZ_STAND_IN] != 0.0))
     if not use_pd:
-        return False, (nan, nan, nan), (nan, nan, nan), (nan, nan, nan), (nan, nan, nan), (nan, nan, nan)
+        none = (nan, nan, nan)
+        return Refs(False, none, none, none, none, none)
     # before the height filter's first reading (stage 2 only): the dead-reckoned velocity
     z_dot = h_st[hgt.H_Z_DOT] if h_init else S[S_VZ_DR]
-    return (
-        True,
-        (nan, nan, S[S_Z_REF]),
-        (nan, nan, h_st[hgt.H_Z]),
-        (0.0, 0.0, 0.0),
-        (nan, nan, z_dot),
-        (0.0, 0.0, 0.0),
-    )
+    zero = (0.0, 0.0, 0.0)
+    return Refs(True, (nan, nan, S[S_Z_REF]), (nan, nan, h_st[hgt.H_Z]), zero, (nan, nan, z_dot), zero)
 
 
 @njit(cache=True)
 def store_law(S, out):
-    for i in range(17):
-        S[S_LAW + i] = out[i]
-    f = out[0] + out[1] + out[2] + out[3]
+    """Keep the law's result in S (layout ``control.law.LAW``); TICK_THRUSTS if its thrusts are finite."""
+    o = S_LAW
+    for i in range(4):
+        S[o + LAW.f + i] = out.f[i]
+    S[o + LAW.c_applied], S[o + LAW.rp_scale], S[o + LAW.yaw_scale] = out.c_applied, out.rp_scale, out.yaw_scale
+    for i in range(3):
+        S[o + LAW.a_des + i] = out.a_des[i]
+        S[o + LAW.omega_des + i] = out.omega_des[i]
+        S[o + LAW.tau + i] = out.tau[i]
+    S[o + LAW.c_des] = out.c_des
+    f = out.f[0] + out.f[1] + out.f[2] + out.f[3]
     return TICK_THRUSTS if f - f == 0.0 else TICK_NONFINITE
 
 
 @njit(cache=True)
-def stack_tick(
-    S, ks, k, a_st, a_pp, l_st, l_buf, l_pp, h_st, h_pp, s_st, s_pp, tr, ev, t, gx, gy, gz, ax, ay, az
-):
+def _command(sk, t, code):
+    """The rotor command after a tick: the law's thrusts, idle before launch, or (non-finite
+    thrusts) the last command kept and the event logged."""
+    S = sk.S
+    if code == TICK_THRUSTS:
+        for i in range(4):
+            sk.cmd[i] = S[S_LAW + LAW.f + i]
+    elif code == TICK_IDLE:
+        sk.cmd[:] = sk.ks[KS_IDLE]
+    else:
+        o = S_LAW + LAW.f
+        _event(S, sk.ev, EV_NONFINITE, t, S[o], S[o + 1], S[o + 2], S[o + 3])
+
+
+NO_READINGS = Readings(False, False, False, math.nan, (math.nan, math.nan, math.nan), False)
+NO_FLIP = (math.nan, math.nan, math.nan)  # the flip's rates, read only while it rotates
+
+
+@njit(cache=True)
+def _tick(sk, t, gx, gy, gz, ax, ay, az):
     """Steps 1, 3 and 5 of the module doc in one call (no vision, no flip in flight).
 
-    Returns (TICK_IDLE: rotors at idle before launch | TICK_THRUSTS: thrusts in S[S_LAW:S_LAW+4] |
-    TICK_NONFINITE: the law gave a non-finite thrust, keep the last command; rows of ev in use)."""
-    nan = math.nan
-    _, dt = tick_estimate(S, a_st, a_pp, l_st, l_buf, l_pp, ev, t, gx, gy, gz, ax, ay, az)
-    q = (a_st[att.A_Q], a_st[att.A_Q + 1], a_st[att.A_Q + 2], a_st[att.A_Q + 3])
-    b = att.A_B
-    omega = (a_st[att.A_W] - a_st[b], a_st[att.A_W + 1] - a_st[b + 1], a_st[att.A_W + 2] - a_st[b + 2])
-    stage, c, tilt = tick_supervise(
-        S,
-        ks,
-        h_st,
-        h_pp,
-        s_st,
-        s_pp,
-        tr,
-        ev,
-        a_st,
-        l_st,
-        t,
-        dt,
-        q,
-        omega,
-        ax,
-        ay,
-        az,
-        False,
-        False,
-        False,
-        nan,
-        (nan, nan, nan),
-        False,
-    )
+    Returns TICK_IDLE (rotors at idle before launch), TICK_THRUSTS (thrusts in the law's slots
+    of S) or TICK_NONFINITE (the law gave a non-finite thrust: keep the last command)."""
+    _, dt, q, omega = _estimate(sk, t, gx, gy, gz, ax, ay, az)
+    stage, c, tilt = _supervise(sk, t, dt, q, omega, (ax, ay, az), NO_READINGS)
+    refs = _refs(sk, stage)
+    return _control(sk, t, stage, PHASE_NONE, q, omega, c, tilt, refs, NO_FLIP)
+
+
+@njit(cache=True)
+def _control(sk, t, stage, phase, q, omega, cos_tilt, tilt, refs, omega_flip):
+    """Step 5: the law (8)–(21) and the allocation (6)–(7) on the attitude in use ``q`` and the
+    references ``refs`` (``Refs``), then the rotor command (``stack_command``); idle in stage 0.
+    Returns TICK_IDLE, TICK_THRUSTS or TICK_NONFINITE (as ``stack_tick``)."""
+    S = sk.S
     S[S_Q], S[S_Q + 1], S[S_Q + 2], S[S_Q + 3] = q
     if stage == 0:
-        return TICK_IDLE, int(S[S_N_EV])
-    use_pd, r_ref, r_hat, v_ref, v_hat, a_ref = height_references(S, ks, h_st, stage)
-    if use_pd:
-        S[S_Z], S[S_Z_DOT] = r_hat[2], v_hat[2]
-    out = control_law(
-        k,
-        stage,
-        PHASE_NONE,
-        q,
-        omega,
-        c,
-        tilt,
-        S[S_VZ_DR],
-        use_pd,
-        r_ref,
-        r_hat,
-        v_ref,
-        v_hat,
-        a_ref,
-        S[S_PSI_REF],
-        (nan, nan, nan),
-    )
-    return store_law(S, out), int(S[S_N_EV])
+        code = TICK_IDLE
+    else:
+        if refs.use_pd:
+            S[S_Z], S[S_Z_DOT] = refs.r_hat[2], refs.v_hat[2]
+        out = control_law(sk.k, stage, phase, q, omega, cos_tilt, tilt, S[S_VZ_DR], refs, S[S_PSI_REF], omega_flip)
+        code = store_law(S, out)
+    _command(sk, t, code)
+    return code
+
+
+@njit(cache=True)
+def _imu(sk, t, gx, gy, gz, ax, ay, az):
+    """One IMU sample through the compiled stack (no vision, no flip in flight): a usable
+    sample ticks it and sets its rotor command; an unusable one is dropped and counted."""
+    if imu_sample_ok(sk.S, t, gx, gy, gz, ax, ay, az):
+        _tick(sk, t, gx, gy, gz, ax, ay, az)
+    else:
+        _drop(sk, t)
+
+
+
+# ---- the kernels the stack's Python face and the compiled flight loop call, on the stack vector
+
+
+@njit(cache=True)
+def stack_imu(b, t, gx, gy, gz, ax, ay, az):
+    """One IMU sample through the compiled stack (``_imu``: no vision, no flip in flight)."""
+    _imu(stack_parts(b), t, gx, gy, gz, ax, ay, az)
+
+
+@njit(cache=True)
+def stack_tick(b, t, gx, gy, gz, ax, ay, az):
+    """Steps 1, 3 and 5 in one call on an accepted sample (``_tick``); returns TICK_*."""
+    return _tick(stack_parts(b), t, gx, gy, gz, ax, ay, az)
+
+
+@njit(cache=True)
+def tick_estimate(b, t, gx, gy, gz, ax, ay, az):
+    """Step 1 (``_estimate``): (launched now, Δt, q̂_WB, ω̂_B)."""
+    return _estimate(stack_parts(b), t, gx, gy, gz, ax, ay, az)
+
+
+@njit(cache=True)
+def tick_supervise(b, t, dt, q, omega, acc, readings):
+    """Step 3 (``_supervise``): (stage, cos tilt, tilt)."""
+    return _supervise(stack_parts(b), t, dt, q, omega, acc, readings)
+
+
+@njit(cache=True)
+def height_references(b, stage):
+    """The height filter's arguments of (8) (``_refs``), as ``Refs``."""
+    return _refs(stack_parts(b), stage)
+
+
+@njit(cache=True)
+def tick_control(b, t, stage, phase, q, omega, cos_tilt, tilt, refs, omega_flip):
+    """Step 5 and the rotor command (``_control``); returns TICK_*."""
+    return _control(stack_parts(b), t, stage, phase, q, omega, cos_tilt, tilt, refs, omega_flip)
+
+
+@njit(cache=True)
+def range_tick(b, t, distance):
+    """A range reading (``_range``); returns RANGE_*."""
+    return _range(stack_parts(b), t, distance)
+
+
+@njit(cache=True)
+def drop_imu_sample(b, t):
+    """Count (and now and then log) a dropped IMU sample (``_drop``)."""
+    _drop(stack_parts(b), t)
 
 
 assert TR_ROWS <= EV_ROWS  # a tick's stage entries fit in the event buffer

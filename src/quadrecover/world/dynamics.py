@@ -42,6 +42,7 @@ import numpy as np
 from numba import njit
 
 from ..config import ConfigError, check_finite, check_nonnegative, check_positive
+from ..statevec import slots
 from ..vehicle import G, VehicleParams
 
 
@@ -101,12 +102,14 @@ K_SIZE = 22
 
 # Layout of the world's simulation vector s: state x, its derivative ẋ (dynamic part, FSAL),
 # actual rotor thrusts f, wind at the step start and end. s[:S_WIND0] is the truth of a step.
-S_X = 0  # 13: p (3), v (3), q (4), ω (3)
-S_D = 13  # 10: v̇ (3), q̇ (4), ω̇ (3) at x, f and the wind at the step end
-S_F = 23  # 4: N, actual rotor thrusts
-S_WIND0 = 27  # 3: m/s, wind held over the step's RK4 stages
-S_WIND1 = 30  # 3: m/s, wind at the step end (for ẋ there)
-S_SIZE = 33
+S_X, S_D, S_F, S_WIND0, S_WIND1, S_SIZE = slots(
+    "simulation vector",
+    x=13,  # p (3), v (3), q (4), ω (3)
+    d=10,  # v̇ (3), q̇ (4), ω̇ (3) at x, f and the wind at the step end
+    f=4,  # N, actual rotor thrusts
+    wind0=3,  # m/s, wind held over the step's RK4 stages
+    wind1=3,  # m/s, wind at the step end (for ẋ there)
+)
 
 
 @dataclass(frozen=True, slots=True)

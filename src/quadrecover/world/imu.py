@@ -35,6 +35,7 @@ from ..config import (
     load_yaml,
 )
 from ..messages import ImuSample
+from ..statevec import slots
 from ..vehicle import G
 from .truth import TruthState
 
@@ -131,16 +132,10 @@ def specific_force(q, a_W, omega, alpha, rx, ry, rz):
 
 
 # Layout of the IMU's state vector: lever arm, biases (true, now), per-sample constants.
-_R, _BG, _BA = 0, 3, 6  # 3 each: m; rad/s; m/s²
-_SG, _SA, _GR, _AR, _RWG, _RWA = (
-    9,
-    10,
-    11,
-    12,
-    13,
-    14,
-)  # σ_g, σ_a, gyro/acc range, random-walk step per sample
-_SIZE = 15
+# (σ_g, σ_a, gyro/acc range, random-walk steps per sample; then the next row of the noise block)
+_R, _BG, _BA, _SG, _SA, _GR, _AR, _RWG, _RWA, _ROW, _SIZE = slots(
+    "imu state", r=3, bg=3, ba=3, sg=1, sa=1, gr=1, ar=1, rwg=1, rwa=1, row=1
+)
 
 
 @njit(cache=True)
@@ -172,8 +167,20 @@ def measure(q, a_W, omega, alpha, st, noise, i, out):
         st[_BA + i] += rwa * n[9 + i]
 
 
+@njit(cache=True)
+def imu_sample(st, noise, q, a_W, omega, alpha, out):
+    """The next sample into out (6: gyro, acc) with the next row of the noise block (``measure``)."""
+    i = int(st[_ROW])
+    measure(q, a_W, omega, alpha, st, noise, i, out)
+    st[_ROW] = i + 1
+
+
 class Imu:
-    """An IMU that remembers its biases; plug into ``World.add_sensor``."""
+    """An IMU that remembers its biases; plug into ``World.add_sensor``.
+
+    ``st`` (layout ``_R`` … ``_ROW``) and ``noise`` (a block of standard normals, refilled in
+    place) are what ``imu_sample`` reads; a world that runs the IMU compiled keeps them in
+    its own vector (``World``)."""
 
     def __init__(self, params: ImuParams):
         self.params = params
@@ -185,41 +192,39 @@ class Imu:
         st[_GR], st[_AR] = params.gyro_range, params.acc_range
         st[_RWG] = params.gyro_bias_random_walk * math.sqrt(dt)  # rad/s per sample
         st[_RWA] = params.acc_bias_random_walk * math.sqrt(dt)  # m/s² per sample
-        self._st = st  # lever arm, biases b_g, b_a (zero until start), constants
-        self._noise = np.empty((0, 12))
-        self._i = 0  # next row of _noise
+        st[_ROW] = BLOCK  # no noise drawn yet
+        self.st = st  # lever arm, biases b_g, b_a (zero until start), constants, noise row
+        self.noise = np.empty((BLOCK, 12))
 
     @property
     def gyro_bias(self) -> np.ndarray:
         """rad/s, the true gyro bias now (for tests and logs; the on-board stack never sees it)."""
-        return self._st[_BG : _BG + 3].copy()
+        return self.st[_BG : _BG + 3].copy()
 
     @property
     def acc_bias(self) -> np.ndarray:
         """m/s², the true accelerometer bias now."""
-        return self._st[_BA : _BA + 3].copy()
+        return self.st[_BA : _BA + 3].copy()
 
     def start(self, t0: float, rng: np.random.Generator) -> None:
         p = self.params
         n = rng.standard_normal(6)
-        self._st[_BG : _BG + 3] = p.gyro_bias_std * n[:3]
-        self._st[_BA : _BA + 3] = p.acc_bias_std * n[3:]
-        self._noise = np.empty((0, 12))  # standard normals, drawn in blocks (cheaper than per sample)
-        self._i = 0
+        self.st[_BG : _BG + 3] = p.gyro_bias_std * n[:3]
+        self.st[_BA : _BA + 3] = p.acc_bias_std * n[3:]
+        self.st[_ROW] = BLOCK  # standard normals are drawn in blocks (cheaper than per sample)
 
     def ensure_noise(self, rng: np.random.Generator) -> None:
         """Draw the next block of standard normals when the current one is used up."""
-        if self._i >= self._noise.shape[0]:
-            self._noise = rng.standard_normal((_BLOCK, 12))
-            self._i = 0
+        if self.st[_ROW] >= BLOCK:
+            rng.standard_normal(out=self.noise)
+            self.st[_ROW] = 0.0
 
     def sample(self, truth: TruthState, t: float, rng: np.random.Generator) -> ImuSample:
         self.ensure_noise(rng)
-        i = self._i
-        self._i = i + 1
         b = np.empty(6)  # one allocation, two views
-        measure(truth.q_WB, truth.a_W, truth.omega_B, truth.alpha_B, self._st, self._noise, i, b)
+        imu_sample(self.st, self.noise, truth.q_WB, truth.a_W, truth.omega_B, truth.alpha_B, b)
         return ImuSample(t, b[:3], b[3:])
 
 
-_BLOCK = 256  # samples of noise drawn at once
+BLOCK = 256  # samples of noise drawn at once
+ROW = _ROW  # the slot of st that holds the next row of the noise block

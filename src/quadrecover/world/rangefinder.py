@@ -30,6 +30,7 @@ from ..config import (
     load_yaml,
 )
 from ..messages import RangeSample
+from ..statevec import slots
 from .truth import TruthState
 
 NO_READING = float("nan")
@@ -74,21 +75,41 @@ def true_range(truth: TruthState, params: RangefinderParams) -> float:
     return beam_range(truth.q_WB, truth.p_W, _geometry(params))
 
 
+# The vector ``beam_range`` and ``range_measure`` read, and the next row of the uniforms block.
+(
+    G_OFFSET,  # 3: m, sensor offset in body axes
+    G_COS_MAX_INCIDENCE,
+    G_MIN_RANGE,  # m
+    G_MAX_RANGE,  # m
+    G_NOISE_STD,  # m
+    G_RESOLUTION,  # m
+    G_OUTLIER_PROB,
+    G_DROPOUT_PROB,
+    G_ROW,
+    G_SIZE,
+) = slots(
+    "rangefinder vector",
+    offset=3,
+    cos_max_incidence=1,
+    min_range=1,
+    max_range=1,
+    noise_std=1,
+    resolution=1,
+    outlier_prob=1,
+    dropout_prob=1,
+    row=1,
+)
+
+
 def _geometry(p: RangefinderParams) -> np.ndarray:
-    """The vector ``beam_range`` and ``range_measure`` read: offset_B (3), cos(max_incidence),
-    min_range, max_range, then noise_std, resolution, outlier_prob, dropout_prob."""
-    return np.array(
-        [
-            *p.offset_B,
-            math.cos(p.max_incidence),
-            p.min_range,
-            p.max_range,
-            p.noise_std,
-            p.resolution,
-            p.outlier_prob,
-            p.dropout_prob,
-        ]
-    )
+    g = np.zeros(G_SIZE)
+    g[G_OFFSET : G_OFFSET + 3] = p.offset_B
+    g[G_COS_MAX_INCIDENCE] = math.cos(p.max_incidence)
+    g[G_MIN_RANGE], g[G_MAX_RANGE] = p.min_range, p.max_range
+    g[G_NOISE_STD], g[G_RESOLUTION] = p.noise_std, p.resolution
+    g[G_OUTLIER_PROB], g[G_DROPOUT_PROB] = p.outlier_prob, p.dropout_prob
+    g[G_ROW] = BLOCK  # no uniforms drawn yet
+    return g
 
 
 @njit(cache=True)
@@ -96,16 +117,16 @@ def beam_range(q, p_W, geo):
     """d = h_S / cos(tilt) along body −z from the sensor at height h_S (m), NaN past the limits in geo."""
     qw, qx, qy, qz = q[0], q[1], q[2], q[3]
     cos_tilt = 1.0 - 2.0 * (qx * qx + qy * qy)  # world z of body z = cos(tilt)
-    if cos_tilt <= geo[3]:
+    if cos_tilt <= geo[G_COS_MAX_INCIDENCE]:
         return np.nan  # beam above the horizon, or glancing
-    ox, oy, oz = geo[0], geo[1], geo[2]
+    ox, oy, oz = geo[G_OFFSET], geo[G_OFFSET + 1], geo[G_OFFSET + 2]
     h = p_W[2]
     if ox != 0.0 or oy != 0.0 or oz != 0.0:  # world z of R_WB offset
         h += 2.0 * (qx * qz - qw * qy) * ox + 2.0 * (qy * qz + qw * qx) * oy + cos_tilt * oz
     if h <= 0.0:
         return np.nan
     d = h / cos_tilt
-    if d < geo[4] or d > geo[5]:
+    if d < geo[G_MIN_RANGE] or d > geo[G_MAX_RANGE]:
         return np.nan
     return d
 
@@ -260,10 +281,10 @@ def range_measure(q, p_W, geo, u_drop, u_out, u_val, u_n):
     """One reading (m, NaN = none) from the true attitude and position and four uniforms:
     dropout, outlier, outlier value, noise (through ``probit``), then the resolution and the
     range limits. ``geo`` is ``_geometry``'s vector."""
-    lo, hi = geo[4], geo[5]
-    if u_drop < geo[9]:  # dropout
+    lo, hi = geo[G_MIN_RANGE], geo[G_MAX_RANGE]
+    if u_drop < geo[G_DROPOUT_PROB]:  # dropout
         return NO_READING
-    if u_out < geo[8]:  # outlier, uniform in the range
+    if u_out < geo[G_OUTLIER_PROB]:  # outlier, uniform in the range
         d = lo + u_val * (hi - lo)
     else:
         d = beam_range(q, p_W, geo)
@@ -271,39 +292,46 @@ def range_measure(q, p_W, geo, u_drop, u_out, u_val, u_n):
             return NO_READING
         u = 1e-300 if u_n < 1e-300 else u_n
         u = 1.0 - 1e-16 if u > 1.0 - 1e-16 else u
-        d += geo[6] * probit(u)
-    res = geo[7]
+        d += geo[G_NOISE_STD] * probit(u)
+    res = geo[G_RESOLUTION]
     if res > 0.0:
         d = round(d / res) * res
     d = lo if lo > d else d
     return hi if hi < d else d
 
 
-_BLOCK = 256  # samples of random numbers drawn at once
+BLOCK = 256  # samples of random numbers drawn at once
+
+
+@njit(cache=True)
+def range_sample(st, uniforms, q, p_W):
+    """The next reading (m, NaN = none) with the next row of the uniforms block (``range_measure``)."""
+    i = int(st[G_ROW])
+    st[G_ROW] = i + 1
+    u = uniforms[i]
+    return range_measure(q, p_W, st, u[0], u[1], u[2], u[3])
 
 
 class Rangefinder:
-    """Plug into ``World.add_sensor``; no state besides its parameters."""
+    """Plug into ``World.add_sensor``. ``st`` (layout ``G_*``: its geometry and noise, and the
+    next row of ``uniforms``, a block of uniforms refilled in place) is what ``range_sample``
+    reads; a world that runs it compiled keeps both in its own vector (``World``)."""
 
     def __init__(self, params: RangefinderParams):
         self.params = params
         self.rate_hz = params.rate_hz
-        self._geo = _geometry(params)
-        self._u = np.empty((0, 4))
-        self._i = 0
+        self.st = _geometry(params)
+        self.uniforms = np.empty((BLOCK, 4))  # dropout, outlier, outlier value, noise
 
     def start(self, t0: float, rng: np.random.Generator) -> None:
-        self._u = np.empty((0, 4))  # uniforms (dropout, outlier, outlier value, noise), drawn in blocks
-        self._i = 0
+        self.st[G_ROW] = BLOCK  # drawn in blocks
 
     def ensure_uniforms(self, rng: np.random.Generator) -> None:
         """Draw the next block of uniforms when the current one is used up."""
-        if self._i >= self._u.shape[0]:
-            self._u = rng.random((_BLOCK, 4))
-            self._i = 0
+        if self.st[G_ROW] >= BLOCK:
+            rng.random(out=self.uniforms)
+            self.st[G_ROW] = 0.0
 
     def sample(self, truth: TruthState, t: float, rng: np.random.Generator) -> RangeSample:
         self.ensure_uniforms(rng)
-        u = self._u[self._i]
-        self._i += 1
-        return RangeSample(t, range_measure(truth.q_WB, truth.p_W, self._geo, u[0], u[1], u[2], u[3]))
+        return RangeSample(t, range_sample(self.st, self.uniforms, truth.q_WB, truth.p_W))

@@ -21,8 +21,13 @@ kinematically; the motors still follow the commands through their lag. A release
 step is handled exactly: the hand's state at ``t_release`` (also kept as
 ``world.release_truth``) starts the free flight for the rest of that step.
 
-Speed: the whole simulation state is one float vector (layout ``dynamics.S_*``) and a free
-step is one compiled call (``dynamics.physics_step``); the sensors' maths is compiled too.
+Speed: everything the world remembers, with its IMU and range sensor, is one float vector,
+``world.kernel`` (layout ``WORLD``: the clock ``W``, the simulation vector ``dynamics.S_*``,
+the sensors' schedules, touch-downs, the IMU's and the range sensor's state and noise blocks,
+and the last samples). ``world_advance`` is the world's compiled step in free flight: physics
+until the next sensor sample, touch-down, the schedule, the truth and the compiled sensors'
+samples. ``World.advance`` and ``World.step`` call the same kernels (sensor scheduling and
+touch-down exist once, here), and so does the compiled flight loop (``simloop``).
 
 Randomness: the hand's tremor and each sensor draw from their own generator spawned from
 ``rng`` (hand first, then sensors in the order added), so the same seed gives the same run
@@ -32,18 +37,24 @@ bit for bit, and adding a sensor does not change the others' noise.
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from ..config import PARAMS_DIR, check_positive, from_mapping, load_yaml
+from ..messages import ImuSample, RangeSample
+from ..statevec import slots, views
 from ..vehicle import VehicleParams
 from . import dynamics as dyn
+from . import imu as imu_mod
+from . import rangefinder as rf_mod
 from .dynamics import GroundParams, WindParams
-from .imu import Imu, load_imu_params
-from .rangefinder import Rangefinder, load_rangefinder_params
+from .imu import Imu, imu_sample, load_imu_params
+from .rangefinder import Rangefinder, load_rangefinder_params, range_sample
 from .scenario import HandlingScenario, HandParams, ThrowScenario
 from .sensor import Sensor
 from .truth import TruthState
@@ -79,15 +90,187 @@ def _as_command(cmd) -> np.ndarray:
     return cmd
 
 
-class _Scheduled:
-    __slots__ = ("sensor", "rng", "t0", "period", "n", "t_next")
+# ---- the world's compiled state: one float vector (docs/ARCHITECTURE.md)
 
-    def __init__(self, sensor, rng, t0: float):
-        check_positive("sensor rate_hz", sensor.rate_hz)
-        self.sensor, self.rng, self.t0 = sensor, rng, t0
-        self.period = 1.0 / sensor.rate_hz
-        self.n = 1
-        self.t_next = t0 + self.period
+MAX_SENSORS = 8  # sensors one world schedules
+IMPACT_ROWS = 8  # touch-downs kept until the owner takes them (one per advance at most)
+
+# The clock: physics steps taken (t = n dt), dt (s), the earliest due time of any sensor (s),
+# in ground contact now, touch-downs not yet taken, sensors scheduled, and the schedule rows
+# of the compiled IMU and range sensor (−1: none).
+W = slots("world clock", n=1, dt=1, t_next=1, ground=1, n_impacts=1, n_sensors=1, imu=1, range=1)
+WORLD = slots(
+    "world kernel",
+    clock=W.size,
+    s=dyn.S_SIZE,  # the simulation vector (dynamics.S_*)
+    kv=dyn.K_SIZE,  # the dynamics' coefficients (dynamics.K_*)
+    sched=(MAX_SENSORS, 4),  # per sensor: t0 (s), period (s), samples so far, next due time (s)
+    due=MAX_SENSORS,  # 1.0: the sensor was due at the end of the last advance
+    impacts=(IMPACT_ROWS, 2),  # touch-downs: t (s), downward speed (m/s)
+    truth=dyn.S_WIND0,  # the truth at the last sample: [p v q ω | a | q̇ | α | f] (SI)
+    imu=imu_mod._SIZE,  # the IMU's state (world.imu: lever arm, biases, noise row)
+    imu_noise=(imu_mod.BLOCK, 12),
+    imu_out=6,  # its last sample: gyro (rad/s), acc (m/s²)
+    range=rf_mod.G_SIZE,  # the range sensor's vector (world.rangefinder G_*)
+    range_uniforms=(rf_mod.BLOCK, 4),
+    range_out=1,  # its last reading (m, NaN = none)
+)
+WorldParts = namedtuple("WorldParts", [f for f in WORLD._fields if f != "size"])
+
+
+@njit(cache=True)
+def world_parts(b):
+    """The slots of a world vector as arrays (layout ``WORLD``)."""
+    L = WORLD
+    return WorldParts(
+        b[L.clock : L.clock + W.size],
+        b[L.s : L.s + dyn.S_SIZE],
+        b[L.kv : L.kv + dyn.K_SIZE],
+        b[L.sched : L.sched + MAX_SENSORS * 4].reshape((MAX_SENSORS, 4)),
+        b[L.due : L.due + MAX_SENSORS],
+        b[L.impacts : L.impacts + IMPACT_ROWS * 2].reshape((IMPACT_ROWS, 2)),
+        b[L.truth : L.truth + dyn.S_WIND0],
+        b[L.imu : L.imu + imu_mod._SIZE],
+        b[L.imu_noise : L.imu_noise + imu_mod.BLOCK * 12].reshape((imu_mod.BLOCK, 12)),
+        b[L.imu_out : L.imu_out + 6],
+        b[L.range : L.range + rf_mod.G_SIZE],
+        b[L.range_uniforms : L.range_uniforms + rf_mod.BLOCK * 4].reshape((rf_mod.BLOCK, 4)),
+        b[L.range_out : L.range_out + 1],
+    )
+
+
+@njit(cache=True)
+def record_contact(w, steps, impact):
+    """After ``steps`` physics steps, the last of which met the ground with downward speed
+    ``impact`` (m/s; < 0: no contact, 0: resting): a touch-down is one that was not already
+    in contact on the step before."""
+    c = w.clock
+    if impact >= 0.0:
+        if not (c[W.ground] != 0.0 and steps == 1) and impact > 0.0:
+            j = int(c[W.n_impacts])
+            if j < w.impacts.shape[0]:  # the owner takes them after every advance
+                w.impacts[j, 0], w.impacts[j, 1] = int(c[W.n]) * c[W.dt], impact
+                c[W.n_impacts] = j + 1
+        c[W.ground] = 1.0
+    else:
+        c[W.ground] = 0.0
+
+
+@njit(cache=True)
+def sensors_due(w):
+    """Mark the sensors due at the end of the last step (``w.due``) and move their schedules
+    on: the k-th sample of a sensor is due at t0 + k period, sampled at the end of the step
+    in which that time falls (a rate above the physics rate samples once per step). Returns
+    how many are due."""
+    c = w.clock
+    t_due = int(c[W.n]) * c[W.dt] + 1e-9 * c[W.dt]
+    if c[W.t_next] > t_due:
+        return 0
+    k = 0
+    t_next = math.inf
+    for i in range(int(c[W.n_sensors])):
+        row = w.sched[i]
+        if row[3] <= t_due:
+            w.due[i] = 1.0
+            k += 1
+            while row[3] <= t_due:
+                row[2] += 1.0
+                row[3] = row[0] + row[2] * row[1]
+        else:
+            w.due[i] = 0.0
+        if row[3] < t_next:
+            t_next = row[3]
+    c[W.t_next] = t_next
+    return k
+
+
+@njit(cache=True)
+def free_truth(w):
+    """The truth of a free vehicle at the end of the last step into ``w.truth``: the state,
+    its derivative and the thrusts, with the ground's normal force and friction in contact."""
+    w.truth[:] = w.s[: dyn.S_WIND0]
+    if w.clock[W.ground] != 0.0:
+        dyn.contact_acceleration(w.truth, w.kv)
+
+
+@njit(cache=True)
+def sample_compiled_sensors(w):
+    """The samples of the compiled IMU and range sensor, if due, from ``w.truth``."""
+    b, c = w.truth, w.clock
+    i, j = int(c[W.imu]), int(c[W.range])
+    if i >= 0 and w.due[i] != 0.0:
+        imu_sample(w.imu, w.imu_noise, b[6:10], b[13:16], b[10:13], b[20:23], w.imu_out)
+    if j >= 0 and w.due[j] != 0.0:
+        w.range_out[0] = range_sample(w.range, w.range_uniforms, b[6:10], b[0:3])
+
+
+@njit(cache=True)
+def blocks_used_up(w):
+    """A compiled sensor's block of random numbers is used up (the owner draws the next)."""
+    c = w.clock
+    if c[W.imu] >= 0.0 and w.imu[imu_mod.ROW] >= imu_mod.BLOCK:
+        return True
+    return c[W.range] >= 0.0 and w.range[rf_mod.G_ROW] >= rf_mod.BLOCK
+
+
+ADVANCE_REFILL = -1  # what world_advance returns when a block of random numbers is used up
+
+
+@njit(cache=True)
+def advance_parts(w, cmd, t_stop):
+    """``world_advance`` on the slots of a world vector."""
+    if blocks_used_up(w):
+        return ADVANCE_REFILL
+    c = w.clock
+    n0 = int(c[W.n])
+    steps, impact = dyn.physics_steps(w.s, cmd, w.kv, n0, c[W.dt], c[W.t_next], t_stop)
+    c[W.n] = n0 + steps
+    record_contact(w, steps, impact)
+    k = sensors_due(w)
+    if k > 0:
+        free_truth(w)
+        sample_compiled_sensors(w)
+    return k
+
+
+@njit(cache=True)
+def world_advance(b, cmd, t_stop):
+    """The world's step in free flight without gusts (world vector ``b``, rotor commands
+    ``cmd`` in N): physics steps until a sensor is due, t ≥ ``t_stop`` or a touch-down; then
+    the touch-down, the schedules, the truth and the compiled sensors' samples. Returns how
+    many sensors are due (0: t_stop or a touch-down came first), or ADVANCE_REFILL (nothing
+    done) when a sensor's block of random numbers must be drawn first."""
+    return advance_parts(world_parts(b), cmd, t_stop)
+
+
+@njit(cache=True)
+def world_contact(b, steps, impact):
+    """``record_contact`` on a world vector (the steps the hand or gusts make in Python)."""
+    record_contact(world_parts(b), steps, impact)
+
+
+@njit(cache=True)
+def world_sample(b, free):
+    """The sensors due now (``sensors_due``): the truth if ``free`` (else the caller wrote the
+    hand's truth into the truth slot first) and the compiled sensors' samples. Returns how many
+    are due."""
+    w = world_parts(b)
+    k = sensors_due(w)
+    if k > 0:
+        if free:
+            free_truth(w)
+        sample_compiled_sensors(w)
+    return k
+
+
+class _Scheduled:
+    """A sensor the world samples in Python (a camera, a plug-in); its schedule is a row of
+    the world vector."""
+
+    __slots__ = ("sensor", "rng", "row")
+
+    def __init__(self, sensor, rng, row: int):
+        self.sensor, self.rng, self.row = sensor, rng, row
 
 
 class World:
@@ -111,19 +294,26 @@ class World:
         wind = self.params.wind
         self._gusty = any(wind.gust_W)  # constant wind: set once, no per-step evaluation
         self._contact_height = self.params.ground.contact_height
+        # everything the compiled step reads and writes (layout WORLD); the names below are views
+        self.kernel = np.zeros(WORLD.size)
+        v = views(WORLD, self.kernel)
+        self._parts = v
+        self._clock, self._s, self._truth_b = v["clock"], v["s"], v["truth"]
+        self._sched, self._due = v["sched"], v["due"]
+        self._clock[W.dt] = self.dt
+        self._clock[W.t_next] = math.inf  # s, earliest due time of any sensor
+        self._clock[W.imu] = self._clock[W.range] = -1.0
         self._k = dyn.Coeffs.of(vehicle, self.dt, self.params.ground)
-        self._kv = self._k.vec
+        v["kv"][:] = self._k.vec
+        self._kv = v["kv"]
         tm = vehicle.motor_time_constant
         self._lag_step = math.exp(-self.dt / tm) if tm > 0.0 else 0.0  # motor lag over one step while held
         self._rng = rng
         (hand_rng,) = rng.spawn(1)
-        self._n = 0  # physics steps taken; t = n dt
         idle = vehicle.thrust_min
-        self._sensors: list[_Scheduled] = []
-        self._t_next = math.inf  # s, earliest due time of any sensor
+        self._sensors: list = []  # per schedule row: the sensor, or a _Scheduled (Python-sampled)
         self._truth: TruthState | None = None
         self.release_truth: TruthState | None = None
-        self.ground_contact = False
         self.impacts: list[tuple[float, float]] = []  # (t s, downward speed m/s) of each touch-down
         if scenario is None:
             self._hand = None
@@ -134,22 +324,21 @@ class World:
             else:
                 st = initial_state
                 x, f = dyn.state_from_arrays(st.p_W, st.v_W, st.q_WB, st.omega_B), st.thrusts
-                self._n = int(round(st.t / self.dt))
+                self._clock[W.n] = int(round(st.t / self.dt))
                 t0 = self.t
             w = self._wind_at(t0)
-            self._s = dyn.new_sim_vector(x, f, w, w, self._k)  # state, ẋ, thrusts, wind (dyn.S_*)
+            self._s[:] = dyn.new_sim_vector(x, f, w, w, self._k)  # state, ẋ, thrusts, wind (dyn.S_*)
             self._free = True
-            self.ground_contact = x[2] <= self._contact_height
+            self._clock[W.ground] = float(x[2] <= self._contact_height)
         else:
             self._hand = scenario.hand_path(self.params.hand, hand_rng)
             self.t_release = self._hand.t_release
             w = self._wind_at(0.0)
-            self._s = np.zeros(dyn.S_SIZE)  # held: the state is the hand's; thrusts follow the lag
+            # held: the state is the hand's; thrusts follow the lag
             self._s[dyn.S_F : dyn.S_F + 4] = idle
             self._s[dyn.S_WIND0 : dyn.S_WIND0 + 3] = w
             self._s[dyn.S_WIND1 : dyn.S_WIND1 + 3] = w
             self._free = False
-        self._truth_part = self._s[: dyn.S_WIND0]  # view: state, ẋ, thrusts (what a truth copies)
         for s in sensors:
             self.add_sensor(s)
 
@@ -158,13 +347,18 @@ class World:
     @property
     def t(self) -> float:
         """s, simulated time at the end of the last step."""
-        return self._n * self.dt
+        return int(self._clock[W.n]) * self.dt
 
     @property
     def phase(self) -> str:
         if self._hand is None:
             return "free"
         return self._hand.phase(self.t)
+
+    @property
+    def ground_contact(self) -> bool:
+        """Whether the free vehicle touches the ground now (always False while the hand holds it)."""
+        return self._clock[W.ground] != 0.0
 
     @property
     def thrusts(self) -> tuple[float, float, float, float]:
@@ -178,76 +372,136 @@ class World:
             self._truth = self._make_truth()
         return self._truth
 
+    @property
+    def flies_compiled(self) -> bool:
+        """Whether ``world_advance`` on ``kernel`` is all the world does from now on: free
+        flight without gusts, and every sensor compiled (an IMU and a range sensor, no
+        camera). A compiled flight loop may then run it by itself; ``refill`` draws the
+        random numbers it needs and ``after_compiled_flight`` takes back."""
+        compiled = [self._clock[W.imu] >= 0.0, self._clock[W.range] >= 0.0]
+        return self._free and not self._gusty and len(self._sensors) == sum(compiled) and all(compiled)
+
     # ----------------------------------------------------------------- sensors
 
     def add_sensor(self, sensor: Sensor) -> None:
-        """Schedule ``sensor`` from now on: samples at t + n / rate_hz (see sensor.py)."""
+        """Schedule ``sensor`` from now on: samples at t + n / rate_hz (see sensor.py). The
+        first IMU and the first range sensor run compiled (their state moves into ``kernel``)."""
+        check_positive("sensor rate_hz", sensor.rate_hz)
+        i = len(self._sensors)
+        if i >= MAX_SENSORS:
+            raise ValueError(f"a world schedules at most {MAX_SENSORS} sensors")
         (rng,) = self._rng.spawn(1)
         sensor.start(self.t, rng)
-        self._sensors.append(_Scheduled(sensor, rng, self.t))
-        self._t_next = min(s.t_next for s in self._sensors)
+        c, v = self._clock, self._parts
+        if type(sensor) is Imu and c[W.imu] < 0.0:  # its vectors become the world's (same values)
+            v["imu"][:], v["imu_noise"][:] = sensor.st, sensor.noise
+            sensor.st, sensor.noise = v["imu"], v["imu_noise"]
+            c[W.imu] = i
+            self._sensors.append(_Scheduled(sensor, rng, i))
+        elif type(sensor) is Rangefinder and c[W.range] < 0.0:
+            v["range"][:], v["range_uniforms"][:] = sensor.st, sensor.uniforms
+            sensor.st, sensor.uniforms = v["range"], v["range_uniforms"]
+            c[W.range] = i
+            self._sensors.append(_Scheduled(sensor, rng, i))
+        else:
+            self._sensors.append(_Scheduled(sensor, rng, i))
+        period = 1.0 / sensor.rate_hz
+        self._sched[i] = (self.t, period, 1.0, self.t + period)
+        c[W.n_sensors] = i + 1
+        c[W.t_next] = min(c[W.t_next], self._sched[i, 3])
+
+    def refill(self) -> None:
+        """Draw the next block of random numbers of a compiled sensor whose block is used up."""
+        c = self._clock
+        if c[W.imu] >= 0.0:
+            s = self._sensors[int(c[W.imu])]
+            s.sensor.ensure_noise(s.rng)
+        if c[W.range] >= 0.0:
+            s = self._sensors[int(c[W.range])]
+            s.sensor.ensure_uniforms(s.rng)
+
+    def after_compiled_flight(self) -> None:
+        """Take back from a compiled flight loop: its touch-downs into ``impacts``."""
+        self._truth = None
+        if self._clock[W.n_impacts]:
+            self._take_impacts()
+
+    def _take_impacts(self) -> None:
+        rows = self._parts["impacts"][: int(self._clock[W.n_impacts])]
+        self.impacts.extend((float(t), float(v)) for t, v in rows)
+        self._clock[W.n_impacts] = 0.0
 
     # ----------------------------------------------------------------- stepping
 
     def step(self, thrust_cmd_N) -> list:
         """Advance one physics step with rotor thrust commands (N, 4); return the messages due in it."""
         cmd = _as_command(thrust_cmd_N)
-        n = self._n
-        if self._free:  # one compiled RK4 step with ground contact: the hot loop
+        c = self._clock
+        n = int(c[W.n])
+        if self._free:  # one compiled RK4 step with ground contact
             if self._gusty:
                 self._set_wind(n * self.dt, (n + 1) * self.dt)
             impact = dyn.physics_step(self._s, cmd, self._kv)
-            if impact >= 0.0:
-                if not self.ground_contact and impact > 0.0:
-                    self.impacts.append(((n + 1) * self.dt, impact))
-                self.ground_contact = True
-            else:
-                self.ground_contact = False
+            c[W.n] = n + 1
+            world_contact(self.kernel, 1, impact)
         elif (n + 1) * self.dt < self.t_release - 1e-12:  # the hand holds it; the motors follow the lag
             dyn.motor_lag_into(self._s, cmd, self._kv, self._lag_step)
+            c[W.n] = n + 1
         else:
+            c[W.n] = n + 1
             self._release(cmd, n * self.dt, (n + 1) * self.dt)
-        self._n = n = n + 1
         self._truth = None
-        return self._sample_due(n)
+        if c[W.n_impacts]:
+            self._take_impacts()
+        return self._sample_due()
 
     def advance(self, thrust_cmd_N, t_stop: float = math.inf) -> list:
         """``step`` until a sensor is due, the time reaches ``t_stop`` or the vehicle touches
         the ground (the simulator's loop, whose command changes only at sensor samples); in
-        free flight without gusts the steps are one compiled call. Returns the messages due."""
-        if not self._free or self._gusty or self._t_next == math.inf:
+        free flight without gusts that is one compiled call (``world_advance``). Returns the
+        messages due."""
+        c = self._clock
+        if not self._free or self._gusty or c[W.t_next] == math.inf:
             return self.step(thrust_cmd_N)
-        cmd = _as_command(thrust_cmd_N)
-        k, impact = dyn.physics_steps(self._s, cmd, self._kv, self._n, self.dt, self._t_next, t_stop)
-        self._n = n = self._n + k
-        if impact >= 0.0:  # the last step touched the ground; the ones before did not
-            if not (self.ground_contact and k == 1) and impact > 0.0:
-                self.impacts.append((n * self.dt, impact))
-            self.ground_contact = True
-        else:
-            self.ground_contact = False
+        self.refill()
+        k = world_advance(self.kernel, _as_command(thrust_cmd_N), t_stop)
         self._truth = None
-        return self._sample_due(n)
+        if c[W.n_impacts]:
+            self._take_impacts()
+        return self._messages() if k > 0 else []
 
-    def _sample_due(self, n: int) -> list:
-        """The messages of the sensors due at the end of step n (in the order they were added)."""
-        t1 = n * self.dt
-        t_due = t1 + 1e-9 * self.dt
-        if self._t_next > t_due:
+    def _sample_due(self) -> list:
+        """The messages of the sensors due at the end of the last step (in the order they were added)."""
+        c = self._clock
+        if c[W.t_next] > self.t + 1e-9 * self.dt:  # nothing due (the common case while held)
             return []
+        self.refill()
+        if not self._free:  # the hand's truth, in the free layout of the truth slot
+            tr = self.truth
+            b = self._truth_b
+            b[0:3], b[3:6], b[6:10], b[10:13], b[13:16] = tr.p_W, tr.v_W, tr.q_WB, tr.omega_B, tr.a_W
+            b[20:23], b[23:27] = tr.alpha_B, tr.thrusts
+        return self._messages() if world_sample(self.kernel, self._free) > 0 else []
+
+    def _messages(self) -> list:
+        """The messages of the sensors ``world_sample`` / ``world_advance`` marked due."""
+        t = self.t
         out = []
-        t_next = math.inf
+        c, v = self._clock, self._parts
+        imu, rng_ = int(c[W.imu]), int(c[W.range])
         for s in self._sensors:
-            if s.t_next <= t_due:
-                msg = s.sensor.sample(self.truth, t1, s.rng)
-                if msg is not None:
-                    out.append(msg)
-                while s.t_next <= t_due:  # a rate above the physics rate samples once per step
-                    s.n += 1
-                    s.t_next = s.t0 + s.n * s.period
-            if s.t_next < t_next:
-                t_next = s.t_next
-        self._t_next = t_next
+            i = s.row
+            if self._due[i] == 0.0:
+                continue
+            if i == imu:
+                b = v["imu_out"].copy()
+                msg = ImuSample(t, b[:3], b[3:])
+            elif i == rng_:
+                msg = RangeSample(t, float(v["range_out"][0]))
+            else:
+                msg = s.sensor.sample(self.truth, t, s.rng)
+            if msg is not None:
+                out.append(msg)
         return out
 
     def _wind_at(self, t: float) -> tuple[float, float, float]:
@@ -272,14 +526,11 @@ class World:
             self._set_wind(self.t_release, t1)
             dyn.derivative_into(s, self._kv, dyn.S_WIND0)  # ẋ at release (the step's k1)
             k = dyn.Coeffs.of(self.vehicle, rest, self.params.ground)
-            impact = dyn.physics_step(s, f_cmd, k.vec)
-            if impact > 0.0:
-                self.impacts.append((t1, impact))
-            self.ground_contact = impact >= 0.0
+            world_contact(self.kernel, 1, dyn.physics_step(s, f_cmd, k.vec))  # never in contact before
         else:
             self._set_wind(t1, t1)
             dyn.derivative_into(s, self._kv, dyn.S_WIND1)
-            self.ground_contact = False
+            self._clock[W.ground] = 0.0
 
     # ----------------------------------------------------------------- truth
 
@@ -291,7 +542,7 @@ class World:
         t = self.t
         if not self._free:
             return self._hand_truth(t, self._hand.flat(t))
-        b = self._truth_part.copy()  # [p v q ω | a (3) | q̇ (4, unused) | α (3) | f (4)]
+        b = self._s[: dyn.S_WIND0].copy()  # [p v q ω | a (3) | q̇ (4, unused) | α (3) | f (4)]
         if self.ground_contact:  # the ground's normal force and friction
             dyn.contact_acceleration(b, self._kv)
         return TruthState(t, b[0:3], b[3:6], b[6:10], b[10:13], b[13:16], b[20:23], b[23:27])

@@ -14,10 +14,12 @@ The gains are one float vector (``law_params``, layout ``K_*``) built once per s
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
 
+from ...statevec import slots
 from ...vehicle import G
 from ._quat import cos_tilt as _cos_tilt
 from .allocation import Mixer, allocate_k
@@ -31,19 +33,61 @@ from .thrust import STAGE1_MODES, stage1_thrust_k
 PHASE_NONE, PHASE_ROTATE, PHASE_CLIMB, PHASE_DONE = 0, 1, 2, 3
 PHASES = {"": PHASE_NONE, "rotate": PHASE_ROTATE, "climb": PHASE_CLIMB, "done": PHASE_DONE}
 
+# The arguments of (8): whether it runs (else e_z,des = e_z^W), then r_ref, r̂, v_ref, v̂, a_ref
+# (3 floats each, world frame; NaN where a stage does not use them).
+Refs = namedtuple("Refs", "use_pd r_ref r_hat v_ref v_hat a_ref")
+
+# What one tick of the law gives: rotor thrusts f1..f4 (N), the collective the allocation
+# applied and its roll/pitch and yaw torque scales (saturation), a_des of (8) (m/s², world),
+# c_des of (9) (m/s²), ω_des of (10)–(20) (rad/s) and τ_des of (21) (N m).
+LawOutput = namedtuple("LawOutput", "f c_applied rp_scale yaw_scale a_des c_des omega_des tau")
+# ... and where the stack keeps it in its state vector (tick.S_LAW + these offsets)
+LAW = slots("law output", f=4, c_applied=1, rp_scale=1, yaw_scale=1, a_des=3, c_des=1, omega_des=3, tau=3)
+
 # layout of the gain vector
-K_T_PRED, K_PRED_TILT_MIN = 0, 1  # s, rad: stack.attitude_prediction_*
-K_C_IDLE, K_C_MAX, K_C_MAX_RECOVERY, K_FLIP_THRUST = 2, 3, 4, 5  # m/s²; flip thrust factor
-K_S1_MODE, K_S1_BRAKE_GAIN, K_S1_EXPONENT = 6, 7, 8  # stage-1 thrust (thrust.py)
-K_POS = 9  # 9 gains of (8): p_xy, p_z, d_xy, d_z, 4 error clips, d_z_quadratic
-K_MASK = 18  # 6 stages × 4 mask flags (p_xy, p_z, d_xy, d_z), 1.0 = on
-K_A_Z_MIN, K_TILT_MAX = 42, 43  # acceleration limits
-K_ATT = 44  # p_rp, p_yaw, omega_xy_max, omega_z_max
-K_LEAD = 48  # s, stack.spin_lead_time
-K_J = 49  # 3, kg m²
-K_P_PQ, K_P_R = 52, 53  # (21)
-K_MIX = 54  # mass, inv_4a, inv_4k, f_min, f_max, pairwise (1.0 = on)
-K_SIZE = 60
+(
+    K_T_PRED,  # s: stack.attitude_prediction_time
+    K_PRED_TILT_MIN,  # rad: stack.attitude_prediction_tilt_min
+    K_C_IDLE,  # m/s², idle collective
+    K_C_MAX,  # m/s², collective limit in stages 3–5
+    K_C_MAX_RECOVERY,  # m/s², collective limit in stages 1–2
+    K_FLIP_THRUST,  # flip thrust factor
+    K_S1_MODE,  # stage-1 thrust (thrust.py): mode, brake gain, tilt exponent
+    K_S1_BRAKE_GAIN,
+    K_S1_EXPONENT,
+    K_POS,  # 9 gains of (8): p_xy, p_z, d_xy, d_z, 4 error clips, d_z_quadratic
+    K_MASK,  # 6 stages × 4 mask flags (p_xy, p_z, d_xy, d_z), 1.0 = on
+    K_A_Z_MIN,  # acceleration limits
+    K_TILT_MAX,
+    K_ATT,  # p_rp, p_yaw, omega_xy_max, omega_z_max
+    K_LEAD,  # s, stack.spin_lead_time
+    K_J,  # 3, kg m²
+    K_P_PQ,  # (21)
+    K_P_R,
+    K_MIX,  # mass, inv_4a, inv_4k, f_min, f_max, pairwise (1.0 = on)
+    K_SIZE,
+) = slots(
+    "law gains",
+    t_pred=1,
+    pred_tilt_min=1,
+    c_idle=1,
+    c_max=1,
+    c_max_recovery=1,
+    flip_thrust=1,
+    s1_mode=1,
+    s1_brake_gain=1,
+    s1_exponent=1,
+    pos=9,
+    mask=6 * 4,
+    a_z_min=1,
+    tilt_max=1,
+    att=4,
+    lead=1,
+    j=3,
+    p_pq=1,
+    p_r=1,
+    mix=6,
+)
 
 
 def law_params(
@@ -94,34 +138,15 @@ def law_params(
 
 
 @njit(cache=True)
-def control_law(
-    k,
-    stage,
-    phase,
-    q,
-    omega,
-    cos_tilt,
-    tilt,
-    vz_dr,
-    use_pd,
-    r_ref,
-    r_hat,
-    v_ref,
-    v_hat,
-    a_ref,
-    psi_ref,
-    omega_flip,
-):
+def control_law(k, stage, phase, q, omega, cos_tilt, tilt, vz_dr, refs, psi_ref, omega_flip):
     """Rotor thrusts of one tick in stages 1–5.
 
     ``q`` (4), ``omega`` (3): the attitude in use and the bias-corrected body rates;
     ``cos_tilt``, ``tilt`` of ``q``; ``vz_dr``: m/s, dead-reckoned vertical velocity (stage-1
-    "brake" law); ``use_pd``: (8) has the estimates it needs (else e_z,des = e_z^W, with the
-    stage-1 thrust in stage 1 and (9) with a_des = −g in stage 2); ``r_ref`` … ``a_ref``: the
-    arguments of (8) (read only with ``use_pd``); ``psi_ref``: rad, heading to hold in stage 5
-    (NaN = free); ``omega_flip``: the flip's open-loop rates (read only in its "rotate" phase).
-
-    Returns (f1, f2, f3, f4, c applied, rp_scale, yaw_scale, a_des (3), c_des, ω_des (3), τ_des (3)).
+    "brake" law); ``refs``: the arguments of (8) (``Refs``; without ``use_pd``, e_z,des = e_z^W
+    with the stage-1 thrust in stage 1 and (9) with a_des = −g in stage 2); ``psi_ref``: rad,
+    heading to hold in stage 5 (NaN = free); ``omega_flip``: the flip's open-loop rates (read
+    only in its "rotate" phase). Returns a ``LawOutput``.
     """
     # stages 1–2 (beyond the paper): the laws act on the attitude the rotors will meet
     q_ctl, c_ctl = q, cos_tilt
@@ -138,7 +163,7 @@ def control_law(
     elif phase == PHASE_CLIMB:
         a_des = (0.0, 0.0, G)
         c_des = k[K_C_MAX]
-    elif not use_pd:  # stage 1, or stage 2 before the height filter has a reading: e_z,des = e_z^W
+    elif not refs.use_pd:  # stage 1, or stage 2 before the height filter has a reading: e_z,des = e_z^W
         a_des = (0.0, 0.0, G)
         if stage == 1:  # Sec. III-B 1 (vz_dr: "brake" only)
             c_des = stage1_thrust_k(
@@ -150,11 +175,11 @@ def control_law(
         m = K_MASK + 4 * stage
         p = K_POS
         a_des = desired_acceleration_k(
-            r_ref,
-            r_hat,
-            v_ref,
-            v_hat,
-            a_ref,
+            refs.r_ref,
+            refs.r_hat,
+            refs.v_ref,
+            refs.v_hat,
+            refs.a_ref,
             k[p],
             k[p + 1],
             k[p + 2],
@@ -189,22 +214,4 @@ def control_law(
     f1, f2, f3, f4, c_app, rp_scale, yaw_scale = allocate_k(
         c_des, tau, k[x], k[x + 1], k[x + 2], k[x + 3], k[x + 4], k[x + 5] != 0.0
     )
-    return (
-        f1,
-        f2,
-        f3,
-        f4,
-        c_app,
-        rp_scale,
-        yaw_scale,
-        a_des[0],
-        a_des[1],
-        a_des[2],
-        c_des,
-        omega_des[0],
-        omega_des[1],
-        omega_des[2],
-        tau[0],
-        tau[1],
-        tau[2],
-    )
+    return LawOutput((f1, f2, f3, f4), c_app, rp_scale, yaw_scale, a_des, c_des, omega_des, tau)

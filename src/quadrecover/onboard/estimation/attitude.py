@@ -48,7 +48,7 @@ from numba import njit
 
 from ...config import ConfigError, check_nonnegative, check_positive, check_range
 from ...messages import ImuSample
-from ...statevec import slot
+from ...statevec import slot, slots
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,17 +138,33 @@ def _correction_axis_angle(ex, ey, ez, ax, ay, az):
 
 
 # Layout of the state vector (floats; flags 0/1, counters exact up to 2^53).
-A_Q = 0  # 4: q_WB [w, x, y, z]
-A_INIT = 4  # gravity direction found
-A_T_LAST = 5  # s, last accepted sample (NaN before the first)
-A_W = 6  # 3: rad/s, last accepted raw gyro sample
-A_B = 9  # 3: rad/s, gyro bias estimate
-A_FA = 12  # 3: m/s², low-passed accelerometer
-A_LP_STARTED = 15
-A_CONSECUTIVE_OUTLIERS = 16
-A_LAST_CORRECTED = 17  # the last update applied (23)–(26)
-A_IN_FLIGHT = 18  # set by the stack at launch (k_corr_flight)
-A_N = 19  # 8 counters, in the order of _COUNTERS
+(
+    A_Q,  # 4: q_WB [w, x, y, z]
+    A_INIT,  # gravity direction found
+    A_T_LAST,  # s, last accepted sample (NaN before the first)
+    A_W,  # 3: rad/s, last accepted raw gyro sample
+    A_B,  # 3: rad/s, gyro bias estimate
+    A_FA,  # 3: m/s², low-passed accelerometer
+    A_LP_STARTED,
+    A_CONSECUTIVE_OUTLIERS,
+    A_LAST_CORRECTED,  # the last update applied (23)–(26)
+    A_IN_FLIGHT,  # set by the stack at launch (k_corr_flight)
+    A_N,  # 8 counters, in the order of _COUNTERS
+    A_SIZE,
+) = slots(
+    "attitude state",
+    q=4,
+    init=1,
+    t_last=1,
+    w=3,
+    b=3,
+    fa=3,
+    lp_started=1,
+    consecutive_outliers=1,
+    last_corrected=1,
+    in_flight=1,
+    n=8,
+)
 _COUNTERS = (
     "n_samples",
     "n_corrections",
@@ -162,7 +178,6 @@ _COUNTERS = (
 N_SAMPLES, N_CORRECTIONS, N_SKIP_GYRO, N_SKIP_ACC, N_SKIP_TIME, N_GAPS, N_OUTLIERS, N_RELEVELLED = range(
     A_N, A_N + 8
 )
-A_SIZE = A_N + 8
 
 # Layout of the parameter vector (``attitude_param_vector``).
 P_K_CORR, P_K_CORR_FLIGHT, P_OMEGA_MAX, P_ACC_TOL, P_G, P_MEAN, P_DT_MAX = range(7)

@@ -37,7 +37,8 @@ from numba import njit
 
 from ...config import ConfigError, check_positive, check_range
 from ...messages import RangeSample
-from ...statevec import slot
+from ...statevec import slot, slots
+from ...vehicle import G
 
 
 def _floats(v) -> list[float]:
@@ -118,15 +119,21 @@ class HeightState:
 
 
 # Layout of the state vector (floats; flags 0/1, counters exact up to 2^53).
-H_Z, H_Z_DOT, H_INIT, H_T_INIT = 0, 1, 2, 3  # m, m/s, initialised, s (NaN before)
-H_N = 4  # 8 counters (the HeightState fields n_accepted … consecutive_outliers)
+H_Z, H_Z_DOT, H_INIT, H_T_INIT, H_N, H_SIZE = slots(
+    "height state",
+    z=1,  # m
+    z_dot=1,  # m/s
+    init=1,  # initialised
+    t_init=1,  # s (NaN before)
+    n=8,  # counters (the HeightState fields n_accepted … consecutive_outliers)
+)
 N_ACCEPTED, N_MISSING, N_RANGE, N_TILT, N_OUTLIER, N_REINIT, N_SKIP_PREDICT, H_CONSECUTIVE = range(
     H_N, H_N + 8
 )
-H_SIZE = H_N + 8
 
 # Layout of the parameter vector.
 P_KZ, P_KZD, P_COS_MAX_TILT, P_DT_MAX, P_GATE, P_MAX_REJECTIONS, P_RANGE_MIN, P_RANGE_MAX = range(8)
+P_SIZE = 8
 
 
 def height_param_vector(p: HeightParams) -> np.ndarray:
@@ -168,6 +175,13 @@ def height_initialize(st, z, t, z_dot):
     st[H_INIT] = 1.0
     st[H_T_INIT] = t
     st[H_CONSECUTIVE] = 0.0
+
+
+@njit(cache=True)
+def vertical_acceleration(q, ax, ay, az, g):
+    """z̃_imu of (27): (q ⊙ ã)_z − g in m/s², from the third row of R_WB (q: 4 floats)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return 2.0 * (x * z - w * y) * ax + 2.0 * (y * z + w * x) * ay + (1.0 - 2.0 * (x * x + y * y)) * az - g
 
 
 @njit(cache=True)
@@ -297,13 +311,10 @@ class HeightFilter:
         return distance * cos_tilt
 
     @staticmethod
-    def vertical_acceleration(acc_B: np.ndarray, q_WB: np.ndarray, g: float = 9.81) -> float:
-        """z̃_imu of (27): (q ⊙ ã)_z − g in m/s², from the third row of R_WB."""
-        w, x, y, z = _floats(q_WB)
+    def vertical_acceleration(acc_B: np.ndarray, q_WB: np.ndarray, g: float = G) -> float:
+        """z̃_imu of (27) in m/s² (the kernel ``vertical_acceleration`` the stack's tick runs)."""
         ax, ay, az = _floats(acc_B)
-        return (
-            2.0 * (x * z - w * y) * ax + 2.0 * (y * z + w * x) * ay + (1.0 - 2.0 * (x * x + y * y)) * az - g
-        )
+        return vertical_acceleration(tuple(_floats(q_WB)), ax, ay, az, g)
 
     # ------------------------------------------------------------------ state
     def get_state(self) -> HeightState:

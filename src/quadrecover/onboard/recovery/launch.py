@@ -40,7 +40,7 @@ from numba import njit
 
 from ...config import ConfigError, check_finite, check_positive, check_range
 from ...messages import ImuSample
-from ...statevec import optional_slot, slot
+from ...statevec import optional_slot, slot, slots
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,16 +93,49 @@ def lever_arm_specific_force(omega_B: np.ndarray, omega_dot_B: np.ndarray, r_B: 
 
 
 # Layout of the state vector (floats; flags 0/1, NaN = none).
-L_T_PREV = 0  # s, last accepted sample
-L_W_PREV = 1  # 3: rad/s, last gyro sample for the finite difference ω̇
-L_HAS_W_PREV = 4
-L_SUM, L_FAST_SUM = 5, 6  # running sums of the two windows
-L_N_SINCE_RESUM = 7
-L_LAUNCHED, L_T_LAUNCH, L_FIRED_BY = 8, 9, 10  # fired by: 0 not yet, 1 (29), 2 the fast window
-L_N_SAMPLES, L_N_SKIP_NONFINITE, L_N_SKIP_TIME = 11, 12, 13
-L_LAST_MEAN, L_LAST_NORM, L_LAST_FAST_MEAN = 14, 15, 16
-L_HEAD, L_COUNT, L_FAST_HEAD, L_FAST_COUNT = 17, 18, 19, 20  # ring buffers: oldest index, length
-L_SIZE = 21
+(
+    L_T_PREV,  # s, last accepted sample
+    L_W_PREV,  # 3: rad/s, last gyro sample for the finite difference ω̇
+    L_HAS_W_PREV,
+    L_SUM,  # running sums of the two windows
+    L_FAST_SUM,
+    L_N_SINCE_RESUM,
+    L_LAUNCHED,
+    L_T_LAUNCH,
+    L_FIRED_BY,  # 0 not yet, 1 (29), 2 the fast window
+    L_N_SAMPLES,
+    L_N_SKIP_NONFINITE,
+    L_N_SKIP_TIME,
+    L_LAST_MEAN,
+    L_LAST_NORM,
+    L_LAST_FAST_MEAN,
+    L_HEAD,  # ring buffers: oldest index, length
+    L_COUNT,
+    L_FAST_HEAD,
+    L_FAST_COUNT,
+    L_SIZE,
+) = slots(
+    "launch state",
+    t_prev=1,
+    w_prev=3,
+    has_w_prev=1,
+    sum=1,
+    fast_sum=1,
+    n_since_resum=1,
+    launched=1,
+    t_launch=1,
+    fired_by=1,
+    n_samples=1,
+    n_skip_nonfinite=1,
+    n_skip_time=1,
+    last_mean=1,
+    last_norm=1,
+    last_fast_mean=1,
+    head=1,
+    count=1,
+    fast_head=1,
+    fast_count=1,
+)
 FIRED_BY = ("", "eq29", "fast_window")
 
 # Ring buffers ``buf`` (4, BUFFER): rows t, norm of the (29) window, then of the fast window.
@@ -111,8 +144,9 @@ BUFFER = 4096
 RESUM_EVERY = 4096  # samples between exact re-sums of the running sums (bounds their round-off)
 
 # Layout of the parameter vector.
-P_WINDOW, P_FAST_WINDOW, P_THR, P_FAST_THR, P_R, P_COMP, P_DT_MAX, P_MIN_COVERAGE = 0, 1, 2, 3, 4, 7, 8, 9
-P_SIZE = 10
+P_WINDOW, P_FAST_WINDOW, P_THR, P_FAST_THR, P_R, P_COMP, P_DT_MAX, P_MIN_COVERAGE, P_SIZE = slots(
+    "launch parameters", window=1, fast_window=1, thr=1, fast_thr=1, r=3, comp=1, dt_max=1, min_coverage=1
+)
 
 
 def launch_param_vector(p: LaunchParams) -> np.ndarray:

@@ -166,11 +166,14 @@ def attitude_is_lost(tilt: float, p: SupervisorParams) -> bool:
 ) = range(9)
 # Transitions buffer: one row per stage entry of a tick (a tick enters at most 7 stages).
 TR_T, TR_NEW, TR_OLD, TR_REASON, TR_V1, TR_V2 = range(6)
+TR_SIZE = 6
 TR_ROWS = 8
 # State: the stage (0..5) and the time it was entered.
 SUP_STAGE, SUP_T_ENTRY = 0, 1
+SUP_SIZE = 2
 # Parameters.
 SP_TILT, SP_RATE_XY, SP_Z_DOT, SP_V_XY, SP_FALLBACK_TILT = range(5)
+SP_SIZE = 5
 
 
 def supervisor_param_vector(p: SupervisorParams) -> np.ndarray:
@@ -308,8 +311,8 @@ class Supervisor:
         # the owner (the on-board stack) appends its own events here too
         self.events: list[Event] = []
         self.entries: list[tuple[float, Stage]] = []  # (t, stage entered), in order
-        self.st = np.zeros(2)  # SUP_STAGE, SUP_T_ENTRY
-        self.tr = np.zeros((TR_ROWS, 6))  # the transitions of the last update
+        self.st = np.zeros(SUP_SIZE)  # SUP_STAGE, SUP_T_ENTRY
+        self.tr = np.zeros((TR_ROWS, TR_SIZE))  # the transitions of the last update
         self.reset()
 
     def reset(self) -> None:
@@ -323,7 +326,7 @@ class Supervisor:
         return Stage(int(self.st[SUP_STAGE]))
 
     @property
-    def _s(self) -> int:
+    def stage_index(self) -> int:
         """The stage as an int (IntEnum comparisons are slow on the 500 Hz path)."""
         return int(self.st[SUP_STAGE])
 
