@@ -1,6 +1,6 @@
 """Typed messages that cross the boundary between the world and the on-board stack.
 
-The on-board stack sees only these (DESIGN.md, data flow): it never reads ground truth.
+The on-board stack sees only these (docs/ARCHITECTURE.md, data flow): it never reads ground truth.
 Times are simulated seconds; vectors are float arrays in SI units, frames in the names
 (``_B`` body, ``_W`` world).
 """
@@ -41,7 +41,7 @@ class RotorCommand:
     thrusts: np.ndarray  # N, desired thrust per rotor f_1..f_4 (paper's Fig. 3 numbering), shape (4,)
 
 
-# ---- commands from the ground station (issue 4's scenarios); the stack answers with an event
+# ---- commands from the ground station (the flights that make vision fail on purpose); the stack answers with an event
 
 
 @dataclass(frozen=True, slots=True)

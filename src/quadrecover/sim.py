@@ -1,6 +1,6 @@
 """The loop that ties the world and the on-board stack together, and classifies the throw.
 
-One simulated clock (DESIGN.md, data flow): the world advances in fixed physics steps and
+One simulated clock (docs/ARCHITECTURE.md, data flow): the world advances in fixed physics steps and
 returns the sensor messages of each step; the on-board stack consumes them in order and
 emits rotor commands, which reach the motors after the autopilot link latency. The stack
 sees only messages; the log records ground truth beside the stack's telemetry. A scenario's
@@ -8,7 +8,7 @@ commanded flights (``world/faults.py``: a flip, a move across a textureless patc
 stack as ground-station commands at their time; the patch is laid down on the true path.
 
 A run never stops at a limit: it is classified (``Outcome``) at the end. The success
-definition is DESIGN.md's, with thresholds in ``params/sim.yaml``:
+definition is the README's, with thresholds in ``params/sim.yaml``:
 
 * with vision (``vo`` != "none"): stage 5 reached, then for ``hold_window`` s the true
   position stays within ``lock_radius`` of the locked point and above ``min_height`` (a
@@ -210,7 +210,11 @@ class HoldMonitor:
         self.final_stage = final_stage
         # t_final, max_height_err, left_at (layout simloop.H_*): a view of the loop's monitor
         # vector; stage-3 runs update it in ``simloop.hold_height`` (so does the compiled loop)
-        self.st = st if st is not None else monitor_hold(new_monitor(criteria.settle_time, criteria.height_tolerance, 0.0))
+        self.st = (
+            st
+            if st is not None
+            else monitor_hold(new_monitor(criteria.settle_time, criteria.height_tolerance, 0.0))
+        )
         self.n_locks = 0  # entries into stage 5 (vision runs)
         self.max_lock_dist = 0.0  # m, vision runs, over the current hold window
         self.held_at: float | None = None  # time a full hold window was completed

@@ -21,7 +21,7 @@ from numba import njit
 
 from .onboard.estimation.height import H_Z
 from .onboard.recovery.supervisor import SUP_STAGE
-from .onboard.tick import S_N_EV, S_Q, S_Z_REF, STACK, range_tick, stack_imu, stack_parts
+from .onboard.tick import S_N_EV, S_Q, S_Z_REF, range_tick, stack_imu, stack_parts
 from .statevec import slots
 from .world.world import ADVANCE_REFILL, W, world_advance, world_parts
 
@@ -293,4 +293,3 @@ def fly_free(wb, sb, lb, mb, t_stop):
             return FLY_IMPACTS
         if not t < t_stop:
             return FLY_DONE
-

@@ -45,7 +45,9 @@ def slots(name: str, **shapes):
     for key, shape in shapes.items():
         dims = shape if isinstance(shape, tuple) else (shape,)
         if not dims or len(dims) > 2 or any(type(d) is not int or d < 1 for d in dims):
-            raise ValueError(f"layout {name}: slot {key} must be a positive int or (rows, cols), got {shape!r}")
+            raise ValueError(
+                f"layout {name}: slot {key} must be a positive int or (rows, cols), got {shape!r}"
+            )
         offsets.append(i)
         i += math.prod(dims)
     layout = namedtuple(f"{name.title().replace(' ', '')}Slots", [*shapes, "size"])(*offsets, i)

@@ -57,8 +57,11 @@ def tumble(w0, n, dt=DT):
 
 
 def test_eq29_condition_uses_abs_c_idle():
-    assert launch_condition(2.9, -1.0, 2.0) and launch_condition(2.9, 1.0, 2.0)
-    assert not launch_condition(3.0, 1.0, 2.0)
+    """(29) as the detector's kernel runs it, on the threshold LaunchParams makes of c_idle."""
+    minus, plus = params(c_idle=-1.0, t_launch=2.0), params(c_idle=1.0, t_launch=2.0)
+    assert minus.threshold == plus.threshold == 3.0
+    assert launch_condition(2.9, minus.threshold) and launch_condition(2.9, plus.threshold)
+    assert not launch_condition(3.0, plus.threshold)
 
 
 def free_fall_after_hold(rng, n=1000, n_hold=500):

@@ -29,23 +29,6 @@ P = SupervisorParams(
 )
 
 
-class Recorder:
-    def __init__(self):
-        self.calls = []
-
-    def init_height_filter(self, t):
-        self.calls.append(("init_height_filter", t))
-
-    def set_reference_height(self, t):
-        self.calls.append(("set_reference_height", t))
-
-    def lock_position_and_heading(self, t):
-        self.calls.append(("lock_position_and_heading", t))
-
-    def reset_vision(self, t):
-        self.calls.append(("reset_vision", t))
-
-
 def tumbling(t, **kw):
     """A just-launched vehicle: upside down and spinning, nothing else known."""
     base = dict(t=t, launched=True, attitude_ok=True, tilt=math.radians(170), omega_xy=14.0)
@@ -96,21 +79,21 @@ def test_waits_in_idle_until_launch_and_attitude():
     assert math.isnan(s.time_in_stage(0.2))
 
 
-def test_full_sequence_with_entry_actions_and_events():
-    rec = Recorder()
-    s = Supervisor(P, rec)
+def test_full_sequence_and_events():
+    """The stage machine alone (its entry actions are the stack's compiled tick's:
+    tests/onboard/test_stack.py checks them in flight)."""
+    s = Supervisor(P)
     assert s.update(tumbling(1.0)) == Stage.ATTITUDE
     assert s.update(tumbling(1.1)) == Stage.ATTITUDE
     assert s.time_in_stage(1.1) == pytest.approx(0.1)
     assert s.update(level(1.3)) == Stage.VERTICAL_VELOCITY
-    assert rec.calls == [("init_height_filter", 1.3)]
+    assert s.entries[-1] == (1.3, Stage.VERTICAL_VELOCITY)
     assert s.update(level(1.5, height_ok=True, z_dot=0.5)) == Stage.VERTICAL_VELOCITY
     assert s.update(level(1.7, height_ok=True, z_dot=-0.2)) == Stage.HEIGHT
-    assert rec.calls[-1] == ("set_reference_height", 1.7)
+    assert s.entries[-1] == (1.7, Stage.HEIGHT)
     assert s.update(level(2.0, height_ok=True, z_dot=0.0, vision_ready=False)) == Stage.HEIGHT
     assert s.update(level(2.5, height_ok=True, z_dot=0.0, vision_ready=True, v_xy=1.5)) == Stage.VELOCITY
     assert s.update(level(2.9, height_ok=True, z_dot=0.0, vision_ready=True, v_xy=0.1)) == Stage.POSITION
-    assert rec.calls[-1] == ("lock_position_and_heading", 2.9)
     assert [(t, st) for t, st in s.entries] == [
         (1.0, Stage.ATTITUDE),
         (1.3, Stage.VERTICAL_VELOCITY),
@@ -161,12 +144,11 @@ def to_stage5(s):
     assert s.stage == Stage.POSITION
 
 
-def test_vision_lost_in_stage5_drops_to_stage3_and_resets_vision():
-    rec = Recorder()
-    s = Supervisor(P, rec)
+def test_vision_lost_in_stage5_drops_to_stage3():
+    s = Supervisor(P)
     to_stage5(s)
     assert s.update(level(2.0, height_ok=True, z_dot=0.0, vision_ready=False)) == Stage.HEIGHT
-    assert rec.calls[-2:] == [("reset_vision", 2.0), ("set_reference_height", 2.0)]
+    assert s.entries[-1] == (2.0, Stage.HEIGHT) and "<- 5 POSITION" in s.events[-1][2]
     assert "vision lost" in s.events[-1][2]
     # and climbs again once vision is back
     assert s.update(level(3.0, height_ok=True, z_dot=0.0, vision_ready=True, v_xy=0.5)) == Stage.VELOCITY
@@ -174,8 +156,7 @@ def test_vision_lost_in_stage5_drops_to_stage3_and_resets_vision():
 
 
 def test_vision_diverged_with_bad_attitude_drops_to_stage1():
-    rec = Recorder()
-    s = Supervisor(P, rec)
+    s = Supervisor(P)
     to_stage5(s)
     obs = level(
         2.0,
@@ -187,11 +168,10 @@ def test_vision_diverged_with_bad_attitude_drops_to_stage1():
         vision_diverged=True,
     )
     assert s.update(obs) == Stage.ATTITUDE
-    assert ("reset_vision", 2.0) in rec.calls
-    assert "vision diverged" in s.events[-1][2]
-    # level again: 1 -> 2 re-initialises the height filter
+    assert "vision diverged" in s.events[-1][2] and "<- 5 POSITION" in s.events[-1][2]
+    # level again: 1 -> 2
     assert s.update(level(2.5)) == Stage.VERTICAL_VELOCITY
-    assert rec.calls[-1] == ("init_height_filter", 2.5)
+    assert s.entries[-1] == (2.5, Stage.VERTICAL_VELOCITY)
 
 
 def test_large_tilt_in_stages_2_to_5_drops_to_stage1():

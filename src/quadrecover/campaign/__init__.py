@@ -1,4 +1,4 @@
-"""Throw campaigns: the paper's experiment at scale (issue 5).
+"""Throw campaigns: the paper's experiment (Sec. IV-B) at scale, Monte Carlo over seeded throws.
 
 ``run_campaign(spec, out_dir, workers=K | scheduler=ADDRESS, resume=...)`` flies throws
 0 … N−1 of an envelope from one master seed and stores one row per throw

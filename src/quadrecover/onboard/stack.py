@@ -68,7 +68,7 @@ from ..vehicle import VehicleParams
 from . import tick as tk
 from .control import _quat
 from .control.allocation import Mixer
-from .control.law import LAW, Refs, law_params
+from .control.law import LAW, Attitude, Refs, law_params
 from .control.law import PHASES as _PHASES
 from .control.params import CONTROL_YAML, ControlParams
 from .estimation.attitude import A_Q, AttitudeEstimator, AttitudeParams
@@ -558,7 +558,9 @@ class OnboardStack:
                 v_xy = math.sqrt(v_W[0] * v_W[0] + v_W[1] * v_W[1])
             if ready and not diverged and stage >= 3:  # a 4 → 5 lock may take it in this tick
                 p_vision = _finite3(vision.p_W)
-        readings = tk.Readings(self._flip is not None, ready, diverged, v_xy, p_vision or _NAN3, p_vision is not None)
+        readings = tk.Readings(
+            self._flip is not None, ready, diverged, v_xy, p_vision or _NAN3, p_vision is not None
+        )
         new_stage, c, tilt = tk.tick_supervise(sk, t, dt, q, omega, acc, readings)
         if S[tk.S_N_EV]:
             self._drain_events()
@@ -588,7 +590,8 @@ class OnboardStack:
 
         # ---- (8)–(9), attitude (10)–(20), body rates (21), allocation (6)–(7), compiled
         w_flip = flip.rate_command() if phase == "rotate" else _NAN3
-        return self._command_of(t, tk.tick_control(sk, t, stage, _PHASES[phase], q, omega, c, tilt, refs, w_flip))
+        att = Attitude(q, omega, c, tilt)
+        return self._command_of(t, tk.tick_control(sk, t, stage, _PHASES[phase], att, refs, w_flip))
 
     def _command_of(self, t: float, code: int) -> RotorCommand:
         """The rotor command of a tick (``tick.stack_command`` has set it in the kernel)."""

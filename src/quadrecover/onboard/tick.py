@@ -31,7 +31,7 @@ from numba import njit
 from ..statevec import slots
 from ..vehicle import G
 from .control._quat import heading
-from .control.law import K_SIZE, LAW, PHASE_NONE, Refs, control_law
+from .control.law import K_SIZE, LAW, PHASE_NONE, Attitude, Refs, control_law
 from .estimation import attitude as att
 from .estimation import height as hgt
 from .recovery import launch as lch
@@ -181,7 +181,9 @@ def _estimate(sk, t, gx, gy, gz, ax, ay, az):
     dt = t - t_prev if t_prev == t_prev else 0.0
     S[S_T] = t
     att.attitude_update(a_st, sk.att_p, t, gx, gy, gz, ax, ay, az)
-    if l_st[lch.L_LAUNCHED] == 0.0 and lch.launch_update(l_st, sk.lau_buf, sk.lau_p, t, gx, gy, gz, ax, ay, az):
+    if l_st[lch.L_LAUNCHED] == 0.0 and lch.launch_update(
+        l_st, sk.lau_buf, sk.lau_p, t, gx, gy, gz, ax, ay, az
+    ):
         a_st[att.A_IN_FLIGHT] = 1.0
         S[S_T_LAUNCH] = t
         fired, mean, fast = l_st[lch.L_FIRED_BY], l_st[lch.L_LAST_MEAN], l_st[lch.L_LAST_FAST_MEAN]
@@ -339,7 +341,11 @@ def store_law(S, out):
     o = S_LAW
     for i in range(4):
         S[o + LAW.f + i] = out.f[i]
-    S[o + LAW.c_applied], S[o + LAW.rp_scale], S[o + LAW.yaw_scale] = out.c_applied, out.rp_scale, out.yaw_scale
+    S[o + LAW.c_applied], S[o + LAW.rp_scale], S[o + LAW.yaw_scale] = (
+        out.c_applied,
+        out.rp_scale,
+        out.yaw_scale,
+    )
     for i in range(3):
         S[o + LAW.a_des + i] = out.a_des[i]
         S[o + LAW.omega_des + i] = out.omega_des[i]
@@ -377,22 +383,23 @@ def _tick(sk, t, gx, gy, gz, ax, ay, az):
     _, dt, q, omega = _estimate(sk, t, gx, gy, gz, ax, ay, az)
     stage, c, tilt = _supervise(sk, t, dt, q, omega, (ax, ay, az), NO_READINGS)
     refs = _refs(sk, stage)
-    return _control(sk, t, stage, PHASE_NONE, q, omega, c, tilt, refs, NO_FLIP)
+    return _control(sk, t, stage, PHASE_NONE, Attitude(q, omega, c, tilt), refs, NO_FLIP)
 
 
 @njit(cache=True)
-def _control(sk, t, stage, phase, q, omega, cos_tilt, tilt, refs, omega_flip):
-    """Step 5: the law (8)–(21) and the allocation (6)–(7) on the attitude in use ``q`` and the
-    references ``refs`` (``Refs``), then the rotor command (``stack_command``); idle in stage 0.
+def _control(sk, t, stage, phase, att, refs, omega_flip):
+    """Step 5: the law (8)–(21) and the allocation (6)–(7) on the attitude in use ``att``
+    (``Attitude``) and the references ``refs`` (``Refs``), then the rotor command (``_command``);
+    idle in stage 0.
     Returns TICK_IDLE, TICK_THRUSTS or TICK_NONFINITE (as ``stack_tick``)."""
     S = sk.S
-    S[S_Q], S[S_Q + 1], S[S_Q + 2], S[S_Q + 3] = q
+    S[S_Q], S[S_Q + 1], S[S_Q + 2], S[S_Q + 3] = att.q
     if stage == 0:
         code = TICK_IDLE
     else:
         if refs.use_pd:
             S[S_Z], S[S_Z_DOT] = refs.r_hat[2], refs.v_hat[2]
-        out = control_law(sk.k, stage, phase, q, omega, cos_tilt, tilt, S[S_VZ_DR], refs, S[S_PSI_REF], omega_flip)
+        out = control_law(sk.k, stage, phase, att, S[S_VZ_DR], refs, S[S_PSI_REF], omega_flip)
         code = store_law(S, out)
     _command(sk, t, code)
     return code
@@ -406,7 +413,6 @@ def _imu(sk, t, gx, gy, gz, ax, ay, az):
         _tick(sk, t, gx, gy, gz, ax, ay, az)
     else:
         _drop(sk, t)
-
 
 
 # ---- the kernels the stack's Python face and the compiled flight loop call, on the stack vector
@@ -443,9 +449,9 @@ def height_references(b, stage):
 
 
 @njit(cache=True)
-def tick_control(b, t, stage, phase, q, omega, cos_tilt, tilt, refs, omega_flip):
+def tick_control(b, t, stage, phase, att, refs, omega_flip):
     """Step 5 and the rotor command (``_control``); returns TICK_*."""
-    return _control(stack_parts(b), t, stage, phase, q, omega, cos_tilt, tilt, refs, omega_flip)
+    return _control(stack_parts(b), t, stage, phase, att, refs, omega_flip)
 
 
 @njit(cache=True)

@@ -1,16 +1,16 @@
-# The down-looking camera of the simulated world (issue 4): a global-shutter monochrome
+# The down-looking camera of the simulated world (what the on-board VO sees): a global-shutter monochrome
 # camera like the paper's mvBlueFOX-MLC200w (Sec. IV-A), looking at a textured flat ground.
 # SI units; pixel quantities in px, grey levels in DN (0-255).
 camera:
   width: 752  # px, mvBlueFOX-MLC200w sensor width (paper Sec. IV-A)
   height: 480  # px, mvBlueFOX-MLC200w sensor height (paper Sec. IV-A)
-  fx: 315.5  # px, rpg_svo's down-looking test camera (DESIGN.md), about 100 deg horizontal FOV
+  fx: 315.5  # px, rpg_svo's down-looking test camera (rpg_svo documentation), about 100 deg horizontal FOV
   fy: 315.5  # px, same source
   cx: 376.0  # px, same source
   cy: 240.0  # px, same source
   k1: 0.0  # 1, radial distortion r_d = r (1 + k1 r^2 + k2 r^4) on normalised radius; 0 = ideal pinhole (assumption)
   k2: 0.0  # 1, see k1
-  frame_rate_hz: 50.0  # Hz, frames per second; 30-90 allowed (DESIGN.md: camera 30-90 Hz)
+  frame_rate_hz: 50.0  # Hz, frames per second; 30-90 allowed (checked in world/camera.py)
   latency: 0.010  # s, mid-exposure to delivery on board (USB transfer + driver). Assumption, a few ms to tens of ms
   exposure: 0.002  # s, exposure time; used for motion blur. Assumption: bright indoor scene, 1-5 ms
   blur_samples: 1  # 1, homographies averaged over the exposure; 1 = no motion blur (assumption: off by default)
@@ -32,6 +32,6 @@ ground:
 
 faults:
   # Each list is empty when the fault is off.
-  blackout: []  # [t0, t1] s: black frames for exposures in [t0, t1) (issue 4: camera blacked out 0.5 s)
+  blackout: []  # [t0, t1] s: black frames for exposures in [t0, t1) (fault camera_blackout: 0.5 s by default)
   gain_ramp: []  # [t0, t1, g0, g1]: brightness gain g0 before t0, g1 after t1, linear between (dark-to-bright)
-  textureless_patch: []  # [x_min, y_min, x_max, y_max] m in world: uniform grey ground there (issue 4)
+  textureless_patch: []  # [x_min, y_min, x_max, y_max] m in world: uniform grey ground there (fault textureless_patch: vision fails over it)

@@ -19,7 +19,7 @@ control:
     # 1/m, k_q: in stage 2 the vertical velocity term is d_z e + k_q e|e| (control/position.py),
     # so that braking stays near full thrust down to ~1 m/s instead of fading with time
     # constant 1/d_z (stopping distance v/d_z). 0 = the paper's (8). Assumption, tuned on the
-    # seeded outdoor throws (issue 3 campaign, seed 0; 3, 6 and 12 measured alike).
+    # seeded outdoor throws (stages 1-3 campaign without vision, seed 0; 3, 6 and 12 measured alike).
     d_z_quadratic: 6.0
   acceleration:            # bounds on a_des before (9)-(10)
     # m/s^2, smallest vertical a_des: braking a climb never asks for a downward thrust axis.
@@ -86,7 +86,7 @@ supervisor:                # stage thresholds, Sec. III-B
   # a time constant of about 0.2 s. Assumption (the paper does not say).
   height_settle_time: 0.3
   # rad (60 deg), in stages 2-5 a larger tilt drops back to stage 1 (e.g. after a commanded
-  # flip the range sensor no longer sees the ground). Assumption (issue 4 fallback).
+  # flip the range sensor no longer sees the ground). Assumption (a fallback beyond the paper).
   fallback_tilt: 1.0472
 stack:                     # how the stack glues estimators and controllers (onboard/stack.py)
   # Initial z_dot of the height filter at the 1->2 transition. "zero": z_dot = 0; the fixed

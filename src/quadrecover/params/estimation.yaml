@@ -60,7 +60,7 @@ height:
   # m/s^2, sigma_a of the vertical-acceleration error the fixed gain is designed for
   # (vibration, tilt error, drag not modelled). Assumption.
   acc_noise_std: 1.0
-  # m, sigma_r of the range reading. TeraRanger One: about 2 cm accuracy (DESIGN.md, datasheet).
+  # m, sigma_r of the range reading. TeraRanger One: about 2 cm accuracy (TeraRanger One datasheet).
   range_noise_std: 0.02
   # s, period of the range updates: 200 Hz, the simulated range sensor's default rate
   # (world/sensor.py). The TeraRanger One runs up to 1 kHz.
@@ -94,7 +94,7 @@ launch:
   # fire (start-up, data gaps). Assumption.
   min_coverage: 0.9
   # Subtract the IMU lever-arm term w_dot x r + w x (w x r) before the norm (beyond the
-  # paper, issue 6). The paper's (29) as written is false.
+  # paper, found by replaying the real logs of data/real). The paper's (29) as written is false.
   lever_arm_compensation: true
   # m, IMU position from the centre of mass, body FLU. The real INDIflight quadrotor of
   # data/real: the source repository's analysis uses (-0.01, -0.01, 0.015) in its FRD body

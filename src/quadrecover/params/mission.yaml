@@ -1,6 +1,6 @@
 # Ground-station commands the on-board stack accepts (messages.FlipCommand, MoveCommand).
-# Not in the paper, whose vehicle only recovers; issue 4 asks for a commanded aggressive flip
-# that loses vision, and for flying over a textureless patch. SI units (m, s, rad).
+# Not in the paper, whose vehicle only recovers: a commanded aggressive flip that loses vision,
+# and flying over a textureless patch, to make vision fail on purpose. SI units (m, s, rad).
 flip:
   # s, full-thrust climb with the attitude held level before rotating, to gain the height the
   # flip loses. Assumption; ArduPilot's FLIP mode also climbs first (copter flip.cpp: "Start").

@@ -1,7 +1,7 @@
 # Sensor models of the simulated world (src/quadrecover/world/imu.py, rangefinder.py). SI units.
 # Each value says where it comes from; "assumption" means no published figure was used.
 imu:
-  # Hz. The paper runs its IMU attitude estimator at 500 Hz (DESIGN.md); MPU-6000 output
+  # Hz. The paper runs its IMU attitude estimator at 500 Hz (Sec. II-E); MPU-6000 output
   # rate is configurable up to 8 kHz (gyro) / 1 kHz (accelerometer) (InvenSense MPU-6000
   # datasheet PS-MPU-6000A-00 rev 3.4, Sec. 6.1-6.2).
   rate_hz: 500.0

@@ -1,4 +1,4 @@
-# Visual-inertial EKF (issue 4, "Visual-inertial fusion"), in the spirit of MSF [16] (Lynen et
+# Visual-inertial EKF (VO pose, IMU and range height), in the spirit of MSF [16] (Lynen et
 # al., IROS 2013; Weiss et al., ICRA 2012). SI units, angles in rad. Each value names its
 # source; "assumption" means no published figure for this exact system was found.
 # Std = one standard deviation. Densities are continuous-time (per square root of a hertz);
@@ -32,7 +32,7 @@ vio:
   vision_position_std: 0.015
   # rad, VO rotation measurement (when the back-end gives one). Assumption: about 1 deg.
   vision_rotation_std: 0.02
-  # m, range sensor along body -z. TeraRanger One: about 2 cm accuracy (DESIGN.md).
+  # m, range sensor along body -z. TeraRanger One: about 2 cm accuracy (TeraRanger One datasheet).
   range_std: 0.03
 
   # --- initial uncertainty at initialize() ---
@@ -83,8 +83,8 @@ vio:
   min_features: 20  # 1, VO measurements tracking fewer features are dropped (assumption)
 
   # --- range sensor ---
-  range_min: 0.2  # m, TeraRanger One minimum distance (DESIGN.md)
-  range_max: 14.0  # m, TeraRanger One maximum distance (DESIGN.md)
+  range_min: 0.2  # m, TeraRanger One minimum distance (TeraRanger One datasheet: 0.2-14 m)
+  range_max: 14.0  # m, TeraRanger One maximum distance (same datasheet)
   range_max_tilt: 0.5  # rad, no height update beyond this tilt (about 29 deg; assumption: beam leaves flat ground model)
   range_min_period: 0.05  # s, range samples closer than this in time are skipped (20 Hz height updates; assumption: the
   # range/IMU height filter (27)-(28) uses every sample, the EKF needs only the low-frequency height)
@@ -102,7 +102,7 @@ vio:
   max_velocity_std: 5.0  # m/s, largest admissible velocity std on any axis (assumption; above the initial 3.0)
   vision_timeout: 0.5  # s, no accepted VO measurement for this long means diverged (assumption)
   # m/s, `ready` once the velocity std given the scale (see VisualInertialEkf.converged) first
-  # falls below this after initialisation (latched). The issue's acceptance asks for velocity
+  # falls below this after initialisation (latched). The hover tests (test_vio.py) ask for velocity
   # errors below 0.1 m/s, and the tilt/bias transient after initialisation peaks while the
   # std is still near 0.1. Assumption, from the tests.
   ready_velocity_std: 0.08

@@ -1,10 +1,10 @@
-# On-board visual odometry (issue 4). The calibration here is what the on-board computer
+# On-board visual odometry (paper Sec. III-B stage 3, Sec. IV-A). The calibration here is what the on-board computer
 # believes about its camera; by default it equals the simulated camera (params/camera.yaml),
 # and a test checks that. SI units, pixels in px.
 calibration:
   width: 752  # px, mvBlueFOX-MLC200w (paper Sec. IV-A)
   height: 480  # px
-  fx: 315.5  # px, rpg_svo down-looking test camera (DESIGN.md)
+  fx: 315.5  # px, rpg_svo down-looking test camera (rpg_svo documentation: fx = fy = 315.5, cx = 376, cy = 240)
   fy: 315.5  # px
   cx: 376.0  # px
   cy: 240.0  # px

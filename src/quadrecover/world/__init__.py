@@ -1,4 +1,4 @@
-"""The simulated world the on-board stack is thrown into (issue 2; paper Sec. II-B).
+"""The simulated world the on-board stack is thrown into (paper Sec. II-B).
 
 - ``world.py``: ``World`` — one clock for dynamics, hand and sensors; ``step(thrust_cmd_N)``.
 - ``dynamics.py``: (1)–(7) with motor lag, rotor drag, wind, ground; fixed-step RK4.

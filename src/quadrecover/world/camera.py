@@ -1,4 +1,4 @@
-"""The down-looking camera of the simulated world (issue 4; paper Sec. IV-A, mvBlueFOX).
+"""The down-looking camera of the simulated world (paper Sec. IV-A, mvBlueFOX).
 
 The ground is the plane z = 0 of the world frame, so rendering is exact: a ground point
 X = (x, y, 0) projects through the plane-induced homography
@@ -9,7 +9,7 @@ with p_WC = p_W + R_WB t_BC the optical centre and R_WC = R_WB R_BC. Each frame 
 ``cv2.warpPerspective`` of a ground-texture atlas (metres -> texels) through H⁻¹. A pixel
 whose ray does not hit the ground in front of the camera shows sky (``sky_value``).
 
-Camera frame C: z along the optical axis = body -z (DESIGN.md), x = body -y (image right is the
+Camera frame C: z along the optical axis = body -z (it looks down), x = body -y (image right is the
 vehicle's right), y = body -x (image up is forward). Pixel centres are at integer coordinates,
 u = fx X/Z + cx (OpenCV's convention).
 

@@ -5,7 +5,7 @@ world, q = q_WB, ω body. Motor state: the 4 actual rotor thrusts f (N).
 
 Every law is written once, as a numba-compiled function on floats (``@njit(cache=True)``,
 no fastmath, so a run is the same bit for bit; compiled once per machine and cached on
-disk). Separate pieces (STYLE.md: derivative, wrench and step apart, so forces are testable
+disk). Separate pieces (derivative, wrench and step apart, so forces are testable
 without the integrator), each callable from Python as well:
 
 - ``wrench`` — (6)–(7): mass-normalised thrust c and body torque τ from rotor thrusts.
@@ -21,7 +21,7 @@ The world keeps its whole simulation state in one float vector ``s`` (layout ``S
 state, its derivative, rotor thrusts, wind), so one step is one compiled call. Constants of a
 vehicle at one step size are derived once (``Coeffs``; ``Coeffs.vec`` is what the kernels read).
 
-What is added to the paper's model (issue 2), each with its parameter:
+What is added to the paper's model (what a real vehicle has), each with its parameter:
 
 - Motor lag: ḟ = (f_cmd − f) / T_m with f_cmd clipped to [thrust_min, thrust_max]; the
   lag of a clipped command never leaves that range, so f stays saturated correctly.

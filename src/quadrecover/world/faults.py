@@ -6,7 +6,7 @@ it as text:
 
 ``camera_blackout[:start:duration]``
     the camera delivers black frames from ``start`` to ``start + duration`` after release
-    (default 4.0 s and 0.5 s: after the paper's 2–3 s to position lock; issue 4's 0.5 s).
+    (default 4.0 s and 0.5 s: after the paper's 2–3 s to position lock).
 ``camera_gain_ramp[:start:duration:gain]``
     a dark-to-bright transition (the paper names it): image gain ramps from 1 to ``gain``
     (default 4.0 s, 0.3 s, 3.0).
@@ -15,7 +15,7 @@ it as text:
     sample is an outlier (uniform over the range) or missing with these probabilities
     (default 0.05 and 0.2; assumption, the paper gives no rate).
 
-Two faults are flights that make vision fail on purpose (issue 4); the simulator sends their
+Two faults are flights that make vision fail on purpose; the simulator sends their
 ground-station command (``scheduled_commands``) at ``start`` s after release:
 
 ``flip[:start:direction]``

@@ -1,4 +1,4 @@
-"""The hand and the throw: what happens to the vehicle before it flies (issue 2).
+"""The hand and the throw: what happens to the vehicle before it flies.
 
 A scenario is a frozen description; ``hand_path(hand, rng)`` turns it into a ``HandPath``,
 the kinematic motion the hand imposes until release. The world follows that path exactly
@@ -20,7 +20,7 @@ Throw (``ThrowScenario``), three phases:
   (position (0, 0, h), q_WB, ω_B, v_W).
 - **free** from t_release = hold + push on: the world integrates the dynamics.
 
-The sampler (``sample_throw``) draws releases from one fixed distribution (issue 2):
+The sampler (``sample_throw``) draws releases from one fixed distribution:
 height U(1, 2) m; attitude uniform over SO(3); rate magnitude U(0, max) about a uniform axis;
 speed U(0, max), azimuth U(0, 2π), elevation U(−20°, +80°). Nothing is filtered out. The push
 lasts T = max(MIN_PUSH_DURATION, 2.11 |v| / a_max), so its peak acceleration 2.11 |v| / T never
@@ -48,8 +48,8 @@ MIN_PUSH_DURATION = 0.15  # s, shortest push (a flick of the arm). Assumption.
 PUSH_PEAK_FACTOR = 20.0 * 27.0 / 256.0  # max of s'(u) = 20u³(1 − u), at u = 3/4: peak |a| = 2.11 |v| / T
 DEFAULT_HOLD_DURATION = 1.0  # s, held still before the push. Assumption: long enough for the
 # attitude estimator's first gravity measurement, short for campaigns.
-ELEVATION_RANGE = (-20.0 * DEG, 80.0 * DEG)  # rad, release-velocity elevation (issue 2)
-HEIGHT_RANGE = (1.0, 2.0)  # m, release height (issue 2)
+ELEVATION_RANGE = (-20.0 * DEG, 80.0 * DEG)  # rad, release-velocity elevation (the sampler's fixed distribution)
+HEIGHT_RANGE = (1.0, 2.0)  # m, release height (the sampler's fixed distribution)
 
 
 # --------------------------------------------------------------------------- envelopes
@@ -251,7 +251,7 @@ def uniform_direction(rng: np.random.Generator) -> np.ndarray:
 def sample_throw(
     envelope: str | Envelope, rng: np.random.Generator, hold_duration: float = DEFAULT_HOLD_DURATION
 ) -> ThrowScenario:
-    """One throw from the issue's fixed distribution inside ``envelope`` (module docstring)."""
+    """One throw from the fixed release distribution inside ``envelope`` (module docstring)."""
     env = envelope_named(envelope)
     height = rng.uniform(*HEIGHT_RANGE)
     q = uniform_quaternion(rng)

@@ -1,6 +1,6 @@
 """Ground truth of the simulated vehicle at one instant: what sensors sample and logs record.
 
-The on-board stack never sees this (DESIGN.md, data flow). Frames are in the names:
+The on-board stack never sees this (docs/ARCHITECTURE.md, data flow). Frames are in the names:
 ``_W`` world (z up), ``_B`` body (x forward, y left, z thrust axis).
 """
 

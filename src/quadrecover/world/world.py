@@ -375,11 +375,17 @@ class World:
     @property
     def flies_compiled(self) -> bool:
         """Whether ``world_advance`` on ``kernel`` is all the world does from now on: free
-        flight without gusts, and every sensor compiled (an IMU and a range sensor, no
-        camera). A compiled flight loop may then run it by itself; ``refill`` draws the
+        flight without gusts, and the sensors an IMU and a range sensor, added in that order
+        (no camera). A compiled flight loop may then run it by itself; ``refill`` draws the
         random numbers it needs and ``after_compiled_flight`` takes back."""
-        compiled = [self._clock[W.imu] >= 0.0, self._clock[W.range] >= 0.0]
-        return self._free and not self._gusty and len(self._sensors) == sum(compiled) and all(compiled)
+        c = self._clock  # the IMU first, then the range sensor: the order the Python loop reads them
+        return (
+            self._free
+            and not self._gusty
+            and len(self._sensors) == 2
+            and c[W.imu] == 0.0
+            and c[W.range] == 1.0
+        )
 
     # ----------------------------------------------------------------- sensors
 

@@ -33,6 +33,10 @@ from .thrust import STAGE1_MODES, stage1_thrust_k
 PHASE_NONE, PHASE_ROTATE, PHASE_CLIMB, PHASE_DONE = 0, 1, 2, 3
 PHASES = {"": PHASE_NONE, "rotate": PHASE_ROTATE, "climb": PHASE_CLIMB, "done": PHASE_DONE}
 
+# The attitude in use on a tick: q̂_WB (4), the bias-corrected body rates ω̂_B (rad/s, 3), and
+# the cosine and angle (rad) of q̂'s tilt.
+Attitude = namedtuple("Attitude", "q omega cos_tilt tilt")
+
 # The arguments of (8): whether it runs (else e_z,des = e_z^W), then r_ref, r̂, v_ref, v̂, a_ref
 # (3 floats each, world frame; NaN where a stage does not use them).
 Refs = namedtuple("Refs", "use_pd r_ref r_hat v_ref v_hat a_ref")
@@ -138,16 +142,16 @@ def law_params(
 
 
 @njit(cache=True)
-def control_law(k, stage, phase, q, omega, cos_tilt, tilt, vz_dr, refs, psi_ref, omega_flip):
+def control_law(k, stage, phase, att, vz_dr, refs, psi_ref, omega_flip):
     """Rotor thrusts of one tick in stages 1–5.
 
-    ``q`` (4), ``omega`` (3): the attitude in use and the bias-corrected body rates;
-    ``cos_tilt``, ``tilt`` of ``q``; ``vz_dr``: m/s, dead-reckoned vertical velocity (stage-1
+    ``att``: the attitude in use (``Attitude``); ``vz_dr``: m/s, dead-reckoned vertical velocity (stage-1
     "brake" law); ``refs``: the arguments of (8) (``Refs``; without ``use_pd``, e_z,des = e_z^W
     with the stage-1 thrust in stage 1 and (9) with a_des = −g in stage 2); ``psi_ref``: rad,
     heading to hold in stage 5 (NaN = free); ``omega_flip``: the flip's open-loop rates (read
     only in its "rotate" phase). Returns a ``LawOutput``.
     """
+    q, omega, cos_tilt, tilt = att.q, att.omega, att.cos_tilt, att.tilt
     # stages 1–2 (beyond the paper): the laws act on the attitude the rotors will meet
     q_ctl, c_ctl = q, cos_tilt
     t_pred, tilt_min = k[K_T_PRED], k[K_PRED_TILT_MIN]

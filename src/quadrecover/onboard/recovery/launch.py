@@ -81,9 +81,10 @@ class LaunchParams:
         return abs(self.c_idle) + self.fast_t_launch
 
 
-def launch_condition(acc_norm_mean: float, c_idle: float, t_launch: float) -> bool:
-    """(29): ||ã||_mean < |c_idle| + t_launch."""
-    return acc_norm_mean < abs(c_idle) + t_launch
+@njit(cache=True)
+def launch_condition(acc_norm_mean, threshold):
+    """(29): ||ã||_mean < |c_idle| + t_launch, the threshold (``LaunchParams.threshold``)."""
+    return acc_norm_mean < threshold
 
 
 def lever_arm_specific_force(omega_B: np.ndarray, omega_dot_B: np.ndarray, r_B: np.ndarray) -> np.ndarray:
@@ -292,14 +293,14 @@ def launch_update(st, buf, pp, t, gx, gy, gz, ax, ay, az):
         else:
             fast_mean = st[L_FAST_SUM] / st[L_FAST_COUNT]
             st[L_LAST_FAST_MEAN] = fast_mean
-            fast = fast_mean < pp[P_FAST_THR]
+            fast = launch_condition(fast_mean, pp[P_FAST_THR])
     if t - t_oldest + lead < min_coverage * window:
         st[L_LAST_MEAN] = math.nan
         eq29 = False
     else:
         mean = st[L_SUM] / st[L_COUNT]
         st[L_LAST_MEAN] = mean
-        eq29 = mean < pp[P_THR]  # (29)
+        eq29 = launch_condition(mean, pp[P_THR])  # (29)
     if st[L_LAUNCHED] != 0.0 or not (eq29 or fast):
         return False
     st[L_LAUNCHED] = 1.0

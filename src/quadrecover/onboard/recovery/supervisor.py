@@ -12,11 +12,10 @@ Stages (``Stage``) and the guard that leaves each one, with the paper's threshol
 A stage whose exit condition already holds is left in the same tick ("stages 1, 2 and 4 might
 be skipped entirely"), so one ``update`` can enter several stages; every entry is an event.
 
-Entry actions (``Supervisor.update`` calls them through ``StageActions``; the on-board stack's
-compiled tick, ``onboard/tick.py``, applies its own after each entry):
-entering 2 initialises the height filter; entering 3 takes the current height as reference;
-entering 5 locks position and heading; leaving 4–5 downwards resets vision so that it
-re-initialises.
+Entry actions (the on-board stack's compiled tick, ``onboard/tick.py``, applies them after
+each entry; this module is the stage machine only): entering 2 initialises the height filter;
+entering 3 takes the current height as reference; entering 5 locks position and heading;
+leaving 4–5 downwards resets vision so that it re-initialises.
 
 Fallbacks (not in the paper, which ends at stage 5; issue 4 asks for them):
 - in stages 2–5, a tilt above ``fallback_tilt`` (range sensor no longer on the ground,
@@ -41,7 +40,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Protocol
 
 import numpy as np
 from numba import njit
@@ -140,14 +138,24 @@ def vertical_velocity_is_small(z_dot: float, height_ok: bool, p: SupervisorParam
     return vertical_velocity_is_small_k(z_dot, height_ok, p.z_dot_threshold)
 
 
+@njit(cache=True)
+def horizontal_velocity_is_small_k(v_xy, v_xy_threshold):
+    return v_xy < v_xy_threshold
+
+
+@njit(cache=True)
+def attitude_is_lost_k(tilt, fallback_tilt):
+    return not tilt <= fallback_tilt  # NaN counts as lost
+
+
 def horizontal_velocity_is_small(v_xy: float, p: SupervisorParams) -> bool:
     """4→5 (Sec. III-B 4): |v_xy| < 0.2 m/s."""
-    return v_xy < p.v_xy_threshold
+    return horizontal_velocity_is_small_k(v_xy, p.v_xy_threshold)
 
 
 def attitude_is_lost(tilt: float, p: SupervisorParams) -> bool:
     """Fallback in stages 2–5: tilted beyond ``fallback_tilt`` (or no attitude at all)."""
-    return not tilt <= p.fallback_tilt  # NaN counts as lost
+    return attitude_is_lost_k(tilt, p.fallback_tilt)
 
 
 # ---- the stage machine, compiled --------------------------------------------------------
@@ -222,7 +230,7 @@ def supervisor_update(
     level = attitude_is_level_k(tilt, omega_xy, pp[SP_TILT], pp[SP_RATE_XY])
     # fallbacks
     s = st[SUP_STAGE]
-    if s >= 2 and not tilt <= pp[SP_FALLBACK_TILT]:  # attitude_is_lost (NaN counts as lost)
+    if s >= 2 and attitude_is_lost_k(tilt, pp[SP_FALLBACK_TILT]):
         n = _enter(st, tr, n, 1, t, R_ATTITUDE_LOST, tilt, 0.0)
     elif s >= 4 and not vision_is_initialised(vision_ready, vision_diverged):
         d = 1.0 if vision_diverged else 0.0
@@ -239,7 +247,7 @@ def supervisor_update(
             n = _enter(st, tr, n, 3, t, R_VERTICAL_VELOCITY, z_dot, 0.0)
         elif s == 3 and vision_is_initialised(vision_ready, vision_diverged):
             n = _enter(st, tr, n, 4, t, R_VISION_INITIALISED, 0.0, 0.0)
-        elif s == 4 and v_xy < pp[SP_V_XY]:  # horizontal_velocity_is_small
+        elif s == 4 and horizontal_velocity_is_small_k(v_xy, pp[SP_V_XY]):
             n = _enter(st, tr, n, 5, t, R_HORIZONTAL_VELOCITY, v_xy, 0.0)
         else:
             return n
@@ -271,42 +279,15 @@ def stage_event(row) -> tuple[float, Stage, Stage, tuple[float, str, str]]:
     return t, new, old, (t, f"stage {int(new)}", f"{new.name} <- {int(old)} {old.name}: {why}")
 
 
-class StageActions(Protocol):
-    """Entry actions the supervisor asks for; the on-board stack implements them."""
-
-    def init_height_filter(self, t: float) -> None: ...  # entering stage 2
-
-    def set_reference_height(self, t: float) -> None: ...  # entering stage 3
-
-    def lock_position_and_heading(self, t: float) -> None: ...  # entering stage 5
-
-    def reset_vision(self, t: float) -> None: ...  # leaving stages 4–5 downwards
-
-
-class _NoActions:
-    def init_height_filter(self, t: float) -> None:
-        pass
-
-    def set_reference_height(self, t: float) -> None:
-        pass
-
-    def lock_position_and_heading(self, t: float) -> None:
-        pass
-
-    def reset_vision(self, t: float) -> None:
-        pass
-
-
 Event = tuple[float, str, str]  # (t in s, name, detail)
 
 
 class Supervisor:
     """Stage machine of Sec. III-B. ``update(obs)`` once per control tick."""
 
-    def __init__(self, params: SupervisorParams, actions: StageActions | None = None) -> None:
+    def __init__(self, params: SupervisorParams) -> None:
         self.params = params
         self.pp = supervisor_param_vector(params)
-        self.actions: StageActions = actions if actions is not None else _NoActions()
         # the event log, in time order; stage entries are named "stage N" (N = 0..5), and
         # the owner (the on-board stack) appends its own events here too
         self.events: list[Event] = []
@@ -364,15 +345,6 @@ class Supervisor:
             float(obs.v_xy),
             bool(obs.manoeuvre),
         )
-        a = self.actions
-        for i in range(n):  # entry actions, in order (the guards do not read what they change)
-            t, new, old = self.record(self.tr[i])
-            if old >= Stage.VELOCITY and new < Stage.VELOCITY:
-                a.reset_vision(t)
-            if new == Stage.VERTICAL_VELOCITY:
-                a.init_height_filter(t)
-            elif new == Stage.HEIGHT:
-                a.set_reference_height(t)
-            elif new == Stage.POSITION:
-                a.lock_position_and_heading(t)
+        for i in range(n):
+            self.record(self.tr[i])
         return self.stage
