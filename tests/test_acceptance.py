@@ -1,9 +1,9 @@
-"""Closed-loop acceptance at the scale issues 3 and 4 name: seeded campaigns of whole throws.
+"""Closed-loop acceptance: seeded campaigns of whole throws, 100 per envelope or 30-50 per fault.
 
-Each test flies a real campaign (world, sensors, on-board stack, and for issue 4 the camera,
+Each test flies a real campaign (world, sensors, on-board stack, and with vision the camera,
 VO and EKF) with two worker processes, then checks the stored rows. The bounds are the
-numbers measured on this code (README, "Results"), where they fall short of an issue's
-target the test holds the measured level and the issue note says so.
+numbers measured on this code (README, "Results"); where they fall short of a target the
+test holds the measured level and a comment beside it says so.
 """
 
 from __future__ import annotations
@@ -30,13 +30,13 @@ def _failures(df) -> str:
 
 @pytest.fixture(scope="module")
 def outdoor_stage3(tmp_path_factory):
-    """Issue 3: 100 outdoor-envelope throws (upside down and 800 deg/s included), stages 1-3 only."""
+    """Without vision: 100 outdoor-envelope throws (upside down and 800 deg/s included), stages 1-3 only."""
     return fly(
         tmp_path_factory.mktemp("outdoor"), envelope="outdoor", throws=100, seed=0, vo="none", duration=6.0
     )
 
 
-def test_issue3_outdoor_throws_reach_stage3_and_hold_height(outdoor_stage3):
+def test_outdoor_throws_without_vision_reach_stage3_and_hold_height(outdoor_stage3):
     df = outdoor_stage3
     assert len(df) == 100
     # measured: 99/100 with the defaults (stage-1 "brake" thrust, the stage-1/2 attitude
@@ -50,7 +50,7 @@ def test_issue3_outdoor_throws_reach_stage3_and_hold_height(outdoor_stage3):
     assert (held.m_hold_height_err_max <= 0.1).all()
 
 
-def test_issue3_envelope_reaches_the_papers_extremes(outdoor_stage3):
+def test_outdoor_envelope_reaches_the_papers_extremes(outdoor_stage3):
     df = outdoor_stage3
     assert (df.m_peak_rate_truth > np.radians(700)).any()
     assert (df.m_peak_acc_truth > 35.0).any()
@@ -59,7 +59,7 @@ def test_issue3_envelope_reaches_the_papers_extremes(outdoor_stage3):
     assert df.loc[upside_down, "success"].mean() > 0.85
 
 
-def test_issue3_launch_detected_within_100ms_of_every_release(outdoor_stage3):
+def test_launch_detected_within_100ms_of_every_release(outdoor_stage3):
     latency = outdoor_stage3.m_launch_latency
     assert latency.notna().all()
     assert (latency > 0).all() and (latency <= 0.1).all(), latency.describe()
@@ -67,13 +67,13 @@ def test_issue3_launch_detected_within_100ms_of_every_release(outdoor_stage3):
 
 @pytest.fixture(scope="module")
 def indoor_lock(tmp_path_factory):
-    """Issue 4: 100 indoor-envelope throws with the full stack (own VO + EKF) to position lock."""
+    """With vision: 100 indoor-envelope throws with the full stack (own VO + EKF) to position lock."""
     return fly(
         tmp_path_factory.mktemp("indoor"), envelope="indoor", throws=100, seed=0, vo="own", duration=8.0
     )
 
 
-def test_issue4_indoor_throws_lock_and_hold(indoor_lock):
+def test_indoor_throws_with_vision_lock_and_hold(indoor_lock):
     df = indoor_lock
     assert len(df) == 100
     assert df.success.sum() >= 95, _failures(df)
@@ -108,7 +108,7 @@ def _relocked(events) -> bool:
 
 
 @pytest.mark.parametrize("fault", ["flip", "pitch_flip"])
-def test_issue4_commanded_flip_loses_vision_and_relocks(tmp_path, fault):
+def test_commanded_flip_loses_vision_and_relocks(tmp_path, fault):
     """A commanded aggressive flip (a 690 deg/s roll, or pitch) 5 s after release: vision is
     lost, stage 1 recovers the attitude, vision re-initialises in flight and locks again."""
     df = fly(tmp_path / fault, envelope="indoor", throws=30, seed=0, vo="own", duration=10.0, faults=(fault,))
@@ -125,7 +125,7 @@ def test_issue4_commanded_flip_loses_vision_and_relocks(tmp_path, fault):
     assert relocked >= 27, summary
 
 
-def test_issue4_textureless_patch_loses_vision_and_relocks_beyond_it(tmp_path):
+def test_textureless_patch_loses_vision_and_relocks_beyond_it(tmp_path):
     """Commanded across a textureless patch 5 s after release: tracking is lost over it, the
     vehicle holds height (stage 3), re-initialises vision beyond it and locks again."""
     df = fly(
@@ -152,7 +152,7 @@ def test_issue4_textureless_patch_loses_vision_and_relocks_beyond_it(tmp_path):
     assert relocked >= 27, summary
 
 
-def test_issue4_blackout_after_lock_reinitialises_and_relocks(tmp_path):
+def test_blackout_after_lock_reinitialises_and_relocks(tmp_path):
     """A 0.5 s camera blackout 4 s after release (after lock): vision is re-initialised in
     flight and the vehicle locks again, without touching the ground."""
     df = fly(

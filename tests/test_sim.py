@@ -1,4 +1,4 @@
-"""The success definition of DESIGN.md as implemented by sim.HoldMonitor and sim._classify."""
+"""The README's success definition as implemented by sim.HoldMonitor and sim._classify."""
 
 import math
 

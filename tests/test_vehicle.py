@@ -11,7 +11,7 @@ from quadrecover.vehicle import G, VehicleParams, load_vehicle
 
 def test_defaults_load_and_are_like_the_papers_vehicle():
     v = load_vehicle()
-    assert v.mass < 0.45  # the issue: below 450 g
+    assert v.mass < 0.45  # required: below 450 g (params/vehicle.yaml)
     assert 4 * v.thrust_max > 1.5 * v.mass * G  # can climb
     assert v.c_idle < G
 

@@ -1,6 +1,6 @@
 """Quaternions and rotations in the paper's nomenclature (Sec. II-A).
 
-Convention (DESIGN.md): Hamilton quaternions, scalar first ``[w, x, y, z]``; ``q_WB``
+Convention (README, Conventions): Hamilton quaternions, scalar first ``[w, x, y, z]``; ``q_WB``
 rotates body vectors into the world frame, ``v_W = q_WB ⊙ v_B``. Plain numpy on
 length-4/length-3 float arrays so the 500 Hz on-board path stays cheap; nothing here
 allocates more than the result.

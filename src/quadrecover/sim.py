@@ -13,7 +13,7 @@ definition is the README's, with thresholds in ``params/sim.yaml``:
 * with vision (``vo`` != "none"): stage 5 reached, then for ``hold_window`` s the true
   position stays within ``lock_radius`` of the locked point and above ``min_height`` (a
   commanded move ends the window unjudged and starts a new one where the move ends);
-* without vision (issue 3: stages 1–3 only): stage 3 reached and, from ``settle_time``
+* without vision (``vo`` == "none", stages 1–3 only): stage 3 reached and, from ``settle_time``
   after its entry to the end of the run, the true height stays within
   ``height_tolerance`` of the stage-3 reference, with no ground contact after release.
 """
@@ -84,10 +84,10 @@ class Outcome(Enum):
 
 @dataclass(frozen=True, slots=True)
 class SuccessCriteria:
-    hold_window: float  # s, time the vehicle must hold after lock (DESIGN.md: 3 s)
+    hold_window: float  # s, time the vehicle must hold after lock (README's success definition: 3 s)
     lock_radius: float  # m, max true distance from the locked point during the hold window
     min_height: float  # m, true height must stay above this during the hold window
-    height_tolerance: float  # m, stage-3-only runs: |z − z_ref| bound (issue 3: 0.1 m)
+    height_tolerance: float  # m, stage-3-only runs: |z − z_ref| bound (README, without vision: 0.1 m)
     settle_time: float  # s, stage-3-only runs: time after stage-3 entry before the bound applies
     link_latency: float  # s, on-board command to motor (the PX4 UART link of Fig. 2)
 
@@ -475,7 +475,7 @@ def run_throw(
 
 
 def _classify(monitor: HoldMonitor, t_end, t_stage, t_touch, nan_seen, error) -> tuple[Outcome, str]:
-    """Outcome and failure class from what the run recorded (DESIGN.md's definition)."""
+    """Outcome and failure class from what the run recorded (the README's success definition)."""
     if error:
         return Outcome.ERROR, f"onboard_exception: {error}"
     if nan_seen:

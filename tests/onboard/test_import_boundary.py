@@ -1,4 +1,4 @@
-"""The on-board package never imports the world or the simulator (DESIGN.md, data flow)."""
+"""The on-board package never imports the world or the simulator (docs/ARCHITECTURE.md, data flow)."""
 
 import ast
 import subprocess

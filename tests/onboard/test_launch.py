@@ -1,4 +1,4 @@
-"""Launch detection, (29) of Sec. III-A, and the lever-arm-compensated variant (issue 6)."""
+"""Launch detection, (29) of Sec. III-A, and the lever-arm-compensated variant (beyond the paper)."""
 
 import math
 from dataclasses import replace

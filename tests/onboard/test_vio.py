@@ -1,4 +1,4 @@
-"""Visual-inertial EKF (issue 4) on synthetic, seeded sensor streams.
+"""Visual-inertial EKF (onboard/estimation/vio.py) on synthetic, seeded sensor streams.
 
 The streams are generated here from a known smooth trajectory, independent of the world
 simulator: IMU samples at 500 Hz with MPU-6000-like white noise and constant biases, VO
@@ -391,7 +391,7 @@ def test_eq22_propagation_matches_closed_forms_for_constant_rate_and_force():
 
 
 @pytest.mark.parametrize("rotation", [True, False], ids=["pose", "position_only"])
-def test_issue4_hover_10s_position_error_below_0_1_m_and_velocity_below_0_1_mps(rotation):
+def test_hover_10s_position_error_below_0_1_m_and_velocity_below_0_1_mps(rotation):
     streams = make_streams(11, 12.0, rotation=rotation)
     r = run(streams)
     i0 = int(np.argmax(r.ready))
@@ -627,7 +627,7 @@ def test_initialisation_while_drifting_fast_learns_velocity_and_keeps_the_scale(
     assert not r.ekf.diverged
 
 
-def test_issue4_hover_with_the_world_imu_model_position_and_velocity_errors():
+def test_hover_with_the_world_imu_model_position_and_velocity_errors():
     """Same acceptance with the world's IMU (MPU-6000 densities, random biases, lever arm)."""
     r = run(make_streams(21, 12.0, world_imu=True))
     i0 = int(np.argmax(r.ready))

@@ -1,4 +1,4 @@
-"""Replay of the shared real logs (issue 6 acceptance): launch detection and tilt accuracy.
+"""Replay of the shared real logs, as acceptance: launch detection and tilt accuracy.
 
 The logs live in the sibling ``shared/`` folder of the repository root
 (``<repo>/../shared/data/real``); CI keeps a copy of ``shared/`` beside the clone.
@@ -20,7 +20,7 @@ from quadrecover.analysis.replay import (
 from quadrecover.onboard.estimation.params import load_estimation_params
 
 DATA = (Path(__file__).resolve().parents[2] / "../shared/data/real").resolve()
-MAX_LATENCY_MS = 80.0  # issue 6
+MAX_LATENCY_MS = 80.0  # ms, largest accepted delay from release to launch detection
 
 
 def data(name: str) -> Path:

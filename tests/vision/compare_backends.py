@@ -1,4 +1,4 @@
-"""Measure both VO back-ends on rendered flights to choose the default (issue 4).
+"""Measure both VO back-ends on rendered flights to choose the default (``frontend.backend``).
 
 Run from the repository root:  python -m tests.vision.compare_backends
 Not a test (no assertions): it prints one table row per scenario and back-end with the

@@ -149,7 +149,7 @@ def test_push_peak_acceleration_stays_within_the_envelope(name):
             assert peak == pytest.approx(sc.push_peak_acc, rel=1e-4)
 
 
-def test_sampler_follows_the_issues_distribution():
+def test_sampler_follows_the_fixed_release_distribution():
     env = ENVELOPES["outdoor"]
     rng = np.random.default_rng(5)
     n = 4000

@@ -1,4 +1,4 @@
-"""The best flight found from a release: is a throw recoverable at all? (issue 3)
+"""The best flight found from a release: is a throw recoverable at all?
 
 ``analysis/limits.py`` bounds what *any* strategy can do, but it takes the torque and thrust
 limits independently and so stays optimistic. This module looks from the other side: it

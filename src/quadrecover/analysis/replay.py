@@ -1,4 +1,4 @@
-"""Replay of real recorded IMU logs through the on-board estimator and launch detection (issue 6).
+"""Replay of real recorded IMU logs through the on-board estimator and launch detection.
 
 Input: the CSV format of ``data/real/README.md`` (one row per IMU sample, columns ``t``,
 ``gyro_*`` rad/s, ``acc_*`` m/s² in body FLU, optional ``gt_valid``/``gt_q*`` ground truth

@@ -507,8 +507,8 @@ def _html(numbers: dict, figs: list[tuple[str, str]], title: str) -> str:
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}table{{border-collapse:collapse;margin:1em 0}}
 td,th{{border:1px solid #bbb;padding:3px 8px;font-size:90%}}th{{background:#eee}}img{{max-width:100%}}figure{{margin:1.5em 0}}</style></head>
 <body><h1>{e(title)}</h1>
-<p>Simulated throw campaigns reproducing Faessler et al., ICRA 2015, Sec. IV-B. Success = position lock reached and
-held (DESIGN.md). Intervals are 95 % Wilson score intervals; the paper reports a success rate above 85 % and recovery
+<p>Simulated throw campaigns reproducing Faessler et al., ICRA 2015, Sec. IV-B. Success as the README defines it
+(with vision: position lock reached and held; without: the stage-3 height held), thresholds in params/sim.yaml. Intervals are 95 % Wilson score intervals; the paper reports a success rate above 85 % and recovery
 within about 2–3 s.</p>
 <h2>Success</h2>
 <table id="success"><tr><th>campaign</th><th>throws</th><th>successes</th><th>success rate</th><th>95 % CI</th><th>vs paper 85 %</th>

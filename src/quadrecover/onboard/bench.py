@@ -1,6 +1,6 @@
 """Benchmarks of the on-board 500 Hz path (``quadrecover bench``; never asserted in tests).
 
-The issue's budget: one on-board tick (attitude estimator, height filter, supervisor,
+The budget: one on-board tick (attitude estimator, height filter, supervisor,
 controllers, allocation) <= 50 µs median on this machine; the paper ran its estimator and
 controllers at 500 Hz (2 ms) on a 1.7 GHz ARM.
 """

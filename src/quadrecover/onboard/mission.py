@@ -1,6 +1,6 @@
-"""Ground-station commands: a commanded flip and a shift of the locked position (issue 4).
+"""Ground-station commands: a commanded flip and a shift of the locked position.
 
-The paper's vehicle only recovers. Issue 4 asks for two flights that make vision fail on
+The paper's vehicle only recovers. These are two flights that make vision fail on
 purpose, so that the re-initialisation of Sec. III-B can be seen in flight:
 
 - ``FlipCommand`` (stages 3–5): climb at full thrust with the attitude held level for

@@ -5,7 +5,7 @@
 (Sec. III-B), the position controller (8)–(9), the attitude controller (10)–(20), the
 body-rate controller (21) and the rotor allocation (6)–(7). ``update_range`` runs the
 height-filter update (28); ``update_image`` hands camera frames to the visual-inertial
-estimate (issue 4), if one is plugged in. The numerics of a tick are compiled kernels on
+estimate (VO + EKF), if one is plugged in. The numerics of a tick are compiled kernels on
 state vectors (``tick.py``: the estimators, the supervisor with the stack's entry actions,
 ``control/law.py``); this class feeds them, keeps the event log and talks to vision.
 
@@ -22,7 +22,7 @@ Stage 1 has no position controller: e_z,des = e_z^W and a fixed collective (``th
 Heading is free (r_des = 0, only the yaw rate is damped) until stage 5 locks it.
 
 Vision (``VisionEstimate``) is optional: with ``vision=None`` the stack stops in stage 3,
-holding height and drifting, as issue 3 says. The stack feeds the vision estimate every
+holding height and drifting (stages 1–3 only). The stack feeds the vision estimate every
 valid IMU sample, and camera frames while in stages 3–5 together with the current height
 estimate (its metric-scale hint). It calls ``vision.reset()`` at launch, whenever the
 supervisor falls back from stages 4–5 (tracking lost or diverged: re-initialise while
@@ -43,7 +43,7 @@ vision plugged in but not initialised, the stack pushes along its heading now an
 (``parallax_*``) so that the camera sees the parallax monocular initialisation needs.
 
 Ground-station commands (``command``, onboard/mission.py): a flip (stages 3–5) and a shift of
-the locked position (stage 5), the two flights issue 4 uses to make vision fail on purpose.
+the locked position (stage 5), the two flights that make vision fail on purpose.
 
 Never crashes on bad input: a non-finite or out-of-order IMU sample is dropped, the event
 logged, and the previous command repeated; an exception inside a tick does the same.
@@ -85,7 +85,7 @@ _NAN3 = (NAN, NAN, NAN)
 
 @runtime_checkable
 class VisionEstimate(Protocol):
-    """What the stack needs from the visual-inertial estimate (issue 4: VO + MSF-like EKF).
+    """What the stack needs from the visual-inertial estimate (VO + an MSF-like EKF).
 
     Frame: W is gravity-aligned with z up (the on-board world frame); its origin and heading
     are the estimate's own (set at initialisation). Arrays are float, [w, x, y, z] for q.

@@ -5,7 +5,7 @@
 vehicle:
   # kg. Parrot's specification: AR.Drone 2.0 weighs 380 g (outdoor hull) / 420 g (indoor
   # hull). The paper's build swaps the electronics and adds Odroid, camera and range
-  # sensor; the issue bounds it below 450 g. 0.43 kg is an assumption within that bound.
+  # sensor; the project requires below 450 g. 0.43 kg is an assumption within that bound.
   mass: 0.43
   # kg m². Assumption: order of magnitude of identified AR.Drone inertias in the literature
   # (a few 1e-3 on x/y, about twice that on z); z > x + y would be unphysical, and it is not.

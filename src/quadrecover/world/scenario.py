@@ -48,7 +48,7 @@ MIN_PUSH_DURATION = 0.15  # s, shortest push (a flick of the arm). Assumption.
 PUSH_PEAK_FACTOR = 20.0 * 27.0 / 256.0  # max of s'(u) = 20u³(1 − u), at u = 3/4: peak |a| = 2.11 |v| / T
 DEFAULT_HOLD_DURATION = 1.0  # s, held still before the push. Assumption: long enough for the
 # attitude estimator's first gravity measurement, short for campaigns.
-ELEVATION_RANGE = (-20.0 * DEG, 80.0 * DEG)  # rad, release-velocity elevation (the sampler's fixed distribution)
+ELEVATION_RANGE = (-20.0 * DEG, 80.0 * DEG)  # rad, release-velocity elevation (sampler's distribution)
 HEIGHT_RANGE = (1.0, 2.0)  # m, release height (the sampler's fixed distribution)
 
 

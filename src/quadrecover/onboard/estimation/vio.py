@@ -1,4 +1,4 @@
-"""Visual-inertial EKF: IMU propagation, VO pose and range height updates (issue 4).
+"""Visual-inertial EKF: IMU propagation, VO pose and range height updates.
 
 The paper fuses the unscaled pose of SVO with the IMU in MSF [16] (Sec. IV-A) and uses the
 fused position, velocity and attitude in stages 4-5 (Sec. III-B). This module is an

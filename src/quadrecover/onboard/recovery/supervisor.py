@@ -1,4 +1,4 @@
-"""The five-stage recovery supervisor, paper Sec. III-B (and its re-initialisation, issue 4).
+"""The five-stage recovery supervisor, paper Sec. III-B (and its re-initialisation of vision in flight).
 
 Stages (``Stage``) and the guard that leaves each one, with the paper's thresholds:
 
@@ -17,12 +17,12 @@ each entry; this module is the stage machine only): entering 2 initialises the h
 entering 3 takes the current height as reference; entering 5 locks position and heading;
 leaving 4–5 downwards resets vision so that it re-initialises.
 
-Fallbacks (not in the paper, which ends at stage 5; issue 4 asks for them):
+Fallbacks (not in the paper, which ends at stage 5):
 - in stages 2–5, a tilt above ``fallback_tilt`` (range sensor no longer on the ground,
   e.g. after a commanded flip) drops to stage 1;
 - in stages 4–5, vision not ready (tracking lost) or diverged drops to stage 3, or to stage 1
   if the attitude is not level by the 1→2 guard; the normal guards then climb again;
-- a commanded open-loop manoeuvre (a flip, issue 4) holds stage 1 while it flies: the
+- a commanded open-loop manoeuvre (a flip, onboard/mission.py) holds stage 1 while it flies: the
   stack flies it, and when it ends stage 1 recovers as from a throw.
 
 Gain masks of (8) per stage, exactly as Sec. III-B: stage 2 P_pos = 0 and d_xy = 0 (vertical

@@ -1,4 +1,4 @@
-"""One interface to the visual-odometry front-ends (issue 4, paper Sec. III-B stage 3, Sec. IV-A).
+"""One interface to the visual-odometry front-ends (paper Sec. III-B stage 3, Sec. IV-A).
 
 The paper runs SVO [15] on the down-looking camera and hands its unscaled pose to MSF. Here a
 ``VisualFrontend`` takes ``ImageFrame`` messages and returns ``VisualMeasurement``s; the

@@ -1,4 +1,4 @@
-"""A monocular visual odometry on OpenCV in the spirit of SVO [15] (issue 4).
+"""A monocular visual odometry on OpenCV in the spirit of SVO [15].
 
 Pipeline (map frame R = camera frame of the first keyframe; x_C = R_CR X_R + t_CR):
 

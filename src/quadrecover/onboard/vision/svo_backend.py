@@ -1,6 +1,6 @@
 """SVO 1.0 [15], the paper's own visual odometry, through the ``svo-cpp`` binding (pinned 1.5.0).
 
-The binding (DESIGN.md, verified again here) gives ``SVO(PinholeCamera(w, h, fx, fy, cx, cy))``,
+The binding (verified against svo-cpp 1.5.0) gives ``SVO(PinholeCamera(w, h, fx, fy, cx, cy))``,
 ``start()``, ``addImage(img_u8, t)``, ``stage()``, ``lastFrame().T_f_w`` (SE3: ``translation()``,
 ``inverse()``; ``unit_quaternion()`` raises, so no rotation), ``lastNumObservations()``,
 ``lastProcessingTime()`` and ``reset()``. What this adapter adds:
