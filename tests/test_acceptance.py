@@ -17,6 +17,8 @@ from quadrecover.campaign.runner import run_campaign
 from quadrecover.campaign.spec import CampaignSpec
 from quadrecover.campaign.store import load_results
 
+pytestmark = pytest.mark.slow  # each test flies a campaign of 30-100 real throws: minutes, not seconds
+
 
 def fly(path, **spec):
     run_campaign(CampaignSpec(**spec), path, workers=2, progress=False)
