@@ -112,6 +112,26 @@ def to_mapping(obj: Any) -> dict[str, Any]:
     return out
 
 
+def merge_overrides(base: dict, overrides: Mapping[str, Any], where: str = "") -> dict:
+    """Deep-merge ``overrides`` into a copy of ``base``; keys may be dotted ("a.b.c")."""
+    out = copy.deepcopy(base)
+    for key, value in overrides.items():
+        parts = str(key).split(".")
+        node = out
+        for i, part in enumerate(parts[:-1]):
+            if not isinstance(node.get(part), dict):
+                raise ConfigError(f"override {where}{'.'.join(parts[: i + 1])}: not a section")
+            node = node[part]
+        last = parts[-1]
+        if isinstance(value, Mapping) and isinstance(node.get(last), dict):
+            node[last] = merge_overrides(node[last], value, f"{where}{key}.")
+        else:
+            if last not in node:
+                raise ConfigError(f"override {where}{key}: unknown key")
+            node[last] = value
+    return out
+
+
 def load_yaml(path: str | Path) -> dict[str, Any]:
     """The mapping in a YAML file (a fresh copy: callers may change it). A text is parsed once
     per process (a campaign flies thousands of throws on the same 8 files)."""

@@ -69,6 +69,7 @@ from .simloop import (
 from .statevec import optional_slot, slot
 from .vehicle import VehicleParams, load_vehicle
 from .world.faults import command_for, scheduled_commands
+from .world.spec import WorldSpec, world_spec
 
 
 class Outcome(Enum):
@@ -274,16 +275,16 @@ class HoldMonitor:
         return self.held_at is not None
 
 
-def build_world(scenario, vehicle: VehicleParams, rng: np.random.Generator, *, camera: bool):
-    """The world of one throw: dynamics, the hand, IMU and range sensor, and the camera if
-    asked. Returns (world, the camera sensor or None)."""
+def build_world(scenario, spec: WorldSpec, rng: np.random.Generator, *, camera: bool):
+    """The world of one throw from its own truth ``spec`` (``world.spec``): dynamics, the hand,
+    IMU and range sensor, and the camera if asked. Returns (world, the camera sensor or None)."""
     from .world.faults import rangefinder_params
-    from .world.imu import Imu, load_imu_params
-    from .world.rangefinder import Rangefinder, load_rangefinder_params
+    from .world.imu import Imu
+    from .world.rangefinder import Rangefinder
     from .world.world import World
 
-    sensors = [Imu(load_imu_params()), Rangefinder(rangefinder_params(scenario, load_rangefinder_params()))]
-    world = World(scenario, vehicle, sensors, rng)
+    sensors = [Imu(spec.imu), Rangefinder(rangefinder_params(scenario, spec.rangefinder))]
+    world = World(scenario, spec.vehicle, sensors, rng, params=spec.world)
     cam = None
     if camera:
         from .world.camera import Camera, load_camera_config
@@ -322,6 +323,7 @@ def run_throw(
     vehicle: VehicleParams | None = None,
     criteria: SuccessCriteria | None = None,
     save_frames: tuple[Path, int] | None = None,
+    world: WorldSpec | None = None,
 ) -> ThrowResult:
     """Fly one throw and classify it.
 
@@ -330,11 +332,18 @@ def run_throw(
     ``vo`` is "none" (stages 1–3 only), "own" or "svo". ``record`` keeps the full time
     series (truth, estimates, stage, commands) at IMU rate in ``ThrowResult.log``.
     ``save_frames`` = (folder, n) writes the first n camera frames after release as PNG.
+
+    Truth apart from belief: the world is built from ``world`` (``world.spec.WorldSpec``: its
+    own vehicle, sensors, ground, wind and link latency; the nominal one if None, with the
+    link latency of ``criteria``), the stack from ``vehicle`` (its belief; params/vehicle.yaml
+    if None) and its own configuration with ``config_overrides``.
     """
     vehicle = vehicle or load_vehicle()
     criteria = criteria or load_criteria()
+    spec = world if world is not None else world_spec({"link.latency": criteria.link_latency})
+    latency = spec.link_latency
     rng = np.random.default_rng(seed)
-    world, camera = build_world(scenario, vehicle, rng, camera=(vo != "none"))
+    world, camera = build_world(scenario, spec, rng, camera=(vo != "none"))
     # ground-station commands of the scenario's faults (a flip, a move over a textureless patch)
     commands = deque(scheduled_commands(scenario))
     watch_moves = any(name == "textureless_patch" for _, name, _ in commands)
@@ -346,7 +355,7 @@ def run_throw(
     t_end = t_release + duration
     # Commands travel over the autopilot link: a FIFO of (time they take effect, thrusts);
     # ``cmd`` is what the motors are commanded now (N).
-    link = new_link(criteria.link_latency, world.dt, np.full(4, vehicle.thrust_min))
+    link = new_link(latency, world.dt, np.full(4, vehicle.thrust_min))
     cmd = link_command(link)
     # peaks, heights, error sums, IMU samples, touch-down (M_*) and the hold state (H_*)
     mon = new_monitor(criteria.settle_time, criteria.height_tolerance, t_release)

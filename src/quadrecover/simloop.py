@@ -21,9 +21,9 @@ from numba import njit
 
 from .onboard.estimation.height import H_Z
 from .onboard.recovery.supervisor import SUP_STAGE
-from .onboard.tick import S_N_EV, S_Q, S_Z_REF, range_tick, stack_imu, stack_parts
+from .onboard.tick import S_N_EV, S_Q, S_Z_REF, range_step, stack_parts, stack_step
 from .statevec import slots
-from .world.world import ADVANCE_REFILL, W, world_advance, world_parts
+from .world.world import ADVANCE_REFILL, W, advance_parts, world_parts
 
 # Without a full log, metrics and the hold monitor read the stack's telemetry at 100 Hz
 # (every 5th IMU sample): enough for 0.1 m / 0.3 m bounds, and a fifth of the cost.
@@ -256,7 +256,7 @@ def fly_free(wb, sb, lb, mb, t_stop):
     cmd = lb[LINK.cmd : LINK.cmd + 4]
     imu, rng_ = int(w.clock[W.imu]), int(w.clock[W.range])
     while True:
-        k = world_advance(wb, cmd, t_stop)
+        k = advance_parts(w, cmd, t_stop)
         if k == ADVANCE_REFILL:
             return FLY_REFILL
         c = w.clock
@@ -275,7 +275,7 @@ def fly_free(wb, sb, lb, mb, t_stop):
             return FLY_NAN
         if w.due[imu] != 0.0:
             g = w.imu_out
-            stack_imu(sb, t, g[0], g[1], g[2], g[3], g[4], g[5])
+            stack_step(sk, t, g[0], g[1], g[2], g[3], g[4], g[5])
             observe_imu(m, released, g[0], g[1], g[2], g[3], g[4], g[5])
             link_send(lb, t, sk.cmd)
             m[M_N_IMU] += 1.0
@@ -285,7 +285,7 @@ def fly_free(wb, sb, lb, mb, t_stop):
                 observe_estimates(m, released, stage, S[S_Q : S_Q + 4], q, sk.hgt[H_Z], p[2])
                 hold_height(hold, t, stage, S[S_Z_REF], p[2], mb[MONITOR.settle], mb[MONITOR.tolerance])
         if w.due[rng_] != 0.0:
-            range_tick(sb, t, w.range_out[0])
+            range_step(sk, t, w.range_out[0])
         link_deliver(lb, t)
         if sk.S[S_N_EV] > 0.0:
             return FLY_EVENTS

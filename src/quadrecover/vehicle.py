@@ -22,6 +22,7 @@ from .config import (
     ConfigError,
     check_nonnegative,
     check_positive,
+    check_range,
     from_mapping,
     load_yaml,
 )
@@ -43,6 +44,10 @@ class VehicleParams:
     motor_time_constant: float  # s, first-order lag from commanded to actual thrust
     rotor_drag: tuple[float, float]  # kg/s, linear drag on in-plane body velocity (x, y)
     vertical_drag: float  # kg/s, linear drag on body-z velocity (small)
+    # The world's truth only (the stack's allocation assumes the nominal 1 and 0): thrust per
+    # command of each rotor, and the centre of mass offset from the rotors' centre (m, body)
+    thrust_gain: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    com_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         check_positive("mass", self.mass)
@@ -64,6 +69,14 @@ class VehicleParams:
         for i, d in enumerate(self.rotor_drag):
             check_nonnegative(f"rotor_drag[{i}]", d)
         check_nonnegative("vertical_drag", self.vertical_drag)
+        if len(self.thrust_gain) != 4:
+            raise ConfigError("thrust_gain must have 4 entries (rotors 1-4)")
+        for i, g in enumerate(self.thrust_gain):
+            check_range(f"thrust_gain[{i}]", g, 0.1, 2.0)
+        if len(self.com_offset) != 3:
+            raise ConfigError("com_offset must have 3 entries (x, y, z)")
+        for i, c in enumerate(self.com_offset):
+            check_range(f"com_offset[{i}]", c, -0.1, 0.1)
 
     @property
     def J(self) -> np.ndarray:

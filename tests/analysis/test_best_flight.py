@@ -9,6 +9,7 @@ import pytest
 from quadrecover.analysis.best_flight import best_flight
 from quadrecover.geometry import q_from_axis_angle
 from quadrecover.vehicle import load_vehicle
+from quadrecover.world.spec import world_spec
 from quadrecover.world.truth import TruthState
 
 V = load_vehicle()
@@ -69,7 +70,7 @@ def test_release_state_is_the_one_a_throw_flies_from():
 
     sc = throw_for_index("outdoor", 0, 5)
     seed = throw_seed(0, 5)
-    world, _ = build_world(sc, V, np.random.default_rng(seed), camera=False)
+    world, _ = build_world(sc, world_spec(), np.random.default_rng(seed), camera=False)
     while world.release_truth is None:
         world.step(np.full(4, V.thrust_min))
     ours = release_state(sc, seed, V)

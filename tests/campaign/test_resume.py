@@ -117,6 +117,7 @@ def test_resume_verb_takes_unspecified_options_from_campaign_json(tmp_path):
     import argparse
 
     from quadrecover.cli.campaign import _spec_from_args
+    from quadrecover.cli.main import UserError
 
     stored = CampaignSpec(
         envelope="indoor", throws=40, seed=3, vo="none", controller="ardupilot", duration=5.0
@@ -130,6 +131,8 @@ def test_resume_verb_takes_unspecified_options_from_campaign_json(tmp_path):
         faults=None,
         duration=None,
         overrides=None,
+        world_overrides=None,
+        vehicle_spread=None,
     )
     assert _spec_from_args(args, stored) == stored
     args.throws = 80
@@ -144,6 +147,8 @@ def test_resume_verb_takes_unspecified_options_from_campaign_json(tmp_path):
             faults=None,
             duration=None,
             overrides=None,
+            world_overrides=None,
+            vehicle_spread=None,
         ),
         None,
     )
@@ -165,10 +170,16 @@ def test_resume_verb_takes_unspecified_options_from_campaign_json(tmp_path):
             faults=None,
             duration=None,
             overrides=["control.thrust.stage1_thrust=paper"],
+            world_overrides=["vehicle.mass=0.5"],
+            vehicle_spread="realistic",
         ),
         None,
     )
     assert varied.config_overrides == {"control.thrust.stage1_thrust": "paper"}
+    assert (varied.world_overrides, varied.vehicle_spread) == ({"vehicle.mass": 0.5}, "realistic")
+    bad = argparse.Namespace(**{**vars(args), "world_overrides": ["vehicle.mas=0.5"]})
+    with pytest.raises(UserError, match="vehicle.mas"):
+        _spec_from_args(bad, None)
     assert (
         _spec_from_args(argparse.Namespace(**{**vars(args), "throws": None}), varied) == varied
     )  # kept on resume

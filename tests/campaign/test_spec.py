@@ -6,9 +6,10 @@ import pytest
 
 from quadrecover.campaign import CampaignSpec, load_scenario, run_campaign, run_seed
 from quadrecover.campaign.fake import FakeFlight
-from quadrecover.campaign.flight import flatten, scenario_for
+from quadrecover.campaign.flight import flatten, scenario_for, world_for
 from quadrecover.config import ConfigError
 from quadrecover.world.scenario import throw_for_index
+from quadrecover.world.spec import world_spec
 
 
 def test_run_seed_matches_the_simulators_throw_seed():
@@ -30,6 +31,7 @@ def test_load_scenario_gives_throw_i_and_its_run_settings(tmp_path):
     run_campaign(spec, tmp_path, fly=FakeFlight(spec), workers=1, progress=False)
     scenario, settings = load_scenario(tmp_path, 3)
     assert scenario == throw_for_index("indoor", 9, 3)
+    world = settings.pop("world")
     assert settings == {
         "seed": run_seed(9, 3),
         "vo": "none",
@@ -37,8 +39,21 @@ def test_load_scenario_gives_throw_i_and_its_run_settings(tmp_path):
         "duration": 4.0,
         "config_overrides": None,
     }
+    assert world == world_for(spec, 3) == world_spec()  # no --world-set, no spread: the nominal world
     with pytest.raises(ValueError):
         load_scenario(tmp_path, 5)
+
+
+def test_the_worlds_truth_is_part_of_the_campaign():
+    """--world-set and --vehicle-spread are stored in the spec: a resume with others is refused."""
+    a = CampaignSpec("outdoor", 5, 1, world_overrides={"vehicle.mass": 0.5}, vehicle_spread="realistic")
+    assert CampaignSpec.from_json(a.to_json()) == a
+    assert a.same_campaign(CampaignSpec("outdoor", 9, 1, vehicle_spread="realistic")) == ["world_overrides"]
+    assert a.same_campaign(CampaignSpec("outdoor", 9, 1, world_overrides={"vehicle.mass": 0.5})) == [
+        "vehicle_spread"
+    ]
+    with pytest.raises(ConfigError, match="vehicle_spread"):
+        CampaignSpec("outdoor", 5, 1, vehicle_spread="wild")
 
 
 def test_faults_are_applied_to_the_scenario():

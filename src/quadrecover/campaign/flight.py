@@ -34,6 +34,28 @@ def scenario_for(spec: CampaignSpec, index: int):
     return scenario
 
 
+def world_for(spec: CampaignSpec, index: int):
+    """The true world of throw ``index`` (``world.spec.WorldSpec``): the campaign's --world-set
+    overrides, then its spread drawn from the throw's seed."""
+    from ..world.spec import spread_seed, world_spec
+
+    return world_spec(
+        spec.world_overrides or None,
+        spec.vehicle_spread,
+        spread_seed(run_seed(spec.seed, index)),
+        spec.envelope,
+    )
+
+
+def true_columns(world) -> dict:
+    """Store columns of a spread's draws: ``true_<section>_<name>[_i]`` (SI units)."""
+    out = {}
+    for key, v in world.drawn.items():
+        name = key.replace(".", "_").replace("[", "_").replace("]", "")
+        out[f"true_{name}"] = v
+    return out
+
+
 def apply_faults(scenario, faults: tuple[str, ...]):
     """Return `scenario` with the named faults enabled (``world/faults.py`` says what they are)."""
     from ..world.faults import with_faults
@@ -141,14 +163,9 @@ class ThrowFlight:
 
     def __init__(self, spec: CampaignSpec):
         self.spec = spec
-        self._vehicle = None
 
     def __call__(self, index: int) -> dict:
-        from ..vehicle import load_vehicle
-
         spec = self.spec
-        if self._vehicle is None:
-            self._vehicle = load_vehicle()
         start = time.perf_counter()
         cpu_start = time.process_time()
         row = {
@@ -159,8 +176,10 @@ class ThrowFlight:
             "vo": spec.vo,
             "controller": spec.controller,
         }
-        state = None
+        state = world = None
         try:
+            world = world_for(spec, index)
+            row.update(true_columns(world))
             scenario = scenario_for(spec, index)
             flatten("sc", scenario, row)
             state = release_state_of(scenario)
@@ -175,14 +194,15 @@ class ThrowFlight:
                 duration=spec.duration,
                 record=False,
                 config_overrides=dict(spec.config_overrides) or None,
+                world=world,
             )
             row.update(result_columns(result))
             row["error"] = ""
         except Exception as exc:  # a bad throw is classified, never stops the campaign
             row.update({"outcome": "error", "success": 0, "failure_class": f"exception_{type(exc).__name__}"})
             row["error"] = f"{type(exc).__name__}: {exc}"[:500]
-        if state is not None:
-            row.update(bound_columns(state, self._vehicle, row))
+        if state is not None and world is not None:  # the physical limit of the true vehicle
+            row.update(bound_columns(state, world.vehicle, row))
         row["wall_s"] = time.perf_counter() - start
         row["cpu_s"] = time.process_time() - cpu_start
         return row

@@ -41,7 +41,9 @@ class CampaignSpec:
     controller: str = "paper"  # "paper" (the five stages) | "ardupilot" (Throw-mode baseline)
     faults: tuple[str, ...] = ()  # fault names (world scenario faults), applied to every throw
     duration: float = 10.0  # s, simulated time after the start of each throw
-    config_overrides: dict = field(default_factory=dict)  # passed to run_throw unchanged
+    config_overrides: dict = field(default_factory=dict)  # the stack's belief: passed to run_throw unchanged
+    world_overrides: dict = field(default_factory=dict)  # the world's truth: --world-set (world.spec)
+    vehicle_spread: str = "none"  # "none" | "realistic": a true world drawn per throw (params/spread.yaml)
 
     def __post_init__(self) -> None:
         if self.envelope not in ENVELOPES:
@@ -56,6 +58,10 @@ class CampaignSpec:
             raise ConfigError(f"seed must be a non-negative integer, got {self.seed!r}")
         if not self.duration > 0.0:
             raise ConfigError(f"duration must be > 0 s, got {self.duration!r}")
+        from ..world.spec import SPREADS
+
+        if self.vehicle_spread not in SPREADS:
+            raise ConfigError(f"vehicle_spread must be one of {SPREADS}, got {self.vehicle_spread!r}")
         object.__setattr__(self, "faults", tuple(self.faults))
 
     def to_json(self) -> dict:

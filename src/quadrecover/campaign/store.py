@@ -217,10 +217,10 @@ def load_scenario(out_dir: str | Path, index: int):
     """(scenario, settings) of throw `index` of the campaign in `out_dir`, to fly it again.
 
     ``settings`` holds the keyword arguments of ``sim.run_throw`` for that throw: seed, vo,
-    controller, duration, config_overrides. ``quadrecover throw --campaign DIR --index i``
+    controller, duration, config_overrides, world (its truth). ``quadrecover throw --campaign DIR --index i``
     calls ``run_throw(scenario, **settings, record=True)``.
     """
-    from .flight import scenario_for
+    from .flight import scenario_for, world_for
     from .spec import read_spec, run_seed
 
     spec = read_spec(out_dir)
@@ -232,5 +232,6 @@ def load_scenario(out_dir: str | Path, index: int):
         "controller": spec.controller,
         "duration": spec.duration,
         "config_overrides": dict(spec.config_overrides) or None,
+        "world": world_for(spec, index),
     }
     return scenario_for(spec, index), settings

@@ -66,6 +66,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="on-board configuration overrides, e.g. control.thrust.stage1_thrust=paper "
         "(dotted keys of estimation.yaml, control.yaml, mission.yaml; values in YAML syntax)",
     )
+    add_world_arguments(p)
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -85,10 +86,14 @@ def _spec_from_args(args, stored: CampaignSpec | None) -> CampaignSpec:
     """Options given on the command line; the rest from the campaign being resumed, or defaults."""
     base = stored.to_json() if stored is not None else {**DEFAULTS, "throws": None}
     given = {
-        k: getattr(args, k) for k in ("envelope", "throws", "seed", "vo", "controller", "faults", "duration")
+        k: getattr(args, k)
+        for k in ("envelope", "throws", "seed", "vo", "controller", "faults", "duration", "vehicle_spread")
     }
     merged = {**base, **{k: v for k, v in given.items() if v is not None}}
     merged["faults"] = tuple(merged["faults"])
+    world_overrides = world_overrides_of(args)
+    if world_overrides is not None:
+        merged["world_overrides"] = world_overrides
     if args.overrides is not None:
         merged["config_overrides"] = parse_overrides(args.overrides)
         if merged["controller"] == "paper":  # a bad key fails here, not in every worker
@@ -98,7 +103,7 @@ def _spec_from_args(args, stored: CampaignSpec | None) -> CampaignSpec:
     return CampaignSpec(**merged)
 
 
-def parse_overrides(items) -> dict:
+def parse_overrides(items, flag: str = "--set") -> dict:
     """{"a.b.c": value} from ["a.b.c=value", ...]; values are read as YAML scalars."""
     import yaml
 
@@ -108,12 +113,49 @@ def parse_overrides(items) -> dict:
     for item in items:
         key, sep, text = str(item).partition("=")
         if not sep or not key.strip():
-            raise UserError(f"--set {item!r}: expected KEY=VALUE")
+            raise UserError(f"{flag} {item!r}: expected KEY=VALUE")
         try:
             out[key.strip()] = yaml.safe_load(text)
         except yaml.YAMLError:
-            raise UserError(f"--set {item!r}: value is not valid YAML") from None
+            raise UserError(f"{flag} {item!r}: value is not valid YAML") from None
     return out
+
+
+def add_world_arguments(p) -> None:
+    """--world-set and --vehicle-spread: the world's truth, apart from the stack's belief."""
+    p.add_argument(
+        "--world-set",
+        nargs="*",
+        default=None,
+        metavar="KEY=VALUE",
+        dest="world_overrides",
+        help="the world's truth, apart from what the stack believes, e.g. vehicle.mass=0.516 "
+        "imu.gyro_bias=[0.05,0,0] wind.mean_W=[3,0,0] link.latency=0.008 (dotted keys of the sections "
+        "vehicle, imu, rangefinder, ground, wind, hand, link; values in YAML syntax)",
+    )
+    p.add_argument(
+        "--vehicle-spread",
+        choices=("none", "realistic"),
+        default=None,
+        help="realistic: per throw, a true vehicle, sensors, link and (outdoor) wind drawn from "
+        "params/spread.yaml, deterministic from the throw's seed (default none)",
+    )
+
+
+def world_overrides_of(args) -> dict | None:
+    """The --world-set overrides, checked (a UserError naming the key)."""
+    from ..config import ConfigError
+    from ..world.spec import check_world_overrides
+    from .main import UserError
+
+    if args.world_overrides is None:
+        return None
+    overrides = parse_overrides(args.world_overrides, "--world-set")
+    try:
+        check_world_overrides(overrides)
+    except ConfigError as exc:
+        raise UserError(f"--world-set: {exc}") from None
+    return overrides
 
 
 def run(args) -> int:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .campaign import add_world_arguments, world_overrides_of
 from .main import UserError
 
 
@@ -38,6 +39,7 @@ def add_parser(sub):
     p.add_argument(
         "--controller", choices=["paper", "ardupilot"], default="paper", help="on-board logic to fly"
     )
+    add_world_arguments(p)
     p.add_argument("--campaign", type=Path, default=None, help="re-fly throw --index of this campaign folder")
     p.add_argument("--index", type=int, default=None, help="with --campaign: which throw")
     p.add_argument(
@@ -85,6 +87,10 @@ def run(args) -> int:
             settings["config_overrides"] = {**(settings["config_overrides"] or {}), **overrides}
         label = f"campaign {args.campaign} throw #{args.index}"
         envelope, master_seed, index = scenario.envelope, None, args.index
+        if args.world_overrides is not None or args.vehicle_spread is not None:
+            raise UserError(
+                "--campaign re-flies the campaign's own world: no --world-set or --vehicle-spread"
+            )
     else:
         vo = args.vo or default_vo()
         envelope, master_seed, index = args.envelope, args.master_seed, args.seed
@@ -97,12 +103,17 @@ def run(args) -> int:
                 scenario = with_faults(scenario, args.faults)
             except ConfigError as exc:
                 raise UserError(f"--faults: {exc}") from None
+        from ..world.spec import spread_seed, world_spec
+
+        seed = throw_seed(master_seed, index)
+        spread = args.vehicle_spread or "none"
         settings = {
-            "seed": throw_seed(master_seed, index),
+            "seed": seed,
             "vo": vo,
             "controller": args.controller,
             "duration": args.duration,
             "config_overrides": overrides or None,
+            "world": world_spec(world_overrides_of(args), spread, spread_seed(seed), envelope),
         }
         label = f"{envelope} #{index} (master seed {master_seed})"
     vo = settings["vo"]
@@ -142,8 +153,18 @@ def run(args) -> int:
     result.log.to_csv(out / "log.csv", index=False)  # as the stack saw it (its own frame)
     _write_tum(log, out)
     summary = result.summary()
+    if "world" in settings:  # the world's truth this throw flew in (the stack's belief is params/)
+        w = settings["world"]
+        summary["world"] = {
+            "world_set": args.world_overrides or [],
+            "vehicle_spread": args.vehicle_spread or "none",
+            "drawn": w.drawn,
+            "vehicle_mass_kg": w.vehicle.mass,
+            "link_latency_s": w.link_latency,
+        }
     summary["scenario"] = scenario_dict(scenario)
-    summary["settings"] = {"envelope": envelope, "master_seed": master_seed, "index": index, **settings}
+    shown = {k: v for k, v in settings.items() if k != "world"}
+    summary["settings"] = {"envelope": envelope, "master_seed": master_seed, "index": index, **shown}
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
     console.print(
         f"wrote {out}/: fig6_height.png fig8_roll_pitch.png overview.png"

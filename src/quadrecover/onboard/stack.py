@@ -51,7 +51,6 @@ logged, and the previous command repeated; an exception inside a tick does the s
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import math
 from collections.abc import Mapping
@@ -61,7 +60,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ..config import ConfigError, check_nonnegative, check_range, from_mapping, load_yaml
+from ..config import ConfigError, check_nonnegative, check_range, from_mapping, load_yaml, merge_overrides
 from ..messages import FlipCommand, ImageFrame, ImuSample, MoveCommand, RangeSample, RotorCommand
 from ..statevec import views
 from ..vehicle import VehicleParams
@@ -116,26 +115,6 @@ class VisionEstimate(Protocol):
 
 
 # ---- configuration ---------------------------------------------------------------------
-
-
-def _merge(base: dict, overrides: Mapping[str, Any], where: str = "") -> dict:
-    """Deep-merge ``overrides`` into a copy of ``base``; keys may be dotted ("a.b.c")."""
-    out = copy.deepcopy(base)
-    for key, value in overrides.items():
-        parts = str(key).split(".")
-        node = out
-        for i, part in enumerate(parts[:-1]):
-            if not isinstance(node.get(part), dict):
-                raise ConfigError(f"override {where}{'.'.join(parts[: i + 1])}: not a section")
-            node = node[part]
-        last = parts[-1]
-        if isinstance(value, Mapping) and isinstance(node.get(last), dict):
-            node[last] = _merge(node[last], value, f"{where}{key}.")
-        else:
-            if last not in node:
-                raise ConfigError(f"override {where}{key}: unknown key")
-            node[last] = value
-    return out
 
 
 HEIGHT_INIT_VELOCITY_MODES = ("zero", "imu")
@@ -219,7 +198,7 @@ class OnboardConfig:
                     raise ConfigError(f"{name} config: missing section {s}")
         data = {**est, **ctl, "mission": load_mission_data(mission_path)}
         if overrides:
-            data = _merge(data, overrides)
+            data = merge_overrides(data, overrides)
         return OnboardConfig(
             attitude=from_mapping(AttitudeParams, data["attitude"], "attitude"),
             height=from_mapping(HeightParams, data["height"], "height"),

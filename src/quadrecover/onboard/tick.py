@@ -119,7 +119,7 @@ STACK = slots(
 StackKernel = namedtuple("StackKernel", [f for f in STACK._fields if f != "size"])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def stack_parts(b):
     """The slots of a stack vector as arrays (layout ``STACK``)."""
     L = STACK
@@ -163,7 +163,7 @@ def new_event_buffer() -> np.ndarray:
     return np.zeros((EV_ROWS, 8))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _event(S, ev, code, t, a, b, c, d):
     i = int(S[S_N_EV])
     if i >= ev.shape[0]:  # cannot happen (a tick logs at most ~20 events); drop, never crash
@@ -172,7 +172,7 @@ def _event(S, ev, code, t, a, b, c, d):
     S[S_N_EV] = i + 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _estimate(sk, t, gx, gy, gz, ax, ay, az):
     """Step 1: (22)–(26), then (29) until launch. Returns (launched on this tick, Δt since the
     last tick, the IMU estimator's q̂_WB and ω̂_B: its bias-corrected body rates)."""
@@ -196,7 +196,7 @@ def _estimate(sk, t, gx, gy, gz, ax, ay, az):
     return launched, dt, q_hat, (a[w] - a[b], a[w + 1] - a[b + 1], a[w + 2] - a[b + 2])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _supervise(sk, t, dt, q, omega, acc, rd):
     """Step 3: (27) (or dead reckoning), the supervisor and the entry actions.
 
@@ -279,7 +279,7 @@ def imu_sample_ok(S, t, gx, gy, gz, ax, ay, az):
     return chk - chk == 0.0 and not (t_last == t_last and not t > t_last)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _drop(sk, t):
     """Count a dropped IMU sample; log the first one and every 500th (the last command stays)."""
     S = sk.S
@@ -293,8 +293,8 @@ def _drop(sk, t):
 RANGE_IGNORED, RANGE_STARTED, RANGE_UNUSABLE, RANGE_ACCEPTED, RANGE_REJECTED = range(5)
 
 
-@njit(cache=True)
-def _range(sk, t, distance):
+@njit(cache=True, inline="always")
+def range_step(sk, t, distance):
     """A range reading along body −z (m, NaN = none) at time t: the height filter's update
     (28), or its start on the first usable reading after stage 2 was entered, with the
     vertical velocity dead-reckoned since the hand (``stack.height_init_velocity`` "imu")."""
@@ -317,7 +317,7 @@ def _range(sk, t, distance):
     return RANGE_REJECTED
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _refs(sk, stage):
     """The arguments of (8) from the height filter (stages 2–3, and height in 4–5), as
     ``Refs``: without (8) (stage 1, or stage 2 before the first usable range reading without
@@ -355,7 +355,7 @@ def store_law(S, out):
     return TICK_THRUSTS if f - f == 0.0 else TICK_NONFINITE
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _command(sk, t, code):
     """The rotor command after a tick: the law's thrusts, idle before launch, or (non-finite
     thrusts) the last command kept and the event logged."""
@@ -374,7 +374,7 @@ NO_READINGS = Readings(False, False, False, math.nan, (math.nan, math.nan, math.
 NO_FLIP = (math.nan, math.nan, math.nan)  # the flip's rates, read only while it rotates
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _tick(sk, t, gx, gy, gz, ax, ay, az):
     """Steps 1, 3 and 5 of the module doc in one call (no vision, no flip in flight).
 
@@ -386,7 +386,7 @@ def _tick(sk, t, gx, gy, gz, ax, ay, az):
     return _control(sk, t, stage, PHASE_NONE, Attitude(q, omega, c, tilt), refs, NO_FLIP)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _control(sk, t, stage, phase, att, refs, omega_flip):
     """Step 5: the law (8)–(21) and the allocation (6)–(7) on the attitude in use ``att``
     (``Attitude``) and the references ``refs`` (``Refs``), then the rotor command (``_command``);
@@ -405,8 +405,8 @@ def _control(sk, t, stage, phase, att, refs, omega_flip):
     return code
 
 
-@njit(cache=True)
-def _imu(sk, t, gx, gy, gz, ax, ay, az):
+@njit(cache=True, inline="always")
+def stack_step(sk, t, gx, gy, gz, ax, ay, az):
     """One IMU sample through the compiled stack (no vision, no flip in flight): a usable
     sample ticks it and sets its rotor command; an unusable one is dropped and counted."""
     if imu_sample_ok(sk.S, t, gx, gy, gz, ax, ay, az):
@@ -420,8 +420,8 @@ def _imu(sk, t, gx, gy, gz, ax, ay, az):
 
 @njit(cache=True)
 def stack_imu(b, t, gx, gy, gz, ax, ay, az):
-    """One IMU sample through the compiled stack (``_imu``: no vision, no flip in flight)."""
-    _imu(stack_parts(b), t, gx, gy, gz, ax, ay, az)
+    """One IMU sample through the compiled stack (``stack_step``: no vision, no flip in flight)."""
+    stack_step(stack_parts(b), t, gx, gy, gz, ax, ay, az)
 
 
 @njit(cache=True)
@@ -456,8 +456,8 @@ def tick_control(b, t, stage, phase, att, refs, omega_flip):
 
 @njit(cache=True)
 def range_tick(b, t, distance):
-    """A range reading (``_range``); returns RANGE_*."""
-    return _range(stack_parts(b), t, distance)
+    """A range reading (``range_step``); returns RANGE_*."""
+    return range_step(stack_parts(b), t, distance)
 
 
 @njit(cache=True)

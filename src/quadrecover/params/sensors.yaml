@@ -26,6 +26,10 @@ imu:
   acc_bias_random_walk: 1.0e-4
   # m/s^2, full scale. Datasheet: +-16 g range (16 * 9.80665).
   acc_range: 156.906
+  # rad/s and m/s^2, a fixed part of the biases at switch-on, added to the drawn one (the
+  # world's truth only: 0 for a calibrated IMU; params/spread.yaml draws it).
+  gyro_bias: [0.0, 0.0, 0.0]
+  acc_bias: [0.0, 0.0, 0.0]
   # m, IMU position r from the centre of mass, body axes. From the real logs
   # (shared/data/real/README.md): a spinning vehicle's IMU reads 2-4 m/s^2 in free fall,
   # which a lever arm of a few cm explains. The README's (-0.01, -0.01, 0.015) is in the

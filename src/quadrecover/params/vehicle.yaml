@@ -28,3 +28,11 @@ vehicle:
   rotor_drag: [0.15, 0.15]
   # kg/s, drag along body z. Assumption: small.
   vertical_drag: 0.03
+  # The world's truth only; the stack's belief (its allocation) assumes these nominal values.
+  # Thrust per command of each rotor, as a factor of the commanded thrust (1 = as built):
+  # battery state of charge (thrust roughly as voltage squared) and rotor wear change it;
+  # params/spread.yaml draws it.
+  thrust_gain: [1.0, 1.0, 1.0, 1.0]
+  # m, centre of mass relative to the rotors' centre, body axes (0 = symmetric build). Its
+  # x and y give the thrust a moment about the centre of mass; z is not modelled further.
+  com_offset: [0.0, 0.0, 0.0]

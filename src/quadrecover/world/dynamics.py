@@ -98,7 +98,9 @@ K_H, K_INV_M, K_ARM, K_KAPPA, K_IJX, K_IJY, K_IJZ, K_GX, K_GY, K_GZ, K_DX, K_DY,
 K_F_MIN, K_F_MAX, K_LAG_HALF, K_LAG_FULL, K_Z_CONTACT, K_FRICTION_RATE, K_SPIN_RATE, K_FRICTION, K_SPIN = (
     range(13, 22)
 )
-K_SIZE = 22
+K_GAIN = 22  # 4: thrust per command of each rotor (vehicle.thrust_gain)
+K_COM = 26  # 3: m, centre of mass offset from the rotors' centre, body axes (vehicle.com_offset)
+K_SIZE = 29
 
 # Layout of the world's simulation vector s: state x, its derivative ẋ (dynamic part, FSAL),
 # actual rotor thrusts f, wind at the step start and end. s[:S_WIND0] is the truth of a step.
@@ -163,6 +165,8 @@ class Coeffs:
             -ground.friction_rate * h
         )  # horizontal velocity kept over one step in contact
         v[K_SPIN] = math.exp(-ground.spin_damping_rate * h)
+        v[K_GAIN : K_GAIN + 4] = vehicle.thrust_gain
+        v[K_COM : K_COM + 3] = vehicle.com_offset
         v.flags.writeable = False
         names = (
             "h",
@@ -193,10 +197,17 @@ class Coeffs:
 def wrench(f1, f2, f3, f4, k):
     """(6)–(7): ``(c, τ_x, τ_y, τ_z)`` of rotor thrusts f (N); c in m/s², τ in N m; k = ``Coeffs.vec``."""
     a = k[K_ARM]
+    tx = a * (f1 - f2 - f3 + f4)  # (7) τ_x = √2/2 l (f1 − f2 − f3 + f4)
+    ty = a * (-f1 - f2 + f3 + f4)  # (7) τ_y = √2/2 l (−f1 − f2 + f3 + f4)
+    cx, cy = k[K_COM], k[K_COM + 1]
+    if cx != 0.0 or cy != 0.0:  # (r_i − c) × f_i e_z: the thrust's moment about an offset centre of mass
+        f = f1 + f2 + f3 + f4
+        tx -= cy * f
+        ty += cx * f
     return (
         (f1 + f2 + f3 + f4) * k[K_INV_M],  # (6) m c = f1 + f2 + f3 + f4
-        a * (f1 - f2 - f3 + f4),  # (7) τ_x = √2/2 l (f1 − f2 − f3 + f4)
-        a * (-f1 - f2 + f3 + f4),  # (7) τ_y = √2/2 l (−f1 − f2 + f3 + f4)
+        tx,
+        ty,
         k[K_KAPPA] * (f1 - f2 + f3 - f4),  # (7) τ_z = κ (f1 − f2 + f3 − f4)
     )
 
@@ -308,6 +319,13 @@ def clip_thrust(f, k):
 
 
 @njit(cache=True)
+def rotor_target(f_cmd, i, k):
+    """The thrust rotor i settles at for a command f_cmd (N): its thrust per command
+    (``vehicle.thrust_gain``) times the saturated command."""
+    return k[K_GAIN + i] * clip_thrust(f_cmd, k)
+
+
+@njit(cache=True)
 def motor_lag(f0, f_cmd, e):
     """First-order lag ḟ = (f_cmd − f)/T_m in closed form: f after a time τ, e = exp(−τ / T_m)."""
     return f_cmd + (f0 - f_cmd) * e
@@ -317,7 +335,7 @@ def motor_lag(f0, f_cmd, e):
 def motor_lag_into(s, f_cmd, k, e):
     """Rotor thrusts s[S_F:S_F+4] after the lag toward the clipped commands f_cmd (N), e = exp(−τ / T_m)."""
     for i in range(4):
-        s[S_F + i] = motor_lag(s[S_F + i], clip_thrust(f_cmd[i], k), e)
+        s[S_F + i] = motor_lag(s[S_F + i], rotor_target(f_cmd[i], i, k), e)
 
 
 @njit(cache=True)
@@ -491,10 +509,10 @@ def physics_step(s, f_cmd, k):
     """
     rk4(
         s,
-        clip_thrust(f_cmd[0], k),
-        clip_thrust(f_cmd[1], k),
-        clip_thrust(f_cmd[2], k),
-        clip_thrust(f_cmd[3], k),
+        rotor_target(f_cmd[0], 0, k),
+        rotor_target(f_cmd[1], 1, k),
+        rotor_target(f_cmd[2], 2, k),
+        rotor_target(f_cmd[3], 3, k),
         k,
     )
     impact = ground_contact(s, k)

@@ -31,6 +31,7 @@ from ..config import (
     check_finite,
     check_nonnegative,
     check_positive,
+    check_range,
     from_mapping,
     load_yaml,
 )
@@ -53,6 +54,10 @@ class ImuParams:
     acc_range: float  # m/s², full scale (saturation)
     lever_arm_B: tuple[float, float, float]  # m, IMU position r from the centre of mass, body axes
     noise_bandwidth: float  # Hz, bandwidth B of the white noise: per-sample σ = N √B (≤ rate_hz / 2)
+    # rad/s and m/s², a fixed part of the biases at switch-on, added to the drawn one (the
+    # world's truth: an uncalibrated or warmed-up IMU; params/spread.yaml draws it)
+    gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    acc_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         check_positive("rate_hz", self.rate_hz)
@@ -76,6 +81,12 @@ class ImuParams:
             raise ConfigError("lever_arm_B must have 3 entries")
         for i, r in enumerate(self.lever_arm_B):
             check_finite(f"lever_arm_B[{i}]", r)
+        for name, full_scale in (("gyro_bias", self.gyro_range), ("acc_bias", self.acc_range)):
+            v = getattr(self, name)
+            if len(v) != 3:
+                raise ConfigError(f"{name} must have 3 entries")
+            for i, b in enumerate(v):
+                check_range(f"{name}[{i}]", b, -full_scale, full_scale)
 
     @property
     def gyro_noise_std(self) -> float:
@@ -211,6 +222,9 @@ class Imu:
         n = rng.standard_normal(6)
         self.st[_BG : _BG + 3] = p.gyro_bias_std * n[:3]
         self.st[_BA : _BA + 3] = p.acc_bias_std * n[3:]
+        if any(p.gyro_bias) or any(p.acc_bias):  # a fixed part at switch-on (none by default)
+            self.st[_BG : _BG + 3] += p.gyro_bias
+            self.st[_BA : _BA + 3] += p.acc_bias
         self.st[_ROW] = BLOCK  # standard normals are drawn in blocks (cheaper than per sample)
 
     def ensure_noise(self, rng: np.random.Generator) -> None:

@@ -118,7 +118,7 @@ WORLD = slots(
 WorldParts = namedtuple("WorldParts", [f for f in WORLD._fields if f != "size"])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def world_parts(b):
     """The slots of a world vector as arrays (layout ``WORLD``)."""
     L = WORLD
@@ -139,7 +139,7 @@ def world_parts(b):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def record_contact(w, steps, impact):
     """After ``steps`` physics steps, the last of which met the ground with downward speed
     ``impact`` (m/s; < 0: no contact, 0: resting): a touch-down is one that was not already
@@ -156,7 +156,7 @@ def record_contact(w, steps, impact):
         c[W.ground] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sensors_due(w):
     """Mark the sensors due at the end of the last step (``w.due``) and move their schedules
     on: the k-th sample of a sensor is due at t0 + k period, sampled at the end of the step
@@ -168,43 +168,47 @@ def sensors_due(w):
         return 0
     k = 0
     t_next = math.inf
+    sched = w.sched  # rows [t0, period, samples so far, next due time]
     for i in range(int(c[W.n_sensors])):
-        row = w.sched[i]
-        if row[3] <= t_due:
+        if sched[i, 3] <= t_due:
             w.due[i] = 1.0
             k += 1
-            while row[3] <= t_due:
-                row[2] += 1.0
-                row[3] = row[0] + row[2] * row[1]
+            while sched[i, 3] <= t_due:
+                sched[i, 2] += 1.0
+                sched[i, 3] = sched[i, 0] + sched[i, 2] * sched[i, 1]
         else:
             w.due[i] = 0.0
-        if row[3] < t_next:
-            t_next = row[3]
+        if sched[i, 3] < t_next:
+            t_next = sched[i, 3]
     c[W.t_next] = t_next
     return k
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def free_truth(w):
     """The truth of a free vehicle at the end of the last step into ``w.truth``: the state,
     its derivative and the thrusts, with the ground's normal force and friction in contact."""
-    w.truth[:] = w.s[: dyn.S_WIND0]
+    truth, s = w.truth, w.s
+    for i in range(dyn.S_WIND0):  # a loop: a slice copy between views of one vector allocates
+        truth[i] = s[i]
     if w.clock[W.ground] != 0.0:
         dyn.contact_acceleration(w.truth, w.kv)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sample_compiled_sensors(w):
     """The samples of the compiled IMU and range sensor, if due, from ``w.truth``."""
     b, c = w.truth, w.clock
     i, j = int(c[W.imu]), int(c[W.range])
+    q = (b[6], b[7], b[8], b[9])
     if i >= 0 and w.due[i] != 0.0:
-        imu_sample(w.imu, w.imu_noise, b[6:10], b[13:16], b[10:13], b[20:23], w.imu_out)
+        a, omega, alpha = (b[13], b[14], b[15]), (b[10], b[11], b[12]), (b[20], b[21], b[22])
+        imu_sample(w.imu, w.imu_noise, q, a, omega, alpha, w.imu_out)
     if j >= 0 and w.due[j] != 0.0:
-        w.range_out[0] = range_sample(w.range, w.range_uniforms, b[6:10], b[0:3])
+        w.range_out[0] = range_sample(w.range, w.range_uniforms, q, (b[0], b[1], b[2]))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def blocks_used_up(w):
     """A compiled sensor's block of random numbers is used up (the owner draws the next)."""
     c = w.clock
@@ -216,7 +220,7 @@ def blocks_used_up(w):
 ADVANCE_REFILL = -1  # what world_advance returns when a block of random numbers is used up
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def advance_parts(w, cmd, t_stop):
     """``world_advance`` on the slots of a world vector."""
     if blocks_used_up(w):
