@@ -303,11 +303,11 @@ def _flies_compiled(world, stack, monitor: HoldMonitor, commands) -> bool:
     from .onboard.stack import OnboardStack
 
     return (
-        type(stack) is OnboardStack
-        and stack.flies_compiled
-        and world.flies_compiled
-        and monitor.final_stage == 3
+        world.flies_compiled
         and not commands
+        and monitor.final_stage == 3
+        and type(stack) is OnboardStack
+        and stack.flies_compiled
     )
 
 
@@ -361,7 +361,8 @@ def run_throw(
     mon = new_monitor(criteria.settle_time, criteria.height_tolerance, t_release)
     m = monitor_measures(mon)
     monitor = HoldMonitor(criteria, final_stage, monitor_hold(mon))
-    may_compile = not (record or camera is not None)
+    # the compiled loop may take over whenever the world and the stack allow (_flies_compiled)
+    may_compile = not (record or camera is not None) and final_stage == 3
 
     rows: list[dict[str, float]] = []
     error = ""

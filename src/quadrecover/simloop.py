@@ -208,27 +208,27 @@ def link_command(b: np.ndarray) -> np.ndarray:
 def link_send(b, t, f):
     """A command sent at t: it takes effect one latency later (if the FIFO were full, its
     oldest command would be dropped; ``link_rows`` sizes it so that it never is)."""
-    pq = b[LINK.size :].reshape((-1, 5))
-    rows = pq.shape[0]
+    rows = (b.shape[0] - LINK.size) // 5  # the FIFO's rows [t, f1..f4] (flat: no view on the hot path)
     if b[LINK.count] == rows:
         b[LINK.head] = (b[LINK.head] + 1) % rows
         b[LINK.count] -= 1
-    j = int(b[LINK.head] + b[LINK.count]) % rows
-    pq[j, 0] = t + b[LINK.latency]
+    j = LINK.size + 5 * (int(b[LINK.head] + b[LINK.count]) % rows)
+    b[j] = t + b[LINK.latency]
     for i in range(4):
-        pq[j, 1 + i] = f[i]
+        b[j + 1 + i] = f[i]
     b[LINK.count] += 1
 
 
 @njit(cache=True)
 def link_deliver(b, t):
     """The commands that take effect by t (within 10⁻¹² s) become the motors' command, in order."""
-    pq = b[LINK.size :].reshape((-1, 5))
-    while b[LINK.count] > 0 and pq[int(b[LINK.head]), 0] <= t + 1e-12:
+    rows = (b.shape[0] - LINK.size) // 5
+    while b[LINK.count] > 0 and b[LINK.size + 5 * int(b[LINK.head])] <= t + 1e-12:
         h = int(b[LINK.head])
+        j = LINK.size + 5 * h
         for i in range(4):
-            b[LINK.cmd + i] = pq[h, 1 + i]
-        b[LINK.head] = (h + 1) % pq.shape[0]
+            b[LINK.cmd + i] = b[j + 1 + i]
+        b[LINK.head] = (h + 1) % rows
         b[LINK.count] -= 1
 
 
@@ -254,12 +254,14 @@ def fly_free(wb, sb, lb, mb, t_stop):
     w, sk = world_parts(wb), stack_parts(sb)
     m, hold = mb[MONITOR.m : MONITOR.m + M_SIZE], mb[MONITOR.hold : MONITOR.hold + H_SIZE]
     cmd = lb[LINK.cmd : LINK.cmd + 4]
-    imu, rng_ = int(w.clock[W.imu]), int(w.clock[W.range])
+    # the slots read on every sample, taken out of the bundles once
+    c, b, due, imu_out, range_out = w.clock, w.truth, w.due, w.imu_out, w.range_out
+    S, sup, hgt, stack_cmd = sk.S, sk.sup, sk.hgt, sk.cmd
+    imu, rng_ = int(c[W.imu]), int(c[W.range])
     while True:
         k = advance_parts(w, cmd, t_stop)
         if k == ADVANCE_REFILL:
             return FLY_REFILL
-        c = w.clock
         t = int(c[W.n]) * c[W.dt]
         touch_time(mb, t, c[W.ground] != 0.0)
         if k == 0:
@@ -269,25 +271,26 @@ def fly_free(wb, sb, lb, mb, t_stop):
                 return FLY_DONE
             continue
         released = t >= mb[MONITOR.t_release]
-        b = w.truth  # [p v q ω | a (3) | q̇ (4) | α (3) | f (4)]
-        p, v, q, omega, a_W = b[0:3], b[3:6], b[6:10], b[10:13], b[13:16]
+        # the truth [p v q ω | a (3) | q̇ (4) | α (3) | f (4)], as tuples (no views on the hot path)
+        p, v, q = (b[0], b[1], b[2]), (b[3], b[4], b[5]), (b[6], b[7], b[8], b[9])
+        omega, a_W = (b[10], b[11], b[12]), (b[13], b[14], b[15])
         if not observe_truth(m, released, p, v, q, omega, a_W):
             return FLY_NAN
-        if w.due[imu] != 0.0:
-            g = w.imu_out
+        if due[imu] != 0.0:
+            g = imu_out
             stack_step(sk, t, g[0], g[1], g[2], g[3], g[4], g[5])
             observe_imu(m, released, g[0], g[1], g[2], g[3], g[4], g[5])
-            link_send(lb, t, sk.cmd)
+            link_send(lb, t, stack_cmd)
             m[M_N_IMU] += 1.0
             if m[M_N_IMU] % TELEMETRY_DECIMATION == 0.0:
-                stage = int(sk.sup[SUP_STAGE])
-                S = sk.S
-                observe_estimates(m, released, stage, S[S_Q : S_Q + 4], q, sk.hgt[H_Z], p[2])
+                stage = int(sup[SUP_STAGE])
+                q_hat = (S[S_Q], S[S_Q + 1], S[S_Q + 2], S[S_Q + 3])
+                observe_estimates(m, released, stage, q_hat, q, hgt[H_Z], p[2])
                 hold_height(hold, t, stage, S[S_Z_REF], p[2], mb[MONITOR.settle], mb[MONITOR.tolerance])
-        if w.due[rng_] != 0.0:
-            range_step(sk, t, w.range_out[0])
+        if due[rng_] != 0.0:
+            range_step(sk, t, range_out[0])
         link_deliver(lb, t)
-        if sk.S[S_N_EV] > 0.0:
+        if S[S_N_EV] > 0.0:
             return FLY_EVENTS
         if c[W.n_impacts] > 0:
             return FLY_IMPACTS

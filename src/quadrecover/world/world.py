@@ -257,14 +257,21 @@ def world_contact(b, steps, impact):
 def world_sample(b, free):
     """The sensors due now (``sensors_due``): the truth if ``free`` (else the caller wrote the
     hand's truth into the truth slot first) and the compiled sensors' samples. Returns how many
-    are due."""
+    are due, or ADVANCE_REFILL (nothing done) as ``world_advance``."""
     w = world_parts(b)
+    if blocks_used_up(w):
+        return ADVANCE_REFILL
     k = sensors_due(w)
     if k > 0:
         if free:
             free_truth(w)
         sample_compiled_sensors(w)
     return k
+
+
+# the hand's truth [p v a q ω ω̇ f] into the truth slot's layout [p v q ω | a | q̇ | α | f]
+_HAND_TO_FREE = np.array([0, 1, 2, 3, 4, 5, 9, 10, 11, 12, 13, 14, 15, 6, 7, 8, 16, 17, 18, 19, 20, 21, 22])
+_FREE_FROM_HAND = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 20, 21, 22, 23, 24, 25, 26])
 
 
 class _Scheduled:
@@ -297,6 +304,7 @@ class World:
         self.dt = 1.0 / physics_rate_hz
         wind = self.params.wind
         self._gusty = any(wind.gust_W)  # constant wind: set once, no per-step evaluation
+        self._compilable = False  # no gusts, the sensors an IMU then a range sensor (add_sensor)
         self._contact_height = self.params.ground.contact_height
         # everything the compiled step reads and writes (layout WORLD); the names below are views
         self.kernel = np.zeros(WORLD.size)
@@ -382,14 +390,7 @@ class World:
         flight without gusts, and the sensors an IMU and a range sensor, added in that order
         (no camera). A compiled flight loop may then run it by itself; ``refill`` draws the
         random numbers it needs and ``after_compiled_flight`` takes back."""
-        c = self._clock  # the IMU first, then the range sensor: the order the Python loop reads them
-        return (
-            self._free
-            and not self._gusty
-            and len(self._sensors) == 2
-            and c[W.imu] == 0.0
-            and c[W.range] == 1.0
-        )
+        return self._free and self._compilable
 
     # ----------------------------------------------------------------- sensors
 
@@ -419,6 +420,8 @@ class World:
         self._sched[i] = (self.t, period, 1.0, self.t + period)
         c[W.n_sensors] = i + 1
         c[W.t_next] = min(c[W.t_next], self._sched[i, 3])
+        # the IMU first, then the range sensor: the order the Python loop reads them
+        self._compilable = not self._gusty and i == 1 and c[W.imu] == 0.0 and c[W.range] == 1.0
 
     def refill(self) -> None:
         """Draw the next block of random numbers of a compiled sensor whose block is used up."""
@@ -473,8 +476,11 @@ class World:
         c = self._clock
         if not self._free or self._gusty or c[W.t_next] == math.inf:
             return self.step(thrust_cmd_N)
-        self.refill()
-        k = world_advance(self.kernel, _as_command(thrust_cmd_N), t_stop)
+        cmd = _as_command(thrust_cmd_N)
+        k = world_advance(self.kernel, cmd, t_stop)
+        if k == ADVANCE_REFILL:
+            self.refill()
+            k = world_advance(self.kernel, cmd, t_stop)
         self._truth = None
         if c[W.n_impacts]:
             self._take_impacts()
@@ -485,13 +491,14 @@ class World:
         c = self._clock
         if c[W.t_next] > self.t + 1e-9 * self.dt:  # nothing due (the common case while held)
             return []
-        self.refill()
         if not self._free:  # the hand's truth, in the free layout of the truth slot
-            tr = self.truth
-            b = self._truth_b
-            b[0:3], b[3:6], b[6:10], b[10:13], b[13:16] = tr.p_W, tr.v_W, tr.q_WB, tr.omega_B, tr.a_W
-            b[20:23], b[23:27] = tr.alpha_B, tr.thrusts
-        return self._messages() if world_sample(self.kernel, self._free) > 0 else []
+            self.truth  # noqa: B018 (builds self._hand_b)
+            self._truth_b[_FREE_FROM_HAND] = self._hand_b[_HAND_TO_FREE]
+        k = world_sample(self.kernel, self._free)
+        if k == ADVANCE_REFILL:
+            self.refill()
+            k = world_sample(self.kernel, self._free)
+        return self._messages() if k > 0 else []
 
     def _messages(self) -> list:
         """The messages of the sensors ``world_sample`` / ``world_advance`` marked due."""
@@ -545,7 +552,7 @@ class World:
     # ----------------------------------------------------------------- truth
 
     def _hand_truth(self, t: float, flat: tuple) -> TruthState:
-        b = np.array(flat + self.thrusts)  # [p v a q ω ω̇ f]
+        b = self._hand_b = np.array(flat + self.thrusts)  # [p v a q ω ω̇ f]
         return TruthState(t, b[0:3], b[3:6], b[9:13], b[13:16], b[6:9], b[16:19], b[19:23])
 
     def _make_truth(self) -> TruthState:
