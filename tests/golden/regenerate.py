@@ -6,7 +6,7 @@ saying in the commit message why the golden flights changed. A refactor must not
 
 The file is flown with whichever ``quadrecover`` Python imports (printed first). To fly
 another tree than the installed one, put its src first on the path, e.g.
-``PYTHONPATH=/work/old/src python tests/golden/regenerate.py`` (PYTHONPATH comes before the
+``PYTHONPATH=../other-tree/src python tests/golden/regenerate.py`` (PYTHONPATH comes before the
 editable install's path entry).
 """
 
