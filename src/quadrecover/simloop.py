@@ -258,8 +258,9 @@ def fly_free(wb, sb, lb, mb, t_stop):
     c, b, due, imu_out, range_out = w.clock, w.truth, w.due, w.imu_out, w.range_out
     S, sup, hgt, stack_cmd = sk.S, sk.sup, sk.hgt, sk.cmd
     imu, rng_ = int(c[W.imu]), int(c[W.range])
+    kv = w.kv.copy()  # the dynamics' coefficients apart from the state they step (advance_parts)
     while True:
-        k = advance_parts(w, cmd, t_stop)
+        k = advance_parts(w, kv, cmd, t_stop)
         if k == ADVANCE_REFILL:
             return FLY_REFILL
         t = int(c[W.n]) * c[W.dt]

@@ -221,13 +221,15 @@ ADVANCE_REFILL = -1  # what world_advance returns when a block of random numbers
 
 
 @njit(cache=True, inline="always")
-def advance_parts(w, cmd, t_stop):
-    """``world_advance`` on the slots of a world vector."""
+def advance_parts(w, kv, cmd, t_stop):
+    """``world_advance`` on the slots of a world vector, with ``kv`` a copy of its coefficients:
+    a view of the same vector as the state would make the compiled step reload every
+    coefficient after every store (it cannot tell they do not alias), about 3 µs a sample."""
     if blocks_used_up(w):
         return ADVANCE_REFILL
     c = w.clock
     n0 = int(c[W.n])
-    steps, impact = dyn.physics_steps(w.s, cmd, w.kv, n0, c[W.dt], c[W.t_next], t_stop)
+    steps, impact = dyn.physics_steps(w.s, cmd, kv, n0, c[W.dt], c[W.t_next], t_stop)
     c[W.n] = n0 + steps
     record_contact(w, steps, impact)
     k = sensors_due(w)
@@ -244,7 +246,8 @@ def world_advance(b, cmd, t_stop):
     the touch-down, the schedules, the truth and the compiled sensors' samples. Returns how
     many sensors are due (0: t_stop or a touch-down came first), or ADVANCE_REFILL (nothing
     done) when a sensor's block of random numbers must be drawn first."""
-    return advance_parts(world_parts(b), cmd, t_stop)
+    w = world_parts(b)
+    return advance_parts(w, w.kv.copy(), cmd, t_stop)
 
 
 @njit(cache=True)
