@@ -10,6 +10,7 @@ of the package is dropped and compiled again on first use (about 40 s).
 from __future__ import annotations
 
 import hashlib
+import os
 from pathlib import Path
 
 _ROOT = Path(__file__).parent
@@ -40,7 +41,7 @@ def drop_stale_kernels() -> bool:
             pass
     try:
         _STAMP.parent.mkdir(exist_ok=True)
-        tmp = _STAMP.with_suffix(f".{id(stamp)}.tmp")
+        tmp = _STAMP.with_suffix(f".{os.getpid()}.tmp")  # each process its own, then one rename
         tmp.write_text(stamp)
         tmp.replace(_STAMP)
     except OSError:  # a read-only install: numba then cannot cache either

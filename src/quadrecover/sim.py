@@ -296,19 +296,13 @@ def build_world(scenario, spec: WorldSpec, rng: np.random.Generator, *, camera: 
     return world, cam
 
 
-def _flies_compiled(world, stack, monitor: HoldMonitor, commands) -> bool:
+def _flies_compiled(world, stack, commands) -> bool:
     """Whether ``simloop.fly_free`` can fly from here: the paper's stack without vision and no
-    flip in flight, a world of an IMU and a range sensor in free flight without gusts, a
-    stage-3 run, no ground command left (and no full log: the caller decides that)."""
+    flip in flight, a world of an IMU and a range sensor in free flight without gusts, no
+    ground command left (a stage-3 run without a full log: the caller decides that)."""
     from .onboard.stack import OnboardStack
 
-    return (
-        world.flies_compiled
-        and not commands
-        and monitor.final_stage == 3
-        and type(stack) is OnboardStack
-        and stack.flies_compiled
-    )
+    return world.flies_compiled and not commands and type(stack) is OnboardStack and stack.flies_compiled
 
 
 def run_throw(
@@ -373,7 +367,7 @@ def run_throw(
     t_stop = t_end - 1e-9
     t = world.t
     while t < t_stop and not (error or nan_seen):
-        if may_compile and _flies_compiled(world, stack, monitor, commands):  # compiled, to a hand-back
+        if may_compile and _flies_compiled(world, stack, commands):  # compiled, to a hand-back
             world.refill()
             try:
                 nan_seen = fly_free(world.kernel, stack.kernel, link, mon, t_stop) == FLY_NAN

@@ -5,7 +5,7 @@ state are one float vector, the monitor (layout ``MONITOR``, measures ``M_*``); 
 commands on their way over the autopilot link are another, the link (layout ``LINK``, a
 FIFO). ``fly_free`` is the whole loop compiled for the common case of free flight without
 vision, composed of the components' own compiled steps on their own vectors: the world's
-(``world.world_advance``), the stack's (``onboard.tick.stack_imu``, ``range_tick``), the
+(``world.world_advance``), the stack's (``onboard.tick.stack_step``, ``range_step``), the
 link's and the monitor's below. ``sim.run_throw`` runs the same steps in Python whenever
 something needs Python (vision, a flip, a ground command, the hand, a full log), and hands
 over to ``fly_free`` whenever it can; a test checks that both fly a throw the same, bit for
@@ -101,12 +101,14 @@ def new_monitor(settle: float, tolerance: float, t_release: float) -> np.ndarray
     return b
 
 
-def monitor_measures(b: np.ndarray) -> np.ndarray:
+@njit(cache=True)
+def monitor_measures(b):
     """The measures of a monitor vector (layout ``M_*``), a view."""
     return b[MONITOR.m : MONITOR.m + M_SIZE]
 
 
-def monitor_hold(b: np.ndarray) -> np.ndarray:
+@njit(cache=True)
+def monitor_hold(b):
     """The hold state of a monitor vector (layout ``H_*``), a view."""
     return b[MONITOR.hold : MONITOR.hold + H_SIZE]
 
@@ -199,7 +201,8 @@ def new_link(latency: float, dt: float, cmd0) -> np.ndarray:
     return b
 
 
-def link_command(b: np.ndarray) -> np.ndarray:
+@njit(cache=True)
+def link_command(b):
     """The motors' command now (N, 4), a view of the link vector."""
     return b[LINK.cmd : LINK.cmd + 4]
 
@@ -248,12 +251,11 @@ def touch_time(mb, t, ground):
 def fly_free(wb, sb, lb, mb, t_stop):
     """The simulator's loop (``run_throw``) in free flight without vision, compiled, on the
     world's, the stack's, the link's and the monitor's vectors: the world's step
-    (``world_advance``), the stack's (``stack_imu``, ``range_tick``), the link's and the
+    (``advance_parts``), the stack's (``stack_step``, ``range_step``), the link's and the
     measures, until something needs Python: the end (t ≥ t_stop), a used-up block of random
     numbers, events to log, a non-finite truth, or touch-downs for the world's list."""
     w, sk = world_parts(wb), stack_parts(sb)
-    m, hold = mb[MONITOR.m : MONITOR.m + M_SIZE], mb[MONITOR.hold : MONITOR.hold + H_SIZE]
-    cmd = lb[LINK.cmd : LINK.cmd + 4]
+    m, hold, cmd = monitor_measures(mb), monitor_hold(mb), link_command(lb)
     # the slots read on every sample, taken out of the bundles once
     c, b, due, imu_out, range_out = w.clock, w.truth, w.due, w.imu_out, w.range_out
     S, sup, hgt, stack_cmd = sk.S, sk.sup, sk.hgt, sk.cmd

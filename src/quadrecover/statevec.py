@@ -50,17 +50,14 @@ def slots(name: str, **shapes):
             )
         offsets.append(i)
         i += math.prod(dims)
-    layout = namedtuple(f"{name.title().replace(' ', '')}Slots", [*shapes, "size"])(*offsets, i)
-    _SHAPES[layout] = dict(shapes)
-    return layout
-
-
-_SHAPES: dict = {}  # layout -> {slot: shape}, for ``views`` and the layout tests
+    cls = namedtuple(f"{name.title().replace(' ', '')}Slots", [*shapes, "size"])
+    cls.shapes = dict(shapes)  # on the class: two layouts with equal offsets are equal tuples
+    return cls(*offsets, i)
 
 
 def shapes(layout) -> dict:
     """{slot: its size or (rows, cols)} of a layout made by ``slots``."""
-    return dict(_SHAPES[layout])
+    return dict(type(layout).shapes)
 
 
 def views(layout, vec: np.ndarray) -> dict[str, np.ndarray]:
@@ -68,7 +65,7 @@ def views(layout, vec: np.ndarray) -> dict[str, np.ndarray]:
     if vec.shape != (layout.size,):
         raise ValueError(f"a vector of {layout.size} floats is needed for this layout, got shape {vec.shape}")
     out = {}
-    for key, shape in _SHAPES[layout].items():
+    for key, shape in type(layout).shapes.items():
         i = getattr(layout, key)
         dims = shape if isinstance(shape, tuple) else (shape,)
         out[key] = vec[i : i + math.prod(dims)].reshape(dims)

@@ -210,6 +210,12 @@ class OnboardConfig:
         )
 
 
+def _adopt(view: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``view`` (a slot of the stack's vector) holding ``values``: what a component keeps from now on."""
+    view[...] = values
+    return view
+
+
 def _finite3(v) -> tuple[float, float, float] | None:
     """Tuple of 3 Python floats, or None if not all finite (cheap on the hot path)."""
     try:
@@ -264,13 +270,15 @@ class OnboardStack:
         self.kernel = np.zeros(tk.STACK.size)
         v = views(tk.STACK, self.kernel)
         v["ks"][:], v["k"][:] = ks, law
-        owned = {"att": "attitude.st", "att_p": "attitude.pp", "lau": "launch.st", "lau_buf": "launch.buf"}
-        owned |= {"lau_p": "launch.pp", "hgt": "height.st", "hgt_p": "height.pp"}
-        owned |= {"sup": "supervisor.st", "sup_p": "supervisor.pp", "tr": "supervisor.tr"}
-        for slot, path in owned.items():
-            obj, name = path.split(".")
-            v[slot][...] = getattr(getattr(self, obj), name)
-            setattr(getattr(self, obj), name, v[slot])
+        att, lau, hf, sup = self.attitude, self.launch, self.height, self.supervisor
+        att.st, att.pp = _adopt(v["att"], att.st), _adopt(v["att_p"], att.pp)
+        lau.st, lau.buf, lau.pp = (
+            _adopt(v["lau"], lau.st),
+            _adopt(v["lau_buf"], lau.buf),
+            _adopt(v["lau_p"], lau.pp),
+        )
+        hf.st, hf.pp = _adopt(v["hgt"], hf.st), _adopt(v["hgt_p"], hf.pp)
+        sup.st, sup.pp, sup.tr = _adopt(v["sup"], sup.st), _adopt(v["sup_p"], sup.pp), _adopt(v["tr"], sup.tr)
         self._S, self._ev, self._cmd_now = v["S"], v["ev"], v["cmd"]
         self.reset()
 
@@ -319,7 +327,7 @@ class OnboardStack:
 
     @property
     def flies_compiled(self) -> bool:
-        """Whether a tick is one compiled call (``tick.stack_imu``): no vision, no flip in
+        """Whether a tick is one compiled call (``tick.stack_tick``): no vision, no flip in
         flight. Then a compiled flight loop may run the stack on ``kernel`` by itself, and
         calls ``after_compiled_flight`` when it hands back."""
         return self.vision is None and self._flip is None and self.compiled_tick
@@ -495,7 +503,7 @@ class OnboardStack:
         ax, ay, az = acc
         sk, sup, S = self.kernel, self.supervisor, self._S
         vision = self.vision
-        if vision is None and self._flip is None and self.compiled_tick:  # tick.py's steps 1, 3, 5 at once
+        if self.flies_compiled:  # tick.py's steps 1, 3, 5 at once
             code = tk.stack_tick(sk, t, gx, gy, gz, ax, ay, az)
             if S[tk.S_N_EV]:
                 self._drain_events()

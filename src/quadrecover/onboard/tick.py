@@ -419,12 +419,6 @@ def stack_step(sk, t, gx, gy, gz, ax, ay, az):
 
 
 @njit(cache=True)
-def stack_imu(b, t, gx, gy, gz, ax, ay, az):
-    """One IMU sample through the compiled stack (``stack_step``: no vision, no flip in flight)."""
-    stack_step(stack_parts(b), t, gx, gy, gz, ax, ay, az)
-
-
-@njit(cache=True)
 def stack_tick(b, t, gx, gy, gz, ax, ay, az):
     """Steps 1, 3 and 5 in one call on an accepted sample (``_tick``); returns TICK_*."""
     return _tick(stack_parts(b), t, gx, gy, gz, ax, ay, az)

@@ -242,3 +242,4 @@ class Imu:
 
 BLOCK = 256  # samples of noise drawn at once
 ROW = _ROW  # the slot of st that holds the next row of the noise block
+SIZE = _SIZE  # the length of st

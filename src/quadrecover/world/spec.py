@@ -97,7 +97,7 @@ def world_spec(
         data = merge_overrides(data, overrides, "world-set ")
     drawn: dict[str, float] = {}
     if spread == "realistic":
-        draw_spread(data, load_spread(), np.random.default_rng(seed), envelope, drawn)
+        draw_spread(data, load_spread(nominal=data), np.random.default_rng(seed), envelope, drawn)
         off = data["vehicle"]["com_offset"]  # the body origin moves to the true centre of mass
         for sec, key in (("imu", "lever_arm_B"), ("rangefinder", "offset_B")):
             data[sec][key] = [float(r) - float(c) for r, c in zip(data[sec][key], off)]
@@ -116,13 +116,14 @@ def world_spec(
     )
 
 
-def load_spread(path: str | Path | None = None) -> list[dict[str, Any]]:
-    """The lines of params/spread.yaml's ``realistic`` spread, checked."""
+def load_spread(path: str | Path | None = None, nominal: dict | None = None) -> list[dict[str, Any]]:
+    """The lines of params/spread.yaml's ``realistic`` spread, checked against the world's
+    parameters ``nominal`` (``nominal_data()`` if None)."""
     doc = load_yaml(path or SPREAD_YAML)
     lines = doc.get("realistic")
     if not isinstance(lines, list) or not lines:
         raise ConfigError(f"{path or SPREAD_YAML}: 'realistic' must be a list of draws")
-    nominal = nominal_data()
+    nominal = nominal if nominal is not None else nominal_data()
     for i, line in enumerate(lines):
         where = f"spread line {i + 1} ({line.get('key', '?') if isinstance(line, dict) else '?'})"
         if not isinstance(line, dict):
@@ -139,12 +140,8 @@ def load_spread(path: str | Path | None = None) -> list[dict[str, Any]]:
         if not (isinstance(dist, list) and len(dist) == 3 and dist[0] in _DISTS):
             raise ConfigError(f"{where}: dist must be [uniform, lo, hi] or [normal, mean, std]")
         a, b = float(dist[1]), float(dist[2])
-        if (
-            not (math.isfinite(a) and math.isfinite(b))
-            or (dist[0] == "uniform" and a > b)
-            or b < 0
-            and dist[0] == "normal"
-        ):
+        bad_bounds = a > b if dist[0] == "uniform" else b < 0.0
+        if not (math.isfinite(a) and math.isfinite(b)) or bad_bounds:
             raise ConfigError(f"{where}: dist bounds {dist[1:]} are not valid")
         if not str(line.get("why", "")).strip():
             raise ConfigError(f"{where}: says why (field 'why')")

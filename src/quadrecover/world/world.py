@@ -108,7 +108,7 @@ WORLD = slots(
     due=MAX_SENSORS,  # 1.0: the sensor was due at the end of the last advance
     impacts=(IMPACT_ROWS, 2),  # touch-downs: t (s), downward speed (m/s)
     truth=dyn.S_WIND0,  # the truth at the last sample: [p v q ω | a | q̇ | α | f] (SI)
-    imu=imu_mod._SIZE,  # the IMU's state (world.imu: lever arm, biases, noise row)
+    imu=imu_mod.SIZE,  # the IMU's state (world.imu: lever arm, biases, noise row)
     imu_noise=(imu_mod.BLOCK, 12),
     imu_out=6,  # its last sample: gyro (rad/s), acc (m/s²)
     range=rf_mod.G_SIZE,  # the range sensor's vector (world.rangefinder G_*)
@@ -130,7 +130,7 @@ def world_parts(b):
         b[L.due : L.due + MAX_SENSORS],
         b[L.impacts : L.impacts + IMPACT_ROWS * 2].reshape((IMPACT_ROWS, 2)),
         b[L.truth : L.truth + dyn.S_WIND0],
-        b[L.imu : L.imu + imu_mod._SIZE],
+        b[L.imu : L.imu + imu_mod.SIZE],
         b[L.imu_noise : L.imu_noise + imu_mod.BLOCK * 12].reshape((imu_mod.BLOCK, 12)),
         b[L.imu_out : L.imu_out + 6],
         b[L.range : L.range + rf_mod.G_SIZE],
@@ -495,8 +495,7 @@ class World:
         if c[W.t_next] > self.t + 1e-9 * self.dt:  # nothing due (the common case while held)
             return []
         if not self._free:  # the hand's truth, in the free layout of the truth slot
-            self.truth  # noqa: B018 (builds self._hand_b)
-            self._truth_b[_FREE_FROM_HAND] = self._hand_b[_HAND_TO_FREE]
+            self._truth_b[_FREE_FROM_HAND] = self._hand_vector()[_HAND_TO_FREE]
         k = world_sample(self.kernel, self._free)
         if k == ADVANCE_REFILL:
             self.refill()
@@ -553,6 +552,12 @@ class World:
             self._clock[W.ground] = 0.0
 
     # ----------------------------------------------------------------- truth
+
+    def _hand_vector(self) -> np.ndarray:
+        """The hand's truth now as one vector [p v a q ω ω̇ f] (the one ``truth`` views)."""
+        if self._truth is None:
+            self._truth = self._make_truth()
+        return self._hand_b
 
     def _hand_truth(self, t: float, flat: tuple) -> TruthState:
         b = self._hand_b = np.array(flat + self.thrusts)  # [p v a q ω ω̇ f]
