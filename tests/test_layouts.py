@@ -61,3 +61,24 @@ def test_the_stack_and_the_world_keep_their_parts_state_in_their_own_vector():
     assert world.flies_compiled is False  # held in the hand
     assert np.shares_memory(imu.st, world.kernel) and np.shares_memory(rangefinder.uniforms, world.kernel)
     assert not np.array_equal(imu.gyro_bias, bias)  # drawn at add_sensor, into the world's vector
+
+
+def test_slot_view_is_a_view_of_the_slot_and_only_of_float64_vectors():
+    """``statevec.slot_view``: the compiled parts' non-owning views write the slot's floats."""
+    from numba import njit
+    from numba.core.errors import TypingError
+
+    from quadrecover.statevec import slot_view
+
+    @njit
+    def fill(vec):
+        block = slot_view(vec, 2, (2, 3))
+        block[1, 2] = -1.0
+        slot_view(vec, 0, 1)[0] = 5.0
+        return block.sum()
+
+    vec = np.arange(10.0)
+    assert fill(vec) == 2 + 3 + 4 + 5 + 6 - 1
+    assert vec.tolist() == [5.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, -1.0, 8.0, 9.0]
+    with pytest.raises(TypingError):
+        fill(np.arange(10.0, dtype=np.float32))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -79,11 +80,17 @@ def _convert(section: str, key: str, hint: Any, value: Any) -> Any:
     return value
 
 
+@functools.cache
+def _fields_of(cls: type) -> tuple[dict[str, Any], tuple[str, ...]]:
+    """The type hints and init fields of a dataclass (resolving the hints compiles their
+    strings: a run builds the same classes many times)."""
+    return get_type_hints(cls), tuple(f.name for f in dataclasses.fields(cls) if f.init)
+
+
 def from_mapping(cls: type[T], data: Mapping[str, Any], section: str = "") -> T:
     """Build the dataclass ``cls`` from ``data``; every field must be given, none extra."""
-    hints = get_type_hints(cls)
-    fields = {f.name for f in dataclasses.fields(cls) if f.init}
-    unknown = set(data) - fields
+    hints, fields = _fields_of(cls)
+    unknown = set(data).difference(fields)
     if unknown:
         where = f" in {section}" if section else ""
         raise ConfigError(f"unknown key(s){where}: {', '.join(sorted(unknown))}")

@@ -33,6 +33,7 @@ import pandas as pd
 from .config import PARAMS_DIR, check_nonnegative, check_positive, from_mapping, load_yaml
 from .geometry import roll_pitch_yaw
 from .messages import ImageFrame, ImuSample, RangeSample
+from .onboard.stack import OnboardConfig, OnboardStack
 from .simloop import (
     FLY_NAN,
     H_LEFT_AT,
@@ -164,8 +165,6 @@ def _stage_time(events: list[tuple[float, str, str]]) -> dict[int, float]:
 
 def make_stack(vehicle: VehicleParams, *, vo: str, controller: str, config_overrides: dict | None):
     """Build the on-board stack the run flies: the paper's, or a baseline with the same interface."""
-    from .onboard.stack import OnboardConfig, OnboardStack
-
     if controller == "ardupilot":
         from .onboard.baselines.ardupilot_throw import (
             ArduPilotThrowStack,
@@ -300,8 +299,6 @@ def _flies_compiled(world, stack, commands) -> bool:
     """Whether ``simloop.fly_free`` can fly from here: the paper's stack without vision and no
     flip in flight, a world of an IMU and a range sensor in free flight without gusts, no
     ground command left (a stage-3 run without a full log: the caller decides that)."""
-    from .onboard.stack import OnboardStack
-
     return world.flies_compiled and not commands and type(stack) is OnboardStack and stack.flies_compiled
 
 

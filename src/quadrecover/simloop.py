@@ -22,7 +22,7 @@ from numba import njit
 from .onboard.estimation.height import H_Z
 from .onboard.recovery.supervisor import SUP_STAGE
 from .onboard.tick import S_N_EV, S_Q, S_Z_REF, range_step, stack_parts, stack_step
-from .statevec import slots
+from .statevec import slot_view, slots
 from .world.world import ADVANCE_REFILL, W, advance_parts, world_parts
 
 # Without a full log, metrics and the hold monitor read the stack's telemetry at 100 Hz
@@ -255,7 +255,8 @@ def fly_free(wb, sb, lb, mb, t_stop):
     measures, until something needs Python: the end (t ≥ t_stop), a used-up block of random
     numbers, events to log, a non-finite truth, or touch-downs for the world's list."""
     w, sk = world_parts(wb), stack_parts(sb)
-    m, hold, cmd = monitor_measures(mb), monitor_hold(mb), link_command(lb)
+    m, hold = slot_view(mb, MONITOR.m, M_SIZE), slot_view(mb, MONITOR.hold, H_SIZE)
+    cmd = slot_view(lb, LINK.cmd, 4)
     # the slots read on every sample, taken out of the bundles once
     c, b, due, imu_out, range_out = w.clock, w.truth, w.due, w.imu_out, w.range_out
     S, sup, hgt, stack_cmd = sk.S, sk.sup, sk.hgt, sk.cmd

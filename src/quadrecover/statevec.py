@@ -11,6 +11,8 @@ import math
 from collections import namedtuple
 
 import numpy as np
+from numba import carray, njit, types
+from numba.extending import intrinsic
 
 
 def slot(i: int, kind=float, doc: str | None = None) -> property:
@@ -70,3 +72,34 @@ def views(layout, vec: np.ndarray) -> dict[str, np.ndarray]:
         dims = shape if isinstance(shape, tuple) else (shape,)
         out[key] = vec[i : i + math.prod(dims)].reshape(dims)
     return out
+
+
+# ---- slots of a vector inside compiled code
+
+
+@intrinsic
+def _address_of(typingctx, vec, offset):
+    """The address of ``vec[offset]`` (a C-contiguous float64 vector) as a float64 pointer."""
+    if not (
+        isinstance(vec, types.Array) and vec.dtype == types.float64 and vec.ndim == 1 and vec.layout == "C"
+    ):
+        return None
+    if not isinstance(offset, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        array = context.make_array(signature.args[0])(context, builder, args[0])
+        return builder.gep(array.data, [args[1]])
+
+    return types.CPointer(types.float64)(vec, offset), codegen
+
+
+@njit(cache=True, inline="always")
+def slot_view(vec, offset, shape):
+    """A slot of ``vec`` (offset, size or (rows, cols)) as an array that does not own its
+    memory: compiled kernels use these for their bundles' parts. A view made by slicing holds
+    a reference to ``vec``, and numba counts it in and out around every call of a kernel that
+    takes a bundle of such views: about 15 ns a view and call, 0.2–0.3 µs for a bundle of a
+    dozen (docs/ARCHITECTURE.md, "What keeps the compiled code fast"). These views are valid
+    while ``vec`` lives, so they never leave the compiled code; Python uses ``views``."""
+    return carray(_address_of(vec, offset), shape)

@@ -37,8 +37,11 @@ def add_parser(sub):
     return p
 
 
-def throw_real_time_factor(vo: str, duration: float = 10.0) -> BenchResult:
-    """Simulated seconds per wall second of one whole throw (hand phase included)."""
+def throw_real_time_factor(vo: str, duration: float = 10.0, repeats: int = 1) -> BenchResult:
+    """Simulated seconds per wall second of one whole throw (hand phase included): the median
+    of ``repeats`` runs; the p90 column is the slowest run's factor."""
+    import statistics
+
     from ..sim import run_throw
     from ..world.scenario import throw_for_index
 
@@ -46,14 +49,20 @@ def throw_real_time_factor(vo: str, duration: float = 10.0) -> BenchResult:
     # warm-up: numba's cache load and, with a camera, the ground atlas (about 1.2 s, built once
     # per process and cached) are one-time costs, not per-throw ones
     run_throw(scenario, seed=0, vo=vo, duration=0.5)
-    t0 = time.perf_counter()
-    result = run_throw(scenario, seed=0, vo=vo, duration=duration)
-    wall = time.perf_counter() - t0
+    factors = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        result = run_throw(scenario, seed=0, vo=vo, duration=duration)
+        factors.append((duration + result.t_release) / (time.perf_counter() - t0))
     simulated = duration + result.t_release
-    factor = simulated / wall
     aim = "aim >= 100x" if vo == "none" else "aim >= 10x"
     return BenchResult(
-        f"whole throw, vo={vo} ({simulated:.1f} s simulated)", factor, factor, "x real time", 1, aim
+        f"whole throw, vo={vo} ({simulated:.1f} s simulated)",
+        statistics.median(factors),
+        min(factors),
+        "x real time",
+        repeats,
+        aim,
     )
 
 
@@ -79,8 +88,8 @@ def run(args) -> int:
     if not args.no_throws and (not only or any(s in "throw" for s in only)):
         console.print("running whole throws ...")
         for vo in ("none", "own", "svo"):
-            try:
-                results.append(throw_real_time_factor(vo))
+            try:  # a throw without vision takes about 0.1 s: the median of 9 is stable
+                results.append(throw_real_time_factor(vo, repeats=9 if vo == "none" else 1))
             except (ImportError, ValueError) as exc:
                 console.print(f"[yellow]whole throw vo={vo}: unavailable ({exc})[/]")
     table = Table(title="quadrecover bench (one run, same machine)")

@@ -28,7 +28,7 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from ..statevec import slots
+from ..statevec import slot_view, slots
 from ..vehicle import G
 from .control._quat import heading
 from .control.law import K_SIZE, LAW, PHASE_NONE, Attitude, Refs, control_law
@@ -121,24 +121,25 @@ StackKernel = namedtuple("StackKernel", [f for f in STACK._fields if f != "size"
 
 @njit(cache=True, inline="always")
 def stack_parts(b):
-    """The slots of a stack vector as arrays (layout ``STACK``)."""
+    """The slots of a stack vector as arrays (layout ``STACK``), for compiled code only
+    (``statevec.slot_view``)."""
     L = STACK
     return StackKernel(
-        b[L.S : L.S + S_SIZE],
-        b[L.ks : L.ks + KS_SIZE],
-        b[L.k : L.k + K_SIZE],
-        b[L.att : L.att + att.A_SIZE],
-        b[L.att_p : L.att_p + att.P_SIZE],
-        b[L.lau : L.lau + lch.L_SIZE],
-        b[L.lau_buf : L.lau_buf + 4 * lch.BUFFER].reshape((4, lch.BUFFER)),
-        b[L.lau_p : L.lau_p + lch.P_SIZE],
-        b[L.hgt : L.hgt + hgt.H_SIZE],
-        b[L.hgt_p : L.hgt_p + hgt.P_SIZE],
-        b[L.sup : L.sup + SUP_SIZE],
-        b[L.sup_p : L.sup_p + SP_SIZE],
-        b[L.tr : L.tr + TR_ROWS * TR_SIZE].reshape((TR_ROWS, TR_SIZE)),
-        b[L.ev : L.ev + EV_ROWS * 8].reshape((EV_ROWS, 8)),
-        b[L.cmd : L.cmd + 4],
+        slot_view(b, L.S, S_SIZE),
+        slot_view(b, L.ks, KS_SIZE),
+        slot_view(b, L.k, K_SIZE),
+        slot_view(b, L.att, att.A_SIZE),
+        slot_view(b, L.att_p, att.P_SIZE),
+        slot_view(b, L.lau, lch.L_SIZE),
+        slot_view(b, L.lau_buf, (4, lch.BUFFER)),
+        slot_view(b, L.lau_p, lch.P_SIZE),
+        slot_view(b, L.hgt, hgt.H_SIZE),
+        slot_view(b, L.hgt_p, hgt.P_SIZE),
+        slot_view(b, L.sup, SUP_SIZE),
+        slot_view(b, L.sup_p, SP_SIZE),
+        slot_view(b, L.tr, (TR_ROWS, TR_SIZE)),
+        slot_view(b, L.ev, (EV_ROWS, 8)),
+        slot_view(b, L.cmd, 4),
     )
 
 

@@ -47,7 +47,7 @@ from numba import njit
 
 from ..config import PARAMS_DIR, check_positive, from_mapping, load_yaml
 from ..messages import ImuSample, RangeSample
-from ..statevec import slots, views
+from ..statevec import slot_view, slots, views
 from ..vehicle import VehicleParams
 from . import dynamics as dyn
 from . import imu as imu_mod
@@ -120,22 +120,23 @@ WorldParts = namedtuple("WorldParts", [f for f in WORLD._fields if f != "size"])
 
 @njit(cache=True, inline="always")
 def world_parts(b):
-    """The slots of a world vector as arrays (layout ``WORLD``)."""
+    """The slots of a world vector as arrays (layout ``WORLD``), for compiled code only
+    (``statevec.slot_view``)."""
     L = WORLD
     return WorldParts(
-        b[L.clock : L.clock + W.size],
-        b[L.s : L.s + dyn.S_SIZE],
-        b[L.kv : L.kv + dyn.K_SIZE],
-        b[L.sched : L.sched + MAX_SENSORS * 4].reshape((MAX_SENSORS, 4)),
-        b[L.due : L.due + MAX_SENSORS],
-        b[L.impacts : L.impacts + IMPACT_ROWS * 2].reshape((IMPACT_ROWS, 2)),
-        b[L.truth : L.truth + dyn.S_WIND0],
-        b[L.imu : L.imu + imu_mod.SIZE],
-        b[L.imu_noise : L.imu_noise + imu_mod.BLOCK * 12].reshape((imu_mod.BLOCK, 12)),
-        b[L.imu_out : L.imu_out + 6],
-        b[L.range : L.range + rf_mod.G_SIZE],
-        b[L.range_uniforms : L.range_uniforms + rf_mod.BLOCK * 4].reshape((rf_mod.BLOCK, 4)),
-        b[L.range_out : L.range_out + 1],
+        slot_view(b, L.clock, W.size),
+        slot_view(b, L.s, dyn.S_SIZE),
+        slot_view(b, L.kv, dyn.K_SIZE),
+        slot_view(b, L.sched, (MAX_SENSORS, 4)),
+        slot_view(b, L.due, MAX_SENSORS),
+        slot_view(b, L.impacts, (IMPACT_ROWS, 2)),
+        slot_view(b, L.truth, dyn.S_WIND0),
+        slot_view(b, L.imu, imu_mod.SIZE),
+        slot_view(b, L.imu_noise, (imu_mod.BLOCK, 12)),
+        slot_view(b, L.imu_out, 6),
+        slot_view(b, L.range, rf_mod.G_SIZE),
+        slot_view(b, L.range_uniforms, (rf_mod.BLOCK, 4)),
+        slot_view(b, L.range_out, 1),
     )
 
 
