@@ -121,8 +121,8 @@ def parse_overrides(items, flag: str = "--set") -> dict:
     return out
 
 
-def add_world_arguments(p) -> None:
-    """--world-set and --vehicle-spread: the world's truth, apart from the stack's belief."""
+def add_world_arguments(p, spread: bool = True) -> None:
+    """--world-set and (``spread``) --vehicle-spread: the world's truth, apart from the stack's belief."""
     p.add_argument(
         "--world-set",
         nargs="*",
@@ -133,6 +133,8 @@ def add_world_arguments(p) -> None:
         "imu.gyro_bias=[0.05,0,0] wind.mean_W=[3,0,0] link.latency=0.008 (dotted keys of the sections "
         "vehicle, imu, rangefinder, ground, wind, hand, link; values in YAML syntax)",
     )
+    if not spread:
+        return
     p.add_argument(
         "--vehicle-spread",
         choices=("none", "realistic"),

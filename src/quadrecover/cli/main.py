@@ -10,7 +10,7 @@ import sys
 from ..config import ConfigError
 
 # verb -> module in this package; a verb appears once its module exists
-VERBS = ["throw", "campaign", "report", "replay", "bench", "best_flight"]
+VERBS = ["throw", "campaign", "sweep", "report", "replay", "bench", "best_flight"]
 
 
 class UserError(Exception):

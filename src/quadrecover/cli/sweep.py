@@ -1,0 +1,162 @@
+"""``quadrecover sweep``: the same throws in worlds that differ in one true parameter."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ..analysis.sweep import (
+    SWEEP_FILE,
+    folder_name,
+    parse_values,
+    plotted,
+    scaled,
+    sweep_table,
+    write_sweep_outputs,
+)
+from ..campaign.spec import CONTROLLERS, ENVELOPES, VOS
+from .campaign import add_world_arguments, parse_overrides, world_overrides_of
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "sweep",
+        help="one-parameter sweep of the world's truth: success against the value (table and plot)",
+        description="Fly throws 0..N-1 of an envelope once per value of one world parameter (the stack "
+        "keeps its belief), one campaign per value in DIR/<param>=<value>/, then write DIR/sweep.csv "
+        "and DIR/sweep.png. Example: quadrecover sweep --param vehicle.mass --factors 0.8,0.9,1,1.1,1.2 "
+        "--throws 100 --vo none",
+    )
+    p.add_argument("--param", required=True, help="dotted key of the world's parameters, e.g. vehicle.mass")
+    values = p.add_mutually_exclusive_group(required=True)
+    values.add_argument(
+        "--values", nargs="+", help="the world's values (YAML: 0.52 or [0.05,0,0]; or one list 0.4,0.5)"
+    )
+    values.add_argument(
+        "--factors", nargs="+", help="factors of the nominal value (element-wise for vectors), e.g. 0.8,1,1.2"
+    )
+    p.add_argument("--throws", type=int, required=True, help="throws per value (the same throws for each)")
+    p.add_argument("--envelope", choices=ENVELOPES, default="outdoor")
+    p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
+    p.add_argument("--vo", choices=VOS, default="none", help="visual odometry (default none: stages 1-3)")
+    p.add_argument("--controller", choices=CONTROLLERS, default="paper")
+    p.add_argument("--duration", type=float, default=10.0, help="simulated seconds per throw (default 10)")
+    p.add_argument(
+        "--set", nargs="*", default=None, metavar="KEY=VALUE", dest="overrides", help="on-board overrides"
+    )
+    add_world_arguments(p, spread=False)
+    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: all CPUs)")
+    p.add_argument(
+        "--out", default=None, help="sweep directory (default: sweeps/<param>-<envelope>-<vo>-s<seed>)"
+    )
+    p.add_argument("--resume", action="store_true", help="continue the sweep in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    return p
+
+
+def _nominal(param: str):
+    from ..world.spec import nominal_data
+    from .main import UserError
+
+    node = nominal_data()
+    for part in param.split("."):
+        if not isinstance(node, dict) or part not in node:
+            raise UserError(f"--param {param}: not a key of the world's parameters")
+        node = node[part]
+    return node
+
+
+def run(args) -> int:
+    from ..campaign.runner import run_campaign
+    from ..campaign.spec import CampaignSpec
+    from ..config import ConfigError
+    from ..world.spec import check_world_overrides
+    from .main import UserError
+
+    if args.throws < 1:
+        raise UserError("--throws must be >= 1")
+    if args.workers is not None and args.workers < 1:
+        raise UserError("--workers must be >= 1")
+    nominal = _nominal(args.param)
+    if args.factors is not None:
+        factors = parse_values(args.factors)
+        world_values = [scaled(nominal, f) for f in factors]
+        xs = [float(f) for f in factors]
+        nominal_x = 1.0
+    else:
+        factors = None
+        world_values = parse_values(args.values)
+        xs = [plotted(v) for v in world_values]
+        nominal_x = plotted(nominal) if isinstance(nominal, int | float | list) else None
+    base_world = world_overrides_of(args) or {}
+    if args.param in base_world:
+        raise UserError(f"--world-set {args.param}: that is the swept parameter")
+    for v in world_values:
+        try:
+            check_world_overrides({**base_world, args.param: v})
+        except ConfigError as exc:
+            raise UserError(f"--param {args.param}: {exc}") from None
+    config_overrides = parse_overrides(args.overrides) if args.overrides is not None else {}
+    if config_overrides and args.controller == "paper":
+        from ..onboard.stack import OnboardConfig
+
+        OnboardConfig.load(overrides=config_overrides)
+
+    out = Path(args.out or f"sweeps/{args.param}-{args.envelope}-{args.vo}-s{args.seed}")
+    meta = {
+        "param": args.param,
+        "values": world_values,
+        "factors": factors,
+        "nominal": nominal,
+        "nominal_x": nominal_x,
+        "envelope": args.envelope,
+        "vo": args.vo,
+        "controller": args.controller,
+        "seed": args.seed,
+        "throws": args.throws,
+        "duration": args.duration,
+        "config_overrides": config_overrides,
+        "world_overrides": base_world,
+    }
+    meta_file = out / SWEEP_FILE
+    if meta_file.is_file():
+        if not args.resume:
+            raise UserError(f"{out} already holds a sweep; use --resume to continue it or pick another --out")
+        stored = json.loads(meta_file.read_text())
+        differing = [k for k in meta if k != "throws" and stored.get(k) != json.loads(json.dumps(meta[k]))]
+        if differing:
+            raise UserError(f"--resume: {', '.join(differing)} differ from {meta_file}")
+    out.mkdir(parents=True, exist_ok=True)
+    meta_file.write_text(json.dumps(meta, indent=1))
+
+    points = []
+    for v, x in zip(world_values, xs, strict=True):
+        folder = folder_name(args.param, v)
+        spec = CampaignSpec(
+            envelope=args.envelope,
+            throws=args.throws,
+            seed=args.seed,
+            vo=args.vo,
+            controller=args.controller,
+            duration=args.duration,
+            config_overrides=config_overrides,
+            world_overrides={**base_world, args.param: v},
+        )
+        r = run_campaign(
+            spec,
+            out / folder,
+            workers=args.workers,
+            resume=(out / folder / "campaign.json").is_file(),
+            progress=not args.quiet,
+        )
+        points.append({"value": v, "x": x, "folder": folder})
+        row = sweep_table(out, points[-1:]).iloc[0]
+        print(
+            f"{args.param} = {json.dumps(v)}: {row.recovered}/{row.judged} recovered = {100 * row.rate:.1f} % "
+            f"[95 % CI {100 * row.lo:.1f}, {100 * row.hi:.1f}], {row.errors} errors "
+            f"({r.throws_per_minute:.0f} throws/min)"
+        )
+    table, png = write_sweep_outputs(out, meta, points)
+    print(f"sweep: {out / 'sweep.csv'}, {png}")
+    return 0
