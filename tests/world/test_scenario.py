@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from quadrecover.config import ConfigError
 from quadrecover.geometry import body_z, q_angle, q_conj, q_exp, q_log, q_mul
 from quadrecover.vehicle import G
 from quadrecover.world.imu import specific_force_B
@@ -219,3 +220,17 @@ def test_world_imu_reads_the_hands_specific_force_while_held(vehicle):
             np.testing.assert_allclose(m.acc_B, specific_force_B(_truth_of(hs, m.t), r), atol=1e-9)
             n += 1
     assert n > 500
+
+
+def test_a_scaled_envelope_scales_the_push_rate_and_speed_of_the_same_throw():
+    """``--envelope-scale``: throw i of a scaled envelope is throw i with its push acceleration
+    limit, body rate and release speed times the scale; height and attitude are unchanged."""
+    for i in range(5):
+        a, b = throw_for_index("outdoor", 3, i), throw_for_index("outdoor", 3, i, scale=1.5)
+        np.testing.assert_allclose(b.release_omega_B, 1.5 * np.array(a.release_omega_B), rtol=1e-12)
+        np.testing.assert_allclose(b.release_v_W, 1.5 * np.array(a.release_v_W), rtol=1e-12)
+        assert b.release_height == a.release_height and b.release_q_WB == a.release_q_WB
+        assert b.push_peak_acc <= 1.5 * ENVELOPES["outdoor"].max_push_acc * (1 + 1e-12)
+    for bad in (0.0, -1.0, math.inf, math.nan):
+        with pytest.raises(ConfigError, match="envelope_scale"):
+            throw_for_index("outdoor", 3, 0, scale=bad)

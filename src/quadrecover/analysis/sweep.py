@@ -50,6 +50,7 @@ def scaled(nominal: Any, factor: Any) -> Any:
     """The nominal value times a factor (element-wise for vectors)."""
     if not isinstance(factor, int | float) or isinstance(factor, bool) or not np.isfinite(factor):
         raise ConfigError(f"sweep factor must be a finite number, got {factor!r}")
+
     def times(v) -> float:  # 12 significant digits: 0.43 × 0.8 is 0.344, not 0.34400000000000003
         return float(f"{float(v) * factor:.12g}")
 

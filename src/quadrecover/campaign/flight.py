@@ -28,7 +28,7 @@ def scenario_for(spec: CampaignSpec, index: int):
     """The ThrowScenario of throw `index`, with the campaign's faults applied."""
     from ..world.scenario import throw_for_index
 
-    scenario = throw_for_index(spec.envelope, spec.seed, index)
+    scenario = throw_for_index(spec.envelope, spec.seed, index, spec.envelope_scale)
     if spec.faults:
         scenario = apply_faults(scenario, spec.faults)
     return scenario

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import platform
 import subprocess
 from dataclasses import dataclass, field
@@ -44,6 +45,7 @@ class CampaignSpec:
     config_overrides: dict = field(default_factory=dict)  # the stack's belief: passed to run_throw unchanged
     world_overrides: dict = field(default_factory=dict)  # the world's truth: --world-set (world.spec)
     vehicle_spread: str = "none"  # "none" | "realistic": a true world drawn per throw (params/spread.yaml)
+    envelope_scale: float = 1.0  # the envelope's push acceleration, body rate and speed times this
 
     def __post_init__(self) -> None:
         if self.envelope not in ENVELOPES:
@@ -62,6 +64,10 @@ class CampaignSpec:
 
         if self.vehicle_spread not in SPREADS:
             raise ConfigError(f"vehicle_spread must be one of {SPREADS}, got {self.vehicle_spread!r}")
+        scale = self.envelope_scale
+        if isinstance(scale, bool) or not isinstance(scale, int | float) or not (0.0 < scale < math.inf):
+            raise ConfigError(f"envelope_scale must be a finite number > 0, got {scale!r}")
+        object.__setattr__(self, "envelope_scale", float(scale))
         object.__setattr__(self, "faults", tuple(self.faults))
 
     def to_json(self) -> dict:

@@ -21,6 +21,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--throws", type=int, default=None, help="number of throws N (required for a new campaign)"
     )
     p.add_argument(
+        "--envelope-scale",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stress test: the envelope's push acceleration, body rate and speed times S > 0 (default 1)",
+    )
+    p.add_argument(
         "--workers",
         type=int,
         default=None,
@@ -87,7 +94,17 @@ def _spec_from_args(args, stored: CampaignSpec | None) -> CampaignSpec:
     base = stored.to_json() if stored is not None else {**DEFAULTS, "throws": None}
     given = {
         k: getattr(args, k)
-        for k in ("envelope", "throws", "seed", "vo", "controller", "faults", "duration", "vehicle_spread")
+        for k in (
+            "envelope",
+            "throws",
+            "seed",
+            "vo",
+            "controller",
+            "faults",
+            "duration",
+            "vehicle_spread",
+            "envelope_scale",
+        )
     }
     merged = {**base, **{k: v for k, v in given.items() if v is not None}}
     merged["faults"] = tuple(merged["faults"])

@@ -38,6 +38,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("--throws", type=int, required=True, help="throws per value (the same throws for each)")
     p.add_argument("--envelope", choices=ENVELOPES, default="outdoor")
+    p.add_argument(
+        "--envelope-scale",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="the envelope's maxima times S (default 1)",
+    )
     p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
     p.add_argument("--vo", choices=VOS, default="none", help="visual odometry (default none: stages 1-3)")
     p.add_argument("--controller", choices=CONTROLLERS, default="paper")
@@ -111,6 +118,7 @@ def run(args) -> int:
         "nominal": nominal,
         "nominal_x": nominal_x,
         "envelope": args.envelope,
+        "envelope_scale": args.envelope_scale,
         "vo": args.vo,
         "controller": args.controller,
         "seed": args.seed,
@@ -135,6 +143,7 @@ def run(args) -> int:
         folder = folder_name(args.param, v)
         spec = CampaignSpec(
             envelope=args.envelope,
+            envelope_scale=args.envelope_scale,
             throws=args.throws,
             seed=args.seed,
             vo=args.vo,

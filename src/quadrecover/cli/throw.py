@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import ConfigError
 from .campaign import add_world_arguments, world_overrides_of
 from .main import UserError
 
@@ -19,6 +20,13 @@ def add_parser(sub):
     p.add_argument("--seed", type=int, default=0, help="throw index / random seed (default 0)")
     p.add_argument(
         "--envelope", choices=["indoor", "outdoor"], default="indoor", help="throw envelope to draw from"
+    )
+    p.add_argument(
+        "--envelope-scale",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stress test: the envelope's push acceleration, body rate and speed times S > 0 (default 1)",
     )
     p.add_argument("--out", type=Path, default=Path("runs/throw"), help="output folder (default runs/throw)")
     p.add_argument(
@@ -87,16 +95,23 @@ def run(args) -> int:
             settings["config_overrides"] = {**(settings["config_overrides"] or {}), **overrides}
         label = f"campaign {args.campaign} throw #{args.index}"
         envelope, master_seed, index = scenario.envelope, None, args.index
-        if args.world_overrides is not None or args.vehicle_spread is not None:
+        if (
+            args.world_overrides is not None
+            or args.vehicle_spread is not None
+            or args.envelope_scale is not None
+        ):
             raise UserError(
-                "--campaign re-flies the campaign's own world: no --world-set or --vehicle-spread"
+                "--campaign re-flies the campaign's own world: no --world-set, --vehicle-spread or --envelope-scale"
             )
     else:
         vo = args.vo or default_vo()
         envelope, master_seed, index = args.envelope, args.master_seed, args.seed
-        scenario = throw_for_index(envelope, master_seed, index)
+        scale = 1.0 if args.envelope_scale is None else args.envelope_scale
+        try:
+            scenario = throw_for_index(envelope, master_seed, index, scale)
+        except ConfigError as exc:
+            raise UserError(f"--envelope-scale: {exc}") from None
         if args.faults:
-            from ..config import ConfigError
             from ..world.faults import with_faults
 
             try:
@@ -164,7 +179,13 @@ def run(args) -> int:
         }
     summary["scenario"] = scenario_dict(scenario)
     shown = {k: v for k, v in settings.items() if k != "world"}
-    summary["settings"] = {"envelope": envelope, "master_seed": master_seed, "index": index, **shown}
+    summary["settings"] = {
+        "envelope": envelope,
+        "envelope_scale": args.envelope_scale or 1.0,
+        "master_seed": master_seed,
+        "index": index,
+        **shown,
+    }
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
     console.print(
         f"wrote {out}/: fig6_height.png fig8_roll_pitch.png overview.png"

@@ -69,6 +69,14 @@ class Envelope:
         check_positive("max_rate", self.max_rate)
         check_positive("max_speed", self.max_speed)
 
+    def scaled(self, scale: float) -> Envelope:
+        """The envelope with its push acceleration, body rate and speed times ``scale`` (a stress
+        test: throw i of a scaled envelope is throw i with those three scaled, the rest equal)."""
+        if not (isinstance(scale, int | float) and math.isfinite(scale) and scale > 0.0):
+            raise ConfigError(f"envelope_scale must be a finite number > 0, got {scale!r}")
+        s = float(scale)
+        return Envelope(self.name, self.max_push_acc * s, self.max_rate * s, self.max_speed * s)
+
 
 ENVELOPES = {
     "indoor": Envelope("indoor", 25.0, 650.0 * DEG, 3.6),  # paper Sec. IV-B
@@ -270,9 +278,15 @@ def sample_throw(
     return ThrowScenario.build(height, q, omega, v, hold_duration, env.max_push_acc, env.name)
 
 
-def throw_for_index(envelope: str | Envelope, master_seed: int, index: int) -> ThrowScenario:
-    """Throw number ``index`` of a campaign: always the same for the same (seed, index)."""
-    return sample_throw(envelope, np.random.default_rng([master_seed, index]))
+def throw_for_index(
+    envelope: str | Envelope, master_seed: int, index: int, scale: float = 1.0
+) -> ThrowScenario:
+    """Throw number ``index`` of a campaign: always the same for the same (seed, index); with
+    ``scale``, its push acceleration, body rate and speed scaled (``Envelope.scaled``)."""
+    env = envelope_named(envelope)
+    return sample_throw(
+        env if scale == 1.0 else env.scaled(scale), np.random.default_rng([master_seed, index])
+    )
 
 
 def handling_scenario(
