@@ -5,6 +5,7 @@ import math
 import sqlite3
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from quadrecover.analysis.report import RATE_BINS_DPS, SPEED_BINS, write_report
@@ -131,3 +132,22 @@ def test_two_variants_of_one_controller_are_kept_apart(campaigns, tmp_path):
     assert groups["outdoor/ardupilot/own [ardupilot-variant]"]["n"] == 20
     assert groups["outdoor/paper/own"]["n"] == 150
     write_report(root / "paper")  # leave the shared fixture as it was
+
+
+def test_a_spread_campaign_reports_success_per_quartile_of_each_drawn_parameter():
+    """``by_true_parameter``: the drawn parameter that decides success comes first, its
+    quartiles' rates follow it; a parameter that does not matter has a small spread."""
+    from quadrecover.analysis.report import by_true_parameter
+
+    rng = np.random.default_rng(4)
+    n = 400
+    mass = rng.uniform(0.8, 1.2, n)
+    noise = rng.uniform(-1.0, 1.0, n)
+    success = pd.Series((mass < np.median(mass)).astype(int))
+    df = pd.DataFrame({"true_vehicle_mass": mass, "true_imu_gyro_bias_0": noise, "idx": range(n)})
+    out = by_true_parameter(df, success)
+    assert [d["param"] for d in out] == ["vehicle_mass", "imu_gyro_bias_0"]
+    rates = [b["rate"] for b in out[0]["bins"]]
+    assert rates[0] == rates[1] == 1.0 and rates[2] == rates[3] == 0.0 and out[0]["spread"] == 1.0
+    assert sum(b["n"] for b in out[0]["bins"]) == n and out[1]["spread"] < 0.2
+    assert all(b["wilson95"][0] <= b["rate"] <= b["wilson95"][1] for b in out[0]["bins"])

@@ -104,6 +104,40 @@ def final_stage(controller: str, vo: str) -> int:
     return 5 if controller == "paper" and vo != "none" else 3
 
 
+TRUE_BINS = 4  # a spread's drawn parameters: success per quartile of each
+
+
+def by_true_parameter(df: pd.DataFrame, success: pd.Series) -> list[dict]:
+    """Success against each parameter a spread drew (store columns ``true_*``), binned into
+    quartiles of its draws: [{param, bins: [{lo, hi, n, k, rate, wilson95}], spread}], the
+    parameters whose quartiles differ most first (``spread``: largest minus smallest rate)."""
+    out = []
+    for col in sorted(c for c in df.columns if str(c).startswith("true_")):
+        x = pd.to_numeric(df[col], errors="coerce").to_numpy(float)
+        ok = np.isfinite(x)
+        if ok.sum() < TRUE_BINS or np.unique(x[ok]).size < 2:
+            continue
+        edges = np.unique(np.quantile(x[ok], np.linspace(0.0, 1.0, TRUE_BINS + 1)))
+        which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
+        bins = []
+        for b in range(len(edges) - 1):
+            m = ok & (which == b)
+            p = proportion(int(success[m].sum()), int(m.sum()))
+            bins.append(
+                {
+                    "lo": float(edges[b]),
+                    "hi": float(edges[b + 1]),
+                    "n": p.n,
+                    "k": p.k,
+                    "rate": _finite(p.rate),
+                    "wilson95": [p.lo, p.hi],
+                }
+            )
+        rates = [b["rate"] for b in bins if b["rate"] is not None]
+        out.append({"param": col[5:], "bins": bins, "spread": max(rates) - min(rates) if rates else 0.0})
+    return sorted(out, key=lambda d: -d["spread"])
+
+
 def group_numbers(df: pd.DataFrame, envelope: str, replay_dir: str | None = None) -> dict:
     """Every number of the report for one group of rows (one envelope, controller, VO)."""
     success = _col(df, "success").fillna(0).astype(int)
@@ -164,6 +198,7 @@ def group_numbers(df: pd.DataFrame, envelope: str, replay_dir: str | None = None
     out["phys_unrecoverable"] = int(_col(df, "phys_unrecoverable").fillna(0).sum())
     out["ratio_stage2_to_bound"] = _summary(_col(df, "ratio_stage2"))
     out["ratio_stage3_to_bound"] = _summary(_col(df, "ratio_stage3"))
+    out["by_true_parameter"] = by_true_parameter(df.reset_index(drop=True), success.reset_index(drop=True))
     return out
 
 
@@ -444,6 +479,37 @@ def _figures(numbers: dict, df: pd.DataFrame, out: Path) -> list[tuple[str, str]
     ax.set_ylabel("throws")
     ax.legend(fontsize=8)
     save(fig, "ratio_to_bound.png", "How close the stage-1 uprighting comes to the time-optimal bound.")
+
+    # a spread: success against each drawn parameter (the first group that has one)
+    spread = next(
+        ((g, groups[g]["by_true_parameter"]) for g in names if groups[g]["by_true_parameter"]), None
+    )
+    if spread is not None:
+        g, params = spread
+        cols = 4
+        rows_ = -(-len(params) // cols)
+        fig, axes = plt.subplots(rows_, cols, figsize=(3.3 * cols, 2.4 * rows_), squeeze=False)
+        for ax, d in zip(axes.flat, params):
+            centres = [0.5 * (b["lo"] + b["hi"]) for b in d["bins"]]
+            rate = np.array([100 * (b["rate"] if b["rate"] is not None else np.nan) for b in d["bins"]])
+            lo = np.array([100 * b["wilson95"][0] for b in d["bins"]])
+            hi = np.array([100 * b["wilson95"][1] for b in d["bins"]])
+            ax.errorbar(centres, rate, yerr=[rate - lo, hi - rate], fmt="o-", capsize=3)
+            ax.set_title(d["param"], fontsize=8)
+            ax.set_ylim(-3, 103)
+            ax.tick_params(labelsize=7)
+            ax.grid(alpha=0.3)
+        for ax in list(axes.flat)[len(params) :]:
+            ax.axis("off")
+        fig.suptitle(
+            f"{g}: success (%) per quartile of each drawn world parameter (SI units), 95 % CI", fontsize=9
+        )
+        save(
+            fig,
+            "success_vs_true.png",
+            f"{g}: success against each parameter the spread drew (quartiles of its draws, 95 % Wilson "
+            "intervals); the parameters whose quartiles differ most come first.",
+        )
     return figs
 
 
@@ -499,6 +565,26 @@ def _html(numbers: dict, figs: list[tuple[str, str]], title: str) -> str:
                 f"<tr><td>{e(name)}</td><td>{e(cls)}</td><td>{f['count']}</td><td>{f['physically_unrecoverable']}</td>"
                 f"<td>{e(', '.join(map(str, f['indices'])))}</td><td><code>{e(f['replay'])}</code></td></tr>"
             )
+    true_rows = []
+    for name, r in g.items():
+        for d in r["by_true_parameter"]:
+            cells = "".join(
+                f"<td>{b['lo']:.4g} – {b['hi']:.4g}: {b['k']}/{b['n']} = {_fmt(b['rate'], 0, 100, ' %')}</td>"
+                for b in d["bins"]
+            )
+            true_rows.append(
+                f"<tr><td>{e(name)}</td><td>{e(d['param'])}</td>{cells}<td>{_fmt(d['spread'], 0, 100, ' %')}</td></tr>"
+            )
+    true_table = (
+        "<h2>Success against each drawn world parameter (quartiles of its draws)</h2>"
+        '<table id="by_true"><tr><th>campaign</th><th>parameter (SI)</th>'
+        + "".join(f"<th>quartile {i + 1}</th>" for i in range(TRUE_BINS))
+        + "<th>largest − smallest</th></tr>"
+        + "".join(true_rows)
+        + "</table>"
+        if true_rows
+        else ""
+    )
     images = "\n".join(
         f'<figure><img src="{e(n)}" alt="{e(c)}"><figcaption>{e(c)}</figcaption></figure>' for n, c in figs
     )
@@ -523,6 +609,7 @@ within about 2–3 s.</p>
 <h2>Failure classes</h2>
 <table id="failures"><tr><th>campaign</th><th>class</th><th>throws</th><th>of which physically unrecoverable</th><th>indices (first {MAX_REPLAY})</th><th>replay</th></tr>
 {"".join(fail_rows)}</table>
+{true_table}
 <p>Whether a controller could have saved a failed throw: <code>quadrecover best-flight --campaign DIR --workers 2</code>
 searches rotor commands that recover it through the simulator's dynamics (found = recoverable).</p>
 {images}
