@@ -133,6 +133,7 @@ def test_resume_verb_takes_unspecified_options_from_campaign_json(tmp_path):
         overrides=None,
         world_overrides=None,
         vehicle_spread=None,
+        envelope_scale=None,
     )
     assert _spec_from_args(args, stored) == stored
     args.throws = 80
@@ -149,6 +150,7 @@ def test_resume_verb_takes_unspecified_options_from_campaign_json(tmp_path):
             overrides=None,
             world_overrides=None,
             vehicle_spread=None,
+            envelope_scale=None,
         ),
         None,
     )
@@ -172,6 +174,7 @@ def test_resume_verb_takes_unspecified_options_from_campaign_json(tmp_path):
             overrides=["control.thrust.stage1_thrust=paper"],
             world_overrides=["vehicle.mass=0.5"],
             vehicle_spread="realistic",
+            envelope_scale=None,
         ),
         None,
     )

@@ -60,7 +60,9 @@ def test_the_envelope_scale_is_part_of_the_campaign_and_scales_its_throws():
     a = CampaignSpec("outdoor", 3, 1, envelope_scale=1.3)
     assert CampaignSpec.from_json(a.to_json()) == a
     assert a.same_campaign(CampaignSpec("outdoor", 3, 1)) == ["envelope_scale"]
-    assert scenario_for(a, 2) == throw_for_index("outdoor", 1, 2, scale=1.3) != throw_for_index("outdoor", 1, 2)
+    assert (
+        scenario_for(a, 2) == throw_for_index("outdoor", 1, 2, scale=1.3) != throw_for_index("outdoor", 1, 2)
+    )
     for bad in (0.0, -2.0, float("inf"), True):
         with pytest.raises(ConfigError, match="envelope_scale"):
             CampaignSpec("outdoor", 3, 1, envelope_scale=bad)

@@ -73,6 +73,7 @@ from .control.params import CONTROL_YAML, ControlParams
 from .estimation.attitude import A_Q, AttitudeEstimator, AttitudeParams
 from .estimation.height import HeightFilter, HeightParams
 from .estimation.params import DEFAULT_PATH as ESTIMATION_YAML
+from .estimation.thrust_gain import T_ETA, new_thrust_gain_state, thrust_gain_params
 from .mission import Flip, MissionParams, load_mission_data, mission_params
 from .recovery.launch import FIRED_BY, LaunchDetector, LaunchParams
 from .recovery.supervisor import STAGE_GAIN_MASKS, Stage, Supervisor, SupervisorParams
@@ -279,6 +280,9 @@ class OnboardStack:
         )
         hf.st, hf.pp = _adopt(v["hgt"], hf.st), _adopt(v["hgt_p"], hf.pp)
         sup.st, sup.pp, sup.tr = _adopt(v["sup"], sup.st), _adopt(v["sup_p"], sup.pp), _adopt(v["tr"], sup.tr)
+        # the thrust per command (estimation/thrust_gain.py), with the motors' lag the stack believes
+        v["thr_p"][:] = thrust_gain_params(config.control.thrust_adaptation, vehicle.motor_time_constant)
+        self._thr, self._thr_p = v["thr"], v["thr_p"]
         self._S, self._ev, self._cmd_now = v["S"], v["ev"], v["cmd"]
         self.reset()
 
@@ -293,6 +297,7 @@ class OnboardStack:
         if self.vision is not None:
             self.vision.reset()
         self._S[:] = tk.new_stack_state()
+        self._thr[:] = new_thrust_gain_state(self._thr_p)
         self._cmd_now[:] = self.vehicle.thrust_min
         self._cmd = RotorCommand(0.0, self._cmd_now.copy())
         self._move = None  # (t0, start p, unit direction, distance): a commanded move in flight
@@ -324,6 +329,12 @@ class OnboardStack:
     @property
     def stage(self) -> Stage:
         return self.supervisor.stage
+
+    @property
+    def thrust_gain(self) -> float:
+        """η, the vehicle's acceleration per commanded collective as learned in flight (1 = the
+        belief; estimation/thrust_gain.py)."""
+        return float(self._thr[T_ETA])
 
     @property
     def flies_compiled(self) -> bool:
@@ -632,7 +643,8 @@ class OnboardStack:
         z_hat, zdot_hat (height filter (27)–(28)), z_ctrl, zdot_ctrl (what (8) used),
         z_ref, vz_dead_reckoned, p_ref_x..z, psi_ref; vision_ready, vis_p_x..z, vis_v_x..z;
         a_des_x..z, c_des, omega_des_x..z, tau_x..z, f1..f4 (commanded, N), c_applied,
-        rp_scale, yaw_scale (allocation saturation); n_imu_dropped, n_range_rejected.
+        rp_scale, yaw_scale (allocation saturation); thrust_gain (η); n_imu_dropped,
+        n_range_rejected.
         """
         sup = self.supervisor
         S = self._S.tolist()  # layout tick.S_*
@@ -702,6 +714,7 @@ class OnboardStack:
             "c_applied": law[LAW.c_applied],
             "rp_scale": law[LAW.rp_scale],
             "yaw_scale": law[LAW.yaw_scale],
+            "thrust_gain": float(self._thr[T_ETA]),
             "n_imu_dropped": S[tk.S_N_BAD_IMU],
             "n_range_rejected": S[tk.S_N_BAD_RANGE],
         }

@@ -34,6 +34,7 @@ from .control._quat import heading
 from .control.law import K_SIZE, LAW, PHASE_NONE, Attitude, Refs, control_law
 from .estimation import attitude as att
 from .estimation import height as hgt
+from .estimation import thrust_gain as tg
 from .recovery import launch as lch
 from .recovery.supervisor import SP_SIZE, SUP_SIZE, SUP_STAGE, TR_ROWS, TR_SIZE, supervisor_update
 
@@ -112,6 +113,8 @@ STACK = slots(
     hgt_p=hgt.P_SIZE,
     sup=SUP_SIZE,
     sup_p=SP_SIZE,
+    thr=tg.T_SIZE,
+    thr_p=tg.TP_SIZE,
     tr=(TR_ROWS, TR_SIZE),
     ev=(EV_ROWS, 8),
     cmd=4,
@@ -137,6 +140,8 @@ def stack_parts(b):
         slot_view(b, L.hgt_p, hgt.P_SIZE),
         slot_view(b, L.sup, SUP_SIZE),
         slot_view(b, L.sup_p, SP_SIZE),
+        slot_view(b, L.thr, tg.T_SIZE),
+        slot_view(b, L.thr_p, tg.TP_SIZE),
         slot_view(b, L.tr, (TR_ROWS, TR_SIZE)),
         slot_view(b, L.ev, (EV_ROWS, 8)),
         slot_view(b, L.cmd, 4),
@@ -182,6 +187,8 @@ def _estimate(sk, t, gx, gy, gz, ax, ay, az):
     dt = t - t_prev if t_prev == t_prev else 0.0
     S[S_T] = t
     att.attitude_update(a_st, sk.att_p, t, gx, gy, gz, ax, ay, az)
+    # the thrust per command, on the stage and the command of the last tick
+    tg.thrust_gain_update(sk.thr, sk.thr_p, dt, sk.sup[SUP_STAGE], az, S[S_LAW + LAW.c_applied])
     if l_st[lch.L_LAUNCHED] == 0.0 and lch.launch_update(
         l_st, sk.lau_buf, sk.lau_p, t, gx, gy, gz, ax, ay, az
     ):
@@ -400,7 +407,8 @@ def _control(sk, t, stage, phase, att, refs, omega_flip):
     else:
         if refs.use_pd:
             S[S_Z], S[S_Z_DOT] = refs.r_hat[2], refs.v_hat[2]
-        out = control_law(sk.k, stage, phase, att, S[S_VZ_DR], refs, S[S_PSI_REF], omega_flip)
+        eta = sk.thr[tg.T_ETA]
+        out = control_law(sk.k, stage, phase, att, S[S_VZ_DR], refs, S[S_PSI_REF], omega_flip, eta)
         code = store_law(S, out)
     _command(sk, t, code)
     return code

@@ -69,6 +69,32 @@ control:
     # control/thrust.py). Assumption: d_z, the stage-2 gain, so the braking starts with
     # stage 2's law.
     stage1_brake_gain: 6.0
+  thrust_adaptation:       # beyond the paper: the thrust per command, learned in flight (estimation/thrust_gain.py)
+    # true: a one-state Kalman filter estimates eta, the vehicle's acceleration per commanded
+    # collective (1 when the stack's mass and thrust curve are right), from the accelerometer's
+    # z, and the law divides its collective by it. false: eta = 1, the paper. Without it, a
+    # vehicle 20 % heavier or lighter than believed holds its height 0.13 m off (PD law) and
+    # no throw counts as recovered (issue 16's table).
+    enabled: true
+    # 1, prior standard deviation of eta. Assumption: mass +-20 % and battery 0.8-1.1 (the
+    # realistic spread, params/spread.yaml) give eta in about 0.65-1.4.
+    initial_std: 0.2
+    # 1/sqrt(s), random walk of eta: a battery's thrust falls by ~20 % over a 10-min flight.
+    # Assumption: 0.01, several times that, so that the filter keeps following.
+    drift_std: 0.01
+    # m/s^2, accelerometer z noise per sample the update assumes, including motor vibration
+    # and what the first-order motor model misses in transients. Assumption: 1.0 (the sensor's
+    # white noise is 0.03; vibration on the real logs 5-7 m/s^2 per axis is mostly horizontal
+    # and filtered out by the averaging: 250 samples in 0.5 s give a 0.4 % standard error).
+    measurement_std: 1.0
+    # bounds of eta. Assumption: thrust/weight of small quadrotors stays within a factor of 2.
+    min_gain: 0.5
+    max_gain: 2.0
+    # m/s^2, no update while the rotors' collective is below this (near idle, nothing to learn).
+    min_collective: 3.0
+    # the first stage that updates eta: 3 (height hold), where the rotors no longer saturate
+    # and the accelerations are small; stages 1-2 use the estimate but never change it.
+    from_stage: 3
   allocation:              # saturation of (6)-(7) (control/allocation.py); the paper does not say
     # true: when the collective does not fit, shift the diagonal rotor pairs (1,3) and (2,4)
     # separately (their difference is yaw torque): the collective comes before yaw, and more of

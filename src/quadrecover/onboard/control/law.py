@@ -142,14 +142,17 @@ def law_params(
 
 
 @njit(cache=True)
-def control_law(k, stage, phase, att, vz_dr, refs, psi_ref, omega_flip):
+def control_law(k, stage, phase, att, vz_dr, refs, psi_ref, omega_flip, thrust_gain):
     """Rotor thrusts of one tick in stages 1–5.
 
     ``att``: the attitude in use (``Attitude``); ``vz_dr``: m/s, dead-reckoned vertical velocity (stage-1
     "brake" law); ``refs``: the arguments of (8) (``Refs``; without ``use_pd``, e_z,des = e_z^W
     with the stage-1 thrust in stage 1 and (9) with a_des = −g in stage 2); ``psi_ref``: rad,
     heading to hold in stage 5 (NaN = free); ``omega_flip``: the flip's open-loop rates (read
-    only in its "rotate" phase). Returns a ``LawOutput``.
+    only in its "rotate" phase); ``thrust_gain``: η, the vehicle's acceleration per commanded
+    collective (estimation/thrust_gain.py; 1 = the belief is exact): the collectives that are
+    accelerations are divided by it, the flip's full and open-loop thrusts are not. Returns a
+    ``LawOutput``.
     """
     q, omega, cos_tilt, tilt = att.q, att.omega, att.cos_tilt, att.tilt
     # stages 1–2 (beyond the paper): the laws act on the attitude the rotors will meet
@@ -175,6 +178,7 @@ def control_law(k, stage, phase, att, vz_dr, refs, psi_ref, omega_flip):
             )
         else:
             c_des = G * c_ctl  # (9) with a_des = −g
+        c_des = c_des / thrust_gain  # an acceleration: the collective that gives it on this vehicle
     else:
         m = K_MASK + 4 * stage
         p = K_POS
@@ -199,7 +203,7 @@ def control_law(k, stage, phase, att, vz_dr, refs, psi_ref, omega_flip):
             k[m + 3] != 0.0,
         )  # (8)
         a_des = limit_acceleration_k(a_des, k[K_A_Z_MIN], k[K_TILT_MAX])
-        c_des = collective_thrust(a_des, q_ctl)  # (9)
+        c_des = collective_thrust(a_des, q_ctl) / thrust_gain  # (9), on this vehicle
     c_lim = k[K_C_MAX_RECOVERY] if stage <= 2 else k[K_C_MAX]
     if c_des > c_lim:
         c_des = c_lim

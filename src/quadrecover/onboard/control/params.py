@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ...config import PARAMS_DIR, ConfigError, from_mapping, load_yaml
+from ..estimation.thrust_gain import ThrustGainParams
 from .allocation import AllocationParams
 from .attitude import AttitudeGains
 from .position import AccelerationLimits, PositionGains
@@ -22,6 +23,7 @@ class ControlParams:
     attitude: AttitudeGains  # (15), (20)
     rates: RateGains  # (21)
     thrust: ThrustParams  # c_des limit and stage-1 thrust
+    thrust_adaptation: ThrustGainParams  # the thrust per command, learned in flight
     allocation: AllocationParams  # saturation of (6)–(7)
 
     def __post_init__(self) -> None:
