@@ -29,6 +29,8 @@ GAINS = PositionGains(
     max_velocity_error_xy=100.0,
     max_velocity_error_z=100.0,
     d_z_quadratic=0.0,
+    i_xy=0.0,
+    max_integral_xy=3.0,
 )
 NAN3 = (math.nan, math.nan, math.nan)
 
@@ -74,7 +76,7 @@ def test_eq8_each_mask_switches_exactly_its_term():
 
 
 def test_eq8_errors_saturate_before_the_gains():
-    gains = PositionGains(10.0, 15.0, 4.0, 6.0, 0.6, 0.3, 1.0, 0.75, 0.0)
+    gains = PositionGains(10.0, 15.0, 4.0, 6.0, 0.6, 0.3, 1.0, 0.75, 0.0, 0.0, 3.0)
     a = desired_acceleration(
         (10.0, 0.0, 10.0),
         (0, 0, 0),
@@ -126,9 +128,9 @@ def test_eq9_projects_on_the_current_body_z_axis():
 
 def test_gains_reject_negative_or_nonfinite_values():
     with pytest.raises(ConfigError):
-        PositionGains(-1.0, 15.0, 4.0, 6.0, 0.6, 0.3, 1.0, 0.75, 0.0)
+        PositionGains(-1.0, 15.0, 4.0, 6.0, 0.6, 0.3, 1.0, 0.75, 0.0, 0.0, 3.0)
     with pytest.raises(ConfigError):
-        PositionGains(10.0, float("nan"), 4.0, 6.0, 0.6, 0.3, 1.0, 0.75, 0.0)
+        PositionGains(10.0, float("nan"), 4.0, 6.0, 0.6, 0.3, 1.0, 0.75, 0.0, 0.0, 3.0)
     with pytest.raises(ConfigError):
         AccelerationLimits(a_z_min=0.0, tilt_max=0.5)
     with pytest.raises(ConfigError):

@@ -369,3 +369,38 @@ def test_compiled_tick_flies_as_the_steps_one_by_one(monkeypatch, index):
     assert 3 in fast.t_stage  # the comparison covers stages 0-3 and their transitions
     assert fast.events == steps.events
     assert fast.log.equals(steps.log)
+
+
+def _stage4_refs(vx):
+    """(8)'s arguments in stage 4: hold the height, brake to v = 0 from a measured vx."""
+    from quadrecover.onboard.control.law import Refs
+
+    nan = math.nan
+    return Refs(True, (nan, nan, 1.0), (nan, nan, 1.0), (0.0, 0.0, 0.0), (vx, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+def test_stages_4_5_integrate_a_steady_velocity_error_and_reset_below_stage_4():
+    """control.position.i_xy: di/dt = i_xy × (the PD part of (8)), clipped to max_integral_xy;
+    zero below stage 4; i_xy = 0 is the paper's (8)."""
+    from quadrecover.onboard import tick as tk
+    from quadrecover.onboard.control.law import PHASE_NONE, Attitude
+
+    st = new_stack()
+    pos = st.config.control.position
+    att = Attitude((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1.0, 0.0)
+    refs = _stage4_refs(0.2)  # drifting at 0.2 m/s: the PD part is -d_xy 0.2 m/s²
+    dt = 0.002
+    for i in range(501):  # 1 s
+        tk.tick_control(st.kernel, 10.0 + i * dt, 4, PHASE_NONE, att, refs, tk.NO_FLIP)
+    ix = st.kernel[tk.STACK.S + tk.S_I_XY]
+    assert ix == pytest.approx(-pos.i_xy * pos.d_xy * 0.2 * 1.0, rel=0.02)
+    assert st.telemetry()["a_des_x"] == pytest.approx(-pos.d_xy * 0.2 + ix, rel=0.01)  # PD + the integral
+    for i in range(5000):  # 10 s more: clipped
+        tk.tick_control(st.kernel, 11.0 + i * dt, 4, PHASE_NONE, att, refs, tk.NO_FLIP)
+    assert st.kernel[tk.STACK.S + tk.S_I_XY] == pytest.approx(-pos.max_integral_xy)
+    tk.tick_control(st.kernel, 30.0, 3, PHASE_NONE, att, refs, tk.NO_FLIP)
+    assert st.kernel[tk.STACK.S + tk.S_I_XY] == 0.0  # fell back: forgotten
+    paper = new_stack(**{"control.position.i_xy": 0.0})
+    for i in range(100):
+        tk.tick_control(paper.kernel, 10.0 + i * dt, 4, PHASE_NONE, att, refs, tk.NO_FLIP)
+    assert paper.kernel[tk.STACK.S + tk.S_I_XY] == 0.0

@@ -101,23 +101,28 @@ def sweep_table(out: Path, points: list[dict]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def plot_sweep(table: pd.DataFrame, meta: dict, path: Path) -> Path:
-    """success (%) against the swept value, with 95 % Wilson intervals."""
+def plot_sweep(
+    table: pd.DataFrame, meta: dict, path: Path, others: Sequence[tuple[str, pd.DataFrame]] = ()
+) -> Path:
+    """success (%) against the swept value, with 95 % Wilson intervals; ``others``: (label,
+    table) of other sweeps of the same parameter drawn beside it (e.g. an earlier stack)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    x = table["x"].to_numpy(float)
-    rate = 100 * table["rate"].to_numpy(float)
-    err = np.vstack([rate - 100 * table["lo"].to_numpy(float), 100 * table["hi"].to_numpy(float) - rate])
-    ax.errorbar(x, rate, yerr=err, fmt="o-", capsize=4, color="C0", label="recovered, 95 % Wilson interval")
+    curves = [("this stack" if others else "recovered", table), *others]
+    for i, (label, t) in enumerate(curves):
+        x = t["x"].to_numpy(float) + (i * 0.004 * np.ptp(t["x"].to_numpy(float)) if len(t) > 1 else 0.0)
+        rate = 100 * t["rate"].to_numpy(float)
+        err = np.vstack([rate - 100 * t["lo"].to_numpy(float), 100 * t["hi"].to_numpy(float) - rate])
+        ax.errorbar(x, rate, yerr=err, fmt="o-" if i == 0 else "s--", capsize=4, color=f"C{i}", label=label)
     if meta.get("nominal_x") is not None and np.isfinite(meta["nominal_x"]):
         ax.axvline(meta["nominal_x"], color="0.5", ls="--", lw=1, label="the stack's belief (nominal)")
     xlabel = meta["param"] + (" (factor of the nominal)" if meta.get("factors") else "")
     ax.set_xlabel(xlabel)
-    ax.set_ylabel("recovered (%)")
+    ax.set_ylabel("recovered (%), 95 % Wilson intervals")
     ax.set_ylim(-3, 103)
     n = int(table["judged"].max()) if len(table) else 0
     ax.set_title(
@@ -133,8 +138,17 @@ def plot_sweep(table: pd.DataFrame, meta: dict, path: Path) -> Path:
     return path
 
 
-def write_sweep_outputs(out: Path, meta: dict, points: list[dict]) -> tuple[pd.DataFrame, Path]:
-    """sweep.csv and sweep.png from the campaigns flown so far."""
+def write_sweep_outputs(
+    out: Path, meta: dict, points: list[dict], compare: Sequence[tuple[str, Path]] = ()
+) -> tuple[pd.DataFrame, Path]:
+    """sweep.csv and sweep.png from the campaigns flown so far; ``compare``: (label, folder)
+    of other sweeps (their sweep.csv) to draw beside it."""
     table = sweep_table(out, points)
     table.to_csv(out / "sweep.csv", index=False)
-    return table, plot_sweep(table, meta, out / "sweep.png")
+    others = []
+    for label, folder in compare:
+        csv = Path(folder) / "sweep.csv"
+        if not csv.is_file():
+            raise ConfigError(f"--compare {folder}: no sweep.csv there")
+        others.append((label, pd.read_csv(csv)))
+    return table, plot_sweep(table, meta, out / "sweep.png", others)

@@ -58,6 +58,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--out", default=None, help="sweep directory (default: sweeps/<param>-<envelope>-<vo>-s<seed>)"
     )
     p.add_argument("--resume", action="store_true", help="continue the sweep in --out")
+    p.add_argument(
+        "--compare",
+        nargs="*",
+        default=(),
+        metavar="DIR[=LABEL]",
+        help="other sweeps of the same parameter to draw beside this one in sweep.png",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p
 
@@ -166,6 +173,10 @@ def run(args) -> int:
             f"[95 % CI {100 * row.lo:.1f}, {100 * row.hi:.1f}], {row.errors} errors "
             f"({r.throws_per_minute:.0f} throws/min)"
         )
-    table, png = write_sweep_outputs(out, meta, points)
+    compare = [
+        (c.partition("=")[2] or Path(c.partition("=")[0]).name, Path(c.partition("=")[0]))
+        for c in args.compare
+    ]
+    table, png = write_sweep_outputs(out, meta, points, compare)
     print(f"sweep: {out / 'sweep.csv'}, {png}")
     return 0

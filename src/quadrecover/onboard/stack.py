@@ -255,6 +255,10 @@ class OnboardStack:
         ks[tk.KS_VZ_STAND_IN] = float(self._vz_stand_in)
         ks[tk.KS_MIN_REF_HEIGHT] = st.min_reference_height
         ks[tk.KS_IDLE] = vehicle.thrust_min
+        ks[tk.KS_I_XY], ks[tk.KS_I_MAX] = (
+            config.control.position.i_xy,
+            config.control.position.max_integral_xy,
+        )
         law = law_params(
             config.control,
             Mixer.of(vehicle, config.control.allocation),  # saturation option (allocation.py)

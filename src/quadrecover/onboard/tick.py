@@ -54,6 +54,8 @@ from .recovery.supervisor import SP_SIZE, SUP_SIZE, SUP_STAGE, TR_ROWS, TR_SIZE,
     S_N_EV,  # rows of ev in use
     S_N_BAD_RANGE,  # range readings the height filter rejected
     S_N_BAD_IMU,  # IMU samples dropped (non-finite or out of order)
+    S_I_XY,  # 2: m/s², the horizontal integral of stages 4–5 (_integrate)
+    S_T_CTRL,  # s, the last tick the law ran (NaN before)
     S_SIZE,
 ) = slots(
     "stack state",
@@ -71,11 +73,13 @@ from .recovery.supervisor import SP_SIZE, SUP_SIZE, SUP_STAGE, TR_ROWS, TR_SIZE,
     n_ev=1,
     n_bad_range=1,
     n_bad_imu=1,
+    i_xy=2,
+    t_ctrl=1,
 )
 
 # ---- its parameters (besides the law's gain vector)
-KS_SETTLE, KS_VZ_STAND_IN, KS_MIN_REF_HEIGHT, KS_IDLE, KS_SIZE = slots(
-    "stack parameters", settle=1, vz_stand_in=1, min_ref_height=1, idle=1
+KS_SETTLE, KS_VZ_STAND_IN, KS_MIN_REF_HEIGHT, KS_IDLE, KS_I_XY, KS_I_MAX, KS_SIZE = slots(
+    "stack parameters", settle=1, vz_stand_in=1, min_ref_height=1, idle=1, i_xy=1, i_max=1
 )
 
 # ---- the event buffer: rows [code, t, a, b, c, d, e, f]
@@ -162,6 +166,7 @@ def new_stack_state() -> np.ndarray:
     s[S_N_EV] = 0.0
     s[S_N_BAD_RANGE] = 0.0
     s[S_N_BAD_IMU] = 0.0
+    s[S_I_XY], s[S_I_XY + 1] = 0.0, 0.0
     return s
 
 
@@ -407,11 +412,39 @@ def _control(sk, t, stage, phase, att, refs, omega_flip):
     else:
         if refs.use_pd:
             S[S_Z], S[S_Z_DOT] = refs.r_hat[2], refs.v_hat[2]
+        integrating = stage >= 4 and refs.use_pd and sk.ks[KS_I_XY] > 0.0
+        if integrating:  # the integral enters (8) as feed-forward acceleration
+            a = refs.a_ref
+            ix, iy = S[S_I_XY], S[S_I_XY + 1]
+            refs = Refs(True, refs.r_ref, refs.r_hat, refs.v_ref, refs.v_hat, (a[0] + ix, a[1] + iy, a[2]))
+        else:
+            S[S_I_XY], S[S_I_XY + 1] = 0.0, 0.0
         eta = sk.thr[tg.T_ETA]
         out = control_law(sk.k, stage, phase, att, S[S_VZ_DR], refs, S[S_PSI_REF], omega_flip, eta)
         code = store_law(S, out)
+        if integrating and code == TICK_THRUSTS:
+            _integrate(sk, t, out.a_des)
+    S[S_T_CTRL] = t
     _command(sk, t, code)
     return code
+
+
+@njit(cache=True, inline="always")
+def _integrate(sk, t, a_des):
+    """Stages 4–5: di/dt = i_xy (a_des − i), horizontally, with |i| ≤ i_max (control.yaml
+    position.i_xy): in steady state the PD part of (8) is zero, whatever steady force acts."""
+    S, ks = sk.S, sk.ks
+    dt = t - S[S_T_CTRL]
+    if not (dt > 0.0 and dt < 0.1):  # the first tick of a run, or a gap: no step
+        return
+    ix, iy = S[S_I_XY], S[S_I_XY + 1]
+    k = ks[KS_I_XY] * dt
+    ix += k * (a_des[0] - ix)
+    iy += k * (a_des[1] - iy)
+    n, m = math.sqrt(ix * ix + iy * iy), ks[KS_I_MAX]
+    if n > m:
+        ix, iy = ix * m / n, iy * m / n
+    S[S_I_XY], S[S_I_XY + 1] = ix, iy
 
 
 @njit(cache=True, inline="always")

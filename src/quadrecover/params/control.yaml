@@ -21,6 +21,17 @@ control:
     # constant 1/d_z (stopping distance v/d_z). 0 = the paper's (8). Assumption, tuned on the
     # seeded outdoor throws (stages 1-3 campaign without vision, seed 0; 3, 6 and 12 measured alike).
     d_z_quadratic: 6.0
+    # 1/s, stages 4-5 (beyond the paper): a horizontal integral i, di/dt = i_xy (a_des - i)
+    # on the horizontal a_des it is part of, added to (8) as a_ref. It drives the PD part of
+    # (8) to zero under a steady force (wind, a centre-of-mass offset): without it, stage 4
+    # settles at the velocity where D_pos balances the drag, about 0.2 m/s in 3 m/s of wind,
+    # the 4->5 threshold (issue 16). The tilt limit on a_des also limits what it integrates
+    # (anti-windup). Reset when the stack falls back below stage 4. 0 = the paper's (8).
+    # Assumption: 1/s, a quarter of d_xy, slow beside the PD loop.
+    i_xy: 1.0
+    # m/s^2, the integral's clip: 3 m/s^2 (17 deg of tilt) is the drag of about 10 m/s of
+    # wind on this vehicle. Assumption.
+    max_integral_xy: 3.0
   acceleration:            # bounds on a_des before (9)-(10)
     # m/s^2, smallest vertical a_des: braking a climb never asks for a downward thrust axis.
     # Assumption: 0.2 g.
