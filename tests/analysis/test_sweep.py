@@ -41,6 +41,18 @@ def test_a_sweep_flies_the_same_throws_per_value_and_writes_its_table_and_plot(t
     assert main([*SWEEP, "--factors", "1,1.2", "--out", str(out)]) == 1
     assert main([*SWEEP, "--factors", "1,1.3", "--out", str(out), "--resume"]) == 1
     assert main([*SWEEP, "--factors", "1,1.2", "--out", str(out), "--resume"]) == 0
+    # another sweep drawn beside it; a folder without a sweep.csv is refused
+    other = tmp_path / "other"
+    assert main([*SWEEP, "--factors", "1.2", "--out", str(other)]) == 0
+    size = (out / "sweep.png").stat().st_size
+    assert (
+        main([*SWEEP, "--factors", "1,1.2", "--out", str(out), "--resume", "--compare", f"{other}=earlier"])
+        == 0
+    )
+    assert (out / "sweep.png").stat().st_size != size
+    assert (
+        main([*SWEEP, "--factors", "1,1.2", "--out", str(out), "--resume", "--compare", str(tmp_path)]) == 1
+    )
 
 
 def test_a_sweep_refuses_an_unknown_parameter_or_a_bad_value_by_name(tmp_path, capsys):

@@ -431,8 +431,9 @@ def _control(sk, t, stage, phase, att, refs, omega_flip):
 
 @njit(cache=True, inline="always")
 def _integrate(sk, t, a_des):
-    """Stages 4–5: di/dt = i_xy (a_des − i), horizontally, with |i| ≤ i_max (control.yaml
-    position.i_xy): in steady state the PD part of (8) is zero, whatever steady force acts."""
+    """Stages 4–5: di/dt = i_xy (a_des − i), horizontally (a_des − i is the PD part of (8),
+    as the tilt limit left it), with |i| ≤ i_max (control.yaml position.i_xy): in steady
+    state the PD part is zero, whatever steady force acts."""
     S, ks = sk.S, sk.ks
     dt = t - S[S_T_CTRL]
     if not (dt > 0.0 and dt < 0.1):  # the first tick of a run, or a gap: no step
