@@ -73,6 +73,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="on-board configuration overrides, e.g. control.thrust.stage1_thrust=paper "
         "(dotted keys of estimation.yaml, control.yaml, mission.yaml; values in YAML syntax)",
     )
+    p.add_argument(
+        "--preset",
+        default=None,
+        metavar="NAME",
+        help="a named set of on-board overrides from params/presets.yaml, before any --set: "
+        "'paper' is the paper exactly as written",
+    )
     add_world_arguments(p)
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -111,13 +118,31 @@ def _spec_from_args(args, stored: CampaignSpec | None) -> CampaignSpec:
     world_overrides = world_overrides_of(args)
     if world_overrides is not None:
         merged["world_overrides"] = world_overrides
-    if args.overrides is not None:
-        merged["config_overrides"] = parse_overrides(args.overrides)
+    if args.overrides is not None or getattr(args, "preset", None) is not None:
+        merged["config_overrides"] = {
+            **preset_of(args),
+            **(parse_overrides(args.overrides) if args.overrides is not None else {}),
+        }
         if merged["controller"] == "paper":  # a bad key fails here, not in every worker
             from ..onboard.stack import OnboardConfig
 
             OnboardConfig.load(overrides=merged["config_overrides"])
     return CampaignSpec(**merged)
+
+
+def preset_of(args) -> dict:
+    """The overrides of ``--preset NAME`` (none without it); an unknown name is a UserError."""
+    from ..config import ConfigError
+    from ..onboard.stack import preset_overrides
+    from .main import UserError
+
+    name = getattr(args, "preset", None)
+    if name is None:
+        return {}
+    try:
+        return preset_overrides(name)
+    except ConfigError as exc:
+        raise UserError(f"--preset: {exc}") from None
 
 
 def parse_overrides(items, flag: str = "--set") -> dict:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import ConfigError
-from .campaign import add_world_arguments, world_overrides_of
+from .campaign import add_world_arguments, preset_of, world_overrides_of
 from .main import UserError
 
 
@@ -27,6 +27,13 @@ def add_parser(sub):
         default=None,
         metavar="S",
         help="stress test: the envelope's push acceleration, body rate and speed times S > 0 (default 1)",
+    )
+    p.add_argument(
+        "--preset",
+        default=None,
+        metavar="NAME",
+        help="a named set of on-board overrides from params/presets.yaml, before any --set: "
+        "'paper' is the paper exactly as written",
     )
     p.add_argument("--out", type=Path, default=Path("runs/throw"), help="output folder (default runs/throw)")
     p.add_argument(
@@ -78,7 +85,7 @@ def run(args) -> int:
     console = Console()
     if args.duration <= 0 or not math.isfinite(args.duration):
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
-    overrides: dict = {}
+    overrides: dict = preset_of(args)
     if args.stage1_thrust:
         overrides["control.thrust.stage1_thrust"] = args.stage1_thrust
     out: Path = args.out

@@ -60,7 +60,15 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ..config import ConfigError, check_nonnegative, check_range, from_mapping, load_yaml, merge_overrides
+from ..config import (
+    PARAMS_DIR,
+    ConfigError,
+    check_nonnegative,
+    check_range,
+    from_mapping,
+    load_yaml,
+    merge_overrides,
+)
 from ..messages import FlipCommand, ImageFrame, ImuSample, MoveCommand, RangeSample, RotorCommand
 from ..statevec import views
 from ..vehicle import VehicleParams
@@ -156,6 +164,18 @@ class StackParams:
         check_range("parallax_accel", self.parallax_accel, 0.0, 3.0)
         check_nonnegative("parallax_time", self.parallax_time)
         check_range("parallax_period", self.parallax_period, self.parallax_time, math.inf)
+
+
+PRESETS_YAML = PARAMS_DIR / "presets.yaml"
+
+
+def preset_overrides(name: str) -> dict[str, Any]:
+    """The on-board overrides of a named preset (params/presets.yaml), e.g. "paper": the
+    paper exactly as written. An unknown name is a ConfigError naming the known ones."""
+    presets = load_yaml(PRESETS_YAML)
+    if name not in presets:
+        raise ConfigError(f"unknown preset {name!r}; known: {', '.join(sorted(presets))}")
+    return dict(presets[name])
 
 
 @dataclass(frozen=True, slots=True)
