@@ -153,3 +153,20 @@ def test_gzip_log_reads_like_plain(tmp_path):
     log = load_log(p)
     assert log.name == "z" and len(log.t) == 650 and log.gt_valid.sum() == 65
     np.testing.assert_allclose(log.rate_hz, 500.0)
+
+
+def test_replay_with_the_paper_preset_runs_the_estimators_as_written(tmp_path, capsys):
+    """``replay --preset paper``: the estimators and the launch detector with the preset's
+    settings (no fast window, no lever-arm compensation, no bias estimate, no low-pass); an
+    unknown preset is one line naming it."""
+    from quadrecover.onboard.estimation.params import load_estimation_params
+    from quadrecover.onboard.stack import preset_overrides
+
+    paper = load_estimation_params(overrides=preset_overrides("paper"))
+    assert paper.launch.fast_window == 0.0 and not paper.launch.lever_arm_compensation
+    assert paper.attitude.bias_gain == 0.0 and paper.attitude.acc_lowpass_hz == 0.0
+    f = write(tmp_path, [HEADER] + synthetic_rows())
+    code, out, _ = run_cli(capsys, f, "--preset", "paper", "--json", "--no-plots", "--out", tmp_path / "r")
+    assert code == 0 and json.loads(out)["attitude"]["ours"]
+    code, _, err = run_cli(capsys, f, "--preset", "gentle", "--no-plots")
+    assert code == 1 and "unknown preset 'gentle'" in err and len(err.strip().splitlines()) == 1

@@ -58,6 +58,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="estimation parameter YAML (default: params/estimation.yaml)",
     )
     p.add_argument(
+        "--preset",
+        default=None,
+        metavar="NAME",
+        help="estimator and launch-detector settings of a preset (params/presets.yaml), e.g. paper",
+    )
+    p.add_argument(
         "--allow-nan",
         action="store_true",
         help="keep rows with empty IMU cells: the on-board code skips and counts them",
@@ -110,7 +116,9 @@ def run(args: argparse.Namespace) -> int:
         log = load_log(args.file, allow_nan=args.allow_nan)
     except LogFormatError as exc:
         raise UserError(str(exc)) from None
-    est = load_estimation_params(args.params)
+    from .campaign import preset_of
+
+    est = load_estimation_params(args.params, preset_of(args))
     refs = tuple(r.strip() for r in args.references.split(",") if r.strip() and r.strip() != "none")
     unknown = [r for r in refs if r not in REFERENCE_FILTERS]
     if unknown:

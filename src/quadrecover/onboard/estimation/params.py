@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from ...config import PARAMS_DIR, ConfigError, from_mapping, load_yaml
+from ...config import PARAMS_DIR, ConfigError, from_mapping, load_yaml, merge_overrides
 from ..recovery.launch import LaunchParams
 from .attitude import AttitudeParams
 from .height import HeightParams
@@ -23,10 +23,17 @@ class EstimationParams:
         return iter((self.attitude, self.height, self.launch))
 
 
-def load_estimation_params(path: str | Path | None = None) -> EstimationParams:
-    """Read sections ``attitude``, ``height`` and ``launch``; a missing key is a ConfigError."""
+def load_estimation_params(path: str | Path | None = None, overrides: dict | None = None) -> EstimationParams:
+    """Read sections ``attitude``, ``height`` and ``launch``; a missing key is a ConfigError.
+    ``overrides``: dotted keys over these sections (``--set``'s; others are ignored, so that a
+    whole preset may be given)."""
     path = DEFAULT_PATH if path is None else Path(path)
     data = load_yaml(path)
+    if overrides:
+        mine = {
+            k: v for k, v in overrides.items() if str(k).split(".")[0] in ("attitude", "height", "launch")
+        }
+        data = merge_overrides(data, mine)
     unknown = set(data) - {"attitude", "height", "launch"}
     if unknown:
         raise ConfigError(f"{path}: unknown section(s): {', '.join(sorted(unknown))}")
