@@ -63,23 +63,11 @@ def test_an_unknown_preset_is_refused_by_name(capsys):
 
 
 def test_a_campaign_stores_the_presets_overrides_and_a_later_set_wins():
-    import argparse
-
     from quadrecover.cli.campaign import _spec_from_args
+    from quadrecover.cli.main import build_parser
 
-    args = argparse.Namespace(
-        envelope=None,
-        throws=5,
-        seed=None,
-        vo="none",
-        controller=None,
-        faults=None,
-        duration=None,
-        overrides=["launch.fast_window=0.02"],
-        world_overrides=None,
-        vehicle_spread=None,
-        envelope_scale=None,
-        preset="paper",
+    args = build_parser().parse_args(
+        ["campaign", "--throws", "5", "--vo", "none", "--preset", "paper", "--set", "launch.fast_window=0.02"]
     )
     spec = _spec_from_args(args, None)
     assert spec.config_overrides == {**preset_overrides("paper"), "launch.fast_window": 0.02}

@@ -20,13 +20,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument(
         "--throws", type=int, default=None, help="number of throws N (required for a new campaign)"
     )
-    p.add_argument(
-        "--envelope-scale",
-        type=float,
-        default=None,
-        metavar="S",
-        help="stress test: the envelope's push acceleration, body rate and speed times S > 0 (default 1)",
-    )
+    add_envelope_scale_argument(p)
     p.add_argument(
         "--workers",
         type=int,
@@ -73,13 +67,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="on-board configuration overrides, e.g. control.thrust.stage1_thrust=paper "
         "(dotted keys of estimation.yaml, control.yaml, mission.yaml; values in YAML syntax)",
     )
-    p.add_argument(
-        "--preset",
-        default=None,
-        metavar="NAME",
-        help="a named set of on-board overrides from params/presets.yaml, before any --set: "
-        "'paper' is the paper exactly as written",
-    )
+    add_preset_argument(p)
     add_world_arguments(p)
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -161,6 +149,28 @@ def parse_overrides(items, flag: str = "--set") -> dict:
         except yaml.YAMLError:
             raise UserError(f"{flag} {item!r}: value is not valid YAML") from None
     return out
+
+
+def add_envelope_scale_argument(p) -> None:
+    """--envelope-scale S (None when not given: 1, or the stored campaign's)."""
+    p.add_argument(
+        "--envelope-scale",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stress test: the envelope's push acceleration, body rate and speed times S > 0 (default 1)",
+    )
+
+
+def add_preset_argument(p) -> None:
+    """--preset NAME: a named set of on-board overrides (``preset_of``)."""
+    p.add_argument(
+        "--preset",
+        default=None,
+        metavar="NAME",
+        help="a named set of on-board overrides from params/presets.yaml, before any --set: "
+        "'paper' is the paper exactly as written",
+    )
 
 
 def add_world_arguments(p, spread: bool = True) -> None:

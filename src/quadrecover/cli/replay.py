@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from .campaign import add_preset_argument, preset_of
 from .main import UserError
 
 
@@ -57,12 +58,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         default=None,
         help="estimation parameter YAML (default: params/estimation.yaml)",
     )
-    p.add_argument(
-        "--preset",
-        default=None,
-        metavar="NAME",
-        help="estimator and launch-detector settings of a preset (params/presets.yaml), e.g. paper",
-    )
+    add_preset_argument(p)
     p.add_argument(
         "--allow-nan",
         action="store_true",
@@ -116,8 +112,6 @@ def run(args: argparse.Namespace) -> int:
         log = load_log(args.file, allow_nan=args.allow_nan)
     except LogFormatError as exc:
         raise UserError(str(exc)) from None
-    from .campaign import preset_of
-
     est = load_estimation_params(args.params, preset_of(args))
     refs = tuple(r.strip() for r in args.references.split(",") if r.strip() and r.strip() != "none")
     unknown = [r for r in refs if r not in REFERENCE_FILTERS]

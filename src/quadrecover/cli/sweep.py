@@ -16,7 +16,7 @@ from ..analysis.sweep import (
     write_sweep_outputs,
 )
 from ..campaign.spec import CONTROLLERS, ENVELOPES, VOS
-from .campaign import add_world_arguments, parse_overrides, world_overrides_of
+from .campaign import add_envelope_scale_argument, add_world_arguments, parse_overrides, world_overrides_of
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -38,13 +38,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("--throws", type=int, required=True, help="throws per value (the same throws for each)")
     p.add_argument("--envelope", choices=ENVELOPES, default="outdoor")
-    p.add_argument(
-        "--envelope-scale",
-        type=float,
-        default=1.0,
-        metavar="S",
-        help="the envelope's maxima times S (default 1)",
-    )
+    add_envelope_scale_argument(p)
     p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
     p.add_argument("--vo", choices=VOS, default="none", help="visual odometry (default none: stages 1-3)")
     p.add_argument("--controller", choices=CONTROLLERS, default="paper")
@@ -93,6 +87,7 @@ def run(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise UserError("--workers must be >= 1")
     nominal = _nominal(args.param)
+    scale = 1.0 if args.envelope_scale is None else args.envelope_scale
     if args.factors is not None:
         factors = parse_values(args.factors)
         world_values = [scaled(nominal, f) for f in factors]
@@ -125,7 +120,7 @@ def run(args) -> int:
         "nominal": nominal,
         "nominal_x": nominal_x,
         "envelope": args.envelope,
-        "envelope_scale": args.envelope_scale,
+        "envelope_scale": scale,
         "vo": args.vo,
         "controller": args.controller,
         "seed": args.seed,
@@ -150,7 +145,7 @@ def run(args) -> int:
         folder = folder_name(args.param, v)
         spec = CampaignSpec(
             envelope=args.envelope,
-            envelope_scale=args.envelope_scale,
+            envelope_scale=scale,
             throws=args.throws,
             seed=args.seed,
             vo=args.vo,

@@ -9,7 +9,13 @@ from pathlib import Path
 import numpy as np
 
 from ..config import ConfigError
-from .campaign import add_world_arguments, preset_of, world_overrides_of
+from .campaign import (
+    add_envelope_scale_argument,
+    add_preset_argument,
+    add_world_arguments,
+    preset_of,
+    world_overrides_of,
+)
 from .main import UserError
 
 
@@ -21,20 +27,8 @@ def add_parser(sub):
     p.add_argument(
         "--envelope", choices=["indoor", "outdoor"], default="indoor", help="throw envelope to draw from"
     )
-    p.add_argument(
-        "--envelope-scale",
-        type=float,
-        default=None,
-        metavar="S",
-        help="stress test: the envelope's push acceleration, body rate and speed times S > 0 (default 1)",
-    )
-    p.add_argument(
-        "--preset",
-        default=None,
-        metavar="NAME",
-        help="a named set of on-board overrides from params/presets.yaml, before any --set: "
-        "'paper' is the paper exactly as written",
-    )
+    add_envelope_scale_argument(p)
+    add_preset_argument(p)
     p.add_argument("--out", type=Path, default=Path("runs/throw"), help="output folder (default runs/throw)")
     p.add_argument(
         "--vo",
