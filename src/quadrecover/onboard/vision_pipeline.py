@@ -76,7 +76,9 @@ class VisionPipeline:
             return
         # the attitude and height handed over are current: anchor them at the newest IMU time
         t0 = ekf.t_imu if ekf.t_imu == ekf.t_imu and ekf.t_imu >= meas.t else meas.t
-        if ekf.initialize(t0, q_hint, self._height.z, self._height.z_dot, meas, 1.0, q_WV=q_WV):
+        # the EKF's gyro bias starts from the IMU attitude estimator's (rest and handled windows)
+        b_g = self._attitude.bias_B if self._attitude is not None else None
+        if ekf.initialize(t0, q_hint, self._height.z, self._height.z_dot, meas, 1.0, q_WV=q_WV, b_g=b_g):
             self._session = meas.session
             self.n_init += 1
 
