@@ -240,9 +240,10 @@ def test_stack_does_not_crash_on_nan(bad):
         gyro = np.zeros(2)
     cmd = st.update_imu(ImuSample(t, gyro, acc))
     np.testing.assert_array_equal(cmd.thrusts, prev.thrusts)  # previous command kept
-    assert any(e[1] == "imu_sample_dropped" for e in st.events)
     st.update_range(RangeSample(f.t, math.nan))  # a missing reading is fine too
     f.imu(50, range_m=1.0)
+    # a stamp off the timeline is held until the next sample refutes it, then dropped
+    assert any(e[1] == "imu_sample_dropped" for e in st.events)
     assert np.all(np.isfinite(f.cmds[-1].thrusts))
     assert not any(e[1] == "internal_error" for e in st.events)
     assert all(math.isfinite(v) or math.isnan(v) for v in st.telemetry().values())

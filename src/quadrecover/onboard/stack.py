@@ -45,8 +45,12 @@ vision plugged in but not initialised, the stack pushes along its heading now an
 Ground-station commands (``command``, onboard/mission.py): a flip (stages 3–5) and a shift of
 the locked position (stage 5), the two flights that make vision fail on purpose.
 
-Never crashes on bad input: a non-finite or out-of-order IMU sample is dropped, the event
-logged, and the previous command repeated; an exception inside a tick does the same.
+Never crashes or freezes on bad input. Every IMU sample passes a gate (tick.py ``_gate``):
+a non-finite value or one beyond the IMU's full scale is dropped; a time stamp off the
+timeline is held until the next sample tells a glitch (dropped) from a clock jump (accepted,
+later stamps shifted onto the stack's timeline); every kind is counted and logged at most
+once per ``gate_log_period``, and the previous command repeats. An exception inside a tick
+does the same.
 """
 
 from __future__ import annotations
@@ -64,6 +68,7 @@ from ..config import (
     PARAMS_DIR,
     ConfigError,
     check_nonnegative,
+    check_positive,
     check_range,
     from_mapping,
     load_yaml,
@@ -150,6 +155,12 @@ class StackParams:
     parallax_accel: float  # m/s², horizontal acceleration of a push
     parallax_time: float  # s, length of a push
     parallax_period: float  # s, from one push to the next while vision is still not initialised
+    # the IMU sample gate (tick.py _gate)
+    imu_gyro_full_scale: float  # rad/s, the gyro's full scale
+    imu_acc_full_scale: float  # m/s², the accelerometer's full scale
+    imu_full_scale_margin: float  # 1, an axis beyond full scale × this is rejected
+    imu_jump_max: float  # s, a step longer than this, or not forward, is held for confirmation
+    gate_log_period: float  # s, each kind of gate event is logged at most once per this
 
     def __post_init__(self) -> None:
         if self.height_init_velocity not in HEIGHT_INIT_VELOCITY_MODES:
@@ -164,6 +175,30 @@ class StackParams:
         check_range("parallax_accel", self.parallax_accel, 0.0, 3.0)
         check_nonnegative("parallax_time", self.parallax_time)
         check_range("parallax_period", self.parallax_period, self.parallax_time, math.inf)
+        check_positive("imu_gyro_full_scale", self.imu_gyro_full_scale)
+        check_positive("imu_acc_full_scale", self.imu_acc_full_scale)
+        check_range("imu_full_scale_margin", self.imu_full_scale_margin, 1.0, 2.0)
+        check_range("imu_jump_max", self.imu_jump_max, 0.01, 10.0)
+        check_positive("gate_log_period", self.gate_log_period)
+
+
+def _gate_event_text(kind: int, n: int, value: float) -> tuple[str, str]:
+    """(name, detail) of an IMU gate event (tick.py ``_gate``, kinds ``IMU_*``)."""
+    if kind == tk.IMU_NONFINITE:
+        return "imu_sample_dropped", f"non-finite value or time stamp ({n} so far)"
+    if kind == tk.IMU_FULL_SCALE:
+        return "imu_sample_dropped", f"beyond full scale: |axis| {value:.4g} ({n} so far)"
+    if kind == tk.IMU_GLITCH:
+        return (
+            "imu_sample_dropped",
+            f"time-stamp glitch of {value:+.4g} s, next sample refuted it ({n} so far)",
+        )
+    if kind == tk.IMU_CLOCK_JUMP:
+        return (
+            "imu_clock_jump",
+            f"clock jumped {value:+.4g} s, next sample confirmed it; stamps shifted ({n} so far)",
+        )
+    return "imu_gap", f"{value * 1e3:.1f} ms between samples ({n} so far)"
 
 
 PRESETS_YAML = PARAMS_DIR / "presets.yaml"
@@ -279,6 +314,11 @@ class OnboardStack:
             config.control.position.i_xy,
             config.control.position.max_integral_xy,
         )
+        ks[tk.KS_GYRO_MAX] = st.imu_gyro_full_scale * st.imu_full_scale_margin
+        ks[tk.KS_ACC_MAX] = st.imu_acc_full_scale * st.imu_full_scale_margin
+        ks[tk.KS_JUMP] = st.imu_jump_max
+        ks[tk.KS_GAP] = config.attitude.dt_max  # the attitude estimator's gap
+        ks[tk.KS_LOG_PERIOD] = st.gate_log_period
         law = law_params(
             config.control,
             Mixer.of(vehicle, config.control.allocation),  # saturation option (allocation.py)
@@ -415,10 +455,8 @@ class OnboardStack:
                 )
             elif code == tk.EV_HEIGHT_INIT:
                 self._event(t, "height_filter", f"initialised at z {row[2]:.3f} m, z_dot {row[3]:.3f} m/s")
-            elif code == tk.EV_IMU_DROPPED:
-                self._event(
-                    t, "imu_sample_dropped", f"non-finite or out-of-order sample ({int(row[2])} so far)"
-                )
+            elif code == tk.EV_IMU_GATE:
+                self._event(t, *_gate_event_text(int(row[2]), int(row[3]), float(row[4])))
             elif code == tk.EV_NONFINITE:
                 self._internal_error(
                     t, "allocation", ValueError(f"non-finite thrusts {tuple(row[2:6].tolist())}")
@@ -516,12 +554,19 @@ class OnboardStack:
             ok = len(gyro) == 3 and len(acc) == 3
         except (AttributeError, TypeError, ValueError):
             ok = False
-        if not (ok and tk.imu_sample_ok(self._S, t, *gyro, *acc)):  # malformed, NaN/inf or out of order
-            tk.drop_imu_sample(self.kernel, t if isinstance(t, float) else NAN)
-            self._drain_events()
+        if not ok:  # malformed: counted as non-finite
+            gyro, acc, t = (NAN, NAN, NAN), (NAN, NAN, NAN), t if isinstance(t, float) else NAN
+        code, tm = tk.gate_imu_sample(self.kernel, t, *gyro, *acc)
+        if code != tk.GATE_TICK:  # dropped or held (tick.py _gate); the last command stays
+            if self._S[tk.S_N_EV]:
+                self._drain_events()
             return self._cmd
+        if tm != t:  # on the stack's timeline after a clock jump
+            sample = ImuSample(tm, sample.gyro_B, sample.acc_B)
+        if self._S[tk.S_N_EV]:
+            self._drain_events()
         try:
-            return self._tick(t, gyro, acc, sample)
+            return self._tick(tm, gyro, acc, sample)
         except Exception as exc:  # never crash on board: keep the previous command
             self._internal_error(t, "update_imu", exc)
             return self._cmd

@@ -53,9 +53,14 @@ from .recovery.supervisor import SP_SIZE, SUP_SIZE, SUP_STAGE, TR_ROWS, TR_SIZE,
     S_LAW,  # control_law's last result (layout control.law.LAW)
     S_N_EV,  # rows of ev in use
     S_N_BAD_RANGE,  # range readings the height filter rejected
-    S_N_BAD_IMU,  # IMU samples dropped (non-finite or out of order)
+    S_N_BAD_IMU,  # IMU samples dropped (non-finite, beyond full scale, or off the timeline)
     S_I_XY,  # 2: m/s², the horizontal integral of stages 4–5 (_integrate)
     S_T_CTRL,  # s, the last tick the law ran (NaN before)
+    S_T_OFFSET,  # s, added to every IMU stamp since the last confirmed clock jump (_gate)
+    S_T_HELD,  # s, raw stamp of the sample held off the timeline (NaN = none)
+    S_DT_LAST,  # s, the last accepted step
+    S_N_GATE,  # 5: counts per gate kind (IMU_*)
+    S_T_LOGGED,  # 5: s, when each kind was last logged (NaN = never)
     S_SIZE,
 ) = slots(
     "stack state",
@@ -75,11 +80,43 @@ from .recovery.supervisor import SP_SIZE, SUP_SIZE, SUP_STAGE, TR_ROWS, TR_SIZE,
     n_bad_imu=1,
     i_xy=2,
     t_ctrl=1,
+    t_offset=1,
+    t_held=1,
+    dt_last=1,
+    n_gate=5,
+    t_logged=5,
 )
+# kinds of the IMU gate (_gate): dropped (the first three) or accepted and logged (the last two)
+IMU_NONFINITE, IMU_FULL_SCALE, IMU_GLITCH, IMU_CLOCK_JUMP, IMU_GAP = range(5)
+IMU_GATE_KINDS = ("non-finite", "beyond full scale", "time-stamp glitch", "clock jump", "gap")
 
 # ---- its parameters (besides the law's gain vector)
-KS_SETTLE, KS_VZ_STAND_IN, KS_MIN_REF_HEIGHT, KS_IDLE, KS_I_XY, KS_I_MAX, KS_SIZE = slots(
-    "stack parameters", settle=1, vz_stand_in=1, min_ref_height=1, idle=1, i_xy=1, i_max=1
+(
+    KS_SETTLE,
+    KS_VZ_STAND_IN,
+    KS_MIN_REF_HEIGHT,
+    KS_IDLE,
+    KS_I_XY,
+    KS_I_MAX,
+    KS_GYRO_MAX,  # rad/s, a gyro axis beyond this is rejected (full scale × margin)
+    KS_ACC_MAX,  # m/s², the same for the accelerometer
+    KS_JUMP,  # s, a step longer than this (or not forward) is held until the next sample
+    KS_GAP,  # s, an accepted step longer than this is logged as a gap
+    KS_LOG_PERIOD,  # s, each gate kind is logged at most once per this (counted always)
+    KS_SIZE,
+) = slots(
+    "stack parameters",
+    settle=1,
+    vz_stand_in=1,
+    min_ref_height=1,
+    idle=1,
+    i_xy=1,
+    i_max=1,
+    gyro_max=1,
+    acc_max=1,
+    jump=1,
+    gap=1,
+    log_period=1,
 )
 
 # ---- the event buffer: rows [code, t, a, b, c, d, e, f]
@@ -91,7 +128,7 @@ EV_REFERENCE_HEIGHT = 5  # a: z_ref (m)
 EV_POSITION_LOCK = 6  # a, b, c: p_ref (m), d: psi_ref (rad)
 EV_VISION_RESET = 7  # fell back from stages 4–5: forget the lock, re-initialise vision
 EV_HEIGHT_INIT = 8  # the height filter started on a range reading: a z (m), b ż (m/s)
-EV_IMU_DROPPED = 9  # an IMU sample was dropped (logged the first time and every 500th): a count
+EV_IMU_GATE = 9  # the IMU gate (_gate): a kind (IMU_*), b its count so far, c the value (s or rad/s, m/s²)
 EV_NONFINITE = 10  # the law gave non-finite thrusts (a..d), the last command is kept
 EV_ROWS = 32
 
@@ -167,6 +204,9 @@ def new_stack_state() -> np.ndarray:
     s[S_N_BAD_RANGE] = 0.0
     s[S_N_BAD_IMU] = 0.0
     s[S_I_XY], s[S_I_XY + 1] = 0.0, 0.0
+    s[S_T_OFFSET] = 0.0
+    s[S_DT_LAST] = 0.0
+    s[S_N_GATE : S_N_GATE + 5] = 0.0
     return s
 
 
@@ -284,22 +324,77 @@ def _supervise(sk, t, dt, q, omega, acc, rd):
     return int(s_st[SUP_STAGE]), c, tilt
 
 
-@njit(cache=True)
-def imu_sample_ok(S, t, gx, gy, gz, ax, ay, az):
-    """Finite and later than the last accepted sample."""
-    chk = gx + gy + gz + ax + ay + az + t
-    t_last = S[S_T]
-    return chk - chk == 0.0 and not (t_last == t_last and not t > t_last)
+# what _gate returns with the stamp to use
+GATE_TICK, GATE_DROPPED, GATE_HELD = range(3)
 
 
 @njit(cache=True, inline="always")
-def _drop(sk, t):
-    """Count a dropped IMU sample; log the first one and every 500th (the last command stays)."""
+def _gate_log(sk, kind, t, value):
+    """Count a gate event of ``kind``; log it the first time and then at most once per
+    ``KS_LOG_PERIOD`` (the text is rate-limited, the counts are complete)."""
     S = sk.S
-    S[S_N_BAD_IMU] += 1.0
-    n = S[S_N_BAD_IMU]
-    if n == 1.0 or n % 500.0 == 0.0:
-        _event(S, sk.ev, EV_IMU_DROPPED, t if t == t else S[S_T], n, 0.0, 0.0, 0.0)
+    S[S_N_GATE + kind] += 1.0
+    if kind <= IMU_GLITCH:
+        S[S_N_BAD_IMU] += 1.0
+    t_log = S[S_T_LOGGED + kind]
+    if not t_log == t_log or not t - t_log < sk.ks[KS_LOG_PERIOD]:
+        S[S_T_LOGGED + kind] = t
+        _event(S, sk.ev, EV_IMU_GATE, t, float(kind), S[S_N_GATE + kind], value, 0.0)
+
+
+@njit(cache=True, inline="always")
+def _gate(sk, t, gx, gy, gz, ax, ay, az):
+    """The IMU sample gate: (GATE_*, the stamp on the stack's timeline).
+
+    Dropped: a non-finite value or stamp; an axis beyond the sensor's full scale × margin.
+    A stamp off the timeline (not after the last accepted one, or more than ``KS_JUMP``
+    after it) is held until the next sample: if that one continues the old timeline the held
+    one was a glitch and is dropped alone; if it continues from the held one the clock
+    jumped, and from then on every stamp is shifted (``S_T_OFFSET``) so that the held
+    sample would have come one step after the last accepted one: the estimators never
+    integrate across the jump. Accepted steps longer than ``KS_GAP`` are logged as gaps."""
+    S, ks = sk.S, sk.ks
+    t_log = S[S_T] if S[S_T] == S[S_T] else 0.0  # a stamp for the log when t is unusable
+    chk = gx + gy + gz + ax + ay + az + t
+    if not chk - chk == 0.0:
+        _gate_log(sk, IMU_NONFINITE, t_log, t)
+        return GATE_DROPPED, t
+    gm, am = ks[KS_GYRO_MAX], ks[KS_ACC_MAX]
+    worst_g = max(abs(gx), abs(gy), abs(gz))
+    worst_a = max(abs(ax), abs(ay), abs(az))
+    if worst_g > gm or worst_a > am:
+        _gate_log(sk, IMU_FULL_SCALE, t_log, worst_g if worst_g > gm else worst_a)
+        return GATE_DROPPED, t
+    t_last = S[S_T]
+    tm = t + S[S_T_OFFSET]
+    if not t_last == t_last:  # the first sample
+        return GATE_TICK, tm
+    jump = ks[KS_JUMP]
+    on_line = tm > t_last and tm - t_last <= jump
+    held = S[S_T_HELD]
+    if held == held:
+        if on_line:  # the old timeline goes on: the held sample was a glitch
+            S[S_T_HELD] = math.nan
+            _gate_log(sk, IMU_GLITCH, t_last, held + S[S_T_OFFSET] - t_last)
+        elif t > held and t - held <= jump:  # it goes on from the held one: the clock jumped
+            size = held + S[S_T_OFFSET] - t_last
+            S[S_T_OFFSET] = t_last + S[S_DT_LAST] - held
+            S[S_T_HELD] = math.nan
+            tm = t + S[S_T_OFFSET]
+            _gate_log(sk, IMU_CLOCK_JUMP, t_last, size)
+            on_line = True
+        else:  # neither: the held one was a glitch, and this one is held in its place
+            _gate_log(sk, IMU_GLITCH, t_last, held + S[S_T_OFFSET] - t_last)
+            S[S_T_HELD] = t
+            return GATE_HELD, tm
+    if not on_line:
+        S[S_T_HELD] = t
+        return GATE_HELD, tm
+    dt = tm - t_last
+    if dt > ks[KS_GAP]:
+        _gate_log(sk, IMU_GAP, tm, dt)
+    S[S_DT_LAST] = dt
+    return GATE_TICK, tm
 
 
 # what range_tick returns
@@ -450,12 +545,12 @@ def _integrate(sk, t, a_des):
 
 @njit(cache=True, inline="always")
 def stack_step(sk, t, gx, gy, gz, ax, ay, az):
-    """One IMU sample through the compiled stack (no vision, no flip in flight): a usable
-    sample ticks it and sets its rotor command; an unusable one is dropped and counted."""
-    if imu_sample_ok(sk.S, t, gx, gy, gz, ax, ay, az):
-        _tick(sk, t, gx, gy, gz, ax, ay, az)
-    else:
-        _drop(sk, t)
+    """One IMU sample through the compiled stack (no vision, no flip in flight): a sample the
+    gate accepts ticks it and sets its rotor command (``_gate``: others are dropped or held,
+    counted and logged; the last command stays)."""
+    code, tm = _gate(sk, t, gx, gy, gz, ax, ay, az)
+    if code == GATE_TICK:
+        _tick(sk, tm, gx, gy, gz, ax, ay, az)
 
 
 # ---- the kernels the stack's Python face and the compiled flight loop call, on the stack vector
@@ -498,9 +593,9 @@ def range_tick(b, t, distance):
 
 
 @njit(cache=True)
-def drop_imu_sample(b, t):
-    """Count (and now and then log) a dropped IMU sample (``_drop``)."""
-    _drop(stack_parts(b), t)
+def gate_imu_sample(b, t, gx, gy, gz, ax, ay, az):
+    """The IMU gate (``_gate``): (GATE_*, the stamp on the stack's timeline)."""
+    return _gate(stack_parts(b), t, gx, gy, gz, ax, ay, az)
 
 
 assert TR_ROWS <= EV_ROWS  # a tick's stage entries fit in the event buffer

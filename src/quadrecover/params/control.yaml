@@ -168,3 +168,16 @@ stack:                     # how the stack glues estimators and controllers (onb
   parallax_accel: 0.5
   parallax_time: 1.0
   parallax_period: 4.0
+  # The IMU sample gate (tick.py _gate). rad/s and m/s^2, the IMU's full scale: MPU-6000
+  # datasheet, +-2000 deg/s and +-16 g (the paper's PX4FMU IMU). A reading beyond full scale
+  # times the margin cannot come from the sensor (it saturates at full scale) and is dropped.
+  imu_gyro_full_scale: 34.9066
+  imu_acc_full_scale: 156.906
+  imu_full_scale_margin: 1.1
+  # s, a sample stamped more than this after the last one, or not after it, is held until
+  # the next sample says whether it was a glitch (dropped) or the clock jumped (accepted,
+  # later stamps shifted). Assumption: 0.5 s, longer than any IMU dropout the stack can fly
+  # through (the attitude estimator integrates shorter gaps with the mean rate).
+  imu_jump_max: 0.5
+  # s, each kind of gate event is logged at most once per this; counts are complete.
+  gate_log_period: 1.0
