@@ -169,3 +169,54 @@ def test_link_fifo_delivers_every_command_after_the_latency():
     # the command pushed at step n acts from step n + 50 on (0 before the first arrives)
     assert seen[:50] == [0.0] * 50
     assert seen[50:] == [float(n - 50) for n in range(51, 400)]
+
+
+def test_stage3_stack_that_leaves_stage3_for_good_is_not_recovered():
+    """Issue 17, 3: a NaN attitude sat in stage 1 repeating its command, and the throw was
+    'recovered' because the last height error happened to be inside the tolerance."""
+    c = load_criteria()
+    m = HoldMonitor(c, final_stage=3)
+    samples = [(t, 3, 1.0, (0, 0, 1.0)) for t in np.arange(1.0, 3.0, 0.01)]
+    samples += [(t, 1, math.nan, (0, 0, 1.0)) for t in np.arange(3.0, 6.0, 0.01)]  # frozen in stage 1
+    _feed(m, samples)
+    assert not m.held(6.0)
+    assert _classify(m, 6.0, {1: 0.1, 3: 1.0}, None, False, "")[0] is Outcome.DIVERGED
+
+
+def test_stage3_nonfinite_reference_after_settling_breaks_the_hold():
+    c = load_criteria()
+    m = HoldMonitor(c, final_stage=3)
+    samples = [(t, 3, 1.0, (0, 0, 1.0)) for t in np.arange(1.0, 3.0, 0.01)]
+    samples += [(t, 3, math.nan, (0, 0, 1.0)) for t in np.arange(3.0, 4.0, 0.01)]
+    _feed(m, samples)
+    assert not m.held(4.0)
+
+
+def test_stage3_fall_back_and_return_is_judged_on_the_last_window():
+    c = load_criteria()
+    m = HoldMonitor(c, final_stage=3)
+    samples = [(t, 3, 1.0, (0, 0, 1.0)) for t in np.arange(1.0, 3.0, 0.01)]
+    samples += [(t, 1, 1.0, (0, 0, 0.6)) for t in np.arange(3.0, 3.5, 0.01)]  # a fault: back to 1
+    samples += [(t, 3, 0.8, (0, 0, 0.8)) for t in np.arange(3.5, 6.0, 0.01)]  # back, and held
+    _feed(m, samples)
+    assert m.held(6.0)
+    m2 = HoldMonitor(c, final_stage=3)
+    _feed(m2, samples[: -int(2.5 / 0.01) + int(0.5 * c.settle_time / 0.01)])  # ends while settling
+    assert not m2.held(3.5 + 0.5 * c.settle_time)
+
+
+def test_stage5_hold_lost_after_it_was_won_must_be_won_back():
+    """Issue 17, 4: the monitor stopped judging after the first completed hold, so a flip
+    campaign counted throws that never re-locked after the flip."""
+    c = load_criteria()
+    m = HoldMonitor(c, final_stage=5)
+    t_held = 2.0 + c.hold_window + 0.1
+    samples = [(t, 5, 1.0, (0.0, 0, 1.0)) for t in np.arange(2.0, t_held, 0.01)]  # held
+    samples += [(t, 1, 1.0, (0.5, 0, 1.2)) for t in np.arange(t_held, t_held + 1.0, 0.01)]  # the flip
+    samples += [(t, 3, 1.0, (0.5, 0, 1.0)) for t in np.arange(t_held + 1.0, t_held + 3.0, 0.01)]  # no re-lock
+    _feed(m, samples)
+    assert not m.held(t_held + 3.0)
+    assert _classify(m, t_held + 3.0, {3: 1.0, 4: 1.5, 5: 2.0}, None, False, "")[0] is not Outcome.RECOVERED
+    t_relock = t_held + 3.0  # re-locked and held again: recovered
+    _feed(m, [(t, 5, 1.0, (0.5, 0, 1.0)) for t in np.arange(t_relock, t_relock + c.hold_window + 0.1, 0.01)])
+    assert m.held(t_relock + c.hold_window + 0.1) and m.n_locks == 2

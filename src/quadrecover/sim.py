@@ -54,6 +54,7 @@ from .simloop import (
     M_Z_RELEASE,
     TELEMETRY_DECIMATION,
     fly_free,
+    held_at_end,
     hold_height,
     link_command,
     link_deliver,
@@ -197,12 +198,15 @@ def _none_if_nan(x) -> float | None:
 class HoldMonitor:
     """Watches the true state against the success definition while the run goes on.
 
-    Stage-3-only runs: from ``settle_time`` after stage 3 is first entered, the largest
-    |z_true − z_ref|. Vision runs: at every entry into stage 5 the true position becomes the
-    locked point, and the hold window starts again; the throw is held if one window passes
-    with the true position within ``lock_radius`` of its locked point and above
-    ``min_height`` (a fall-back to stage 3 and a re-lock, as the paper's re-initialisation
-    does, may recover a throw; leaving the radius while locked ends that window as failed).
+    Judged over the whole run, so that a throw is held only if it is held at the end (after
+    every fault). Stage-3-only runs: every entry into stage 3 opens a window; from
+    ``settle_time`` on, |z_true − z_ref| must stay within the tolerance and the stack in
+    stage 3 to the end (``simloop.hold_height``). Vision runs: at every entry into stage 5
+    the true position becomes the locked point and a window starts; it completes after
+    ``hold_window`` within ``lock_radius`` of its locked point and above ``min_height``. A
+    completed hold is lost again if the vehicle later leaves the radius or stage 5 (a flip,
+    a fall-back), and must then be won back by a new window (a re-lock, as the paper's
+    re-initialisation does, may recover a throw).
     """
 
     def __init__(self, criteria: SuccessCriteria, final_stage: int, st: np.ndarray | None = None):
@@ -235,8 +239,6 @@ class HoldMonitor:
                 self.st, t, stage, z_ref, float(truth.p_W[2]), self.c.settle_time, self.c.height_tolerance
             )
             return
-        if self.held_at is not None:
-            return
         if entered:
             self.n_locks += 1
             if self.t_final is None:
@@ -249,16 +251,19 @@ class HoldMonitor:
         self.max_lock_dist = max(self.max_lock_dist, d)
         if d > self.c.lock_radius or truth.p_W[2] < self.c.min_height:
             self._window_ok = False
+            self.held_at = None  # a hold won before is lost
             self.left_at = t
         elif stage != 5:
-            self._window_ok = False  # fell back before the window was complete
-        elif t >= self._t_window + self.c.hold_window:
+            self._window_ok = False  # fell back: a hold won before is lost
+            self.held_at = None
+        elif self.held_at is None and t >= self._t_window + self.c.hold_window:
             self.held_at = t
 
     def commanded_move(self, t: float, truth, done: bool) -> None:
         """The locked point moves on purpose (a ``MoveCommand``): the current hold window ends
-        unjudged; when the move is done, a new window starts at the new locked point."""
-        if self.final_stage != 5 or self.held_at is not None:
+        unjudged (a hold won before stands); when the move is done, a new window starts at
+        the new locked point, and breaking it loses the hold."""
+        if self.final_stage != 5:
             return
         self._window_ok = False
         if done and self._prev_stage == 5:
@@ -268,9 +273,7 @@ class HoldMonitor:
     def held(self, t_end: float) -> bool:
         """Whether the hold criterion was met by the end of the run."""
         if self.final_stage == 3:
-            if self.t_final is None or self.left_at is not None:
-                return False
-            return t_end >= self.t_final + self.c.settle_time
+            return held_at_end(self.st, t_end, self.c.settle_time)
         return self.held_at is not None
 
 

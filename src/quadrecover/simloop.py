@@ -31,25 +31,45 @@ TELEMETRY_DECIMATION = 5
 
 
 # sim.HoldMonitor's state: first entry into the final stage (s, NaN: none), the largest
-# height error (m, stage-3 runs), when the hold bound was broken (s, NaN: never)
-H_T_FINAL, H_MAX_ERR, H_LEFT_AT, H_SIZE = slots("hold state", t_final=1, max_err=1, left_at=1)
+# height error (m, stage-3 runs), when the hold bound was first broken (s, NaN: never), and
+# the current stage-3 window: its start (s, NaN: not in stage 3) and whether it broke (0/1)
+H_T_FINAL, H_MAX_ERR, H_LEFT_AT, H_T_WINDOW, H_BROKEN, H_SIZE = slots(
+    "hold state", t_final=1, max_err=1, left_at=1, t_window=1, broken=1
+)
 
 
 @njit(cache=True)
 def hold_height(h, t, stage, z_ref, z_true, settle_time, tolerance):
-    """Stage-3 runs: from ``settle_time`` after stage 3 is first entered, the largest
-    |z_true − z_ref| and the first time it exceeded ``tolerance`` (h: layout H_*)."""
-    if h[H_T_FINAL] != h[H_T_FINAL]:
-        if stage == 3:
+    """Stage-3 runs, judged over the whole run: every entry into stage 3 opens a window;
+    from ``settle_time`` into it, |z_true − z_ref| above ``tolerance``, a non-finite
+    reference, or leaving stage 3 breaks it (the first break is ``H_LEFT_AT``). Held at the
+    end means: in stage 3 at the end, in a window that did not break (``held_at_end``)."""
+    if stage != 3:
+        if h[H_T_WINDOW] == h[H_T_WINDOW]:  # left stage 3
+            if t >= h[H_T_WINDOW] + settle_time and h[H_LEFT_AT] != h[H_LEFT_AT]:
+                h[H_LEFT_AT] = t
+            h[H_T_WINDOW] = math.nan
+        return
+    if h[H_T_WINDOW] != h[H_T_WINDOW]:  # entered stage 3: a new window
+        h[H_T_WINDOW], h[H_BROKEN] = t, 0.0
+        if h[H_T_FINAL] != h[H_T_FINAL]:
             h[H_T_FINAL] = t
         return
-    if t < h[H_T_FINAL] + settle_time or not math.isfinite(z_ref):
+    if t < h[H_T_WINDOW] + settle_time:
         return
-    err = abs(z_true - z_ref)
+    err = abs(z_true - z_ref) if math.isfinite(z_ref) else math.inf
     if err > h[H_MAX_ERR]:
         h[H_MAX_ERR] = err
-    if err > tolerance and h[H_LEFT_AT] != h[H_LEFT_AT]:
-        h[H_LEFT_AT] = t
+    if err > tolerance:
+        h[H_BROKEN] = 1.0
+        if h[H_LEFT_AT] != h[H_LEFT_AT]:
+            h[H_LEFT_AT] = t
+
+
+def held_at_end(h, t_end: float, settle_time: float) -> bool:
+    """Stage-3 runs: still in a stage-3 window at the end, unbroken and settled."""
+    tw = h[H_T_WINDOW]
+    return tw == tw and h[H_BROKEN] == 0.0 and t_end >= tw + settle_time
 
 
 # ---- what the loop measures, in one float vector (the compiled flight loop fills it too)
@@ -96,7 +116,7 @@ def new_monitor(settle: float, tolerance: float, t_release: float) -> np.ndarray
     m = MONITOR.m
     b[m + M_Z_RELEASE] = b[m + M_T_TOUCH] = math.nan
     b[m + M_Z_MIN] = math.inf
-    b[MONITOR.hold + H_T_FINAL] = b[MONITOR.hold + H_LEFT_AT] = math.nan
+    b[MONITOR.hold + H_T_FINAL] = b[MONITOR.hold + H_LEFT_AT] = b[MONITOR.hold + H_T_WINDOW] = math.nan
     b[MONITOR.settle], b[MONITOR.tolerance], b[MONITOR.t_release] = settle, tolerance, t_release
     return b
 
