@@ -70,7 +70,7 @@ from .simloop import (
 )
 from .statevec import optional_slot, slot
 from .vehicle import VehicleParams, load_vehicle
-from .world.faults import command_for, scheduled_commands
+from .world.faults import SensorFaults, command_for, scheduled_commands
 from .world.spec import WorldSpec, world_spec
 
 
@@ -356,7 +356,8 @@ def run_throw(
     m = monitor_measures(mon)
     monitor = HoldMonitor(criteria, final_stage, monitor_hold(mon))
     # the compiled loop may take over whenever the world and the stack allow (_flies_compiled)
-    may_compile = not (record or camera is not None) and final_stage == 3
+    sensor_faults = SensorFaults.of(scenario)  # what the stack receives, not the world
+    may_compile = not (record or camera is not None or sensor_faults) and final_stage == 3
 
     rows: list[dict[str, float]] = []
     error = ""
@@ -398,7 +399,8 @@ def run_throw(
         for msg in msgs:
             try:
                 if isinstance(msg, ImuSample):
-                    out = stack.update_imu(msg)
+                    to_stack = msg if sensor_faults is None else sensor_faults.imu(msg)
+                    out = stack.update_imu(to_stack) if to_stack is not None else None
                     if watch_moves and len(stack.events) != n_events:
                         for _, name, _ in stack.events[n_events:]:
                             if name in ("move", "move_done"):
@@ -427,7 +429,9 @@ def run_throw(
                     if record:
                         rows.append(_log_row(t, truth, tel, world))
                 elif isinstance(msg, RangeSample):
-                    stack.update_range(msg)
+                    to_stack = msg if sensor_faults is None else sensor_faults.range(msg)
+                    if to_stack is not None:
+                        stack.update_range(to_stack)
                 elif isinstance(msg, ImageFrame):
                     stack.update_image(msg)
                     if save_frames is not None and released and frames_saved < save_frames[1]:

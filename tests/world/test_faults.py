@@ -88,3 +88,67 @@ def test_patch_lies_across_the_true_path_ahead_and_the_move_crosses_it():
     assert cmd == FlipCommand(7.0, "roll", -1) and poly is None
     cmd, poly = command_for("pitch_flip", (4.0, 1.0), 7.0, p, yaw)
     assert cmd == FlipCommand(7.0, "pitch", 1) and poly is None
+
+
+def _imu_stream(sf, t_release, n=2000, dt=0.002):
+    import numpy as np
+
+    from quadrecover.messages import ImuSample
+
+    out = []
+    for k in range(n):
+        s = ImuSample(t_release + k * dt, np.zeros(3), np.array([0.0, 0.0, 9.81]))
+        out.append((s, sf.imu(s)))
+    return out
+
+
+def _sensor_faults(*faults):
+    from quadrecover.world.faults import SensorFaults
+
+    sc = with_faults(throw_for_index("outdoor", 0, 0), list(faults))
+    return SensorFaults.of(sc), sc.t_release
+
+
+@pytest.mark.parametrize("name", ["imu_spike", "imu_time_glitch"])
+def test_one_shot_imu_faults_change_exactly_one_sample(name):
+    sf, t_rel = _sensor_faults(f"{name}:1.0")
+    changed = [(s, o) for s, o in _imu_stream(sf, t_rel) if o is not s]
+    assert len(changed) == 1
+    s, o = changed[0]
+    assert s.t - t_rel >= 1.0 and s.t - t_rel < 1.0 + 0.002 + 1e-9
+    if name == "imu_spike":
+        assert o.gyro_B.max() == o.acc_B.max() == 1e6 and o.t == s.t
+    else:
+        assert o.t == pytest.approx(s.t + 100.0) and (o.gyro_B == s.gyro_B).all()
+
+
+def test_clock_jump_shifts_every_later_stamp_and_dropout_removes_a_window():
+    sf, t_rel = _sensor_faults("imu_clock_jump:1.0:-5", "imu_dropout:2.0:0.1")
+    stream = _imu_stream(sf, t_rel, n=2000)
+    for s, o in stream:
+        t = s.t - t_rel
+        if 2.0 <= t < 2.1:
+            assert o is None
+        elif t >= 1.0:
+            assert o.t == pytest.approx(s.t - 5.0)
+        else:
+            assert o is s
+    assert sum(o is None for _, o in stream) in (50, 51)  # 0.1 s at 500 Hz, ends rounded
+
+
+def test_bias_step_and_range_dropout():
+    from quadrecover.messages import RangeSample
+
+    sf, t_rel = _sensor_faults("imu_bias_step:1.0:0.05", "range_dropout:0.5:0.5")
+    for s, o in _imu_stream(sf, t_rel, n=1000):
+        assert (o.gyro_B == (0.05 if s.t - t_rel >= 1.0 else 0.0)).all()
+    got = [sf.range(RangeSample(t_rel + k * 0.005, 1.0)) for k in range(400)]
+    assert sum(g is None for g in got) in (100, 101)  # 0.5 s at 200 Hz, ends rounded
+
+
+def test_sensor_fault_arguments_are_checked():
+    with pytest.raises(ConfigError, match="finite"):
+        parse_fault("imu_spike:1:inf")
+    with pytest.raises(ConfigError, match=">= 0"):
+        parse_fault("imu_dropout:1:-0.1")
+    assert parse_fault("imu_time_glitch:2:-50") == ("imu_time_glitch", (2.0, -50.0))

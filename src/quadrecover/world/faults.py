@@ -15,6 +15,22 @@ it as text:
     sample is an outlier (uniform over the range) or missing with these probabilities
     (default 0.05 and 0.2; assumption, the paper gives no rate).
 
+Sensor faults change what the stack receives, not the world (``SensorFaults``):
+
+``imu_spike[:start:value]``
+    one IMU sample, the first at or after ``start``, reads ``value`` on every gyro (rad/s)
+    and accelerometer (m/s²) axis (default 2.0 s, 1e6: far beyond full scale).
+``imu_time_glitch[:start:offset]``
+    one IMU sample's time stamp is ``offset`` s off (default 2.0 s, 100 s; may be negative).
+``imu_clock_jump[:start:offset]``
+    every IMU time stamp from ``start`` on is ``offset`` s off (default 2.0 s, 10 s).
+``imu_dropout[:start:duration]``
+    no IMU samples reach the stack for ``duration`` (default 0.1 s, 0.05 s: in stage 1).
+``imu_bias_step[:start:rate]``
+    every gyro axis reads ``rate`` rad/s more from ``start`` on (default 2.0 s, 0.05).
+``range_dropout[:start:duration]``
+    no range samples for ``duration`` (default 2.0 s, 0.5 s: in stage 3).
+
 Two faults are flights that make vision fail on purpose; the simulator sends their
 ground-station command (``scheduled_commands``) at ``start`` s after release:
 
@@ -48,7 +64,15 @@ FAULTS = {
     "flip": (5.0, 1.0),
     "pitch_flip": (5.0, 1.0),
     "textureless_patch": (5.0, 1.0, 1.2, 8.0),
+    "imu_spike": (2.0, 1e6),
+    "imu_time_glitch": (2.0, 100.0),
+    "imu_clock_jump": (2.0, 10.0),
+    "imu_dropout": (0.1, 0.05),
+    "imu_bias_step": (2.0, 0.05),
+    "range_dropout": (2.0, 0.5),
 }
+SIGNED = {"flip", "pitch_flip", "imu_spike", "imu_time_glitch", "imu_clock_jump", "imu_bias_step"}
+IMU_FAULTS = ("imu_spike", "imu_time_glitch", "imu_clock_jump", "imu_dropout", "imu_bias_step")
 FLIP_AXES = {"flip": "roll", "pitch_flip": "pitch"}  # flip faults -> FlipCommand axis
 
 
@@ -65,7 +89,9 @@ def parse_fault(text: str) -> tuple[str, tuple[float, ...]]:
     except ValueError:
         raise ConfigError(f"fault {text!r}: arguments must be numbers") from None
     flip = name in FLIP_AXES
-    unsigned = values[:1] if flip else values  # the flip's direction may be negative
+    if not all(math.isfinite(v) for v in values):
+        raise ConfigError(f"fault {text!r}: arguments must be finite")
+    unsigned = values[:1] if name in SIGNED else values  # a direction or offset may be negative
     if any(v < 0 for v in unsigned):
         raise ConfigError(f"fault {text!r}: arguments must be >= 0")
     if flip and values[1] not in (1.0, -1.0):
@@ -103,6 +129,56 @@ def rangefinder_params(scenario, base):
         if name == "range_sunlight":
             out = dataclasses.replace(out, outlier_prob=min(1.0, v[0]), dropout_prob=min(1.0, v[1]))
     return out
+
+
+class SensorFaults:
+    """What the scenario's sensor faults make of each sample before the stack gets it
+    (``imu``, ``range``: the sample, changed, or None when it does not arrive). The world
+    and its monitors keep the true samples."""
+
+    def __init__(self, t_release: float, faults: list[tuple[str, tuple[float, ...]]]):
+        self.t_release = float(t_release)
+        self.faults = faults
+        self._fired: set[int] = set()  # one-shot faults already applied
+
+    @staticmethod
+    def of(scenario) -> SensorFaults | None:
+        """The scenario's sensor faults, or None if it has none."""
+        faults = [parse_fault(f) for f in getattr(scenario, "faults", ())]
+        mine = [(n, v) for n, v in faults if n in IMU_FAULTS or n == "range_dropout"]
+        return SensorFaults(scenario.t_release, mine) if mine else None
+
+    def imu(self, sample):
+        from ..messages import ImuSample
+
+        t_rel = sample.t - self.t_release
+        t, gyro, acc = sample.t, sample.gyro_B, sample.acc_B
+        for i, (name, v) in enumerate(self.faults):
+            if t_rel < v[0]:
+                continue
+            if name == "imu_dropout":
+                if t_rel < v[0] + v[1]:
+                    return None
+            elif name == "imu_clock_jump":
+                t = t + v[1]
+            elif name == "imu_bias_step":
+                gyro = gyro + v[1]
+            elif name in ("imu_spike", "imu_time_glitch") and i not in self._fired:
+                self._fired.add(i)
+                if name == "imu_spike":
+                    gyro, acc = gyro * 0.0 + v[1], acc * 0.0 + v[1]
+                else:
+                    t = t + v[1]
+        if t is sample.t and gyro is sample.gyro_B and acc is sample.acc_B:
+            return sample
+        return ImuSample(t, gyro, acc)
+
+    def range(self, sample):
+        t_rel = sample.t - self.t_release
+        for name, v in self.faults:
+            if name == "range_dropout" and v[0] <= t_rel < v[0] + v[1]:
+                return None
+        return sample
 
 
 def scheduled_commands(scenario) -> list[tuple[float, str, tuple[float, ...]]]:
