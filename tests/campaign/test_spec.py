@@ -84,8 +84,38 @@ def test_spec_rejects_unknown_choices():
         CampaignSpec(envelope="indoor", throws=-1, seed=0)
 
 
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        ({"faults": ("gremlins",)}, "unknown fault 'gremlins'"),
+        ({"faults": ("camera_blackout:abc",)}, "must be numbers"),
+        ({"duration": float("inf")}, "duration"),
+        ({"duration": float("nan")}, "duration"),
+        ({"seed": 2**70}, "seed"),
+        ({"seed": -1}, "seed"),
+    ],
+)
+def test_spec_is_validated_before_any_throw_is_flown(bad, match):
+    """Issue 17, 5: a bad fault stored every row as 'error' and printed 0 % success; an
+    infinite duration hung and wrote Infinity into campaign.json."""
+    with pytest.raises(ConfigError, match=match):
+        CampaignSpec(**{"envelope": "outdoor", "throws": 2, "seed": 0, **bad})
+
+
+def test_a_bad_fault_on_the_command_line_is_one_line_and_writes_nothing(tmp_path, capsys):
+    from quadrecover.cli.main import main
+
+    out = tmp_path / "c"
+    assert main(["campaign", "--throws", "2", "--vo", "none", "--out", str(out), "--faults", "gremlins"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown fault 'gremlins'" in err[0]
+    assert not out.exists()
+
+
 def test_spec_json_round_trip():
-    spec = CampaignSpec(envelope="indoor", throws=4, seed=2, faults=("a", "b"), config_overrides={"x.y": 1.0})
+    spec = CampaignSpec(
+        envelope="indoor", throws=4, seed=2, faults=("flip", "imu_spike:1"), config_overrides={"x.y": 1.0}
+    )
     assert CampaignSpec.from_json(spec.to_json()) == spec
 
 

@@ -31,6 +31,7 @@ ENVELOPES = ("indoor", "outdoor")
 VOS = ("none", "own", "svo")
 CONTROLLERS = ("paper", "ardupilot")
 SPEC_FILE = "campaign.json"
+MAX_DURATION = 600.0  # s, longest throw a campaign flies (a bound, so that none runs forever)
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,10 +57,14 @@ class CampaignSpec:
             raise ConfigError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
         if isinstance(self.throws, bool) or not isinstance(self.throws, int) or self.throws < 0:
             raise ConfigError(f"throws must be a non-negative integer, got {self.throws!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ConfigError(f"seed must be a non-negative integer, got {self.seed!r}")
-        if not self.duration > 0.0:
-            raise ConfigError(f"duration must be > 0 s, got {self.duration!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**63:
+            raise ConfigError(f"seed must be an integer in [0, 2^63), got {self.seed!r}")
+        if not 0.0 < self.duration <= MAX_DURATION:
+            raise ConfigError(f"duration must be in (0, {MAX_DURATION:g}] s, got {self.duration!r}")
+        from ..world.faults import parse_fault
+
+        for f in self.faults:  # a bad fault fails here, before any throw is flown
+            parse_fault(f)
         from ..world.spec import SPREADS
 
         if self.vehicle_spread not in SPREADS:
