@@ -34,6 +34,33 @@ def guarded(fly: Fly, index: int) -> dict:
     return row
 
 
+def _die_with_parent(parent: int) -> None:
+    """Worker initializer: end this worker when the campaign process is gone (SIGKILL of
+    the parent included), instead of idling forever. Linux: the kernel's parent-death
+    signal; elsewhere, and as a second line, a thread that watches the parent's pid."""
+    import ctypes
+    import signal
+    import sys
+    import threading
+    import time
+
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+
+
 def default_workers() -> int:
     return os.cpu_count() or 1
 
@@ -59,7 +86,9 @@ class ProcessExecutor:
     def __init__(self, workers: int, window: int | None = None):
         self.workers = workers
         self.window = window or 4 * workers
-        self._pool = ProcessPoolExecutor(max_workers=workers)
+        self._pool = ProcessPoolExecutor(
+            max_workers=workers, initializer=_die_with_parent, initargs=(os.getpid(),)
+        )
 
     def run(self, fly: Fly, indices: Iterable[int]) -> Iterator[dict]:
         it = iter(indices)

@@ -16,7 +16,15 @@ from pathlib import Path
 from ..config import ConfigError
 from .executors import make_executor
 from .flight import ThrowFlight
-from .spec import SPEC_FILE, CampaignSpec, read_campaign_json, read_spec, versions, write_spec
+from .spec import (
+    SPEC_FILE,
+    CampaignSpec,
+    read_campaign_json,
+    read_spec,
+    record_code_change,
+    versions,
+    write_spec,
+)
 from .store import STORE_FILE, ResultStore
 
 
@@ -33,9 +41,82 @@ class CampaignRun:
     throws_per_minute: float  # flown / wall time
 
 
-def prepare(spec: CampaignSpec, out_dir: Path, resume: bool) -> None:
-    """Create the campaign directory, or check that the one to resume is the same campaign."""
-    out_dir.mkdir(parents=True, exist_ok=True)
+LOCK_FILE = "campaign.lock"
+
+
+class CampaignLock:
+    """One writer per campaign folder: ``campaign.lock`` holds the writer's pid, host and
+    start time, created exclusively; a second writer is refused with who holds it. A lock
+    left by a process that is gone (same host, pid not running) is stale and taken over."""
+
+    def __init__(self, out_dir: Path):
+        self.path = Path(out_dir) / LOCK_FILE
+        self._mine = False
+
+    def __enter__(self) -> CampaignLock:
+        import json
+        import os
+        import socket
+        from datetime import UTC, datetime
+
+        me = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "started": datetime.now(UTC).isoformat(timespec="seconds"),
+        }
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                holder = self._holder()
+                if holder is not None and not self._stale(holder):
+                    raise ConfigError(
+                        f"{self.path.parent} is in use by pid {holder.get('pid')} on "
+                        f"{holder.get('host')} since {holder.get('started')} ({LOCK_FILE}); "
+                        "wait for it, or delete the lock if that process is gone"
+                    ) from None
+                self.path.unlink(missing_ok=True)  # stale or unreadable: take it over
+                continue
+            with os.fdopen(fd, "w") as f:
+                json.dump(me, f)
+            self._mine = True
+            return self
+        raise ConfigError(f"{self.path}: could not take the campaign lock")
+
+    def _holder(self) -> dict | None:
+        import json
+
+        try:
+            d = json.loads(self.path.read_text())
+            return d if isinstance(d, dict) else None
+        except (OSError, ValueError):
+            return None
+
+    @staticmethod
+    def _stale(holder: dict) -> bool:
+        import os
+        import socket
+
+        if holder.get("host") != socket.gethostname():
+            return False  # another machine's process: cannot be checked from here
+        try:
+            os.kill(int(holder.get("pid", -1)), 0)
+        except ProcessLookupError:
+            return True
+        except (PermissionError, ValueError, TypeError, OverflowError):
+            return False
+        return False
+
+    def __exit__(self, *exc) -> None:
+        if self._mine:
+            self.path.unlink(missing_ok=True)
+            self._mine = False
+
+
+def prepare(spec: CampaignSpec, out_dir: Path, resume: bool, allow_code_change: bool = False) -> None:
+    """Create the campaign directory, or check that the one to resume is the same campaign,
+    flown with the same code (package, git commit, libraries) unless ``allow_code_change``,
+    which is then recorded in ``campaign.json``."""
     has_spec = (out_dir / SPEC_FILE).is_file()
     if has_spec and not resume:
         raise ConfigError(
@@ -50,11 +131,16 @@ def prepare(spec: CampaignSpec, out_dir: Path, resume: bool) -> None:
     differing = spec.same_campaign(old)
     if differing:
         raise ConfigError(f"--resume: {', '.join(differing)} differ from {out_dir / SPEC_FILE}")
-    old_version = read_campaign_json(out_dir).get("versions", {}).get("quadrecover")
-    if old_version != versions()["quadrecover"]:
+    doc = read_campaign_json(out_dir)
+    old_v, now = doc.get("versions", {}), versions()
+    changed = [f"{k} {old_v.get(k)!r} -> {now[k]!r}" for k in now if old_v.get(k) != now[k]]
+    if changed and not allow_code_change:
         raise ConfigError(
-            f"--resume: campaign made with quadrecover {old_version}, this is {versions()['quadrecover']}"
+            f"--resume: the code differs from the campaign's ({'; '.join(changed)}); "
+            "rows would mix code: pass --allow-code-change to continue anyway (it is recorded)"
         )
+    if changed:
+        record_code_change(out_dir, doc, now)
     if spec.throws > old.throws:
         write_spec(out_dir, spec)  # a campaign may grow; throw i stays throw i
 
@@ -69,15 +155,28 @@ def run_campaign(
     fly=None,
     progress: bool = True,
     retry_errors: bool = False,
+    allow_code_change: bool = False,
 ) -> CampaignRun:
     """Fly the throws of `spec` not yet stored in `out_dir`; returns what was done.
 
     With ``resume``, a stored spec with more throws than `spec` wins (the campaign is
     continued, never shrunk). ``retry_errors`` first deletes the rows of throws whose flight
-    raised (outcome "error", e.g. a broken install) so that they are flown again.
+    raised (outcome "error", e.g. a broken install) so that they are flown again. One
+    writer per folder (``CampaignLock``); a resume with other code is refused unless
+    ``allow_code_change``.
     """
     out_dir = Path(out_dir)
-    prepare(spec, out_dir, resume)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ConfigError(f"--out {out_dir} is a file, not a folder")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with CampaignLock(out_dir):
+        return _run_locked(
+            spec, out_dir, workers, scheduler, resume, fly, progress, retry_errors, allow_code_change
+        )
+
+
+def _run_locked(spec, out_dir, workers, scheduler, resume, fly, progress, retry_errors, allow_code_change):
+    prepare(spec, out_dir, resume, allow_code_change)
     if resume:
         spec = read_spec(out_dir) if read_spec(out_dir).throws > spec.throws else spec
     fly = ThrowFlight(spec) if fly is None else fly

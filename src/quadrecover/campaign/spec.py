@@ -115,33 +115,62 @@ def _git_commit() -> str:
 
 
 def versions() -> dict[str, str]:
+    """The code a campaign is flown with: the package, its git commit and the libraries whose
+    numbers reach the results (a ``--resume`` compares them all)."""
+    import numba
     import pandas
+    import scipy
 
     return {
         "quadrecover": __version__,
         "git": _git_commit(),
         "python": platform.python_version(),
         "numpy": np.__version__,
+        "numba": numba.__version__,
+        "scipy": scipy.__version__,
         "pandas": pandas.__version__,
     }
 
 
 def write_spec(out_dir: Path, spec: CampaignSpec) -> None:
-    doc = {
-        "spec": spec.to_json(),
-        "versions": versions(),
-        "created": datetime.now(UTC).isoformat(timespec="seconds"),
-    }
-    tmp = out_dir / (SPEC_FILE + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
-    tmp.replace(out_dir / SPEC_FILE)
+    """Write ``campaign.json``: a new campaign's, or a grown one's new spec (the code it was
+    created with and any recorded code change are kept)."""
+    path = Path(out_dir) / SPEC_FILE
+    if path.is_file():
+        doc = {**read_campaign_json(out_dir), "spec": spec.to_json()}
+    else:
+        doc = {
+            "spec": spec.to_json(),
+            "versions": versions(),
+            "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        }
+    _write_doc(out_dir, doc)
+
+
+def record_code_change(out_dir: Path, doc: dict, now: dict) -> None:
+    """A ``--resume --allow-code-change``: the code it resumed with, kept in ``campaign.json``."""
+    changes = list(doc.get("code_changes", []))
+    changes.append({"at": datetime.now(UTC).isoformat(timespec="seconds"), "versions": now})
+    _write_doc(out_dir, {**doc, "code_changes": changes})
+
+
+def _write_doc(out_dir: Path, doc: dict) -> None:
+    tmp = Path(out_dir) / (SPEC_FILE + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=2, sort_keys=True, allow_nan=False) + "\n")
+    tmp.replace(Path(out_dir) / SPEC_FILE)
 
 
 def read_campaign_json(out_dir: str | Path) -> dict:
     path = Path(out_dir) / SPEC_FILE
     if not path.is_file():
         raise FileNotFoundError(f"no {SPEC_FILE} in {out_dir} (not a campaign directory)")
-    return json.loads(path.read_text())
+    try:
+        doc = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("spec"), dict):
+        raise ConfigError(f"{path}: no 'spec' object (not a campaign.json)")
+    return doc
 
 
 def read_spec(out_dir: str | Path) -> CampaignSpec:

@@ -157,6 +157,8 @@ class ResultStore:
         return read_frame(self.path, con=self._con)
 
     def close(self) -> None:
+        # fold the WAL into the main file: throws.sqlite alone is then the whole store
+        self._con.execute("PRAGMA wal_checkpoint(TRUNCATE)")
         self._con.close()
 
     def __enter__(self) -> ResultStore:

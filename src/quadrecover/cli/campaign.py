@@ -40,6 +40,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--retry-errors", action="store_true", help="with --resume: fly again the throws whose flight raised"
     )
     p.add_argument(
+        "--allow-code-change",
+        action="store_true",
+        help="with --resume: continue although the code (package, git commit, libraries) differs "
+        "from the campaign's; recorded in campaign.json",
+    )
+    p.add_argument(
         "--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786"
     )
     p.add_argument(
@@ -240,6 +246,7 @@ def run(args) -> int:
         resume=args.resume,
         progress=not args.quiet,
         retry_errors=args.retry_errors,
+        allow_code_change=args.allow_code_change,
     )
     p = proportion(result.successes, result.stored)
     print(
