@@ -135,6 +135,8 @@ def merge_overrides(base: dict, overrides: Mapping[str, Any], where: str = "") -
         else:
             if last not in node:
                 raise ConfigError(f"override {where}{key}: unknown key")
+            if isinstance(node[last], dict):
+                raise ConfigError(f"override {where}{key}: a section, not a value (name one of its keys)")
             node[last] = value
     return out
 
@@ -149,9 +151,9 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     data = _PARSED.get(text)
     if data is None:
         try:
-            data = yaml.load(text, Loader=_LOADER)
+            data = yaml.load(text, Loader=_Loader)
         except yaml.YAMLError as exc:
-            raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+            raise ConfigError(f"{path}: not valid YAML: {' '.join(str(exc).split())}") from None
         if not isinstance(data, dict):
             raise ConfigError(f"{path}: top level must be a mapping")
         if len(_PARSED) < 256:
@@ -162,5 +164,20 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
 _PARSED: dict[str, dict[str, Any]] = {}  # load_yaml's parsed texts
 
 PARAMS_DIR = Path(__file__).with_name("params")
+
+
 # libyaml's parser when PyYAML has it (the same documents, ~10x faster: a throw loads 8 files)
-_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+class _Loader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
+    """Safe loading, and a key given twice in one mapping is an error (YAML would let the
+    last one win silently)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r}", key_node.start_mark
+                )
+            seen.add(key)
+        return super().construct_mapping(node, deep)

@@ -70,6 +70,10 @@ def run(args) -> int:
     from rich.console import Console
     from rich.table import Table
 
+    if args.json is not None and (args.json.is_dir() or not args.json.parent.is_dir()):
+        from .main import UserError
+
+        raise UserError(f"--json {args.json}: not a file in an existing folder")
     only = [s for s in args.only.split(",") if s]
     results: list[BenchResult] = []
     console = Console()

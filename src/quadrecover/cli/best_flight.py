@@ -12,7 +12,7 @@ import json
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from .main import UserError
+from .main import UserError, index_int
 
 
 def add_parser(sub):
@@ -24,7 +24,7 @@ def add_parser(sub):
         help="throw envelope (default outdoor)",
     )
     p.add_argument("--master-seed", type=int, default=0, help="master seed of the throws (default 0)")
-    p.add_argument("--index", type=int, nargs="*", default=[], help="throw indices")
+    p.add_argument("--index", type=index_int, nargs="*", default=[], help="throw indices")
     p.add_argument(
         "--campaign",
         type=Path,

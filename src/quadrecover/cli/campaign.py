@@ -10,6 +10,8 @@ from ..campaign.spec import CONTROLLERS, ENVELOPES, VOS, CampaignSpec
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
+    from .main import seed_int
+
     p = subparsers.add_parser(
         "campaign",
         help="Monte Carlo throw campaign (resumable; local processes or Dask)",
@@ -28,7 +30,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="local worker processes (default: all CPUs; 1 = in this process)",
     )
     p.add_argument(
-        "--seed", type=int, default=None, help="master seed (default 0): throw i is always the same throw"
+        "--seed",
+        type=seed_int,
+        default=None,
+        help="master seed (default 0): throw i is always the same throw",
     )
     p.add_argument(
         "--out", default=None, help="campaign directory (default: campaigns/<envelope>-<controller>-s<seed>)"

@@ -17,6 +17,28 @@ class UserError(Exception):
     """An error caused by the user's input (bad file, bad option): one line, exit 1."""
 
 
+def seed_int(text: str) -> int:
+    """argparse type of a seed: an integer in [0, 2^63) (numpy's seeds are non-negative)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if not 0 <= v < 2**63:
+        raise argparse.ArgumentTypeError(f"must be in [0, 2^63), got {v}")
+    return v
+
+
+def index_int(text: str) -> int:
+    """argparse type of a throw index: an integer >= 0."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="quadrecover", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="verb", required=True)
@@ -38,6 +60,9 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.run(args) or 0)
     except (UserError, ConfigError, FileNotFoundError) as exc:
         print(f"quadrecover {args.verb}: error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:  # a path the user gave: a file where a folder is needed, no permission, ...
+        print(f"quadrecover {args.verb}: error: {exc.strerror or exc}: {exc.filename or ''}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print(f"quadrecover {args.verb}: interrupted", file=sys.stderr)

@@ -20,6 +20,8 @@ from .campaign import add_envelope_scale_argument, add_world_arguments, parse_ov
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
+    from .main import seed_int
+
     p = subparsers.add_parser(
         "sweep",
         help="one-parameter sweep of the world's truth: success against the value (table and plot)",
@@ -39,7 +41,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--throws", type=int, required=True, help="throws per value (the same throws for each)")
     p.add_argument("--envelope", choices=ENVELOPES, default="outdoor")
     add_envelope_scale_argument(p)
-    p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
+    p.add_argument("--seed", type=seed_int, default=0, help="master seed (default 0)")
     p.add_argument("--vo", choices=VOS, default="none", help="visual odometry (default none: stages 1-3)")
     p.add_argument("--controller", choices=CONTROLLERS, default="paper")
     p.add_argument("--duration", type=float, default=10.0, help="simulated seconds per throw (default 10)")

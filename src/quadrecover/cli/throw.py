@@ -16,14 +16,14 @@ from .campaign import (
     preset_of,
     world_overrides_of,
 )
-from .main import UserError
+from .main import UserError, index_int, seed_int
 
 
 def add_parser(sub):
     p = sub.add_parser(
         "throw", help="simulate one throw: stage timeline, Fig. 6-8 plots, CSV log, JSON summary"
     )
-    p.add_argument("--seed", type=int, default=0, help="throw index / random seed (default 0)")
+    p.add_argument("--seed", type=index_int, default=0, help="throw index / random seed (default 0)")
     p.add_argument(
         "--envelope", choices=["indoor", "outdoor"], default="indoor", help="throw envelope to draw from"
     )
@@ -50,9 +50,9 @@ def add_parser(sub):
     )
     add_world_arguments(p)
     p.add_argument("--campaign", type=Path, default=None, help="re-fly throw --index of this campaign folder")
-    p.add_argument("--index", type=int, default=None, help="with --campaign: which throw")
+    p.add_argument("--index", type=index_int, default=None, help="with --campaign: which throw")
     p.add_argument(
-        "--master-seed", type=int, default=0, help="master seed the throw is drawn with (default 0)"
+        "--master-seed", type=seed_int, default=0, help="master seed the throw is drawn with (default 0)"
     )
     p.add_argument(
         "--save-frames", type=int, default=0, help="save this many camera frames as PNG (vision runs)"
@@ -133,7 +133,10 @@ def run(args) -> int:
         }
         label = f"{envelope} #{index} (master seed {master_seed})"
     vo = settings["vo"]
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} is a file, not a folder")
     out.mkdir(parents=True, exist_ok=True)
+    _remove_old_outputs(out)
     console.print(f"[bold]throw[/] {label}, vo={vo}, controller={settings['controller']}")
     root = Path(__file__).resolve().parents[1]
     cached = [any((root / room / "__pycache__").glob("*.nbi")) for room in ("world", "onboard")]
@@ -208,6 +211,28 @@ def scenario_dict(scenario) -> dict:
     import dataclasses
 
     return {f.name: getattr(scenario, f.name) for f in dataclasses.fields(scenario)}
+
+
+# what a throw writes into its folder: a second throw into the same folder removes these first,
+# so that no stale plot (e.g. position.png of an earlier vision throw) stays beside new ones
+THROW_OUTPUTS = (
+    "fig6_height.png",
+    "fig7_velocity.png",
+    "fig8_roll_pitch.png",
+    "position.png",
+    "overview.png",
+    "log.csv",
+    "summary.json",
+    "truth.tum",
+    "estimate.tum",
+)
+
+
+def _remove_old_outputs(out: Path) -> None:
+    for name in THROW_OUTPUTS:
+        (out / name).unlink(missing_ok=True)
+    for frame in (out / "frames").glob("frame_*.png"):
+        frame.unlink()
 
 
 def _write_tum(log, out: Path) -> None:

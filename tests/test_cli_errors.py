@@ -1,0 +1,62 @@
+"""User errors on the command line are one line and exit 1, never a traceback (issue 17, 9)."""
+
+import pytest
+
+from quadrecover.cli.main import main
+from quadrecover.config import ConfigError, load_yaml, merge_overrides
+
+
+def one_line_error(capsys, argv, match):
+    with pytest.raises(SystemExit) as exc:  # argparse's own errors exit 2 with usage
+        main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2 and match in err[-1]
+
+
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["throw", "--seed", "-1"], "--seed: must be >= 0"),
+        (["throw", "--master-seed", "-1"], "--master-seed: must be in [0, 2^63)"),
+        (["campaign", "--throws", "1", "--seed", str(2**70)], "--seed: must be in [0, 2^63)"),
+        (["best-flight", "--index", "-1"], "--index: must be >= 0"),
+    ],
+)
+def test_bad_numbers_are_refused_by_the_parser(capsys, argv, match):
+    one_line_error(capsys, argv, match)
+
+
+def test_throw_out_on_a_file_is_one_line(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    for out in (f, f / "under"):
+        assert main(["throw", "--vo", "none", "--duration", "0.1", "--out", str(out)]) == 1
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "error" in err[0] and str(f) in err[0]
+
+
+def test_bench_json_on_a_folder_is_refused_before_running(tmp_path, capsys):
+    assert main(["bench", "--json", str(tmp_path)]) == 1
+    assert "--json" in capsys.readouterr().err
+
+
+def test_a_throw_into_a_used_folder_leaves_no_stale_plot(tmp_path):
+    out = tmp_path / "t"
+    out.mkdir()
+    (out / "position.png").write_bytes(b"old vision throw")  # what a --vo own throw wrote
+    (out / "mine.txt").write_text("a user's file")
+    assert main(["throw", "--vo", "none", "--duration", "1.0", "--out", str(out)]) == 0
+    assert not (out / "position.png").exists()  # --vo none draws none
+    assert (out / "fig6_height.png").exists() and (out / "mine.txt").exists()
+
+
+def test_a_section_given_a_value_is_an_error_naming_it():
+    with pytest.raises(ConfigError, match="override control: a section"):
+        merge_overrides({"control": {"a": 1}}, {"control": 1})
+
+
+def test_a_duplicate_yaml_key_is_an_error(tmp_path):
+    p = tmp_path / "x.yaml"
+    p.write_text("attitude:\n  k_corr: 0.003\n  k_corr: 0.004\n")
+    with pytest.raises(ConfigError, match="duplicate key 'k_corr'"):
+        load_yaml(p)
