@@ -60,3 +60,25 @@ def test_a_duplicate_yaml_key_is_an_error(tmp_path):
     p.write_text("attitude:\n  k_corr: 0.003\n  k_corr: 0.004\n")
     with pytest.raises(ConfigError, match="duplicate key 'k_corr'"):
         load_yaml(p)
+
+
+def test_a_duration_too_short_to_judge_after_the_faults_is_refused(tmp_path, capsys):
+    """Issue 17: camera_blackout with --duration 8 gave 3/10 although 10/10 re-locked: the
+    run ended before a 3 s hold fitted after the blackout."""
+    out = tmp_path / "c"
+    argv = ["campaign", "--throws", "1", "--vo", "own", "--faults", "camera_blackout", "--out", str(out)]
+    assert main([*argv, "--duration", "8"]) == 1
+    assert "too short to judge" in capsys.readouterr().err and not out.exists()
+
+
+def test_the_default_duration_is_lengthened_to_fit_the_faults():
+    from quadrecover.cli.campaign import fitting_duration
+    from quadrecover.sim import load_criteria
+    from quadrecover.world.faults import RECOVERY_TIME
+
+    hold = load_criteria().hold_window
+    # blackout 4.0 s + 0.5 s, then a re-lock and a full hold
+    assert fitting_duration(("camera_blackout",), True, None, 10.0) == 4.5 + RECOVERY_TIME["vision"] + hold
+    assert fitting_duration((), True, None, 10.0) == 10.0
+    assert fitting_duration(("imu_spike",), False, None, 10.0) == 10.0  # fits already
+    assert fitting_duration(("camera_blackout",), True, 12.0, 10.0) == 12.0

@@ -114,6 +114,10 @@ def _spec_from_args(args, stored: CampaignSpec | None) -> CampaignSpec:
     }
     merged = {**base, **{k: v for k, v in given.items() if v is not None}}
     merged["faults"] = tuple(merged["faults"])
+    if stored is None:  # a new campaign: its duration must fit the judgement after its faults
+        merged["duration"] = fitting_duration(
+            merged["faults"], merged["vo"] != "none" and merged["controller"] == "paper", args.duration, 10.0
+        )
     world_overrides = world_overrides_of(args)
     if world_overrides is not None:
         merged["world_overrides"] = world_overrides
@@ -127,6 +131,30 @@ def _spec_from_args(args, stored: CampaignSpec | None) -> CampaignSpec:
 
             OnboardConfig.load(overrides=merged["config_overrides"])
     return CampaignSpec(**merged)
+
+
+def fitting_duration(faults, vision: bool, given: float | None, default: float) -> float:
+    """The run's duration (s after release): ``given``, refused (UserError) if too short to
+    judge the throw after its last fault (``world.faults.min_duration``); without it, the
+    default, lengthened to fit."""
+    from ..config import ConfigError
+    from ..sim import load_criteria
+    from ..world.faults import min_duration
+    from .main import UserError
+
+    c = load_criteria()
+    try:
+        need = min_duration(faults, vision, c.hold_window if vision else c.settle_time)
+    except ConfigError as exc:
+        raise UserError(f"--faults: {exc}") from None
+    if given is None:
+        return max(default, need)
+    if given < need:
+        raise UserError(
+            f"--duration {given:g} s is too short to judge the throw after its faults: they end, the "
+            f"stack recovers and holds by {need:g} s after release (world/faults.py min_duration)"
+        )
+    return given
 
 
 def preset_of(args) -> dict:

@@ -13,6 +13,7 @@ from .campaign import (
     add_envelope_scale_argument,
     add_preset_argument,
     add_world_arguments,
+    fitting_duration,
     preset_of,
     world_overrides_of,
 )
@@ -37,7 +38,10 @@ def add_parser(sub):
         help="visual odometry back-end; 'none' flies stages 1-3 only (default: the project's default back-end)",
     )
     p.add_argument(
-        "--duration", type=float, default=10.0, help="simulated seconds after release (default 10)"
+        "--duration",
+        type=float,
+        default=None,
+        help="simulated seconds after release (default 10, longer if the faults need it to judge the throw)",
     )
     p.add_argument(
         "--stage1-thrust",
@@ -77,7 +81,7 @@ def run(args) -> int:
     from ..world.scenario import throw_for_index
 
     console = Console()
-    if args.duration <= 0 or not math.isfinite(args.duration):
+    if args.duration is not None and (not args.duration > 0 or not math.isfinite(args.duration)):
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
     overrides: dict = preset_of(args)
     if args.stage1_thrust:
@@ -123,11 +127,12 @@ def run(args) -> int:
 
         seed = throw_seed(master_seed, index)
         spread = args.vehicle_spread or "none"
+        vision = vo != "none" and args.controller == "paper"
         settings = {
             "seed": seed,
             "vo": vo,
             "controller": args.controller,
-            "duration": args.duration,
+            "duration": fitting_duration(args.faults or (), vision, args.duration, 10.0),
             "config_overrides": overrides or None,
             "world": world_spec(world_overrides_of(args), spread, spread_seed(seed), envelope),
         }

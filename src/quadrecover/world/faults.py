@@ -131,6 +131,35 @@ def rangefinder_params(scenario, base):
     return out
 
 
+# s after a fault's end until the stack has recovered from it (assumptions from the measured
+# re-initialisations: README, median trigger-to-lock 1.4 s): vision runs re-lock, stage-3
+# runs return to stage 3
+RECOVERY_TIME = {"vision": 3.0, "height": 1.0}
+FLIP_TIME = 1.0  # s, a commanded flip's manoeuvre (mission.yaml's flip takes well under this)
+
+
+def fault_end(name: str, v: tuple[float, ...]) -> float:
+    """s after release when fault ``name`` (with arguments ``v``) is over; 0 for faults that
+    last the whole run (range_sunlight) or end when the stack says so (textureless_patch:
+    its move ends with the stack's move_done)."""
+    if name in ("camera_blackout", "camera_gain_ramp", "imu_dropout", "range_dropout"):
+        return v[0] + v[1]
+    if name in FLIP_AXES:
+        return v[0] + FLIP_TIME
+    if name in IMU_FAULTS:
+        return v[0]
+    return 0.0
+
+
+def min_duration(faults, vision: bool, hold: float) -> float:
+    """The shortest run (s after release) in which a throw can be judged after its last
+    fault: the fault's end, the recovery from it, and a full hold (``hold`` s)."""
+    ends = [fault_end(*parse_fault(f)) for f in faults]
+    if not ends or max(ends) == 0.0:
+        return 0.0
+    return max(ends) + RECOVERY_TIME["vision" if vision else "height"] + hold
+
+
 class SensorFaults:
     """What the scenario's sensor faults make of each sample before the stack gets it
     (``imu``, ``range``: the sample, changed, or None when it does not arrive). The world
