@@ -121,6 +121,8 @@ def test_commanded_flip_loses_vision_and_relocks(tmp_path, fault):
             continue
         flown += 1
         relocked += int(_relocked(after_flip) and row.outcome != "crashed")
+        if row.success:  # issue 17: a success is judged after the flip, so it re-locked after it
+            assert _relocked(after_flip), f"throw {row.idx} counted as recovered without a re-lock"
     summary = df[["idx", "outcome", "failure_class", "m_n_locks"]].to_string()
     # measured: 30 flown; re-locked 29 (roll) and 28 (pitch): the others had not re-initialised by 10 s
     assert flown >= 29, summary

@@ -70,7 +70,7 @@ from .simloop import (
 )
 from .statevec import optional_slot, slot
 from .vehicle import VehicleParams, load_vehicle
-from .world.faults import SensorFaults, command_for, scheduled_commands
+from .world.faults import SensorFaults, command_for, motor_faults, scheduled_commands, world_overrides_for
 from .world.spec import WorldSpec, world_spec
 
 
@@ -334,7 +334,9 @@ def run_throw(
     """
     vehicle = vehicle or load_vehicle()
     criteria = criteria or load_criteria()
-    spec = world if world is not None else world_spec({"link.latency": criteria.link_latency})
+    if world is None:  # the nominal world, with the scenario's world faults (wind, gust, link delay)
+        world = world_spec({"link.latency": criteria.link_latency, **world_overrides_for(scenario)})
+    spec = world
     latency = spec.link_latency
     rng = np.random.default_rng(seed)
     world, camera = build_world(scenario, spec, rng, camera=(vo != "none"))
@@ -357,7 +359,9 @@ def run_throw(
     monitor = HoldMonitor(criteria, final_stage, monitor_hold(mon))
     # the compiled loop may take over whenever the world and the stack allow (_flies_compiled)
     sensor_faults = SensorFaults.of(scenario)  # what the stack receives, not the world
-    may_compile = not (record or camera is not None or sensor_faults) and final_stage == 3
+    motors = deque(motor_faults(scenario))  # (sim time, rotor, thrust factor): the world's truth
+    rotor_stopped = False
+    may_compile = not (record or camera is not None or sensor_faults or motors) and final_stage == 3
 
     rows: list[dict[str, float]] = []
     error = ""
@@ -384,6 +388,10 @@ def run_throw(
         touch_time(mon, t, world.ground_contact)
         if not msgs:
             continue
+        while motors and motors[0][0] <= t + 1e-12:
+            _, rotor, factor = motors.popleft()
+            world.scale_rotor_thrust(rotor, factor)
+            rotor_stopped = rotor_stopped or factor == 0.0
         # truth at sensor times only (500 Hz): enough for peaks and the hold monitor
         truth = world.truth
         while commands and commands[0][0] <= t + 1e-12:
@@ -475,6 +483,8 @@ def run_throw(
     metrics["t_lock"] = (t_lock - t_release) if t_lock is not None else math.nan
 
     outcome, failure = _classify(monitor, t_end, t_stage, t_touch, nan_seen, error)
+    if rotor_stopped and outcome is not Outcome.RECOVERED:
+        failure = "motor_failure"  # a fault the stack is not built for, not a failure of recovery
     log = pd.DataFrame(rows) if record else None
     patches = (
         [[(float(x), float(y)) for x, y in poly] for poly in camera.patches] if camera is not None else []

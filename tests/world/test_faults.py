@@ -152,3 +152,63 @@ def test_sensor_fault_arguments_are_checked():
     with pytest.raises(ConfigError, match=">= 0"):
         parse_fault("imu_dropout:1:-0.1")
     assert parse_fault("imu_time_glitch:2:-50") == ("imu_time_glitch", (2.0, -50.0))
+
+
+def test_world_faults_become_the_worlds_truth_and_never_the_stacks():
+    import math
+
+    from quadrecover.campaign import CampaignSpec
+    from quadrecover.campaign.flight import world_for
+    from quadrecover.world.faults import world_overrides_for
+
+    sc = with_faults(throw_for_index("outdoor", 0, 0), ["wind:3:90", "gust:2:180:1.5:0.5", "link_delay:25"])
+    o = world_overrides_for(sc)
+    assert o["wind.mean_W"] == pytest.approx([0.0, 3.0, 0.0], abs=1e-12)
+    assert o["wind.gust_W"] == pytest.approx([-2.0, 0.0, 0.0], abs=1e-12)
+    assert o["wind.gust_start"] == pytest.approx(sc.t_release + 1.5) and o["wind.gust_duration"] == 0.5
+    assert o["link.latency"] == pytest.approx(0.025)
+    spec = CampaignSpec(envelope="outdoor", throws=1, seed=0, faults=("wind:3:90", "link_delay:25"))
+    w = world_for(spec, 0)
+    assert w.link_latency == pytest.approx(0.025)
+    assert list(w.world.wind.mean_W) == pytest.approx([0.0, 3.0, 0.0], abs=1e-12)
+    # a --world-set of the same key wins over the fault
+    w2 = world_for(dataclasses_replace(spec, world_overrides={"link.latency": 0.01}), 0)
+    assert w2.link_latency == pytest.approx(0.01) and math.isfinite(w2.link_latency)
+    assert parse_fault("wind:3:-45") == ("wind", (3.0, -45.0))  # an azimuth may be negative
+    with pytest.raises(ConfigError, match=">= 0"):
+        parse_fault("wind:-3:0")
+
+
+def dataclasses_replace(obj, **kw):
+    import dataclasses
+
+    return dataclasses.replace(obj, **kw)
+
+
+def test_motor_faults_are_scheduled_after_release_and_checked():
+    from quadrecover.world.faults import motor_faults
+
+    sc = with_faults(throw_for_index("outdoor", 0, 0), ["motor_degradation:2:0.3:4", "motor_failure:1:6"])
+    assert motor_faults(sc) == [
+        (pytest.approx(sc.t_release + 4.0), 2, pytest.approx(0.7)),
+        (pytest.approx(sc.t_release + 6.0), 1, 0.0),
+    ]
+    with pytest.raises(ConfigError, match="rotor must be"):
+        parse_fault("motor_failure:4:1")
+    with pytest.raises(ConfigError, match="fraction"):
+        parse_fault("motor_degradation:0:1.5:1")
+
+
+def test_a_stopped_rotor_is_classified_motor_failure_and_a_weak_one_flies_on():
+    from quadrecover import sim
+    from quadrecover.campaign.spec import run_seed
+
+    sc = throw_for_index("outdoor", 0, 1)
+    stopped = sim.run_throw(
+        with_faults(sc, ["motor_failure:0:3"]), seed=run_seed(0, 1), vo="none", duration=6.0
+    )
+    assert not stopped.recovered and stopped.failure_class == "motor_failure"
+    weak = sim.run_throw(
+        with_faults(sc, ["motor_degradation:0:0.3:3"]), seed=run_seed(0, 1), vo="none", duration=6.0
+    )
+    assert weak.recovered  # 30 % of one rotor: the integral and the thrust estimate carry it

@@ -194,3 +194,18 @@ def test_a_gust_pushes_the_vehicle_only_while_it_blows(vehicle):
     c = fly(gusty, 1500)
     assert 0.0 < c.v_W[1] < b.v_W[1]
     np.testing.assert_allclose(a.v_W, 0.0, atol=1e-9)
+
+
+def test_a_rotor_fault_scales_that_rotors_thrust_per_command_only(vehicle):
+    from quadrecover.world import dynamics as dyn
+
+    w = World(throw_for_index("outdoor", 0, 0), vehicle, default_sensors(), np.random.default_rng(0))
+    before = w._kv[dyn.K_GAIN : dyn.K_GAIN + 4].copy()
+    w.scale_rotor_thrust(2, 0.7)
+    after = w._kv[dyn.K_GAIN : dyn.K_GAIN + 4]
+    assert after[2] == pytest.approx(0.7 * before[2]) and np.array_equal(
+        np.delete(after, 2), np.delete(before, 2)
+    )
+    for bad in ((4, 0.5), (0, 1.5), (0, -0.1)):
+        with pytest.raises(ValueError):
+            w.scale_rotor_thrust(*bad)

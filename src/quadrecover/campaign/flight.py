@@ -35,12 +35,15 @@ def scenario_for(spec: CampaignSpec, index: int):
 
 
 def world_for(spec: CampaignSpec, index: int):
-    """The true world of throw ``index`` (``world.spec.WorldSpec``): the campaign's --world-set
-    overrides, then its spread drawn from the throw's seed."""
+    """The true world of throw ``index`` (``world.spec.WorldSpec``): its world faults (wind,
+    gust, link delay), the campaign's --world-set overrides, then its spread drawn from the
+    throw's seed."""
+    from ..world.faults import world_overrides_for
     from ..world.spec import spread_seed, world_spec
 
+    overrides = {**world_overrides_for(scenario_for(spec, index)), **(spec.world_overrides or {})}
     return world_spec(
-        spec.world_overrides or None,
+        overrides or None,
         spec.vehicle_spread,
         spread_seed(run_seed(spec.seed, index)),
         spec.envelope,

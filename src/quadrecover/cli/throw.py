@@ -123,6 +123,7 @@ def run(args) -> int:
                 scenario = with_faults(scenario, args.faults)
             except ConfigError as exc:
                 raise UserError(f"--faults: {exc}") from None
+        from ..world.faults import world_overrides_for
         from ..world.spec import spread_seed, world_spec
 
         seed = throw_seed(master_seed, index)
@@ -134,7 +135,12 @@ def run(args) -> int:
             "controller": args.controller,
             "duration": fitting_duration(args.faults or (), vision, args.duration, 10.0),
             "config_overrides": overrides or None,
-            "world": world_spec(world_overrides_of(args), spread, spread_seed(seed), envelope),
+            "world": world_spec(
+                {**world_overrides_for(scenario), **(world_overrides_of(args) or {})} or None,
+                spread,
+                spread_seed(seed),
+                envelope,
+            ),
         }
         label = f"{envelope} #{index} (master seed {master_seed})"
     vo = settings["vo"]

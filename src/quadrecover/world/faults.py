@@ -31,6 +31,27 @@ Sensor faults change what the stack receives, not the world (``SensorFaults``):
 ``range_dropout[:start:duration]``
     no range samples for ``duration`` (default 2.0 s, 0.5 s: in stage 3).
 
+Two faults change the vehicle in flight (``motor_faults``, the world's truth only):
+
+``motor_degradation[:rotor:fraction:start]``
+    rotor ``rotor`` (0-3, the mixer's order) loses ``fraction`` of its thrust from ``start``
+    s after release on (default rotor 0, 0.3, 5.0 s: in stage 5).
+``motor_failure[:rotor:start]``
+    rotor ``rotor`` stops at ``start`` (default 0, 5.0 s). The stack is not built to fly on
+    three rotors; a throw with it is classified ``motor_failure`` (not a failure of recovery).
+
+Three faults change the world's truth instead (``world_overrides_for``, as ``--world-set``
+would; a ``--world-set`` of the same key wins):
+
+``wind[:speed:azimuth]``
+    a steady wind of ``speed`` m/s blowing towards ``azimuth`` degrees from world x towards y
+    (default 3.0 m/s, 0°).
+``gust[:peak:azimuth:start:duration]``
+    a (1 − cos) gust of ``peak`` m/s towards ``azimuth`` degrees from ``start`` s after release
+    for ``duration`` s (default 3.0 m/s, 0°, 3.0 s, 1.0 s).
+``link_delay[:ms]``
+    the on-board command reaches the motors ``ms`` milliseconds later (default 20 ms).
+
 Two faults are flights that make vision fail on purpose; the simulator sends their
 ground-station command (``scheduled_commands``) at ``start`` s after release:
 
@@ -70,8 +91,14 @@ FAULTS = {
     "imu_dropout": (0.1, 0.05),
     "imu_bias_step": (2.0, 0.05),
     "range_dropout": (2.0, 0.5),
+    "wind": (3.0, 0.0),
+    "gust": (3.0, 0.0, 3.0, 1.0),
+    "link_delay": (20.0,),
+    "motor_degradation": (0.0, 0.3, 5.0),
+    "motor_failure": (0.0, 5.0),
 }
 SIGNED = {"flip", "pitch_flip", "imu_spike", "imu_time_glitch", "imu_clock_jump", "imu_bias_step"}
+AZIMUTH = {"wind": 1, "gust": 1}  # argument index of an azimuth (degrees, any sign)
 IMU_FAULTS = ("imu_spike", "imu_time_glitch", "imu_clock_jump", "imu_dropout", "imu_bias_step")
 FLIP_AXES = {"flip": "roll", "pitch_flip": "pitch"}  # flip faults -> FlipCommand axis
 
@@ -92,10 +119,16 @@ def parse_fault(text: str) -> tuple[str, tuple[float, ...]]:
     if not all(math.isfinite(v) for v in values):
         raise ConfigError(f"fault {text!r}: arguments must be finite")
     unsigned = values[:1] if name in SIGNED else values  # a direction or offset may be negative
+    if name in AZIMUTH:
+        unsigned = tuple(v for i, v in enumerate(values) if i != AZIMUTH[name])
     if any(v < 0 for v in unsigned):
         raise ConfigError(f"fault {text!r}: arguments must be >= 0")
     if flip and values[1] not in (1.0, -1.0):
         raise ConfigError(f"fault {text!r}: the flip direction must be 1 or -1")
+    if name in ("motor_degradation", "motor_failure") and values[0] not in (0.0, 1.0, 2.0, 3.0):
+        raise ConfigError(f"fault {text!r}: the rotor must be 0, 1, 2 or 3")
+    if name == "motor_degradation" and values[1] > 1.0:
+        raise ConfigError(f"fault {text!r}: the thrust fraction lost must be in [0, 1]")
     if name == "textureless_patch" and (values[2] <= 0 or values[3] <= 0):
         raise ConfigError(f"fault {text!r}: patch cover and width must be > 0")
     return name, values
@@ -131,6 +164,37 @@ def rangefinder_params(scenario, base):
     return out
 
 
+def motor_faults(scenario) -> list[tuple[float, int, float]]:
+    """(sim time, rotor, thrust factor) of the scenario's motor faults, in time order."""
+    out = []
+    for f in getattr(scenario, "faults", ()):
+        name, v = parse_fault(f)
+        if name == "motor_degradation":
+            out.append((float(scenario.t_release) + v[2], int(v[0]), 1.0 - v[1]))
+        elif name == "motor_failure":
+            out.append((float(scenario.t_release) + v[1], int(v[0]), 0.0))
+    return sorted(out)
+
+
+def world_overrides_for(scenario) -> dict:
+    """The ``--world-set`` overrides of the scenario's world faults (wind, gust, link_delay)."""
+    out: dict = {}
+    for f in getattr(scenario, "faults", ()):
+        name, v = parse_fault(f)
+        if name in ("wind", "gust"):
+            az = math.radians(v[1])
+            w = [v[0] * math.cos(az), v[0] * math.sin(az), 0.0]
+            if name == "wind":
+                out["wind.mean_W"] = w
+            else:
+                out["wind.gust_W"] = w
+                out["wind.gust_start"] = float(scenario.t_release) + v[2]
+                out["wind.gust_duration"] = v[3]
+        elif name == "link_delay":
+            out["link.latency"] = v[0] * 1e-3
+    return out
+
+
 # s after a fault's end until the stack has recovered from it (assumptions from the measured
 # re-initialisations: README, median trigger-to-lock 1.4 s): vision runs re-lock, stage-3
 # runs return to stage 3
@@ -146,6 +210,10 @@ def fault_end(name: str, v: tuple[float, ...]) -> float:
         return v[0] + v[1]
     if name in FLIP_AXES:
         return v[0] + FLIP_TIME
+    if name == "gust":
+        return v[2] + v[3]
+    if name == "motor_degradation":
+        return v[2]
     if name in IMU_FAULTS:
         return v[0]
     return 0.0

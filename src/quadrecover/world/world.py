@@ -427,6 +427,13 @@ class World:
         # the IMU first, then the range sensor: the order the Python loop reads them
         self._compilable = not self._gusty and i == 1 and c[W.imu] == 0.0 and c[W.range] == 1.0
 
+    def scale_rotor_thrust(self, rotor: int, factor: float) -> None:
+        """From now on rotor ``rotor`` (0-3) gives ``factor`` times its thrust per command (a
+        motor fault, world/faults.py; 0 stops it). The world's truth only."""
+        if not 0 <= rotor < 4 or not 0.0 <= factor <= 1.0:
+            raise ValueError(f"rotor must be 0-3 and factor in [0, 1], got {rotor}, {factor}")
+        self._kv[dyn.K_GAIN + rotor] *= factor
+
     def refill(self) -> None:
         """Draw the next block of random numbers of a compiled sensor whose block is used up."""
         c = self._clock
