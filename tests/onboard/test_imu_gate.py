@@ -117,3 +117,24 @@ def test_a_gap_is_accepted_and_logged():
     feed(st, t + 0.05, 10)  # 50 ms without samples: integrated, logged
     assert counts(st)["gap"] == 1 and counts(st)["time-stamp glitch"] == 0
     assert "ms between samples" in events(st, "imu_gap")[0][2]
+
+
+@pytest.mark.parametrize("sensor", ["range", "image"])
+def test_range_and_frame_stamps_that_are_not_finite_or_go_back_are_dropped(sensor):
+    from types import SimpleNamespace
+
+    from quadrecover.messages import RangeSample
+
+    st = stack()
+    feed(st, 0.0, 10)
+    send = st.update_range if sensor == "range" else st.update_image
+
+    def sample(t):
+        return RangeSample(t, 1.0) if sensor == "range" else SimpleNamespace(t=t, image=None)
+
+    for t in (0.01, 0.02, 0.015, math.nan, 0.02, 0.03):  # three bad: back, NaN, repeated
+        send(sample(t))
+    key = "n_range_stamp_dropped" if sensor == "range" else "n_frame_stamp_dropped"
+    assert st.telemetry()[key] == 3
+    logged = events(st, f"{sensor}_dropped")
+    assert len(logged) == 1 and "3 so far" not in logged[0][2]  # text once per period, counts complete

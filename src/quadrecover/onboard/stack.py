@@ -368,6 +368,29 @@ class OnboardStack:
         self._flip: Flip | None = None  # a commanded flip in progress
         self._push = None  # (stage-3 entry time, number) of the last parallax push
         self._n_errors = 0
+        # range readings and camera frames whose stamp is not finite or not after the last one
+        # of their sensor: dropped, counted, logged at most once per gate_log_period
+        self._stamp = {"range": NAN, "image": NAN}
+        self._n_bad_stamp = {"range": 0, "image": 0}
+        self._t_logged = {"range": NAN, "image": NAN}
+
+    def _stamp_ok(self, sensor: str, t) -> bool:
+        """Whether a ``sensor`` sample stamped ``t`` may be used (see ``reset``)."""
+        try:
+            t = float(t)
+        except (TypeError, ValueError):
+            t = NAN
+        last = self._stamp[sensor]
+        if math.isfinite(t) and not t <= last:
+            self._stamp[sensor] = t
+            return True
+        self._n_bad_stamp[sensor] += 1
+        now, logged = self.t, self._t_logged[sensor]
+        if not now - logged < self.config.stack.gate_log_period:
+            self._t_logged[sensor] = now
+            n = self._n_bad_stamp[sensor]
+            self._event(now, f"{sensor}_dropped", f"time stamp {t!r} not after {last!r} ({n} so far)")
+        return False
 
     @property
     def t(self) -> float:
@@ -472,6 +495,8 @@ class OnboardStack:
 
     def update_range(self, sample: RangeSample) -> None:
         """Range reading along body −z: height-filter update (28), or its start (tick.range_tick)."""
+        if not self._stamp_ok("range", getattr(sample, "t", NAN)):
+            return
         try:
             code = tk.range_tick(self.kernel, float(sample.t), float(sample.distance))
             if code == tk.RANGE_STARTED:
@@ -485,6 +510,8 @@ class OnboardStack:
 
     def update_image(self, frame: ImageFrame) -> None:
         """Camera frame: to the visual-inertial estimate in stages 3–5, with the height hint."""
+        if not self._stamp_ok("image", getattr(frame, "t", NAN)):
+            return
         if self.vision is None or self.supervisor.stage_index < 3:
             return
         try:
@@ -713,7 +740,7 @@ class OnboardStack:
         z_ref, vz_dead_reckoned, p_ref_x..z, psi_ref; vision_ready, vis_p_x..z, vis_v_x..z;
         a_des_x..z, c_des, omega_des_x..z, tau_x..z, f1..f4 (commanded, N), c_applied,
         rp_scale, yaw_scale (allocation saturation); thrust_gain (η); n_imu_dropped,
-        n_range_rejected.
+        n_range_rejected, n_range_stamp_dropped, n_frame_stamp_dropped.
         """
         sup = self.supervisor
         S = self._S.tolist()  # layout tick.S_*
@@ -786,4 +813,6 @@ class OnboardStack:
             "thrust_gain": float(self._thr[T_ETA]),
             "n_imu_dropped": S[tk.S_N_BAD_IMU],
             "n_range_rejected": S[tk.S_N_BAD_RANGE],
+            "n_range_stamp_dropped": float(self._n_bad_stamp["range"]),
+            "n_frame_stamp_dropped": float(self._n_bad_stamp["image"]),
         }
