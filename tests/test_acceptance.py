@@ -183,3 +183,41 @@ def test_blackout_after_lock_reinitialises_and_relocks(tmp_path):
     summary = df[["idx", "outcome", "failure_class", "m_n_locks"]].to_string()
     assert locked_before >= 45, summary
     assert relocked >= 45, summary
+
+
+def _nominal(section_key: str):
+    from quadrecover.world.spec import nominal_data
+
+    section, key = section_key.split(".")
+    return nominal_data()[section][key]
+
+
+@pytest.mark.parametrize(
+    "what, world_set, at_least",
+    [
+        # issue 16: thrust/weight falls from 2.2 to 1.8; the stack still believes the nominal mass
+        ("mass x1.2", lambda: {"vehicle.mass": 1.2 * _nominal("vehicle.mass")}, 96),
+        # issue 16: the launch detector's lever arm is 10 mm off the IMU's true one
+        (
+            "lever arm +10 mm",
+            lambda: {
+                "imu.lever_arm_B": [_nominal("imu.lever_arm_B")[0] + 0.01, *_nominal("imu.lever_arm_B")[1:]]
+            },
+            98,
+        ),
+    ],
+)
+def test_a_vehicle_the_stack_does_not_know_exactly(tmp_path, what, world_set, at_least):
+    """Acceptance seed 10 (issue 16's tuning seeds were 0-2): 100 outdoor throws without vision
+    in a world that differs from the stack's belief."""
+    df = fly(
+        tmp_path / "c",
+        envelope="outdoor",
+        throws=100,
+        seed=10,
+        vo="none",
+        duration=6.0,
+        world_overrides=world_set(),
+    )
+    assert df.success.sum() >= at_least, f"{what}:\n{_failures(df)}"
+    assert df.m_launch_latency.median() <= 0.06, df.m_launch_latency.describe()

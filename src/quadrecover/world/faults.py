@@ -195,10 +195,11 @@ def world_overrides_for(scenario) -> dict:
     return out
 
 
-# s after a fault's end until the stack has recovered from it (assumptions from the measured
-# re-initialisations: README, median trigger-to-lock 1.4 s): vision runs re-lock, stage-3
-# runs return to stage 3
-RECOVERY_TIME = {"vision": 3.0, "height": 1.0}
+# s after a fault's end until the stack has recovered from it: vision runs re-lock (the p90
+# of the measured trigger-to-lock times, README: 3.6 s after a flip, 5.9 s after the patch;
+# 3 s left 4 of 30 indoor blackout throws without a complete hold), stage-3 runs return to
+# stage 3 (assumption)
+RECOVERY_TIME = {"vision": 5.0, "height": 1.0}
 FLIP_TIME = 1.0  # s, a commanded flip's manoeuvre (mission.yaml's flip takes well under this)
 
 
