@@ -81,4 +81,4 @@ def test_the_default_duration_is_lengthened_to_fit_the_faults():
     assert fitting_duration(("camera_blackout",), True, None, 10.0) == 4.5 + RECOVERY_TIME["vision"] + hold
     assert fitting_duration((), True, None, 10.0) == 10.0
     assert fitting_duration(("imu_spike",), False, None, 10.0) == 10.0  # fits already
-    assert fitting_duration(("camera_blackout",), True, 12.0, 10.0) == 12.0
+    assert fitting_duration(("camera_blackout",), True, 13.0, 10.0) == 13.0  # given, and long enough
