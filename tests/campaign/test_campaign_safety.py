@@ -144,3 +144,12 @@ def test_workers_die_with_a_sigkilled_parent(tmp_path):
     for w in left:  # do not leave them behind even when the test fails
         os.kill(w, signal.SIGKILL)
     assert not left, f"workers {left} outlived their parent by 5 s"
+
+
+def test_an_unreadable_lock_is_refused_not_taken_over(tmp_path):
+    out = tmp_path / "c"
+    out.mkdir()
+    (out / LOCK_FILE).write_text("")  # another writer between creating and filling it
+    with pytest.raises(ConfigError, match="cannot be read"):
+        run_campaign(SPEC, out, fly=FakeFlight(SPEC), progress=False)
+    assert (out / LOCK_FILE).exists()

@@ -47,7 +47,8 @@ LOCK_FILE = "campaign.lock"
 class CampaignLock:
     """One writer per campaign folder: ``campaign.lock`` holds the writer's pid, host and
     start time, created exclusively; a second writer is refused with who holds it. A lock
-    left by a process that is gone (same host, pid not running) is stale and taken over."""
+    left by a process that is gone (same host, pid not running) is stale and taken over; an
+    unreadable one is refused (it may be another writer's, being written)."""
 
     def __init__(self, out_dir: Path):
         self.path = Path(out_dir) / LOCK_FILE
@@ -69,13 +70,17 @@ class CampaignLock:
                 fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
             except FileExistsError:
                 holder = self._holder()
-                if holder is not None and not self._stale(holder):
+                if holder is None:  # being written by another writer right now, or damaged
+                    raise ConfigError(
+                        f"{self.path} exists but cannot be read; delete it if no campaign runs here"
+                    ) from None
+                if not self._stale(holder):
                     raise ConfigError(
                         f"{self.path.parent} is in use by pid {holder.get('pid')} on "
                         f"{holder.get('host')} since {holder.get('started')} ({LOCK_FILE}); "
                         "wait for it, or delete the lock if that process is gone"
                     ) from None
-                self.path.unlink(missing_ok=True)  # stale or unreadable: take it over
+                self.path.unlink(missing_ok=True)  # its writer is gone: take it over
                 continue
             with os.fdopen(fd, "w") as f:
                 json.dump(me, f)
