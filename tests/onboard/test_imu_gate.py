@@ -138,3 +138,14 @@ def test_range_and_frame_stamps_that_are_not_finite_or_go_back_are_dropped(senso
     assert st.telemetry()[key] == 3
     logged = events(st, f"{sensor}_dropped")
     assert len(logged) == 1 and "3 so far" not in logged[0][2]  # text once per period, counts complete
+
+
+def test_a_range_clock_set_back_is_accepted_after_three_samples():
+    from quadrecover.messages import RangeSample
+
+    st = stack()
+    feed(st, 0.0, 10)
+    for t in (5.0, 5.005, 1.0, 1.005, 1.010, 1.015):  # the range clock jumps back 4 s and stays
+        st.update_range(RangeSample(t, 1.0))
+    assert st.telemetry()["n_range_stamp_dropped"] == 2  # 1.0 and 1.005; 1.010 re-bases
+    assert len(events(st, "range_clock_reset")) == 1

@@ -369,9 +369,11 @@ class OnboardStack:
         self._push = None  # (stage-3 entry time, number) of the last parallax push
         self._n_errors = 0
         # range readings and camera frames whose stamp is not finite or not after the last one
-        # of their sensor: dropped, counted, logged at most once per gate_log_period
+        # of their sensor: dropped, counted, logged at most once per gate_log_period; a third
+        # finite one in a row is the sensor's clock set back, and accepted from there
         self._stamp = {"range": NAN, "image": NAN}
         self._n_bad_stamp = {"range": 0, "image": 0}
+        self._bad_in_row = {"range": 0, "image": 0}
         self._t_logged = {"range": NAN, "image": NAN}
 
     def _stamp_ok(self, sensor: str, t) -> bool:
@@ -382,8 +384,14 @@ class OnboardStack:
             t = NAN
         last = self._stamp[sensor]
         if math.isfinite(t) and not t <= last:
-            self._stamp[sensor] = t
+            self._stamp[sensor], self._bad_in_row[sensor] = t, 0
             return True
+        if math.isfinite(t):
+            self._bad_in_row[sensor] += 1
+            if self._bad_in_row[sensor] >= 3:  # three in a row: the sensor's clock went back
+                self._stamp[sensor], self._bad_in_row[sensor] = t, 0
+                self._event(self.t, f"{sensor}_clock_reset", f"stamps went back from {last!r} to {t!r}")
+                return True
         self._n_bad_stamp[sensor] += 1
         now, logged = self.t, self._t_logged[sensor]
         if not now - logged < self.config.stack.gate_log_period:
