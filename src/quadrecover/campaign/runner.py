@@ -9,8 +9,12 @@ so an interrupted campaign (Ctrl-C, kill, crash) keeps every stored throw.
 
 from __future__ import annotations
 
+import json
+import os
+import socket
 import time
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 
 from ..config import ConfigError
@@ -55,11 +59,6 @@ class CampaignLock:
         self._mine = False
 
     def __enter__(self) -> CampaignLock:
-        import json
-        import os
-        import socket
-        from datetime import UTC, datetime
-
         me = {
             "pid": os.getpid(),
             "host": socket.gethostname(),
@@ -89,8 +88,6 @@ class CampaignLock:
         raise ConfigError(f"{self.path}: could not take the campaign lock")
 
     def _holder(self) -> dict | None:
-        import json
-
         try:
             d = json.loads(self.path.read_text())
             return d if isinstance(d, dict) else None
@@ -99,9 +96,6 @@ class CampaignLock:
 
     @staticmethod
     def _stale(holder: dict) -> bool:
-        import os
-        import socket
-
         if holder.get("host") != socket.gethostname():
             return False  # another machine's process: cannot be checked from here
         try:
@@ -175,51 +169,47 @@ def run_campaign(
         raise ConfigError(f"--out {out_dir} is a file, not a folder")
     out_dir.mkdir(parents=True, exist_ok=True)
     with CampaignLock(out_dir):
-        return _run_locked(
-            spec, out_dir, workers, scheduler, resume, fly, progress, retry_errors, allow_code_change
+        prepare(spec, out_dir, resume, allow_code_change)
+        if resume:
+            spec = read_spec(out_dir) if read_spec(out_dir).throws > spec.throws else spec
+        fly = ThrowFlight(spec) if fly is None else fly
+        store = ResultStore.in_dir(out_dir)
+        if retry_errors:
+            store.delete_errors()
+        done = store.done_indices()
+        pending = [i for i in range(spec.throws) if i not in done]
+        executor = make_executor(workers, scheduler)
+        n_workers = getattr(executor, "workers", 1)
+        start = time.perf_counter()
+        flown = 0
+        bar = _Progress(spec.throws, len(done), store.count_success(), enabled=progress)
+        try:
+            with bar:
+                for row in executor.run(fly, pending):
+                    store.append(row)
+                    flown += 1
+                    bar.advance(int(row.get("success", 0) or 0))
+            missing = set(pending) - store.done_indices()
+            if missing:  # an executor that silently dropped a throw is a bug, not a result
+                raise RuntimeError(
+                    f"executor returned no row for {len(missing)} throw(s), e.g. {min(missing)}"
+                )
+        finally:
+            executor.close()
+            stored, successes = store.count(), store.count_success()
+            store.close()
+        wall = time.perf_counter() - start
+        return CampaignRun(
+            out_dir=out_dir,
+            spec=spec,
+            executor=executor.name,
+            workers=n_workers,
+            flown=flown,
+            stored=stored,
+            successes=successes,
+            wall_s=wall,
+            throws_per_minute=60.0 * flown / wall if wall > 0 else float("nan"),
         )
-
-
-def _run_locked(spec, out_dir, workers, scheduler, resume, fly, progress, retry_errors, allow_code_change):
-    prepare(spec, out_dir, resume, allow_code_change)
-    if resume:
-        spec = read_spec(out_dir) if read_spec(out_dir).throws > spec.throws else spec
-    fly = ThrowFlight(spec) if fly is None else fly
-    store = ResultStore.in_dir(out_dir)
-    if retry_errors:
-        store.delete_errors()
-    done = store.done_indices()
-    pending = [i for i in range(spec.throws) if i not in done]
-    executor = make_executor(workers, scheduler)
-    n_workers = getattr(executor, "workers", 1)
-    start = time.perf_counter()
-    flown = 0
-    bar = _Progress(spec.throws, len(done), store.count_success(), enabled=progress)
-    try:
-        with bar:
-            for row in executor.run(fly, pending):
-                store.append(row)
-                flown += 1
-                bar.advance(int(row.get("success", 0) or 0))
-        missing = set(pending) - store.done_indices()
-        if missing:  # an executor that silently dropped a throw is a bug, not a result
-            raise RuntimeError(f"executor returned no row for {len(missing)} throw(s), e.g. {min(missing)}")
-    finally:
-        executor.close()
-        stored, successes = store.count(), store.count_success()
-        store.close()
-    wall = time.perf_counter() - start
-    return CampaignRun(
-        out_dir=out_dir,
-        spec=spec,
-        executor=executor.name,
-        workers=n_workers,
-        flown=flown,
-        stored=stored,
-        successes=successes,
-        wall_s=wall,
-        throws_per_minute=60.0 * flown / wall if wall > 0 else float("nan"),
-    )
 
 
 class _Progress:

@@ -17,26 +17,23 @@ class UserError(Exception):
     """An error caused by the user's input (bad file, bad option): one line, exit 1."""
 
 
-def seed_int(text: str) -> int:
-    """argparse type of a seed: an integer in [0, 2^63) (numpy's seeds are non-negative)."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if not 0 <= v < 2**63:
-        raise argparse.ArgumentTypeError(f"must be in [0, 2^63), got {v}")
-    return v
+def _int_in(lo: int, hi: int | None, what: str):
+    """An argparse type: an integer in [lo, hi) (hi None: no upper bound)."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if v < lo or (hi is not None and v >= hi):
+            raise argparse.ArgumentTypeError(f"must be {what}, got {v}")
+        return v
+
+    return parse
 
 
-def index_int(text: str) -> int:
-    """argparse type of a throw index: an integer >= 0."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
-    return v
+seed_int = _int_in(0, 2**63, "in [0, 2^63)")  # a seed (numpy's seeds are non-negative)
+index_int = _int_in(0, None, ">= 0")  # a throw index
 
 
 def build_parser() -> argparse.ArgumentParser:

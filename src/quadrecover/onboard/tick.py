@@ -354,18 +354,19 @@ def _gate(sk, t, gx, gy, gz, ax, ay, az):
     sample would have come one step after the last accepted one: the estimators never
     integrate across the jump. Accepted steps longer than ``KS_GAP`` are logged as gaps."""
     S, ks = sk.S, sk.ks
-    t_log = S[S_T] if S[S_T] == S[S_T] else 0.0  # a stamp for the log when t is unusable
+    t_last = S[S_T]
     chk = gx + gy + gz + ax + ay + az + t
-    if not chk - chk == 0.0:
-        _gate_log(sk, IMU_NONFINITE, t_log, t)
+    if not chk - chk == 0.0:  # logged at the last good stamp: t itself may be unusable
+        _gate_log(sk, IMU_NONFINITE, t_last if t_last == t_last else 0.0, t)
         return GATE_DROPPED, t
     gm, am = ks[KS_GYRO_MAX], ks[KS_ACC_MAX]
     worst_g = max(abs(gx), abs(gy), abs(gz))
     worst_a = max(abs(ax), abs(ay), abs(az))
     if worst_g > gm or worst_a > am:
-        _gate_log(sk, IMU_FULL_SCALE, t_log, worst_g if worst_g > gm else worst_a)
+        _gate_log(
+            sk, IMU_FULL_SCALE, t_last if t_last == t_last else 0.0, worst_g if worst_g > gm else worst_a
+        )
         return GATE_DROPPED, t
-    t_last = S[S_T]
     tm = t + S[S_T_OFFSET]
     if not t_last == t_last:  # the first sample
         return GATE_TICK, tm
