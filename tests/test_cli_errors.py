@@ -30,13 +30,13 @@ def test_throw_out_on_a_file_is_one_line(tmp_path, capsys):
     f = tmp_path / "file"
     f.write_text("x")
     for out in (f, f / "under"):
-        assert main(["throw", "--vo", "none", "--duration", "0.1", "--out", str(out)]) == 1
+        assert main(["throw", "--vo", "none", "--duration", "0.1", "--out", str(out)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "error" in err[0] and str(f) in err[0]
 
 
 def test_bench_json_on_a_folder_is_refused_before_running(tmp_path, capsys):
-    assert main(["bench", "--json", str(tmp_path)]) == 1
+    assert main(["bench", "--json", str(tmp_path)]) == 2
     assert "--json" in capsys.readouterr().err
 
 
@@ -67,7 +67,7 @@ def test_a_duration_too_short_to_judge_after_the_faults_is_refused(tmp_path, cap
     run ended before a 3 s hold fitted after the blackout."""
     out = tmp_path / "c"
     argv = ["campaign", "--throws", "1", "--vo", "own", "--faults", "camera_blackout", "--out", str(out)]
-    assert main([*argv, "--duration", "8"]) == 1
+    assert main([*argv, "--duration", "8"]) == 2
     assert "too short to judge" in capsys.readouterr().err and not out.exists()
 
 

@@ -360,7 +360,7 @@ def run_throw(
     # the compiled loop may take over whenever the world and the stack allow (_flies_compiled)
     sensor_faults = SensorFaults.of(scenario)  # what the stack receives, not the world
     motors = deque(motor_faults(scenario))  # (sim time, rotor, thrust factor): the world's truth
-    rotor_stopped = False
+    t_rotor_stopped = math.nan  # sim time the first rotor stopped (world's truth)
     may_compile = not (record or camera is not None or sensor_faults or motors) and final_stage == 3
 
     rows: list[dict[str, float]] = []
@@ -391,7 +391,8 @@ def run_throw(
         while motors and motors[0][0] <= t + 1e-12:
             _, rotor, factor = motors.popleft()
             world.scale_rotor_thrust(rotor, factor)
-            rotor_stopped = rotor_stopped or factor == 0.0
+            if factor == 0.0 and not t_rotor_stopped == t_rotor_stopped:
+                t_rotor_stopped = t
         # truth at sensor times only (500 Hz): enough for peaks and the hold monitor
         truth = world.truth
         while commands and commands[0][0] <= t + 1e-12:
@@ -482,6 +483,12 @@ def run_throw(
     t_lock = t_stage.get(5)
     metrics["t_lock"] = (t_lock - t_release) if t_lock is not None else math.nan
 
+    # a rotor the stack detected as stopped (onboard/estimation/rotor_health.py)
+    failed = getattr(stack, "rotor_failed", None)
+    metrics["rotor_failed"] = float(failed[0]) if failed else math.nan
+    metrics["t_rotor_failed"] = failed[1] - t_release if failed else math.nan
+    metrics["rotor_failure_latency"] = failed[1] - t_rotor_stopped if failed else math.nan
+    rotor_stopped = t_rotor_stopped == t_rotor_stopped
     outcome, failure = _classify(monitor, t_end, t_stage, t_touch, nan_seen, error)
     if rotor_stopped and outcome is not Outcome.RECOVERED:
         failure = "motor_failure"  # a fault the stack is not built for, not a failure of recovery

@@ -55,11 +55,11 @@ def test_idle_time_keeps_the_rotors_at_idle_first():
 def test_cli_names_what_is_missing(tmp_path, capsys):
     from quadrecover.cli.main import main
 
-    assert main(["best-flight"]) == 1
+    assert main(["best-flight"]) == 2
     assert "--index" in capsys.readouterr().err
-    assert main(["best-flight", "--campaign", str(tmp_path)]) == 1
+    assert main(["best-flight", "--campaign", str(tmp_path)]) == 2
     assert "campaign.json" in capsys.readouterr().err
-    assert main(["best-flight", "--index", "3", "--workers", "0"]) == 1
+    assert main(["best-flight", "--index", "3", "--workers", "0"]) == 2
     assert "--workers" in capsys.readouterr().err
 
 

@@ -98,7 +98,7 @@ def test_report_verb_prints_the_summary(campaigns, capsys):
 
 
 def test_report_verb_on_a_non_campaign_is_one_line_error(tmp_path, capsys):
-    assert main(["report", str(tmp_path)]) == 1
+    assert main(["report", str(tmp_path)]) == 2
     assert "not a campaign directory" in capsys.readouterr().err
 
 

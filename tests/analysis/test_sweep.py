@@ -38,8 +38,8 @@ def test_a_sweep_flies_the_same_throws_per_value_and_writes_its_table_and_plot(t
         "world_overrides"
     ] == {"vehicle.mass": 0.516}
     # a second sweep in the same folder needs --resume, and then the same sweep
-    assert main([*SWEEP, "--factors", "1,1.2", "--out", str(out)]) == 1
-    assert main([*SWEEP, "--factors", "1,1.3", "--out", str(out), "--resume"]) == 1
+    assert main([*SWEEP, "--factors", "1,1.2", "--out", str(out)]) == 2
+    assert main([*SWEEP, "--factors", "1,1.3", "--out", str(out), "--resume"]) == 2
     assert main([*SWEEP, "--factors", "1,1.2", "--out", str(out), "--resume"]) == 0
     # another sweep drawn beside it; a folder without a sweep.csv is refused
     other = tmp_path / "other"
@@ -51,18 +51,18 @@ def test_a_sweep_flies_the_same_throws_per_value_and_writes_its_table_and_plot(t
     )
     assert (out / "sweep.png").stat().st_size != size
     assert (
-        main([*SWEEP, "--factors", "1,1.2", "--out", str(out), "--resume", "--compare", str(tmp_path)]) == 1
+        main([*SWEEP, "--factors", "1,1.2", "--out", str(out), "--resume", "--compare", str(tmp_path)]) == 2
     )
 
 
 def test_a_sweep_refuses_an_unknown_parameter_or_a_bad_value_by_name(tmp_path, capsys):
     assert (
         main(["sweep", "--param", "vehicle.wings", "--values", "2", "--throws", "1", "--out", str(tmp_path)])
-        == 1
+        == 2
     )
     assert "vehicle.wings" in capsys.readouterr().err
     assert (
         main(["sweep", "--param", "vehicle.mass", "--values", "-1", "--throws", "1", "--out", str(tmp_path)])
-        == 1
+        == 2
     )
     assert "mass" in capsys.readouterr().err

@@ -106,7 +106,7 @@ def test_a_bad_fault_on_the_command_line_is_one_line_and_writes_nothing(tmp_path
     from quadrecover.cli.main import main
 
     out = tmp_path / "c"
-    assert main(["campaign", "--throws", "2", "--vo", "none", "--out", str(out), "--faults", "gremlins"]) == 1
+    assert main(["campaign", "--throws", "2", "--vo", "none", "--out", str(out), "--faults", "gremlins"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "unknown fault 'gremlins'" in err[0]
     assert not out.exists()

@@ -58,7 +58,7 @@ def test_an_unknown_preset_is_refused_by_name(capsys):
 
     with pytest.raises(ConfigError, match="paper"):
         preset_overrides("gentle")
-    assert main(["throw", "--preset", "gentle", "--vo", "none", "--duration", "1"]) == 1
+    assert main(["throw", "--preset", "gentle", "--vo", "none", "--duration", "1"]) == 2
     assert "unknown preset 'gentle'" in capsys.readouterr().err
 
 

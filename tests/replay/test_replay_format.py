@@ -48,7 +48,7 @@ def test_missing_column_names_the_column(tmp_path, capsys):
         ",".join(r.split(",")[:6] + r.split(",")[7:]) for r in synthetic_rows()
     ]
     code, _, err = run_cli(capsys, write(tmp_path, lines))
-    assert code == 1
+    assert code == 2
     assert "missing column(s) 'acc_z'" in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
 
@@ -63,7 +63,7 @@ def test_nan_imu_row_names_row_and_column(tmp_path, capsys):
     rows[77] = ",".join(parts)
     path = write(tmp_path, [HEADER] + rows)
     code, _, err = run_cli(capsys, path)
-    assert code == 1
+    assert code == 2
     assert "data row 42 (file line 43), column 'gyro_y' is empty or NaN" in err
     assert "2 row(s)" in err
     # with --allow-nan the rows reach the on-board code, which skips and counts them
@@ -84,7 +84,7 @@ def test_non_monotonic_time_names_the_row(tmp_path, capsys):
     parts[0] = rows[98].split(",")[0]
     rows[100] = ",".join(parts)
     code, _, err = run_cli(capsys, write(tmp_path, [HEADER] + rows))
-    assert code == 1
+    assert code == 2
     assert "data row 101 (file line 102), column 't'" in err and "strictly increasing" in err
 
 
@@ -104,11 +104,11 @@ def test_non_numeric_cell_and_bad_ground_truth_are_named(tmp_path):
 
 def test_empty_and_missing_files(tmp_path, capsys):
     code, _, err = run_cli(capsys, write(tmp_path, [""], "empty.csv"))
-    assert code == 1 and "cannot be read as CSV" in err
+    assert code == 2 and "cannot be read as CSV" in err
     code, _, err = run_cli(capsys, write(tmp_path, [HEADER, synthetic_rows()[0]], "short.csv"))
-    assert code == 1 and "at least 2 data rows" in err
+    assert code == 2 and "at least 2 data rows" in err
     code, _, err = run_cli(capsys, tmp_path / "nope.csv")
-    assert code == 1 and "no such file" in err
+    assert code == 2 and "no such file" in err
 
 
 def test_replay_writes_plots_metrics_and_runs_height_filter_on_range_column(tmp_path, capsys):
@@ -136,11 +136,11 @@ def test_replay_writes_plots_metrics_and_runs_height_filter_on_range_column(tmp_
 def test_unknown_reference_and_bad_lever_arm_are_user_errors(tmp_path, capsys):
     path = write(tmp_path, [HEADER] + synthetic_rows(), "x.csv")
     code, _, err = run_cli(capsys, path, "--references", "kalman", "--no-plots")
-    assert code == 1 and "unknown reference filter" in err
+    assert code == 2 and "unknown reference filter" in err
     code, _, err = run_cli(capsys, path, "--lever-arm", "fit", "--no-plots", "--references", "none")
-    assert code == 1 and "t_release_s" in err
+    assert code == 2 and "t_release_s" in err
     code, _, err = run_cli(capsys, path, "--lever-arm", "1,2", "--no-plots", "--references", "none")
-    assert code == 1 and "--lever-arm" in err
+    assert code == 2 and "--lever-arm" in err
 
 
 def test_gzip_log_reads_like_plain(tmp_path):
@@ -169,4 +169,4 @@ def test_replay_with_the_paper_preset_runs_the_estimators_as_written(tmp_path, c
     code, out, _ = run_cli(capsys, f, "--preset", "paper", "--json", "--no-plots", "--out", tmp_path / "r")
     assert code == 0 and json.loads(out)["attitude"]["ours"]
     code, _, err = run_cli(capsys, f, "--preset", "gentle", "--no-plots")
-    assert code == 1 and "unknown preset 'gentle'" in err and len(err.strip().splitlines()) == 1
+    assert code == 2 and "unknown preset 'gentle'" in err and len(err.strip().splitlines()) == 1

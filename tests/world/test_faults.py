@@ -1,5 +1,7 @@
 """Named throw faults and what they do to the camera and the range sensor."""
 
+import math
+
 import pytest
 
 from quadrecover.config import ConfigError
@@ -199,16 +201,30 @@ def test_motor_faults_are_scheduled_after_release_and_checked():
         parse_fault("motor_degradation:0:1.5:1")
 
 
-def test_a_stopped_rotor_is_classified_motor_failure_and_a_weak_one_flies_on():
+@pytest.mark.parametrize("rotor", [0, 1, 2, 3])
+def test_a_stopped_rotor_is_detected_on_board_within_a_tenth_of_a_second(rotor):
+    """Closed loop, outdoor seed 10 (the detector was tuned on seeds 0 and 1): the stack names
+    the stopped rotor within 0.1 s and logs it; the throw is classed motor_failure."""
+    from quadrecover import sim
+    from quadrecover.campaign.spec import run_seed
+
+    sc = throw_for_index("outdoor", 10, rotor)
+    stopped = sim.run_throw(
+        with_faults(sc, [f"motor_failure:{rotor}:3"]), seed=run_seed(10, rotor), vo="none", duration=6.0
+    )
+    assert not stopped.recovered and stopped.failure_class == "motor_failure"
+    assert stopped.metrics["rotor_failed"] == rotor
+    assert 0.0 < stopped.metrics["rotor_failure_latency"] <= 0.1
+    assert [e for e in stopped.events if e[1] == "rotor_failed" and f"rotor {rotor} stopped" in e[2]]
+
+
+def test_a_weak_rotor_flies_on_and_is_not_called_failed():
     from quadrecover import sim
     from quadrecover.campaign.spec import run_seed
 
     sc = throw_for_index("outdoor", 0, 1)
-    stopped = sim.run_throw(
-        with_faults(sc, ["motor_failure:0:3"]), seed=run_seed(0, 1), vo="none", duration=6.0
-    )
-    assert not stopped.recovered and stopped.failure_class == "motor_failure"
     weak = sim.run_throw(
         with_faults(sc, ["motor_degradation:0:0.3:3"]), seed=run_seed(0, 1), vo="none", duration=6.0
     )
     assert weak.recovered  # 30 % of one rotor: the integral and the thrust estimate carry it
+    assert math.isnan(weak.metrics["rotor_failed"])

@@ -1,5 +1,6 @@
 """The ``quadrecover`` command: one verb per job, each in ``cli/<verb>.py`` with
-``add_parser(subparsers)`` and ``run(args) -> int``. Known errors print one line, exit 1."""
+``add_parser(subparsers)`` and ``run(args) -> int``. Known errors print one line, exit 2 (argparse's
+code for a usage error)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ VERBS = ["throw", "campaign", "sweep", "report", "replay", "bench", "best_flight
 
 
 class UserError(Exception):
-    """An error caused by the user's input (bad file, bad option): one line, exit 1."""
+    """An error caused by the user's input (bad file, bad option): one line, exit 2."""
 
 
 def _int_in(lo: int, hi: int | None, what: str):
@@ -51,16 +52,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+USER_ERROR = 2  # the exit code of a user error, as argparse's for a bad option
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.run(args) or 0)
     except (UserError, ConfigError, FileNotFoundError) as exc:
         print(f"quadrecover {args.verb}: error: {exc}", file=sys.stderr)
-        return 1
+        return USER_ERROR
     except OSError as exc:  # a path the user gave: a file where a folder is needed, no permission, ...
         print(f"quadrecover {args.verb}: error: {exc.strerror or exc}: {exc.filename or ''}", file=sys.stderr)
-        return 1
+        return USER_ERROR
     except KeyboardInterrupt:
         print(f"quadrecover {args.verb}: interrupted", file=sys.stderr)
         return 130

@@ -86,6 +86,13 @@ from .control.params import CONTROL_YAML, ControlParams
 from .estimation.attitude import A_Q, AttitudeEstimator, AttitudeParams
 from .estimation.height import HeightFilter, HeightParams
 from .estimation.params import DEFAULT_PATH as ESTIMATION_YAML
+from .estimation.rotor_health import (
+    R_FAILED,
+    R_LOST_NOW,
+    R_T_FAILED,
+    new_rotor_health_state,
+    rotor_health_params,
+)
 from .estimation.thrust_gain import T_ETA, new_thrust_gain_state, thrust_gain_params
 from .mission import Flip, MissionParams, load_mission_data, mission_params
 from .recovery.launch import FIRED_BY, LaunchDetector, LaunchParams
@@ -347,6 +354,9 @@ class OnboardStack:
         # the thrust per command (estimation/thrust_gain.py), with the motors' lag the stack believes
         v["thr_p"][:] = thrust_gain_params(config.control.thrust_adaptation, vehicle.motor_time_constant)
         self._thr, self._thr_p = v["thr"], v["thr_p"]
+        # a stopped rotor (estimation/rotor_health.py), on the stack's belief of the vehicle
+        v["rot_p"][:] = rotor_health_params(config.control.rotor_failure, vehicle)
+        self._rot = v["rot"]
         self._S, self._ev, self._cmd_now = v["S"], v["ev"], v["cmd"]
         self.reset()
 
@@ -362,6 +372,7 @@ class OnboardStack:
             self.vision.reset()
         self._S[:] = tk.new_stack_state()
         self._thr[:] = new_thrust_gain_state(self._thr_p)
+        self._rot[:] = new_rotor_health_state()
         self._cmd_now[:] = self.vehicle.thrust_min
         self._cmd = RotorCommand(0.0, self._cmd_now.copy())
         self._move = None  # (t0, start p, unit direction, distance): a commanded move in flight
@@ -432,6 +443,13 @@ class OnboardStack:
         return float(self._thr[T_ETA])
 
     @property
+    def rotor_failed(self) -> tuple[int, float] | None:
+        """(rotor 0-3, s when) of a rotor the stack detected as stopped (None: none;
+        estimation/rotor_health.py)."""
+        r = int(self._rot[R_FAILED])
+        return (r, float(self._rot[R_T_FAILED])) if r >= 0 else None
+
+    @property
     def flies_compiled(self) -> bool:
         """Whether a tick is one compiled call (``tick.stack_tick``): no vision, no flip in
         flight. Then a compiled flight loop may run the stack on ``kernel`` by itself, and
@@ -488,6 +506,8 @@ class OnboardStack:
                 self._event(t, "height_filter", f"initialised at z {row[2]:.3f} m, z_dot {row[3]:.3f} m/s")
             elif code == tk.EV_IMU_GATE:
                 self._event(t, *_gate_event_text(int(row[2]), int(row[3]), float(row[4])))
+            elif code == tk.EV_ROTOR_FAILED:
+                self._event(t, "rotor_failed", f"rotor {int(row[2])} stopped: {row[3]:.2f} N of thrust lost")
             elif code == tk.EV_NONFINITE:
                 self._internal_error(
                     t, "allocation", ValueError(f"non-finite thrusts {tuple(row[2:6].tolist())}")
@@ -747,7 +767,8 @@ class OnboardStack:
         z_hat, zdot_hat (height filter (27)–(28)), z_ctrl, zdot_ctrl (what (8) used),
         z_ref, vz_dead_reckoned, p_ref_x..z, psi_ref; vision_ready, vis_p_x..z, vis_v_x..z;
         a_des_x..z, c_des, omega_des_x..z, tau_x..z, f1..f4 (commanded, N), c_applied,
-        rp_scale, yaw_scale (allocation saturation); thrust_gain (η); n_imu_dropped,
+        rp_scale, yaw_scale (allocation saturation); thrust_gain (η); rotor_lost_1..4
+        (N, each rotor's thrust loss the rates show, 0 if none; estimation/rotor_health.py); n_imu_dropped,
         n_range_rejected, n_range_stamp_dropped, n_frame_stamp_dropped.
         """
         sup = self.supervisor
@@ -819,6 +840,10 @@ class OnboardStack:
             "rp_scale": law[LAW.rp_scale],
             "yaw_scale": law[LAW.yaw_scale],
             "thrust_gain": float(self._thr[T_ETA]),
+            "rotor_lost_1": float(self._rot[R_LOST_NOW]),
+            "rotor_lost_2": float(self._rot[R_LOST_NOW + 1]),
+            "rotor_lost_3": float(self._rot[R_LOST_NOW + 2]),
+            "rotor_lost_4": float(self._rot[R_LOST_NOW + 3]),
             "n_imu_dropped": S[tk.S_N_BAD_IMU],
             "n_range_rejected": S[tk.S_N_BAD_RANGE],
             "n_range_stamp_dropped": float(self._n_bad_stamp["range"]),

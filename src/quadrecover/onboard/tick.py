@@ -34,6 +34,7 @@ from .control._quat import heading
 from .control.law import K_SIZE, LAW, PHASE_NONE, Attitude, Refs, control_law
 from .estimation import attitude as att
 from .estimation import height as hgt
+from .estimation import rotor_health as rh
 from .estimation import thrust_gain as tg
 from .recovery import launch as lch
 from .recovery.supervisor import SP_SIZE, SUP_SIZE, SUP_STAGE, TR_ROWS, TR_SIZE, supervisor_update
@@ -130,6 +131,7 @@ EV_VISION_RESET = 7  # fell back from stages 4–5: forget the lock, re-initiali
 EV_HEIGHT_INIT = 8  # the height filter started on a range reading: a z (m), b ż (m/s)
 EV_IMU_GATE = 9  # the IMU gate (_gate): a kind (IMU_*), b its count so far, c the value (s or rad/s, m/s²)
 EV_NONFINITE = 10  # the law gave non-finite thrusts (a..d), the last command is kept
+EV_ROTOR_FAILED = 11  # a rotor stopped (rotor_health): a the rotor (0-3), b its lost thrust (N)
 EV_ROWS = 32
 
 # what stack_tick returns
@@ -156,6 +158,8 @@ STACK = slots(
     sup_p=SP_SIZE,
     thr=tg.T_SIZE,
     thr_p=tg.TP_SIZE,
+    rot=rh.R_SIZE,
+    rot_p=rh.RP_SIZE,
     tr=(TR_ROWS, TR_SIZE),
     ev=(EV_ROWS, 8),
     cmd=4,
@@ -183,6 +187,8 @@ def stack_parts(b):
         slot_view(b, L.sup_p, SP_SIZE),
         slot_view(b, L.thr, tg.T_SIZE),
         slot_view(b, L.thr_p, tg.TP_SIZE),
+        slot_view(b, L.rot, rh.R_SIZE),
+        slot_view(b, L.rot_p, rh.RP_SIZE),
         slot_view(b, L.tr, (TR_ROWS, TR_SIZE)),
         slot_view(b, L.ev, (EV_ROWS, 8)),
         slot_view(b, L.cmd, 4),
@@ -246,7 +252,12 @@ def _estimate(sk, t, gx, gy, gz, ax, ay, az):
         launched = False
     a, q, w, b = a_st, att.A_Q, att.A_W, att.A_B
     q_hat = (a[q], a[q + 1], a[q + 2], a[q + 3])
-    return launched, dt, q_hat, (a[w] - a[b], a[w + 1] - a[b + 1], a[w + 2] - a[b + 2])
+    omega = (a[w] - a[b], a[w + 1] - a[b + 1], a[w + 2] - a[b + 2])
+    # a stopped rotor, from the rates and the command in effect since the last tick
+    r_st = sk.rot
+    if rh.rotor_health_update(r_st, sk.rot_p, t, dt, sk.sup[SUP_STAGE], *omega, sk.thr[tg.T_ETA], sk.cmd):
+        _event(S, sk.ev, EV_ROTOR_FAILED, t, r_st[rh.R_FAILED], r_st[rh.R_LOST], 0.0, 0.0)
+    return launched, dt, q_hat, omega
 
 
 @njit(cache=True, inline="always")

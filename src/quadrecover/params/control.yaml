@@ -113,6 +113,43 @@ control:
     # false: one common shift of all four rotors, yaw scaled (the earlier behaviour).
     # Assumption (yaw is the least important axis in recovery); measured on the outdoor throws.
     collective_from_yaw: true
+  rotor_failure:           # beyond the paper: a stopped rotor, detected from the gyro (estimation/rotor_health.py)
+    # true: a momentum observer compares the torque the rates show with the torque (7) of the
+    # commands (through the motor lag, times eta); a residual that fits one rotor's loss is
+    # logged as that rotor's failure (issue 17: within 0.1 s). Control is unchanged.
+    enabled: true
+    # 1/s, K of the observer: the residual follows an unexplained torque with time constant
+    # 1/K = 20 ms (a 0.1 s budget leaves room for the confirmation). Assumption.
+    observer_gain: 50.0
+    # s, the motor time constant the stack allows its vehicle (belief 0.03, vehicle.yaml): the
+    # residual is computed at both ends, and a rotor is blamed only if it is at both. 15-60 ms
+    # is the realistic spread's range (params/spread.yaml); 70 ms adds a link latency of up to
+    # 10 ms. Assumption.
+    motor_time_constant_range: [0.015, 0.07]
+    # 1, the factor on the believed inertia the stack allows, handled as the lag: +-30 %, the
+    # realistic spread's range. Assumption.
+    inertia_scale_range: [0.7, 1.3]
+    # m, the largest horizontal centre-of-mass offset the stack allows: its torque (offset x
+    # collective) raises the loss a rotor must show. 15 mm: the spread's bound per axis
+    # (21 mm, its diagonal, delayed detection at hover from 80 to 95 ms; outdoor seed 0).
+    com_offset_max: 0.015
+    # 1, cos of the largest angle (in the roll/pitch plane) between the residual and the
+    # rotor's diagonal: 0.9 is 26 deg; an axis-aligned residual (a roll or pitch inertia
+    # error) is 45 deg off every diagonal. Tuned on seeds 0 and 1 (outdoor, vo none).
+    cos_min: 0.9
+    # N, the smallest loss each corner must show, and the margin the mean loss must have
+    # beyond what the centre-of-mass offset could give (0.5 N at hover): per-rotor thrust
+    # differences (3 %) and noise. Tuned as above.
+    min_lost_thrust: 0.2
+    # 1, smallest fraction of the rotor's own thrust: a 30 % degradation is not a failure; a
+    # stopped rotor of a vehicle 30 % heavier in inertia than the low corner shows 0.54.
+    min_lost_fraction: 0.5
+    # s, how long the residual must fit the same rotor. Tuned as above.
+    confirm_time: 0.02
+    # the first stage that detects: 3. In stages 1-2 the rotors saturate and switch within
+    # tens of ms, and an unknown motor lag or inertia gives residuals like a stopped rotor's
+    # (from stage 1: 49 of 200 realistic-spread outdoor throws blamed a rotor, seed 0).
+    from_stage: 3
 supervisor:                # stage thresholds, Sec. III-B
   tilt_threshold: 0.3490658503988659   # rad (20 deg), 1->2. Paper, Sec. III-B 1.
   rate_xy_threshold: 10.0              # rad/s, 1->2 |omega_xy|. Paper, Sec. III-B 1.

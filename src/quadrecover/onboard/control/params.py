@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ...config import PARAMS_DIR, ConfigError, from_mapping, load_yaml
+from ..estimation.rotor_health import RotorHealthParams
 from ..estimation.thrust_gain import ThrustGainParams
 from .allocation import AllocationParams
 from .attitude import AttitudeGains
@@ -25,6 +26,7 @@ class ControlParams:
     thrust: ThrustParams  # c_des limit and stage-1 thrust
     thrust_adaptation: ThrustGainParams  # the thrust per command, learned in flight
     allocation: AllocationParams  # saturation of (6)–(7)
+    rotor_failure: RotorHealthParams  # a stopped rotor, detected from the gyro
 
     def __post_init__(self) -> None:
         if self.acceleration.a_z_min >= self.thrust.c_max:
