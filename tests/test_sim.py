@@ -62,7 +62,7 @@ def test_stage5_lock_radius_and_window():
     _feed(m3, [(t, 5, 1.0, (0, 0, 1.0)) for t in np.arange(2.0, 3.0, 0.01)])
     assert not m3.held(3.0)
     assert _classify(m3, 3.0, {3: 1.0, 4: 1.5, 5: 2.0}, None, False, "") == (
-        Outcome.TIMEOUT,
+        Outcome.UNDECIDED,  # the run ended before a hold window fitted: not a failure
         "hold_window_incomplete",
     )
 

@@ -83,6 +83,10 @@ class Outcome(Enum):
     DIVERGED = "diverged"  # left the hold region after reaching it (estimate diverged or drift)
     NAN = "nan"  # a NaN appeared in the true state or the commands
     ERROR = "error"  # the on-board stack raised
+    # the run ended before its judgement fitted: holding at the end, but the hold window (after
+    # the last lock or fault) not complete. Neither a success nor a failure of the stack; rates
+    # are over the decided throws
+    UNDECIDED = "undecided"
 
 
 @dataclass(frozen=True, slots=True)
@@ -518,8 +522,8 @@ def _classify(monitor: HoldMonitor, t_end, t_stage, t_touch, nan_seen, error) ->
     if monitor.left_at is not None:
         return Outcome.DIVERGED, "left_hold_region" if monitor.final_stage == 5 else "height_not_held"
     if monitor.final_stage == 5 and monitor.n_locks > 1:
-        return Outcome.TIMEOUT, "relocked_hold_window_incomplete"
-    return Outcome.TIMEOUT, "hold_window_incomplete"
+        return Outcome.UNDECIDED, "relocked_hold_window_incomplete"
+    return Outcome.UNDECIDED, "hold_window_incomplete"
 
 
 def throw_seed(master_seed: int, index: int) -> int:

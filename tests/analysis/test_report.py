@@ -151,3 +151,25 @@ def test_a_spread_campaign_reports_success_per_quartile_of_each_drawn_parameter(
     assert rates[0] == rates[1] == 1.0 and rates[2] == rates[3] == 0.0 and out[0]["spread"] == 1.0
     assert sum(b["n"] for b in out[0]["bins"]) == n and out[1]["spread"] < 0.2
     assert all(b["wilson95"][0] <= b["rate"] <= b["wilson95"][1] for b in out[0]["bins"])
+
+
+def test_a_run_too_short_to_judge_is_neither_a_success_nor_a_failure():
+    """Outcome 'undecided' (the run ended before its hold window fitted) is counted apart:
+    the rate is over the decided throws, and no failure class lists it."""
+    from quadrecover.analysis.report import compute_report
+
+    df = pd.DataFrame(
+        {
+            "idx": [0, 1, 2, 3],
+            "envelope": "indoor",
+            "controller": "paper",
+            "vo": "own",
+            "outcome": ["recovered", "undecided", "crashed", "recovered"],
+            "success": [1, 0, 0, 1],
+            "failure_class": ["", "hold_window_incomplete", "ground_contact_stage1", ""],
+        }
+    )
+    (g,) = compute_report(df)["groups"].values()
+    assert (g["n"], g["successes"], g["undecided"]) == (3, 2, 1)
+    assert g["success_rate"] == pytest.approx(2 / 3)
+    assert set(g["failure_classes"]) == {"ground_contact_stage1"}

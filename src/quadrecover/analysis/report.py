@@ -8,7 +8,8 @@ VO, or any given with ``extra``), writes ``report.json``, the figures and ``repo
 Every number on the page comes from ``report.json``; a test recomputes them from the store.
 
 What is reported (the paper's Sec. IV-B): the success rate with a 95 % Wilson interval
-against the paper's "more than 85 %"; release-to-lock time and time in each stage (the
+against the paper's "more than 85 %", over the decided throws (a run that ended before its hold
+window fitted, outcome ``undecided``, is counted apart: neither a success nor a failure); release-to-lock time and time in each stage (the
 paper: "within approximately two to three seconds"); success over release body rate ×
 release speed and over release tilt; failure classes with the throw indices to replay; the
 envelope table (max acceleration, body rate, speed over successful throws) against the
@@ -140,10 +141,13 @@ def by_true_parameter(df: pd.DataFrame, success: pd.Series) -> list[dict]:
 
 def group_numbers(df: pd.DataFrame, envelope: str, replay_dir: str | None = None) -> dict:
     """Every number of the report for one group of rows (one envelope, controller, VO)."""
-    success = _col(df, "success").fillna(0).astype(int)
     controller = str(df["controller"].iloc[0]) if "controller" in df.columns and len(df) else "paper"
     vo = str(df["vo"].iloc[0]) if "vo" in df.columns and len(df) else "own"
     final = final_stage(controller, vo)
+    outcomes = {str(o): int(c) for o, c in sorted(df["outcome"].astype(str).value_counts().items())}
+    # a run that ended before its hold window fitted is neither a success nor a failure
+    df = df[df["outcome"].astype(str) != "undecided"]
+    success = _col(df, "success").fillna(0).astype(int)
     n, k = int(len(df)), int(success.sum())
     p = proportion(k, n)
     ok = df[success > 0]
@@ -153,7 +157,8 @@ def group_numbers(df: pd.DataFrame, envelope: str, replay_dir: str | None = None
         "success_rate": _finite(p.rate) if n else None,
         "wilson95": [_finite(p.lo), _finite(p.hi)],
         "vs_paper_85": p.excludes(PAPER_SUCCESS),
-        "outcomes": {str(o): int(c) for o, c in sorted(df["outcome"].astype(str).value_counts().items())},
+        "outcomes": outcomes,
+        "undecided": outcomes.get("undecided", 0),
         "final_stage": final,
         "release_to_lock_s": _summary(_col(ok, "dt_lock")),
         "release_to_final_s": _summary(_col(ok, f"dt_stage{final}")),
@@ -536,7 +541,7 @@ def _html(numbers: dict, figs: list[tuple[str, str]], title: str) -> str:
     for name, r in g.items():
         lo, hi = r["wilson95"]
         rows.append(
-            f"<tr><td>{e(name)}</td><td>{r['n']}</td><td>{r['successes']}</td><td>{_fmt(r['success_rate'], 1, 100, ' %')}</td>"
+            f"<tr><td>{e(name)}</td><td>{r['n']} ({r['undecided']})</td><td>{r['successes']}</td><td>{_fmt(r['success_rate'], 1, 100, ' %')}</td>"
             f"<td>[{_fmt(lo, 1, 100)}, {_fmt(hi, 1, 100)}] %</td><td>{e(r['vs_paper_85'])}</td>"
             f"<td>{_fmt(r['release_to_final_s']['median'], 2, 1, ' s')} (stage {r['final_stage']})</td><td>{_fmt(r['time_to_upright_s']['median'], 3, 1, ' s')}</td>"
             f"<td>{_fmt(r['launch_latency_s']['median'], 3, 1, ' s')}</td>"
@@ -597,7 +602,7 @@ td,th{{border:1px solid #bbb;padding:3px 8px;font-size:90%}}th{{background:#eee}
 (with vision: position lock reached and held; without: the stage-3 height held), thresholds in params/sim.yaml. Intervals are 95 % Wilson score intervals; the paper reports a success rate above 85 % and recovery
 within about 2–3 s.</p>
 <h2>Success</h2>
-<table id="success"><tr><th>campaign</th><th>throws</th><th>successes</th><th>success rate</th><th>95 % CI</th><th>vs paper 85 %</th>
+<table id="success"><tr><th>campaign</th><th>throws decided (undecided)</th><th>successes</th><th>success rate</th><th>95 % CI</th><th>vs paper 85 %</th>
 <th>median release→final stage</th><th>median release→upright</th><th>median launch latency</th><th>median height lost</th><th>median height-hold max error</th><th>median achieved / physical bound, stage 2 / stage 3</th><th>physically unrecoverable</th></tr>
 {"".join(rows)}</table>
 <h2>Envelope of successful throws (IMU / truth)</h2>
@@ -631,7 +636,8 @@ def write_report(
     numbers = compute_report(df)
     numbers["campaigns"] = [str(d) for d in dirs]
     (out_dir / "report.json").write_text(json.dumps(numbers, indent=1, sort_keys=False) + "\n")
-    figs = _figures(numbers, df, out_dir) if figures and len(df) else []
+    decided = df[df["outcome"].astype(str) != "undecided"] if len(df) else df  # as the rates
+    figs = _figures(numbers, decided, out_dir) if figures and len(decided) else []
     path = out_dir / "report.html"
     path.write_text(_html(numbers, figs, f"quadrecover campaign report: {out_dir.name}"))
     return path

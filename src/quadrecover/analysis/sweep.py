@@ -80,8 +80,9 @@ def sweep_table(out: Path, points: list[dict]) -> pd.DataFrame:
     rows = []
     for pt in points:
         df = load_results(out / pt["folder"])
-        errors = int((df["outcome"].astype(str) == "error").sum()) if len(df) else 0
-        judged = len(df) - errors
+        outcome = df["outcome"].astype(str) if len(df) else pd.Series([], dtype=str)
+        errors = int((outcome == "error").sum())
+        judged = len(df) - errors - int((outcome == "undecided").sum())
         k = int(df["success"].sum()) if len(df) else 0
         p = proportion(k, judged)
         rows.append(

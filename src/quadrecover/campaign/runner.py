@@ -41,6 +41,7 @@ class CampaignRun:
     flown: int  # throws flown in this call
     stored: int  # rows in the store afterwards
     successes: int  # successful throws in the store
+    undecided: int  # throws in the store whose run ended before their judgement fitted
     wall_s: float  # wall time of this call
     throws_per_minute: float  # flown / wall time
 
@@ -196,7 +197,7 @@ def run_campaign(
                 )
         finally:
             executor.close()
-            stored, successes = store.count(), store.count_success()
+            stored, successes, undecided = store.count(), store.count_success(), store.count_undecided()
             store.close()
         wall = time.perf_counter() - start
         return CampaignRun(
@@ -207,6 +208,7 @@ def run_campaign(
             flown=flown,
             stored=stored,
             successes=successes,
+            undecided=undecided,
             wall_s=wall,
             throws_per_minute=60.0 * flown / wall if wall > 0 else float("nan"),
         )

@@ -18,7 +18,8 @@ rel_height,           release state: height (m), speed |v| (m/s), vertical speed
 rel_speed, rel_vz,    body-rate magnitude (deg/s), tilt (deg)
 rel_rate_dps,
 rel_tilt_deg
-outcome               Outcome value: recovered, crashed, timeout, diverged, nan, error
+outcome               Outcome value: recovered, crashed, timeout, diverged, nan, error,
+                      undecided (the run ended before its hold window fitted; rates leave it out)
 success               1 if outcome == recovered else 0
 failure_class         "" if recovered, else e.g. ground_contact_stage1
 t_release             s, simulated release time (absolute)
@@ -122,6 +123,13 @@ class ResultStore:
 
     def count(self) -> int:
         return int(self._con.execute(f"SELECT COUNT(*) FROM {TABLE}").fetchone()[0])
+
+    def count_undecided(self) -> int:
+        """Rows whose run ended before its judgement fitted (outcome 'undecided')."""
+        if "outcome" not in self._columns:
+            return 0
+        q = f"SELECT COUNT(*) FROM {TABLE} WHERE outcome = 'undecided'"
+        return int(self._con.execute(q).fetchone()[0])
 
     def count_success(self) -> int:
         if "success" not in self._columns:

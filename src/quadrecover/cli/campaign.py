@@ -281,11 +281,15 @@ def run(args) -> int:
         retry_errors=args.retry_errors,
         allow_code_change=args.allow_code_change,
     )
-    p = proportion(result.successes, result.stored)
+    decided = result.stored - result.undecided  # a run too short to judge is not a failure
+    p = proportion(result.successes, decided)
+    undecided = (
+        f", {result.undecided} undecided (run ended before its hold window)" if result.undecided else ""
+    )
     print(
         f"campaign {out}: {result.stored} throws stored ({result.flown} flown now, {result.executor} x{result.workers}, "
-        f"{result.throws_per_minute:.1f} throws/min); success {result.successes}/{result.stored} = "
-        f"{100 * p.rate if p.n else float('nan'):.1f} % [95 % CI {100 * p.lo:.1f}, {100 * p.hi:.1f}]"
+        f"{result.throws_per_minute:.1f} throws/min); success {result.successes}/{decided} = "
+        f"{100 * p.rate if p.n else float('nan'):.1f} % [95 % CI {100 * p.lo:.1f}, {100 * p.hi:.1f}]{undecided}"
     )
     if not args.no_report:
         from ..analysis.report import write_report
