@@ -132,6 +132,38 @@ def test_imu_upside_down_at_rest_reads_minus_g():
     np.testing.assert_allclose(m.acc_B, [0.0, 0.0, -G], atol=1e-9)
 
 
+def test_imu_scale_factors_and_misalignment_act_as_a_rotated_scaled_sensor():
+    """K M of the module doc against scipy's rotation: a rotating, tilted vehicle read through
+    an IMU mounted 1.7 deg off with scale factors of a few per cent."""
+    from scipy.spatial.transform import Rotation
+
+    mis, kg, ka = (0.01, -0.02, 0.025), (1.02, 0.99, 0.985), (0.98, 1.01, 1.015)
+    p = dataclasses.replace(
+        load_imu_params(),
+        gyro_noise_density=0.0,
+        acc_noise_density=0.0,
+        gyro_bias_std=0.0,
+        acc_bias_std=0.0,
+        lever_arm_B=(0.0, 0.0, 0.0),
+        gyro_scale=kg,
+        acc_scale=ka,
+        misalignment=mis,
+    )
+    imu = Imu(p)
+    imu.start(0.0, np.random.default_rng(0))
+    q = q_from_axis_angle([1, 2, 0], 0.4)
+    w = np.array([1.5, -0.7, 2.0])
+    m = imu.sample(truth(q=q, w=w), 0.0, np.random.default_rng(0))
+    R_SB = Rotation.from_rotvec(mis).inv()  # body vectors into the sensor's axes
+    f_B = q_to_rot(q).T @ np.array([0.0, 0.0, G])  # at rest: the specific force is -g, in body axes
+    np.testing.assert_allclose(m.gyro_B, np.asarray(kg) * R_SB.apply(w), atol=1e-12)
+    np.testing.assert_allclose(m.acc_B, np.asarray(ka) * R_SB.apply(f_B), atol=1e-12)
+    with pytest.raises(ConfigError, match="misalignment"):
+        dataclasses.replace(p, misalignment=(0.5, 0.0, 0.0))
+    with pytest.raises(ConfigError, match="gyro_scale"):
+        dataclasses.replace(p, gyro_scale=(1.0, 2.0, 1.0))
+
+
 def exact_range(**kw) -> RangefinderParams:
     return dataclasses.replace(load_rangefinder_params(), noise_std=0.0, resolution=0.0, **kw)
 
@@ -143,6 +175,18 @@ def test_range_reads_height_over_cos_tilt(tilt_deg):
         q = q_from_axis_angle(axis, math.radians(tilt_deg))
         d = true_range(at_rest(q=q, z=1.5), p)
         assert d == pytest.approx(1.5 / math.cos(math.radians(tilt_deg)), rel=1e-12)
+
+
+def test_a_tilted_range_mount_reads_along_its_own_beam():
+    """A beam 2 deg off body -z about x: level, it reads h / cos 2 deg; rolled so that the beam
+    points straight down, it reads h."""
+    tilt = math.radians(2.0)
+    p = exact_range(mount_tilt=(tilt, 0.0))
+    assert true_range(at_rest(z=1.5), p) == pytest.approx(1.5 / math.cos(tilt), rel=1e-12)
+    q = q_from_axis_angle([1, 0, 0], -tilt)
+    assert true_range(at_rest(q=q, z=1.5), p) == pytest.approx(1.5, rel=1e-12)
+    with pytest.raises(ConfigError, match="mount_tilt"):
+        exact_range(mount_tilt=(0.5, 0.0))
 
 
 def test_range_gives_no_reading_past_its_limits():

@@ -30,6 +30,12 @@ imu:
   # world's truth only: 0 for a calibrated IMU; params/spread.yaml draws it).
   gyro_bias: [0.0, 0.0, 0.0]
   acc_bias: [0.0, 0.0, 0.0]
+  # 1, scale factor per axis, and rad, the sensor axes' rotation from the body axes (rotation
+  # vector): the world's truth only (1 and 0: a calibrated, aligned IMU; params/spread.yaml
+  # draws them). Datasheet: sensitivity tolerance +-3 %, cross-axis sensitivity +-2 %.
+  gyro_scale: [1.0, 1.0, 1.0]
+  acc_scale: [1.0, 1.0, 1.0]
+  misalignment: [0.0, 0.0, 0.0]
   # m, IMU position r from the centre of mass, body axes. From the real logs
   # (shared/data/real/README.md): a spinning vehicle's IMU reads 2-4 m/s^2 in free fall,
   # which a lever arm of a few cm explains. The README's (-0.01, -0.01, 0.015) is in the
@@ -68,3 +74,6 @@ rangefinder:
   # m, sensor position from the centre of mass, body axes. Assumption: at the centre of
   # mass (the real one sits a few cm below; the height filter's offset is then zero).
   offset_B: [0.0, 0.0, 0.0]
+  # rad, the beam's tilt from body -z as a rotation vector about body x and y: the world's
+  # truth only (0: mounted straight; params/spread.yaml draws it).
+  mount_tilt: [0.0, 0.0]

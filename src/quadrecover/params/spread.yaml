@@ -88,3 +88,25 @@ realistic:
     dist: [uniform, 0.5, 3.0]
     envelopes: [outdoor]
     why: "s, length of the gust"
+  # (lines below were added after the ones above: appended, so that every earlier draw of a
+  # throw stays what it was)
+  - key: imu.gyro_scale
+    how: set
+    dist: [uniform, 0.98, 1.02]
+    per_axis: true
+    why: "1, per axis; the MPU-6000 datasheet's sensitivity tolerance is +-3 % before calibration"
+  - key: imu.acc_scale
+    how: set
+    dist: [uniform, 0.98, 1.02]
+    per_axis: true
+    why: "1, per axis; the datasheet's initial calibration tolerance is +-3 %"
+  - key: imu.misalignment
+    how: set
+    dist: [uniform, -0.02, 0.02]
+    per_axis: true
+    why: "rad, IMU-to-body rotation vector: a board mounted 1 deg or so off, and the chip's cross-axis sensitivity (+-2 %); up to 2 deg in all"
+  - key: rangefinder.mount_tilt
+    how: set
+    dist: [uniform, -0.025, 0.025]
+    per_axis: true
+    why: "rad, the range sensor's beam off body -z about x and y: up to 2 deg"

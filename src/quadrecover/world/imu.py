@@ -2,12 +2,14 @@
 
 Measurement model per sample k at rate f_s = ``rate_hz`` (Δt = 1/f_s), per axis:
 
-    gyro_k = sat(ω_B + b_g,k + σ_g n),                 σ_g = N_g √B
-    acc_k  = sat(a_S + b_a,k + σ_a n),                 σ_a = N_a √B
+    gyro_k = sat(K_g M ω_B + b_g,k + σ_g n),           σ_g = N_g √B
+    acc_k  = sat(K_a M a_S + b_a,k + σ_a n),           σ_a = N_a √B
     a_S    = R_WBᵀ (a_W − g) + ω̇ × r + ω × (ω × r)     (specific force at the IMU, lever arm r)
     b_k+1  = b_k + σ_b √Δt n                           (bias random walk)
 
-N are noise densities (unit/√Hz), B the noise bandwidth (Hz; the datasheet's own relation:
+M = R_SB is the sensor's misalignment to the body axes (a small rotation, ``misalignment``) and
+K = diag(``gyro_scale``), diag(``acc_scale``) its scale factors (identity and 1 by default: then
+they are skipped and the samples are those of the model without them). N are noise densities (unit/√Hz), B the noise bandwidth (Hz; the datasheet's own relation:
 0.005 °/s/√Hz × √(100 Hz) = 0.05 °/s rms "total noise at 100 Hz bandwidth"; default B = f_s/2,
 unfiltered white noise up to Nyquist), n ~ N(0, 1), sat clips to ± range. At rest and level the
 accelerometer reads (0, 0, +g). Parameters and their sources: ``params/sensors.yaml``.
@@ -58,6 +60,13 @@ class ImuParams:
     # world's truth: an uncalibrated or warmed-up IMU; params/spread.yaml draws it)
     gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
     acc_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # 1, scale factor per axis (the world's truth: the MPU-6000 datasheet allows ±3 % of
+    # sensitivity before calibration; params/spread.yaml draws ±2 %)
+    gyro_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    acc_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    # rad, the sensor axes' rotation from the body axes as a rotation vector (mounting and the
+    # chip's own cross-axis sensitivity, ±2 % on the datasheet; the spread draws up to 2°)
+    misalignment: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         check_positive("rate_hz", self.rate_hz)
@@ -87,6 +96,32 @@ class ImuParams:
                 raise ConfigError(f"{name} must have 3 entries")
             for i, b in enumerate(v):
                 check_range(f"{name}[{i}]", b, -full_scale, full_scale)
+        for name in ("gyro_scale", "acc_scale"):
+            v = getattr(self, name)
+            if len(v) != 3:
+                raise ConfigError(f"{name} must have 3 entries")
+            for i, k in enumerate(v):
+                check_range(f"{name}[{i}]", k, 0.5, 1.5)
+        if len(self.misalignment) != 3:
+            raise ConfigError("misalignment must have 3 entries")
+        for i, a in enumerate(self.misalignment):
+            check_range(f"misalignment[{i}]", a, -0.2, 0.2)  # rad, about 11 deg: a mounting, not a flip
+
+    @property
+    def sensor_from_body(self) -> np.ndarray | None:
+        """K_g M and K_a M as a (2, 3, 3) array (module doc), or None when both are identity."""
+        if tuple(self.misalignment) == (0.0, 0.0, 0.0) and tuple(self.gyro_scale) == tuple(
+            self.acc_scale
+        ) == (
+            1.0,
+            1.0,
+            1.0,
+        ):
+            return None
+        from scipy.spatial.transform import Rotation
+
+        M = Rotation.from_rotvec(self.misalignment).as_matrix().T  # R_SB: body vectors into sensor axes
+        return np.stack([np.diag(self.gyro_scale) @ M, np.diag(self.acc_scale) @ M])
 
     @property
     def gyro_noise_std(self) -> float:
@@ -144,9 +179,20 @@ def specific_force(q, a_W, omega, alpha, rx, ry, rz):
 
 # Layout of the IMU's state vector: lever arm, biases (true, now), per-sample constants.
 # (σ_g, σ_a, gyro/acc range, random-walk steps per sample; then the next row of the noise block)
-_R, _BG, _BA, _SG, _SA, _GR, _AR, _RWG, _RWA, _ROW, _SIZE = slots(
-    "imu state", r=3, bg=3, ba=3, sg=1, sa=1, gr=1, ar=1, rwg=1, rwa=1, row=1
+# _MIS: 1.0 if K M is not identity, then _KMG, _KMA: K_g M and K_a M (3 × 3, row-major).
+_R, _BG, _BA, _SG, _SA, _GR, _AR, _RWG, _RWA, _ROW, _MIS, _KMG, _KMA, _SIZE = slots(
+    "imu state", r=3, bg=3, ba=3, sg=1, sa=1, gr=1, ar=1, rwg=1, rwa=1, row=1, mis=1, kmg=9, kma=9
 )
+
+
+@njit(cache=True, inline="always")
+def _rotate(st, o, x, y, z):
+    """The 3 × 3 matrix at st[o:o + 9] (row-major) times (x, y, z)."""
+    return (
+        st[o] * x + st[o + 1] * y + st[o + 2] * z,
+        st[o + 3] * x + st[o + 4] * y + st[o + 5] * z,
+        st[o + 6] * x + st[o + 7] * y + st[o + 8] * z,
+    )
 
 
 @njit(cache=True)
@@ -159,15 +205,20 @@ def _sat(x, r):
 def measure(q, a_W, omega, alpha, st, noise, i, out):
     """One IMU sample into out (6: gyro, acc) from the truth arrays and standard normals n = noise[i] (12).
 
-    gyro = sat(ω + b_g + σ_g n), acc = sat(a_S + b_a + σ_a n), then b += σ_b √Δt n (random walk);
+    gyro = sat(K_g M ω + b_g + σ_g n), acc = sat(K_a M a_S + b_a + σ_a n), then b += σ_b √Δt n
+    (random walk);
     st is the IMU's state vector (layout ``_R`` … ``_RWA``), updated in place.
     """
     n = noise[i]
     sx, sy, sz = specific_force(q, a_W, omega, alpha, st[_R], st[_R + 1], st[_R + 2])
+    wx, wy, wz = omega[0], omega[1], omega[2]
+    if st[_MIS] != 0.0:  # into the sensor's axes, with its scale factors
+        wx, wy, wz = _rotate(st, _KMG, wx, wy, wz)
+        sx, sy, sz = _rotate(st, _KMA, sx, sy, sz)
     sg, sa, gr, ar = st[_SG], st[_SA], st[_GR], st[_AR]
-    out[0] = _sat(omega[0] + st[_BG] + sg * n[0], gr)
-    out[1] = _sat(omega[1] + st[_BG + 1] + sg * n[1], gr)
-    out[2] = _sat(omega[2] + st[_BG + 2] + sg * n[2], gr)
+    out[0] = _sat(wx + st[_BG] + sg * n[0], gr)
+    out[1] = _sat(wy + st[_BG + 1] + sg * n[1], gr)
+    out[2] = _sat(wz + st[_BG + 2] + sg * n[2], gr)
     out[3] = _sat(sx + st[_BA] + sa * n[3], ar)
     out[4] = _sat(sy + st[_BA + 1] + sa * n[4], ar)
     out[5] = _sat(sz + st[_BA + 2] + sa * n[5], ar)
@@ -204,6 +255,10 @@ class Imu:
         st[_RWG] = params.gyro_bias_random_walk * math.sqrt(dt)  # rad/s per sample
         st[_RWA] = params.acc_bias_random_walk * math.sqrt(dt)  # m/s² per sample
         st[_ROW] = BLOCK  # no noise drawn yet
+        km = params.sensor_from_body
+        if km is not None:
+            st[_MIS] = 1.0
+            st[_KMG : _KMG + 9], st[_KMA : _KMA + 9] = km[0].ravel(), km[1].ravel()
         self.st = st  # lever arm, biases b_g, b_a (zero until start), constants, noise row
         self.noise = np.empty((BLOCK, 12))
 

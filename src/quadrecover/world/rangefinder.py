@@ -47,6 +47,9 @@ class RangefinderParams:
     outlier_prob: float  # probability per sample of an outlier, uniform in [min_range, max_range]
     dropout_prob: float  # probability per sample of no reading
     offset_B: tuple[float, float, float]  # m, sensor position from the centre of mass, body axes
+    # rad, the beam's tilt from body −z as a rotation vector about body x and y (the world's
+    # truth: a mounting error; the stack assumes −z; params/spread.yaml draws up to 2°)
+    mount_tilt: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         check_positive("rate_hz", self.rate_hz)
@@ -63,6 +66,18 @@ class RangefinderParams:
             raise ConfigError("offset_B must have 3 entries")
         for i, r in enumerate(self.offset_B):
             check_finite(f"offset_B[{i}]", r)
+        if len(self.mount_tilt) != 2:
+            raise ConfigError("mount_tilt must have 2 entries")
+        for i, a in enumerate(self.mount_tilt):
+            check_range(f"mount_tilt[{i}]", a, -0.2, 0.2)  # rad, about 11 deg
+
+    @property
+    def beam_B(self) -> tuple[float, float, float]:
+        """The beam's direction, body axes: −z tilted by ``mount_tilt``."""
+        from scipy.spatial.transform import Rotation
+
+        b = Rotation.from_rotvec([self.mount_tilt[0], self.mount_tilt[1], 0.0]).apply([0.0, 0.0, -1.0])
+        return float(b[0]), float(b[1]), float(b[2])
 
 
 def load_rangefinder_params(path: str | Path | None = None) -> RangefinderParams:
@@ -71,7 +86,8 @@ def load_rangefinder_params(path: str | Path | None = None) -> RangefinderParams
 
 
 def true_range(truth: TruthState, params: RangefinderParams) -> float:
-    """Noise-free distance along body −z to the ground z = 0 (m), NaN if no reading."""
+    """Noise-free distance along the beam (body −z, tilted by ``mount_tilt``) to the ground z = 0
+    (m), NaN if no reading."""
     return beam_range(truth.q_WB, truth.p_W, _geometry(params))
 
 
@@ -86,6 +102,8 @@ def true_range(truth: TruthState, params: RangefinderParams) -> float:
     G_OUTLIER_PROB,
     G_DROPOUT_PROB,
     G_ROW,
+    G_TILTED,  # 1.0: the beam is not along body −z; then G_BEAM
+    G_BEAM,  # 3: the beam's direction, body axes
     G_SIZE,
 ) = slots(
     "rangefinder vector",
@@ -98,6 +116,8 @@ def true_range(truth: TruthState, params: RangefinderParams) -> float:
     outlier_prob=1,
     dropout_prob=1,
     row=1,
+    tilted=1,
+    beam=3,
 )
 
 
@@ -109,15 +129,23 @@ def _geometry(p: RangefinderParams) -> np.ndarray:
     g[G_NOISE_STD], g[G_RESOLUTION] = p.noise_std, p.resolution
     g[G_OUTLIER_PROB], g[G_DROPOUT_PROB] = p.outlier_prob, p.dropout_prob
     g[G_ROW] = BLOCK  # no uniforms drawn yet
+    if tuple(p.mount_tilt) != (0.0, 0.0):
+        g[G_TILTED] = 1.0
+        g[G_BEAM : G_BEAM + 3] = p.beam_B
     return g
 
 
 @njit(cache=True)
 def beam_range(q, p_W, geo):
-    """d = h_S / cos(tilt) along body −z from the sensor at height h_S (m), NaN past the limits in geo."""
+    """d = h_S / cos(tilt) along the beam (body −z unless tilted) from the sensor at height h_S
+    (m), NaN past the limits in geo; tilt is the beam's angle from straight down."""
     qw, qx, qy, qz = q[0], q[1], q[2], q[3]
     cos_tilt = 1.0 - 2.0 * (qx * qx + qy * qy)  # world z of body z = cos(tilt)
-    if cos_tilt <= geo[G_COS_MAX_INCIDENCE]:
+    cos_beam = cos_tilt
+    if geo[G_TILTED] != 0.0:  # minus the world z of R_WB beam
+        bx, by, bz = geo[G_BEAM], geo[G_BEAM + 1], geo[G_BEAM + 2]
+        cos_beam = -(2.0 * (qx * qz - qw * qy) * bx + 2.0 * (qy * qz + qw * qx) * by + cos_tilt * bz)
+    if cos_beam <= geo[G_COS_MAX_INCIDENCE]:
         return np.nan  # beam above the horizon, or glancing
     ox, oy, oz = geo[G_OFFSET], geo[G_OFFSET + 1], geo[G_OFFSET + 2]
     h = p_W[2]
@@ -125,7 +153,7 @@ def beam_range(q, p_W, geo):
         h += 2.0 * (qx * qz - qw * qy) * ox + 2.0 * (qy * qz + qw * qx) * oy + cos_tilt * oz
     if h <= 0.0:
         return np.nan
-    d = h / cos_tilt
+    d = h / cos_beam
     if d < geo[G_MIN_RANGE] or d > geo[G_MAX_RANGE]:
         return np.nan
     return d
