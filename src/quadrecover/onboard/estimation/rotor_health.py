@@ -194,8 +194,11 @@ def rotor_health_update(st, pp, t, dt, stage, wx, wy, wz, eta, cmd):
     first = st[R_INIT] == 0.0
     restart = first or stage < pp[RP_FROM_STAGE] or not (dt > 0.0 and dt < 0.05)
     a, kap, K = pp[RP_A], pp[RP_KAPPA], pp[RP_K]
-    fit_all = np.ones(4, dtype=np.bool_)  # rotor i fits at every corner
-    lost_sum = np.zeros(4)  # its loss, summed over the corners
+    # no arrays on the 500 Hz path: bit i of `unfit` is set once rotor i fails to fit at a
+    # corner, and R_LOST_NOW holds each rotor's loss summed over the corners until the end
+    unfit = 0
+    for i in range(4):
+        st[R_LOST_NOW + i] = 0.0
     n_fit = 0
     # the loss a centre-of-mass offset of the allowed size could fake: its torque is the
     # offset times the collective, at most com_max Σ f; a rotor's loss ΔT gives l ΔT
@@ -244,15 +247,16 @@ def rotor_health_update(st, pp, t, dt, stage, wx, wy, wz, eta, cmd):
                     and lost >= lost_floor
                     and lost <= f_hi + lost_floor
                 )
-                fit_all[i] = fit_all[i] and fits
-                lost_sum[i] += lost
+                if not fits:
+                    unfit |= 1 << i
+                st[R_LOST_NOW + i] += lost
     st[R_INIT] = 1.0
     best, best_lost = -1, 0.0
     for i in range(4):
         # the mean over the corners: the loss at the believed inertia and a middle lag
-        lost = lost_sum[i] / n_fit if n_fit > 0 else 0.0
+        lost = st[R_LOST_NOW + i] / n_fit if n_fit > 0 else 0.0
         f_lo = eta * min(st[R_F + i], st[R_F + 4 + i])
-        ok = n_fit > 0 and fit_all[i] and lost >= lost_floor and lost >= pp[RP_MIN_FRACTION] * f_lo
+        ok = n_fit > 0 and not (unfit >> i) & 1 and lost >= lost_floor and lost >= pp[RP_MIN_FRACTION] * f_lo
         st[R_LOST_NOW + i] = lost if ok else 0.0
         if ok and lost > best_lost:
             best, best_lost = i, lost
