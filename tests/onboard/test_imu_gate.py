@@ -140,12 +140,29 @@ def test_range_and_frame_stamps_that_are_not_finite_or_go_back_are_dropped(senso
     assert len(logged) == 1 and "3 so far" not in logged[0][2]  # text once per period, counts complete
 
 
-def test_a_range_clock_set_back_is_accepted_after_three_samples():
+def test_a_range_clock_set_back_is_accepted_from_its_second_sample():
     from quadrecover.messages import RangeSample
 
     st = stack()
     feed(st, 0.0, 10)
     for t in (5.0, 5.005, 1.0, 1.005, 1.010, 1.015):  # the range clock jumps back 4 s and stays
         st.update_range(RangeSample(t, 1.0))
-    assert st.telemetry()["n_range_stamp_dropped"] == 2  # 1.0 and 1.005; 1.010 re-bases
+    assert st.telemetry()["n_range_stamp_dropped"] == 1  # 1.0; 1.005 follows it and re-bases
+    assert len(events(st, "range_clock_reset")) == 1
+
+
+def test_a_range_stamp_far_ahead_is_dropped_alone_and_a_real_jump_is_followed():
+    """One reading stamped 100 s ahead: dropped, the readings after it accepted (before, it
+    became the last stamp and every real reading after it was dropped). A clock that moves 10 s
+    ahead and stays: followed from its second reading."""
+    from quadrecover.messages import RangeSample
+
+    st = stack()
+    feed(st, 0.0, 10)
+    for t in (0.010, 0.015, 100.0, 0.020, 0.025):
+        st.update_range(RangeSample(t, 1.0))
+    assert st.telemetry()["n_range_stamp_dropped"] == 1
+    for t in (10.0, 10.005, 10.010, 10.015):
+        st.update_range(RangeSample(t, 1.0))
+    assert st.telemetry()["n_range_stamp_dropped"] == 2  # 10.0; 10.005 follows it and re-bases
     assert len(events(st, "range_clock_reset")) == 1

@@ -2,7 +2,7 @@
 
 A rigid body's rates under a rate loop like the stack's, with the world's truth (inertia,
 motor lag, centre of mass, thrust per rotor) drawn apart from the detector's belief. The
-settings were tuned on outdoor seeds 0 and 1 (control.yaml); the closed-loop flights of the
+settings were tuned on seed 0 (control.yaml); the closed-loop flights of the
 full stack are in tests/test_sim.py (seed 10)."""
 
 import math

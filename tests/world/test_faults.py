@@ -203,7 +203,7 @@ def test_motor_faults_are_scheduled_after_release_and_checked():
 
 @pytest.mark.parametrize("rotor", [0, 1, 2, 3])
 def test_a_stopped_rotor_is_detected_on_board_within_a_tenth_of_a_second(rotor):
-    """Closed loop, outdoor seed 10 (the detector was tuned on seeds 0 and 1): the stack names
+    """Closed loop, outdoor seed 10 (the detector was tuned on seed 0): the stack names
     the stopped rotor within 0.1 s and logs it; the throw is classed motor_failure."""
     from quadrecover import sim
     from quadrecover.campaign.spec import run_seed

@@ -379,12 +379,14 @@ class OnboardStack:
         self._flip: Flip | None = None  # a commanded flip in progress
         self._push = None  # (stage-3 entry time, number) of the last parallax push
         self._n_errors = 0
-        # range readings and camera frames whose stamp is not finite or not after the last one
-        # of their sensor: dropped, counted, logged at most once per gate_log_period; a third
-        # finite one in a row is the sensor's clock set back, and accepted from there
+        # range readings and camera frames whose stamp is off their sensor's timeline (not
+        # finite, not after the last one, or more than stack.imu_jump_max after it): dropped,
+        # counted, logged at most once per gate_log_period. Two finite ones in a row that
+        # follow each other are the sensor's clock set back or ahead (or a gap): accepted from
+        # the second, as the IMU gate accepts a jump the next sample confirms
         self._stamp = {"range": NAN, "image": NAN}
         self._n_bad_stamp = {"range": 0, "image": 0}
-        self._bad_in_row = {"range": 0, "image": 0}
+        self._off_line = {"range": [], "image": []}  # the finite stamps dropped in a row
         self._t_logged = {"range": NAN, "image": NAN}
 
     def _stamp_ok(self, sensor: str, t) -> bool:
@@ -393,22 +395,28 @@ class OnboardStack:
             t = float(t)
         except (TypeError, ValueError):
             t = NAN
-        last = self._stamp[sensor]
-        if math.isfinite(t) and not t <= last:
-            self._stamp[sensor], self._bad_in_row[sensor] = t, 0
+        last, jump, off = self._stamp[sensor], self.config.stack.imu_jump_max, self._off_line[sensor]
+        if math.isfinite(t) and (last != last or last < t <= last + jump):
+            self._stamp[sensor] = t
+            off.clear()
             return True
-        if math.isfinite(t):
-            self._bad_in_row[sensor] += 1
-            if self._bad_in_row[sensor] >= 3:  # three in a row: the sensor's clock went back
-                self._stamp[sensor], self._bad_in_row[sensor] = t, 0
-                self._event(self.t, f"{sensor}_clock_reset", f"stamps went back from {last!r} to {t!r}")
+        if math.isfinite(t) and t != last:  # (a repeated stamp is only dropped)
+            if off and not 0.0 < t - off[-1] <= jump:  # not following the last one dropped
+                off.clear()
+            off.append(t)
+            if len(off) >= 2:  # two in a row that follow each other: the clock moved
+                self._stamp[sensor] = t
+                off.clear()
+                self._event(self.t, f"{sensor}_clock_reset", f"stamps moved from {last!r} to {t!r}")
                 return True
         self._n_bad_stamp[sensor] += 1
         now, logged = self.t, self._t_logged[sensor]
         if not now - logged < self.config.stack.gate_log_period:
             self._t_logged[sensor] = now
             n = self._n_bad_stamp[sensor]
-            self._event(now, f"{sensor}_dropped", f"time stamp {t!r} not after {last!r} ({n} so far)")
+            self._event(
+                now, f"{sensor}_dropped", f"time stamp {t!r} off the timeline at {last!r} ({n} so far)"
+            )
         return False
 
     @property

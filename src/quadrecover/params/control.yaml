@@ -135,7 +135,7 @@ control:
     com_offset_max: 0.015
     # 1, cos of the largest angle (in the roll/pitch plane) between the residual and the
     # rotor's diagonal: 0.9 is 26 deg; an axis-aligned residual (a roll or pitch inertia
-    # error) is 45 deg off every diagonal. Tuned on seeds 0 and 1 (outdoor, vo none).
+    # error) is 45 deg off every diagonal. Tuned on seed 0 (outdoor and indoor, vo none, realistic spread, 200 throws each, and 40 stopped-rotor throws).
     cos_min: 0.9
     # N, the smallest loss each corner must show, and the margin the mean loss must have
     # beyond what the centre-of-mass offset could give (0.5 N at hover): per-rotor thrust
