@@ -148,7 +148,8 @@ control:
     confirm_time: 0.02
     # the first stage that detects: 3. In stages 1-2 the rotors saturate and switch within
     # tens of ms, and an unknown motor lag or inertia gives residuals like a stopped rotor's
-    # (from stage 1: 49 of 200 realistic-spread outdoor throws blamed a rotor, seed 0).
+    # (from stage 1, in a first version with one believed model: 49 of 200 realistic-spread
+    # outdoor throws blamed a rotor, seed 0).
     from_stage: 3
 supervisor:                # stage thresholds, Sec. III-B
   tilt_threshold: 0.3490658503988659   # rad (20 deg), 1->2. Paper, Sec. III-B 1.

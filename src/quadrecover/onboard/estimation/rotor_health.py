@@ -6,9 +6,9 @@ torque of its column of (7): about 0.12 N m per newton lost at this arm length, 
 torque disturbance the vehicle can meet. The detector compares the torque the vehicle shows
 with the torque the commands should give:
 
-- the rotors' thrusts now are the commands through the motors' first-order lag (the stack's
-  belief of the time constant), times η, the thrust per command learned in flight
-  (thrust_gain.py);
+- the rotors' thrusts now are the commands through the motors' first-order lag (at both ends
+  of the time constants the stack allows, below), times η, the thrust per command learned in
+  flight (thrust_gain.py);
 - the torque they should give is (7) on those thrusts;
 - a momentum observer (the standard residual of robot fault detection: no derivative of the
   gyro) gives the torque the vehicle's rates show beyond that: r = K (J ω − ∫ (τ − ω × J ω + r)),
@@ -19,25 +19,26 @@ motor lag of 60 ms against the believed 30 gives, while the commands ramp, resid
 as a stopped rotor's. So the residual is computed at the four corners of what the stack allows
 (``motor_time_constant_range`` × ``inertia_scale_range``, its own declared uncertainty): the
 residual is linear in the inertia, and the true lag lies between the two, so a model error
-inside the range leaves residuals of both signs at the corners, while a stopped rotor leaves
-the same one at all four.
+inside the range leaves residuals of (roughly) both signs at the corners, while a stopped rotor
+leaves the same one at all four.
 
 A stopped rotor i leaves r = −ΔT_i (a s_x,i, a s_y,i, κ s_z,i), ΔT_i its lost thrust: in the
-roll/pitch plane the diagonal of its arm, one of four distinct directions. At a corner, rotor
-i fits while the residual points within acos(``cos_min``) of its diagonal and the loss ΔT_i
-it shows (the residual's projection) is at least ``min_lost`` and at most the rotor's thrust
-(a rotor cannot lose more than it gives). Rotor i is suspect while it fits at every corner
-and its loss, the mean over the corners (the believed inertia, a middle lag: ``R_LOST_NOW``),
-is at least ``min_lost_fraction`` of its thrust and at least ``min_lost`` more than a
-centre-of-mass offset of ``com_offset_max`` could fake at the present collective. A rotor
+roll/pitch plane the diagonal of its arm, one of four distinct directions. The floor of a loss is
+``min_lost`` more than what a centre-of-mass offset of ``com_offset_max`` could fake at the
+present collective. At a corner, rotor i fits while the residual points within
+acos(``cos_min``) of its diagonal and the loss ΔT_i it shows (the residual's projection) is
+above the floor and below the rotor's thrust plus the floor (a rotor cannot lose more than it
+gives). Rotor i is suspect while it fits at every corner and its loss, the mean over the
+corners (``R_LOST_NOW``), is at least ``min_lost_fraction`` of its thrust. A rotor
 suspect for ``confirm_time`` is failed: logged once, kept for the rest of the run. The
 stack's control is unchanged (flying on three rotors is not built).
 
 The detector runs from stage ``from_stage`` (3) on. In stages 1–2 the rotors saturate and
 switch between idle and full within tens of milliseconds, and what the stack does not know
 of its vehicle (a motor lag of 15–60 ms against the believed 30, inertia ±30 %) gives
-residuals as large as a stopped rotor's: with detection from stage 1, 49 of 200 outdoor throws
-of a realistic vehicle spread (seed 0, no fault) blamed a rotor, all within 1.5 s of release.
+residuals as large as a stopped rotor's: with detection from stage 1 (and the first version,
+one believed model), 49 of 200 outdoor throws of a realistic vehicle spread (seed 0, no fault)
+blamed a rotor, all within 1.5 s of release.
 A rotor that stops in stages 1–2 is detected in stage 3, if the vehicle gets there.
 
 State ``st`` (layout ``R_*``) and parameters ``pp`` (``RP_*``) are float vectors.
