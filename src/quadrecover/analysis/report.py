@@ -9,8 +9,9 @@ Every number on the page comes from ``report.json``; a test recomputes them from
 
 What is reported (the paper's Sec. IV-B): the success rate with a 95 % Wilson interval
 against the paper's "more than 85 %", over the decided throws (a run that ended before its hold
-window fitted, outcome ``undecided``, is counted apart: neither a success nor a failure); release-to-lock time and time in each stage (the
-paper: "within approximately two to three seconds"); success over release body rate ×
+window fitted, outcome ``undecided``, is counted apart: neither a success nor a failure);
+release-to-lock time and time in each stage (the paper: "within approximately two to three
+seconds"); success over release body rate ×
 release speed and over release tilt; failure classes with the throw indices to replay; the
 envelope table (max acceleration, body rate, speed over successful throws) against the
 paper's 25 m/s², 650 °/s, 3.6 m/s indoor and 40 m/s², 800 °/s, 6 m/s outdoor; the

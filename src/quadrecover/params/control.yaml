@@ -135,14 +135,15 @@ control:
     com_offset_max: 0.015
     # 1, cos of the largest angle (in the roll/pitch plane) between the residual and the
     # rotor's diagonal: 0.9 is 26 deg; an axis-aligned residual (a roll or pitch inertia
-    # error) is 45 deg off every diagonal. Tuned on seed 0 (outdoor and indoor, vo none, realistic spread, 200 throws each, and 40 stopped-rotor throws).
+    # error) is 45 deg off every diagonal. Tuned on seed 0 (outdoor and indoor, vo none,
+    # realistic spread, 200 throws each, and 40 stopped-rotor throws).
     cos_min: 0.9
     # N, the smallest loss each corner must show, and the margin the mean loss must have
     # beyond what the centre-of-mass offset could give (0.5 N at hover): per-rotor thrust
     # differences (3 %) and noise. Tuned as above.
     min_lost_thrust: 0.2
-    # 1, smallest fraction of the rotor's own thrust: a 30 % degradation is not a failure; a
-    # stopped rotor of a vehicle 30 % heavier in inertia than the low corner shows 0.54.
+    # 1, smallest fraction of the rotor's own thrust the mean loss must reach: a 30 %
+    # degradation is not a failure; a stopped rotor's mean loss is about its whole thrust.
     min_lost_fraction: 0.5
     # s, how long the residual must fit the same rotor. Tuned as above.
     confirm_time: 0.02

@@ -8,8 +8,9 @@ Measurement model per sample k at rate f_s = ``rate_hz`` (Δt = 1/f_s), per axis
     b_k+1  = b_k + σ_b √Δt n                           (bias random walk)
 
 M = R_SB is the sensor's misalignment to the body axes (a small rotation, ``misalignment``) and
-K = diag(``gyro_scale``), diag(``acc_scale``) its scale factors (identity and 1 by default: then
-they are skipped and the samples are those of the model without them). N are noise densities (unit/√Hz), B the noise bandwidth (Hz; the datasheet's own relation:
+K = diag(``gyro_scale``), diag(``acc_scale``) its scale factors (identity and 1 by default:
+then they are skipped and the samples are those of the model without them). N are noise
+densities (unit/√Hz), B the noise bandwidth (Hz; the datasheet's own relation:
 0.005 °/s/√Hz × √(100 Hz) = 0.05 °/s rms "total noise at 100 Hz bandwidth"; default B = f_s/2,
 unfiltered white noise up to Nyquist), n ~ N(0, 1), sat clips to ± range. At rest and level the
 accelerometer reads (0, 0, +g). Parameters and their sources: ``params/sensors.yaml``.
@@ -110,13 +111,8 @@ class ImuParams:
     @property
     def sensor_from_body(self) -> np.ndarray | None:
         """K_g M and K_a M as a (2, 3, 3) array (module doc), or None when both are identity."""
-        if tuple(self.misalignment) == (0.0, 0.0, 0.0) and tuple(self.gyro_scale) == tuple(
-            self.acc_scale
-        ) == (
-            1.0,
-            1.0,
-            1.0,
-        ):
+        unit = (1.0, 1.0, 1.0)
+        if not any(self.misalignment) and tuple(self.gyro_scale) == unit and tuple(self.acc_scale) == unit:
             return None
         from scipy.spatial.transform import Rotation
 
