@@ -296,8 +296,8 @@ def build_world(scenario, spec: WorldSpec, rng: np.random.Generator, *, camera: 
         from .world.camera import Camera, load_camera_config
         from .world.faults import camera_faults
 
-        params, ground, faults = load_camera_config()
-        cam = Camera(params, ground, camera_faults(scenario, faults))
+        _, ground, faults = load_camera_config()  # the texture and the fault settings
+        cam = Camera(spec.camera, ground, camera_faults(scenario, faults))
         world.add_sensor(cam)
     return world, cam
 

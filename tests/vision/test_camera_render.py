@@ -71,6 +71,24 @@ def test_renderer_reprojects_ground_point_within_half_pixel(p_W, q_WB):
     assert err < 0.5, f"blob at {_centroid(img, uv)}, pinhole says {uv}: {err:.3f} px"
 
 
+def test_a_camera_mounted_off_its_calibration_renders_from_its_true_mount():
+    """mount_rotation (the world's truth) turns the camera about its own axes: the ground point
+    reprojects within 0.5 px through the true mount, and lands several pixels away from where
+    the nominal mount (the stack's calibration) puts it."""
+    from quadrecover.world.camera import R_BC
+
+    cam, _, _ = load_camera_config()
+    cam = dataclasses.replace(cam, noise_std=0.0, mount_rotation=(0.02, -0.015, 0.01))
+    r = Renderer(cam, _blob_texture())
+    p_W, q_WB = POSES[0]
+    img = r.render_pose(p_W, q_WB)
+    p_WC, R_WC = camera_pose(p_W, q_WB, np.array(cam.t_BC), cam.R_BC)
+    uv = project_world_point(cam.K, p_WC, R_WC, BLOB_W)
+    assert np.linalg.norm(_centroid(img, uv) - uv) < 0.5
+    _, R_nominal = camera_pose(p_W, q_WB, np.array(cam.t_BC), R_BC)
+    assert np.linalg.norm(project_world_point(cam.K, p_WC, R_nominal, BLOB_W) - uv) > 3.0
+
+
 def test_renderer_with_radial_distortion_reprojects_through_the_distortion_model():
     cam, _, _ = load_camera_config()
     cam = dataclasses.replace(cam, noise_std=0.0, k1=-0.25, k2=0.05)

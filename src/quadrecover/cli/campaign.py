@@ -222,7 +222,7 @@ def add_world_arguments(p, spread: bool = True) -> None:
         dest="world_overrides",
         help="the world's truth, apart from what the stack believes, e.g. vehicle.mass=0.516 "
         "imu.gyro_bias=[0.05,0,0] wind.mean_W=[3,0,0] link.latency=0.008 (dotted keys of the sections "
-        "vehicle, imu, rangefinder, ground, wind, hand, link; values in YAML syntax)",
+        "vehicle, imu, rangefinder, ground, wind, hand, link, camera; values in YAML syntax)",
     )
     if not spread:
         return

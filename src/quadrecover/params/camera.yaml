@@ -18,6 +18,7 @@ camera:
   t_BC: [0.06, 0.0, -0.03]  # m, optical centre in the body frame (front, under the frame). Assumption
   sky_value: 230  # DN, grey level of pixels whose ray misses the ground in front (assumption: bright sky/ceiling)
   poll_rate_hz: 1000.0  # Hz, how often the world asks the camera for a due frame (sets the timing resolution); assumption
+  mount_rotation: [0.0, 0.0, 0.0]  # rad, rotation vector (camera axes) of the true mount from the nominal one: the world's truth only (0: as calibrated; params/spread.yaml draws it)
   max_ground_range: 20.0  # m, ground deeper than this (along the optical axis) shows the texture mean grey (haze); assumption
 
 ground:

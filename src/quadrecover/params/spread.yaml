@@ -110,3 +110,29 @@ realistic:
     dist: [uniform, -0.025, 0.025]
     per_axis: true
     why: "rad, the range sensor's beam off body -z about x and y: up to 2 deg"
+  - key: camera.mount_rotation
+    how: set
+    dist: [uniform, -0.02, 0.02]
+    per_axis: true
+    why: "rad, rotation vector of the camera's true mount from its calibrated one, camera axes: up to 2 deg (an extrinsic calibration off, or a bent mount)"
+  - key: camera.t_BC
+    how: add
+    dist: [uniform, -0.01, 0.01]
+    per_axis: true
+    why: "m around the calibrated optical centre (vision.yaml keeps the calibrated one)"
+  - key: camera.fx
+    how: scale
+    dist: [uniform, 0.99, 1.01]
+    why: "focal length within 1 % of its calibration (a typical intrinsic calibration's residual)"
+  - key: camera.fy
+    how: scale
+    dist: [uniform, 0.99, 1.01]
+    why: "the same, for fy"
+  - key: camera.cx
+    how: add
+    dist: [uniform, -3.0, 3.0]
+    why: "px, principal point within 3 px of its calibration"
+  - key: camera.cy
+    how: add
+    dist: [uniform, -3.0, 3.0]
+    why: "px, the same, for cy"

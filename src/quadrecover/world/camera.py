@@ -72,6 +72,10 @@ class CameraParams:
     sky_value: int  # DN
     poll_rate_hz: float  # Hz, timing resolution of the delivery
     max_ground_range: float  # m
+    # rad, the camera's rotation from its nominal mount R_BC as a rotation vector in camera
+    # axes (the world's truth: a mounting error; the stack's calibration, vision.yaml, keeps
+    # the nominal one; params/spread.yaml draws up to 2°)
+    mount_rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         check_range("camera.width", self.width, 16, 8192)
@@ -94,6 +98,19 @@ class CameraParams:
         check_range("camera.sky_value", self.sky_value, 0, 255)
         check_range("camera.poll_rate_hz", self.poll_rate_hz, self.frame_rate_hz, 10000.0)
         check_positive("camera.max_ground_range", self.max_ground_range)
+        if len(self.mount_rotation) != 3:
+            raise ConfigError("camera.mount_rotation must have 3 elements")
+        for v in self.mount_rotation:
+            check_range("camera.mount_rotation", v, -0.2, 0.2)  # rad, about 11 deg
+
+    @property
+    def R_BC(self) -> np.ndarray:
+        """Body -> camera axes of this camera: the nominal mount, rotated by ``mount_rotation``."""
+        if not any(self.mount_rotation):
+            return R_BC
+        from scipy.spatial.transform import Rotation
+
+        return R_BC @ Rotation.from_rotvec(self.mount_rotation).as_matrix()
 
     @property
     def K(self) -> np.ndarray:
@@ -178,10 +195,13 @@ def load_camera_config(path=None) -> tuple[CameraParams, GroundParams, CameraFau
 # --------------------------------------------------------------------------- geometry
 
 
-def camera_pose(p_W: np.ndarray, q_WB: np.ndarray, t_BC: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Optical centre p_WC (m) and rotation R_WC of the camera for the body pose (p_W, q_WB)."""
+def camera_pose(
+    p_W: np.ndarray, q_WB: np.ndarray, t_BC: np.ndarray, R_bc: np.ndarray = R_BC
+) -> tuple[np.ndarray, np.ndarray]:
+    """Optical centre p_WC (m) and rotation R_WC of the camera for the body pose (p_W, q_WB),
+    mounted at t_BC with body -> camera axes ``R_bc`` (the nominal ``R_BC`` unless given)."""
     R_WB = q_to_rot(q_WB)
-    return p_W + R_WB @ t_BC, R_WB @ R_BC
+    return p_W + R_WB @ t_BC, R_WB @ R_bc
 
 
 def ground_homography(K: np.ndarray, p_WC: np.ndarray, R_WC: np.ndarray) -> np.ndarray:
@@ -386,7 +406,7 @@ class Renderer:
         ``patches``: textureless regions of the ground, convex polygons (N x 2 arrays of world
         x, y in m) drawn in the texture's mean grey over the warped texture."""
         p_WC, R_WC = camera_pose(
-            np.asarray(p_W, float), np.asarray(q_WB, float), np.asarray(self.params.t_BC)
+            np.asarray(p_W, float), np.asarray(q_WB, float), np.asarray(self.params.t_BC), self.params.R_BC
         )
         img = self._render_camera(p_WC, R_WC, patches)
         if self._maps is not None:

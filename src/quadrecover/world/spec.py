@@ -9,8 +9,9 @@ the nominal files (vehicle.yaml, sensors.yaml, world.yaml, sim.yaml's link laten
 ``sim.run_throw`` builds the world from a ``WorldSpec`` and the stack from its own files:
 nothing drawn here reaches the stack.
 
-A centre-of-mass offset moves the body origin of the dynamics, so the true IMU lever arm and
-range-sensor offset (measured from the centre of mass) move by minus that offset.
+A centre-of-mass offset moves the body origin of the dynamics, so the true IMU lever arm,
+range-sensor offset and camera position (measured from the centre of mass) move by minus that
+offset.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import numpy as np
 
 from ..config import PARAMS_DIR, ConfigError, from_mapping, load_yaml, merge_overrides
 from ..vehicle import VehicleParams
+from .camera import CameraParams
 from .imu import ImuParams
 from .rangefinder import RangefinderParams
 from .world import WorldParams
@@ -38,6 +40,7 @@ SECTIONS = {
     "wind": "world.yaml",
     "hand": "world.yaml",
     "link": "sim.yaml",  # link.latency: s, on-board command to motor
+    "camera": "camera.yaml",  # the rendering camera (the stack's calibration is vision.yaml)
 }
 SPREADS = ("none", "realistic")
 SPREAD_YAML = PARAMS_DIR / "spread.yaml"
@@ -54,6 +57,7 @@ class WorldSpec:
     rangefinder: RangefinderParams
     world: WorldParams
     link_latency: float  # s
+    camera: CameraParams  # the camera that renders the frames (with vision)
     drawn: dict[str, float] = field(default_factory=dict)  # the spread's values, flat (``true_*`` columns)
 
 
@@ -63,6 +67,7 @@ def nominal_data() -> dict[str, Any]:
     sensors = load_yaml(PARAMS_DIR / "sensors.yaml")
     world = load_yaml(PARAMS_DIR / "world.yaml")
     sim = load_yaml(PARAMS_DIR / "sim.yaml")
+    camera = load_yaml(PARAMS_DIR / "camera.yaml")
     return {
         "vehicle": vehicle.get("vehicle", vehicle),
         "imu": sensors["imu"],
@@ -71,6 +76,7 @@ def nominal_data() -> dict[str, Any]:
         "wind": world["wind"],
         "hand": world["hand"],
         "link": {"latency": sim["sim"]["link_latency"]},
+        "camera": camera["camera"],
     }
 
 
@@ -99,7 +105,7 @@ def world_spec(
     if spread == "realistic":
         draw_spread(data, load_spread(nominal=data), np.random.default_rng(seed), envelope, drawn)
         off = data["vehicle"]["com_offset"]  # the body origin moves to the true centre of mass
-        for sec, key in (("imu", "lever_arm_B"), ("rangefinder", "offset_B")):
+        for sec, key in (("imu", "lever_arm_B"), ("rangefinder", "offset_B"), ("camera", "t_BC")):
             data[sec][key] = [float(r) - float(c) for r, c in zip(data[sec][key], off)]
     latency = data["link"].pop("latency", None)
     if data["link"]:
@@ -112,6 +118,7 @@ def world_spec(
         rangefinder=from_mapping(RangefinderParams, data["rangefinder"], "rangefinder"),
         world=from_mapping(WorldParams, {k: data[k] for k in ("ground", "wind", "hand")}, "world"),
         link_latency=float(latency),
+        camera=from_mapping(CameraParams, data["camera"], "camera"),
         drawn=drawn,
     )
 
