@@ -380,11 +380,13 @@ class OnboardStack:
         self._push = None  # (stage-3 entry time, number) of the last parallax push
         self._n_errors = 0
         # range readings and camera frames whose stamp is off their sensor's timeline (not
-        # finite, not after the last one, or more than stack.imu_jump_max after it): dropped,
-        # counted, logged at most once per gate_log_period. Two finite ones in a row that
-        # follow each other are the sensor's clock set back or ahead (or a gap): accepted from
-        # the second, as the IMU gate accepts a jump the next sample confirms
+        # finite, not after the last one, or ahead of it by more than the IMU's clock advanced
+        # since plus stack.imu_jump_max): dropped, counted, logged at most once per
+        # gate_log_period. Two finite ones in a row that follow each other are the sensor's
+        # clock set back or ahead: accepted from the second, as the IMU gate accepts a jump
+        # the next sample confirms
         self._stamp = {"range": NAN, "image": NAN}
+        self._imu_at = {"range": NAN, "image": NAN}  # the IMU time at the last accepted stamp
         self._n_bad_stamp = {"range": 0, "image": 0}
         self._off_line = {"range": [], "image": []}  # the finite stamps dropped in a row
         self._t_logged = {"range": NAN, "image": NAN}
@@ -396,8 +398,13 @@ class OnboardStack:
         except (TypeError, ValueError):
             t = NAN
         last, jump, off = self._stamp[sensor], self.config.stack.imu_jump_max, self._off_line[sensor]
-        if math.isfinite(t) and (last != last or last < t <= last + jump):
-            self._stamp[sensor] = t
+        now = self.t
+        # a sensor may be silent for a while (a camera not yet streaming): its stamps may
+        # advance as far as the IMU's clock did
+        waited = now - self._imu_at[sensor]
+        ahead = jump + (waited if waited > 0.0 else 0.0)
+        if math.isfinite(t) and (last != last or last < t <= last + ahead):
+            self._stamp[sensor], self._imu_at[sensor] = t, now
             off.clear()
             return True
         if math.isfinite(t) and t != last:  # (a repeated stamp is only dropped)
@@ -405,12 +412,12 @@ class OnboardStack:
                 off.clear()
             off.append(t)
             if len(off) >= 2:  # two in a row that follow each other: the clock moved
-                self._stamp[sensor] = t
+                self._stamp[sensor], self._imu_at[sensor] = t, now
                 off.clear()
                 self._event(self.t, f"{sensor}_clock_reset", f"stamps moved from {last!r} to {t!r}")
                 return True
         self._n_bad_stamp[sensor] += 1
-        now, logged = self.t, self._t_logged[sensor]
+        logged = self._t_logged[sensor]
         if not now - logged < self.config.stack.gate_log_period:
             self._t_logged[sensor] = now
             n = self._n_bad_stamp[sensor]
