@@ -5,6 +5,7 @@ motor lag, centre of mass, thrust per rotor) drawn apart from the detector's bel
 settings were tuned on seed 0 (control.yaml); the closed-loop flights of the
 full stack are in tests/test_sim.py (seed 10)."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -15,7 +16,6 @@ from quadrecover.onboard.estimation.rotor_health import (
     R_FAILED,
     R_LOST,
     R_T_FAILED,
-    RotorHealthParams,
     new_rotor_health_state,
     rotor_health_params,
     rotor_health_update,
@@ -112,12 +112,8 @@ def test_a_rotor_that_loses_a_third_of_its_thrust_is_not_a_failure():
 
 def test_no_detection_before_its_stage_nor_when_off():
     assert _fly(1.5, stop=(0, 1.0, 0.0), stage=CONFIG.from_stage - 1)[R_FAILED] == -1
-    off = RotorHealthParams(**{**_fields(CONFIG), "enabled": False})
+    off = dataclasses.replace(CONFIG, enabled=False)
     assert _fly(1.5, stop=(0, 1.0, 0.0), params=off)[R_FAILED] == -1
-
-
-def _fields(p):
-    return {k: getattr(p, k) for k in p.__dataclass_fields__}
 
 
 @pytest.mark.parametrize(
@@ -134,4 +130,4 @@ def _fields(p):
 )
 def test_settings_out_of_range_are_refused_naming_the_key(key, value):
     with pytest.raises(ConfigError, match=key if key != "enabled" else "enabled"):
-        RotorHealthParams(**{**_fields(CONFIG), key: value})
+        dataclasses.replace(CONFIG, **{key: value})

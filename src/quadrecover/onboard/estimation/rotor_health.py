@@ -200,7 +200,6 @@ def rotor_health_update(st, pp, t, dt, stage, wx, wy, wz, eta, cmd):
     unfit = 0
     for i in range(4):
         st[R_LOST_NOW + i] = 0.0
-    n_fit = 0
     # the loss a centre-of-mass offset of the allowed size could fake: its torque is the
     # offset times the collective, at most com_max Σ f; a rotor's loss ΔT gives l ΔT
     l_arm = math.sqrt(2.0) * a
@@ -237,7 +236,6 @@ def rotor_health_update(st, pp, t, dt, stage, wx, wy, wz, eta, cmd):
             rx, ry = K * (hx - st[R_I + o]), K * (hy - st[R_I + o + 1])
             st[R_R + o], st[R_R + o + 1], st[R_R + o + 2] = rx, ry, K * (hz - st[R_I + o + 2])
             n = math.sqrt(rx * rx + ry * ry)
-            n_fit += 1
             for i in range(4):  # the loss of rotor i that gives this residual, if it fits
                 p = -(rx * SX[i] + ry * SY[i])  # |(SX, SY)| = √2
                 lost = p / (2.0 * a)
@@ -255,9 +253,11 @@ def rotor_health_update(st, pp, t, dt, stage, wx, wy, wz, eta, cmd):
     best, best_lost = -1, 0.0
     for i in range(4):
         # the mean over the corners: the loss at the believed inertia and a middle lag
-        lost = st[R_LOST_NOW + i] / n_fit if n_fit > 0 else 0.0
+        lost = 0.0 if restart else 0.25 * st[R_LOST_NOW + i]
         f_lo = eta * min(st[R_F + i], st[R_F + 4 + i])
-        ok = n_fit > 0 and not (unfit >> i) & 1 and lost >= lost_floor and lost >= pp[RP_MIN_FRACTION] * f_lo
+        ok = (
+            not restart and not (unfit >> i) & 1 and lost >= lost_floor and lost >= pp[RP_MIN_FRACTION] * f_lo
+        )
         st[R_LOST_NOW + i] = lost if ok else 0.0
         if ok and lost > best_lost:
             best, best_lost = i, lost
