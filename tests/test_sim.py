@@ -15,7 +15,7 @@ class _Truth:
 
 def _feed(monitor, samples):
     for t, stage, z_ref, p in samples:
-        monitor.update(t, stage, z_ref, _Truth(p))
+        monitor.update(t, stage, z_ref, _Truth(p), float(p[2]))  # level ground: height = z
 
 
 def test_stage3_hold_within_tolerance_is_recovered():
@@ -150,6 +150,35 @@ def test_compiled_flight_loop_flies_as_the_python_loop(monkeypatch, index, overr
     slow = sim.run_throw(scenario, seed=index, duration=3.0, config_overrides=overrides, criteria=criteria)
     assert fast.summary() == slow.summary()
     assert (fast.outcome is Outcome.CRASHED) == (index == 5 or latency is not None)
+
+
+def test_a_gusty_world_on_a_slope_flies_compiled_as_the_python_loop(monkeypatch):
+    """A gust and a sloped ground are in the compiled world step too (dynamics.physics_steps,
+    sloped_contact, the range sensor's plane, the judgement's height): the compiled loop gives
+    the Python loop's throw bit for bit, and a gust that blows changes the throw."""
+    from quadrecover import sim
+    from quadrecover.world.scenario import throw_for_index
+    from quadrecover.world.spec import world_spec
+
+    scenario = throw_for_index("outdoor", 0, 2)
+    windy = {
+        "wind.mean_W": [1.0, 0.5, 0.0],
+        "wind.gust_W": [0.0, 2.0, 0.0],
+        "wind.gust_start": 1.5,
+        "wind.gust_duration": 1.0,
+        "ground.slope_deg": 4.0,
+        "ground.slope_azimuth_deg": 120.0,
+    }
+    calls = []
+    compiled = sim.fly_free
+    monkeypatch.setattr(sim, "fly_free", lambda *a: calls.append(1) or compiled(*a))
+    fast = sim.run_throw(scenario, seed=2, duration=3.0, world=world_spec(windy))
+    assert calls  # the compiled loop flew part of it
+    monkeypatch.setattr(sim, "_flies_compiled", lambda *a: False)
+    slow = sim.run_throw(scenario, seed=2, duration=3.0, world=world_spec(windy))
+    assert fast.summary() == slow.summary()
+    calm = sim.run_throw(scenario, seed=2, duration=3.0, world=world_spec({**windy, "wind.gust_W": [0, 0, 0]}))
+    assert calm.summary()["metrics"] != slow.summary()["metrics"]
 
 
 def test_link_fifo_delivers_every_command_after_the_latency():

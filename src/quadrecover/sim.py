@@ -235,13 +235,12 @@ class HoldMonitor:
     max_height_err = slot(H_MAX_ERR, float, "m, stage-3 runs: the largest |z − z_ref| after settling")
     left_at = optional_slot(H_LEFT_AT, "s, when the hold bound was broken (None: never)")
 
-    def update(self, t: float, stage: int, z_ref: float, truth) -> None:
+    def update(self, t: float, stage: int, z_ref: float, truth, height: float) -> None:
+        """``height``: m, the truth's height above the ground below it (``World.height_above_ground``)."""
         entered = stage == self.final_stage and self._prev_stage != self.final_stage
         self._prev_stage = stage
         if self.final_stage == 3:
-            hold_height(
-                self.st, t, stage, z_ref, float(truth.p_W[2]), self.c.settle_time, self.c.height_tolerance
-            )
+            hold_height(self.st, t, stage, z_ref, height, self.c.settle_time, self.c.height_tolerance)
             return
         if entered:
             self.n_locks += 1
@@ -253,7 +252,7 @@ class HoldMonitor:
             return
         d = float(np.linalg.norm(truth.p_W - self._p_lock))
         self.max_lock_dist = max(self.max_lock_dist, d)
-        if d > self.c.lock_radius or truth.p_W[2] < self.c.min_height:
+        if d > self.c.lock_radius or height < self.c.min_height:
             self._window_ok = False
             self.held_at = None  # a hold won before is lost
             self.left_at = t
@@ -304,7 +303,7 @@ def build_world(scenario, spec: WorldSpec, rng: np.random.Generator, *, camera: 
 
 def _flies_compiled(world, stack, commands) -> bool:
     """Whether ``simloop.fly_free`` can fly from here: the paper's stack without vision and no
-    flip in flight, a world of an IMU and a range sensor in free flight without gusts, no
+    flip in flight, a world of an IMU and a range sensor in free flight, no
     ground command left (a stage-3 run without a full log: the caller decides that)."""
     return world.flies_compiled and not commands and type(stack) is OnboardStack and stack.flies_compiled
 
@@ -399,14 +398,15 @@ def run_throw(
                 t_rotor_stopped = t
         # truth at sensor times only (500 Hz): enough for peaks and the hold monitor
         truth = world.truth
+        height = world.height_above_ground(truth.p_W)
         while commands and commands[0][0] <= t + 1e-12:
             _, name, args = commands.popleft()
-            footprint = camera.footprint_along_body_x(float(truth.p_W[2])) if camera is not None else 0.0
+            footprint = camera.footprint_along_body_x(height) if camera is not None else 0.0
             cmd_msg, patch = command_for(name, args, t, truth.p_W, roll_pitch_yaw(truth.q_WB)[2], footprint)
             if patch is not None and camera is not None:
                 camera.add_textureless_patch(patch)
             stack.command(cmd_msg)
-        if not observe_truth(m, released, truth.p_W, truth.v_W, truth.q_WB, truth.omega_B, truth.a_W):
+        if not observe_truth(m, released, truth.p_W, truth.v_W, truth.q_WB, truth.omega_B, truth.a_W, height):
             nan_seen = True
             break
         for msg in msgs:
@@ -436,9 +436,9 @@ def run_throw(
                     stage = int(tel.get("stage", 0))
                     q_hat = (tel["q_w"], tel["q_x"], tel["q_y"], tel["q_z"])
                     observe_estimates(
-                        m, released, stage, q_hat, truth.q_WB, tel.get("z_hat", math.nan), float(truth.p_W[2])
+                        m, released, stage, q_hat, truth.q_WB, tel.get("z_hat", math.nan), height
                     )
-                    monitor.update(t, stage, tel.get("z_ref", math.nan), truth)
+                    monitor.update(t, stage, tel.get("z_ref", math.nan), truth, height)
                     if record:
                         rows.append(_log_row(t, truth, tel, world))
                 elif isinstance(msg, RangeSample):

@@ -23,6 +23,7 @@ from .onboard.estimation.height import H_Z
 from .onboard.recovery.supervisor import SUP_STAGE
 from .onboard.tick import S_N_EV, S_Q, S_Z_REF, range_step, stack_parts, stack_step
 from .statevec import slot_view, slots
+from .world.dynamics import height_above_ground
 from .world.world import ADVANCE_REFILL, W, advance_parts, world_parts
 
 # Without a full log, metrics and the hold monitor read the stack's telemetry at 100 Hz
@@ -134,9 +135,10 @@ def monitor_hold(b):
 
 
 @njit(cache=True)
-def observe_truth(m, released, p, v, q, omega, a):
+def observe_truth(m, released, p, v, q, omega, a, h):
     """The truth at a sensor time: False if it is not finite; else the paper's peaks of the
-    whole throw (the push in the hand and the flight) and the heights after release."""
+    whole throw (the push in the hand and the flight) and the heights after release (h: m,
+    above the ground below, ``dynamics.height_above_ground``)."""
     px, py, pz = p[0], p[1], p[2]
     if (px + py + pz + q[0] + q[1] + q[2] + q[3]) * 0.0 != 0.0:  # NaN or inf somewhere
         return False
@@ -152,9 +154,9 @@ def observe_truth(m, released, p, v, q, omega, a):
         m[M_SPEED_TRUTH] = x
     if released:
         if m[M_Z_RELEASE] != m[M_Z_RELEASE]:
-            m[M_Z_RELEASE] = pz
-        if pz < m[M_Z_MIN]:
-            m[M_Z_MIN] = pz
+            m[M_Z_RELEASE] = h
+        if h < m[M_Z_MIN]:
+            m[M_Z_MIN] = h
     return True
 
 
@@ -298,7 +300,8 @@ def fly_free(wb, sb, lb, mb, t_stop):
         # the truth [p v q ω | a (3) | q̇ (4) | α (3) | f (4)], as tuples (no views on the hot path)
         p, v, q = (b[0], b[1], b[2]), (b[3], b[4], b[5]), (b[6], b[7], b[8], b[9])
         omega, a_W = (b[10], b[11], b[12]), (b[13], b[14], b[15])
-        if not observe_truth(m, released, p, v, q, omega, a_W):
+        h = height_above_ground(p[0], p[1], p[2], kv)  # what the judgement calls height
+        if not observe_truth(m, released, p, v, q, omega, a_W, h):
             return FLY_NAN
         if due[imu] != 0.0:
             g = imu_out
@@ -309,8 +312,8 @@ def fly_free(wb, sb, lb, mb, t_stop):
             if m[M_N_IMU] % TELEMETRY_DECIMATION == 0.0:
                 stage = int(sup[SUP_STAGE])
                 q_hat = (S[S_Q], S[S_Q + 1], S[S_Q + 2], S[S_Q + 3])
-                observe_estimates(m, released, stage, q_hat, q, hgt[H_Z], p[2])
-                hold_height(hold, t, stage, S[S_Z_REF], p[2], mb[MONITOR.settle], mb[MONITOR.tolerance])
+                observe_estimates(m, released, stage, q_hat, q, hgt[H_Z], h)
+                hold_height(hold, t, stage, S[S_Z_REF], h, mb[MONITOR.settle], mb[MONITOR.tolerance])
         if due[rng_] != 0.0:
             range_step(sk, t, range_out[0])
         link_deliver(lb, t)

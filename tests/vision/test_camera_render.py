@@ -25,6 +25,7 @@ from quadrecover.world.camera import (
     make_renderer,
     project_world_point,
 )
+from quadrecover.world.dynamics import GroundParams
 from quadrecover.world.truth import TruthState
 
 BLOB_W = np.array([0.37, -0.21, 0.0])  # m, the marked ground point
@@ -87,6 +88,47 @@ def test_a_camera_mounted_off_its_calibration_renders_from_its_true_mount():
     assert np.linalg.norm(_centroid(img, uv) - uv) < 0.5
     _, R_nominal = camera_pose(p_W, q_WB, np.array(cam.t_BC), R_BC)
     assert np.linalg.norm(project_world_point(cam.K, p_WC, R_nominal, BLOB_W) - uv) > 3.0
+
+
+_SLOPE = GroundParams(0.05, 20.0, 20.0, slope_deg=5.0, slope_azimuth_deg=40.0)  # world.dynamics
+
+
+@pytest.mark.parametrize(
+    "p_W,rpy",
+    [
+        ((0.35, -0.20, 1.5), (0.0, 0.0, 0.0)),
+        ((0.10, -0.40, 1.2), (0.15, -0.10, 0.7)),
+        ((0.7, 0.1, 2.5), (-0.2, 0.25, -2.0)),
+    ],
+)
+def test_a_ground_point_on_the_sloped_plane_reprojects_within_half_a_pixel(p_W, rpy):
+    # GIVEN the marked texture on a ground sloped 5 deg; the marked point in world axes
+    cam, _, _ = load_camera_config()
+    cam = dataclasses.replace(cam, noise_std=0.0)
+    r = Renderer(cam, _blob_texture())
+    X_W = _SLOPE.R_WG @ BLOB_W  # the texture lies in the ground's own x-y plane
+    assert abs(np.array(_SLOPE.normal) @ X_W) < 1e-15
+    q = q_from_rpy(*rpy)
+    p_W = np.array(p_W)
+    # WHEN the camera renders it; THEN the blob is where the pinhole puts the world point
+    img = r.render_pose(p_W, q, R_WG=_SLOPE.R_WG)
+    p_WC, R_WC = camera_pose(p_W, q, np.array(cam.t_BC), cam.R_BC)
+    uv = project_world_point(cam.K, p_WC, R_WC, X_W)
+    assert uv is not None and 30 < uv[0] < cam.width - 30 and 30 < uv[1] < cam.height - 30
+    err = np.linalg.norm(_centroid(img, uv) - uv)
+    assert err < 0.5, f"{err:.3f} px"
+
+
+def test_the_camera_sensor_renders_the_ground_the_world_gives_it():
+    cam_p, ground_tex, _ = load_camera_config()
+    cam = Camera(dataclasses.replace(cam_p, noise_std=0.0), ground_tex)
+    z3 = np.zeros(3)
+    s = TruthState(0.0, np.array([0.3, -0.2, 1.4]), z3, q_from_rpy(0.1, 0.05, 0.3), z3, z3, z3, np.zeros(4))
+    level = cam.expose(s, 0.0, np.random.default_rng(0))
+    cam.see_ground(_SLOPE)
+    sloped = cam.expose(s, 0.0, np.random.default_rng(0))
+    expected = cam.renderer.render_pose(s.p_W, s.q_WB, R_WG=_SLOPE.R_WG)
+    assert np.array_equal(sloped, expected) and not np.array_equal(sloped, level)
 
 
 def test_renderer_with_radial_distortion_reprojects_through_the_distortion_model():

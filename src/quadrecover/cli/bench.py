@@ -37,27 +37,43 @@ def add_parser(sub):
     return p
 
 
-def throw_real_time_factor(vo: str, duration: float = 10.0, repeats: int = 1) -> BenchResult:
+# a world that once kept the throw in Python: wind, a gust while it flies, a sloped ground
+GUSTY_SLOPE = {
+    "wind.mean_W": [1.0, 0.5, 0.0],
+    "wind.gust_W": [0.0, 2.0, 0.0],
+    "wind.gust_start": 3.0,
+    "wind.gust_duration": 1.0,
+    "ground.slope_deg": 4.0,
+}
+
+
+def throw_real_time_factor(
+    vo: str, duration: float = 10.0, repeats: int = 1, world_set: dict | None = None, what: str = ""
+) -> BenchResult:
     """Simulated seconds per wall second of one whole throw (hand phase included): the median
-    of ``repeats`` runs; the p90 column is the slowest run's factor."""
+    of ``repeats`` runs; the p90 column is the slowest run's factor. ``world_set``: the world's
+    overrides (``--world-set``), named by ``what``."""
     import statistics
 
     from ..sim import run_throw
     from ..world.scenario import throw_for_index
+    from ..world.spec import world_spec
+
+    world = world_spec(world_set) if world_set else None
 
     scenario = throw_for_index("indoor", 0, 0)
     # warm-up: numba's cache load and, with a camera, the ground atlas (about 1.2 s, built once
     # per process and cached) are one-time costs, not per-throw ones
-    run_throw(scenario, seed=0, vo=vo, duration=0.5)
+    run_throw(scenario, seed=0, vo=vo, duration=0.5, world=world)
     factors = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        result = run_throw(scenario, seed=0, vo=vo, duration=duration)
+        result = run_throw(scenario, seed=0, vo=vo, duration=duration, world=world)
         factors.append((duration + result.t_release) / (time.perf_counter() - t0))
     simulated = duration + result.t_release
     aim = "aim >= 100x" if vo == "none" else "aim >= 10x"
     return BenchResult(
-        f"whole throw, vo={vo} ({simulated:.1f} s simulated)",
+        f"whole throw, vo={vo}{what} ({simulated:.1f} s simulated)",
         statistics.median(factors),
         min(factors),
         "x real time",
@@ -96,6 +112,9 @@ def run(args) -> int:
                 results.append(throw_real_time_factor(vo, repeats=9 if vo == "none" else 1))
             except (ImportError, ValueError) as exc:
                 console.print(f"[yellow]whole throw vo={vo}: unavailable ({exc})[/]")
+        results.append(
+            throw_real_time_factor("none", repeats=9, world_set=GUSTY_SLOPE, what=", gust, 4 deg slope")
+        )
     table = Table(title="quadrecover bench (one run, same machine)")
     for col in ("benchmark", "median", "p90", "unit", "n", "target"):
         table.add_column(col)

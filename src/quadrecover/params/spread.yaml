@@ -136,3 +136,13 @@ realistic:
     how: add
     dist: [uniform, -3.0, 3.0]
     why: "px, the same, for cy"
+  - key: ground.slope_deg
+    how: set
+    dist: [uniform, 0.0, 5.0]
+    envelopes: [outdoor]
+    why: "deg, a field or a lawn is rarely level; up to 5 deg (an assumption of issue 15; indoor: a level floor)"
+  - key: ground.slope_azimuth_deg
+    how: set
+    dist: [uniform, -180.0, 180.0]
+    envelopes: [outdoor]
+    why: "deg, the direction it falls towards"

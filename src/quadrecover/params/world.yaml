@@ -9,6 +9,12 @@ ground:
   friction_rate: 20.0
   # 1/s, decay rate of body rates while touching the ground. Assumption, as above.
   spin_damping_rate: 20.0
+  # deg, the ground's angle from level (a plane through the world origin; the camera, the
+  # range sensor and the contact all see it), in [0, 30]. Level by default, like the paper's
+  # experiments; the realistic spread draws up to 5 deg outdoors (spread.yaml).
+  slope_deg: 0.0
+  # deg, the direction the ground falls towards, from world x towards y.
+  slope_azimuth_deg: 0.0
 
 wind:
   # m/s, constant wind in world axes. Assumption: calm by default.

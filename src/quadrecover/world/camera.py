@@ -7,7 +7,9 @@ X = (x, y, 0) projects through the plane-induced homography
 
 with p_WC = p_W + R_WB t_BC the optical centre and R_WC = R_WB R_BC. Each frame is one
 ``cv2.warpPerspective`` of a ground-texture atlas (metres -> texels) through H⁻¹. A pixel
-whose ray does not hit the ground in front of the camera shows sky (``sky_value``).
+whose ray does not hit the ground in front of the camera shows sky (``sky_value``). A sloped
+ground (world.yaml ``ground.slope_deg``) is the plane z = 0 of its own frame G: the camera is
+rendered from its pose in G (``Camera.see_ground``), the same homography.
 
 Camera frame C: z along the optical axis = body -z (it looks down), x = body -y (image right is the
 vehicle's right), y = body -x (image up is forward). Pixel centres are at integer coordinates,
@@ -400,14 +402,20 @@ class Renderer:
                 (mx + left).astype(np.float32), (my + top).astype(np.float32), cv2.CV_16SC2
             )
 
-    def render_pose(self, p_W: np.ndarray, q_WB: np.ndarray, patches=()) -> np.ndarray:
+    def render_pose(
+        self, p_W: np.ndarray, q_WB: np.ndarray, patches=(), R_WG: np.ndarray | None = None
+    ) -> np.ndarray:
         """Noise-free image (uint8 H x W) of the ground seen from the body pose (p_W, q_WB).
 
-        ``patches``: textureless regions of the ground, convex polygons (N x 2 arrays of world
-        x, y in m) drawn in the texture's mean grey over the warped texture."""
+        ``patches``: textureless regions of the ground, convex polygons (N x 2 arrays of x, y
+        in m in the ground's plane) drawn in the texture's mean grey over the warped texture.
+        ``R_WG``: a sloped ground's frame (``dynamics.GroundParams.R_WG``; level if None): the
+        texture lies in its x-y plane, so the camera is rendered from its pose in that frame."""
         p_WC, R_WC = camera_pose(
             np.asarray(p_W, float), np.asarray(q_WB, float), np.asarray(self.params.t_BC), self.params.R_BC
         )
+        if R_WG is not None:
+            p_WC, R_WC = R_WG.T @ p_WC, R_WG.T @ R_WC
         img = self._render_camera(p_WC, R_WC, patches)
         if self._maps is not None:
             img = cv2.remap(
@@ -627,6 +635,12 @@ class Camera:
         self._next_exposure = 0.0
         self._pending: collections.deque = collections.deque()
         self.frames_exposed = 0
+        self._R_WG: np.ndarray | None = None  # the ground's frame when sloped (see_ground)
+
+    def see_ground(self, ground) -> None:
+        """Render this ground (``dynamics.GroundParams``: level or sloped); the world calls it
+        when the sensor is added (``sensor.py``)."""
+        self._R_WG = ground.R_WG if ground.sloped else None
 
     def footprint_along_body_x(self, height: float) -> float:
         """m of level ground the image spans along the body x axis, seen level from ``height`` m."""
@@ -654,14 +668,14 @@ class Camera:
         if self.faults.blacked_out(t):
             return np.zeros((p.height, p.width), np.uint8)
         if p.blur_samples <= 1 or p.exposure <= 0.0:
-            img = self.renderer.render_pose(truth.p_W, truth.q_WB, self.patches)
+            img = self.renderer.render_pose(truth.p_W, truth.q_WB, self.patches, self._R_WG)
         else:
             # Motion blur: average of homographies over the exposure at constant v_W, omega_B.
             acc = np.zeros((p.height, p.width), np.float32)
             for k in range(p.blur_samples):
                 tau = (k / (p.blur_samples - 1) - 0.5) * p.exposure
                 q = q_mul(truth.q_WB, q_exp(truth.omega_B * tau))
-                acc += self.renderer.render_pose(truth.p_W + truth.v_W * tau, q, self.patches)
+                acc += self.renderer.render_pose(truth.p_W + truth.v_W * tau, q, self.patches, self._R_WG)
             img = np.clip(np.rint(acc / p.blur_samples), 0, 255).astype(np.uint8)
         g = self.faults.gain(t)
         if g != 1.0:

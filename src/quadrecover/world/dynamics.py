@@ -14,7 +14,7 @@ without the integrator), each callable from Python as well:
 - ``rk4`` — one fixed step of classic RK4, with the motors' first-order lag (``motor_lag``)
   solved in closed form over the step (so the thrust at each RK4 stage is exact), quaternion
   renormalised.
-- ``ground_contact`` — the plane z = contact_height, applied after a step.
+- ``ground_contact`` — the ground plane (level, or sloped: ``GroundParams``), applied after a step.
 - ``physics_step`` — what the world does per step: clip, RK4, ground, ẋ at the end.
 
 The world keeps its whole simulation state in one float vector ``s`` (layout ``S_*`` below:
@@ -28,9 +28,9 @@ What is added to the paper's model (what a real vehicle has), each with its para
 - Rotor drag: force −D v_B^air on the body, D = diag(d_x, d_y, d_z) (``rotor_drag``,
   ``vertical_drag``, kg/s), v_B^air = R_WBᵀ (v − w_W) the air-relative body velocity.
 - Wind: w_W(t) = mean + gust (1 − cos) profile; see ``WindParams``.
-- Ground: inelastic contact of the centre of mass with the plane z = contact_height; while
-  in contact, horizontal velocity and body rates are damped (friction), nothing falls through.
-  Tipping over on the arms is not modelled.
+- Ground: inelastic contact of the centre of mass with the plane n·p = contact_height (n = e_z
+  unless ``slope_deg`` > 0); while in contact, the velocity along the ground and the body
+  rates are damped (friction), nothing falls through. Tipping over on the arms is not modelled.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from ..config import ConfigError, check_finite, check_nonnegative, check_positive
+from ..config import ConfigError, check_finite, check_nonnegative, check_positive, check_range
 from ..statevec import slots
 from ..vehicle import G, VehicleParams
 
@@ -64,14 +64,25 @@ class WindParams:
         check_nonnegative("gust_start", self.gust_start)
         check_positive("gust_duration", self.gust_duration)
 
+    @property
+    def gusty(self) -> bool:
+        return any(self.gust_W)
+
     def at(self, t: float) -> tuple[float, float, float]:
-        mx, my, mz = self.mean_W
-        s = (t - self.gust_start) / self.gust_duration
-        if 0.0 < s < 1.0:
-            k = 0.5 * (1.0 - math.cos(2.0 * math.pi * s))
-            gx, gy, gz = self.gust_W
-            return (mx + k * gx, my + k * gy, mz + k * gz)
-        return (mx, my, mz)
+        """m/s, the wind at time t (``gust_wind``)."""
+        return gust_wind(
+            float(t), *map(float, self.mean_W), *map(float, self.gust_W), self.gust_start, self.gust_duration
+        )
+
+
+@njit(cache=True)
+def gust_wind(t, mx, my, mz, gx, gy, gz, start, duration):
+    """m/s, w_W(t) of ``WindParams``: the mean plus the (1 − cos) gust inside its window."""
+    s = (t - start) / duration
+    if 0.0 < s < 1.0:
+        k = 0.5 * (1.0 - math.cos(2.0 * math.pi * s))
+        return (mx + k * gx, my + k * gy, mz + k * gz)
+    return (mx, my, mz)
 
 
 CALM = WindParams((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 1.0)
@@ -79,16 +90,50 @@ CALM = WindParams((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 1.0)
 
 @dataclass(frozen=True, slots=True)
 class GroundParams:
-    """The ground plane z = 0 and how the vehicle touches it."""
+    """The ground plane n·p = 0 through the world origin and how the vehicle touches it.
+
+    Level (z = 0) unless ``slope_deg`` > 0: then it falls by that angle towards
+    ``slope_azimuth_deg`` (degrees from world x towards y), and its upward normal is
+    n = (sin s cos ψ, sin s sin ψ, cos s). Still a plane, so the renderer's homography, the
+    range sensor's beam and the contact all see the same ground (``R_WG``: its own frame).
+    """
 
     contact_height: float  # m, height of the centre of mass when standing on the ground (legs)
-    friction_rate: float  # 1/s, decay rate of horizontal velocity while in contact
+    friction_rate: float  # 1/s, decay rate of the velocity along the ground while in contact
     spin_damping_rate: float  # 1/s, decay rate of body rates while in contact
+    slope_deg: float = 0.0  # deg, the ground's angle from level
+    slope_azimuth_deg: float = 0.0  # deg, the direction it falls towards, from world x towards y
 
     def __post_init__(self) -> None:
         check_nonnegative("contact_height", self.contact_height)
         check_nonnegative("friction_rate", self.friction_rate)
         check_nonnegative("spin_damping_rate", self.spin_damping_rate)
+        check_range("slope_deg", self.slope_deg, 0.0, 30.0)
+        check_finite("slope_azimuth_deg", self.slope_azimuth_deg)
+
+    @property
+    def sloped(self) -> bool:
+        return self.slope_deg != 0.0
+
+    @property
+    def normal(self) -> tuple[float, float, float]:
+        """The ground's upward unit normal, world axes ((0, 0, 1) when level)."""
+        if not self.sloped:
+            return (0.0, 0.0, 1.0)
+        s, a = math.radians(self.slope_deg), math.radians(self.slope_azimuth_deg)
+        return (math.sin(s) * math.cos(a), math.sin(s) * math.sin(a), math.cos(s))
+
+    @property
+    def R_WG(self) -> np.ndarray:
+        """Rotation from the ground's frame (x, y along the plane, z its normal) to the world's:
+        the smallest rotation taking world z to the normal (identity when level)."""
+        if not self.sloped:
+            return np.eye(3)
+        from scipy.spatial.transform import Rotation
+
+        s, a = math.radians(self.slope_deg), math.radians(self.slope_azimuth_deg)
+        axis = np.array([-math.sin(a), math.cos(a), 0.0])  # z × n, normalised
+        return Rotation.from_rotvec(s * axis).as_matrix()
 
 
 NO_GROUND = GroundParams(0.0, 0.0, 0.0)  # for kernels used away from the world: plane z = 0, no friction
@@ -100,7 +145,13 @@ K_F_MIN, K_F_MAX, K_LAG_HALF, K_LAG_FULL, K_Z_CONTACT, K_FRICTION_RATE, K_SPIN_R
 )
 K_GAIN = 22  # 4: thrust per command of each rotor (vehicle.thrust_gain)
 K_COM = 26  # 3: m, centre of mass offset from the rotors' centre, body axes (vehicle.com_offset)
-K_SIZE = 29
+K_SLOPED = 29  # 1.0: the ground is not level; then K_NORMAL
+K_NORMAL = 30  # 3: the ground's upward unit normal, world axes (GroundParams.normal)
+K_GUSTY = 33  # 1.0: the wind has a gust; ``physics_steps`` then sets the wind per step from:
+K_WIND = 34  # 3: m/s, mean wind, world axes (WindParams.mean_W)
+K_GUST = 37  # 3: m/s, peak of the gust (WindParams.gust_W)
+K_GUST_START, K_GUST_DURATION = 40, 41  # s
+K_SIZE = 42
 
 # Layout of the world's simulation vector s: state x, its derivative ẋ (dynamic part, FSAL),
 # actual rotor thrusts f, wind at the step start and end. s[:S_WIND0] is the truth of a step.
@@ -139,7 +190,9 @@ class Coeffs:
     vec: np.ndarray = field(compare=False, repr=False)  # (K_SIZE,) the above as floats, layout K_*
 
     @staticmethod
-    def of(vehicle: VehicleParams, h: float, ground: GroundParams = NO_GROUND) -> Coeffs:
+    def of(
+        vehicle: VehicleParams, h: float, ground: GroundParams = NO_GROUND, wind: WindParams = CALM
+    ) -> Coeffs:
         check_positive("physics step", h)
         jx, jy, jz = vehicle.inertia
         tm = vehicle.motor_time_constant
@@ -167,6 +220,11 @@ class Coeffs:
         v[K_SPIN] = math.exp(-ground.spin_damping_rate * h)
         v[K_GAIN : K_GAIN + 4] = vehicle.thrust_gain
         v[K_COM : K_COM + 3] = vehicle.com_offset
+        v[K_SLOPED] = float(ground.sloped)
+        v[K_NORMAL : K_NORMAL + 3] = ground.normal
+        v[K_GUSTY] = float(wind.gusty)
+        v[K_WIND : K_WIND + 3], v[K_GUST : K_GUST + 3] = wind.mean_W, wind.gust_W
+        v[K_GUST_START], v[K_GUST_DURATION] = wind.gust_start, wind.gust_duration
         v.flags.writeable = False
         names = (
             "h",
@@ -483,7 +541,10 @@ def ground_contact(s, k):
     Below ``contact_height`` the vehicle is put back on it, its downward velocity is removed
     (inelastic), and horizontal velocity and body rates decay by friction over the step.
     Returns −1 when not in contact, else the downward speed removed (m/s, 0 when resting).
+    On a sloped ground the same along its normal and in its plane (``sloped_contact``).
     """
+    if k[K_SLOPED] != 0.0:
+        return sloped_contact(s, k)
     if s[2] >= k[K_Z_CONTACT]:
         return -1.0
     s[2] = k[K_Z_CONTACT]
@@ -499,6 +560,46 @@ def ground_contact(s, k):
     s[11] *= sp
     s[12] *= sp
     return impact
+
+
+@njit(cache=True)
+def sloped_contact(s, k):
+    """``ground_contact`` on the plane n·p = 0 (n = k[K_NORMAL]): below ``contact_height``
+    along n the vehicle is put back on it, its velocity into the ground removed, its velocity
+    along the ground and its body rates decay by friction."""
+    nx, ny, nz = k[K_NORMAL], k[K_NORMAL + 1], k[K_NORMAL + 2]
+    h = nx * s[0] + ny * s[1] + nz * s[2]
+    if h >= k[K_Z_CONTACT]:
+        return -1.0
+    dh = k[K_Z_CONTACT] - h
+    s[0] += dh * nx
+    s[1] += dh * ny
+    s[2] += dh * nz
+    vx, vy, vz = s[3], s[4], s[5]
+    v_in = nx * vx + ny * vy + nz * vz  # along the normal
+    impact = 0.0
+    vn = v_in
+    if vn < 0.0:
+        impact = -vn
+        vn = 0.0
+    fr = k[K_FRICTION]  # on the velocity along the ground, v − (n·v) n
+    s[3] = vn * nx + fr * (vx - v_in * nx)
+    s[4] = vn * ny + fr * (vy - v_in * ny)
+    s[5] = vn * nz + fr * (vz - v_in * nz)
+    sp = k[K_SPIN]
+    s[10] *= sp
+    s[11] *= sp
+    s[12] *= sp
+    return impact
+
+
+@njit(cache=True)
+def height_above_ground(px, py, pz, k):
+    """m, height of the point (px, py, pz) above the ground straight below it (world z; the
+    ground of ``Coeffs.vec`` k): what a flat-ground belief calls its height."""
+    if k[K_SLOPED] == 0.0:
+        return pz
+    return (k[K_NORMAL] * px + k[K_NORMAL + 1] * py + k[K_NORMAL + 2] * pz) / k[K_NORMAL + 2]
 
 
 @njit(cache=True)
@@ -521,14 +622,26 @@ def physics_step(s, f_cmd, k):
 
 
 @njit(cache=True)
+def set_wind(s, k, t0, t1):
+    """The wind of ``Coeffs.vec`` k at a step's start t0 and end t1 into s (S_WIND0, S_WIND1)."""
+    mx, my, mz, gx, gy, gz = k[K_WIND], k[K_WIND + 1], k[K_WIND + 2], k[K_GUST], k[K_GUST + 1], k[K_GUST + 2]
+    a, d = k[K_GUST_START], k[K_GUST_DURATION]
+    s[S_WIND0], s[S_WIND0 + 1], s[S_WIND0 + 2] = gust_wind(t0, mx, my, mz, gx, gy, gz, a, d)
+    s[S_WIND1], s[S_WIND1 + 1], s[S_WIND1 + 2] = gust_wind(t1, mx, my, mz, gx, gy, gz, a, d)
+
+
+@njit(cache=True)
 def physics_steps(s, f_cmd, k, n, dt, t_next, t_stop):
     """``physics_step`` from step n on until a sensor is due (its time t_next), the time
-    reaches t_stop or the ground is touched, whichever comes first (at least one step).
+    reaches t_stop or the ground is touched, whichever comes first (at least one step). With
+    a gust (K_GUSTY) the wind of each step is set first (``set_wind``), as ``World.step`` does.
 
     The due test is ``World.step``'s: t_next ≤ n dt + 10⁻⁹ dt. Returns (steps taken, impact
     of the last step: −1 = not in contact)."""
     i = 0
     while True:
+        if k[K_GUSTY] != 0.0:
+            set_wind(s, k, (n + i) * dt, (n + i + 1) * dt)
         impact = physics_step(s, f_cmd, k)
         i += 1
         t = (n + i) * dt
@@ -541,6 +654,17 @@ def contact_acceleration(b, k):
     """In a truth vector b = s[:S_WIND0] in ground contact: add the ground's normal force and friction to ẋ."""
     fr = k[K_FRICTION_RATE]
     sp = k[K_SPIN_RATE]
+    if k[K_SLOPED] != 0.0:  # friction on the velocity along the plane, the normal force along n
+        nx, ny, nz = k[K_NORMAL], k[K_NORMAL + 1], k[K_NORMAL + 2]
+        v_in = nx * b[3] + ny * b[4] + nz * b[5]
+        ax = b[S_D] - fr * (b[3] - v_in * nx)
+        ay = b[S_D + 1] - fr * (b[4] - v_in * ny)
+        az = b[S_D + 2] - fr * (b[5] - v_in * nz)
+        a_in = min(nx * ax + ny * ay + nz * az, 0.0)
+        b[S_D], b[S_D + 1], b[S_D + 2] = ax - a_in * nx, ay - a_in * ny, az - a_in * nz
+        for i in range(3):
+            b[S_D + 7 + i] -= sp * b[10 + i]
+        return
     b[S_D] -= fr * b[3]
     b[S_D + 1] -= fr * b[4]
     b[S_D + 2] = max(b[S_D + 2], 0.0)

@@ -2,7 +2,8 @@
 
 The beam points along body −z from ``offset_B``. Over the flat ground z = 0 it hits at
 distance d = h_S / cos θ, h_S the sensor's height and θ the tilt (angle between body −z and
-world −z), so d = h / cos(tilt). "No reading" (NaN) when the beam points at or above the
+world −z), so d = h / cos(tilt). Over a sloped ground (``see_ground``) the same with h_S and θ
+measured from the ground's normal. "No reading" (NaN) when the beam points at or above the
 horizon, hits at more than ``max_incidence`` from the normal, or d is outside
 [min_range, max_range]; optional dropouts (NaN) and outliers (uniform in range) model
 sunlight. Parameters and sources: ``params/sensors.yaml``. A sample is one compiled call
@@ -85,10 +86,13 @@ def load_rangefinder_params(path: str | Path | None = None) -> RangefinderParams
     return from_mapping(RangefinderParams, data.get("rangefinder", {}), "rangefinder")
 
 
-def true_range(truth: TruthState, params: RangefinderParams) -> float:
-    """Noise-free distance along the beam (body −z, tilted by ``mount_tilt``) to the ground z = 0
-    (m), NaN if no reading."""
-    return beam_range(truth.q_WB, truth.p_W, _geometry(params))
+def true_range(truth: TruthState, params: RangefinderParams, ground=None) -> float:
+    """Noise-free distance along the beam (body −z, tilted by ``mount_tilt``) to the ground
+    (m; level z = 0, or ``ground``, a ``dynamics.GroundParams``), NaN if no reading."""
+    geo = _geometry(params)
+    if ground is not None:
+        geo[G_SLOPED], geo[G_NORMAL : G_NORMAL + 3] = float(ground.sloped), ground.normal
+    return beam_range(truth.q_WB, truth.p_W, geo)
 
 
 # The vector ``beam_range`` and ``range_measure`` read, and the next row of the uniforms block.
@@ -104,6 +108,8 @@ def true_range(truth: TruthState, params: RangefinderParams) -> float:
     G_ROW,
     G_TILTED,  # 1.0: the beam is not along body −z; then G_BEAM
     G_BEAM,  # 3: the beam's direction, body axes
+    G_SLOPED,  # 1.0: the ground is not level; then G_NORMAL
+    G_NORMAL,  # 3: the ground's upward unit normal, world axes
     G_SIZE,
 ) = slots(
     "rangefinder vector",
@@ -118,6 +124,8 @@ def true_range(truth: TruthState, params: RangefinderParams) -> float:
     row=1,
     tilted=1,
     beam=3,
+    sloped=1,
+    normal=3,
 )
 
 
@@ -142,6 +150,8 @@ def beam_range(q, p_W, geo):
     qw, qx, qy, qz = q[0], q[1], q[2], q[3]
     cos_tilt = 1.0 - 2.0 * (qx * qx + qy * qy)  # world z of body z = cos(tilt)
     cos_beam = cos_tilt
+    if geo[G_SLOPED] != 0.0:
+        return sloped_beam_range(q, p_W, geo)
     if geo[G_TILTED] != 0.0:  # minus the world z of R_WB beam
         bx, by, bz = geo[G_BEAM], geo[G_BEAM + 1], geo[G_BEAM + 2]
         cos_beam = -(2.0 * (qx * qz - qw * qy) * bx + 2.0 * (qy * qz + qw * qx) * by + cos_tilt * bz)
@@ -151,6 +161,44 @@ def beam_range(q, p_W, geo):
     h = p_W[2]
     if ox != 0.0 or oy != 0.0 or oz != 0.0:  # world z of R_WB offset
         h += 2.0 * (qx * qz - qw * qy) * ox + 2.0 * (qy * qz + qw * qx) * oy + cos_tilt * oz
+    if h <= 0.0:
+        return np.nan
+    d = h / cos_beam
+    if d < geo[G_MIN_RANGE] or d > geo[G_MAX_RANGE]:
+        return np.nan
+    return d
+
+
+@njit(cache=True)
+def sloped_beam_range(q, p_W, geo):
+    """``beam_range`` to the plane n·p = 0 (n = geo[G_NORMAL]): d = (n·p_S) / (−n·R_WB beam),
+    p_S the sensor's position; the incidence is the beam's angle from n."""
+    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+    nx, ny, nz = geo[G_NORMAL], geo[G_NORMAL + 1], geo[G_NORMAL + 2]
+    # the rows of R_WB seen through n: n^T R_WB, so that n·(R_WB v) = m·v
+    mx = (
+        nx * (1.0 - 2.0 * (qy * qy + qz * qz))
+        + ny * 2.0 * (qx * qy + qw * qz)
+        + nz * 2.0 * (qx * qz - qw * qy)
+    )
+    my = (
+        nx * 2.0 * (qx * qy - qw * qz)
+        + ny * (1.0 - 2.0 * (qx * qx + qz * qz))
+        + nz * 2.0 * (qy * qz + qw * qx)
+    )
+    mz = (
+        nx * 2.0 * (qx * qz + qw * qy)
+        + ny * 2.0 * (qy * qz - qw * qx)
+        + nz * (1.0 - 2.0 * (qx * qx + qy * qy))
+    )
+    bx, by, bz = 0.0, 0.0, -1.0
+    if geo[G_TILTED] != 0.0:
+        bx, by, bz = geo[G_BEAM], geo[G_BEAM + 1], geo[G_BEAM + 2]
+    cos_beam = -(mx * bx + my * by + mz * bz)
+    if cos_beam <= geo[G_COS_MAX_INCIDENCE]:
+        return np.nan  # beam parallel to the ground or away from it, or glancing
+    ox, oy, oz = geo[G_OFFSET], geo[G_OFFSET + 1], geo[G_OFFSET + 2]
+    h = nx * p_W[0] + ny * p_W[1] + nz * p_W[2] + mx * ox + my * oy + mz * oz
     if h <= 0.0:
         return np.nan
     d = h / cos_beam
@@ -350,6 +398,12 @@ class Rangefinder:
         self.rate_hz = params.rate_hz
         self.st = _geometry(params)
         self.uniforms = np.empty((BLOCK, 4))  # dropout, outlier, outlier value, noise
+
+    def see_ground(self, ground) -> None:
+        """Measure to this ground (``dynamics.GroundParams``: level or sloped); the world calls
+        it when the sensor is added (``sensor.py``)."""
+        self.st[G_SLOPED] = float(ground.sloped)
+        self.st[G_NORMAL : G_NORMAL + 3] = ground.normal
 
     def start(self, t0: float, rng: np.random.Generator) -> None:
         self.st[G_ROW] = BLOCK  # drawn in blocks

@@ -8,6 +8,9 @@ A sensor is any object with
     called once by ``World.add_sensor``: draw initial biases etc. from ``rng`` and forget
     earlier state. ``rng`` is the sensor's own generator, spawned from the world's, so
     adding a sensor never changes the noise of the others;
+``see_ground(ground: dynamics.GroundParams) -> None`` (optional)
+    called by ``World.add_sensor`` before ``start`` on a sensor that looks at the ground (the
+    range sensor, the camera), so that it sees the world's plane, level or sloped;
 ``sample(truth: TruthState, t: float, rng: numpy.random.Generator) -> message | None``
     one measurement of the true state ``truth`` at time ``t`` (always ``t == truth.t``),
     returned as a typed message from ``quadrecover.messages`` (``ImuSample``,

@@ -242,7 +242,7 @@ def advance_parts(w, kv, cmd, t_stop):
 
 @njit(cache=True)
 def world_advance(b, cmd, t_stop):
-    """The world's step in free flight without gusts (world vector ``b``, rotor commands
+    """The world's step in free flight (world vector ``b``, rotor commands
     ``cmd`` in N): physics steps until a sensor is due, t ≥ ``t_stop`` or a touch-down; then
     the touch-down, the schedules, the truth and the compiled sensors' samples. Returns how
     many sensors are due (0: t_stop or a touch-down came first), or ADVANCE_REFILL (nothing
@@ -253,7 +253,7 @@ def world_advance(b, cmd, t_stop):
 
 @njit(cache=True)
 def world_contact(b, steps, impact):
-    """``record_contact`` on a world vector (the steps the hand or gusts make in Python)."""
+    """``record_contact`` on a world vector (the steps the hand and ``step`` make from Python)."""
     record_contact(world_parts(b), steps, impact)
 
 
@@ -306,10 +306,8 @@ class World:
         self.params = params or load_world_params()
         self.scenario = scenario
         self.dt = 1.0 / physics_rate_hz
-        wind = self.params.wind
-        self._gusty = any(wind.gust_W)  # constant wind: set once, no per-step evaluation
-        self._compilable = False  # no gusts, the sensors an IMU then a range sensor (add_sensor)
-        self._contact_height = self.params.ground.contact_height
+        self._gusty = self.params.wind.gusty  # constant wind: set once, no per-step evaluation
+        self._compilable = False  # the sensors an IMU then a range sensor (add_sensor)
         # everything the compiled step reads and writes (layout WORLD); the names below are views
         self.kernel = np.zeros(WORLD.size)
         v = views(WORLD, self.kernel)
@@ -319,7 +317,7 @@ class World:
         self._clock[W.dt] = self.dt
         self._clock[W.t_next] = math.inf  # s, earliest due time of any sensor
         self._clock[W.imu] = self._clock[W.range] = -1.0
-        self._k = dyn.Coeffs.of(vehicle, self.dt, self.params.ground)
+        self._k = dyn.Coeffs.of(vehicle, self.dt, self.params.ground, self.params.wind)
         v["kv"][:] = self._k.vec
         self._kv = v["kv"]
         tm = vehicle.motor_time_constant
@@ -335,7 +333,7 @@ class World:
             self._hand = None
             self.t_release = 0.0
             if initial_state is None:
-                z = self.params.ground.contact_height
+                z = self.params.ground.contact_height / self.params.ground.normal[2]  # on the ground
                 x, f, t0 = (0.0, 0.0, z, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), (idle,) * 4, 0.0
             else:
                 st = initial_state
@@ -345,7 +343,10 @@ class World:
             w = self._wind_at(t0)
             self._s[:] = dyn.new_sim_vector(x, f, w, w, self._k)  # state, ẋ, thrusts, wind (dyn.S_*)
             self._free = True
-            self._clock[W.ground] = float(x[2] <= self._contact_height)
+            n = self.params.ground.normal
+            self._clock[W.ground] = float(
+                n[0] * x[0] + n[1] * x[1] + n[2] * x[2] <= self.params.ground.contact_height
+            )
         else:
             self._hand = scenario.hand_path(self.params.hand, hand_rng)
             self.t_release = self._hand.t_release
@@ -376,6 +377,10 @@ class World:
         """Whether the free vehicle touches the ground now (always False while the hand holds it)."""
         return self._clock[W.ground] != 0.0
 
+    def height_above_ground(self, p_W) -> float:
+        """m, height of p_W above the ground straight below it (world z; the judgement's height)."""
+        return dyn.height_above_ground(float(p_W[0]), float(p_W[1]), float(p_W[2]), self._kv)
+
     @property
     def thrusts(self) -> tuple[float, float, float, float]:
         """N, actual rotor thrusts f_1..f_4."""
@@ -391,7 +396,7 @@ class World:
     @property
     def flies_compiled(self) -> bool:
         """Whether ``world_advance`` on ``kernel`` is all the world does from now on: free
-        flight without gusts, and the sensors an IMU and a range sensor, added in that order
+        flight (gusts included), and the sensors an IMU and a range sensor, added in that order
         (no camera). A compiled flight loop may then run it by itself; ``refill`` draws the
         random numbers it needs and ``after_compiled_flight`` takes back."""
         return self._free and self._compilable
@@ -406,6 +411,8 @@ class World:
         if i >= MAX_SENSORS:
             raise ValueError(f"a world schedules at most {MAX_SENSORS} sensors")
         (rng,) = self._rng.spawn(1)
+        if hasattr(sensor, "see_ground"):  # a sensor that looks at the ground sees this one
+            sensor.see_ground(self.params.ground)
         sensor.start(self.t, rng)
         c, v = self._clock, self._parts
         if type(sensor) is Imu and c[W.imu] < 0.0:  # its vectors become the world's (same values)
@@ -425,7 +432,7 @@ class World:
         c[W.n_sensors] = i + 1
         c[W.t_next] = min(c[W.t_next], self._sched[i, 3])
         # the IMU first, then the range sensor: the order the Python loop reads them
-        self._compilable = not self._gusty and i == 1 and c[W.imu] == 0.0 and c[W.range] == 1.0
+        self._compilable = i == 1 and c[W.imu] == 0.0 and c[W.range] == 1.0
 
     def scale_rotor_thrust(self, rotor: int, factor: float) -> None:
         """From now on rotor ``rotor`` (0-3) gives ``factor`` times its thrust per command (a
@@ -464,7 +471,7 @@ class World:
         n = int(c[W.n])
         if self._free:  # one compiled RK4 step with ground contact
             if self._gusty:
-                self._set_wind(n * self.dt, (n + 1) * self.dt)
+                dyn.set_wind(self._s, self._kv, n * self.dt, (n + 1) * self.dt)
             impact = dyn.physics_step(self._s, cmd, self._kv)
             c[W.n] = n + 1
             world_contact(self.kernel, 1, impact)
@@ -482,10 +489,10 @@ class World:
     def advance(self, thrust_cmd_N, t_stop: float = math.inf) -> list:
         """``step`` until a sensor is due, the time reaches ``t_stop`` or the vehicle touches
         the ground (the simulator's loop, whose command changes only at sensor samples); in
-        free flight without gusts that is one compiled call (``world_advance``). Returns the
+        free flight that is one compiled call (``world_advance``). Returns the
         messages due."""
         c = self._clock
-        if not self._free or self._gusty or c[W.t_next] == math.inf:
+        if not self._free or c[W.t_next] == math.inf:
             return self.step(thrust_cmd_N)
         cmd = _as_command(thrust_cmd_N)
         k = world_advance(self.kernel, cmd, t_stop)
@@ -535,8 +542,7 @@ class World:
         return self.params.wind.at(t) if self._gusty else self.params.wind.mean_W
 
     def _set_wind(self, t0: float, t1: float) -> None:
-        self._s[dyn.S_WIND0 : dyn.S_WIND0 + 3] = self._wind_at(t0)
-        self._s[dyn.S_WIND1 : dyn.S_WIND1 + 3] = self._wind_at(t1)
+        dyn.set_wind(self._s, self._kv, t0, t1)
 
     def _release(self, f_cmd: np.ndarray, t0: float, t1: float) -> None:
         """The step in which the hand lets go: lag up to t_release, then free flight for the rest."""
@@ -552,7 +558,7 @@ class World:
         if rest > 1e-12:
             self._set_wind(self.t_release, t1)
             dyn.derivative_into(s, self._kv, dyn.S_WIND0)  # ẋ at release (the step's k1)
-            k = dyn.Coeffs.of(self.vehicle, rest, self.params.ground)
+            k = dyn.Coeffs.of(self.vehicle, rest, self.params.ground)  # calm: the wind is set above
             world_contact(self.kernel, 1, dyn.physics_step(s, f_cmd, k.vec))  # never in contact before
         else:
             self._set_wind(t1, t1)
