@@ -101,6 +101,8 @@ def test_the_spread_draws_follow_spread_yaml():
     bg = np.array([w.imu.gyro_bias[1] for w in ws])
     lat = np.array([w.link_latency for w in ws])
     wind = np.array([math.hypot(*w.world.wind.mean_W[:2]) for w in ws])
+    slope = np.array([w.world.ground.slope_deg for w in ws])
+    downhill = np.array([w.world.ground.slope_azimuth_deg for w in ws])
     for x, lo, hi in (
         (m, 0.8, 1.2),
         (jx, 0.7, 1.3),
@@ -108,6 +110,8 @@ def test_the_spread_draws_follow_spread_yaml():
         (bg, -0.05, 0.05),
         (lat, 0.001, 0.01),
         (wind, 0.0, 3.0),
+        (slope, 0.0, 5.0),
+        (downhill, -180.0, 180.0),
     ):
         assert stats.kstest(x, stats.uniform(lo, hi - lo).cdf).pvalue > 1e-3
     # the per-rotor thrust gain: a collective U(0.8, 1.1) times N(1, 0.03) per rotor
@@ -118,8 +122,9 @@ def test_the_spread_draws_follow_spread_yaml():
     # the centre of mass moves the true IMU lever arm (measured from it) the other way
     w = ws[0]
     assert w.imu.lever_arm_B[0] == pytest.approx(w.drawn["imu.lever_arm_B[0]"] - w.vehicle.com_offset[0])
-    # indoors: no wind
+    # indoors: no wind, a level floor
     assert all(world_for(ind, i).world.wind.mean_W == (0.0, 0.0, 0.0) for i in range(50))
+    assert all(not world_for(ind, i).world.ground.sloped for i in range(50))
 
 
 def test_a_vehicle_released_at_rest_in_steady_wind_drifts_as_the_drag_model_says():
