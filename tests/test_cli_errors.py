@@ -1,4 +1,4 @@
-"""User errors on the command line are one line and exit 1, never a traceback (issue 17, 9)."""
+"""User errors on the command line are one line and exit 2, never a traceback (issue 17, 9)."""
 
 import pytest
 
@@ -82,3 +82,17 @@ def test_the_default_duration_is_lengthened_to_fit_the_faults():
     assert fitting_duration((), True, None, 10.0) == 10.0
     assert fitting_duration(("imu_spike",), False, None, 10.0) == 10.0  # fits already
     assert fitting_duration(("camera_blackout",), True, 13.0, 10.0) == 13.0  # given, and long enough
+
+
+def test_python_dash_m_prints_a_user_error_as_one_line(tmp_path):
+    """``python -m quadrecover.cli.main`` runs the module as ``__main__``: its error still is one
+    line and exit 2 (the verbs raise the imported module's UserError)."""
+    import subprocess
+    import sys
+
+    argv = ["throw", "--vo", "none", "--world-set", "ground.slope_deg=40", "--out", str(tmp_path)]
+    r = subprocess.run(
+        [sys.executable, "-m", "quadrecover.cli.main", *argv], capture_output=True, text=True, timeout=120
+    )
+    err = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(err) == 1 and "slope_deg must be in [0.0, 30.0]" in err[0]

@@ -70,5 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # python -m: run the imported module, whose UserError the verbs raise
+    from quadrecover.cli.main import main as _main
+
+    sys.exit(_main())
