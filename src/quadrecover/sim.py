@@ -284,12 +284,19 @@ class HoldMonitor:
 def build_world(scenario, spec: WorldSpec, rng: np.random.Generator, *, camera: bool):
     """The world of one throw from its own truth ``spec`` (``world.spec``): dynamics, the hand,
     IMU and range sensor, and the camera if asked. Returns (world, the camera sensor or None)."""
+    world, cam, _ = _build_world(scenario, spec, rng, camera=camera)
+    return world, cam
+
+
+def _build_world(scenario, spec: WorldSpec, rng: np.random.Generator, *, camera: bool):
+    """``build_world`` and its IMU (whose true biases a ``Recording`` taps)."""
     from .world.faults import rangefinder_params
     from .world.imu import Imu
     from .world.rangefinder import Rangefinder
     from .world.world import World
 
-    sensors = [Imu(spec.imu), Rangefinder(rangefinder_params(scenario, spec.rangefinder))]
+    imu = Imu(spec.imu)
+    sensors = [imu, Rangefinder(rangefinder_params(scenario, spec.rangefinder))]
     world = World(scenario, spec.vehicle, sensors, rng, params=spec.world)
     cam = None
     if camera:
@@ -299,7 +306,14 @@ def build_world(scenario, spec: WorldSpec, rng: np.random.Generator, *, camera: 
         _, ground, faults = load_camera_config()  # the texture and the fault settings
         cam = Camera(spec.camera, ground, camera_faults(scenario, faults))
         world.add_sensor(cam)
-    return world, cam
+    return world, cam, imu
+
+
+def nominal_world(scenario, criteria: SuccessCriteria | None = None) -> WorldSpec:
+    """The world ``run_throw`` flies in when given none: nominal, with the scenario's world
+    faults (wind, gust, link delay) and the link latency of ``criteria`` (params/sim.yaml)."""
+    criteria = criteria or load_criteria()
+    return world_spec({"link.latency": criteria.link_latency, **world_overrides_for(scenario)})
 
 
 def _flies_compiled(world, stack, commands) -> bool:
@@ -320,8 +334,9 @@ def run_throw(
     config_overrides: dict | None = None,
     vehicle: VehicleParams | None = None,
     criteria: SuccessCriteria | None = None,
-    save_frames: tuple[Path, int] | None = None,
+    save_frames: tuple[Path, int | None] | None = None,
     world: WorldSpec | None = None,
+    recording: Recording | None = None,
 ) -> ThrowResult:
     """Fly one throw and classify it.
 
@@ -329,7 +344,10 @@ def run_throw(
     the world (sensor noise, hand tremor). ``duration`` is simulated time after release.
     ``vo`` is "none" (stages 1–3 only), "own" or "svo". ``record`` keeps the full time
     series (truth, estimates, stage, commands) at IMU rate in ``ThrowResult.log``.
-    ``save_frames`` = (folder, n) writes the first n camera frames after release as PNG.
+    ``save_frames`` = (folder, n) writes the first n camera frames after release as PNG, or
+    with n None every frame of the run, each named ``<mid-exposure time in ns>.png``.
+    ``recording`` (a ``Recording``) collects the raw sensor samples as the stack received them,
+    for log.mcap and the EuRoC export; a read-only tap that changes nothing in the flight.
 
     Truth apart from belief: the world is built from ``world`` (``world.spec.WorldSpec``: its
     own vehicle, sensors, ground, wind and link latency; the nominal one if None, with the
@@ -338,12 +356,10 @@ def run_throw(
     """
     vehicle = vehicle or load_vehicle()
     criteria = criteria or load_criteria()
-    if world is None:  # the nominal world, with the scenario's world faults (wind, gust, link delay)
-        world = world_spec({"link.latency": criteria.link_latency, **world_overrides_for(scenario)})
-    spec = world
+    spec = world or nominal_world(scenario, criteria)
     latency = spec.link_latency
     rng = np.random.default_rng(seed)
-    world, camera = build_world(scenario, spec, rng, camera=(vo != "none"))
+    world, camera, imu = _build_world(scenario, spec, rng, camera=(vo != "none"))
     # ground-station commands of the scenario's faults (a flip, a move over a textureless patch)
     commands = deque(scheduled_commands(scenario))
     watch_moves = any(name == "textureless_patch" for _, name, _ in commands)
@@ -414,6 +430,8 @@ def run_throw(
                 if isinstance(msg, ImuSample):
                     to_stack = msg if sensor_faults is None else sensor_faults.imu(msg)
                     out = stack.update_imu(to_stack) if to_stack is not None else None
+                    if recording is not None and to_stack is not None:
+                        recording.add_imu(to_stack, imu)
                     if watch_moves and len(stack.events) != n_events:
                         for _, name, _ in stack.events[n_events:]:
                             if name in ("move", "move_done"):
@@ -445,10 +463,16 @@ def run_throw(
                     to_stack = msg if sensor_faults is None else sensor_faults.range(msg)
                     if to_stack is not None:
                         stack.update_range(to_stack)
+                        if recording is not None:
+                            recording.add_range(to_stack)
                 elif isinstance(msg, ImageFrame):
                     stack.update_image(msg)
-                    if save_frames is not None and released and frames_saved < save_frames[1]:
-                        _save_frame(save_frames[0], msg, frames_saved)
+                    if recording is not None:
+                        recording.add_frame(msg)
+                    if save_frames is not None and (
+                        save_frames[1] is None or (released and frames_saved < save_frames[1])
+                    ):
+                        _save_frame(save_frames[0], msg)
                         frames_saved += 1
             except Exception as exc:  # an on-board exception is a result, not a crash of the run
                 error = f"{type(exc).__name__}: {exc}"
@@ -531,11 +555,59 @@ def throw_seed(master_seed: int, index: int) -> int:
     return int(np.random.SeedSequence([master_seed, index, 1]).generate_state(1)[0])
 
 
-def _save_frame(folder: Path, frame: ImageFrame, i: int) -> None:
+def time_ns(t: float) -> int:
+    """ns of simulated time ``t`` (s): the stamp of frame files, log.mcap and the EuRoC export."""
+    return round(t * 1e9)
+
+
+def _save_frame(folder: Path, frame: ImageFrame) -> None:
     import cv2
 
     folder.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(folder / f"frame_{i:04d}_t{frame.t:.3f}.png"), frame.image)
+    cv2.imwrite(str(folder / f"{time_ns(frame.t)}.png"), frame.image)
+
+
+class Recording:
+    """The raw sensor streams of one run as the stack received them (after the scenario's
+    sensor faults), with the IMU's true biases at each sample: a read-only tap for log.mcap and
+    the EuRoC export (``analysis/mcap_log.py``). The stack never sees it.
+
+    ``frame_every`` keeps every n-th camera frame of the run (0: none) encoded as ``frame_format``
+    ("jpeg" or "png"): whole frames at 50 Hz would hold hundreds of MB.
+    """
+
+    JPEG_QUALITY = 75  # 1, about 70 kB for a 752x480 ground frame in flight (90: 140 kB; PNG: 200 kB)
+
+    def __init__(self, frame_every: int = 5, frame_format: str = "jpeg"):
+        if frame_every < 0:
+            raise ValueError(f"frame_every must be >= 0, got {frame_every}")
+        if frame_format not in ("jpeg", "png"):
+            raise ValueError(f"frame_format must be jpeg or png, got {frame_format!r}")
+        self.frame_every = frame_every
+        self.frame_format = frame_format
+        # rows t (s), gyro x y z (rad/s), acc x y z (m/s^2), true gyro bias x y z (rad/s),
+        # true accelerometer bias x y z (m/s^2), sensor axes
+        self.imu: list[tuple[float, ...]] = []
+        self.range: list[tuple[float, float]] = []  # t (s), distance (m along body -z; NaN: no reading)
+        self.frames: list[tuple[float, bytes]] = []  # t (s, mid-exposure), encoded image
+        self.n_frames = 0  # frames the stack received
+
+    def add_imu(self, msg: ImuSample, imu) -> None:
+        self.imu.append((msg.t, *msg.gyro_B.tolist(), *msg.acc_B.tolist(), *imu.gyro_bias.tolist(), *imu.acc_bias.tolist()))
+
+    def add_range(self, msg: RangeSample) -> None:
+        self.range.append((msg.t, msg.distance))
+
+    def add_frame(self, msg: ImageFrame) -> None:
+        if self.frame_every and self.n_frames % self.frame_every == 0:
+            import cv2
+
+            if self.frame_format == "jpeg":
+                ok, data = cv2.imencode(".jpg", msg.image, [cv2.IMWRITE_JPEG_QUALITY, self.JPEG_QUALITY])
+            else:
+                ok, data = cv2.imencode(".png", msg.image)
+            self.frames.append((msg.t, data.tobytes()))
+        self.n_frames += 1
 
 
 def _log_row(t: float, truth, tel: dict[str, float], world) -> dict[str, float]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 from pathlib import Path
@@ -59,7 +60,20 @@ def add_parser(sub):
         "--master-seed", type=seed_int, default=0, help="master seed the throw is drawn with (default 0)"
     )
     p.add_argument(
-        "--save-frames", type=int, default=0, help="save this many camera frames as PNG (vision runs)"
+        "--save-frames",
+        type=frames_arg,
+        default=0,
+        metavar="N|all",
+        help="save the first N camera frames after release, or every frame of the run ('all', for "
+        "`quadrecover export euroc`), as frames/<mid-exposure ns>.png (vision runs; default 0)",
+    )
+    p.add_argument(
+        "--mcap-frames",
+        type=index_int,
+        default=5,
+        metavar="N",
+        help="log.mcap holds every N-th camera frame as JPEG (1: every frame, about 30 MB per 10 s; "
+        "0: none; default 5, i.e. 10 Hz of the 50 Hz camera)",
     )
     p.add_argument(
         "--faults",
@@ -77,7 +91,7 @@ def run(args) -> int:
     from rich.table import Table
 
     from ..analysis import plots
-    from ..sim import run_throw, stage_entries, throw_seed
+    from ..sim import Recording, nominal_world, run_throw, stage_entries, throw_seed
     from ..world.scenario import throw_for_index
 
     console = Console()
@@ -155,10 +169,13 @@ def run(args) -> int:
         console.print(
             "[dim]first run here: compiling the world's and the on-board kernels (numba, about 30 s, cached after)[/]"
         )
+    recording = Recording(frame_every=args.mcap_frames)
+    frames = None if args.save_frames == "all" else args.save_frames
     result = run_throw(
         scenario,
         record=True,
-        save_frames=(out / "frames", args.save_frames) if args.save_frames > 0 else None,
+        save_frames=(out / "frames", frames) if args.save_frames else None,
+        recording=recording,
         **settings,
     )
     log = plots.align_vision_to_truth(result.log)  # for plots and the estimate's TUM file only
@@ -201,14 +218,72 @@ def run(args) -> int:
         "index": index,
         **shown,
     }
+    spec = settings.get("world") or nominal_world(scenario)
+    summary["sensors"] = sensors_dict(spec, recording)
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
+    from ..analysis.mcap_log import write_mcap
+
+    write_mcap(out / "log.mcap", result, recording, spec, {"label": label, "outcome": result.outcome.value})
     console.print(
         f"wrote {out}/: fig6_height.png fig8_roll_pitch.png overview.png"
         + (" fig7_velocity.png position.png" if vo != "none" else "")
-        + " log.csv summary.json truth.tum"
+        + " log.csv log.mcap summary.json truth.tum"
         + (" estimate.tum" if (out / "estimate.tum").exists() else "")
     )
     return 0
+
+
+def frames_arg(text: str) -> int | str:
+    """--save-frames: a number of frames (>= 0) or "all"."""
+    if text == "all":
+        return text
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of frames or 'all', got {text!r}") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0 or 'all', got {n}")
+    return n
+
+
+def sensors_dict(spec, recording) -> dict:
+    """summary.json's "sensors": the calibration the stack used (camera: params/vision.yaml, IMU
+    lever arm: estimation.yaml; the world's true mounts may differ by the spread), the world's
+    IMU noise and range sensor, with units in the keys; ``quadrecover export euroc`` writes its
+    sensor.yaml files from it."""
+    from ..config import PARAMS_DIR, load_yaml
+    from ..onboard.vision.frontend import R_BC, load_vision_config
+
+    cal = load_vision_config().calibration
+    lever_arm = load_yaml(PARAMS_DIR / "estimation.yaml")["launch"]["lever_arm"]
+    imu = spec.imu
+    return {
+        "camera": {
+            "rate_hz": spec.camera.frame_rate_hz,
+            "width_px": cal.width,
+            "height_px": cal.height,
+            "intrinsics_px": [cal.fx, cal.fy, cal.cx, cal.cy],
+            "distortion_k1_k2": [cal.k1, cal.k2],
+            "t_BC_m": list(cal.t_BC),
+            "R_BC": R_BC.tolist(),
+            "frames_received": recording.n_frames,
+        },
+        "imu": {
+            "rate_hz": imu.rate_hz,
+            "gyro_noise_density_rad_s_sqrtHz": imu.gyro_noise_density,
+            "gyro_random_walk_rad_s2_sqrtHz": imu.gyro_bias_random_walk,
+            "acc_noise_density_m_s2_sqrtHz": imu.acc_noise_density,
+            "acc_random_walk_m_s3_sqrtHz": imu.acc_bias_random_walk,
+            "lever_arm_B_m": [float(v) for v in lever_arm],
+        },
+        "rangefinder": {
+            "rate_hz": spec.rangefinder.rate_hz,
+            "noise_std_m": spec.rangefinder.noise_std,
+            "min_range_m": spec.rangefinder.min_range,
+            "max_range_m": spec.rangefinder.max_range,
+            "offset_B_m": list(spec.rangefinder.offset_B),
+        },
+    }
 
 
 def default_vo() -> str:
@@ -233,6 +308,7 @@ THROW_OUTPUTS = (
     "position.png",
     "overview.png",
     "log.csv",
+    "log.mcap",
     "summary.json",
     "truth.tum",
     "estimate.tum",
@@ -242,7 +318,7 @@ THROW_OUTPUTS = (
 def _remove_old_outputs(out: Path) -> None:
     for name in THROW_OUTPUTS:
         (out / name).unlink(missing_ok=True)
-    for frame in (out / "frames").glob("frame_*.png"):
+    for frame in (out / "frames").glob("*.png"):
         frame.unlink()
 
 
