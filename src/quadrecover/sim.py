@@ -593,7 +593,15 @@ class Recording:
         self.n_frames = 0  # frames the stack received
 
     def add_imu(self, msg: ImuSample, imu) -> None:
-        self.imu.append((msg.t, *msg.gyro_B.tolist(), *msg.acc_B.tolist(), *imu.gyro_bias.tolist(), *imu.acc_bias.tolist()))
+        self.imu.append(
+            (
+                msg.t,
+                *msg.gyro_B.tolist(),
+                *msg.acc_B.tolist(),
+                *imu.gyro_bias.tolist(),
+                *imu.acc_bias.tolist(),
+            )
+        )
 
     def add_range(self, msg: RangeSample) -> None:
         self.range.append((msg.t, msg.distance))

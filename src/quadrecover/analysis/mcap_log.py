@@ -352,7 +352,11 @@ def write_mcap(path: Path, result, recording, spec, metadata: dict[str, str] | N
 
         for row in recording.imu:
             tn = time_ns(row[0])
-            imu = {"frame_id": "imu", "angular_velocity": _xyz(*row[1:4]), "linear_acceleration": _xyz(*row[4:7])}
+            imu = {
+                "frame_id": "imu",
+                "angular_velocity": _xyz(*row[1:4]),
+                "linear_acceleration": _xyz(*row[4:7]),
+            }
             out.write("/imu", tn, imu)
             out.write("/truth/imu_bias", tn, {"gyro": _xyz(*row[7:10]), "acc": _xyz(*row[10:13])})
         for tr, d in recording.range:
@@ -393,7 +397,9 @@ def write_mcap(path: Path, result, recording, spec, metadata: dict[str, str] | N
 def _pose(p, q):
     from foxglove.messages import Pose, Quaternion, Vector3
 
-    return Pose(position=Vector3(x=p[0], y=p[1], z=p[2]), orientation=Quaternion(w=q[0], x=q[1], y=q[2], z=q[3]))
+    return Pose(
+        position=Vector3(x=p[0], y=p[1], z=p[2]), orientation=Quaternion(w=q[0], x=q[1], y=q[2], z=q[3])
+    )
 
 
 def read_topic(path: Path, topic: str) -> list[tuple[int, object]]:

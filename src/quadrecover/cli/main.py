@@ -11,7 +11,7 @@ import sys
 from ..config import ConfigError
 
 # verb -> module in this package; a verb appears once its module exists
-VERBS = ["throw", "campaign", "sweep", "report", "replay", "bench", "best_flight"]
+VERBS = ["throw", "campaign", "sweep", "report", "replay", "bench", "best_flight", "export"]
 
 
 class UserError(Exception):
