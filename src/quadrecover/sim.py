@@ -576,7 +576,7 @@ class Recording:
     ("jpeg" or "png"): whole frames at 50 Hz would hold hundreds of MB.
     """
 
-    JPEG_QUALITY = 75  # 1, about 70 kB for a 752x480 ground frame in flight (90: 140 kB; PNG: 200 kB)
+    JPEG_QUALITY = 75  # 1, about 80 kB for a 752x480 ground frame in flight (90: 140 kB; PNG: 200 kB)
 
     def __init__(self, frame_every: int = 5, frame_format: str = "jpeg"):
         if frame_every < 0:

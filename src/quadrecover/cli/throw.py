@@ -72,7 +72,7 @@ def add_parser(sub):
         type=index_int,
         default=5,
         metavar="N",
-        help="log.mcap holds every N-th camera frame as JPEG (1: every frame, about 30 MB per 10 s; "
+        help="log.mcap holds every N-th camera frame as JPEG (1: every frame, about 45 MB per 10 s; "
         "0: none; default 5, i.e. 10 Hz of the 50 Hz camera)",
     )
     p.add_argument(
