@@ -611,9 +611,9 @@ class Recording:
             import cv2
 
             if self.frame_format == "jpeg":
-                ok, data = cv2.imencode(".jpg", msg.image, [cv2.IMWRITE_JPEG_QUALITY, self.JPEG_QUALITY])
+                _, data = cv2.imencode(".jpg", msg.image, [cv2.IMWRITE_JPEG_QUALITY, self.JPEG_QUALITY])
             else:
-                ok, data = cv2.imencode(".png", msg.image)
+                _, data = cv2.imencode(".png", msg.image)
             self.frames.append((msg.t, data.tobytes()))
         self.n_frames += 1
 

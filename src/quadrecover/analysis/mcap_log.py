@@ -2,16 +2,16 @@
 
 Written after the flight from the run's outputs (``ThrowResult.log`` at IMU rate, the raw
 streams of a ``sim.Recording``, the events): the stack never sees any of it. Poses, transforms,
-images and log lines use Foxglove's well-known schemas (protobuf, ``foxglove-schemas-protobuf``);
+images and log lines use Foxglove's well-known schemas (protobuf, the SDK's message classes);
 the raw IMU and range samples and the flat telemetry, for which Foxglove has no schema, are
 JSON with the JSON Schemas below (units in their descriptions). Every message's log time and
 ``timestamp`` is the simulated time in ns (``sim.time_ns``). The topics and their units are
 listed in docs/OUTPUTS.md.
 
-Writer: the Foxglove SDK (``foxglove-sdk``, a Rust MCAP writer), chosen over the ``mcap``
-package's writer by measurement on a default throw (docs/OUTPUTS.md: equal size, the ``mcap``
-writer's per-message cost in Python made it several times slower); ``mcap`` reads the file back
-(tests, ``quadrecover export euroc``).
+Writer: the Foxglove SDK (``foxglove-sdk``, a Rust MCAP writer), chosen by measurement on a
+default throw (docs/OUTPUTS.md): the same size as the ``mcap`` package's Python writer with
+``foxglove-schemas-protobuf``, and with ``orjson`` for the JSON 1.1 s against 5.7 s; ``mcap``
+reads the file back (tests, ``quadrecover export euroc``).
 """
 
 from __future__ import annotations
