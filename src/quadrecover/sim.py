@@ -380,7 +380,8 @@ def run_throw(
     sensor_faults = SensorFaults.of(scenario)  # what the stack receives, not the world
     motors = deque(motor_faults(scenario))  # (sim time, rotor, thrust factor): the world's truth
     t_rotor_stopped = math.nan  # sim time the first rotor stopped (world's truth)
-    may_compile = not (record or camera is not None or sensor_faults or motors) and final_stage == 3
+    may_compile = not (record or recording is not None or camera is not None or sensor_faults or motors)
+    may_compile = may_compile and final_stage == 3  # a recording taps the Python loop
 
     rows: list[dict[str, float]] = []
     error = ""
