@@ -177,7 +177,9 @@ def test_a_gusty_world_on_a_slope_flies_compiled_as_the_python_loop(monkeypatch)
     monkeypatch.setattr(sim, "_flies_compiled", lambda *a: False)
     slow = sim.run_throw(scenario, seed=2, duration=3.0, world=world_spec(windy))
     assert fast.summary() == slow.summary()
-    calm = sim.run_throw(scenario, seed=2, duration=3.0, world=world_spec({**windy, "wind.gust_W": [0, 0, 0]}))
+    calm = sim.run_throw(
+        scenario, seed=2, duration=3.0, world=world_spec({**windy, "wind.gust_W": [0, 0, 0]})
+    )
     assert calm.summary()["metrics"] != slow.summary()["metrics"]
 
 

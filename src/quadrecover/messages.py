@@ -40,6 +40,23 @@ class RotorCommand:
     t: float  # s
     thrusts: np.ndarray  # N, desired thrust per rotor f_1..f_4 (paper's Fig. 3 numbering), shape (4,)
 
+    def as_vector(self) -> np.ndarray:
+        """The 4 floats that travel to the motors."""
+        return self.thrusts
+
+
+@dataclass(slots=True)
+class RatesThrustCommand:
+    """For an autopilot that owns the rate loop and the mixer (stack.output "rates_thrust")."""
+
+    t: float  # s
+    omega_B: np.ndarray  # rad/s, body-rate setpoint (body FLU), shape (3,)
+    thrust: float  # 1, collective normalised to [0, 1] of the thrust range; 0 = armed idle
+
+    def as_vector(self) -> np.ndarray:
+        """The 4 floats that travel to the autopilot: ω_x, ω_y, ω_z (rad/s), thrust (1)."""
+        return np.array([*self.omega_B.tolist(), self.thrust])
+
 
 # ---- commands from the ground station (the flights that make vision fail on purpose); the stack answers with an event
 

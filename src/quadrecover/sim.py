@@ -70,6 +70,7 @@ from .simloop import (
 )
 from .statevec import optional_slot, slot
 from .vehicle import VehicleParams, load_vehicle
+from .world.autopilot import Autopilot
 from .world.faults import SensorFaults, command_for, motor_faults, scheduled_commands, world_overrides_for
 from .world.spec import WorldSpec, world_spec
 
@@ -315,6 +316,12 @@ def nominal_world(scenario, criteria: SuccessCriteria | None = None) -> WorldSpe
     return world_spec({"link.latency": criteria.link_latency, **world_overrides_for(scenario)})
 
 
+def _rates_output(stack) -> bool:
+    """Whether the stack outputs body rates and thrust for an autopilot (stack.output)."""
+    config = getattr(stack, "config", None)
+    return config is not None and config.stack.output == "rates_thrust"
+
+
 def _flies_compiled(world, stack, commands) -> bool:
     """Whether ``simloop.fly_free`` can fly from here: the paper's stack without vision and no
     flip in flight, a world of an IMU and a range sensor in free flight, no
@@ -370,8 +377,12 @@ def run_throw(
     t_end = t_release + duration
     # Commands travel over the autopilot link: a FIFO of (time they take effect, thrusts);
     # ``cmd`` is what the motors are commanded now (N).
-    link = new_link(latency, world.dt, np.full(4, vehicle.thrust_min))
+    # a rates_thrust stack commands an autopilot (world/autopilot.py), which turns the link's
+    # setpoints into rotor thrusts on every IMU sample; the motors follow ``motor_cmd``
+    autopilot = Autopilot(spec.autopilot) if _rates_output(stack) else None
+    link = new_link(latency, world.dt, np.full(4, vehicle.thrust_min) if autopilot is None else np.zeros(4))
     cmd = link_command(link)
+    motor_cmd = cmd if autopilot is None else autopilot.idle()
     # peaks, heights, error sums, IMU samples, touch-down (M_*) and the hold state (H_*)
     mon = new_monitor(criteria.settle_time, criteria.height_tolerance, t_release)
     m = monitor_measures(mon)
@@ -381,7 +392,7 @@ def run_throw(
     motors = deque(motor_faults(scenario))  # (sim time, rotor, thrust factor): the world's truth
     t_rotor_stopped = math.nan  # sim time the first rotor stopped (world's truth)
     may_compile = not (record or recording is not None or camera is not None or sensor_faults or motors)
-    may_compile = may_compile and final_stage == 3  # a recording taps the Python loop
+    may_compile = may_compile and final_stage == 3 and autopilot is None  # a recording taps the Python loop
 
     rows: list[dict[str, float]] = []
     error = ""
@@ -402,7 +413,7 @@ def run_throw(
             stack.after_compiled_flight()
             t = world.t
             continue
-        msgs = advance(cmd, t_stop)
+        msgs = advance(motor_cmd, t_stop)
         t = world.t
         released = t >= t_release
         touch_time(mon, t, world.ground_contact)
@@ -442,10 +453,10 @@ def run_throw(
                     ax, ay, az = msg.acc_B.tolist()
                     observe_imu(m, released, gx, gy, gz, ax, ay, az)
                     if out is not None:
-                        thrusts = out.thrusts
-                        f1, f2, f3, f4 = thrusts.tolist()
+                        vec = out.as_vector()
+                        f1, f2, f3, f4 = vec.tolist()
                         if (f1 + f2 + f3 + f4) * 0.0 == 0.0:  # all finite
-                            link_send(link, msg.t, thrusts)
+                            link_send(link, msg.t, vec)
                         else:
                             nan_seen = True
                     m[M_N_IMU] += 1.0
@@ -479,6 +490,10 @@ def run_throw(
                 error = f"{type(exc).__name__}: {exc}"
                 break
         link_deliver(link, t)
+        if autopilot is not None:
+            for msg in msgs:
+                if isinstance(msg, ImuSample):  # the flight controller's rate loop, on its own IMU
+                    motor_cmd = autopilot.update(msg.t, msg.gyro_B, cmd)
 
     events = list(stack.events)
     t_stage = _stage_time(events)

@@ -405,3 +405,27 @@ def test_stages_4_5_integrate_a_steady_velocity_error_and_reset_below_stage_4():
     for i in range(100):
         tk.tick_control(paper.kernel, 10.0 + i * dt, 4, PHASE_NONE, att, refs, tk.NO_FLIP)
     assert paper.kernel[tk.STACK.S + tk.S_I_XY] == 0.0
+
+
+def test_rates_thrust_output_is_the_laws_rates_and_collective_on_the_stacks_thrust_range():
+    from quadrecover.messages import RatesThrustCommand
+
+    st = new_stack(**{"stack.output": "rates_thrust"})
+    f = Feeder(st)
+    f.held()
+    # before launch: armed idle (thrust 0, no rates) for the autopilot
+    held = f.cmds[-1]
+    assert isinstance(held, RatesThrustCommand) and held.thrust == 0.0 and not held.omega_B.any()
+    # in flight: ω_des of (10)–(20) and c_des of (9) as the normalised collective
+    f.launch()
+    f.imu(300, range_m=1.2)
+    out, tel = f.cmds[-1], st.telemetry()
+    assert st.stage == Stage.HEIGHT
+    np.testing.assert_array_equal(out.omega_B, [tel["omega_des_x"], tel["omega_des_y"], tel["omega_des_z"]])
+    per_rotor = V.mass * tel["c_des"] / 4.0
+    assert out.thrust == pytest.approx((per_rotor - V.thrust_min) / (V.thrust_max - V.thrust_min))
+    assert 0.1 < out.thrust < 0.6  # about hover
+    # never the idle setpoint after launch, even at idle collective
+    assert min(c.thrust for c in f.cmds if c.t > st.t_launch) >= st.config.stack.rates_thrust_min
+    with pytest.raises(ConfigError, match="output must be one of"):
+        new_stack(**{"stack.output": "thrusts"})

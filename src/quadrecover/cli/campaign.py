@@ -69,15 +69,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--faults", nargs="*", default=None, metavar="FAULT", help="world faults to enable on every throw"
     )
     p.add_argument("--duration", type=float, default=None, help="simulated seconds per throw (default 10)")
-    p.add_argument(
-        "--set",
-        nargs="*",
-        default=None,
-        metavar="KEY=VALUE",
-        dest="overrides",
-        help="on-board configuration overrides, e.g. control.thrust.stage1_thrust=paper "
-        "(dotted keys of estimation.yaml, control.yaml, mission.yaml; values in YAML syntax)",
-    )
+    add_set_argument(p)
     add_preset_argument(p)
     add_world_arguments(p)
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
@@ -170,6 +162,20 @@ def preset_of(args) -> dict:
         return preset_overrides(name)
     except ConfigError as exc:
         raise UserError(f"--preset: {exc}") from None
+
+
+def add_set_argument(p) -> None:
+    """--set KEY=VALUE ...: the stack's own configuration (args.overrides; None when not given)."""
+    p.add_argument(
+        "--set",
+        nargs="*",
+        default=None,
+        metavar="KEY=VALUE",
+        dest="overrides",
+        help="on-board configuration overrides, e.g. control.thrust.stage1_thrust=paper or "
+        "stack.output=rates_thrust (dotted keys of estimation.yaml, control.yaml, mission.yaml; "
+        "values in YAML syntax)",
+    )
 
 
 def parse_overrides(items, flag: str = "--set") -> dict:

@@ -13,8 +13,10 @@ from ..config import ConfigError
 from .campaign import (
     add_envelope_scale_argument,
     add_preset_argument,
+    add_set_argument,
     add_world_arguments,
     fitting_duration,
+    parse_overrides,
     preset_of,
     world_overrides_of,
 )
@@ -31,6 +33,7 @@ def add_parser(sub):
     )
     add_envelope_scale_argument(p)
     add_preset_argument(p)
+    add_set_argument(p)
     p.add_argument("--out", type=Path, default=Path("runs/throw"), help="output folder (default runs/throw)")
     p.add_argument(
         "--vo",
@@ -97,7 +100,7 @@ def run(args) -> int:
     console = Console()
     if args.duration is not None and (not args.duration > 0 or not math.isfinite(args.duration)):
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
-    overrides: dict = preset_of(args)
+    overrides: dict = {**preset_of(args), **(parse_overrides(args.overrides) if args.overrides else {})}
     if args.stage1_thrust:
         overrides["control.thrust.stage1_thrust"] = args.stage1_thrust
     out: Path = args.out

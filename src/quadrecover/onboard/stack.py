@@ -74,7 +74,15 @@ from ..config import (
     load_yaml,
     merge_overrides,
 )
-from ..messages import FlipCommand, ImageFrame, ImuSample, MoveCommand, RangeSample, RotorCommand
+from ..messages import (
+    FlipCommand,
+    ImageFrame,
+    ImuSample,
+    MoveCommand,
+    RangeSample,
+    RatesThrustCommand,
+    RotorCommand,
+)
 from ..statevec import views
 from ..vehicle import VehicleParams
 from . import tick as tk
@@ -139,6 +147,7 @@ class VisionEstimate(Protocol):
 
 
 HEIGHT_INIT_VELOCITY_MODES = ("zero", "imu")
+OUTPUT_MODES = ("rotors", "rates_thrust")
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,6 +177,9 @@ class StackParams:
     imu_full_scale_margin: float  # 1, an axis beyond full scale × this is rejected
     imu_jump_max: float  # s, a step longer than this, or not forward, is held for confirmation
     gate_log_period: float  # s, each kind of gate event is logged at most once per this
+    # "rotors" (RotorCommand) or "rates_thrust" (RatesThrustCommand, for an autopilot)
+    output: str = "rotors"
+    rates_thrust_min: float = 0.02  # 1, the least normalised collective after launch
 
     def __post_init__(self) -> None:
         if self.height_init_velocity not in HEIGHT_INIT_VELOCITY_MODES:
@@ -187,6 +199,9 @@ class StackParams:
         check_range("imu_full_scale_margin", self.imu_full_scale_margin, 1.0, 2.0)
         check_range("imu_jump_max", self.imu_jump_max, 0.01, 10.0)
         check_positive("gate_log_period", self.gate_log_period)
+        if self.output not in OUTPUT_MODES:
+            raise ConfigError(f"output must be one of {', '.join(OUTPUT_MODES)}, got {self.output!r}")
+        check_range("rates_thrust_min", self.rates_thrust_min, 1e-6, 0.5)
 
 
 def _gate_event_text(kind: int, n: int, value: float) -> tuple[str, str]:
@@ -358,6 +373,7 @@ class OnboardStack:
         v["rot_p"][:] = rotor_health_params(config.control.rotor_failure, vehicle)
         self._rot = v["rot"]
         self._S, self._ev, self._cmd_now = v["S"], v["ev"], v["cmd"]
+        self._rates_out = config.stack.output == "rates_thrust"  # what update_imu returns
         self.reset()
 
     # ---- state -------------------------------------------------------------------------
@@ -375,6 +391,7 @@ class OnboardStack:
         self._rot[:] = new_rotor_health_state()
         self._cmd_now[:] = self.vehicle.thrust_min
         self._cmd = RotorCommand(0.0, self._cmd_now.copy())
+        self._out = self._cmd if not self._rates_out else RatesThrustCommand(0.0, np.zeros(3), 0.0)
         self._move = None  # (t0, start p, unit direction, distance): a commanded move in flight
         self._flip: Flip | None = None  # a commanded flip in progress
         self._push = None  # (stage-3 entry time, number) of the last parallax push
@@ -474,6 +491,7 @@ class OnboardStack:
     def after_compiled_flight(self) -> None:
         """Take back from a compiled flight loop: its events into the log, its last rotor command."""
         self._cmd = RotorCommand(self.t, self._cmd_now.copy())
+        self._out = self._cmd  # (rates_thrust output never flies the compiled loop: sim.py)
         if self._S[tk.S_N_EV]:
             self._drain_events()
 
@@ -614,8 +632,9 @@ class OnboardStack:
         self._event(t, "command_rejected", why)
         return False
 
-    def update_imu(self, sample: ImuSample) -> RotorCommand:
-        """One on-board tick at IMU rate; returns the rotor thrust command."""
+    def update_imu(self, sample: ImuSample) -> RotorCommand | RatesThrustCommand:
+        """One on-board tick at IMU rate; returns the rotor thrust command, or with
+        ``stack.output: rates_thrust`` the body-rate and normalised-thrust setpoint."""
         t = sample.t
         try:
             gyro = tuple(map(float, sample.gyro_B.tolist()))
@@ -630,7 +649,7 @@ class OnboardStack:
         if code != tk.GATE_TICK:  # dropped or held (tick.py _gate); the last command stays
             if self._S[tk.S_N_EV]:
                 self._drain_events()
-            return self._cmd
+            return self._out
         if tm != t:  # on the stack's timeline after a clock jump
             sample = ImuSample(tm, sample.gyro_B, sample.acc_B)
         if self._S[tk.S_N_EV]:
@@ -639,7 +658,7 @@ class OnboardStack:
             return self._tick(tm, gyro, acc, sample)
         except Exception as exc:  # never crash on board: keep the previous command
             self._internal_error(t, "update_imu", exc)
-            return self._cmd
+            return self._out
 
     def _internal_error(self, t: float, where: str, exc: Exception) -> None:
         self._n_errors += 1
@@ -730,13 +749,24 @@ class OnboardStack:
         att = Attitude(q, omega, c, tilt)
         return self._command_of(t, tk.tick_control(sk, t, stage, _PHASES[phase], att, refs, w_flip))
 
-    def _command_of(self, t: float, code: int) -> RotorCommand:
-        """The rotor command of a tick (``tick.stack_command`` has set it in the kernel)."""
+    def _command_of(self, t: float, code: int) -> RotorCommand | RatesThrustCommand:
+        """The command of a tick (``tick.stack_command`` has set the rotors' in the kernel)."""
         if code == tk.TICK_NONFINITE:  # the last command is kept; the kernel logged why
             self._drain_events()
-        else:
-            self._cmd = RotorCommand(t, self._cmd_now.copy())
-        return self._cmd
+            return self._out
+        self._cmd = RotorCommand(t, self._cmd_now.copy())
+        if not self._rates_out:
+            self._out = self._cmd
+        elif code == tk.TICK_IDLE:
+            self._out = RatesThrustCommand(t, np.zeros(3), 0.0)
+        else:  # ω_des of (10)–(20) and c_des of (9) on the stack's belief of its thrust range
+            law = self._S[tk.S_LAW : tk.S_LAW + LAW.size]
+            v, p = self.vehicle, self.config.stack
+            per_rotor = v.mass * float(law[LAW.c_des]) / 4.0
+            thrust = (per_rotor - v.thrust_min) / (v.thrust_max - v.thrust_min)
+            thrust = min(max(thrust, p.rates_thrust_min), 1.0)
+            self._out = RatesThrustCommand(t, law[LAW.omega_des : LAW.omega_des + 3].copy(), thrust)
+        return self._out
 
     def _parallax(self, t: float, q) -> tuple[float, float, float]:
         """a_ref of (8) in stage 3 while vision is not initialised: a push along the heading

@@ -220,3 +220,12 @@ stack:                     # how the stack glues estimators and controllers (onb
   imu_jump_max: 0.5
   # s, each kind of gate event is logged at most once per this; counts are complete.
   gate_log_period: 1.0
+  # What the stack outputs. "rotors": the four rotor thrusts of (6)-(7) (the paper, which
+  # flew its own flight controller). "rates_thrust": the body-rate setpoint of (10)-(20) and
+  # the collective of (9) normalised to [0, 1] on the stack's belief of its thrust range
+  # (vehicle.yaml), for an autopilot that owns the rate loop and the mixer (PX4 offboard,
+  # ArduPilot GUIDED_NOGPS; in simulation world/autopilot.py). Stages 1-5 are the same.
+  output: rotors
+  # 1, the smallest normalised collective sent after launch: 0 means "armed idle, no torque"
+  # to the autopilot (world/autopilot.py), and recovery needs torque at idle thrust.
+  rates_thrust_min: 0.02

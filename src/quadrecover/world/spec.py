@@ -26,6 +26,7 @@ import numpy as np
 
 from ..config import PARAMS_DIR, ConfigError, from_mapping, load_yaml, merge_overrides
 from ..vehicle import VehicleParams
+from .autopilot import AutopilotParams
 from .camera import CameraParams
 from .imu import ImuParams
 from .rangefinder import RangefinderParams
@@ -41,6 +42,7 @@ SECTIONS = {
     "hand": "world.yaml",
     "link": "sim.yaml",  # link.latency: s, on-board command to motor
     "camera": "camera.yaml",  # the rendering camera (the stack's calibration is vision.yaml)
+    "autopilot": "autopilot.yaml",  # the flight controller of a rates_thrust stack (world/autopilot.py)
 }
 SPREADS = ("none", "realistic")
 SPREAD_YAML = PARAMS_DIR / "spread.yaml"
@@ -58,6 +60,7 @@ class WorldSpec:
     world: WorldParams
     link_latency: float  # s
     camera: CameraParams  # the camera that renders the frames (with vision)
+    autopilot: AutopilotParams  # the flight controller a rates_thrust stack commands
     drawn: dict[str, float] = field(default_factory=dict)  # the spread's values, flat (``true_*`` columns)
 
 
@@ -68,6 +71,7 @@ def nominal_data() -> dict[str, Any]:
     world = load_yaml(PARAMS_DIR / "world.yaml")
     sim = load_yaml(PARAMS_DIR / "sim.yaml")
     camera = load_yaml(PARAMS_DIR / "camera.yaml")
+    autopilot = load_yaml(PARAMS_DIR / "autopilot.yaml")
     return {
         "vehicle": vehicle.get("vehicle", vehicle),
         "imu": sensors["imu"],
@@ -77,6 +81,7 @@ def nominal_data() -> dict[str, Any]:
         "hand": world["hand"],
         "link": {"latency": sim["sim"]["link_latency"]},
         "camera": camera["camera"],
+        "autopilot": autopilot["autopilot"],
     }
 
 
@@ -119,6 +124,7 @@ def world_spec(
         world=from_mapping(WorldParams, {k: data[k] for k in ("ground", "wind", "hand")}, "world"),
         link_latency=float(latency),
         camera=from_mapping(CameraParams, data["camera"], "camera"),
+        autopilot=from_mapping(AutopilotParams, data["autopilot"], "autopilot"),
         drawn=drawn,
     )
 
