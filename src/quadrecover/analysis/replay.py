@@ -5,7 +5,8 @@ Input: the CSV format of ``data/real/README.md`` (one row per IMU sample, column
 ``q_WB``, optional ``motor_*``; ``.csv`` or ``.csv.gz``), with the optional sidecars
 ``<name>.events.json`` (annotated launch events) and ``<name>.meta.json`` (movement phases).
 An optional column ``range`` (m along body −z, empty = no reading) feeds the height filter;
-none of the shared logs has one.
+none of the shared logs has one. A PX4 ULog (``.ulg``) is read into the same ``RealLog`` by
+``analysis/ulog.py`` (FRD/NED converted to FLU/z up; ``vehicle_attitude`` as the reference).
 
 What runs, at the log's own rate and on its own time stamps, sample by sample:
 - the on-board attitude estimator (22)–(26) (``AttitudeEstimator``);
@@ -113,11 +114,15 @@ def load_log(path: str | Path, allow_nan: bool = False) -> RealLog:
     Checked: the file exists and parses as CSV with a header, the IMU columns exist and are
     numbers, no IMU cell is empty/NaN (unless ``allow_nan``: then the rows are kept and the
     on-board code must skip them), time is finite and strictly increasing, ``gt_valid`` rows
-    carry a finite unit quaternion.
+    carry a finite unit quaternion. A ``.ulg`` file is read as a PX4 ULog (``analysis/ulog.py``).
     """
     import pandas as pd
 
     path = Path(path)
+    if path.name.endswith(".ulg"):
+        from .ulog import load_ulog
+
+        return load_ulog(path, allow_nan=allow_nan)
     if not path.is_file():
         raise FileNotFoundError(f"no such file: {path}")
     try:
@@ -513,6 +518,8 @@ def replay(
         "coordinates (heading is unobservable without a magnetometer)",
         "launch": {k: launch_metrics(v, log.events) for k, v in launch.items()},
     }
+    if log.meta and "ulog" in log.meta:
+        metrics["ulog"] = log.meta["ulog"]  # topics used, reference attitude source
     if (
         log.events
         and log.events.get("t_release_s") is not None
@@ -558,7 +565,10 @@ def replay(
         metrics["height"] = {k: v for k, v in height.items() if not k.startswith("_")}
     else:
         metrics["height"] = None
-        metrics["height_note"] = "no 'range' column in this log: the height filter (27)-(28) was not run"
+        metrics["height_note"] = (
+            "no 'range' column (CSV) or downward distance_sensor (ULog) in this log: "
+            "the height filter (27)-(28) was not run"
+        )
     return ReplayResult(log, metrics, attitude, ours, launch, height)
 
 

@@ -13,18 +13,19 @@ from .main import UserError
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "replay",
-        help="replay a real IMU log (data/real CSV format) through the on-board estimators",
+        help="replay a real IMU log (data/real CSV format or PX4 .ulg) through the on-board estimators",
         description=(
-            "Replay a real IMU log (CSV format of data/real/README.md, .csv or .csv.gz) through the "
+            "Replay a real IMU log (CSV format of data/real/README.md, .csv or .csv.gz, or a PX4 ULog "
+            ".ulg: sensor_combined, vehicle_attitude as the reference, downward distance_sensor) through the "
             "on-board attitude estimator (22)-(26), launch detection (29) as written and lever-arm "
-            "compensated, the height filter (27)-(28) if a 'range' column exists, and reference "
+            "compensated, the height filter (27)-(28) if range readings exist, and reference "
             "filters; write plots and metrics."
         ),
     )
     p.add_argument(
         "file",
         type=Path,
-        help="log file (.csv or .csv.gz); sidecars <name>.events.json / .meta.json are read if present",
+        help="log file (.csv, .csv.gz or .ulg); sidecars <name>.events.json / .meta.json are read if present",
     )
     p.add_argument(
         "--out",
