@@ -268,7 +268,10 @@ def test_bad_ulogs_are_one_line_errors_naming_file_and_topic(tmp_path, capsys):
     back = ts.copy()
     back[17] = back[16]
     p = write_ulog(tmp_path / "time.ulg", [imu_topic(back, np.zeros((50, 3)), np.tile([0, 0, -G], (50, 1)))])
-    assert f"time.ulg: topic 'sensor_combined' sample 17: timestamp {back[17]} us is not after" in err_of(p)
+    assert (
+        f"time.ulg: topic 'sensor_combined' sample 17 (from 0): timestamp {back[17]} us is not after"
+        in err_of(p)
+    )
 
 
 def test_missing_accelerometer_sample_is_named_and_skipped_with_allow_nan(tmp_path, capsys):
@@ -279,7 +282,9 @@ def test_missing_accelerometer_sample_is_named_and_skipped_with_allow_nan(tmp_pa
     rel[123] = 0x7FFFFFFF  # PX4: no accelerometer sample with this gyro sample
     cols["accelerometer_timestamp_relative"] = rel
     p = write_ulog(tmp_path / "gap.ulg", [(name, instance, fmt, cols)])
-    with pytest.raises(LogFormatError, match="'sensor_combined' sample 123, field 'accelerometer_m_s2"):
+    with pytest.raises(
+        LogFormatError, match="'sensor_combined' sample 123 \\(from 0\\), field 'accelerometer_m_s2"
+    ):
         load_log(p)
     code, out, _ = run_cli(
         capsys, p, "--allow-nan", "--json", "--no-plots", "--references", "none", "--out", tmp_path / "o"
@@ -287,3 +292,17 @@ def test_missing_accelerometer_sample_is_named_and_skipped_with_allow_nan(tmp_pa
     assert code == 0
     m = json.loads(out)
     assert m["nonfinite_imu_rows"] == 1 and m["attitude"]["ours"]["skipped_nonfinite_acc"] == 1
+
+
+def test_a_time_stamp_jump_reaches_the_estimator_as_a_counted_gap(tmp_path, capsys):
+    """A logger dropout (100 ms without IMU samples) is passed on, as in the CSV path."""
+    n = 400
+    ts = T0_US + DT_US * np.arange(n)
+    ts[200:] += 100_000
+    p = write_ulog(tmp_path / "drop.ulg", [imu_topic(ts, np.zeros((n, 3)), np.tile([0.0, 0.0, -G], (n, 1)))])
+    log = load_log(p)
+    assert log.t[200] - log.t[199] == pytest.approx(0.102)
+    code, out, _ = run_cli(capsys, p, "--json", "--no-plots", "--references", "none", "--out", tmp_path / "o")
+    assert code == 0
+    ours = json.loads(out)["attitude"]["ours"]
+    assert ours["gaps"] == 1 and ours["skipped_time"] == 0

@@ -87,17 +87,18 @@ def load_ulog(path: str | Path, allow_nan: bool = False) -> RealLog:
             f"{path.name}: no '{IMU_TOPIC}' topic (it carries the gyro and accelerometer; "
             f"the replay needs it)"
         )
-    ts = _field(path, imu, "timestamp").astype(np.int64)
+    ts = _field(path, imu, "timestamp")
     if len(ts) < 2:
         raise LogFormatError(f"{path.name}: topic '{IMU_TOPIC}' needs at least 2 samples, has {len(ts)}")
-    dts = np.diff(ts)
+    dts = np.diff(ts.astype(float))  # not in uint64: a step back would wrap around
     if (dts <= 0).any():
         i = int(np.flatnonzero(dts <= 0)[0]) + 1
         raise LogFormatError(
-            f"{path.name}: topic '{IMU_TOPIC}' sample {i}: timestamp {ts[i]} us is not after the previous "
-            f"sample's {ts[i - 1]} us (time must be strictly increasing)"
+            f"{path.name}: topic '{IMU_TOPIC}' sample {i} (from 0): timestamp {ts[i]} us is not after "
+            f"the previous sample's {ts[i - 1]} us (time must be strictly increasing)"
         )
-    t = (ts - ts[0]) / 1e6
+    t = (ts - ts[0]) / 1e6  # exact integer µs, then one rounding (as a CSV parser's)
+    t0_us = float(ts[0])
     gyro = _vec3(path, imu, "gyro_rad") * FLU_FROM_FRD
     acc = _vec3(path, imu, "accelerometer_m_s2") * FLU_FROM_FRD
     rel = _field(path, imu, "accelerometer_timestamp_relative")
@@ -108,7 +109,7 @@ def load_ulog(path: str | Path, allow_nan: bool = False) -> RealLog:
         i, j = (int(v) for v in np.argwhere(bad)[0])
         field = ("gyro_rad", "accelerometer_m_s2")[j // 3] + f"[{j % 3}]"
         raise LogFormatError(
-            f"{path.name}: topic '{IMU_TOPIC}' sample {i}, field '{field}' is NaN or has no accelerometer "
+            f"{path.name}: topic '{IMU_TOPIC}' sample {i} (from 0), field '{field}' is NaN or has no accelerometer "
             f"sample ({n_bad_rows} sample(s) with missing IMU values; --allow-nan feeds them to the on-board "
             f"code, which skips them)"
         )
@@ -129,7 +130,7 @@ def load_ulog(path: str | Path, allow_nan: bool = False) -> RealLog:
         q[:, 1:] *= FLU_FROM_FRD
         norm = np.linalg.norm(q, axis=1)
         ok = np.isfinite(norm) & (np.abs(norm - 1.0) < 1e-3)  # PX4 logs NaN before the EKF aligns
-        t_att = (t_att_us.astype(np.int64) - ts[0]) / 1e6
+        t_att = (t_att_us.astype(float) - t0_us) / 1e6
         row = np.clip(np.searchsorted(t, t_att), 1, n - 1)
         row = np.where(np.abs(t[row - 1] - t_att) <= np.abs(t[row] - t_att), row - 1, row)
         dist = np.abs(t[row] - t_att)
@@ -153,7 +154,7 @@ def load_ulog(path: str | Path, allow_nan: bool = False) -> RealLog:
         keep = ds.data["orientation"] == ROTATION_DOWNWARD_FACING
         if "signal_quality" in ds.data:
             keep &= ds.data["signal_quality"] != 0
-        t_r = (_field(path, ds, "timestamp")[keep].astype(np.int64) - ts[0]) / 1e6
+        t_r = (_field(path, ds, "timestamp")[keep].astype(float) - t0_us) / 1e6
         d = _field(path, ds, "current_distance")[keep].astype(float)
         row = np.searchsorted(t, t_r, side="left")
         idx = np.flatnonzero(row < n)[::-1]
