@@ -646,6 +646,8 @@ def format_table(m: dict[str, Any]) -> str:
             f"  ours: initialised at {_fmt(o.get('initialized_at_s'), '.3f')} s, corrected on "
             f"{100 * o.get('corrected_fraction', 0):.1f} % of samples"
         )
+        if "ulog" in m:
+            lines.append("  reference: " + m["ulog"].get("reference_attitude", "-"))
     else:
         lines.append("tilt error: no ground truth in this log")
     lines.append("height filter: " + (m.get("height_note") or json.dumps(m["height"])))

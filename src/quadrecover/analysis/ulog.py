@@ -167,8 +167,8 @@ def load_ulog(path: str | Path, allow_nan: bool = False) -> RealLog:
 
     stem = path.name[: -len(".ulg")] if path.name.endswith(".ulg") else path.stem
     events_doc = _read_sidecar(path.with_name(stem + ".events.json"))
-    meta = _read_sidecar(path.with_name(stem + ".meta.json")) or {}
-    meta = {**meta, "ulog": info}
+    meta = _read_sidecar(path.with_name(stem + ".meta.json"))
+    meta = {**(meta if isinstance(meta, dict) else {}), "ulog": info}
     return RealLog(
         name=stem,
         path=path,
