@@ -343,6 +343,7 @@ def run_throw(
     save_frames: tuple[Path, int | None] | None = None,
     world: WorldSpec | None = None,
     recording: Recording | None = None,
+    stack=None,
 ) -> ThrowResult:
     """Fly one throw and classify it.
 
@@ -352,6 +353,8 @@ def run_throw(
     series (truth, estimates, stage, commands) at IMU rate in ``ThrowResult.log``.
     ``save_frames`` = (folder, n) writes the first n camera frames after release as PNG, or
     with n None every frame of the run, each named ``<mid-exposure time in ns>.png``.
+    ``stack``: an object with the stack's interface flown instead of one built here (a
+    ``bridge.vehicle.RemoteStack``: the stack in another process, over MAVLink).
     ``recording`` (a ``Recording``) collects the raw sensor samples as the stack received them,
     for log.mcap and the EuRoC export; a read-only tap that changes nothing in the flight.
 
@@ -370,7 +373,8 @@ def run_throw(
     commands = deque(scheduled_commands(scenario))
     watch_moves = any(name == "textureless_patch" for _, name, _ in commands)
     n_events = 0
-    stack = make_stack(vehicle, vo=vo, controller=controller, config_overrides=config_overrides)
+    if stack is None:
+        stack = make_stack(vehicle, vo=vo, controller=controller, config_overrides=config_overrides)
     final_stage = 3 if vo == "none" or controller != "paper" else 5
 
     t_release = float(world.t_release)

@@ -11,7 +11,7 @@ import sys
 from ..config import ConfigError
 
 # verb -> module in this package; a verb appears once its module exists
-VERBS = ["throw", "campaign", "sweep", "report", "replay", "bench", "best_flight", "export"]
+VERBS = ["throw", "campaign", "sweep", "report", "replay", "bench", "best_flight", "export", "onboard"]
 
 
 class UserError(Exception):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 from pathlib import Path
@@ -86,7 +87,32 @@ def add_parser(sub):
         help="faults and commanded flights, e.g. camera_blackout, flip, textureless_patch, "
         "range_sunlight (name[:arg:...], see world/faults.py)",
     )
+    add_link_arguments(p)
     return p
+
+
+def add_link_arguments(p) -> None:
+    """--link inprocess|mavlink, --mavlink URL, --realtime (bridge/)."""
+    p.add_argument(
+        "--link",
+        choices=["inprocess", "mavlink"],
+        default="inprocess",
+        help="mavlink: the stack runs as a companion process (quadrecover onboard) and talks to the "
+        "simulated vehicle over MAVLink on 127.0.0.1, flying rates and thrust through the autopilot "
+        "model (default inprocess)",
+    )
+    p.add_argument(
+        "--mavlink",
+        default=None,
+        metavar="URL",
+        help="with --link mavlink: the vehicle listens here (e.g. udpin:127.0.0.1:14540) for a companion "
+        "started by hand; default: a free loopback port and a companion started for the run",
+    )
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="with --link mavlink: the world runs at the wall clock's pace (default: lock-step)",
+    )
 
 
 def run(args) -> int:
@@ -174,13 +200,22 @@ def run(args) -> int:
         )
     recording = Recording(frame_every=args.mcap_frames)
     frames = None if args.save_frames == "all" else args.save_frames
-    result = run_throw(
-        scenario,
-        record=True,
-        save_frames=(out / "frames", frames) if args.save_frames else None,
-        recording=recording,
-        **settings,
-    )
+    with linked_stack(args, settings, console) as remote:
+        result = run_throw(
+            scenario,
+            record=True,
+            save_frames=(out / "frames", frames) if args.save_frames else None,
+            recording=recording,
+            stack=remote,
+            **settings,
+        )
+    if remote is not None and remote.latencies:
+        lat = np.array(remote.latencies) * 1e3
+        console.print(
+            f"mavlink: {len(lat)} setpoints, latency median {np.median(lat):.2f} ms, p99 "
+            f"{np.percentile(lat, 99):.2f} ms ({'real time' if args.realtime else 'lock-step'}); "
+            f"{remote.n_timeouts} timeouts"
+        )
     log = plots.align_vision_to_truth(result.log)  # for plots and the estimate's TUM file only
     tr = result.t_release
 
@@ -234,6 +269,30 @@ def run(args) -> int:
         + (" estimate.tum" if (out / "estimate.tum").exists() else "")
     )
     return 0
+
+
+@contextlib.contextmanager
+def linked_stack(args, settings: dict, console):
+    """With --link mavlink: the ``RemoteStack`` the run flies (its companion started on a free
+    loopback port, or waited for on --mavlink URL), closed after; else None."""
+    if args.link != "mavlink":
+        if args.mavlink or args.realtime:
+            raise UserError("--mavlink and --realtime need --link mavlink")
+        yield None
+        return
+    if settings["vo"] != "none" or settings["controller"] != "paper":
+        raise UserError(
+            "--link mavlink flies the paper's stack with --vo none (camera frames over the link are not built)"
+        )
+    from ..bridge.vehicle import remote_stack
+
+    overrides = dict(settings["config_overrides"] or {})
+    overrides["stack.output"] = "rates_thrust"
+    settings["config_overrides"] = overrides
+    log = args.out / "mavlink.tlog"
+    with remote_stack(overrides, url=args.mavlink, lockstep=not args.realtime, log_path=log) as remote:
+        console.print(f"mavlink: companion connected ({'real time' if args.realtime else 'lock-step'})")
+        yield remote
 
 
 def frames_arg(text: str) -> int | str:
@@ -312,6 +371,7 @@ THROW_OUTPUTS = (
     "overview.png",
     "log.csv",
     "log.mcap",
+    "mavlink.tlog",
     "summary.json",
     "truth.tum",
     "estimate.tum",

@@ -1,0 +1,267 @@
+"""The stack as a companion computer's process: it reads the flight controller's IMU and range
+sensor over MAVLink and streams body-rate and thrust setpoints back (``quadrecover onboard
+--mavlink URL``). Wire format: ``mavlink.py``.
+
+Sequence (documented in the README, "Flying on hardware"):
+
+1. heartbeats as an onboard controller (1 Hz, wall clock) from the start;
+2. wait for the flight controller's heartbeat, then request ``HIGHRES_IMU`` at 500 Hz and
+   ``DISTANCE_SENSOR`` at 200 Hz (``MAV_CMD_SET_MESSAGE_INTERVAL``, retried until acknowledged);
+3. answer every IMU sample with a setpoint (before launch: thrust 0 = armed idle, no rates);
+4. only with ``arm=True``: after 25 answered samples (PX4 wants a setpoint stream before it
+   accepts offboard), ``DO_SET_MODE`` offboard, then ``COMPONENT_ARM_DISARM`` 1; without it the
+   vehicle is armed by its pilot. The companion never arms by itself otherwise.
+
+Fail-safes: no IMU sample for ``silence_timeout`` (0.2 s) of wall time: the link is lost, an
+event is logged (``link_lost``), nothing is commanded until samples come back (``link_back``;
+the flight controller's own offboard fail-safe acts meanwhile). A kill
+(``MAV_CMD_DO_FLIGHTTERMINATION`` 1 to this component): a forced disarm is sent and no setpoint
+ever again (``killed``). Every message received and sent is written to a telemetry log
+(``.tlog``: 8-byte big-endian µs time, then the MAVLink frame; MAVProxy/pymavlink read it).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..messages import ImuSample, RangeSample
+from .mavlink import (
+    ARRAY_SIZE,
+    ATTITUDE_IGNORE,
+    FLU_FRD,
+    NO_READING_QUALITY,
+    PX4_CUSTOM_MAIN_MODE_OFFBOARD,
+    SILENCE_TIMEOUT,
+    TELEMETRY_NAME,
+    mav,
+    telemetry_keys,
+    time_ms,
+    time_usec,
+)
+
+IMU_INTERVAL_US = 2000  # 500 Hz, the paper's IMU rate
+RANGE_INTERVAL_US = 5000  # 200 Hz
+SAMPLES_BEFORE_OFFBOARD = 25
+FORCE_DISARM = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight
+
+
+class Companion:
+    """One stack (``OnboardStack`` with ``stack.output: rates_thrust``) on one MAVLink
+    connection. ``step()`` handles what arrived (at most ``wait`` s of blocking); ``run()``
+    loops until killed, ``idle_exit`` s without an IMU sample after the first, or Ctrl-C."""
+
+    def __init__(
+        self,
+        conn,
+        stack,
+        *,
+        arm: bool = False,
+        telemetry_every: int = 5,
+        log_path: Path | None = None,
+        silence_timeout: float = SILENCE_TIMEOUT,
+        clock=time.monotonic,
+    ):
+        if stack.config.stack.output != "rates_thrust":
+            raise ValueError("the companion needs a stack with stack.output: rates_thrust")
+        if telemetry_every < 1:
+            raise ValueError(f"telemetry_every must be >= 1, got {telemetry_every}")
+        self.conn, self.stack, self.arm = conn, stack, arm
+        self.telemetry_every, self.silence_timeout, self.clock = telemetry_every, silence_timeout, clock
+        self.events: list[tuple[float, str, str]] = []  # the companion's own (wall time s, name, detail)
+        self.vehicle: tuple[int, int] | None = None  # (system, component) of the flight controller
+        self.armed = False
+        self.killed = False
+        self.lost = False
+        self.n_imu = 0
+        self._t_imu = 0.0  # s, the vehicle's time of the last IMU sample
+        self.n_setpoints = 0
+        self._acked: set[int] = set()
+        self._requested_at = -math.inf
+        self._mode_at = self._arm_at = -math.inf
+        self._n_events_sent = 0
+        self._statustext_id = 0
+        self._last_heartbeat = -math.inf
+        self._last_msg = self._last_imu = None
+        self._keys = telemetry_keys(stack.config)
+        self._log = open(log_path, "wb") if log_path else None  # noqa: SIM115 (closed in close())
+        if self._log is not None:
+            conn.mav.set_send_callback(self._log_sent)
+
+    # ---- the loop ------------------------------------------------------------------------
+
+    @staticmethod
+    def warm_up(stack) -> None:
+        """Compile the stack's kernels before the link is up (numba compiles on the first call,
+        which would otherwise stall the first setpoints): one sample through a spare stack."""
+        spare = type(stack)(stack.vehicle, stack.config)
+        spare.update_imu(ImuSample(0.002, np.zeros(3), np.array([0.0, 0.0, 9.81])))
+        spare.update_range(RangeSample(0.002, 1.0))
+
+    def run(self, idle_exit: float | None = None) -> int:
+        try:
+            while not self.killed:
+                self.step(0.05)
+                if (
+                    idle_exit is not None
+                    and self._last_imu is not None
+                    and self.clock() - self._last_imu > idle_exit
+                ):  # the vehicle stopped streaming (a simulated throw ended)
+                    break
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.close()
+        return 0
+
+    def step(self, wait: float) -> None:
+        now = self.clock()
+        if now - self._last_heartbeat >= 1.0:
+            self.conn.mav.heartbeat_send(
+                mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE
+            )
+            self._last_heartbeat = now
+        self._sequence(now)
+        msg = self.conn.recv_match(blocking=True, timeout=wait)
+        now = self.clock()
+        if self._last_imu is not None and not self.lost and now - self._last_imu > self.silence_timeout:
+            self.lost = True
+            self._event(now, "link_lost", f"no IMU sample for {now - self._last_imu:.3f} s: not commanding")
+        if msg is None or msg.get_type() == "BAD_DATA":
+            return
+        self._last_msg = now
+        if self._log is not None:
+            self._log.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())
+        kind = msg.get_type()
+        if kind == "HIGHRES_IMU":
+            self._imu(msg, now)
+        elif kind == "DISTANCE_SENSOR":
+            self._range(msg)
+        elif kind == "HEARTBEAT" and msg.get_srcComponent() == mav.MAV_COMP_ID_AUTOPILOT1:
+            self.vehicle = (msg.get_srcSystem(), msg.get_srcComponent())
+            self.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+        elif kind == "COMMAND_ACK" and msg.result == mav.MAV_RESULT_ACCEPTED:
+            self._acked.add(msg.command)
+        elif kind == "COMMAND_LONG" and msg.command == mav.MAV_CMD_DO_FLIGHTTERMINATION and msg.param1 >= 0.5:
+            if msg.target_component in (0, self.conn.mav.srcComponent):
+                self.kill(now)
+
+    def kill(self, now: float) -> None:
+        """Stop for good: a forced disarm to the flight controller, no setpoint from now on."""
+        self.killed = True
+        self._event(now, "killed", "flight termination: forced disarm sent, setpoints stopped")
+        if self.vehicle is not None:
+            s, c = self.vehicle
+            self.conn.mav.command_long_send(
+                s, c, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0.0, FORCE_DISARM, 0, 0, 0, 0, 0
+            )
+
+    def close(self) -> None:
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+
+    # ---- what arrives ----------------------------------------------------------------------
+
+    def _imu(self, msg, now: float) -> None:
+        if self.lost:
+            self.lost = False
+            self._event(now, "link_back", "IMU samples again: commanding")
+        self._last_imu = now
+        if self.killed:
+            return
+        t = self._t_imu = msg.time_usec * 1e-6
+        gyro = np.array([msg.xgyro, msg.ygyro, msg.zgyro]) * FLU_FRD
+        acc = np.array([msg.xacc, msg.yacc, msg.zacc]) * FLU_FRD
+        out = self.stack.update_imu(ImuSample(t, gyro, acc))
+        self.n_imu += 1
+        self._send_events()
+        if self.n_imu % self.telemetry_every == 0:
+            tel = self.stack.telemetry()
+            data = [float(tel.get(k, math.nan)) for k in self._keys]
+            for i in range(0, len(data), ARRAY_SIZE):
+                part = data[i : i + ARRAY_SIZE]
+                part += [0.0] * (ARRAY_SIZE - len(part))
+                self.conn.mav.debug_float_array_send(
+                    time_usec(t), TELEMETRY_NAME.encode(), i // ARRAY_SIZE, part
+                )
+        w = out.omega_B * FLU_FRD
+        s, c = self.vehicle or (1, 1)
+        self.conn.mav.set_attitude_target_send(
+            time_ms(t),
+            s,
+            c,
+            ATTITUDE_IGNORE,
+            [1.0, 0.0, 0.0, 0.0],
+            float(w[0]),
+            float(w[1]),
+            float(w[2]),
+            float(out.thrust),
+        )
+        self.n_setpoints += 1
+
+    def _range(self, msg) -> None:
+        if self.killed:
+            return
+        bad = msg.signal_quality == NO_READING_QUALITY or msg.current_distance > msg.max_distance
+        d = math.nan if bad else msg.current_distance / 100.0
+        self.stack.update_range(RangeSample(msg.time_boot_ms * 1e-3, d))
+
+    # ---- what it sends ---------------------------------------------------------------------
+
+    def _sequence(self, now: float) -> None:
+        """Steps 2 and 4 of the module doc, each retried every second until acknowledged."""
+        if self.vehicle is None or self.killed:
+            return
+        s, c = self.vehicle
+        need = [
+            (mav.MAVLINK_MSG_ID_HIGHRES_IMU, IMU_INTERVAL_US),
+            (mav.MAVLINK_MSG_ID_DISTANCE_SENSOR, RANGE_INTERVAL_US),
+        ]
+        if mav.MAV_CMD_SET_MESSAGE_INTERVAL not in self._acked and now - self._requested_at >= 1.0:
+            for msg_id, us in need:
+                self.conn.mav.command_long_send(
+                    s, c, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, us, 0, 0, 0, 0, 0
+                )
+            self._requested_at = now
+        if not self.arm or self.n_setpoints < SAMPLES_BEFORE_OFFBOARD:
+            return
+        if mav.MAV_CMD_DO_SET_MODE not in self._acked:
+            if now - self._mode_at >= 1.0:
+                mode = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                self.conn.mav.command_long_send(
+                    s, c, mav.MAV_CMD_DO_SET_MODE, 0, mode, PX4_CUSTOM_MAIN_MODE_OFFBOARD, 0, 0, 0, 0, 0
+                )
+                self._mode_at = now
+        elif mav.MAV_CMD_COMPONENT_ARM_DISARM not in self._acked and now - self._arm_at >= 1.0:
+            self.conn.mav.command_long_send(s, c, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1.0, 0, 0, 0, 0, 0, 0)
+            self._arm_at = now
+
+    def _send_events(self) -> None:
+        """The stack's new events as STATUSTEXT "t name: detail", chunked (MAVLink 2) past 50 chars."""
+        events = self.stack.events
+        for t, name, detail in events[self._n_events_sent :]:
+            self._statustext(f"{t:.6f} {name}: {detail}")
+        self._n_events_sent = len(events)
+
+    def _statustext(self, text: str) -> None:
+        self._statustext_id = self._statustext_id % 65535 + 1
+        data = text.encode()[: 50 * 20]
+        chunks = [data[i : i + 50] for i in range(0, len(data), 50)] or [b""]
+        if len(chunks[-1]) == 50:
+            chunks.append(b"")  # a full last chunk: an empty one ends the text
+        for seq, chunk in enumerate(chunks):
+            self.conn.mav.statustext_send(mav.MAV_SEVERITY_INFO, chunk, self._statustext_id, seq)
+
+    def _event(self, now: float, name: str, detail: str) -> None:
+        """The companion's own event: logged with the last IMU sample's time (the vehicle's clock)."""
+        self.events.append((now, name, detail))
+        self._statustext(f"{self._t_imu:.6f} {name}: {detail}")
+
+    def _log_sent(self, msg) -> None:
+        if self._log is not None:
+            self._log.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())

@@ -1,0 +1,271 @@
+"""The simulated world as a MAVLink vehicle (``quadrecover world --mavlink URL``): what a
+PX4-like flight controller shows a companion computer, for ``sim.run_throw``.
+
+``RemoteStack`` stands in for the on-board stack in ``run_throw``: each IMU sample the world
+gives it goes out as ``HIGHRES_IMU``, each range sample as ``DISTANCE_SENSOR``; the companion's
+``SET_ATTITUDE_TARGET`` comes back as the ``RatesThrustCommand`` the world's autopilot model
+(``world/autopilot.py``) flies, its ``DEBUG_FLOAT_ARRAY`` as the telemetry the judgement reads
+and its ``STATUSTEXT`` as the event log. The vehicle side also sends heartbeats (quadrotor,
+PX4; the armed flag) and acknowledges ``SET_MESSAGE_INTERVAL``, ``DO_SET_MODE`` and
+``COMPONENT_ARM_DISARM``: setpoints act only while armed in offboard mode (else armed idle).
+
+Lock-step (``lockstep=True``, as PX4's simulator lock-step): after each IMU sample the world
+waits for the setpoint that answers it (``time_boot_ms`` = the sample's), so a run is
+deterministic; a companion silent for ``timeout`` s of wall time leaves the last setpoint.
+Real time: the world runs at the wall clock's pace and flies the latest setpoint that has
+arrived; ``latencies`` collects, per answered sample, the wall time from sending it to the
+answer (s).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from ..messages import RatesThrustCommand
+from .mavlink import (
+    ARRAY_SIZE,
+    FLU_FRD,
+    NO_READING_QUALITY,
+    PX4_CUSTOM_MAIN_MODE_OFFBOARD,
+    RANGE_ORIENTATION_DOWN,
+    TELEMETRY_NAME,
+    mav,
+    telemetry_keys,
+    time_ms,
+    time_usec,
+)
+
+_IDLE = RatesThrustCommand(0.0, np.zeros(3), 0.0)
+
+
+class RemoteStack:
+    """The stack's interface for ``run_throw`` (update_imu, update_range, telemetry, events),
+    answered by a companion over MAVLink (module doc). ``config`` is the companion's
+    configuration (the same ``--set``), so that the run knows it flies rates and thrust."""
+
+    flies_compiled = False
+
+    def __init__(self, conn, config, *, lockstep=True, timeout=10.0, clock=time.monotonic, alive=None):
+        self.conn, self.config, self.clock = conn, config, clock
+        self.lockstep, self.timeout = lockstep, timeout  # s of wall time for one setpoint
+        self.alive = alive  # None, or a callable: False once the companion's process has ended
+        self._silent = False  # lock-step: the companion missed its deadline; no waiting until it speaks
+        self.events: list[tuple[float, str, str]] = []
+        self.armed = self.offboard = False
+        self.latencies: list[float] = []
+        self.n_timeouts = 0
+        self._keys = telemetry_keys(config)
+        self._tel = {k: math.nan for k in self._keys} | {"stage": 0.0}  # idle until it says otherwise
+        self._sp = _IDLE
+        self._sent: dict[int, float] = {}  # time_boot_ms of an IMU sample -> wall time sent
+        self._text: dict[int, list[bytes]] = {}  # STATUSTEXT chunks by id
+        self._last_heartbeat = -math.inf
+        self._t0_wall: float | None = None
+
+    def wait_for_companion(self, timeout: float = 20.0) -> None:
+        """Block until the companion's heartbeat arrives (a udpin vehicle learns its address
+        from it), then answer with the vehicle's; TimeoutError after ``timeout`` s."""
+        deadline = self.clock() + timeout
+        while self.clock() < deadline:
+            msg = self.conn.recv_match(blocking=True, timeout=0.1)
+            if (
+                msg is not None
+                and msg.get_type() == "HEARTBEAT"
+                and msg.type == mav.MAV_TYPE_ONBOARD_CONTROLLER
+            ):
+                self._heartbeat(force=True)
+                return
+            if msg is not None:
+                self._handle(msg, None)
+        raise TimeoutError(f"no companion heartbeat within {timeout:.0f} s")
+
+    # ---- the stack's interface -----------------------------------------------------------
+
+    def update_imu(self, sample) -> RatesThrustCommand:
+        now = self.clock()
+        if self._t0_wall is None:
+            self._t0_wall = now - sample.t
+        if not self.lockstep:  # at the wall clock's pace
+            lag = self._t0_wall + sample.t - now
+            if lag > 0.0:
+                time.sleep(lag)
+        self._heartbeat()
+        g, a = np.asarray(sample.gyro_B) * FLU_FRD, np.asarray(sample.acc_B) * FLU_FRD
+        ms = time_ms(sample.t)
+        self._sent[ms] = self.clock()
+        self.conn.mav.highres_imu_send(
+            time_usec(sample.t), *map(float, a), *map(float, g), 0, 0, 0, 0, 0, 0, 0, 0b111111, 0
+        )
+        if self.alive is not None and not self.alive():
+            raise RuntimeError("the companion process has ended")
+        if self.lockstep and not self._silent:
+            deadline = self.clock() + self.timeout
+            while not self._handle(self.conn.recv_match(blocking=True, timeout=0.05), ms):
+                if self.clock() > deadline:
+                    self.n_timeouts += 1
+                    self._silent = True
+                    self.events.append(
+                        (sample.t, "companion_timeout", f"no setpoint within {self.timeout:.1f} s")
+                    )
+                    break
+        else:
+            while self._handle(self.conn.recv_match(blocking=False), None) is not None:
+                pass
+        self._sent.pop(ms, None)
+        if not (self.armed and self.offboard):
+            return RatesThrustCommand(sample.t, np.zeros(3), 0.0)
+        return RatesThrustCommand(sample.t, self._sp.omega_B, self._sp.thrust)
+
+    def update_range(self, sample) -> None:
+        d = sample.distance
+        ok = d == d and 0.0 <= d * 100.0 < 65535.0
+        self.conn.mav.distance_sensor_send(
+            time_ms(sample.t),
+            20,
+            1400,
+            round(d * 100.0) if ok else 65535,
+            mav.MAV_DISTANCE_SENSOR_LASER,
+            0,
+            RANGE_ORIENTATION_DOWN,
+            255,
+            0.0,
+            0.0,
+            [1.0, 0.0, 0.0, 0.0],
+            100 if ok else NO_READING_QUALITY,
+        )
+
+    def update_image(self, frame) -> None:
+        raise NotImplementedError("camera frames over the MAVLink link are not built (use --vo none)")
+
+    def command(self, msg) -> bool:
+        raise NotImplementedError("ground-station commands over the MAVLink link are not built")
+
+    def telemetry(self) -> dict[str, float]:
+        return dict(self._tel)
+
+    # ---- what arrives --------------------------------------------------------------------
+
+    def _handle(self, msg, waiting_ms: int | None):
+        """Handle one message; True when it is the setpoint answering ``waiting_ms``, None when
+        there was none, else False."""
+        if msg is None:
+            return None
+        self._silent = False  # it speaks again: lock-step waits for it again
+        kind = msg.get_type()
+        if kind == "SET_ATTITUDE_TARGET":
+            w = np.array([msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate]) * FLU_FRD
+            self._sp = RatesThrustCommand(msg.time_boot_ms * 1e-3, w, float(msg.thrust))
+            sent = self._sent.get(msg.time_boot_ms)
+            if sent is not None:
+                self.latencies.append(self.clock() - sent)
+            return msg.time_boot_ms == waiting_ms
+        if kind == "DEBUG_FLOAT_ARRAY" and msg.name == TELEMETRY_NAME:
+            keys = self._keys[msg.array_id * ARRAY_SIZE : (msg.array_id + 1) * ARRAY_SIZE]
+            self._tel.update(zip(keys, (float(x) for x in msg.data)))
+        elif kind == "STATUSTEXT":
+            self._statustext(msg)
+        elif kind == "COMMAND_LONG":
+            self._command(msg)
+        return False
+
+    def _statustext(self, msg) -> None:
+        text = msg.text.encode() if isinstance(msg.text, str) else bytes(msg.text)
+        parts = self._text.setdefault(msg.id, [])
+        parts.append(text.rstrip(b"\0"))
+        if len(text.rstrip(b"\0")) == 50 and msg.id != 0:
+            return  # more chunks follow
+        line = b"".join(self._text.pop(msg.id)).decode(errors="replace")
+        stamp, _, rest = line.partition(" ")
+        name, _, detail = rest.partition(": ")
+        try:
+            t = float(stamp)
+        except ValueError:
+            t = math.nan
+        self.events.append((t, name, detail))
+
+    def _command(self, msg) -> None:
+        c = msg.command
+        ok = mav.MAV_RESULT_ACCEPTED
+        if c == mav.MAV_CMD_COMPONENT_ARM_DISARM:
+            self.armed = msg.param1 >= 0.5
+        elif c == mav.MAV_CMD_DO_SET_MODE:
+            self.offboard = int(msg.param2) == PX4_CUSTOM_MAIN_MODE_OFFBOARD
+        elif c != mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+            ok = mav.MAV_RESULT_UNSUPPORTED
+        self.conn.mav.command_ack_send(c, ok)
+        self._heartbeat(force=True)
+
+    def _heartbeat(self, force: bool = False) -> None:
+        now = self.clock()
+        if force or now - self._last_heartbeat >= 1.0:
+            base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+                mav.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
+            )
+            self.conn.mav.heartbeat_send(
+                mav.MAV_TYPE_QUADROTOR,
+                mav.MAV_AUTOPILOT_PX4,
+                base,
+                6 << 16 if self.offboard else 0,
+                mav.MAV_STATE_ACTIVE,
+            )
+            self._last_heartbeat = now
+
+
+@contextlib.contextmanager
+def remote_stack(
+    overrides: dict, *, url: str | None = None, lockstep: bool = True, arm: bool = True, log_path=None
+):
+    """A ``RemoteStack`` connected to a companion: with ``url`` (``udpin:...``) one started by
+    hand; else a free port on 127.0.0.1 and ``quadrecover onboard`` started for it (``--set``
+    ``overrides``, ``--arm``, its wire log to ``log_path``), stopped on exit (at most 10 s). In
+    lock-step a pause of the simulation (a kernel compiling) is no link loss: its silence
+    timeout is 60 s then. The stack's configuration is the companion's: ``overrides`` with
+    ``stack.output: rates_thrust``."""
+    from ..onboard.stack import OnboardConfig
+    from .mavlink import connect
+
+    overrides = {**overrides, "stack.output": "rates_thrust"}
+    config = OnboardConfig.load(overrides=overrides)
+    cmd = None
+    if url is None:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        url = f"udpin:127.0.0.1:{port}"
+        cmd = [
+            sys.executable,
+            "-m",
+            "quadrecover.cli.main",
+            "onboard",
+            "--mavlink",
+            f"udpout:127.0.0.1:{port}",
+        ]
+        # idle exit: a safety net only (it is stopped at the end); the world may pause for
+        # a minute when it compiles a kernel on its first call
+        cmd += ["--telemetry-every", "1", "--idle-exit", "300"] + (["--arm"] if arm else [])
+        cmd += ["--silence-timeout", "60" if lockstep else "0.2"] + (
+            ["--log", str(log_path)] if log_path else []
+        )
+        cmd += ["--set", *(f"{k}={v}" for k, v in overrides.items())]
+    conn = connect(url, mav.MAV_COMP_ID_AUTOPILOT1)
+    proc = subprocess.Popen(cmd) if cmd is not None else None
+    try:
+        alive = (lambda: proc.poll() is None) if proc is not None else None
+        remote = RemoteStack(conn, config, lockstep=lockstep, alive=alive)
+        remote.wait_for_companion(timeout=60.0)  # a companion's first start compiles its kernels
+        yield remote
+    finally:
+        conn.close()
+        if proc is not None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()

@@ -1,0 +1,78 @@
+"""``quadrecover onboard --mavlink URL``: the stack as a companion process (bridge/companion.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .campaign import add_preset_argument, add_set_argument, parse_overrides, preset_of
+
+
+def add_parser(sub):
+    p = sub.add_parser(
+        "onboard",
+        help="the stack as a companion computer: MAVLink to a PX4/ArduPilot flight controller (or `quadrecover world`)",
+    )
+    p.add_argument(
+        "--mavlink",
+        required=True,
+        metavar="URL",
+        help="udpin:127.0.0.1:14540, udpout:127.0.0.1:14540, serial:/dev/ttyACM0:921600, ...",
+    )
+    p.add_argument("--arm", action="store_true", help="switch to offboard and arm by itself (default: never)")
+    p.add_argument(
+        "--telemetry-every",
+        type=int,
+        default=5,
+        metavar="N",
+        help="send the telemetry the simulation judges (DEBUG_FLOAT_ARRAY) every N IMU samples (default 5)",
+    )
+    p.add_argument(
+        "--log", type=Path, default=None, help="write every message received and sent here (.tlog)"
+    )
+    p.add_argument(
+        "--idle-exit",
+        type=float,
+        default=None,
+        metavar="S",
+        help="exit after S s of wall time without any message, once something arrived (default: run until killed)",
+    )
+    p.add_argument(
+        "--silence-timeout",
+        type=float,
+        default=0.2,
+        metavar="S",
+        help="no IMU sample for S s of wall time: link lost, nothing commanded until samples return (default 0.2)",
+    )
+    add_set_argument(p)
+    add_preset_argument(p)
+    return p
+
+
+def run(args) -> int:
+    from ..bridge.companion import Companion
+    from ..bridge.mavlink import connect, mav
+    from ..onboard.stack import OnboardConfig, OnboardStack
+    from ..vehicle import load_vehicle
+    from .main import UserError
+
+    overrides = {**preset_of(args), **(parse_overrides(args.overrides) if args.overrides else {})}
+    overrides["stack.output"] = "rates_thrust"  # an autopilot owns the rate loop and the mixer
+    if args.telemetry_every < 1:
+        raise UserError(f"--telemetry-every must be >= 1, got {args.telemetry_every}")
+    stack = OnboardStack(load_vehicle(), OnboardConfig.load(overrides=overrides))
+    Companion.warm_up(stack)
+    try:
+        conn = connect(args.mavlink, mav.MAV_COMP_ID_ONBOARD_COMPUTER)
+    except (OSError, ValueError) as exc:
+        raise UserError(f"--mavlink {args.mavlink}: {exc}") from None
+    if not args.silence_timeout > 0.0:
+        raise UserError(f"--silence-timeout must be > 0, got {args.silence_timeout}")
+    comp = Companion(
+        conn,
+        stack,
+        arm=args.arm,
+        telemetry_every=args.telemetry_every,
+        log_path=args.log,
+        silence_timeout=args.silence_timeout,
+    )
+    return comp.run(idle_exit=args.idle_exit)
