@@ -75,4 +75,10 @@ def run(args) -> int:
         log_path=args.log,
         silence_timeout=args.silence_timeout,
     )
+    import signal
+
+    def stop(signum, frame):  # a terminated companion still closes its log (run's finally)
+        raise SystemExit(0)
+
+    signal.signal(signal.SIGTERM, stop)
     return comp.run(idle_exit=args.idle_exit)

@@ -1,0 +1,183 @@
+"""The stack on a MAVLink link (bridge/): a throw flown between a companion process and the
+simulated vehicle over loopback UDP, the messages on the wire, the companion's fail-safes.
+Only 127.0.0.1; every wait is bounded."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from quadrecover.bridge.companion import Companion
+from quadrecover.bridge.mavlink import FLU_FRD, connect, mav, mavutil
+from quadrecover.onboard.stack import OnboardConfig, OnboardStack
+from quadrecover.vehicle import load_vehicle
+
+
+def _port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_a_throw_over_mavlink_recovers_as_in_process_and_the_wire_carries_what_it_should(tmp_path):
+    """Lock-step, outdoor seed 3, --vo none: the same outcome and stage sequence as the
+    in-process rates_thrust throw; the companion's .tlog decodes with pymavlink into the
+    expected types at the expected rates and units."""
+    from quadrecover.cli.main import main
+    from quadrecover.sim import Outcome, run_throw, throw_seed
+    from quadrecover.world.scenario import throw_for_index
+
+    out = tmp_path / "mv"
+    argv = ["throw", "--link", "mavlink", "--vo", "none", "--envelope", "outdoor", "--seed", "3"]
+    assert main([*argv, "--duration", "3", "--out", str(out)]) == 0
+    import json
+
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "recovered"
+    local = run_throw(
+        throw_for_index("outdoor", 0, 3),
+        seed=throw_seed(0, 3),
+        duration=3.0,
+        config_overrides={"stack.output": "rates_thrust"},
+    )
+    assert local.outcome is Outcome.RECOVERED
+    assert summary["t_stage_s"].keys() == local.summary()["t_stage_s"].keys()
+    # the wire, both directions, as the companion logged it
+    log = mavutil.mavlink_connection(str(out / "mavlink.tlog"), dialect="common")
+    seen: dict[str, list] = {}
+    while (m := log.recv_match()) is not None:
+        seen.setdefault(m.get_type(), []).append(m)
+    imu, sp, rng = seen["HIGHRES_IMU"], seen["SET_ATTITUDE_TARGET"], seen["DISTANCE_SENSOR"]
+    span = (imu[-1].time_usec - imu[0].time_usec) * 1e-6
+    assert len(imu) / span == pytest.approx(500.0, rel=0.01)
+    assert len(rng) / span == pytest.approx(200.0, rel=0.02)
+    assert len(sp) == len(imu)  # one setpoint answers each sample (lock-step)
+    assert {m.time_boot_ms for m in sp} == {round(m.time_usec / 1000) for m in imu}
+    # units and frames: held in the hand, the specific force is g (m/s²) and, in FRD, points
+    # along the body's true "up" turned to FRD: the log's attitude says which way
+    acc = np.array([[m.xacc, m.yacc, m.zacc] for m in imu[:200]])
+    assert np.linalg.norm(acc, axis=1).mean() == pytest.approx(9.81, abs=0.3)
+    import pandas as pd
+
+    truth = pd.read_csv(out / "log.csv").iloc[:200]
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_quat(truth[["qx", "qy", "qz", "qw"]].to_numpy())
+    up_flu = R.inv().apply([0.0, 0.0, 9.81])  # what a held accelerometer reads, body FLU
+    np.testing.assert_allclose(acc.mean(axis=0), (up_flu * FLU_FRD).mean(axis=0), atol=0.5)
+    assert all(m.type_mask == mav.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE for m in sp)
+    assert all(0.0 <= m.thrust <= 1.0 for m in sp) and max(m.thrust for m in sp) > 0.2
+    assert sp[0].thrust == 0.0  # armed idle before launch
+    assert all(m.orientation == mav.MAV_SENSOR_ROTATION_PITCH_270 for m in rng)
+    assert 50 < np.median([m.current_distance for m in rng]) < 500  # cm
+    kinds = {m.command for m in seen.get("COMMAND_LONG", [])}
+    assert {
+        mav.MAV_CMD_SET_MESSAGE_INTERVAL,
+        mav.MAV_CMD_DO_SET_MODE,
+        mav.MAV_CMD_COMPONENT_ARM_DISARM,
+    } <= kinds
+    assert any(m.type == mav.MAV_TYPE_ONBOARD_CONTROLLER for m in seen["HEARTBEAT"])
+
+
+class _FakeVehicle:
+    """A vehicle end in the test: heartbeats and IMU samples at 500 Hz of wall time."""
+
+    def __init__(self, port: int):
+        self.conn = connect(f"udpin:127.0.0.1:{port}", mav.MAV_COMP_ID_AUTOPILOT1)
+        self.setpoints: list[tuple[float, object]] = []  # (wall time, message)
+        self.commands: list = []
+
+    def pump(self, seconds: float, imu: bool, t0: float = 0.0) -> float:
+        """Send for ``seconds`` (IMU samples if ``imu``), collecting what comes back; returns sim t."""
+        end = time.monotonic() + seconds
+        t, k = t0, 0
+        while time.monotonic() < end:
+            if k % 250 == 0:
+                self.conn.mav.heartbeat_send(
+                    mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, mav.MAV_MODE_FLAG_SAFETY_ARMED, 0, 0
+                )
+            if imu:
+                t += 0.002
+                g = np.array([0.0, 0.0, 0.0]) * FLU_FRD
+                a = np.array([0.0, 0.0, 9.81]) * FLU_FRD
+                self.conn.mav.highres_imu_send(round(t * 1e6), *a, *g, 0, 0, 0, 0, 0, 0, 0, 63, 0)
+            k += 1
+            while (m := self.conn.recv_match(blocking=False)) is not None:
+                if m.get_type() == "SET_ATTITUDE_TARGET":
+                    self.setpoints.append((time.monotonic(), m))
+                elif m.get_type() == "COMMAND_LONG":
+                    self.commands.append(m)
+            time.sleep(0.002)
+        return t
+
+
+def _companion(port: int):
+    cfg = OnboardConfig.load(overrides={"stack.output": "rates_thrust"})
+    stack = OnboardStack(load_vehicle(), cfg)
+    Companion.warm_up(stack)
+    return Companion(connect(f"udpout:127.0.0.1:{port}", mav.MAV_COMP_ID_ONBOARD_COMPUTER), stack)
+
+
+def _run(comp, stop: threading.Event):
+    while not stop.is_set() and not comp.killed:
+        comp.step(0.01)
+
+
+def test_the_companion_stops_commanding_within_a_quarter_second_of_the_vehicle_falling_silent():
+    port = _port()
+    vehicle = _FakeVehicle(port)
+    comp = _companion(port)
+    stop = threading.Event()
+    th = threading.Thread(target=_run, args=(comp, stop), daemon=True)
+    th.start()
+    try:
+        # the first heartbeat from the companion tells the udpin end where it is
+        deadline = time.monotonic() + 10.0
+        while vehicle.conn.recv_match(blocking=True, timeout=0.1) is None and time.monotonic() < deadline:
+            pass
+        t = vehicle.pump(0.5, imu=True)
+        assert len(vehicle.setpoints) > 50  # it answers the samples
+        silent_from = time.monotonic()
+        vehicle.pump(0.5, imu=False)  # heartbeats only: the IMU stream has stopped
+        lost = [e for e in comp.events if e[1] == "link_lost"]
+        assert lost and lost[0][0] - silent_from < 0.25
+        late = [w for w, _ in vehicle.setpoints if w > silent_from + 0.25]
+        assert late == []
+        # samples again: it commands again and says so
+        vehicle.pump(0.2, imu=True, t0=t)
+        assert any(e[1] == "link_back" for e in comp.events)
+        assert any(w > silent_from + 0.5 for w, _ in vehicle.setpoints)
+    finally:
+        stop.set()
+        th.join(timeout=5)
+
+
+def test_a_kill_command_disarms_and_stops_every_setpoint():
+    port = _port()
+    vehicle = _FakeVehicle(port)
+    comp = _companion(port)
+    stop = threading.Event()
+    th = threading.Thread(target=_run, args=(comp, stop), daemon=True)
+    th.start()
+    try:
+        deadline = time.monotonic() + 10.0
+        while vehicle.conn.recv_match(blocking=True, timeout=0.1) is None and time.monotonic() < deadline:
+            pass
+        t = vehicle.pump(0.3, imu=True)
+        vehicle.conn.mav.command_long_send(
+            1, mav.MAV_COMP_ID_ONBOARD_COMPUTER, mav.MAV_CMD_DO_FLIGHTTERMINATION, 0, 1, 0, 0, 0, 0, 0, 0
+        )
+        killed_at = time.monotonic()
+        vehicle.pump(0.4, imu=True, t0=t)
+        assert comp.killed and any(e[1] == "killed" for e in comp.events)
+        disarm = [c for c in vehicle.commands if c.command == mav.MAV_CMD_COMPONENT_ARM_DISARM]
+        assert disarm and disarm[-1].param1 == 0.0 and disarm[-1].param2 == 21196.0
+        assert not [w for w, _ in vehicle.setpoints if w > killed_at + 0.1]
+    finally:
+        stop.set()
+        th.join(timeout=5)
