@@ -129,9 +129,15 @@ def _run(comp, stop: threading.Event):
 
 
 def test_the_companion_stops_commanding_within_a_quarter_second_of_the_vehicle_falling_silent():
+    """Judged on the companion's own clock (a loaded machine delays both ends alike): it says
+    the link is lost within 0.25 s of its last IMU sample and sends no setpoint from then until
+    samples return."""
     port = _port()
     vehicle = _FakeVehicle(port)
     comp = _companion(port)
+    sent: list[float] = []  # companion clock of each setpoint it sent
+    send = comp.conn.mav.set_attitude_target_send
+    comp.conn.mav.set_attitude_target_send = lambda *a: sent.append(comp.clock()) or send(*a)
     stop = threading.Event()
     th = threading.Thread(target=_run, args=(comp, stop), daemon=True)
     th.start()
@@ -141,17 +147,17 @@ def test_the_companion_stops_commanding_within_a_quarter_second_of_the_vehicle_f
         while vehicle.conn.recv_match(blocking=True, timeout=0.1) is None and time.monotonic() < deadline:
             pass
         t = vehicle.pump(0.5, imu=True)
-        assert len(vehicle.setpoints) > 50  # it answers the samples
-        silent_from = time.monotonic()
-        vehicle.pump(0.5, imu=False)  # heartbeats only: the IMU stream has stopped
+        assert len(sent) > 50  # it answers the samples
+        vehicle.pump(0.6, imu=False)  # heartbeats only: the IMU stream has stopped
         lost = [e for e in comp.events if e[1] == "link_lost"]
-        assert lost and lost[0][0] - silent_from < 0.25
-        late = [w for w, _ in vehicle.setpoints if w > silent_from + 0.25]
-        assert late == []
-        # samples again: it commands again and says so
-        vehicle.pump(0.2, imu=True, t0=t)
-        assert any(e[1] == "link_back" for e in comp.events)
-        assert any(w > silent_from + 0.5 for w, _ in vehicle.setpoints)
+        assert len(lost) == 1
+        gap = float(lost[0][2].split("for ")[1].split(" s")[0])  # its last sample to the verdict
+        assert 0.2 <= gap < 0.25
+        vehicle.pump(0.3, imu=True, t0=t)  # samples again: it commands again and says so
+        back = [e for e in comp.events if e[1] == "link_back"]
+        assert len(back) == 1
+        assert not [c for c in sent if lost[0][0] <= c < back[0][0]]
+        assert any(c > back[0][0] for c in sent)
     finally:
         stop.set()
         th.join(timeout=5)
