@@ -259,7 +259,7 @@ def remote_stack(
     try:
         alive = (lambda: proc.poll() is None) if proc is not None else None
         remote = RemoteStack(conn, config, lockstep=lockstep, alive=alive)
-        remote.wait_for_companion(timeout=60.0)  # a companion's first start compiles its kernels
+        remote.wait_for_companion(timeout=180.0)  # its first start compiles kernels: minutes if busy
         yield remote
     finally:
         conn.close()
