@@ -379,10 +379,10 @@ def run_throw(
 
     t_release = float(world.t_release)
     t_end = t_release + duration
-    # Commands travel over the autopilot link: a FIFO of (time they take effect, thrusts);
-    # ``cmd`` is what the motors are commanded now (N).
-    # a rates_thrust stack commands an autopilot (world/autopilot.py), which turns the link's
-    # setpoints into rotor thrusts on every IMU sample; the motors follow ``motor_cmd``
+    # Commands travel over the link: a FIFO of (time they take effect, 4 floats); ``cmd`` is
+    # what has arrived now: rotor thrusts (N), or for a rates_thrust stack the setpoint of an
+    # autopilot (world/autopilot.py) that turns it into rotor thrusts on every IMU sample.
+    # The motors follow ``motor_cmd``.
     autopilot = Autopilot(spec.autopilot) if _rates_output(stack) else None
     link = new_link(latency, world.dt, np.full(4, vehicle.thrust_min) if autopilot is None else np.zeros(4))
     cmd = link_command(link)
