@@ -4,6 +4,7 @@ Only 127.0.0.1; every wait is bounded."""
 
 from __future__ import annotations
 
+import contextlib
 import socket
 import threading
 import time
@@ -123,29 +124,40 @@ def _companion(port: int):
     return Companion(connect(f"udpout:127.0.0.1:{port}", mav.MAV_COMP_ID_ONBOARD_COMPUTER), stack)
 
 
-def _run(comp, stop: threading.Event):
-    while not stop.is_set() and not comp.killed:
-        comp.step(0.01)
+@contextlib.contextmanager
+def _linked(on_setpoint=None):
+    """A fake vehicle and a companion stepping in a thread, connected (the companion's first
+    heartbeat tells the udpin end where it is); ``on_setpoint(comp)`` on each setpoint sent."""
+    port = _port()
+    vehicle = _FakeVehicle(port)
+    comp = _companion(port)
+    if on_setpoint is not None:
+        send = comp.conn.mav.set_attitude_target_send
+        comp.conn.mav.set_attitude_target_send = lambda *a: on_setpoint(comp) or send(*a)
+    stop = threading.Event()
+
+    def run():
+        while not stop.is_set() and not comp.killed:
+            comp.step(0.01)
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    try:
+        deadline = time.monotonic() + 10.0
+        while vehicle.conn.recv_match(blocking=True, timeout=0.1) is None and time.monotonic() < deadline:
+            pass
+        yield vehicle, comp
+    finally:
+        stop.set()
+        th.join(timeout=5)
 
 
 def test_the_companion_stops_commanding_within_a_quarter_second_of_the_vehicle_falling_silent():
     """Judged on the companion's own clock (a loaded machine delays both ends alike): it says
     the link is lost within 0.25 s of its last IMU sample and sends no setpoint from then until
     samples return."""
-    port = _port()
-    vehicle = _FakeVehicle(port)
-    comp = _companion(port)
     sent: list[float] = []  # companion clock of each setpoint it sent
-    send = comp.conn.mav.set_attitude_target_send
-    comp.conn.mav.set_attitude_target_send = lambda *a: sent.append(comp.clock()) or send(*a)
-    stop = threading.Event()
-    th = threading.Thread(target=_run, args=(comp, stop), daemon=True)
-    th.start()
-    try:
-        # the first heartbeat from the companion tells the udpin end where it is
-        deadline = time.monotonic() + 10.0
-        while vehicle.conn.recv_match(blocking=True, timeout=0.1) is None and time.monotonic() < deadline:
-            pass
+    with _linked(lambda comp: sent.append(comp.clock())) as (vehicle, comp):
         t = vehicle.pump(0.5, imu=True)
         assert len(sent) > 50  # it answers the samples
         vehicle.pump(0.6, imu=False)  # heartbeats only: the IMU stream has stopped
@@ -158,22 +170,10 @@ def test_the_companion_stops_commanding_within_a_quarter_second_of_the_vehicle_f
         assert len(back) == 1
         assert not [c for c in sent if lost[0][0] <= c < back[0][0]]
         assert any(c > back[0][0] for c in sent)
-    finally:
-        stop.set()
-        th.join(timeout=5)
 
 
 def test_a_kill_command_disarms_and_stops_every_setpoint():
-    port = _port()
-    vehicle = _FakeVehicle(port)
-    comp = _companion(port)
-    stop = threading.Event()
-    th = threading.Thread(target=_run, args=(comp, stop), daemon=True)
-    th.start()
-    try:
-        deadline = time.monotonic() + 10.0
-        while vehicle.conn.recv_match(blocking=True, timeout=0.1) is None and time.monotonic() < deadline:
-            pass
+    with _linked() as (vehicle, comp):
         t = vehicle.pump(0.3, imu=True)
         vehicle.conn.mav.command_long_send(
             1, mav.MAV_COMP_ID_ONBOARD_COMPUTER, mav.MAV_CMD_DO_FLIGHTTERMINATION, 0, 1, 0, 0, 0, 0, 0, 0
@@ -184,6 +184,3 @@ def test_a_kill_command_disarms_and_stops_every_setpoint():
         disarm = [c for c in vehicle.commands if c.command == mav.MAV_CMD_COMPONENT_ARM_DISARM]
         assert disarm and disarm[-1].param1 == 0.0 and disarm[-1].param2 == 21196.0
         assert not [w for w, _ in vehicle.setpoints if w > killed_at + 0.1]
-    finally:
-        stop.set()
-        th.join(timeout=5)

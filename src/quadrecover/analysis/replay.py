@@ -84,6 +84,14 @@ def _stem(path: Path) -> str:
     return path.stem
 
 
+def read_sidecars(path: Path, stem: str) -> tuple[Any, Any]:
+    """(annotated events or None, movement phases) of ``<stem>.events.json`` and ``<stem>.meta.json``
+    beside the log ``path``."""
+    events_doc = _read_sidecar(path.with_name(stem + ".events.json"))
+    meta = _read_sidecar(path.with_name(stem + ".meta.json"))
+    return (events_doc.get("events") if isinstance(events_doc, dict) else None), meta
+
+
 def _read_sidecar(path: Path) -> dict[str, Any] | None:
     if not path.is_file():
         return None
@@ -201,9 +209,7 @@ def load_log(path: str | Path, allow_nan: bool = False) -> RealLog:
     range_m = _numeric_column(df, RANGE_COLUMN, path) if RANGE_COLUMN in df.columns else None
 
     stem = _stem(path)
-    events_doc = _read_sidecar(path.with_name(stem + ".events.json"))
-    meta = _read_sidecar(path.with_name(stem + ".meta.json"))
-    events = events_doc.get("events") if isinstance(events_doc, dict) else None
+    events, meta = read_sidecars(path, stem)
     return RealLog(
         name=stem,
         path=path,

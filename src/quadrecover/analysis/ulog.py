@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from .replay import LogFormatError, RealLog, _read_sidecar
+from .replay import LogFormatError, RealLog, read_sidecars
 
 IMU_TOPIC = "sensor_combined"
 ATTITUDE_TOPIC = "vehicle_attitude"
@@ -166,8 +166,7 @@ def load_ulog(path: str | Path, allow_nan: bool = False) -> RealLog:
         )
 
     stem = path.name[: -len(".ulg")] if path.name.endswith(".ulg") else path.stem
-    events_doc = _read_sidecar(path.with_name(stem + ".events.json"))
-    meta = _read_sidecar(path.with_name(stem + ".meta.json"))
+    events, meta = read_sidecars(path, stem)
     meta = {**(meta if isinstance(meta, dict) else {}), "ulog": info}
     return RealLog(
         name=stem,
@@ -179,7 +178,7 @@ def load_ulog(path: str | Path, allow_nan: bool = False) -> RealLog:
         gt_q_WB=gt_q,
         motors=None,
         range_m=range_m,
-        events=events_doc.get("events") if isinstance(events_doc, dict) else None,
+        events=events,
         meta=meta,
         n_nonfinite_imu_rows=n_bad_rows,
     )

@@ -90,7 +90,7 @@ class Companion:
         self._keys = telemetry_keys(stack.config)
         self._log = open(log_path, "wb") if log_path else None  # noqa: SIM115 (closed in close())
         if self._log is not None:
-            conn.mav.set_send_callback(self._log_sent)
+            conn.mav.set_send_callback(self._log_message)
 
     # ---- the loop ------------------------------------------------------------------------
 
@@ -134,8 +134,7 @@ class Companion:
         if msg is None or msg.get_type() == "BAD_DATA":
             return
         self._last_msg = now
-        if self._log is not None:
-            self._log.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())
+        self._log_message(msg)
         kind = msg.get_type()
         if kind == "HIGHRES_IMU":
             self._imu(msg, now)
@@ -262,6 +261,7 @@ class Companion:
         self.events.append((now, name, detail))
         self._statustext(f"{self._t_imu:.6f} {name}: {detail}")
 
-    def _log_sent(self, msg) -> None:
+    def _log_message(self, msg) -> None:
+        """One received or sent message into the .tlog (8-byte big-endian µs, then the frame)."""
         if self._log is not None:
             self._log.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())

@@ -91,8 +91,14 @@ def true_range(truth: TruthState, params: RangefinderParams, ground=None) -> flo
     (m; level z = 0, or ``ground``, a ``dynamics.GroundParams``), NaN if no reading."""
     geo = _geometry(params)
     if ground is not None:
-        geo[G_SLOPED], geo[G_NORMAL : G_NORMAL + 3] = float(ground.sloped), ground.normal
+        _see_ground(geo, ground)
     return beam_range(truth.q_WB, truth.p_W, geo)
+
+
+def _see_ground(geo: np.ndarray, ground) -> None:
+    """The ground plane (``dynamics.GroundParams``) into a rangefinder vector (G_SLOPED, G_NORMAL)."""
+    geo[G_SLOPED] = float(ground.sloped)
+    geo[G_NORMAL : G_NORMAL + 3] = ground.normal
 
 
 # The vector ``beam_range`` and ``range_measure`` read, and the next row of the uniforms block.
@@ -143,6 +149,18 @@ def _geometry(p: RangefinderParams) -> np.ndarray:
     return g
 
 
+@njit(cache=True, inline="always")
+def _within_limits(h, cos_beam, geo):
+    """d = h / cos_beam (m) from the sensor's height h above the ground, NaN below the ground
+    or outside [min_range, max_range]."""
+    if h <= 0.0:
+        return np.nan
+    d = h / cos_beam
+    if d < geo[G_MIN_RANGE] or d > geo[G_MAX_RANGE]:
+        return np.nan
+    return d
+
+
 @njit(cache=True)
 def beam_range(q, p_W, geo):
     """d = h_S / cos(tilt) along the beam (body −z unless tilted) from the sensor at height h_S
@@ -161,12 +179,7 @@ def beam_range(q, p_W, geo):
     h = p_W[2]
     if ox != 0.0 or oy != 0.0 or oz != 0.0:  # world z of R_WB offset
         h += 2.0 * (qx * qz - qw * qy) * ox + 2.0 * (qy * qz + qw * qx) * oy + cos_tilt * oz
-    if h <= 0.0:
-        return np.nan
-    d = h / cos_beam
-    if d < geo[G_MIN_RANGE] or d > geo[G_MAX_RANGE]:
-        return np.nan
-    return d
+    return _within_limits(h, cos_beam, geo)
 
 
 @njit(cache=True)
@@ -199,12 +212,7 @@ def sloped_beam_range(q, p_W, geo):
         return np.nan  # beam parallel to the ground or away from it, or glancing
     ox, oy, oz = geo[G_OFFSET], geo[G_OFFSET + 1], geo[G_OFFSET + 2]
     h = nx * p_W[0] + ny * p_W[1] + nz * p_W[2] + mx * ox + my * oy + mz * oz
-    if h <= 0.0:
-        return np.nan
-    d = h / cos_beam
-    if d < geo[G_MIN_RANGE] or d > geo[G_MAX_RANGE]:
-        return np.nan
-    return d
+    return _within_limits(h, cos_beam, geo)
 
 
 @njit(cache=True)
@@ -402,8 +410,7 @@ class Rangefinder:
     def see_ground(self, ground) -> None:
         """Measure to this ground (``dynamics.GroundParams``: level or sloped); the world calls
         it when the sensor is added (``sensor.py``)."""
-        self.st[G_SLOPED] = float(ground.sloped)
-        self.st[G_NORMAL : G_NORMAL + 3] = ground.normal
+        _see_ground(self.st, ground)
 
     def start(self, t0: float, rng: np.random.Generator) -> None:
         self.st[G_ROW] = BLOCK  # drawn in blocks
