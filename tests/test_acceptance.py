@@ -221,3 +221,69 @@ def test_a_vehicle_the_stack_does_not_know_exactly(tmp_path, what, world_set, at
     )
     assert df.success.sum() >= at_least, f"{what}:\n{_failures(df)}"
     assert df.m_launch_latency.median() <= 0.06, df.m_launch_latency.describe()
+
+
+def _tilt_at_release_deg(result) -> float:
+    from scipy.spatial.transform import Rotation
+
+    log = result.log
+    row = log[(log.t >= result.t_release) & log.est_q_imu_w.notna()].iloc[0]
+    up = [0.0, 0.0, 1.0]
+    true = Rotation.from_quat([row.qx, row.qy, row.qz, row.qw]).inv().apply(up)
+    est = (
+        Rotation.from_quat([row.est_q_imu_x, row.est_q_imu_y, row.est_q_imu_z, row.est_q_imu_w])
+        .inv()
+        .apply(up)
+    )
+    return float(np.degrees(np.arccos(np.clip(true @ est, -1.0, 1.0))))
+
+
+def test_a_large_switch_on_gyro_bias_is_learned_on_the_ground_before_the_throw():
+    """Issue 16: world gyro bias 0.05 rad/s per axis (|b| = 0.087 rad/s, above the raw rest
+    gate of 0.02), the vehicle switched on on the ground 2 s before the pickup
+    (``hand.ground_rest``); outdoor throws 0-19 of seed 10 (no tuning was done on seed 10).
+    The steady rest gate learns the bias there: the tilt error at release stays below 2 deg.
+    With the raw gate the same throws leave the ground with 3-5 deg (asserted, so the test
+    shows what the gate changes)."""
+    from quadrecover.sim import run_throw, throw_seed
+    from quadrecover.world.scenario import throw_for_index
+    from quadrecover.world.spec import world_spec
+
+    world = world_spec({"imu.gyro_bias": [0.05, 0.05, 0.05], "hand.ground_rest": 2.0})
+    errors = {}
+    for gate in ("steady", "raw"):
+        errors[gate] = []
+        for i in range(20 if gate == "steady" else 3):
+            r = run_throw(
+                throw_for_index("outdoor", 10, i),
+                seed=throw_seed(10, i),
+                vo="none",
+                duration=0.2,
+                world=world,
+                record=True,
+                config_overrides={"attitude.rest_gate": gate},
+            )
+            errors[gate].append(_tilt_at_release_deg(r))
+    assert max(errors["steady"]) <= 2.0, errors["steady"]
+    assert min(errors["raw"]) > 2.0, errors["raw"]
+
+
+def test_a_real_log_with_a_large_gyro_bias_keeps_its_tilt_accuracy_after_release():
+    """Issue 16: LOG00231 (rests on the floor 5.5 s, hand throw) with 0.05 rad/s added to each
+    gyro column: the tilt RMSE after release is within 1.5x of the unmodified log's (measured:
+    1.204 deg both; the raw rest gate gives 7.6 deg, VQF 5.0)."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from quadrecover.analysis.replay import load_log, replay
+    from quadrecover.onboard.estimation.params import load_estimation_params
+
+    est = load_estimation_params()
+    log = load_log((Path(__file__).resolve().parents[1] / "../shared/data/real/LOG00231.csv").resolve())
+    rmse = {}
+    for bias in (0.0, 0.05):
+        res = replay(
+            replace(log, gyro_B=log.gyro_B + bias), est.attitude, est.launch, None, c_idle=0.0, references=()
+        )
+        rmse[bias] = res.metrics["attitude"]["ours"]["tilt"]["after_release"]["rmse_deg"]
+    assert rmse[0.05] <= 1.5 * rmse[0.0], rmse

@@ -366,6 +366,8 @@ def run_throw(
     vehicle = vehicle or load_vehicle()
     criteria = criteria or load_criteria()
     spec = world or nominal_world(scenario, criteria)
+    if hasattr(scenario, "resting_first"):  # a throw: after its rest on the world's ground, if any
+        scenario = scenario.resting_first(spec.world.hand)
     latency = spec.link_latency
     rng = np.random.default_rng(seed)
     world, camera, imu = _build_world(scenario, spec, rng, camera=(vo != "none"))

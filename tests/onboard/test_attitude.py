@@ -197,6 +197,63 @@ def test_rest_bias_estimate_converges_to_the_gyro_bias():
     np.testing.assert_allclose(est.omega_B, est.get_state().omega_last_B - est.bias_B)
 
 
+def rest_samples(rng, bias, n, t0=0.0, rate=np.zeros(3)):
+    """n samples of a vehicle turning at ``rate`` (body, about a fixed axis) from level, its gyro
+    reading bias + rate + noise, its accelerometer the rotated gravity + noise."""
+    for k in range(n):
+        q = geo.q_exp(rate * k * DT)
+        yield ImuSample(
+            t0 + k * DT, bias + rate + rng.normal(0, 0.0014, 3), gravity_reading(q) + rng.normal(0, 0.02, 3)
+        )
+
+
+@pytest.mark.parametrize("gate", ["raw", "steady"])
+def test_a_switch_on_bias_above_the_raw_gate_is_learned_at_rest_only_by_the_steady_gate(gate):
+    """0.05 rad/s per axis (|b| = 0.087 > rest_omega_max = 0.02): the raw gate never opens."""
+    rng = np.random.default_rng(21)
+    est = AttitudeEstimator(params(rest_gate=gate))
+    bias = np.array([0.05, -0.05, 0.05])
+    for sample in rest_samples(rng, bias, 1500):  # 3 s on the ground
+        est.update_imu(sample)
+    if gate == "steady":
+        np.testing.assert_allclose(est.bias_B, bias, atol=1e-3)
+        assert est.get_state().rest_seen
+        assert est.tilt() < math.radians(0.2)
+    else:
+        np.testing.assert_array_equal(est.bias_B, np.zeros(3))
+
+
+def test_the_steady_gate_does_not_learn_a_slow_tilting_rotation_as_bias():
+    """Turned about a horizontal axis at 0.05 rad/s (held and slowly tilted): the specific force
+    moves away from its low-pass, so nothing is learned; about the vertical the same rate is
+    indistinguishable from a yaw bias and is learned, which does not tilt the estimate."""
+    rng = np.random.default_rng(22)
+    for rate, learned in (([0.05, 0.0, 0.0], False), ([0.0, 0.0, 0.05], True)):
+        est = AttitudeEstimator(params(rest_gate="steady"))
+        for sample in rest_samples(rng, np.zeros(3), 1500, rate=np.array(rate)):
+            est.update_imu(sample)
+        assert est.get_state().rest_seen is learned
+        assert np.linalg.norm(est.bias_B - (np.array(rate) if learned else 0.0)) < 2e-3
+
+
+def test_the_steady_gate_ignores_an_implausible_bias_and_restarts_after_motion():
+    rng = np.random.default_rng(23)
+    est = AttitudeEstimator(params(rest_gate="steady", rest_bias_max=0.35))
+    for sample in rest_samples(rng, np.array([0.5, 0.0, 0.0]), 1000):  # above the datasheet's 20 deg/s
+        est.update_imu(sample)
+    assert not est.get_state().rest_seen and est.get_state().rest_count == 0
+    est = AttitudeEstimator(params(rest_gate="steady"))
+    bias = np.array([0.03, 0.0, -0.04])
+    samples = list(rest_samples(rng, bias, 1000))
+    for sample in samples[:60]:  # 0.12 s still, fewer than rest_samples
+        est.update_imu(sample)
+    est.update_imu(ImuSample(samples[60].t, bias + np.array([1.0, 0.0, 0.0]), samples[60].acc_B))  # a knock
+    assert est.get_state().rest_count == 0 and not est.get_state().rest_seen
+    for sample in samples[61:]:
+        est.update_imu(sample)
+    np.testing.assert_allclose(est.bias_B, bias, atol=1e-3)
+
+
 def test_accelerometer_lowpass_keeps_vibrating_hover_level():
     """Raw motor vibration (about 6 m/s² per axis at rotor frequencies, as in the real logs)
     passes the norm gate on biased directions; the low-pass averages it out."""

@@ -44,8 +44,14 @@ class Feeder:
         self.imu(n, gyro=gyro, acc=(0, 0, 0.5))
 
 
+# The Feeder's accelerometer does not answer the commands: the thrust adaptation would learn
+# that as a vehicle without thrust (η at its lower bound) wherever it learns. These tests are
+# about other laws, so it learns from stage 3 on, which most feeds never reach.
+FEED_ADAPTATION = {"control.thrust_adaptation.from_stage": 3}
+
+
 def new_stack(vision=None, **overrides):
-    return OnboardStack(V, OnboardConfig.load(overrides=overrides or None), vision=vision)
+    return OnboardStack(V, OnboardConfig.load(overrides={**FEED_ADAPTATION, **overrides}), vision=vision)
 
 
 def test_config_loads_both_files_and_overrides_are_validated():

@@ -234,3 +234,47 @@ def test_a_scaled_envelope_scales_the_push_rate_and_speed_of_the_same_throw():
     for bad in (0.0, -1.0, math.inf, math.nan):
         with pytest.raises(ConfigError, match="envelope_scale"):
             throw_for_index("outdoor", 3, 0, scale=bad)
+
+
+@pytest.mark.parametrize("slope_deg", [0.0, 4.0])
+def test_a_throw_that_rests_on_the_ground_first_is_picked_up_and_released_as_drawn(vehicle, slope_deg):
+    """hand.ground_rest: still on the (sloped) ground, body z along its normal, with the hold's
+    heading; picked up to the hold pose; then the same hold, push and release, later by
+    ground_rest + pickup_duration."""
+    from dataclasses import replace
+
+    from quadrecover.world.dynamics import GroundParams
+
+    params = load_world_params()
+    params = replace(
+        params,
+        ground=replace(params.ground, slope_deg=slope_deg, slope_azimuth_deg=30.0),
+        hand=replace(params.hand, ground_rest=2.0, pickup_duration=2.0),
+    )
+    ground: GroundParams = params.ground
+    drawn = throw_for_index("outdoor", 1234, 2)
+    sc = drawn.resting_first(params.hand)
+    assert drawn.resting_first(load_hand_params()) is drawn  # the default hand starts held
+    assert sc.t_hold == 4.0 and sc.t_release == pytest.approx(4.0 + drawn.t_release)
+    w = World(sc, vehicle, [], np.random.default_rng(0), params=params)
+    hp = w._hand
+    n = np.array(ground.normal)
+    for t in np.linspace(0.0, 2.0, 21):
+        s = hp.state(t)
+        assert n @ s.p_W == pytest.approx(ground.contact_height, abs=1e-9)  # standing on it
+        assert math.degrees(math.acos(np.clip(body_z(s.q_WB) @ n, -1, 1))) < 1e-6
+        assert np.linalg.norm(s.v_W) < 1e-12 and np.linalg.norm(s.omega_B) < 1e-12
+    held = hp.state(sc.t_hold)
+    later = drawn.hand_path(params.hand, np.random.default_rng(0)).state(0.0)
+    np.testing.assert_allclose(held.p_W[2], later.p_W[2], atol=0.02)  # at the hold pose (+ sway)
+    # the pickup is gentle (a person carrying something) and never looks like free fall
+    ts = np.arange(0.0, sc.t_hold, 0.004)
+    f = np.array(
+        [np.linalg.norm(specific_force_B(_truth_of(hp.state(t), t), (-0.01, 0.01, -0.015))) for t in ts]
+    )
+    assert np.convolve(f, np.ones(12) / 12, mode="valid").min() > G - 3.0
+    w2, _ = run_to_release(sc, vehicle)
+    r = w2.release_truth
+    assert r.t == pytest.approx(sc.t_release)
+    np.testing.assert_allclose(r.v_W, sc.release_v_W, atol=1e-9)
+    np.testing.assert_allclose(r.omega_B, sc.release_omega_B, atol=1e-9)

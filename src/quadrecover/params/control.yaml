@@ -103,9 +103,14 @@ control:
     max_gain: 2.0
     # m/s^2, no update while the rotors' collective is below this (near idle, nothing to learn).
     min_collective: 3.0
-    # the first stage that updates eta: 3 (height hold), where the rotors no longer saturate
-    # and the accelerations are small; stages 1-2 use the estimate but never change it.
-    from_stage: 3
+    # the first stage that updates eta: 2 (vertical velocity). The update compares the
+    # accelerometer's z with the collective the rotors give (the applied, saturated command
+    # through the motor lag), so saturation does not bias it; stage 1 (fast rates, lever-arm
+    # accelerations) uses the estimate but never changes it. From stage 3 (the earlier
+    # default) a vehicle with thrust/weight 1.6 descends through stage 2 at 0.5 m/s, never
+    # reaches its |z_dot| < 0.3 m/s exit, and touches the ground (outdoor seed 0, realistic
+    # spread, throws 0-199 without gyro bias: 175 recovered against 164 from stage 3).
+    from_stage: 2
   allocation:              # saturation of (6)-(7) (control/allocation.py); the paper does not say
     # true: when the collective does not fit, shift the diagonal rotor pairs (1,3) and (2,4)
     # separately (their difference is yaw torque): the collective comes before yaw, and more of

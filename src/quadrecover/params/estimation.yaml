@@ -41,6 +41,31 @@ attitude:
   # the bias, so the gate is kept tight.
   rest_omega_max: 0.02
   rest_acc_tolerance: 0.2
+  # What "at rest" means for the bias estimate (beyond the paper). "raw": the raw rate below
+  # rest_omega_max, which a switch-on bias larger than 0.02 rad/s never passes (a real log
+  # with 0.05 rad/s added to each axis never learned its bias). "steady": each raw rate within
+  # rest_omega_max of its own low-pass, and the low-passed accelerometer steady (below) with
+  # its norm within acc_tolerance of g (rest_acc_tolerance, 0.2, is tighter than the
+  # realistic spread's uncalibrated accelerometer: up to 0.35 m/s^2 off at rest), for
+  # rest_samples samples in a row; the first such rest sets the bias to the rate's low-pass. PX4 and ArduPilot calibrate the
+  # gyro at boot in the same sense: still, whatever the offset.
+  rest_gate: steady
+  # s, time constants of the steady gate's low-passes: rest_tau for the gyro's mean and the
+  # accelerometer's, rest_tau_fast for a faster accelerometer low-pass. Assumption.
+  rest_tau: 0.5
+  rest_tau_fast: 0.1
+  # m/s^2: the two accelerometer low-passes within this of each other. A rotation that tilts
+  # the vehicle at w separates them by g w (rest_tau - rest_tau_fast) = 3.9 w, by 2.1 w at
+  # the end of the first rest_samples: rotations above about 0.025 rad/s fail the gate.
+  # Assumption: 0.05 m/s^2, 4.5 sigma of the norm of the 0.1 s low-passed MPU-6000 noise
+  # (0.004 m/s^2/sqrt(Hz) over 2.5 Hz: 0.0062 per axis).
+  rest_acc_steadiness: 0.05
+  # rad/s, largest plausible switch-on bias: the MPU-6000 datasheet's zero-rate output
+  # tolerance, +-20 deg/s.
+  rest_bias_max: 0.35
+  # consecutive steady samples before the bias is learned: 0.5 s at 500 Hz (one rest_tau,
+  # so that the low-passes have settled). Assumption.
+  rest_samples: 250
   # Hz, first-order low-pass of the accelerometer before the gate and (23)-(26); 0 = off.
   # The paper's PX4FMU read an MPU-6000 whose driver low-passes the accelerometer (digital
   # low-pass filter of the chip plus a software filter, a few tens of Hz); raw samples with

@@ -146,3 +146,7 @@ realistic:
     dist: [uniform, -180.0, 180.0]
     envelopes: [outdoor]
     why: "deg, the direction it falls towards"
+  - key: hand.ground_rest
+    how: set
+    dist: [uniform, 1.0, 3.0]
+    why: "s on the ground where it was switched on before the hand picks it up (real vehicles are switched on on the ground, and their autopilots calibrate the gyro then; LOG00231 rests 5.5 s). Short rests are the hard case for the bias estimate"

@@ -43,3 +43,12 @@ hand:
   # Walking while carrying (handling scenario). Assumption: typical gait.
   step_freq: 1.8  # Hz, vertical bob at step frequency
   bob_amp: 0.015  # m, vertical bob amplitude
+  # s, a throw first rests on the ground where it was switched on, then the hand picks it up
+  # (0: the throw starts held, as in the paper's description). Real vehicles are switched on
+  # on the ground and their autopilots calibrate the gyro then (both real logs of
+  # shared/data/real rest on the floor first, LOG00231 for 5.5 s); the realistic spread
+  # draws it (spread.yaml).
+  ground_rest: 0.0
+  # s, the pickup from the ground to the hold pose (min-jerk). Assumption: a lift of about
+  # 1.5 m in 2 s peaks at 5.8 x 1.5 / 2^2 = 2.2 m/s^2, what a person does carrying something.
+  pickup_duration: 2.0

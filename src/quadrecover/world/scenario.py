@@ -6,8 +6,13 @@ the kinematic motion the hand imposes until release. The world follows that path
 analytic and mutually consistent), so the simulated IMU reads the specific force and rates
 of the hand's motion, tremor included.
 
-Throw (``ThrowScenario``), three phases:
+Throw (``ThrowScenario``), three phases, after an optional rest on the ground:
 
+- **on the ground** for ``ground_rest`` (0 by default: the throw starts held): still where it
+  was switched on, on the ground below the hold pose, with the hold's heading; then **picked
+  up** over ``pickup_duration`` (min-jerk, tremor fading in) to the hold pose. Real vehicles are
+  switched on on the ground, and PX4 and ArduPilot calibrate the gyro then (both real logs of
+  shared/data/real rest on the floor first: LOG00231 for 5.5 s).
 - **held** for ``hold_duration``: still at the push's start pose, plus tremor and sway
   (``HandParams``) that fade out smoothly over the last ``fade_duration``.
 - **push** for ``push_duration`` T: along a straight line with velocity v(t) = v_rel s(u),
@@ -34,7 +39,7 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_right
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -109,6 +114,8 @@ class HandParams:
     fade_duration: float  # s, tremor fades to zero before a push
     step_freq: float  # Hz, walking bob frequency
     bob_amp: float  # m, vertical walking bob amplitude
+    ground_rest: float = 0.0  # s, a throw rests on the ground this long before the pickup (0: starts held)
+    pickup_duration: float = 2.0  # s, the pickup from the ground to the hold pose
 
     def __post_init__(self) -> None:
         for name in ("tremor_freqs", "sway_freqs"):
@@ -118,6 +125,8 @@ class HandParams:
             check_nonnegative(name, getattr(self, name))
         check_positive("fade_duration", self.fade_duration)
         check_positive("step_freq", self.step_freq)
+        check_nonnegative("ground_rest", self.ground_rest)
+        check_positive("pickup_duration", self.pickup_duration)
 
 
 def load_hand_params(path: str | Path | None = None) -> HandParams:
@@ -155,12 +164,18 @@ class ThrowScenario:
     push_peak_acc: float  # m/s², peak |a_W| of the push = PUSH_PEAK_FACTOR |v_rel| / T (derived)
     envelope: str  # name of the envelope it was drawn from ("" if built by hand)
     faults: tuple = ()  # reserved for fault options (sunlight, vision loss, ...)
+    ground_rest: float = 0.0  # s, on the ground before it is picked up (0: the throw starts held)
+    pickup_duration: float = 0.0  # s, from the ground to the hold pose (with ground_rest > 0)
 
     def __post_init__(self) -> None:
         check_positive("release_height", self.release_height)
         check_nonnegative("hold_duration", self.hold_duration)
         check_positive("push_duration", self.push_duration)
         check_nonnegative("push_peak_acc", self.push_peak_acc)
+        check_nonnegative("ground_rest", self.ground_rest)
+        check_nonnegative("pickup_duration", self.pickup_duration)
+        if self.ground_rest > 0.0 and not self.pickup_duration > 0.0:
+            raise ConfigError("pickup_duration must be > 0 when the vehicle rests on the ground first")
         if len(self.release_q_WB) != 4 or len(self.release_omega_B) != 3 or len(self.release_v_W) != 3:
             raise ConfigError("release_q_WB needs 4 entries, release_omega_B and release_v_W 3")
         n = math.sqrt(sum(v * v for v in self.release_q_WB))
@@ -168,8 +183,19 @@ class ThrowScenario:
             raise ConfigError(f"release_q_WB must be a unit quaternion, norm {n}")
 
     @property
+    def t_hold(self) -> float:
+        """s, when the hand holds the vehicle at the hold pose (0 unless it rested on the ground)."""
+        return self.ground_rest + self.pickup_duration if self.ground_rest > 0.0 else 0.0
+
+    @property
     def t_release(self) -> float:
-        return self.hold_duration + self.push_duration
+        return self.t_hold + self.hold_duration + self.push_duration
+
+    def resting_first(self, hand: HandParams) -> ThrowScenario:
+        """This throw after the hand's ``ground_rest`` on the ground and its pickup (none if 0)."""
+        if hand.ground_rest == 0.0:
+            return self
+        return replace(self, ground_rest=hand.ground_rest, pickup_duration=hand.pickup_duration)
 
     @staticmethod
     def build(
@@ -198,7 +224,9 @@ class ThrowScenario:
             envelope=envelope,
         )
 
-    def hand_path(self, hand: HandParams, rng: np.random.Generator) -> HandPath:
+    def hand_path(self, hand: HandParams, rng: np.random.Generator, ground=None) -> HandPath:
+        """The hand's motion; ``ground`` (``dynamics.GroundParams``, level if None) is where the
+        vehicle rests first when ``ground_rest`` > 0."""
         T = self.push_duration
         v = np.array(self.release_v_W)
         w = np.array(self.release_omega_B)
@@ -206,16 +234,44 @@ class ThrowScenario:
         p_rel = np.array([0.0, 0.0, self.release_height])
         p_start = p_rel - T / 3.0 * v  # ∫ s(u) du over [0, 1] is 1/3
         q_start = q_mul(q_rel, q_exp(-T / 3.0 * w))  # body-fixed axis: rotation angle |ω| T / 3
-        push = _Push(self.hold_duration, T, p_start, v, q_start, w)
+        push = _Push(self.t_hold + self.hold_duration, T, p_start, v, q_start, w)
         fade = min(hand.fade_duration, self.hold_duration)
         pose = (tuple(p_start), tuple(q_start))
         segs = []
+        start_weight = 1.0 if self.hold_duration > 0.0 else 0.0
+        p0, q0 = p_start, q_start
+        if self.ground_rest > 0.0:
+            p0, q0 = _resting_pose(p_start, q_start, ground)
+            segs.append(HandSegment(self.ground_rest, tuple(p0), tuple(q0), tremor=0.0, bob=0.0))
+            segs.append(HandSegment(self.pickup_duration, *pose, tremor=start_weight, bob=0.0))
+            start_weight = 0.0
         if self.hold_duration - fade > 0.0:
             segs.append(HandSegment(self.hold_duration - fade, *pose, tremor=1.0, bob=0.0))
         if fade > 0.0:
             segs.append(HandSegment(fade, *pose, tremor=0.0, bob=0.0))
-        start_weight = 1.0 if self.hold_duration > 0.0 else 0.0
-        return HandPath(hand, rng, p_start, q_start, start_weight, tuple(segs), push)
+        return HandPath(hand, rng, p0, q0, start_weight, tuple(segs), push)
+
+
+def _resting_pose(p_hold, q_hold, ground) -> tuple[np.ndarray, np.ndarray]:
+    """Standing on the ground below ``p_hold`` with the heading of ``q_hold``: the centre of mass
+    at ``contact_height`` along the ground's normal, the body z along it."""
+    from scipy.spatial.transform import Rotation
+
+    contact = (
+        float(load_yaml(PARAMS_DIR / "world.yaml")["ground"]["contact_height"])
+        if ground is None
+        else ground.contact_height
+    )
+    n = (0.0, 0.0, 1.0) if ground is None else ground.normal
+    x_B = Rotation.from_quat(np.roll(q_hold, -1)).apply([1.0, 0.0, 0.0])
+    yaw = math.atan2(x_B[1], x_B[0])
+    R = Rotation.from_euler("z", yaw)
+    if ground is not None and ground.sloped:
+        R = Rotation.from_matrix(ground.R_WG) * R
+    p = np.array([p_hold[0], p_hold[1], 0.0])
+    p[2] = (contact - n[0] * p[0] - n[1] * p[1]) / n[2]  # on the plane n·p = contact_height
+    q = np.roll(R.as_quat(), 1)
+    return p, (q if q[0] >= 0.0 else -q)
 
 
 @dataclass(frozen=True, slots=True)
@@ -235,7 +291,8 @@ class HandlingScenario:
     def duration(self) -> float:
         return sum(s.duration for s in self.segments)
 
-    def hand_path(self, hand: HandParams, rng: np.random.Generator) -> HandPath:
+    def hand_path(self, hand: HandParams, rng: np.random.Generator, ground=None) -> HandPath:
+        """The hand's motion (``ground`` is unused: the segments say where the ground is)."""
         return HandPath(
             hand, rng, np.array(self.initial_p_W), np.array(self.initial_q_WB), 1.0, self.segments, None
         )

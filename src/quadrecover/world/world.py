@@ -348,7 +348,7 @@ class World:
                 n[0] * x[0] + n[1] * x[1] + n[2] * x[2] <= self.params.ground.contact_height
             )
         else:
-            self._hand = scenario.hand_path(self.params.hand, hand_rng)
+            self._hand = scenario.hand_path(self.params.hand, hand_rng, self.params.ground)
             self.t_release = self._hand.t_release
             w = self._wind_at(0.0)
             # held: the state is the hand's; thrusts follow the lag

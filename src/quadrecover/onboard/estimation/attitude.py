@@ -25,7 +25,16 @@ paper_attitude_params`` turns all three off), chosen on the real logs of data/re
   (hover in LOG00231: 19° tilt RMSE without it, 1.3° with it); the paper's PX4FMU read a
   low-passed MPU-6000.
 - ``bias_gain``: a gyro bias estimate, low-passed from the raw gyro while the vehicle is at
-  rest (stricter gate ``rest_omega_max``/``rest_acc_tolerance``), subtracted before (22).
+  rest, subtracted before (22). ``rest_gate`` says what "at rest" means: ``raw`` tests the raw
+  rate, |ω̃| < ``rest_omega_max``, which a switch-on bias above that gate never passes;
+  ``steady`` tests that the rate and the specific force are steady: each raw rate within
+  ``rest_omega_max`` of its own low-pass (time constant ``rest_tau``), that low-pass below
+  ``rest_bias_max`` (a plausible bias), the low-passed accelerometer's norm within the
+  correction's ``acc_tolerance`` of g (an uncalibrated accelerometer reads 9.81 ± 0.35 at rest),
+  and its low-passes over ``rest_tau_fast`` and ``rest_tau``
+  within ``rest_acc_steadiness`` of each other, for ``rest_samples`` samples in a row. The first such rest sets the bias to the rate's low-pass at once. A slow rotation that
+  tilts the vehicle moves the specific force and fails the gate; a slow turn about the
+  vertical passes and is learned as a yaw bias, which does not tilt the estimate.
 - ``outlier_angle``: once initialised, a gated sample with β above it is not used (a shaken
   IMU passes the norm gate on wild directions); ``outlier_reinit_samples`` such samples in a
   row re-level the estimate with k = 1, so a truly wrong estimate is still corrected.
@@ -65,6 +74,12 @@ class AttitudeParams:
     bias_gain: float  # 1, per-sample low-pass gain of the rest gyro-bias estimate; 0 = off (paper)
     rest_omega_max: float  # rad/s, rest gate for the bias estimate (raw |ω̃|)
     rest_acc_tolerance: float  # m/s², rest gate for the bias estimate (| |ã| − g |)
+    rest_gate: str  # "raw": |ω̃| < rest_omega_max; "steady": the rate and specific force steady (module doc)
+    rest_tau: float  # s, time constant of the slow low-passes of the steady gate
+    rest_tau_fast: float  # s, time constant of the accelerometer's faster low-pass in the steady gate
+    rest_bias_max: float  # rad/s, steady gate: the rate's low-pass below this (largest plausible bias)
+    rest_acc_steadiness: float  # m/s², steady gate: the low-passed ã within this of its slow low-pass
+    rest_samples: int  # steady gate: consecutive steady samples before the bias is learned
     acc_lowpass_hz: float  # Hz, first-order low-pass of ã before the gate and (23)–(26); 0 = off
     outlier_angle: float  # rad, a gated sample with β above this is an outlier (π = never)
     outlier_reinit_samples: int  # consecutive outliers after which the estimate is re-levelled (k = 1)
@@ -81,6 +96,14 @@ class AttitudeParams:
         check_range("bias_gain", self.bias_gain, 0.0, 1.0)
         check_positive("rest_omega_max", self.rest_omega_max)
         check_positive("rest_acc_tolerance", self.rest_acc_tolerance)
+        if self.rest_gate not in ("raw", "steady"):
+            raise ConfigError(f"rest_gate must be 'raw' or 'steady', got {self.rest_gate!r}")
+        check_positive("rest_tau", self.rest_tau)
+        check_range("rest_tau_fast", self.rest_tau_fast, 0.0, self.rest_tau)
+        check_positive("rest_bias_max", self.rest_bias_max)
+        check_positive("rest_acc_steadiness", self.rest_acc_steadiness)
+        if self.rest_samples < 1:
+            raise ConfigError(f"rest_samples must be >= 1, got {self.rest_samples}")
         check_nonnegative("acc_lowpass_hz", self.acc_lowpass_hz)
         check_range("outlier_angle", self.outlier_angle, 0.0, math.pi)
         if self.outlier_reinit_samples < 1:
@@ -99,6 +122,12 @@ class AttitudeState:
     acc_filtered_B: tuple[float, float, float]  # m/s², low-passed accelerometer
     lowpass_started: bool
     consecutive_outliers: int
+    rest_omega_lp_B: tuple[float, float, float]  # rad/s, slow low-pass of the raw gyro (steady gate)
+    rest_acc_lp_B: tuple[float, float, float]  # m/s², slow low-pass of the low-passed accelerometer
+    rest_acc_fast_lp_B: tuple[float, float, float]  # m/s², its faster low-pass (rest_tau_fast)
+    rest_started: bool  # the slow low-passes have their first sample
+    rest_count: int  # consecutive steady samples
+    rest_seen: bool  # a steady rest has set the bias
     n_samples: int
     n_corrections: int
     n_skipped_nonfinite_gyro: int
@@ -149,6 +178,12 @@ def _correction_axis_angle(ex, ey, ez, ax, ay, az):
     A_CONSECUTIVE_OUTLIERS,
     A_LAST_CORRECTED,  # the last update applied (23)–(26)
     A_IN_FLIGHT,  # set by the stack at launch (k_corr_flight)
+    A_RW,  # 3: rad/s, slow low-pass of the raw gyro (steady rest gate)
+    A_RA,  # 3: m/s², slow low-pass of the low-passed accelerometer (steady rest gate)
+    A_RF,  # 3: m/s², its faster low-pass (rest_tau_fast)
+    A_REST_STARTED,  # the slow low-passes have their first sample
+    A_REST_COUNT,  # consecutive steady samples
+    A_REST_SEEN,  # a steady rest has set the bias
     A_N,  # 8 counters, in the order of _COUNTERS
     A_SIZE,
 ) = slots(
@@ -163,6 +198,12 @@ def _correction_axis_angle(ex, ey, ez, ax, ay, az):
     consecutive_outliers=1,
     last_corrected=1,
     in_flight=1,
+    rest_w=3,
+    rest_a=3,
+    rest_a_fast=3,
+    rest_started=1,
+    rest_count=1,
+    rest_seen=1,
     n=8,
 )
 _COUNTERS = (
@@ -182,7 +223,8 @@ N_SAMPLES, N_CORRECTIONS, N_SKIP_GYRO, N_SKIP_ACC, N_SKIP_TIME, N_GAPS, N_OUTLIE
 # Layout of the parameter vector (``attitude_param_vector``).
 P_K_CORR, P_K_CORR_FLIGHT, P_OMEGA_MAX, P_ACC_TOL, P_G, P_MEAN, P_DT_MAX = range(7)
 P_BIAS_GAIN, P_REST_OMEGA, P_REST_ACC, P_TAU, P_OUTLIER_ANGLE, P_OUTLIER_N = range(7, 13)
-P_SIZE = 13
+P_REST_STEADY, P_REST_TAU, P_REST_BIAS_MAX, P_REST_N, P_REST_ACC_STEADY, P_REST_TAU_FAST = range(13, 19)
+P_SIZE = 19
 
 
 def attitude_param_vector(p: AttitudeParams) -> np.ndarray:
@@ -203,6 +245,12 @@ def attitude_param_vector(p: AttitudeParams) -> np.ndarray:
             tau,
             p.outlier_angle,
             float(p.outlier_reinit_samples),
+            float(p.rest_gate == "steady"),
+            p.rest_tau,
+            p.rest_bias_max,
+            float(p.rest_samples),
+            p.rest_acc_steadiness,
+            p.rest_tau_fast,
         ]
     )
 
@@ -275,8 +323,10 @@ def attitude_update(st, pp, t, gx, gy, gz, ax, ay, az):
     an = math.sqrt(ax * ax + ay * ay + az * az)
     acc_err = abs(an - pp[P_G])
     k = pp[P_BIAS_GAIN]
-    if k > 0.0 and acc_err < pp[P_REST_ACC]:
-        if gx * gx + gy * gy + gz * gz < pp[P_REST_OMEGA] * pp[P_REST_OMEGA]:
+    if k > 0.0:
+        if pp[P_REST_STEADY] != 0.0:
+            _learn_bias_steady(st, pp, dt, gx, gy, gz, ax, ay, az, acc_err)
+        elif acc_err < pp[P_REST_ACC] and gx * gx + gy * gy + gz * gz < pp[P_REST_OMEGA] * pp[P_REST_OMEGA]:
             st[A_B] += k * (gx - st[A_B])
             st[A_B + 1] += k * (gy - st[A_B + 1])
             st[A_B + 2] += k * (gz - st[A_B + 2])
@@ -289,6 +339,59 @@ def attitude_update(st, pp, t, gx, gy, gz, ax, ay, az):
     st[A_INIT] = 1.0
     st[A_LAST_CORRECTED] = 1.0
     st[N_CORRECTIONS] += 1.0
+
+
+@njit(cache=True)
+def _learn_bias_steady(st, pp, dt, gx, gy, gz, ax, ay, az, acc_err):
+    """The bias estimate under the steady rest gate (module doc); ã is the low-passed sample."""
+    if st[A_REST_STARTED] == 0.0:  # the first sample starts the slow low-passes
+        st[A_RW], st[A_RW + 1], st[A_RW + 2] = gx, gy, gz
+        st[A_RA], st[A_RA + 1], st[A_RA + 2] = ax, ay, az
+        st[A_RF], st[A_RF + 1], st[A_RF + 2] = ax, ay, az
+        st[A_REST_STARTED] = 1.0
+    else:
+        alpha = dt / (pp[P_REST_TAU] + dt)
+        st[A_RW] += alpha * (gx - st[A_RW])
+        st[A_RW + 1] += alpha * (gy - st[A_RW + 1])
+        st[A_RW + 2] += alpha * (gz - st[A_RW + 2])
+        st[A_RA] += alpha * (ax - st[A_RA])
+        st[A_RA + 1] += alpha * (ay - st[A_RA + 1])
+        st[A_RA + 2] += alpha * (az - st[A_RA + 2])
+        beta = dt / (pp[P_REST_TAU_FAST] + dt)
+        st[A_RF] += beta * (ax - st[A_RF])
+        st[A_RF + 1] += beta * (ay - st[A_RF + 1])
+        st[A_RF + 2] += beta * (az - st[A_RF + 2])
+    wx, wy, wz = st[A_RW], st[A_RW + 1], st[A_RW + 2]
+    dx, dy, dz = gx - wx, gy - wy, gz - wz
+    ex, ey, ez = st[A_RF] - st[A_RA], st[A_RF + 1] - st[A_RA + 1], st[A_RF + 2] - st[A_RA + 2]
+    w_tol, a_tol, b_max, a_steady = (
+        pp[P_REST_OMEGA],
+        pp[P_ACC_TOL],
+        pp[P_REST_BIAS_MAX],
+        pp[P_REST_ACC_STEADY],
+    )
+    steady = (
+        acc_err < a_tol
+        and abs(dx) < w_tol
+        and abs(dy) < w_tol
+        and abs(dz) < w_tol
+        and wx * wx + wy * wy + wz * wz < b_max * b_max
+        and ex * ex + ey * ey + ez * ez < a_steady * a_steady
+    )
+    if not steady:
+        st[A_REST_COUNT] = 0.0
+        return
+    st[A_REST_COUNT] += 1.0
+    if st[A_REST_COUNT] < pp[P_REST_N]:
+        return
+    if st[A_REST_SEEN] == 0.0:  # the first rest: the rate's mean is the bias
+        st[A_B], st[A_B + 1], st[A_B + 2] = wx, wy, wz
+        st[A_REST_SEEN] = 1.0
+        return
+    k = pp[P_BIAS_GAIN]
+    st[A_B] += k * (gx - st[A_B])
+    st[A_B + 1] += k * (gy - st[A_B + 1])
+    st[A_B + 2] += k * (gz - st[A_B + 2])
 
 
 @njit(cache=True)
@@ -432,6 +535,12 @@ class AttitudeEstimator:
             acc_filtered_B=tuple(st[A_FA : A_FA + 3].tolist()),
             lowpass_started=bool(st[A_LP_STARTED]),
             consecutive_outliers=int(st[A_CONSECUTIVE_OUTLIERS]),
+            rest_omega_lp_B=tuple(st[A_RW : A_RW + 3].tolist()),
+            rest_acc_lp_B=tuple(st[A_RA : A_RA + 3].tolist()),
+            rest_acc_fast_lp_B=tuple(st[A_RF : A_RF + 3].tolist()),
+            rest_started=bool(st[A_REST_STARTED]),
+            rest_count=int(st[A_REST_COUNT]),
+            rest_seen=bool(st[A_REST_SEEN]),
             in_flight=bool(st[A_IN_FLIGHT]),
             **c,
         )
@@ -447,5 +556,11 @@ class AttitudeEstimator:
         st[A_LP_STARTED] = float(bool(s.lowpass_started))
         st[A_CONSECUTIVE_OUTLIERS] = float(s.consecutive_outliers)
         st[A_IN_FLIGHT] = float(bool(s.in_flight))
+        st[A_RW : A_RW + 3] = [float(v) for v in s.rest_omega_lp_B]
+        st[A_RA : A_RA + 3] = [float(v) for v in s.rest_acc_lp_B]
+        st[A_RF : A_RF + 3] = [float(v) for v in s.rest_acc_fast_lp_B]
+        st[A_REST_STARTED] = float(bool(s.rest_started))
+        st[A_REST_COUNT] = float(s.rest_count)
+        st[A_REST_SEEN] = float(bool(s.rest_seen))
         for i, name in enumerate(_COUNTERS):
             st[A_N + i] = float(getattr(s, name))

@@ -12,8 +12,9 @@ one-state Kalman filter (the idea of PX4's hover-thrust estimator, which does th
 the vertical acceleration): the collective the rotors give now is the last applied command
 through the motors' first-order lag (the stack's belief of the time constant), the measurement
 is the accelerometer's z. The law divides its collective by η. The filter learns from the stage
-given (stage 3: the rotors no longer saturate) and keeps its estimate into stages 4–5 and
-across fall-backs.
+given (control.yaml: stage 2; the measured collective is the applied, saturated one, so a
+saturated command does not bias it) and keeps its estimate into stages 4–5 and across
+fall-backs.
 
 State ``st`` (layout ``T_*``) and parameters ``pp`` (``TP_*``) are float vectors.
 """
