@@ -197,13 +197,15 @@ def test_rest_bias_estimate_converges_to_the_gyro_bias():
     np.testing.assert_allclose(est.omega_B, est.get_state().omega_last_B - est.bias_B)
 
 
-def rest_samples(rng, bias, n, t0=0.0, rate=np.zeros(3)):
+def rest_samples(rng, bias, n, t0=0.0, rate=(0.0, 0.0, 0.0)):
     """n samples of a vehicle turning at ``rate`` (body, about a fixed axis) from level, its gyro
     reading bias + rate + noise, its accelerometer the rotated gravity + noise."""
     for k in range(n):
-        q = geo.q_exp(rate * k * DT)
+        q = geo.q_exp(np.asarray(rate) * k * DT)
         yield ImuSample(
-            t0 + k * DT, bias + rate + rng.normal(0, 0.0014, 3), gravity_reading(q) + rng.normal(0, 0.02, 3)
+            t0 + k * DT,
+            bias + np.asarray(rate) + rng.normal(0, 0.0014, 3),
+            gravity_reading(q) + rng.normal(0, 0.02, 3),
         )
 
 
