@@ -243,7 +243,7 @@ def test_a_large_switch_on_gyro_bias_is_learned_on_the_ground_before_the_throw()
     gate of 0.02), the vehicle switched on on the ground 2 s before the pickup
     (``hand.ground_rest``); outdoor throws 0-19 of seed 10 (no tuning was done on seed 10).
     The steady rest gate learns the bias there: the tilt error at release stays below 2 deg.
-    With the raw gate the same throws leave the ground with 3-5 deg (asserted, so the test
+    With the raw gate throws 0-2 leave the ground with more than 2 deg (asserted, so the test
     shows what the gate changes)."""
     from quadrecover.sim import run_throw, throw_seed
     from quadrecover.world.scenario import throw_for_index

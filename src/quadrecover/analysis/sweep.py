@@ -126,9 +126,13 @@ def plot_sweep(
     ax.set_ylabel("recovered (%), 95 % Wilson intervals")
     ax.set_ylim(-3, 103)
     n = int(table["judged"].max()) if len(table) else 0
+    also = ", ".join(f"{k}={v}" for k, v in sorted((meta.get("world_overrides") or {}).items()))
+    onboard = ", ".join(f"{k}={v}" for k, v in sorted((meta.get("config_overrides") or {}).items()))
     ax.set_title(
         f"{meta['envelope']}, vo={meta['vo']}, {n} throws per value (seed {meta['seed']}): "
-        f"the world's {meta['param']} apart from the stack's belief",
+        f"the world's {meta['param']} apart from the stack's belief"
+        + (f"\nworld also {also}" if also else "")
+        + (f"\nstack with {onboard}" if onboard else ""),
         fontsize=8,
     )
     ax.grid(alpha=0.3)
