@@ -31,10 +31,11 @@ paper_attitude_params`` turns all three off), chosen on the real logs of data/re
   ``rest_omega_max`` of its own low-pass (time constant ``rest_tau``), that low-pass below
   ``rest_bias_max`` (a plausible bias), the low-passed accelerometer's norm within the
   correction's ``acc_tolerance`` of g (an uncalibrated accelerometer reads 9.81 ± 0.35 at rest),
-  and its low-passes over ``rest_tau_fast`` and ``rest_tau``
-  within ``rest_acc_steadiness`` of each other, for ``rest_samples`` samples in a row. The first such rest sets the bias to the rate's low-pass at once. A slow rotation that
-  tilts the vehicle moves the specific force and fails the gate; a slow turn about the
-  vertical passes and is learned as a yaw bias, which does not tilt the estimate.
+  and its low-passes over ``rest_tau_fast`` and ``rest_tau`` within ``rest_acc_steadiness`` of
+  each other, for ``rest_samples`` samples in a row. The first such rest sets the bias to the
+  rate's low-pass at once. A slow rotation that tilts the vehicle moves the specific force and
+  fails the gate; a slow turn about the vertical passes and is learned as a yaw bias, which
+  does not tilt the estimate.
 - ``outlier_angle``: once initialised, a gated sample with β above it is not used (a shaken
   IMU passes the norm gate on wild directions); ``outlier_reinit_samples`` such samples in a
   row re-level the estimate with k = 1, so a truly wrong estimate is still corrected.
