@@ -287,3 +287,22 @@ def test_a_real_log_with_a_large_gyro_bias_keeps_its_tilt_accuracy_after_release
         )
         rmse[bias] = res.metrics["attitude"]["ours"]["tilt"]["after_release"]["rmse_deg"]
     assert rmse[0.05] <= 1.5 * rmse[0.0], rmse
+
+
+def test_a_realistic_spread_of_vehicles_without_vision(tmp_path):
+    """Issue 16, held at the measured level: outdoor seed 10 (not tuned on), 100 throws,
+    ``--vehicle-spread realistic``, ``--vo none``. Measured 80 with the steady rest gate and the
+    stage-2 thrust adaptation (69 before them); the issue's target is 95 and is not met. The
+    20 losses: launch never detected 5, detected 0.15-0.26 s late 3, the height held 0.10-0.15 m
+    off 6, ground contacts after a timely launch 6 (README, "A vehicle the stack does not know
+    exactly")."""
+    df = fly(
+        tmp_path / "c",
+        envelope="outdoor",
+        throws=100,
+        seed=10,
+        vo="none",
+        duration=6.0,
+        vehicle_spread="realistic",
+    )
+    assert df.success.sum() >= 78, _failures(df)
