@@ -185,6 +185,12 @@ def test_blackout_after_lock_reinitialises_and_relocks(tmp_path):
     assert relocked >= 45, summary
 
 
+def _seed10_without_vision(path, **world):
+    """Issue 16's acceptance campaign: outdoor seed 10 (its tuning seeds were 0-2), 100 throws
+    of 6 s without vision, in the world ``world`` describes (CampaignSpec keywords)."""
+    return fly(path, envelope="outdoor", throws=100, seed=10, vo="none", duration=6.0, **world)
+
+
 def _nominal(section_key: str):
     from quadrecover.world.spec import nominal_data
 
@@ -210,15 +216,7 @@ def _nominal(section_key: str):
 def test_a_vehicle_the_stack_does_not_know_exactly(tmp_path, what, world_set, at_least):
     """Acceptance seed 10 (issue 16's tuning seeds were 0-2): 100 outdoor throws without vision
     in a world that differs from the stack's belief."""
-    df = fly(
-        tmp_path / "c",
-        envelope="outdoor",
-        throws=100,
-        seed=10,
-        vo="none",
-        duration=6.0,
-        world_overrides=world_set(),
-    )
+    df = _seed10_without_vision(tmp_path / "c", world_overrides=world_set())
     assert df.success.sum() >= at_least, f"{what}:\n{_failures(df)}"
     assert df.m_launch_latency.median() <= 0.06, df.m_launch_latency.describe()
 
@@ -296,13 +294,5 @@ def test_a_realistic_spread_of_vehicles_without_vision(tmp_path):
     20 losses: launch never detected 5, detected 0.15-0.26 s late 3, the height held 0.10-0.15 m
     off 6, ground contacts after a timely launch 6 (README, "A vehicle the stack does not know
     exactly")."""
-    df = fly(
-        tmp_path / "c",
-        envelope="outdoor",
-        throws=100,
-        seed=10,
-        vo="none",
-        duration=6.0,
-        vehicle_spread="realistic",
-    )
+    df = _seed10_without_vision(tmp_path / "c", vehicle_spread="realistic")
     assert df.success.sum() >= 78, _failures(df)

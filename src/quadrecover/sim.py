@@ -284,8 +284,13 @@ class HoldMonitor:
 def build_world(scenario, spec: WorldSpec, rng: np.random.Generator, *, camera: bool):
     """The world of one throw from its own truth ``spec`` (``world.spec``): dynamics, the hand,
     IMU and range sensor, and the camera if asked. Returns (world, the camera sensor or None)."""
-    world, cam, _ = _build_world(scenario, spec, rng, camera=camera)
+    world, cam, _ = _build_world(as_flown(scenario, spec), spec, rng, camera=camera)
     return world, cam
+
+
+def as_flown(scenario, spec: WorldSpec):
+    """The scenario as the world ``spec`` flies it: a throw after its hand's rest on the ground."""
+    return scenario.resting_first(spec.world.hand)
 
 
 def _build_world(scenario, spec: WorldSpec, rng: np.random.Generator, *, camera: bool):
@@ -366,8 +371,7 @@ def run_throw(
     vehicle = vehicle or load_vehicle()
     criteria = criteria or load_criteria()
     spec = world or nominal_world(scenario, criteria)
-    if hasattr(scenario, "resting_first"):  # a throw: after its rest on the world's ground, if any
-        scenario = scenario.resting_first(spec.world.hand)
+    scenario = as_flown(scenario, spec)  # the faults below are timed from its release
     latency = spec.link_latency
     rng = np.random.default_rng(seed)
     world, camera, imu = _build_world(scenario, spec, rng, camera=(vo != "none"))

@@ -257,11 +257,7 @@ def _resting_pose(p_hold, q_hold, ground) -> tuple[np.ndarray, np.ndarray]:
     at ``contact_height`` along the ground's normal, the body z along it."""
     from scipy.spatial.transform import Rotation
 
-    contact = (
-        float(load_yaml(PARAMS_DIR / "world.yaml")["ground"]["contact_height"])
-        if ground is None
-        else ground.contact_height
-    )
+    contact = _nominal_contact_height() if ground is None else ground.contact_height
     n = (0.0, 0.0, 1.0) if ground is None else ground.normal
     x_B = Rotation.from_quat(np.roll(q_hold, -1)).apply([1.0, 0.0, 0.0])
     yaw = math.atan2(x_B[1], x_B[0])
@@ -272,6 +268,11 @@ def _resting_pose(p_hold, q_hold, ground) -> tuple[np.ndarray, np.ndarray]:
     p[2] = (contact - n[0] * p[0] - n[1] * p[1]) / n[2]  # on the plane n·p = contact_height
     q = np.roll(R.as_quat(), 1)
     return p, (q if q[0] >= 0.0 else -q)
+
+
+def _nominal_contact_height() -> float:
+    """m, where the centre of mass rests on the nominal ground (params/world.yaml)."""
+    return float(load_yaml(PARAMS_DIR / "world.yaml")["ground"]["contact_height"])
 
 
 @dataclass(frozen=True, slots=True)
@@ -290,6 +291,10 @@ class HandlingScenario:
     @property
     def duration(self) -> float:
         return sum(s.duration for s in self.segments)
+
+    def resting_first(self, hand: HandParams) -> HandlingScenario:
+        """Itself: its segments already say when it is on the ground."""
+        return self
 
     def hand_path(self, hand: HandParams, rng: np.random.Generator, ground=None) -> HandPath:
         """The hand's motion (``ground`` is unused: the segments say where the ground is)."""
@@ -356,7 +361,7 @@ def handling_scenario(
     ``contact_height`` (m) is where the centre of mass rests on the ground (default: world.yaml).
     """
     if contact_height is None:
-        contact_height = float(load_yaml(PARAMS_DIR / "world.yaml")["ground"]["contact_height"])
+        contact_height = _nominal_contact_height()
     yaw = rng.uniform(-math.pi, math.pi)
     p = np.array([0.0, 0.0, 1.2])
     q = q_from_axis_angle(np.array([0.0, 0.0, 1.0]), yaw)
