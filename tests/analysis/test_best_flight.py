@@ -76,3 +76,40 @@ def test_release_state_is_the_one_a_throw_flies_from():
     ours = release_state(sc, seed, V)
     for name in ("p_W", "v_W", "q_WB", "omega_B"):
         np.testing.assert_array_equal(getattr(ours, name), getattr(world.release_truth, name))
+
+
+def test_heights_are_above_the_true_worlds_sloped_ground():
+    # 10 deg falling towards +x: the ground below x = 2 m lies 2 tan(10 deg) = 0.35 m below z = 0.
+    # A held hover's lowest point is its first instants, so its lowest height is that much larger
+    # than on level ground (later the search may drift along the slope, where heights differ)
+    r = release(1.0, 0.0)
+    r = TruthState(0.0, np.array([2.0, 0.0, 1.0]), r.v_W, r.q_WB, r.omega_B, r.a_W, r.alpha_B, r.thrusts)
+    flat = best_flight(r, V, horizon=0.6, max_iter=15, world=world_spec().world)
+    sloped = best_flight(r, V, horizon=0.6, max_iter=15, world=world_spec({"ground.slope_deg": 10.0}).world)
+    drop = 2.0 * math.tan(math.radians(10.0))
+    assert flat.recovered and sloped.recovered
+    assert sloped.lowest_height - flat.lowest_height == pytest.approx(drop, abs=0.02)
+
+
+def test_a_throw_of_a_spread_campaign_is_searched_in_its_true_world():
+    from quadrecover.analysis.best_flight import best_flight_of_throw, release_state
+    from quadrecover.campaign.flight import scenario_for, world_for
+    from quadrecover.campaign.spec import CampaignSpec
+    from quadrecover.sim import run_throw, throw_seed
+
+    spec = CampaignSpec("outdoor", 4, 10, vo="none", vehicle_spread="realistic")
+    index = 2
+    world = world_for(spec, index)
+    assert world.vehicle != V and world.world.hand.ground_rest > 0.0  # a vehicle and a rest apart
+    # the release the search starts from is the one the campaign's flight released at
+    seed = throw_seed(10, index)
+    ours = release_state(scenario_for(spec, index), seed, world.vehicle, world)
+    flown = run_throw(scenario_for(spec, index), seed=seed, vo="none", duration=0.1, record=True, world=world)
+    assert ours.t == pytest.approx(flown.t_release)
+    at = flown.log.iloc[int(np.argmin(np.abs(flown.log["t"].to_numpy() - flown.t_release)))]
+    np.testing.assert_allclose(ours.p_W, at[["x", "y", "z"]].to_numpy(float), atol=0.02)
+    row = best_flight_of_throw("indoor", 0, index, campaign=spec, horizons=(1.2,), max_iter=10)
+    g = world.vehicle
+    assert row["world"] == "campaign's true world"
+    assert row["thrust_to_weight"] == pytest.approx(sum(g.thrust_gain) * g.thrust_max / (g.mass * 9.81))
+    assert row["thrust_to_weight"] != pytest.approx(4 * V.thrust_max / (V.mass * 9.81), rel=1e-3)

@@ -18,8 +18,12 @@ also penalises (weight ``end_weight``, per unit of each guard) an end state outs
 the paper's stage-3 guards, or below 1.25 of the height ``EndState`` asks for. A flight
 counts as a recovery only if it never touches the ground and ends inside ``EndState``.
 
-Omitted: sensing (the commands know the release state exactly), wind (calm, as the default
-world), and anything after the horizon.
+The world flown is the nominal one (calm, level ground), or a throw's own true world
+(``world``: its vehicle, ground and wind, as ``best_flight_of_throw`` takes them from a
+campaign): then the heights are above its possibly sloped ground, straight below.
+
+Omitted: sensing (the commands know the release state exactly), and anything after the
+horizon.
 """
 
 from __future__ import annotations
@@ -31,9 +35,9 @@ import numpy as np
 from numba import njit
 from scipy.optimize import minimize
 
-from ..vehicle import VehicleParams
+from ..vehicle import G, VehicleParams
 from ..world import dynamics as dyn
-from ..world.world import load_world_params
+from ..world.world import WorldParams, load_world_params
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,21 +92,30 @@ def n_segments(
 
 
 @njit(cache=True)
-def _rollout(s0, commands, steps_per_segment, n_idle, idle, k, z_out):
-    """Fly s0 (copied) with ``n_idle`` idle steps, then each command row for
-    ``steps_per_segment`` steps; heights after each step into z_out."""
+def _step(s, f, k, kg, t0, n, z_out):
+    """Physics step n (from time t0; the wind of a gust set first, as ``World.step`` does),
+    then the height above the ground of ``kg`` into z_out[n]."""
+    dt = k[dyn.K_H]
+    if k[dyn.K_GUSTY] != 0.0:
+        dyn.set_wind(s, k, t0 + n * dt, t0 + (n + 1) * dt)
+    dyn.physics_step(s, f, k)
+    z_out[n] = dyn.height_above_ground(s[0], s[1], s[2], kg)
+
+
+@njit(cache=True)
+def _rollout(s0, commands, steps_per_segment, n_idle, idle, k, kg, t0, z_out):
+    """Fly s0 (copied, at time t0) with ``n_idle`` idle steps, then each command row for
+    ``steps_per_segment`` steps; heights above the ground of ``kg`` after each step into z_out."""
     s = s0.copy()
     f = np.empty(4)
     n = 0
     for _i in range(n_idle):
         f[:] = idle
-        dyn.physics_step(s, f, k)
-        z_out[n] = s[2]
+        _step(s, f, k, kg, t0, n, z_out)
         n += 1
     for j in range(commands.shape[0]):
         for _i in range(steps_per_segment):
-            dyn.physics_step(s, commands[j], k)
-            z_out[n] = s[2]
+            _step(s, commands[j], k, kg, t0, n, z_out)
             n += 1
     return s
 
@@ -120,21 +133,24 @@ def best_flight(
     starts: list[np.ndarray] | None = None,
     end: EndState = EndState(),
     end_weight: float = 1.0,
+    world: WorldParams | None = None,
 ) -> BestFlight:
     """The best sequence found from ``release`` (a ``world.truth.TruthState``, e.g.
-    ``World.release_truth``). ``starts``: extra starting sequences (n_segments, 4) in N."""
+    ``World.release_truth``) for the true ``vehicle``. ``starts``: extra starting sequences
+    (n_segments, 4) in N. ``world``: the ground and wind flown (None: the nominal ground, calm)."""
     dt = 1.0 / physics_rate_hz
-    ground = load_world_params().ground
-    coeffs = dyn.Coeffs.of(vehicle, dt, ground)
+    ground = (world or load_world_params()).ground
+    wind = world.wind if world is not None else dyn.CALM
+    coeffs = dyn.Coeffs.of(vehicle, dt, ground, wind)
     # the search flies far above the ground (the dynamics do not depend on height), so that
     # heights below it still have a gradient
-    k_search = dyn.Coeffs.of(vehicle, dt).vec
+    k_search = dyn.Coeffs.of(vehicle, dt, dyn.NO_GROUND, wind).vec
     lift = 1000.0  # m
     aim = 0.8  # the end-state terms aim inside the guards, so that the optimum is not on them
+    t0 = float(release.t)  # s, world time of the release (a gust is timed in it)
     x = dyn.state_from_arrays(release.p_W, release.v_W, release.q_WB, release.omega_B)
-    s0 = dyn.new_sim_vector(
-        x, tuple(np.asarray(release.thrusts, float)), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), coeffs
-    )
+    w0 = tuple(wind.at(t0)) if wind.gusty else wind.mean_W
+    s0 = dyn.new_sim_vector(x, tuple(np.asarray(release.thrusts, float)), w0, w0, coeffs)
     per, n_idle, n_seg = _steps(horizon, segment, idle_time, dt)
     z = np.empty(n_idle + n_seg * per)
     lo, hi = vehicle.thrust_min, vehicle.thrust_max
@@ -144,7 +160,10 @@ def best_flight(
 
     def fly(u, start, k):
         cmds = np.ascontiguousarray(np.asarray(u, float).reshape(n_seg, 4))
-        return _rollout(start, cmds, per, n_idle, lo, k, z)
+        return _rollout(start, cmds, per, n_idle, lo, k, coeffs.vec, t0, z)
+
+    def height(s):  # m, above the ground straight below
+        return float(dyn.height_above_ground(s[dyn.S_X], s[dyn.S_X + 1], s[dyn.S_X + 2], coeffs.vec))
 
     def cost(u):  # minus the smooth minimum of the heights, plus the end-state terms (module doc)
         s = fly(u, s_search, k_search)
@@ -155,7 +174,7 @@ def best_flight(
             max(0.0, abs(vz) - aim * end.speed) / end.speed
         ) ** 2
         over += (max(0.0, rate - aim * end.rate) / end.rate) ** 2
-        over += (max(0.0, end.height / aim - (float(s[dyn.S_X + 2]) - lift)) / end.height) ** 2
+        over += (max(0.0, end.height / aim - (height(s) - lift)) / end.height) ** 2
         return -soft + end_weight * over
 
     guesses = [np.full((n_seg, 4), vehicle.hover_thrust), np.full((n_seg, 4), hi)]
@@ -187,9 +206,9 @@ def best_flight(
             and tilt < end.tilt
             and abs(vz) < end.speed
             and rate < end.rate
-            and s[dyn.S_X + 2] > end.height
+            and height(s) > end.height
         ),
-        final_height=float(s[dyn.S_X + 2]),
+        final_height=height(s),
         final_vz=vz,
         final_tilt=tilt,
         final_rate_xy=rate,
@@ -199,12 +218,20 @@ def best_flight(
     )
 
 
-def release_state(scenario, world_seed: int, vehicle: VehicleParams):
+def release_state(scenario, world_seed: int, vehicle: VehicleParams, spec=None):
     """The true state at release of ``scenario`` flown with world seed ``world_seed``: the
-    same as in ``sim.run_throw`` (the hand's random draws come first from that seed)."""
+    same as in ``sim.run_throw`` (the hand's random draws come first from that seed). With
+    ``spec`` (a ``world.spec.WorldSpec``) in that true world, built as ``sim.build_world``
+    builds it (its hand, a rest on the ground first); ``vehicle`` is then ``spec.vehicle``."""
     from ..world.world import World
 
-    world = World(scenario, vehicle, [], np.random.default_rng(world_seed))
+    rng = np.random.default_rng(world_seed)
+    if spec is None:
+        world = World(scenario, vehicle, [], rng)
+    else:
+        from ..sim import build_world
+
+        world, _ = build_world(scenario, spec, rng, camera=False)
     idle = np.full(4, vehicle.thrust_min)
     while world.release_truth is None:
         world.step(idle)
@@ -235,29 +262,58 @@ def best_flight_of_throw(
     horizons: tuple[float, ...] = (1.5, 1.2),
     segment: float = 0.03,
     max_iter: int = 60,
+    campaign=None,
 ) -> dict:
     """``best_flight`` for throw ``index`` of a campaign (``sim.throw_seed``), started from the
     commands of the default stack (stages 1–3) on that throw; with ``detection`` the rotors
     idle for its measured launch latency first. Tries each horizon until one flight
-    recovers. Returns a JSON-safe row (``stack_outcome``: that stages-1–3 flight's)."""
+    recovers. Returns a JSON-safe row (``stack_outcome``: that stages-1–3 flight's).
+
+    ``campaign`` (a ``campaign.spec.CampaignSpec``; then it gives envelope and seed): the
+    throw as that campaign flew it, in its true world (``campaign.flight.world_for``: the
+    spread's vehicle, ground, wind and sensors), the stack with the campaign's ``--set``;
+    the search flies the true vehicle. Without it: the nominal world and vehicle."""
     from ..sim import run_throw, throw_seed
     from ..vehicle import load_vehicle
     from ..world.scenario import throw_for_index
 
-    vehicle = load_vehicle()
-    scenario = throw_for_index(envelope, master_seed, index)
+    world = overrides = None
+    if campaign is None:
+        scenario = throw_for_index(envelope, master_seed, index)
+        vehicle = load_vehicle()
+    else:
+        from ..campaign.flight import scenario_for, world_for
+
+        envelope, master_seed = campaign.envelope, campaign.seed
+        scenario, world = scenario_for(campaign, index), world_for(campaign, index)
+        vehicle, overrides = world.vehicle, dict(campaign.config_overrides) or None
     seed = throw_seed(master_seed, index)
-    flown = run_throw(scenario, seed=seed, vo="none", duration=max(horizons) + 0.2, record=True)
+    flown = run_throw(
+        scenario,
+        seed=seed,
+        vo="none",
+        duration=max(horizons) + 0.2,
+        record=True,
+        world=world,
+        config_overrides=overrides,
+    )
     latency = float(flown.metrics["launch_latency"])
     idle = latency if detection and math.isfinite(latency) else 0.0
-    release = release_state(scenario, seed, vehicle)
+    release = release_state(scenario, seed, vehicle, world)
     best = None
     for h in horizons:
         start = stack_commands(
             flown.log, flown.t_release, idle, segment, n_segments(h, segment, idle), vehicle
         )
         b = best_flight(
-            release, vehicle, horizon=h, segment=segment, idle_time=idle, max_iter=max_iter, starts=[start]
+            release,
+            vehicle,
+            horizon=h,
+            segment=segment,
+            idle_time=idle,
+            max_iter=max_iter,
+            starts=[start],
+            world=None if world is None else world.world,
         )
         if best is None or (b.recovered, b.lowest_height) > (best.recovered, best.lowest_height):
             best = b
@@ -265,6 +321,8 @@ def best_flight_of_throw(
             break
     return {
         "index": index,
+        "world": "nominal" if world is None else "campaign's true world",
+        "thrust_to_weight": sum(vehicle.thrust_gain) * vehicle.thrust_max / (vehicle.mass * G),
         "stack_outcome": flown.outcome.value,
         "idle_time_s": float(best.idle_time),
         "best_flight_recovers": bool(best.recovered),

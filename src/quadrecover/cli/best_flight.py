@@ -2,7 +2,9 @@
 
 For each throw, searches for a rotor-command sequence that recovers it through the
 simulator's own dynamics (``analysis/best_flight.py``), starting from the stack's commands.
-Found = recoverable (shown); not found = unknown (the search is local).
+Found = recoverable (shown); not found = unknown (the search is local). With
+``--campaign`` each throw is flown as that campaign flew it: in its true world (a spread's
+vehicle, ground and wind), and the search flies that true vehicle, not the stack's belief.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ def add_parser(sub):
         "--campaign",
         type=Path,
         default=None,
-        help="take envelope, seed and the failed throws of this campaign",
+        help="take envelope, seed, true worlds and the failed throws of this campaign",
     )
     p.add_argument(
         "--physics-only",
@@ -49,14 +51,15 @@ def run(args) -> int:
     from ..analysis.best_flight import best_flight_of_throw
 
     envelope, seed, indices = args.envelope, args.master_seed, list(args.index)
+    campaign = None
     if args.campaign is not None:
+        from ..campaign.spec import read_spec
         from ..campaign.store import load_results
 
-        meta = args.campaign / "campaign.json"
-        if not meta.is_file():
+        if not (args.campaign / "campaign.json").is_file():
             raise UserError(f"{args.campaign} is not a campaign folder (no campaign.json)")
-        spec = json.loads(meta.read_text())["spec"]
-        envelope, seed = spec["envelope"], int(spec["seed"])
+        campaign = read_spec(args.campaign)
+        envelope, seed = campaign.envelope, campaign.seed
         df = load_results(args.campaign)
         indices += [int(i) for i in df.loc[df.success == 0, "idx"]]
     if not indices:
@@ -64,17 +67,22 @@ def run(args) -> int:
     if args.workers < 1:
         raise UserError("--workers must be at least 1")
     todo = sorted(set(indices))
-    search = functools.partial(best_flight_of_throw, envelope, seed, detection=not args.physics_only)
+    search = functools.partial(
+        best_flight_of_throw, envelope, seed, detection=not args.physics_only, campaign=campaign
+    )
     if args.workers == 1:
         rows = [search(i) for i in track(todo, description="searching")]
     else:
         with ProcessPoolExecutor(args.workers) as pool:
             rows = list(track(pool.map(search, todo), total=len(todo), description="searching"))
+    where = "each throw's true world" if campaign is not None else "the nominal world"
     table = Table(
-        title=f"best flight found, {envelope} seed {seed}" + (" (physics only)" if args.physics_only else "")
+        title=f"best flight found, {envelope} seed {seed}, in {where}"
+        + (" (physics only)" if args.physics_only else "")
     )
     for col in (
         "throw",
+        "thrust/weight",
         "stack, stages 1-3",
         "rotors idle",
         "best flight recovers",
@@ -85,6 +93,7 @@ def run(args) -> int:
     for r in rows:
         table.add_row(
             str(r["index"]),
+            f"{r['thrust_to_weight']:.2f}",
             r["stack_outcome"],
             f"{1000 * r['idle_time_s']:.0f} ms",
             "yes" if r["best_flight_recovers"] else "not found",
