@@ -228,3 +228,70 @@ def test_rate_pointing_away_from_level_tightens_the_bound_but_stays_below_bang_b
     over = math.pi / 2 + s0 * s0 / (2.0 * ALPHA)
     planar = s0 / ALPHA + time_to_level(over, 0.0, ALPHA, math.radians(20.0), 10.0)
     assert away.t_stage2 <= planar
+
+
+# ---- drag: the horizontal-to-vertical coupling and the wind --------------------------------
+
+STRONG_DRAG = dataclasses.replace(VEHICLE, rotor_drag=(1.0, 1.0), vertical_drag=0.0)  # kg/s
+
+
+def lowest_height_flown(vehicle, q, v0, height, wind=(0.0, 0.0, 0.0), duration=1.5, h=1e-4):
+    """Lowest height of a flight at full thrust and a fixed attitude, through the world's
+    ``body_derivative`` (its rotor drag on the air-relative velocity): one strategy, which
+    every bound must allow."""
+    from quadrecover.world.dynamics import Coeffs, body_derivative
+
+    k = Coeffs.of(vehicle, h).vec
+    c = 4.0 * vehicle.thrust_max / vehicle.mass
+    v, z, lowest = list(v0), height, height
+    for _ in range(int(duration / h)):
+        a = body_derivative(*v, *q, 0.0, 0.0, 0.0, c, 0.0, 0.0, 0.0, *wind, k, True)[:3]
+        z += h * (v[2] + 0.5 * h * a[2])
+        v = [v[i] + h * a[i] for i in range(3)]
+        lowest = min(lowest, z)
+    return lowest
+
+
+def test_drag_pushes_up_by_up_to_0_84_m_s2_at_6_m_s():
+    # GIVEN the world's drag −R D Rᵀ u / m WHEN the air flows horizontally at 6 m/s THEN its
+    # vertical part is at most (d_max − d_min)/(2m) · 6 over every attitude, reached at 45° tilt
+    from quadrecover.world.dynamics import Coeffs, body_derivative
+
+    k = Coeffs.of(VEHICLE, 1e-3).vec
+    drags = (*VEHICLE.rotor_drag, VEHICLE.vertical_drag)
+    bound = 0.5 * (max(drags) - min(drags)) / VEHICLE.mass * 6.0
+    rng = np.random.default_rng(3)
+    pushes = []
+    for q in [*(rng.normal(size=(500, 4))), q_from_axis_angle(np.array([0.0, 1.0, 0.0]), math.pi / 4)]:
+        q = tuple(np.asarray(q) / np.linalg.norm(q))
+        az = body_derivative(6.0, 0.0, 0.0, *q, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, k, True)[2]
+        pushes.append(az + G)
+    assert max(pushes) <= bound + 1e-12 and max(pushes) == pytest.approx(bound, rel=1e-9)
+    assert bound == pytest.approx(0.837, abs=1e-3)
+
+
+def test_bound_allows_the_drags_upward_push_at_speed():
+    # GIVEN a release tilted 45° towards its 10 m/s horizontal speed (the drag then pushes
+    # up), strong rotor drag WHEN it flies at full thrust and a fixed attitude THEN it stays
+    # above the lowest point of the bound's best case (0.61 m flown; the bound without the
+    # coupling gave 0.50 m, so it was not a bound)
+    q = tuple(q_from_axis_angle(np.array([0.0, 1.0, 0.0]), math.pi / 4))
+    st = ReleaseState(1.0, (10.0, 0.0, -4.0), q, (0.0, 0.0, 0.0))
+    flown = lowest_height_flown(STRONG_DRAG, q, st.v_W, st.height)
+    assert flown == pytest.approx(0.607, abs=0.01)
+    assert flown <= recovery_bound(st, STRONG_DRAG).z_min_upper
+
+
+def test_bound_in_wind_allows_the_winds_push():
+    # GIVEN still air the bound is below what a flight in a 10 m/s wind reaches; with
+    # wind_speed = 10 the bound allows it
+    q = tuple(q_from_axis_angle(np.array([0.0, 1.0, 0.0]), math.pi / 4))
+    st = ReleaseState(1.0, (0.0, 0.0, -4.0), q, (0.0, 0.0, 0.0))
+    flown = lowest_height_flown(STRONG_DRAG, q, st.v_W, st.height, wind=(-10.0, 0.0, 0.0))
+    assert recovery_bound(st, STRONG_DRAG).z_min_upper < flown
+    assert flown <= recovery_bound(st, STRONG_DRAG, LimitParams(wind_speed=10.0)).z_min_upper
+
+
+def test_limit_params_reject_negative_wind():
+    with pytest.raises(ValueError):
+        LimitParams(wind_speed=-1.0)

@@ -1,14 +1,28 @@
-"""Report: every number in report.json equals the same number recomputed from the store."""
+"""Report: every number in report.json equals the same number recomputed from the store; the
+page states what it measured (success as flown, provenance, labels), lists every throw with
+the command that flies it again, and renders in headless Chromium from one file."""
 
+import base64
 import json
 import math
+import re
+import shlex
+import shutil
 import sqlite3
+import subprocess
+from html.parser import HTMLParser
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from quadrecover.analysis.report import RATE_BINS_DPS, SPEED_BINS, write_report
+from quadrecover.analysis.report import (
+    RATE_BINS_DPS,
+    SPEED_BINS,
+    THROW_COLUMNS,
+    refly_command,
+    write_report,
+)
 from quadrecover.analysis.stats import wilson_interval
 from quadrecover.campaign import CampaignSpec, run_campaign
 from quadrecover.campaign.fake import FakeFlight
@@ -30,18 +44,24 @@ def query(path, sql):
         return con.execute(sql).fetchall()
 
 
-def test_report_has_both_controllers_side_by_side(campaigns):
+def test_report_has_both_controllers_side_by_side_in_one_file(campaigns):
     _, html, numbers = campaigns
     assert set(numbers["groups"]) == {"outdoor/paper/own", "outdoor/ardupilot/own"}
     text = html.read_text()
+    # every figure is embedded: the page's images are exactly the PNG files written beside it
+    embedded = set(re.findall(r'<img src="data:image/png;base64,([^"]+)"', text))
+    assert len(re.findall(r"<img ", text)) == len(embedded)
+    written = {base64.b64encode(f.read_bytes()).decode() for f in html.parent.glob("*.png")}
+    assert embedded == written
     for name in (
         "success_rate.png",
         "time_to_lock.png",
         "grid_rate_speed.png",
         "success_vs_tilt.png",
+        "success_vs_release.png",
         "failure_classes.png",
     ):
-        assert name in text and (html.parent / name).is_file()
+        assert (html.parent / name).is_file()
 
 
 @pytest.mark.parametrize("controller", ["paper", "ardupilot"])
@@ -173,3 +193,287 @@ def test_a_run_too_short_to_judge_is_neither_a_success_nor_a_failure():
     assert (g["n"], g["successes"], g["undecided"]) == (3, 2, 1)
     assert g["success_rate"] == pytest.approx(2 / 3)
     assert set(g["failure_classes"]) == {"ground_contact_stage1"}
+
+
+# ---- what the page states: success as flown, labels, provenance, every throw --------------
+
+
+class Tables(HTMLParser):
+    """Cell texts of every table with an id: {id: [row, ...]}, a row a list of cell texts
+    with the row's class as ``row.cls``."""
+
+    class Row(list):
+        cls = ""
+
+    def __init__(self, text: str):
+        super().__init__()
+        self.tables: dict[str, list] = {}
+        self._table = self._row = self._cell = None
+        self.feed(text)
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "table" and "id" in a:
+            self._table = self.tables.setdefault(a["id"], [])
+        elif tag == "tr" and self._table is not None:
+            self._row = self.Row()
+            self._row.cls = a.get("class") or ""
+            self._table.append(self._row)
+        elif tag in ("td", "th") and self._row is not None:
+            self._cell = []
+
+    def handle_endtag(self, tag):
+        if tag in ("td", "th") and self._cell is not None:
+            self._row.append("".join(self._cell).strip())
+            self._cell = None
+        elif tag == "table":
+            self._table = self._row = None
+
+    def handle_data(self, data):
+        if self._cell is not None:
+            self._cell.append(data)
+
+
+SET = {"control.thrust.stage1_thrust": "paper"}
+WORLD = {"wind.mean_W": [1.0, 0.0, 0.0]}
+
+
+@pytest.fixture(scope="module")
+def vision_and_not(tmp_path_factory):
+    """A --vo own and a --vo none campaign on the same throws (the same --world-set, a --set
+    only on the first), and best-flight verdicts for some failures of the first."""
+    root = tmp_path_factory.mktemp("vo")
+    specs = {
+        "own": CampaignSpec(
+            envelope="outdoor", throws=60, seed=2, vo="own", config_overrides=SET, world_overrides=WORLD
+        ),
+        "none": CampaignSpec(envelope="outdoor", throws=60, seed=2, vo="none", world_overrides=WORLD),
+    }
+    for name, spec in specs.items():
+        run_campaign(spec, root / name, fly=FakeFlight(spec), workers=1, progress=False)
+    failed = [r[0] for r in query(root / "own", "SELECT idx FROM throws WHERE success = 0 ORDER BY idx")]
+    rows = [
+        {"index": failed[0], "world": "campaign's true world", "best_flight_recovers": True},
+        {"index": failed[1], "world": "campaign's true world", "best_flight_recovers": False},
+        {"index": failed[2], "world": "nominal", "best_flight_recovers": True},  # another world: not used
+    ]
+    (root / "own" / "best_flight.json").write_text(json.dumps(rows))
+    html = write_report(root / "own")
+    numbers = json.loads((root / "own" / "report.json").read_text())
+    return root, html.read_text(), numbers, failed
+
+
+def test_success_definition_as_flown_differs_between_vision_and_not(vision_and_not):
+    _, text, numbers, _ = vision_and_not
+    rows = Tables(text).tables["definitions"][1:]
+    by_label = dict((label, definition) for label, definition in rows)
+    own = numbers["groups"]["outdoor/paper/own"]
+    none = numbers["groups"]["outdoor/paper/none"]
+    assert by_label[own["label"]].startswith("position lock: stage 5 reached")
+    assert "within 0.3 m of the locked point" in by_label[own["label"]]
+    assert by_label[none["label"]].startswith("height hold (--vo none")
+    assert "within 0.1 m of the stage-3 reference" in by_label[none["label"]]
+
+
+def test_compared_campaigns_are_labelled_by_what_differs(vision_and_not):
+    _, text, numbers, _ = vision_and_not
+    own = numbers["groups"]["outdoor/paper/own"]["label"]
+    none = numbers["groups"]["outdoor/paper/none"]["label"]
+    assert own == "--vo own, --set control.thrust.stage1_thrust=paper"
+    assert none == "--vo none, no --set control.thrust.stage1_thrust"
+    assert [r[0] for r in Tables(text).tables["success"][1:]] == [none, own]  # the page shows them
+
+
+def test_release_to_lock_is_compared_with_the_paper_only_when_vision_ran(vision_and_not):
+    root, text, numbers, _ = vision_and_not
+    own = numbers["groups"]["outdoor/paper/own"]
+    none = numbers["groups"]["outdoor/paper/none"]
+    assert none["vs_paper_recovery_time"] is None and none["within_paper_3s"] is None
+    locks = [r[0] for r in query(root / "own", "SELECT dt_stage5 FROM throws WHERE success = 1")]
+    assert own["vs_paper_recovery_time"]["within_3s"] == sum(t <= 3.0 for t in locks)
+    assert own["vs_paper_recovery_time"]["median_s"] == float(np.median(locks))
+    cells = {r[0]: r[7] for r in Tables(text).tables["success"][1:]}
+    assert cells[none["label"]] == "not compared: no position lock without vision"
+    assert cells[own["label"]].startswith(f"median {np.median(locks):.2f} s;")
+
+
+def test_provenance_rows_show_spec_overrides_commit_and_versions(vision_and_not):
+    root, text, numbers, _ = vision_and_not
+    table = Tables(text).tables["provenance"]
+    assert table[0][1:] == ["own", "none"]
+    rows = {r[0]: r for r in table[1:]}
+    doc = json.loads((root / "own" / "campaign.json").read_text())
+    assert rows["git commit"][1] == doc["versions"]["git"] == rows["git commit"][2]
+    for lib in ("quadrecover", "python", "numpy", "numba", "scipy", "pandas"):
+        assert rows[lib][1] == doc["versions"][lib]
+    assert rows["--set"][1:] == ["control.thrust.stage1_thrust=paper", "none"]
+    assert rows["--world-set"][1:] == ["wind.mean_W=[1.0,0.0,0.0]"] * 2
+    assert rows["--vo"][1:] == ["own", "none"] and rows["master seed"][1:] == ["2", "2"]
+    assert rows["flown with"][1].startswith(
+        "quadrecover campaign --envelope outdoor --throws 60 --seed 2 --vo own"
+    )
+    # the rows that differ between the campaigns are marked, the others not
+    assert {r[0] for r in table[1:] if r.cls == "differs"} >= {"--vo", "--set", "directory"}
+    assert rows["envelope"].cls == "" and rows["--world-set"].cls == ""
+
+
+def test_failures_show_best_flights_verdicts(vision_and_not):
+    root, text, numbers, failed = vision_and_not
+    own = numbers["groups"]["outdoor/paper/own"]
+    assert own["best_flight"] == {"recoverable": 1, "not found": 1, "not searched": len(failed) - 2}
+    assert sum(f["best_flight"]["recoverable"] for f in own["failure_classes"].values()) == 1
+    none = numbers["groups"]["outdoor/paper/none"]
+    assert none["best_flight"]["not searched"] == sum(f["count"] for f in none["failure_classes"].values())
+    verdict = {(t["campaign"], t["idx"]): t["best_flight"] for t in numbers["throws"]}
+    assert verdict[("own", failed[0])] == "recoverable" and verdict[("own", failed[1])] == "not found"
+    assert verdict[("own", failed[2])] == "not searched"  # searched in the nominal world only
+    ok = query(root / "own", "SELECT MIN(idx) FROM throws WHERE success = 1")[0][0]
+    assert verdict[("own", ok)] == ""
+    info = numbers["provenance"]["campaigns"][0]["best_flight"]
+    assert (info["used"], info["ignored"]) == (2, 1)
+
+
+def test_every_throw_is_listed_with_its_release_state_and_command(vision_and_not):
+    root, text, numbers, _ = vision_and_not
+    table = Tables(text).tables["throws"]
+    assert len(table) - 1 == len(numbers["throws"]) == 120
+    stored = {
+        r[0]: r[1:]
+        for r in query(
+            root / "none", "SELECT idx, outcome, failure_class, rel_tilt_deg, rel_speed FROM throws"
+        )
+    }
+    for t in numbers["throws"]:
+        if t["campaign"] == "none":
+            outcome, cls, tilt, speed = stored[t["idx"]]
+            assert (t["outcome"], t["failure_class"], t["rel_tilt_deg"], t["rel_speed"]) == (
+                outcome,
+                cls,
+                tilt,
+                speed,
+            )
+    row = next(r for r in table[1:] if r[0] == "none" and r[1] == "7")
+    spec = CampaignSpec.from_json(json.loads((root / "none" / "campaign.json").read_text())["spec"])
+    assert row[-1] == refly_command(spec.to_json(), 7)
+
+
+def test_the_refly_command_flies_the_campaigns_throw():
+    """Parsed by the CLI, the command names the throw, the stack and the world the campaign flew."""
+    from quadrecover.campaign.flight import scenario_for
+    from quadrecover.cli.campaign import parse_overrides
+    from quadrecover.cli.main import build_parser
+    from quadrecover.world.faults import with_faults
+    from quadrecover.world.scenario import throw_for_index
+
+    spec = CampaignSpec(
+        envelope="indoor",
+        throws=20,
+        seed=12345,
+        vo="none",
+        controller="ardupilot",
+        faults=("camera_blackout",),
+        duration=12.5,
+        config_overrides={"control.thrust.stage1_thrust": "paper", "stack.output": "rates_thrust"},
+        world_overrides={"imu.gyro_bias": [0.05, 0, 0], "vehicle.mass": 0.516},
+        vehicle_spread="realistic",
+        envelope_scale=1.25,
+    )
+    cmd = shlex.split(refly_command(spec.to_json(), 11))
+    assert cmd[:2] == ["quadrecover", "throw"]
+    args = build_parser().parse_args(cmd[1:])
+    assert (args.envelope, args.master_seed, args.seed) == ("indoor", 12345, 11)
+    assert (args.vo, args.controller, args.duration) == ("none", "ardupilot", 12.5)
+    assert (args.vehicle_spread, args.envelope_scale, args.faults) == ("realistic", 1.25, ["camera_blackout"])
+    assert parse_overrides(args.overrides) == spec.config_overrides
+    assert parse_overrides(args.world_overrides, "--world-set") == spec.world_overrides
+    flown = with_faults(
+        throw_for_index(args.envelope, args.master_seed, args.seed, args.envelope_scale), args.faults
+    )
+    assert flown == scenario_for(spec, 11)
+
+
+def test_a_campaign_without_throws_still_gets_a_page(tmp_path):
+    spec = CampaignSpec(envelope="outdoor", throws=0, seed=1)
+    run_campaign(spec, tmp_path / "empty", fly=FakeFlight(spec), workers=1, progress=False)
+    text = write_report(tmp_path / "empty", companions=False).read_text()
+    assert (
+        "Provenance" in text and json.loads((tmp_path / "empty" / "report.json").read_text())["throws"] == []
+    )
+
+
+# ---- the page in a browser -----------------------------------------------------------------
+
+CHROMIUM_FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--no-first-run",
+    # the browser's own traffic off, so that what the net log holds is the page's
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--disable-default-apps",
+    "--disable-extensions",
+    "--host-resolver-rules=MAP * ~NOTFOUND",  # and nothing leaves the machine
+)
+
+
+def chromium(tmp_path, *args) -> subprocess.CompletedProcess:
+    exe = shutil.which("chromium")
+    if exe is None:
+        pytest.fail(
+            "chromium is not on PATH: install Debian's chromium (apt-get install chromium), as .ci/run does"
+        )
+    profile = tmp_path / f"profile{len(list(tmp_path.glob('profile*')))}"
+    return subprocess.run(
+        [exe, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+
+
+def page_requests(tmp_path, url: str, screenshot=None) -> list[str]:
+    """The URLs the page at `url` asked the network for (Chromium's net log), other than
+    file: and data: ones."""
+    log = tmp_path / f"net{len(list(tmp_path.glob('net*')))}.json"
+    shot = [f"--screenshot={screenshot}", "--window-size=1200,2000"] if screenshot else ["--dump-dom"]
+    chromium(tmp_path, f"--log-net-log={log}", *shot, url)
+    net = json.loads(log.read_text())
+    start = net["constants"]["logEventTypes"]["URL_REQUEST_START_JOB"]
+    urls = []
+    for event in net["events"]:
+        p = event.get("params", {})
+        # the page's requests carry its file:// isolation key; the browser's own carry others
+        if event["type"] == start and "url" in p and p.get("network_isolation_key", "").startswith("file://"):
+            if not p["url"].startswith(("file:", "data:")):
+                urls.append(p["url"])
+    return urls
+
+
+def test_the_page_renders_in_headless_chromium_without_external_requests(vision_and_not, tmp_path):
+    from PIL import Image
+
+    root, _, _, _ = vision_and_not
+    png = tmp_path / "page.png"
+    assert page_requests(tmp_path, (root / "own" / "report.html").as_uri(), screenshot=png) == []
+    pixels = np.asarray(Image.open(png).convert("L"), dtype=float)
+    assert pixels.shape == (2000, 1200)
+    assert pixels.std() > 20 and (pixels < 128).mean() > 0.01  # text, tables and figures: not blank
+    # the check sees a request when a page makes one
+    probe = tmp_path / "probe.html"
+    probe.write_text('<html><body><img src="http://example.invalid/x.png"></body></html>')
+    assert page_requests(tmp_path, probe.as_uri()) == ["http://example.invalid/x.png"]
+
+
+def test_the_throw_table_sorts_by_a_clicked_column_in_chromium(vision_and_not, tmp_path):
+    _, text, numbers, _ = vision_and_not
+    col = [h for _, h, _ in THROW_COLUMNS].index("release tilt (deg)")
+    clicked = tmp_path / "clicked.html"
+    click = f'const th = document.querySelectorAll("#throws thead th")[{col}]; th.click(); th.click();'
+    clicked.write_text(text.replace("</body>", f"<script>{click}</script></body>"))
+    rows = Tables(chromium(tmp_path, "--dump-dom", clicked.as_uri()).stdout).tables["throws"][1:]
+    shown = [float(r[col]) for r in rows]
+    assert len(shown) == 120 and shown != [round(t["rel_tilt_deg"]) for t in numbers["throws"]]
+    assert shown == sorted(shown, reverse=True)  # descending after two clicks, as numbers

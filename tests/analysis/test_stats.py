@@ -1,16 +1,21 @@
-"""Wilson score interval: closed-form values and its basic properties."""
+"""Wilson score interval: scipy's, closed-form values and its basic properties."""
 
 import math
 
 import pytest
+from scipy.stats import binomtest
 
-from quadrecover.analysis.stats import proportion, summary, wilson_interval, z_for_confidence
+from quadrecover.analysis.stats import proportion, summary, wilson_interval
 
 Z95 = 1.959963984540054
 
 
-def test_z_for_95_percent():
-    assert z_for_confidence(0.95) == pytest.approx(Z95, abs=1e-12)
+@pytest.mark.parametrize("confidence", [0.95, 0.9])
+def test_wilson_is_scipys_binomtest_interval(confidence):
+    for n in (1, 2, 7, 30, 499, 500):
+        for k in sorted({0, 1, n // 3, n // 2, n - 1, n}):
+            ci = binomtest(k, n).proportion_ci(confidence_level=confidence, method="wilson")
+            assert wilson_interval(k, n, confidence) == pytest.approx((ci.low, ci.high), abs=1e-15)
 
 
 def test_wilson_zero_successes_upper_is_z2_over_n_plus_z2():

@@ -4,7 +4,8 @@ Whatever the on-board stack does, the vehicle's torque and thrust limits (the pa
 with per-rotor thrust in [f_min, f_max]) bound how fast it can stop rotating, level, and stop
 its vertical motion. This module computes those bounds from the release state of a throw, and
 decides whether a throw is *physically unrecoverable*: it would hit the ground even under the
-best possible use of the actuators. Campaign rows carry achieved time / bound.
+best possible use of the actuators, in the model below (and only there: "Not covered"). A throw
+not flagged is not shown recoverable. Campaign rows carry achieved time / bound.
 
 Derivation
 ----------
@@ -33,11 +34,24 @@ without gyroscopic terms; the envelopes integrate ṡ_max = α_max + b_s r_max s
 the small bracket above as a bound instead of neglecting it) and U the bound of "Rate
 direction" below. Since max_c c cos d is decreasing in d,
 
-    z̈ ≤ −g + F(d_lb(t)) − k_hi(ż) ż,   F(x) = c_max cos x (cos x ≥ 0), c_min cos x (else)
-    z̈ ≥ −g + H(d_ub(t)) − k_lo(ż) ż,   H(x) = c_min cos x (cos x ≥ 0), c_max cos x (else)
+    z̈ ≤ −g + F(d_lb(t)) − k_hi(ż) ż + P(t),   F(x) = c_max cos x (cos x ≥ 0), c_min cos x (else)
+    z̈ ≥ −g + H(d_ub(t)) − k_lo(ż) ż − P(t),   H(x) = c_min cos x (cos x ≥ 0), c_max cos x (else)
 
-with linear drag taken in the most favourable way (k_hi = d_max/m while falling, d_min/m
-while rising; the reverse for the lower envelope; d over rotor_drag and vertical_drag). By
+Drag. The world's rotor drag is −M u / m with M = R D Rᵀ, D = diag(d_x, d_y, d_z) (``rotor_drag``,
+``vertical_drag``) and u = v − w the air-relative velocity. Its vertical part from the vertical
+speed, −M_zz ż / m with M_zz ∈ [d_min, d_max], is taken in the most favourable way (k_hi = d_max/m
+while falling, d_min/m while rising; the reverse for the lower envelope). The rest is the push
+P: for unit h ⊥ e_z, |hᵀ M e_z| ≤ (d_max − d_min)/2 (M symmetric with eigenvalues in [d_min,
+d_max]), so the horizontal velocity v_h pushes vertically by at most k_c |v_h|, k_c = (d_max −
+d_min)/(2m): 0.84 m/s² at 6 m/s for the default vehicle, up or down depending on the tilt; and
+the wind adds M w / m, at most k_w W, k_w = d_max/m, for |w| ≤ W (``LimitParams.wind_speed``).
+So P = k_c V_h + k_w W, with V_h ≥ |v_h| from the same argument along v_h:
+
+    d|v_h|/dt ≤ c_top S(t) − (d_min/m) |v_h| + k_c |ż| + k_w W,   S = max sin d over [d_lb, d_ub],
+
+|ż| ≤ max(|ż_lo|, |ż_hi|). The three bounds are integrated together (each one's right side grows
+with the others' width, so the comparison holds for the system). It is loose (full thrust
+counted along and across at once), but a bound. By
 comparison of ODEs every achievable height and vertical speed stays between the two envelopes
 (z_lo ≤ z ≤ z_hi, ż_lo ≤ ż ≤ ż_hi). Hence:
 - *unrecoverable*: z_hi(t) ≤ ground clearance at some t — every strategy touches the ground by
@@ -47,15 +61,19 @@ comparison of ODEs every achievable height and vertical speed stays between the 
 
 Idealisations (all optimistic, so the bounds stay lower bounds): instantaneous motors (unless
 ``motor_lag``, below), the gyroscopic bracket neglected in `time_to_level` (not in the
-envelopes), horizontal-to-vertical drag coupling and wind neglected, ground contact only when
+envelopes), ground contact only when
 the centre of mass reaches the clearance height, the speed bound's sweep counted as all towards
 level (only partly corrected by "Rate direction"), the rotation free to stop at level at no
 cost in the envelopes, and torque and thrust limits taken independently: the rotors cannot give
 full roll/pitch torque and full collective at once (from (6)–(7), Σu ≤ 4Δ − max(|τ_x|, |τ_y|)/a,
 so at the largest torque about a body axis c = (2 f_max + 2 f_min)/m, about half of c_max), and
 that coupling is not used. It is the largest gap between these bounds and what a stack flies.
-(``analysis/best_flight.py`` looks from the other side: a recovering command sequence found
-through the full dynamics shows a throw recoverable.)
+Not covered, so a bound only without them: a wind stronger than ``wind_speed`` (0 by default:
+still air, which is what campaign rows use, so in a windy world their bound columns are bounds
+for still air only), a sloped ground (the clearance is a height above z = 0), and a vehicle's
+per-rotor ``thrust_gain`` and ``com_offset`` (the bound uses its mass, inertia, thrust limits,
+drag and motor lag only). (``analysis/best_flight.py`` looks from the other side: a recovering command
+sequence found through the full dynamics shows a throw recoverable.)
 
 Rate direction (always on). The speed bound above ignores where the release rate points. A
 second bound uses it: with u = cos d = e_z · z_B, z̈_B = ω̇ × z_B + ω × (ω × z_B) and
@@ -130,9 +148,10 @@ class LimitParams:
     # s, variant "any stack that must first detect the release with (29)": rotors at idle
     # (zero torque, c = c_min) for this long after release (module doc). 0 = physics only.
     detection_delay: float = 0.0
+    wind_speed: float = 0.0  # m/s, a bound on |wind| (module doc, "Drag"); 0 = still air
 
     def __post_init__(self) -> None:
-        for name in ("stage2_tilt", "stage2_rate", "stop_speed", "detection_delay"):
+        for name in ("stage2_tilt", "stage2_rate", "stop_speed", "detection_delay", "wind_speed"):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if not (self.dt > 0.0 and self.horizon > 0.0):
@@ -274,12 +293,21 @@ def time_to_level(
     return hi
 
 
-def _envelope_step(z_hi, v_hi, v_lo, up_hi, up_lo, h, k_big, k_small):
-    """One step h of the upper (z_hi, v_hi) and lower (v_lo) vertical envelopes, with the
-    vertical thrust accelerations up_hi / up_lo and drag taken the favourable way for each."""
-    a_hi = -G + up_hi - (k_big if v_hi < 0.0 else k_small) * v_hi
-    a_lo = -G + up_lo - (k_big if v_lo > 0.0 else k_small) * v_lo
-    return z_hi + h * (v_hi + 0.5 * h * a_hi), v_hi + h * a_hi, v_lo + h * a_lo
+def _envelope_step(z_hi, v_hi, v_lo, vh, up_hi, up_lo, side, h, k_big, k_small, k_c, push_w):
+    """One step h of the upper (z_hi, v_hi) and lower (v_lo) vertical envelopes and of the
+    horizontal-speed bound vh: vertical thrust accelerations up_hi / up_lo, the vertical drag
+    taken the favourable way for each, the drag's push P = k_c vh + push_w up for the upper and
+    down for the lower one; ``side`` bounds the horizontal thrust acceleration (module doc, "Drag")."""
+    push = k_c * vh + push_w
+    a_hi = -G + up_hi - (k_big if v_hi < 0.0 else k_small) * v_hi + push
+    a_lo = -G + up_lo - (k_big if v_lo > 0.0 else k_small) * v_lo - push
+    a_h = side - k_small * vh + k_c * max(abs(v_hi), abs(v_lo)) + push_w
+    return z_hi + h * (v_hi + 0.5 * h * a_hi), v_hi + h * a_hi, v_lo + h * a_lo, max(0.0, vh + h * a_h)
+
+
+def _sin_max(d_lo: float, d_hi: float) -> float:
+    """max sin d over d in [d_lo, d_hi] ⊂ [0, π]."""
+    return 1.0 if d_lo <= 0.5 * math.pi <= d_hi else max(math.sin(d_lo), math.sin(d_hi))
 
 
 def _thrust_vertical_max(d: float, c_min: float, c_max: float) -> float:
@@ -345,6 +373,9 @@ def recovery_bound(
     c_min, c_max = 4.0 * vehicle.thrust_min / m, 4.0 * vehicle.thrust_max / m  # (6)
     drags = (*vehicle.rotor_drag, vehicle.vertical_drag)
     k_big, k_small = max(drags) / m, min(drags) / m
+    k_c = 0.5 * (max(drags) - min(drags)) / m  # 1/s, vertical push per horizontal speed (module doc)
+    push_w = k_big * params.wind_speed  # m/s², the wind's drag, any direction
+    vh = math.hypot(state.v_W[0], state.v_W[1])  # bound on the horizontal speed
 
     dt = params.dt
     z_hi = state.height
@@ -361,7 +392,10 @@ def recovery_bound(
         qt, wt = _torque_free_step(qt, wt, J, h)
         d_mid = 0.5 * (d_now + _tilt_of(qt))
         up = c_min * math.cos(d_mid)
-        z_hi, v_hi, v_lo = _envelope_step(z_hi, v_hi, v_lo, up, up, h, k_big, k_small)
+        side = c_min * math.sin(d_mid)
+        z_hi, v_hi, v_lo, vh = _envelope_step(
+            z_hi, v_hi, v_lo, vh, up, up, side, h, k_big, k_small, k_c, push_w
+        )
         t += h
         if z_hi < z_min:
             z_min, t_z_min = z_hi, t
@@ -416,15 +450,19 @@ def recovery_bound(
         c_top = c_min + (c_max - c_min) * lam
         if not math.isnan(t_stop) and c_top * math.cos(d_lb) >= G and v_hi >= 0.0:
             break  # thrust and tilt bounds only improve: from here on z_hi only rises
-        z_hi, v_hi, v_lo = _envelope_step(
+        z_hi, v_hi, v_lo, vh = _envelope_step(
             z_hi,
             v_hi,
             v_lo,
+            vh,
             _thrust_vertical_max(d_lb, c_min, c_top),
             _thrust_vertical_min(d_ub, c_min, c_top),
+            c_top * _sin_max(d_lb, d_ub),
             dt,
             k_big,
             k_small,
+            k_c,
+            push_w,
         )
         t += dt
         if z_hi < z_min:

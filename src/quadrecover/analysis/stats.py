@@ -8,23 +8,16 @@ k = n, unlike the normal ("Wald") interval:
     half   = z / (1 + z²/n) · sqrt(p̂ (1 − p̂) / n + z² / 4n²)
 
 with p̂ = k/n and z the two-sided standard-normal quantile of the confidence level
-(1.959964 for 95 %).
+(1.959964 for 95 %). It is computed by scipy
+(``scipy.stats.binomtest(k, n).proportion_ci(method="wilson")``).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from statistics import NormalDist
 
 import numpy as np
-
-
-def z_for_confidence(confidence: float) -> float:
-    """Two-sided standard-normal quantile: P(|Z| <= z) = confidence."""
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
-    return NormalDist().inv_cdf(0.5 + confidence / 2.0)
+from scipy.stats import binomtest
 
 
 def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -33,15 +26,9 @@ def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, fl
         raise ValueError(f"need 0 <= k <= n, got k={k}, n={n}")
     if n == 0:
         return 0.0, 1.0
-    z = z_for_confidence(confidence)
-    p = k / n
-    z2n = z * z / n
-    centre = (p + z2n / 2.0) / (1.0 + z2n)
-    half = z / (1.0 + z2n) * math.sqrt(p * (1.0 - p) / n + z * z / (4.0 * n * n))
-    # exact ends at k = 0 and k = n (the formula gives them up to rounding)
-    lo = 0.0 if k == 0 else max(0.0, centre - half)
-    hi = 1.0 if k == n else min(1.0, centre + half)
-    return lo, hi
+    # the interval does not depend on the test's p; p = k/n skips its two-sided p-value search
+    ci = binomtest(int(k), int(n), p=k / n).proportion_ci(confidence_level=confidence, method="wilson")
+    return float(ci.low), float(ci.high)
 
 
 @dataclass(frozen=True, slots=True)

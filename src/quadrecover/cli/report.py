@@ -9,9 +9,13 @@ from pathlib import Path
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "report",
-        help="HTML report of a campaign (success with CI, timing, grids, failures, envelope, baseline, bound)",
-        description="Write DIR/report.html, DIR/report.json and PNG figures from DIR/throws.sqlite. Sibling campaigns "
-        "with the same envelope and seed (e.g. the ArduPilot baseline) are shown on the same figures.",
+        help="HTML report of a campaign (success as flown with CI, timing, release-state scatter, failures with "
+        "best-flight verdicts, every throw, provenance)",
+        description="Write DIR/report.html (one self-contained file, figures embedded), DIR/report.json and PNG "
+        "figures from DIR/throws.sqlite. Sibling campaigns with the same envelope and seed (e.g. the ArduPilot "
+        "baseline, or --vo none beside --vo own) are shown beside it, labelled by what differs between them. "
+        "Failed throws get best-flight's verdicts from DIR/best_flight.json when present (quadrecover best-flight "
+        "--campaign DIR --json DIR/best_flight.json). Example: quadrecover report runs/spread-own --compare runs/spread-none",
     )
     p.add_argument("dir", help="campaign directory")
     p.add_argument(
@@ -34,14 +38,15 @@ def run(args) -> int:
     import json
 
     numbers = json.loads((d / "report.json").read_text())
-    for name, g in numbers["groups"].items():
+    for g in numbers["groups"].values():
         lo, hi = g["wilson95"]
         rate = g["success_rate"]
         med = g["release_to_final_s"]["median"]
+        what = g["success_definition"].split(":")[0]  # "position lock" or "height hold (...)"
         print(
-            f"{name}: {g['successes']}/{g['n']} recovered = {100 * rate if rate is not None else float('nan'):.1f} % "
+            f"{g['label']}: {g['successes']}/{g['n']} recovered = {100 * rate if rate is not None else float('nan'):.1f} % "
             f"[95 % CI {100 * lo:.1f}, {100 * hi:.1f}], median release->stage {g['final_stage']} "
-            f"{med if med is not None else float('nan'):.2f} s"
+            f"{med if med is not None else float('nan'):.2f} s; success = {what}"
         )
     print(f"report: {path}")
     return 0
