@@ -660,11 +660,14 @@ def format_table(m: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def write_plots(result: ReplayResult, out_dir: Path) -> list[Path]:
+def write_plots(result: ReplayResult, out_dir: Path, fmt: str = "png") -> list[Path]:
+    """``<name>_attitude`` and ``<name>_launch`` figures (``fmt``: png at 200 dpi, pdf or svg)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from .plots import save, unwrap
 
     log = result.log
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -673,11 +676,17 @@ def write_plots(result: ReplayResult, out_dir: Path) -> list[Path]:
     ev = log.events or {}
 
     # attitude: roll, pitch vs ground truth, tilt error
-    fig, ax = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
+    fig, ax = plt.subplots(3, 1, figsize=(11, 8), sharex=True, layout="constrained")
     gtm = log.gt_valid
     i0 = result.ours.t_init_index or 0
+    roll_gt = np.full(len(t), np.nan)  # the truth's rows only, for the estimates to unwrap near
+    if gtm.any():
+        roll_gt[gtm], pitch_gt = roll_pitch(log.gt_q_WB[gtm])
+        roll_gt = unwrap(roll_gt)
     for name, q in result.attitude.items():
         roll, pitch = roll_pitch(q)
+        roll[:i0] = np.nan
+        roll = unwrap(roll, near=roll_gt if gtm.any() else None)  # a tumble climbs past 180°, no stroke
         lw = 1.2 if name == "ours" else 0.7
         ax[0].plot(t[i0:], np.degrees(roll[i0:]), lw=lw, label=name)
         ax[1].plot(t[i0:], np.degrees(pitch[i0:]), lw=lw, label=name)
@@ -686,86 +695,127 @@ def write_plots(result: ReplayResult, out_dir: Path) -> list[Path]:
             sel = gtm & (np.arange(len(t)) >= i0)
             ax[2].plot(t[sel], np.degrees(err[sel]), lw=lw, label=name)
     if gtm.any():
-        rg, pg = roll_pitch(log.gt_q_WB[gtm])
-        ax[0].plot(t[gtm], np.degrees(rg), "k.", ms=1.5, label="ground truth")
-        ax[1].plot(t[gtm], np.degrees(pg), "k.", ms=1.5, label="ground truth")
-    ax[0].set_ylabel("roll (deg)")
-    ax[1].set_ylabel("pitch (deg)")
-    ax[2].set_ylabel("tilt error (deg)")
+        ax[0].plot(t[gtm], np.degrees(roll_gt[gtm]), "k.", ms=1.5, label="ground truth")
+        ax[1].plot(t[gtm], np.degrees(pitch_gt), "k.", ms=1.5, label="ground truth")
+    ax[0].set_ylabel("roll (deg; Z-Y-X of q_WB, unwrapped)")
+    ax[1].set_ylabel("pitch (deg; Z-Y-X of q_WB)")
+    ax[2].set_ylabel("tilt error ∠(ĝ_B, g_B) (deg)")
     ax[2].set_xlabel("t (s)")
-    ax[0].legend(loc="upper right", fontsize=7, ncol=5)
-    ax[2].legend(loc="upper right", fontsize=7, ncol=5)
-    ax[0].set_title(f"{log.name}: attitude estimate vs ground truth (heading excluded)")
     for a in ax:
         _mark_events(a, ev)
         a.grid(alpha=0.3)
-    fig.tight_layout()
-    p = out_dir / f"{log.name}_attitude.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(p)
+    fig.legend(
+        *ax[0].get_legend_handles_labels(), loc="outside lower center", ncol=8, fontsize=8, frameon=False
+    )
+    fig.suptitle(
+        f"{log.name}: attitude estimates vs ground truth (world z up; heading excluded)", fontsize=10
+    )
+    paths.append(save(fig, out_dir / f"{log.name}_attitude", fmt))
 
-    # launch: accelerometer norm, window means, threshold, triggers, events
+    # launch: accelerometer norm, window means, thresholds, the first trigger of each detector
     t_rel = ev.get("t_release_s")
-    spans = [(t[0], t[-1])]
+    spans = [("whole log", t[0], t[-1])]
     if t_rel is not None:
-        spans.append((max(t[0], t_rel - 1.0), min(t[-1], t_rel + 0.6)))
-    fig, axs = plt.subplots(len(spans), 1, figsize=(11, 4 * len(spans)))
+        spans.append(("release −1 s to +0.6 s", max(t[0], t_rel - 1.0), min(t[-1], t_rel + 0.6)))
+    fig, axs = plt.subplots(len(spans), 1, figsize=(11, 1.5 + 3.5 * len(spans)), layout="constrained")
     axs = np.atleast_1d(axs)
     raw = np.linalg.norm(log.acc_B, axis=1)
-    for a, (ta, tb) in zip(axs, spans):
+    styles = {"eq29": ("tab:red", "-"), "robust": ("tab:blue", "--")}
+    names = {"eq29": "(29) as written", "robust": "on-board"}
+    rb = result.launch["robust"]
+    for n, (a, (what, ta, tb)) in enumerate(zip(axs, spans)):
         sel = (t >= ta) & (t <= tb)
         a.plot(t[sel], raw[sel], color="0.6", lw=0.5, label="|a| raw")
-        rb = result.launch["robust"]
         a.plot(t[sel], rb.norm[sel], color="tab:cyan", lw=0.5, alpha=0.7, label="|a| lever-arm compensated")
-        styles = {"eq29": ("tab:red", "-"), "robust": ("tab:blue", "--")}
         for k, tr in result.launch.items():
             c, ls = styles.get(k, ("k", "-"))
-            a.plot(t[sel], tr.mean[sel], color=c, lw=1.2, ls=ls, label=f"{k}: window mean")
+            name = names.get(k, k)
+            a.plot(t[sel], tr.mean[sel], color=c, lw=1.2, ls=ls, label=f"{name}: window mean")
             if np.isfinite(tr.fast_threshold):
-                a.plot(t[sel], tr.fast_mean[sel], color=c, lw=0.9, ls=":", label=f"{k}: fast-window mean")
-            for tt in tr.triggers:
+                a.plot(t[sel], tr.fast_mean[sel], color=c, lw=0.9, ls=":", label=f"{name}: fast-window mean")
+            # the detector is re-armed after each trigger (run_launch), so in free fall it fires
+            # every window: full lines only for the first trigger and the first after release,
+            # every other one a tick at the bottom
+            marks = _first_triggers(tr.triggers, t_rel)
+            for tt, kind in marks:
                 if ta <= tt <= tb:
-                    a.axvline(tt, color=c, ls=ls, lw=1.5)
+                    a.axvline(tt, color=c, ls=ls, lw=1.5, label=f"{name}: {kind} {tt:.3f} s")
+            rest = [tt for tt in tr.triggers if ta <= tt <= tb and tt not in {m for m, _ in marks}]
+            if rest:
+                a.plot(
+                    rest,
+                    np.full(len(rest), 0.02),
+                    ls="none",
+                    marker="|",
+                    ms=9,
+                    mew=1.0,
+                    color=c,
+                    transform=a.get_xaxis_transform(),
+                    label=f"{name}: re-armed trigger",
+                )
         a.axhline(result.launch["eq29"].threshold, color="k", lw=0.8, ls=":", label="|c_idle| + t_launch")
         if np.isfinite(rb.fast_threshold):
             a.axhline(rb.fast_threshold, color="tab:blue", lw=0.8, ls=":", label="|c_idle| + fast_t_launch")
         a.set_xlim(ta, tb)
         a.set_ylim(0, min(60.0, np.nanmax(raw[sel]) * 1.05 + 1))
-        _mark_events(a, ev, labels=True)
-        a.set_ylabel("specific force norm (m/s²)")
+        _mark_events(a, ev, labels=n == len(spans) - 1)  # labels once: in the whole log they overlap
+        a.set_ylabel("specific force norm, body (m/s²)")
+        a.set_title(what, fontsize=9)
         a.grid(alpha=0.3)
-    axs[0].set_title(
-        f"{log.name}: launch detection (vertical lines: triggers, red (29) as written, blue dashed robust; "
-        f"c_idle = {result.metrics['c_idle_mps2']} m/s²)",
-        fontsize=9,
+    handles, labels = [], []
+    for a in axs:  # the legend of every span's entries, each once
+        for h, label in zip(*a.get_legend_handles_labels()):
+            if label not in labels:
+                handles.append(h)
+                labels.append(label)
+    fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=7, frameon=False)
+    fig.suptitle(
+        f"{log.name}: launch detection (29), c_idle = {result.metrics['c_idle_mps2']} m/s²", fontsize=10
     )
-    axs[0].legend(loc="upper right", fontsize=7, ncol=3)
     axs[-1].set_xlabel("t (s)")
-    fig.tight_layout()
-    p = out_dir / f"{log.name}_launch.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(save(fig, out_dir / f"{log.name}_launch", fmt))
     return paths
 
 
+def _first_triggers(triggers: list[float], t_release: float | None) -> list[tuple[float, str]]:
+    """The triggers drawn as lines: the first, and with an annotated release the first at or
+    after it when the first was a false trigger before it."""
+    if not triggers:
+        return []
+    out = [(triggers[0], "first trigger")]
+    if t_release is not None and triggers[0] < t_release:
+        after = [tt for tt in triggers if tt >= t_release]
+        if after:
+            out.append((after[0], "first after release"))
+    return out
+
+
 def _mark_events(ax, ev: dict[str, Any], labels: bool = False) -> None:
+    """The annotated events inside the axes' x range (a label outside it widened the figure
+    by a blank margin): release solid in the release colour, the others dash-dotted green."""
+    from .plots import RELEASE_COLOUR
+
+    lo, hi = ax.get_xlim()
     for key, label in EVENT_KEYS:
         v = ev.get(key)
-        if v is None:
+        if v is None or not lo <= v <= hi:
             continue
-        ax.axvline(v, color="tab:green", lw=0.8, ls="-." if key != "t_release_s" else "-")
+        colour = RELEASE_COLOUR if key == "t_release_s" else "tab:green"
+        ax.axvline(
+            v, color=colour, lw=1.0 if key == "t_release_s" else 0.8, ls="-" if key == "t_release_s" else "-."
+        )
         if labels:
             ax.text(
                 v,
-                ax.get_ylim()[1] * 0.97,
+                0.97,
                 label,
+                transform=ax.get_xaxis_transform(),
                 rotation=90,
                 va="top",
                 ha="right",
                 fontsize=7,
-                color="tab:green",
+                color=colour,
+                clip_on=True,
             )
 
 

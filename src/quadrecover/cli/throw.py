@@ -80,6 +80,12 @@ def add_parser(sub):
         "0: none; default 5, i.e. 10 Hz of the 50 Hz camera)",
     )
     p.add_argument(
+        "--format",
+        choices=["png", "pdf", "svg"],
+        default="png",
+        help="file format of the figures (png at 200 dpi; pdf and svg are vector; default png)",
+    )
+    p.add_argument(
         "--faults",
         nargs="*",
         default=(),
@@ -229,12 +235,21 @@ def run(args) -> int:
     console.print(f"outcome: [bold]{result.outcome.value}[/] {result.failure_class}")
 
     stages = stage_entries(result.events)  # every entry: fall-backs show as well
-    plots.fig_height(log, stages, tr, out / "fig6_height.png")
-    plots.fig_attitude(log, stages, tr, out / "fig8_roll_pitch.png")
-    plots.fig_throw_overview(log, stages, tr, out / "overview.png")
-    if vo != "none":
-        plots.fig_velocity(log, stages, tr, out / "fig7_velocity.png")
-        plots.fig_position(log, stages, tr, out / "position.png", result.patches)
+    stamp = plots.Stamp(
+        envelope,
+        index,
+        settings["seed"],
+        result.outcome.value,
+        master_seed=master_seed,
+        failure_class=result.failure_class,
+        vo=vo,
+        source=f"campaign {args.campaign}" if args.campaign is not None else "",
+    )
+    # the judgement's first touch: a bounce within one physics step is not in log.csv's contact
+    touchdowns = [tr + result.metrics.get("t_ground_contact", math.nan)]
+    figures = plots.write_throw_figures(
+        out, log, stages, tr, stamp, args.format, vo != "none", result.patches, touchdowns
+    )
     result.log.to_csv(out / "log.csv", index=False)  # as the stack saw it (its own frame)
     _write_tum(log, out)
     summary = result.summary()
@@ -263,8 +278,7 @@ def run(args) -> int:
 
     write_mcap(out / "log.mcap", result, recording, spec, {"label": label, "outcome": result.outcome.value})
     console.print(
-        f"wrote {out}/: fig6_height.png fig8_roll_pitch.png overview.png"
-        + (" fig7_velocity.png position.png" if vo != "none" else "")
+        f"wrote {out}/: {' '.join(f.name for f in figures)}"
         + " log.csv log.mcap summary.json truth.tum"
         + (" estimate.tum" if (out / "estimate.tum").exists() else "")
     )
