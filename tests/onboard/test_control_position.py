@@ -31,6 +31,8 @@ GAINS = PositionGains(
     d_z_quadratic=0.0,
     i_xy=0.0,
     max_integral_xy=3.0,
+    i_z=0.0,
+    max_integral_z=2.0,
 )
 NAN3 = (math.nan, math.nan, math.nan)
 

@@ -106,3 +106,37 @@ def test_stage1_thrust_paper_and_tilt_shaped():
             stage1_tilt_exponent=1.0,
             stage1_brake_gain=6.0,
         )
+
+
+def test_the_damping_term_is_minus_J_d_pq_times_the_angular_acceleration_about_x_and_y():
+    from quadrecover.onboard.control.rates import body_torque_k
+
+    w_des, w, w_dot = (1.0, -2.0, 0.5), (0.3, 0.2, -0.1), (40.0, -25.0, 100.0)
+    plain = np.array(body_torque_k(w_des, w, J, 20.0, 5.0, (0.0, 0.0, 0.0), 0.0))
+    damped = np.array(body_torque_k(w_des, w, J, 20.0, 5.0, w_dot, 1.5))
+    np.testing.assert_allclose(damped - plain, [-J[0] * 1.5 * 40.0, -J[1] * 1.5 * -25.0, 0.0], atol=1e-15)
+
+
+def _rate_step_overshoot(p_pq, d_pq, motor_tau, dt=0.0005, t_end=0.5):
+    """Roll-rate step response of (21) with the damping term through first-order motors."""
+    from quadrecover.onboard.control.rates import body_torque_k
+
+    w = w_prev = tau_act = 0.0
+    peak = 0.0
+    for _ in range(int(t_end / dt)):
+        w_dot = (w - w_prev) / dt
+        tau = body_torque_k((1.0, 0.0, 0.0), (w, 0.0, 0.0), J, p_pq, 5.0, (w_dot, 0.0, 0.0), d_pq)[0]
+        tau_act += dt / motor_tau * (tau - tau_act)
+        w_prev, w = w, w + dt * tau_act / J[0]
+        peak = max(peak, w)
+    return peak - 1.0, w
+
+
+def test_the_damping_term_keeps_a_rate_step_damped_on_motors_twice_as_slow_as_believed():
+    # T s^2 + (1 + d_pq) s + p_pq: at 60 ms, 30/s alone overshoots by about 30 %; d_pq = 1 with
+    # p_pq = 45 (control.yaml) has damping 0.61, about 9 %, and settles as well
+    slow_paper, end_paper = _rate_step_overshoot(30.0, 0.0, 0.06)
+    slow_damped, end_damped = _rate_step_overshoot(45.0, 1.0, 0.06)
+    assert slow_paper > 0.25
+    assert slow_damped < 0.12
+    assert end_damped == pytest.approx(1.0, abs=0.01) and end_paper == pytest.approx(1.0, abs=0.02)

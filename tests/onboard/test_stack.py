@@ -413,6 +413,41 @@ def test_stages_4_5_integrate_a_steady_velocity_error_and_reset_below_stage_4():
     assert paper.kernel[tk.STACK.S + tk.S_I_XY] == 0.0
 
 
+def test_stages_3_5_integrate_a_steady_height_error_stop_while_saturated_and_reset_below_stage_3():
+    """control.position.i_z: di/dt = i_z × (the vertical PD part of (8)), clipped to
+    max_integral_z; frozen while the collective is at c_max; zero below stage 3."""
+    from quadrecover.onboard import tick as tk
+    from quadrecover.onboard.control.law import PHASE_NONE, Attitude, Refs
+
+    st = new_stack()
+    pos = st.config.control.position
+    att = Attitude((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1.0, 0.0)
+    nan, zero = math.nan, (0.0, 0.0, 0.0)
+    below = Refs(True, (nan, nan, 1.0), (nan, nan, 0.98), zero, zero, zero)  # 2 cm low, at rest
+    dt = 0.002
+    for i in range(251):  # 0.5 s
+        tk.tick_control(st.kernel, 10.0 + i * dt, 3, PHASE_NONE, att, below, tk.NO_FLIP)
+    iz = st.kernel[tk.STACK.S + tk.S_I_Z]
+    assert iz == pytest.approx(pos.i_z * pos.p_z * 0.02 * 0.5, rel=0.05)  # integrates the P part upwards
+    assert st.telemetry()["a_des_z"] == pytest.approx(9.81 + pos.p_z * 0.02 + iz, rel=1e-3)
+    for i in range(5000):  # 10 s more: clipped
+        tk.tick_control(st.kernel, 11.0 + i * dt, 3, PHASE_NONE, att, below, tk.NO_FLIP)
+    assert st.kernel[tk.STACK.S + tk.S_I_Z] == pytest.approx(pos.max_integral_z)
+    # a height error so large that the collective hits c_max: the integral does not grow
+    low = new_stack(**{"control.position.max_position_error_z": 10.0})
+    far = Refs(True, (nan, nan, 5.0), (nan, nan, 0.5), zero, zero, zero)
+    for i in range(100):
+        tk.tick_control(low.kernel, 10.0 + i * dt, 3, PHASE_NONE, att, far, tk.NO_FLIP)
+    assert low.telemetry()["c_des"] == pytest.approx(low.config.control.thrust.c_max)
+    assert low.kernel[tk.STACK.S + tk.S_I_Z] == 0.0
+    tk.tick_control(st.kernel, 30.0, 2, PHASE_NONE, att, below, tk.NO_FLIP)
+    assert st.kernel[tk.STACK.S + tk.S_I_Z] == 0.0  # fell back to braking: forgotten
+    paper = new_stack(**{"control.position.i_z": 0.0})
+    for i in range(100):
+        tk.tick_control(paper.kernel, 10.0 + i * dt, 3, PHASE_NONE, att, below, tk.NO_FLIP)
+    assert paper.kernel[tk.STACK.S + tk.S_I_Z] == 0.0
+
+
 def test_rates_thrust_output_is_the_laws_rates_and_collective_on_the_stacks_thrust_range():
     from quadrecover.messages import RatesThrustCommand
 
@@ -435,3 +470,28 @@ def test_rates_thrust_output_is_the_laws_rates_and_collective_on_the_stacks_thru
     assert min(c.thrust for c in f.cmds if c.t > st.t_launch) >= st.config.stack.rates_thrust_min
     with pytest.raises(ConfigError, match="output must be one of"):
         new_stack(**{"stack.output": "thrusts"})
+
+
+def test_the_rate_loops_angular_acceleration_is_the_low_passed_change_of_the_rates_and_resets_after_a_gap():
+    from quadrecover.onboard import tick as tk
+    from quadrecover.onboard.control.law import PHASE_NONE, Attitude
+
+    st = new_stack()
+    refs = _stage4_refs(0.0)
+    dt = 0.002
+    for i in range(200):  # 0.4 s of a roll rate growing at 10 rad/s^2, 40 filter time constants
+        w = 10.0 * i * dt
+        tk.tick_control(
+            st.kernel,
+            10.0 + i * dt,
+            3,
+            PHASE_NONE,
+            Attitude((1.0, 0.0, 0.0, 0.0), (w, 0.0, 0.0), 1.0, 0.0),
+            refs,
+            tk.NO_FLIP,
+        )
+    w_dot = st.kernel[tk.STACK.S + tk.S_W_DOT : tk.STACK.S + tk.S_W_DOT + 3]
+    np.testing.assert_allclose(w_dot, [10.0, 0.0, 0.0], atol=1e-6)
+    att = Attitude((1.0, 0.0, 0.0, 0.0), (5.0, 0.0, 0.0), 1.0, 0.0)
+    tk.tick_control(st.kernel, 11.0, 3, PHASE_NONE, att, refs, tk.NO_FLIP)  # 0.6 s later: a gap
+    assert st.kernel[tk.STACK.S + tk.S_W_DOT] == 0.0

@@ -332,10 +332,10 @@ class OnboardStack:
         ks[tk.KS_VZ_STAND_IN] = float(self._vz_stand_in)
         ks[tk.KS_MIN_REF_HEIGHT] = st.min_reference_height
         ks[tk.KS_IDLE] = vehicle.thrust_min
-        ks[tk.KS_I_XY], ks[tk.KS_I_MAX] = (
-            config.control.position.i_xy,
-            config.control.position.max_integral_xy,
-        )
+        pos = config.control.position
+        ks[tk.KS_I_XY], ks[tk.KS_I_MAX] = pos.i_xy, pos.max_integral_xy
+        ks[tk.KS_I_Z], ks[tk.KS_I_Z_MAX] = pos.i_z, pos.max_integral_z
+        ks[tk.KS_W_DOT_TAU] = config.control.rates.d_filter
         ks[tk.KS_GYRO_MAX] = st.imu_gyro_full_scale * st.imu_full_scale_margin
         ks[tk.KS_ACC_MAX] = st.imu_acc_full_scale * st.imu_full_scale_margin
         ks[tk.KS_JUMP] = st.imu_jump_max

@@ -31,7 +31,7 @@ from numba import njit
 from ..statevec import slot_view, slots
 from ..vehicle import G
 from .control._quat import heading
-from .control.law import K_SIZE, LAW, PHASE_NONE, Attitude, Refs, control_law
+from .control.law import K_C_MAX, K_SIZE, LAW, PHASE_NONE, PHASE_ROTATE, Attitude, Refs, control_law
 from .estimation import attitude as att
 from .estimation import height as hgt
 from .estimation import rotor_health as rh
@@ -56,6 +56,9 @@ from .recovery.supervisor import SP_SIZE, SUP_SIZE, SUP_STAGE, TR_ROWS, TR_SIZE,
     S_N_BAD_RANGE,  # range readings the height filter rejected
     S_N_BAD_IMU,  # IMU samples dropped (non-finite, beyond full scale, or off the timeline)
     S_I_XY,  # 2: m/s², the horizontal integral of stages 4–5 (_integrate)
+    S_I_Z,  # m/s², the vertical integral of stages 3–5 (_integrate)
+    S_W_PREV,  # 3: rad/s, the body rates of the last tick (_omega_dot)
+    S_W_DOT,  # 3: rad/s², their low-passed rate of change (_omega_dot)
     S_T_CTRL,  # s, the last tick the law ran (NaN before)
     S_T_OFFSET,  # s, added to every IMU stamp since the last confirmed clock jump (_gate)
     S_T_HELD,  # s, raw stamp of the sample held off the timeline (NaN = none)
@@ -80,6 +83,9 @@ from .recovery.supervisor import SP_SIZE, SUP_SIZE, SUP_STAGE, TR_ROWS, TR_SIZE,
     n_bad_range=1,
     n_bad_imu=1,
     i_xy=2,
+    i_z=1,
+    w_prev=3,
+    w_dot=3,
     t_ctrl=1,
     t_offset=1,
     t_held=1,
@@ -99,6 +105,9 @@ IMU_GATE_KINDS = ("non-finite", "beyond full scale", "time-stamp glitch", "clock
     KS_IDLE,
     KS_I_XY,
     KS_I_MAX,
+    KS_I_Z,  # 1/s, gain of the vertical integral (0: none)
+    KS_I_Z_MAX,  # m/s², its clip
+    KS_W_DOT_TAU,  # s, time constant of the angular acceleration's low-pass (control.rates.d_filter)
     KS_GYRO_MAX,  # rad/s, a gyro axis beyond this is rejected (full scale × margin)
     KS_ACC_MAX,  # m/s², the same for the accelerometer
     KS_JUMP,  # s, a step longer than this (or not forward) is held until the next sample
@@ -113,6 +122,9 @@ IMU_GATE_KINDS = ("non-finite", "beyond full scale", "time-stamp glitch", "clock
     idle=1,
     i_xy=1,
     i_max=1,
+    i_z=1,
+    i_z_max=1,
+    w_dot_tau=1,
     gyro_max=1,
     acc_max=1,
     jump=1,
@@ -210,6 +222,8 @@ def new_stack_state() -> np.ndarray:
     s[S_N_BAD_RANGE] = 0.0
     s[S_N_BAD_IMU] = 0.0
     s[S_I_XY], s[S_I_XY + 1] = 0.0, 0.0
+    s[S_I_Z] = 0.0
+    s[S_W_DOT : S_W_DOT + 3] = 0.0
     s[S_T_OFFSET] = 0.0
     s[S_DT_LAST] = 0.0
     s[S_N_GATE : S_N_GATE + 5] = 0.0
@@ -514,45 +528,80 @@ def _control(sk, t, stage, phase, att, refs, omega_flip):
     Returns TICK_IDLE, TICK_THRUSTS or TICK_NONFINITE (as ``stack_tick``)."""
     S = sk.S
     S[S_Q], S[S_Q + 1], S[S_Q + 2], S[S_Q + 3] = att.q
+    omega_dot = _omega_dot(sk, t, att.omega)
+    if phase == PHASE_ROTATE:  # a flip's open-loop rates are not damped
+        omega_dot = (0.0, 0.0, 0.0)
     if stage == 0:
         code = TICK_IDLE
     else:
         if refs.use_pd:
             S[S_Z], S[S_Z_DOT] = refs.r_hat[2], refs.v_hat[2]
-        integrating = stage >= 4 and refs.use_pd and sk.ks[KS_I_XY] > 0.0
-        if integrating:  # the integral enters (8) as feed-forward acceleration
-            a = refs.a_ref
-            ix, iy = S[S_I_XY], S[S_I_XY + 1]
-            refs = Refs(True, refs.r_ref, refs.r_hat, refs.v_ref, refs.v_hat, (a[0] + ix, a[1] + iy, a[2]))
-        else:
+        in_xy = stage >= 4 and refs.use_pd and sk.ks[KS_I_XY] > 0.0
+        in_z = stage >= 3 and refs.use_pd and sk.ks[KS_I_Z] > 0.0
+        if not in_xy:
             S[S_I_XY], S[S_I_XY + 1] = 0.0, 0.0
+        if not in_z:
+            S[S_I_Z] = 0.0
+        if in_xy or in_z:  # the integrals enter (8) as feed-forward acceleration
+            a = refs.a_ref
+            ix, iy, iz = S[S_I_XY], S[S_I_XY + 1], S[S_I_Z]
+            refs = Refs(
+                True, refs.r_ref, refs.r_hat, refs.v_ref, refs.v_hat, (a[0] + ix, a[1] + iy, a[2] + iz)
+            )
         eta = sk.thr[tg.T_ETA]
-        out = control_law(sk.k, stage, phase, att, S[S_VZ_DR], refs, S[S_PSI_REF], omega_flip, eta)
+        out = control_law(sk.k, stage, phase, att, S[S_VZ_DR], refs, S[S_PSI_REF], omega_flip, eta, omega_dot)
         code = store_law(S, out)
-        if integrating and code == TICK_THRUSTS:
-            _integrate(sk, t, out.a_des)
+        if (in_xy or in_z) and code == TICK_THRUSTS:
+            _integrate(sk, t, out, in_xy, in_z)
     S[S_T_CTRL] = t
     _command(sk, t, code)
     return code
 
 
 @njit(cache=True, inline="always")
-def _integrate(sk, t, a_des):
-    """Stages 4–5: di/dt = i_xy (a_des − i), horizontally (a_des − i is the PD part of (8),
-    as the tilt limit left it), with |i| ≤ i_max (control.yaml position.i_xy): in steady
-    state the PD part is zero, whatever steady force acts."""
+def _omega_dot(sk, t, omega):
+    """rad/s², the body rates' rate of change since the last tick, low-passed with time
+    constant w_dot_tau (the rate loop's damping term, control/rates.py); 0 after a gap."""
+    S = sk.S
+    dt = t - S[S_T_CTRL]
+    o = S_W_DOT
+    if dt > 0.0 and dt < 0.1:
+        a = dt / (sk.ks[KS_W_DOT_TAU] + dt)
+        for i in range(3):
+            S[o + i] += a * ((omega[i] - S[S_W_PREV + i]) / dt - S[o + i])
+    else:  # the first tick of a run, or a gap
+        S[o], S[o + 1], S[o + 2] = 0.0, 0.0, 0.0
+    S[S_W_PREV], S[S_W_PREV + 1], S[S_W_PREV + 2] = omega[0], omega[1], omega[2]
+    return (S[o], S[o + 1], S[o + 2])
+
+
+@njit(cache=True, inline="always")
+def _integrate(sk, t, out, in_xy, in_z):
+    """di/dt = k (a_des − i) on the PD part of (8), a_des − i (− g vertically), as the limits
+    left it: horizontally in stages 4–5 (k = i_xy, |i| ≤ i_max), vertically in stages 3–5
+    (k = i_z, |i_z| ≤ i_z_max; control.yaml position). In steady state the PD part is zero,
+    whatever steady force acts (wind, a centre-of-mass offset, a thrust per command the
+    adaptation has not matched). The vertical one stops while the collective saturates
+    or reaches c_max (anti-windup: the law did not get what it asked)."""
     S, ks = sk.S, sk.ks
     dt = t - S[S_T_CTRL]
     if not (dt > 0.0 and dt < 0.1):  # the first tick of a run, or a gap: no step
         return
-    ix, iy = S[S_I_XY], S[S_I_XY + 1]
-    k = ks[KS_I_XY] * dt
-    ix += k * (a_des[0] - ix)
-    iy += k * (a_des[1] - iy)
-    n, m = math.sqrt(ix * ix + iy * iy), ks[KS_I_MAX]
-    if n > m:
-        ix, iy = ix * m / n, iy * m / n
-    S[S_I_XY], S[S_I_XY + 1] = ix, iy
+    a_des = out.a_des
+    if in_xy:
+        ix, iy = S[S_I_XY], S[S_I_XY + 1]
+        k = ks[KS_I_XY] * dt
+        ix += k * (a_des[0] - ix)
+        iy += k * (a_des[1] - iy)
+        n, m = math.sqrt(ix * ix + iy * iy), ks[KS_I_MAX]
+        if n > m:
+            ix, iy = ix * m / n, iy * m / n
+        S[S_I_XY], S[S_I_XY + 1] = ix, iy
+    if in_z and out.c_applied >= out.c_des * (1.0 - 1e-6) and out.c_des < sk.k[K_C_MAX]:
+        iz = S[S_I_Z]
+        iz += ks[KS_I_Z] * dt * (a_des[2] - G - iz)
+        m = ks[KS_I_Z_MAX]
+        S[S_I_Z] = min(max(iz, -m), m)
 
 
 @njit(cache=True, inline="always")

@@ -32,6 +32,16 @@ control:
     # m/s^2, the integral's clip: 3 m/s^2 (17 deg of tilt) is the drag of about 10 m/s of
     # wind on this vehicle. Assumption.
     max_integral_xy: 3.0
+    # 1/s, stages 3-5 (beyond the paper): the same integral vertically, di/dt = i_z (a_des,z -
+    # g - i), stopped while the collective saturates. The thrust adaptation learns eta from the
+    # accelerometer, whose bias and scale (up to 0.2 m/s^2 and 2 % in the realistic spread) and
+    # the rotor drag leave eta a few per cent off; the PD hold then settles g d_eta / p_z off,
+    # 0.03-0.07 m on seed 10's spread (throw 43: 0.065 m). With p_z 15, d_z 6 the loop is
+    # s^3 + d_z s^2 + (p_z + i_z d_z) s + i_z p_z: i_z 2 decays an offset at about 1.3/s.
+    # Reset below stage 3 (stage 2 brakes saturated). 0 = the paper's (8). Tuned on seeds 0-2.
+    i_z: 2.0
+    # m/s^2, its clip: 2 m/s^2 is 20 % of the hover thrust, the mass spread. Assumption.
+    max_integral_z: 2.0
   acceleration:            # bounds on a_des before (9)-(10)
     # m/s^2, smallest vertical a_des: braking a climb never asks for a downward thrust axis.
     # Assumption: 0.2 g.
@@ -49,11 +59,24 @@ control:
     omega_xy_max: 25.0
     omega_z_max: 3.0       # rad/s, |r_des| limit. Assumption: yaw authority is weak (kappa).
   rates:                   # (21) tau = J P_att (omega_des - omega) + omega x J omega
-    # 1/s, p_pq. Tuned: with the 30 ms motor lag of vehicle.yaml, 30/s gives a rate-loop
-    # damping of about 0.53 (s^2 tau_m + s + p_pq = 0); 20/s was too slow to close the tilt of
-    # a spinning vehicle, 35/s with p_rp = 12 overshot.
-    p_pq: 30.0
+    # 1/s, p_pq. Tuned: with the 30 ms motor lag of vehicle.yaml, 30/s gave a rate-loop
+    # damping of about 0.53 (s^2 tau_m + s + p_pq = 0) without d_pq; 20/s was too slow to close
+    # the tilt of a spinning vehicle, 35/s with p_rp = 12 overshot. With d_pq = 1 (below) the
+    # loop is tau_m s^2 + 2 s + p_pq: 45/s gives damping 0.86 at 30 ms and 0.61 at 60 ms.
+    p_pq: 45.0
     p_r: 5.0               # 1/s, p_r. Assumption: yaw-rate damping only; yaw torque is small.
+    # 1, beyond the paper: roll/pitch damping - J d_pq w_dot on the measured angular
+    # acceleration (control/rates.py). The rate loop with motors of time constant T is
+    # T s^2 + (1 + d_pq) s + p_pq; the attitude loop's damping falls from 0.39 at the believed
+    # 30 ms to 0.15 at 60 ms, the slow end of the realistic spread, where seeds 0-2 lose most
+    # of their throws (limit cycles of +-0.8 rad in stage 3). 0 = the paper's (21). Tuned on
+    # seeds 0-2 (outdoor, --vo none, --vehicle-spread realistic, 100 throws each) with p_pq:
+    # d_pq 0 / p_pq 30: 86 / 88 / 88; d_pq 1 / p_pq 45: 92 / 92 / 91, no throw lost; d_pq 1 /
+    # p_pq 60: 91 (seed 0); d_pq 2 / p_pq 60: 91; p_rp 7 without it: 90.
+    d_pq: 1.0
+    # s, the angular acceleration's low-pass (a D-term filter, as PX4's). Assumption: 10 ms,
+    # short beside the 30-60 ms motors.
+    d_filter: 0.01
   thrust:
     # m/s^2, upper limit of c_des in stages 3-5. Vehicle: 4 x 2.35 N / 0.43 kg = 21.9;
     # assumption: 20 leaves rotor headroom for attitude torque in normal flight.

@@ -14,6 +14,9 @@ paper:
   launch.fast_window: 0.0                  # (29) alone, its 50 ms window
   control.position.d_z_quadratic: 0.0      # (8) without the stage-2 braking term
   control.position.i_xy: 0.0               # (8) without the stage 4-5 integral
+  control.position.i_z: 0.0                # (8) without the stage 3-5 height integral
+  control.rates.d_pq: 0.0                  # (21) without the damping on the angular acceleration
+  control.rates.p_pq: 30.0                 # and its gain as tuned without it
   control.thrust.stage1_thrust: paper      # c = g in stage 1 (Sec. III-B 1)
   control.thrust.c_max_recovery: 20.0      # the same collective limit in every stage (c_max)
   control.thrust_adaptation.enabled: false # the collective from the believed mass

@@ -68,6 +68,7 @@ LAW = slots("law output", f=4, c_applied=1, rp_scale=1, yaw_scale=1, a_des=3, c_
     K_J,  # 3, kg m²
     K_P_PQ,  # (21)
     K_P_R,
+    K_D_PQ,  # beyond (21): damping on ω̇ (rates.py)
     K_MIX,  # mass, inv_4a, inv_4k, f_min, f_max, pairwise (1.0 = on)
     K_SIZE,
 ) = slots(
@@ -90,6 +91,7 @@ LAW = slots("law output", f=4, c_applied=1, rp_scale=1, yaw_scale=1, a_des=3, c_
     j=3,
     p_pq=1,
     p_r=1,
+    d_pq=1,
     mix=6,
 )
 
@@ -136,13 +138,13 @@ def law_params(
     k[K_ATT : K_ATT + 4] = (att.p_rp, att.p_yaw, att.omega_xy_max, att.omega_z_max)
     k[K_LEAD] = spin_lead_time
     k[K_J : K_J + 3] = inertia
-    k[K_P_PQ], k[K_P_R] = ctl.rates.p_pq, ctl.rates.p_r
+    k[K_P_PQ], k[K_P_R], k[K_D_PQ] = ctl.rates.p_pq, ctl.rates.p_r, ctl.rates.d_pq
     k[K_MIX : K_MIX + 6] = (mixer.mass, mixer.inv_4a, mixer.inv_4k, mixer.f_min, mixer.f_max, mixer.pairwise)
     return k
 
 
 @njit(cache=True)
-def control_law(k, stage, phase, att, vz_dr, refs, psi_ref, omega_flip, thrust_gain):
+def control_law(k, stage, phase, att, vz_dr, refs, psi_ref, omega_flip, thrust_gain, omega_dot):
     """Rotor thrusts of one tick in stages 1–5.
 
     ``att``: the attitude in use (``Attitude``); ``vz_dr``: m/s, dead-reckoned vertical velocity (stage-1
@@ -217,7 +219,8 @@ def control_law(k, stage, phase, att, vz_dr, refs, psi_ref, omega_flip, thrust_g
         )
         if k[K_LEAD] != 0.0:
             omega_des = spin_lead(omega_des, omega[2], k[K_LEAD])
-    tau = body_torque_k(omega_des, omega, (k[K_J], k[K_J + 1], k[K_J + 2]), k[K_P_PQ], k[K_P_R])
+    j = (k[K_J], k[K_J + 1], k[K_J + 2])
+    tau = body_torque_k(omega_des, omega, j, k[K_P_PQ], k[K_P_R], omega_dot, k[K_D_PQ])
     x = K_MIX
     f1, f2, f3, f4, c_app, rp_scale, yaw_scale = allocate_k(
         c_des, tau, k[x], k[x + 1], k[x + 2], k[x + 3], k[x + 4], k[x + 5] != 0.0

@@ -47,9 +47,21 @@ class PositionGains:
     d_z_quadratic: float  # 1/m, k_q of the stage-2 braking term k_q e|e| (module doc; 0 = paper)
     i_xy: float  # 1/s, gain of the horizontal integral in stages 4–5 (tick.py _integrate; 0 = paper)
     max_integral_xy: float  # m/s², the integral's horizontal size is clipped to this (anti-windup)
+    i_z: float  # 1/s, gain of the vertical integral in stages 3–5 (tick.py _integrate; 0 = paper)
+    max_integral_z: float  # m/s², its clip (anti-windup)
 
     def __post_init__(self) -> None:
-        for name in ("p_xy", "p_z", "d_xy", "d_z", "d_z_quadratic", "i_xy", "max_integral_xy"):
+        for name in (
+            "p_xy",
+            "p_z",
+            "d_xy",
+            "d_z",
+            "d_z_quadratic",
+            "i_xy",
+            "max_integral_xy",
+            "i_z",
+            "max_integral_z",
+        ):
             check_nonnegative(name, getattr(self, name))
         for name in (
             "max_position_error_xy",

@@ -2,6 +2,11 @@
 
 τ_des = J P_att (ω_des − ω̂) + ω̂ × J ω̂, with P_att = diag(p_pq, p_pq, p_r) and
 J = diag(J_xx, J_yy, J_zz). Symbols: p_pq → ``RateGains.p_pq``, p_r → ``p_r`` (1/s).
+
+Beyond the paper, a roll/pitch damping term − J d_pq ω̇ (``RateGains.d_pq``; 0 = the paper's
+(21)) on the measured angular acceleration, low-passed (tick.py). With motors of time constant
+T the rate loop is T s² + (1 + d_pq) s + p_pq: the term divides the lag the loop sees by
+1 + d_pq, so a vehicle with slower motors than believed keeps its damping.
 The result feeds (6)–(7) through ``allocation.allocate_thrusts``. Compiled (numba) so that
 the stack's compiled control law (``law.py``) runs the same code.
 """
@@ -22,10 +27,14 @@ class RateGains:
 
     p_pq: float  # 1/s, roll and pitch rate gain in P_att (21)
     p_r: float  # 1/s, yaw rate gain in P_att (21)
+    d_pq: float = 0.0  # 1, roll/pitch damping on the angular acceleration (module doc; 0 = paper)
+    d_filter: float = 0.01  # s, time constant of the angular acceleration's low-pass
 
     def __post_init__(self) -> None:
         check_nonnegative("p_pq", self.p_pq)
         check_nonnegative("p_r", self.p_r)
+        check_nonnegative("d_pq", self.d_pq)
+        check_nonnegative("d_filter", self.d_filter)
 
 
 def body_torque(omega_des_B, omega_B, J, gains: RateGains) -> tuple[float, float, float]:
@@ -33,12 +42,12 @@ def body_torque(omega_des_B, omega_B, J, gains: RateGains) -> tuple[float, float
 
     omega_des_B, omega_B: rad/s, length 3. J: the diagonal (J_xx, J_yy, J_zz) in kg m²
     (``VehicleParams.inertia``). The second term cancels the gyroscopic torque of (4)."""
-    return body_torque_k(omega_des_B, omega_B, J, gains.p_pq, gains.p_r)
+    return body_torque_k(omega_des_B, omega_B, J, gains.p_pq, gains.p_r, (0.0, 0.0, 0.0), 0.0)
 
 
 @njit(cache=True)
-def body_torque_k(omega_des_B, omega_B, J, p_pq, p_r):
-    """``body_torque`` with the gains as floats."""
+def body_torque_k(omega_des_B, omega_B, J, p_pq, p_r, omega_dot_B, d_pq):
+    """``body_torque`` with the gains as floats, plus − J d_pq ω̇ about x and y (module doc)."""
     jx, jy, jz = J
     p, q, r = omega_B
     # ω̂ × J ω̂ for diagonal J
@@ -46,8 +55,8 @@ def body_torque_k(omega_des_B, omega_B, J, p_pq, p_r):
     gy = r * jx * p - p * jz * r
     gz = p * jy * q - q * jx * p
     return (
-        jx * p_pq * (omega_des_B[0] - p) + gx,
-        jy * p_pq * (omega_des_B[1] - q) + gy,
+        jx * (p_pq * (omega_des_B[0] - p) - d_pq * omega_dot_B[0]) + gx,  # (21)
+        jy * (p_pq * (omega_des_B[1] - q) - d_pq * omega_dot_B[1]) + gy,
         jz * p_r * (omega_des_B[2] - r) + gz,
     )
 
