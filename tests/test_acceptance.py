@@ -289,10 +289,10 @@ def test_a_real_log_with_a_large_gyro_bias_keeps_its_tilt_accuracy_after_release
 
 def test_a_realistic_spread_of_vehicles_without_vision(tmp_path):
     """Issue 16, held at the measured level: outdoor seed 10 (not tuned on), 100 throws,
-    ``--vehicle-spread realistic``, ``--vo none``. Measured 80 with the steady rest gate and the
-    stage-2 thrust adaptation (69 before them); the issue's target is 95 and is not met. The
-    20 losses: launch never detected 5, detected 0.15-0.26 s late 3, the height held 0.10-0.15 m
-    off 6, ground contacts after a timely launch 6 (README, "A vehicle the stack does not know
-    exactly")."""
+    ``--vehicle-spread realistic``, ``--vo none``. Measured 91 with the rate loop's damping
+    term and the vertical integral (80 before them, 69 before the steady rest gate and the
+    stage-2 thrust adaptation); the issue's target is 95 and is not met. The 9 losses: launch
+    never detected 5, ground contacts in stages 1-2 4 (README, "A vehicle the stack does not
+    know exactly")."""
     df = _seed10_without_vision(tmp_path / "c", vehicle_spread="realistic")
-    assert df.success.sum() >= 78, _failures(df)
+    assert df.success.sum() >= 89, _failures(df)
