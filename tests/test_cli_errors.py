@@ -16,10 +16,16 @@ def one_line_error(capsys, argv, match):
 @pytest.mark.parametrize(
     "argv, match",
     [
-        (["throw", "--seed", "-1"], "--seed: must be >= 0"),
-        (["throw", "--master-seed", "-1"], "--master-seed: must be in [0, 2^63)"),
+        (["throw", "--seed", "-1"], "--seed: must be in [0, 2^63)"),
+        (["throw", "--index", "-1"], "--index: must be >= 0"),
+        (["throw", "--master-seed", "3"], "--master-seed was renamed: the master seed is --seed S"),
+        (["best-flight", "--master-seed", "3"], "--master-seed was renamed: the master seed is --seed S"),
         (["campaign", "--throws", "1", "--seed", str(2**70)], "--seed: must be in [0, 2^63)"),
+        (["campaign", "--throws", "0"], "--throws: must be >= 1, got 0"),
+        (["campaign", "--throws", "2", "--workers", "0"], "--workers: must be >= 1, got 0"),
+        (["sweep", "--param", "vehicle.mass", "--factors", "1", "--throws", "0"], "--throws: must be >= 1"),
         (["best-flight", "--index", "-1"], "--index: must be >= 0"),
+        (["config"], "the following arguments are required: --list"),
     ],
 )
 def test_bad_numbers_are_refused_by_the_parser(capsys, argv, match):

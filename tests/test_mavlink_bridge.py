@@ -34,7 +34,7 @@ def test_a_throw_over_mavlink_recovers_as_in_process_and_the_wire_carries_what_i
     from quadrecover.world.scenario import throw_for_index
 
     out = tmp_path / "mv"
-    argv = ["throw", "--link", "mavlink", "--vo", "none", "--envelope", "outdoor", "--seed", "3"]
+    argv = ["throw", "--link", "mavlink", "--vo", "none", "--envelope", "outdoor", "--index", "3"]
     assert main([*argv, "--duration", "3", "--out", str(out)]) == 0
     import json
 

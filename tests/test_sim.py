@@ -133,7 +133,7 @@ def test_compiled_flight_loop_flies_as_the_python_loop(monkeypatch, index, overr
     """Without vision run_throw hands free flight to the compiled loop (simloop.fly_free);
     the Python loop must give the same throw bit for bit: outcome, metrics (peaks, heights,
     errors, hold), events. The second case touches the ground (the crash path), the third
-    has a long link latency (the vehicle then crashes too)."""
+    has a long link latency (the vehicle then does not hold its height either)."""
     from dataclasses import replace
 
     from quadrecover import sim
@@ -149,7 +149,8 @@ def test_compiled_flight_loop_flies_as_the_python_loop(monkeypatch, index, overr
     monkeypatch.setattr(sim, "_flies_compiled", lambda *a: False)
     slow = sim.run_throw(scenario, seed=index, duration=3.0, config_overrides=overrides, criteria=criteria)
     assert fast.summary() == slow.summary()
-    assert (fast.outcome is Outcome.CRASHED) == (index == 5 or latency is not None)
+    assert (fast.outcome is Outcome.CRASHED) == (index == 5)
+    assert (fast.outcome is Outcome.RECOVERED) == (index == 2 and latency is None)
 
 
 def test_a_gusty_world_on_a_slope_flies_compiled_as_the_python_loop(monkeypatch):

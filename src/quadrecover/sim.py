@@ -361,7 +361,8 @@ def run_throw(
     ``stack``: an object with the stack's interface flown instead of one built here (a
     ``bridge.vehicle.RemoteStack``: the stack in another process, over MAVLink).
     ``recording`` (a ``Recording``) collects the raw sensor samples as the stack received them,
-    for log.mcap and the EuRoC export; a read-only tap that changes nothing in the flight.
+    for log.mcap and the EuRoC export; a read-only tap that changes nothing in the flight (with
+    ``record``, the log's rows then carry the raw samples too: ``_raw_columns``).
 
     Truth apart from belief: the world is built from ``world`` (``world.spec.WorldSpec``: its
     own vehicle, sensors, ground, wind and link latency; the nominal one if None, with the
@@ -405,6 +406,9 @@ def run_throw(
     may_compile = may_compile and final_stage == 3 and autopilot is None  # a recording taps the Python loop
 
     rows: list[dict[str, float]] = []
+    # with a recording, the log's rows carry the raw samples too: the IMU sample of the row and
+    # the newest range sample, as the stack received them (None: none received yet)
+    last_range: RangeSample | None = None
     error = ""
     nan_seen = False
     frames_saved = 0
@@ -480,13 +484,17 @@ def run_throw(
                     )
                     monitor.update(t, stage, tel.get("z_ref", math.nan), truth, height)
                     if record:
-                        rows.append(_log_row(t, truth, tel, world))
+                        row = _log_row(t, truth, tel, world)
+                        if recording is not None:
+                            row.update(_raw_columns(to_stack, last_range, imu))
+                        rows.append(row)
                 elif isinstance(msg, RangeSample):
                     to_stack = msg if sensor_faults is None else sensor_faults.range(msg)
                     if to_stack is not None:
                         stack.update_range(to_stack)
                         if recording is not None:
                             recording.add_range(to_stack)
+                            last_range = to_stack
                 elif isinstance(msg, ImageFrame):
                     stack.update_image(msg)
                     if recording is not None:
@@ -546,7 +554,10 @@ def run_throw(
     outcome, failure = _classify(monitor, t_end, t_stage, t_touch, nan_seen, error)
     if rotor_stopped and outcome is not Outcome.RECOVERED:
         failure = "motor_failure"  # a fault the stack is not built for, not a failure of recovery
-    log = pd.DataFrame(rows) if record else None
+    log = None
+    if record:
+        log = pd.DataFrame(rows)
+        log = log.astype({c: dtype for c, dtype in LOG_INTEGERS.items() if c in log})
     patches = (
         [[(float(x), float(y)) for x, y in poly] for poly in camera.patches] if camera is not None else []
     )
@@ -644,11 +655,18 @@ class Recording:
         self.n_frames += 1
 
 
+# the log's integer codes (every other column is float64): their dtype in log.parquet
+LOG_INTEGERS = {"phase": "int8", "contact": "int8", "est_stage": "int8"}
+_PHASES = {"held": 0, "push": 1, "free": 2}
+_NAN = float("nan")
+
+
 def _log_row(t: float, truth, tel: dict[str, float], world) -> dict[str, float]:
+    """One row of ``ThrowResult.log`` (docs/OUTPUTS.md, its column dictionary)."""
     roll, pitch, yaw = roll_pitch_yaw(truth.q_WB)
     row = {
         "t": t,
-        "phase": {"held": 0.0, "push": 1.0, "free": 2.0}.get(world.phase, -1.0),
+        "phase": _PHASES.get(world.phase, -1),
         "x": truth.p_W[0],
         "y": truth.p_W[1],
         "z": truth.p_W[2],
@@ -669,8 +687,39 @@ def _log_row(t: float, truth, tel: dict[str, float], world) -> dict[str, float]:
         "f2": truth.thrusts[1],
         "f3": truth.thrusts[2],
         "f4": truth.thrusts[3],
-        "contact": float(world.ground_contact),
+        "contact": int(bool(world.ground_contact)),
     }
     for k, v in tel.items():
         row[f"est_{k}"] = float(v)
+    stage = row.get("est_stage")
+    if stage is not None:
+        row["est_stage"] = int(stage) if stage == stage else -1  # -1: not reported
     return row
+
+
+def _raw_columns(imu_msg: ImuSample | None, rng: RangeSample | None, imu) -> dict[str, float]:
+    """The raw sensor columns of a log row: the IMU sample the stack received (NaN: dropped by
+    a fault), the newest range sample received (``range_t`` its stamp; NaN before the first),
+    and the IMU's true biases at this sample (the world's, never seen by the stack)."""
+    if imu_msg is None:
+        t_imu, (gx, gy, gz), (ax, ay, az) = _NAN, (_NAN,) * 3, (_NAN,) * 3
+    else:
+        t_imu, (gx, gy, gz), (ax, ay, az) = imu_msg.t, imu_msg.gyro_B.tolist(), imu_msg.acc_B.tolist()
+    bg, ba = imu.gyro_bias.tolist(), imu.acc_bias.tolist()
+    return {
+        "imu_t": t_imu,
+        "imu_gx": gx,
+        "imu_gy": gy,
+        "imu_gz": gz,
+        "imu_ax": ax,
+        "imu_ay": ay,
+        "imu_az": az,
+        "range_t": rng.t if rng is not None else _NAN,
+        "range_d": rng.distance if rng is not None else _NAN,
+        "true_gyro_bias_x": bg[0],
+        "true_gyro_bias_y": bg[1],
+        "true_gyro_bias_z": bg[2],
+        "true_acc_bias_x": ba[0],
+        "true_acc_bias_y": ba[1],
+        "true_acc_bias_z": ba[2],
+    }

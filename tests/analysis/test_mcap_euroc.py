@@ -34,7 +34,7 @@ FOXGLOVE = {  # topic -> Foxglove's well-known schema it must carry
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    """A default throw (indoor #0, the default VO), 1.5 s after release: long enough for stage 4."""
+    """A default throw (outdoor #0, the default VO), 1.5 s after release: long enough for stage 4."""
     out = tmp_path_factory.mktemp("throw")
     argv = [
         "throw",
@@ -201,13 +201,15 @@ def test_save_frames_takes_a_count_or_all():
 
 
 def test_recording_leaves_the_flight_unchanged():
-    """The tap is read-only: the same throw with and without a Recording logs the same rows."""
+    """The tap is read-only: the same throw with and without a Recording logs the same rows
+    (with it, the raw sensor columns beside them)."""
     scenario = throw_for_index("indoor", 0, 1)
     logs = []
     for recording in (None, Recording()):
         r = run_throw(scenario, seed=throw_seed(0, 1), duration=0.6, record=True, recording=recording)
         logs.append(r.log)
-    pd.testing.assert_frame_equal(logs[0], logs[1])
+    assert {"imu_gx", "range_d"} <= set(logs[1].columns) - set(logs[0].columns)
+    pd.testing.assert_frame_equal(logs[0], logs[1][logs[0].columns])
     assert len(recording.imu) == len(logs[1]) and len(recording.range) > 0
 
 
@@ -215,3 +217,11 @@ def _params(name):
     from quadrecover.config import PARAMS_DIR
 
     return PARAMS_DIR / name
+
+
+def test_a_baseline_throw_without_some_telemetry_still_writes_its_mcap(tmp_path):
+    # the ArduPilot baseline has no position reference: its /reference messages carry NaN (null)
+    out = tmp_path / "ardupilot"
+    assert main(["throw", "--controller", "ardupilot", "--vo", "none", "--duration", "1", "--out", str(out)]) == 0
+    refs = read_topic(out / "log.mcap", "/reference")
+    assert refs and all(m["p_ref"]["x"] is None for _, m in refs)

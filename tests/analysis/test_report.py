@@ -381,13 +381,13 @@ def test_the_refly_command_flies_the_campaigns_throw():
     cmd = shlex.split(refly_command(spec.to_json(), 11))
     assert cmd[:2] == ["quadrecover", "throw"]
     args = build_parser().parse_args(cmd[1:])
-    assert (args.envelope, args.master_seed, args.seed) == ("indoor", 12345, 11)
+    assert (args.envelope, args.seed, args.index) == ("indoor", 12345, 11)
     assert (args.vo, args.controller, args.duration) == ("none", "ardupilot", 12.5)
     assert (args.vehicle_spread, args.envelope_scale, args.faults) == ("realistic", 1.25, ["camera_blackout"])
     assert parse_overrides(args.overrides) == spec.config_overrides
     assert parse_overrides(args.world_overrides, "--world-set") == spec.world_overrides
     flown = with_faults(
-        throw_for_index(args.envelope, args.master_seed, args.seed, args.envelope_scale), args.faults
+        throw_for_index(args.envelope, args.seed, args.index, args.envelope_scale), args.faults
     )
     assert flown == scenario_for(spec, 11)
 

@@ -78,7 +78,7 @@ def test_eq8_each_mask_switches_exactly_its_term():
 
 
 def test_eq8_errors_saturate_before_the_gains():
-    gains = PositionGains(10.0, 15.0, 4.0, 6.0, 0.6, 0.3, 1.0, 0.75, 0.0, 0.0, 3.0)
+    gains = PositionGains(10.0, 15.0, 4.0, 6.0, 0.6, 0.3, 1.0, 0.75, 0.0, 0.0, 3.0, 0.0, 2.0)
     a = desired_acceleration(
         (10.0, 0.0, 10.0),
         (0, 0, 0),
@@ -130,9 +130,9 @@ def test_eq9_projects_on_the_current_body_z_axis():
 
 def test_gains_reject_negative_or_nonfinite_values():
     with pytest.raises(ConfigError):
-        PositionGains(-1.0, 15.0, 4.0, 6.0, 0.6, 0.3, 1.0, 0.75, 0.0, 0.0, 3.0)
+        PositionGains(-1.0, 15.0, 4.0, 6.0, 0.6, 0.3, 1.0, 0.75, 0.0, 0.0, 3.0, 0.0, 2.0)
     with pytest.raises(ConfigError):
-        PositionGains(10.0, float("nan"), 4.0, 6.0, 0.6, 0.3, 1.0, 0.75, 0.0, 0.0, 3.0)
+        PositionGains(10.0, float("nan"), 4.0, 6.0, 0.6, 0.3, 1.0, 0.75, 0.0, 0.0, 3.0, 0.0, 2.0)
     with pytest.raises(ConfigError):
         AccelerationLimits(a_z_min=0.0, tilt_max=0.5)
     with pytest.raises(ConfigError):

@@ -87,7 +87,8 @@ def test_bad_parameters_are_refused_by_name():
 def test_a_vehicle_heavier_or_lighter_than_believed_holds_its_height(mass_factor):
     """Outdoor seed 10 (not a tuning seed): the world's vehicle ±20 % in mass. The stack's
     belief is unchanged; its η reaches 1/mass_factor within 0.5 s of stage 3 and the hold
-    stays within its 0.1 m; with the paper's setting (no adaptation) it does not."""
+    stays within its 0.1 m; with the paper's setting (no adaptation, no vertical integral) it
+    does not, and the vertical integral alone removes the PD hold's offset too."""
     from quadrecover.sim import run_throw, throw_seed
     from quadrecover.world.scenario import throw_for_index
     from quadrecover.world.spec import world_spec
@@ -101,11 +102,13 @@ def test_a_vehicle_heavier_or_lighter_than_believed_holds_its_height(mass_factor
         eta = r.log.loc[r.log.t >= t3 + 0.5, "est_thrust_gain"].iloc[0]
         assert eta == pytest.approx(1.0 / mass_factor, rel=0.03), index
         assert r.metrics["hold_height_err_max"] < 0.05
-    paper = run_throw(
-        throw_for_index("outdoor", 10, 0),
-        seed=throw_seed(10, 0),
-        duration=6.0,
-        world=world,
-        config_overrides={"control.thrust_adaptation.enabled": False},
-    )
+
+    def without_adaptation(**more):
+        overrides = {"control.thrust_adaptation.enabled": False, **more}
+        sc = throw_for_index("outdoor", 10, 0)
+        return run_throw(sc, seed=throw_seed(10, 0), duration=6.0, world=world, config_overrides=overrides)
+
+    paper = without_adaptation(**{"control.position.i_z": 0.0})
     assert paper.outcome.value != "recovered" and paper.metrics["hold_height_err_max"] > 0.1
+    integral = without_adaptation()
+    assert integral.outcome.value == "recovered" and integral.metrics["hold_height_err_max"] < 0.1

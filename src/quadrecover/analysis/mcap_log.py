@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -318,7 +319,8 @@ def write_mcap(path: Path, result, recording, spec, metadata: dict[str, str] | N
             )
             if est is None:
                 continue
-            e = dict(zip(names, est[i]))
+            # a stack without some telemetry (the ArduPilot baseline has no position reference) writes NaN
+            e = defaultdict(lambda: math.nan, zip(names, est[i]))
             q_imu = (e["q_imu_w"], e["q_imu_x"], e["q_imu_y"], e["q_imu_z"])
             att = PoseInFrame(timestamp=ts, frame_id="world", pose=_pose((0.0, 0.0, 0.0), q_imu))
             out.write("/estimate/imu_attitude", tn, att)

@@ -440,10 +440,10 @@ def _spec_flags(spec: dict) -> list[str]:
 def refly_command(spec: dict, index: int) -> str:
     """The ``quadrecover throw`` command that flies throw `index` of a campaign with `spec`
     again, in the same world, without the campaign folder (``throw --campaign DIR --index i``
-    is the same with it): today's flags, ``--master-seed`` the campaign's seed and ``--seed``
-    the throw index."""
+    is the same with it): today's flags, ``--seed`` the campaign's master seed and ``--index``
+    the throw."""
     parts = ["quadrecover", "throw", "--envelope", str(spec.get("envelope", "outdoor"))]
-    parts += ["--master-seed", str(spec.get("seed", 0)), "--seed", str(int(index)), *_spec_flags(spec)]
+    parts += ["--seed", str(spec.get("seed", 0)), "--index", str(int(index)), *_spec_flags(spec)]
     return shlex.join(parts)
 
 

@@ -26,14 +26,30 @@ ROOMS = [
 
 
 def add_parser(sub):
-    p = sub.add_parser(
-        "bench", help="time the physics step, the on-board tick, rendering, VO and whole throws"
+    from .main import add_verb
+
+    p = add_verb(
+        sub,
+        "bench",
+        help="time the physics step, the on-board tick, rendering, VO and whole throws",
+        description="Every room's benchmarks in one run, so that ratios are comparable (printed, never "
+        "asserted: the machines are shared and noisy).",
+        examples=["quadrecover bench", "quadrecover bench --only onboard,throw --json bench.json"],
     )
     p.add_argument(
-        "--only", default="", help="comma-separated substrings of room modules to run (default all)"
+        "--only",
+        default="",
+        metavar="TEXT,...",
+        help="comma-separated substrings of room modules to run, 'throw' for the whole throws (default: all)",
     )
     p.add_argument("--no-throws", action="store_true", help="skip the whole-throw real-time factors")
-    p.add_argument("--json", type=Path, default=None, help="also write the results to this JSON file")
+    p.add_argument(
+        "--json",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="also write the results to this JSON file (default: none)",
+    )
     return p
 
 
@@ -82,9 +98,29 @@ def throw_real_time_factor(
     )
 
 
+def format_results(results: list[BenchResult], width: int = 80) -> list[str]:
+    """The results as text lines of at most ``width`` characters: each benchmark's name on its
+    own lines, its numbers indented below (a table's six columns wrap into unreadable cells in
+    an 80-column terminal)."""
+    import textwrap
+
+    width = max(width, 40)
+    lines = ["quadrecover bench (one run, same machine)"]
+    for r in results:
+        lines.append("")
+        lines += textwrap.wrap(r.name, width)
+        numbers = f"median {r.median:.2f} {r.unit}, p90 {r.p90:.2f} {r.unit}, n {r.n}"
+        lines += textwrap.wrap(
+            numbers + (f"; {r.note}" if r.note else ""),
+            width,
+            initial_indent="    ",
+            subsequent_indent="    ",
+        )
+    return lines
+
+
 def run(args) -> int:
     from rich.console import Console
-    from rich.table import Table
 
     if args.json is not None and (args.json.is_dir() or not args.json.parent.is_dir()):
         from .main import UserError
@@ -115,12 +151,7 @@ def run(args) -> int:
         results.append(
             throw_real_time_factor("none", repeats=9, world_set=GUSTY_SLOPE, what=", gust, 4 deg slope")
         )
-    table = Table(title="quadrecover bench (one run, same machine)")
-    for col in ("benchmark", "median", "p90", "unit", "n", "target"):
-        table.add_column(col)
-    for r in results:
-        table.add_row(r.name, f"{r.median:.2f}", f"{r.p90:.2f}", r.unit, str(r.n), r.note)
-    console.print(table)
+    print("\n".join(format_results(results, console.width)))
     if args.json:
         args.json.write_text(json.dumps([dataclasses.asdict(r) for r in results], indent=1))
     return 0

@@ -14,32 +14,56 @@ import json
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from .main import UserError, index_int
+from .main import UserError, add_renamed, add_verb, index_int, seed_int
 
 
 def add_parser(sub):
-    p = sub.add_parser("best-flight", help="search a recovering rotor-command sequence for given throws")
+    p = add_verb(
+        sub,
+        "best-flight",
+        help="search a recovering rotor-command sequence for given throws",
+        description="For each throw (--index of the envelope drawn from --seed, or every failed throw of "
+        "--campaign), search rotor commands that recover it through the simulator's dynamics, starting from "
+        "the stack's commands: found = recoverable, not found = unknown (the search is local).",
+        examples=[
+            "quadrecover best-flight --campaign runs/c --workers 2 --json runs/c/best.json",
+            "quadrecover best-flight --seed 0 --index 58 265",
+        ],
+    )
     p.add_argument(
         "--envelope",
         choices=["indoor", "outdoor"],
-        default="outdoor",
-        help="throw envelope (default outdoor)",
+        default=None,
+        help="throw envelope (default outdoor; with --campaign its own)",
     )
-    p.add_argument("--master-seed", type=int, default=0, help="master seed of the throws (default 0)")
+    p.add_argument(
+        "--seed",
+        type=seed_int,
+        default=None,
+        help="master seed of the throws (default 0; with --campaign its own)",
+    )
+    add_renamed(p, "--master-seed", "the master seed is --seed S")
     p.add_argument("--index", type=index_int, nargs="*", default=[], help="throw indices")
     p.add_argument(
         "--campaign",
         type=Path,
         default=None,
-        help="take envelope, seed, true worlds and the failed throws of this campaign",
+        metavar="DIR",
+        help="take envelope, seed, true worlds and the failed throws of this campaign (default: none)",
     )
     p.add_argument(
         "--physics-only",
         action="store_true",
         help="rotors may act from release (default: idle for the stack's launch latency first, as (29) needs)",
     )
-    p.add_argument("--workers", type=int, default=1, help="processes searching in parallel (default 1)")
-    p.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
+    p.add_argument("--workers", type=int, default=1, help="processes searching in parallel")
+    p.add_argument(
+        "--json",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="also write the rows to this JSON file (default: none)",
+    )
     return p
 
 
@@ -50,9 +74,11 @@ def run(args) -> int:
 
     from ..analysis.best_flight import best_flight_of_throw
 
-    envelope, seed, indices = args.envelope, args.master_seed, list(args.index)
+    envelope, seed, indices = args.envelope or "outdoor", args.seed or 0, list(args.index)
     campaign = None
     if args.campaign is not None:
+        if args.envelope is not None or args.seed is not None:
+            raise UserError("--campaign flies the campaign's own envelope and seed: no --envelope or --seed")
         from ..campaign.spec import read_spec
         from ..campaign.store import load_results
 

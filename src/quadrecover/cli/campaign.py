@@ -10,22 +10,33 @@ from ..campaign.spec import CONTROLLERS, ENVELOPES, VOS, CampaignSpec
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    from .main import seed_int
+    from .main import add_verb, count_int, seed_int
 
-    p = subparsers.add_parser(
+    p = add_verb(
+        subparsers,
         "campaign",
         help="Monte Carlo throw campaign (resumable; local processes or Dask)",
         description="Draw throws 0..N-1 of an envelope from one master seed, fly each with the full stack, "
-        "append one row per finished throw to DIR/throws.sqlite, then write DIR/report.html.",
+        "append one row per finished throw to DIR/throws.sqlite, then write DIR/report.html. With --resume, "
+        "an option not given is the stored campaign's (the defaults below are a new campaign's); Ctrl-C "
+        "prints the command that continues it.",
+        examples=[
+            "quadrecover campaign --throws 100 --vo none --workers 2 --out runs/c",
+            "quadrecover campaign --throws 200 --out runs/c --resume",
+            "quadrecover campaign --throws 50 --seed 10 --faults camera_blackout",
+        ],
     )
     p.add_argument("--envelope", choices=ENVELOPES, default=None, help="throw envelope (default: outdoor)")
     p.add_argument(
-        "--throws", type=int, default=None, help="number of throws N (required for a new campaign)"
+        "--throws",
+        type=count_int,
+        default=None,
+        help="number of throws N, >= 1 (required for a new campaign; default with --resume: the stored N)",
     )
     add_envelope_scale_argument(p)
     p.add_argument(
         "--workers",
-        type=int,
+        type=count_int,
         default=None,
         help="local worker processes (default: all CPUs; 1 = in this process)",
     )
@@ -36,7 +47,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="master seed (default 0): throw i is always the same throw",
     )
     p.add_argument(
-        "--out", default=None, help="campaign directory (default: campaigns/<envelope>-<controller>-s<seed>)"
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="campaign directory (default: campaigns/<envelope>-<controller>-<vo>-s<seed>)",
     )
     p.add_argument(
         "--resume", action="store_true", help="continue the campaign in --out (no throw lost or run twice)"
@@ -51,7 +65,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "from the campaign's; recorded in campaign.json",
     )
     p.add_argument(
-        "--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786"
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="Dask scheduler address, e.g. tcp://host:8786 (default: local processes, --workers)",
     )
     p.add_argument(
         "--vo",
@@ -63,12 +80,21 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--controller",
         choices=CONTROLLERS,
         default=None,
-        help="paper stack (default) or ArduPilot Throw-mode baseline",
+        help="paper stack or ArduPilot Throw-mode baseline (default: paper)",
     )
     p.add_argument(
-        "--faults", nargs="*", default=None, metavar="FAULT", help="world faults to enable on every throw"
+        "--faults",
+        nargs="*",
+        default=None,
+        metavar="FAULT",
+        help="world faults to enable on every throw (`quadrecover faults` lists them; default: none)",
     )
-    p.add_argument("--duration", type=float, default=None, help="simulated seconds per throw (default 10)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="simulated seconds per throw (default 10, longer if the faults need it to judge the throw)",
+    )
     add_set_argument(p)
     add_preset_argument(p)
     add_world_arguments(p)
@@ -174,7 +200,7 @@ def add_set_argument(p) -> None:
         dest="overrides",
         help="on-board configuration overrides, e.g. control.thrust.stage1_thrust=paper or "
         "stack.output=rates_thrust (dotted keys of estimation.yaml, control.yaml, mission.yaml; "
-        "values in YAML syntax)",
+        "values in YAML syntax; `quadrecover config --list` lists them; default: none)",
     )
 
 
@@ -214,7 +240,7 @@ def add_preset_argument(p) -> None:
         default=None,
         metavar="NAME",
         help="a named set of on-board overrides from params/presets.yaml, before any --set: "
-        "'paper' is the paper exactly as written",
+        "'paper' is the paper exactly as written (default: none)",
     )
 
 
@@ -228,7 +254,8 @@ def add_world_arguments(p, spread: bool = True) -> None:
         dest="world_overrides",
         help="the world's truth, apart from what the stack believes, e.g. vehicle.mass=0.516 "
         "imu.gyro_bias=[0.05,0,0] wind.mean_W=[3,0,0] link.latency=0.008 (dotted keys of the sections "
-        "vehicle, imu, rangefinder, ground, wind, hand, link, camera; values in YAML syntax)",
+        "vehicle, imu, rangefinder, ground, wind, hand, link, camera, autopilot; values in YAML syntax; "
+        "`quadrecover config --list` lists them; default: none, the nominal world)",
     )
     if not spread:
         return
@@ -263,10 +290,6 @@ def run(args) -> int:
     from ..campaign.spec import SPEC_FILE, read_spec
     from .main import UserError
 
-    if args.throws is not None and args.throws < 0:
-        raise UserError("--throws must be >= 0")
-    if args.workers is not None and args.workers < 1:
-        raise UserError("--workers must be >= 1")
     stored = None
     if args.resume:
         if not args.out:
@@ -277,6 +300,7 @@ def run(args) -> int:
         raise UserError("--throws is required for a new campaign")
     spec = _spec_from_args(args, stored)
     out = args.out or f"campaigns/{spec.envelope}-{spec.controller}-{spec.vo}-s{spec.seed}"
+    args.resume_out = out  # a Ctrl-C from here on prints the command that continues (cli.main)
     result = run_campaign(
         spec,
         out,

@@ -8,13 +8,22 @@ from .main import UserError
 
 
 def add_parser(sub):
-    p = sub.add_parser("export", help="write a throw's folder in another tool's format (euroc)")
-    fmt = p.add_subparsers(dest="format", required=True)
-    e = fmt.add_parser(
+    from .main import add_verb
+
+    example = "quadrecover export euroc runs/t runs/t_euroc"
+    p = add_verb(
+        sub,
+        "export",
+        help="write a throw's folder in another tool's format (euroc)",
+        examples=["quadrecover throw --save-frames all --out runs/t", example],
+    )
+    fmt = p.add_subparsers(dest="format", required=True, metavar="FORMAT")
+    e = add_verb(
+        fmt,
         "euroc",
         help="EuRoC MAV layout (cam0, imu0, state_groundtruth_estimate0, range0) for OpenVINS, VINS-Mono, ORB-SLAM3",
-        description="Write OUT/mav0 from a folder of `quadrecover throw --save-frames all` "
-        "(example: quadrecover throw --save-frames all --out runs/t && quadrecover export euroc runs/t runs/t_euroc)",
+        description="Write OUT/mav0 from a folder of `quadrecover throw --save-frames all`.",
+        examples=["quadrecover throw --save-frames all --out runs/t", example],
     )
     e.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="folder written by quadrecover throw")
     e.add_argument("out", type=Path, metavar="OUT", help="folder to write mav0/ into (mav0 must not exist)")

@@ -8,9 +8,17 @@ from .campaign import add_preset_argument, add_set_argument, parse_overrides, pr
 
 
 def add_parser(sub):
-    p = sub.add_parser(
+    from .main import add_verb
+
+    p = add_verb(
+        sub,
         "onboard",
-        help="the stack as a companion computer: MAVLink to a PX4/ArduPilot flight controller (or `quadrecover world`)",
+        help="the stack as a companion computer: MAVLink to a PX4/ArduPilot flight controller (or the "
+        "simulated vehicle of `quadrecover throw --link mavlink`)",
+        examples=[
+            "quadrecover onboard --mavlink udpin:127.0.0.1:14540 --log runs/onboard.tlog",
+            "quadrecover onboard --mavlink serial:/dev/ttyACM0:921600 --arm",
+        ],
     )
     p.add_argument(
         "--mavlink",
@@ -27,7 +35,11 @@ def add_parser(sub):
         help="send the telemetry the simulation judges (DEBUG_FLOAT_ARRAY) every N IMU samples (default 5)",
     )
     p.add_argument(
-        "--log", type=Path, default=None, help="write every message received and sent here (.tlog)"
+        "--log",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="write every message received and sent here (.tlog; default: none)",
     )
     p.add_argument(
         "--idle-exit",

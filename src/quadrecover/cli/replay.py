@@ -11,8 +11,15 @@ from .main import UserError
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
+    from .main import add_verb
+
+    p = add_verb(
+        subparsers,
         "replay",
+        examples=[
+            "quadrecover replay ../shared/data/real/LOG00231.csv --out runs/replay-231",
+            "quadrecover replay flight.ulg --references vqf --json",
+        ],
         help="replay a real IMU log (data/real CSV format or PX4 .ulg) through the on-board estimators",
         description=(
             "Replay a real IMU log (CSV format of data/real/README.md, .csv or .csv.gz, or a PX4 ULog "

@@ -7,7 +7,10 @@ from pathlib import Path
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
+    from .main import add_verb
+
+    p = add_verb(
+        subparsers,
         "report",
         help="HTML report of a campaign (success as flown with CI, timing, release-state scatter, failures with "
         "best-flight verdicts, every throw, provenance)",
@@ -15,7 +18,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "figures from DIR/throws.sqlite. Sibling campaigns with the same envelope and seed (e.g. the ArduPilot "
         "baseline, or --vo none beside --vo own) are shown beside it, labelled by what differs between them. "
         "Failed throws get best-flight's verdicts from DIR/best_flight.json when present (quadrecover best-flight "
-        "--campaign DIR --json DIR/best_flight.json). Example: quadrecover report runs/spread-own --compare runs/spread-none",
+        "--campaign DIR --json DIR/best_flight.json).",
+        examples=["quadrecover report runs/spread-own --compare runs/spread-none"],
     )
     p.add_argument("dir", help="campaign directory")
     p.add_argument(

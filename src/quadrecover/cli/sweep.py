@@ -20,38 +20,60 @@ from .campaign import add_envelope_scale_argument, add_world_arguments, parse_ov
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    from .main import seed_int
+    from .main import add_verb, count_int, seed_int
 
-    p = subparsers.add_parser(
+    p = add_verb(
+        subparsers,
         "sweep",
         help="one-parameter sweep of the world's truth: success against the value (table and plot)",
         description="Fly throws 0..N-1 of an envelope once per value of one world parameter (the stack "
         "keeps its belief), one campaign per value in DIR/<param>=<value>/, then write DIR/sweep.csv "
-        "and DIR/sweep.png. Example: quadrecover sweep --param vehicle.mass --factors 0.8,0.9,1,1.1,1.2 "
-        "--throws 100 --vo none",
+        "and DIR/sweep.png. `quadrecover config --list` lists the parameters (the --world-set keys).",
+        examples=[
+            "quadrecover sweep --param vehicle.mass --factors 0.8,1,1.2 --throws 100",
+            'quadrecover sweep --param wind.mean_W --values "[0,0,0]" "[2,0,0]" --throws 50',
+        ],
     )
     p.add_argument("--param", required=True, help="dotted key of the world's parameters, e.g. vehicle.mass")
     values = p.add_mutually_exclusive_group(required=True)
     values.add_argument(
-        "--values", nargs="+", help="the world's values (YAML: 0.52 or [0.05,0,0]; or one list 0.4,0.5)"
+        "--values",
+        nargs="+",
+        metavar="V",
+        help="the world's values (YAML: 0.52 or [0.05,0,0]; or one list 0.4,0.5)",
     )
     values.add_argument(
-        "--factors", nargs="+", help="factors of the nominal value (element-wise for vectors), e.g. 0.8,1,1.2"
+        "--factors",
+        nargs="+",
+        metavar="F",
+        help="factors of the nominal value (element-wise for vectors), e.g. 0.8,1,1.2",
     )
-    p.add_argument("--throws", type=int, required=True, help="throws per value (the same throws for each)")
-    p.add_argument("--envelope", choices=ENVELOPES, default="outdoor")
-    add_envelope_scale_argument(p)
-    p.add_argument("--seed", type=seed_int, default=0, help="master seed (default 0)")
-    p.add_argument("--vo", choices=VOS, default="none", help="visual odometry (default none: stages 1-3)")
-    p.add_argument("--controller", choices=CONTROLLERS, default="paper")
-    p.add_argument("--duration", type=float, default=10.0, help="simulated seconds per throw (default 10)")
     p.add_argument(
-        "--set", nargs="*", default=None, metavar="KEY=VALUE", dest="overrides", help="on-board overrides"
+        "--throws", type=count_int, required=True, help="throws per value, >= 1 (the same throws for each)"
+    )
+    p.add_argument("--envelope", choices=ENVELOPES, default="outdoor", help="throw envelope")
+    add_envelope_scale_argument(p)
+    p.add_argument("--seed", type=seed_int, default=0, help="master seed")
+    p.add_argument("--vo", choices=VOS, default="none", help="visual odometry (none: stages 1-3)")
+    p.add_argument("--controller", choices=CONTROLLERS, default="paper", help="on-board logic to fly")
+    p.add_argument("--duration", type=float, default=10.0, help="simulated seconds per throw")
+    p.add_argument(
+        "--set",
+        nargs="*",
+        default=None,
+        metavar="KEY=VALUE",
+        dest="overrides",
+        help="on-board overrides, as on campaign (default: none)",
     )
     add_world_arguments(p, spread=False)
-    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: all CPUs)")
     p.add_argument(
-        "--out", default=None, help="sweep directory (default: sweeps/<param>-<envelope>-<vo>-s<seed>)"
+        "--workers", type=count_int, default=None, help="local worker processes (default: all CPUs)"
+    )
+    p.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="sweep directory (default: sweeps/<param>-<envelope>-<vo>-s<seed>)",
     )
     p.add_argument("--resume", action="store_true", help="continue the sweep in --out")
     p.add_argument(
@@ -84,10 +106,6 @@ def run(args) -> int:
     from ..world.spec import check_world_overrides
     from .main import UserError
 
-    if args.throws < 1:
-        raise UserError("--throws must be >= 1")
-    if args.workers is not None and args.workers < 1:
-        raise UserError("--workers must be >= 1")
     nominal = _nominal(args.param)
     scale = 1.0 if args.envelope_scale is None else args.envelope_scale
     if args.factors is not None:
@@ -141,6 +159,7 @@ def run(args) -> int:
             raise UserError(f"--resume: {', '.join(differing)} differ from {meta_file}")
     out.mkdir(parents=True, exist_ok=True)
     meta_file.write_text(json.dumps(meta, indent=1))
+    args.resume_out = out  # a Ctrl-C from here on prints the command that continues (cli.main)
 
     points = []
     for v, x in zip(world_values, xs, strict=True):

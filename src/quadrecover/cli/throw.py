@@ -21,26 +21,47 @@ from .campaign import (
     preset_of,
     world_overrides_of,
 )
-from .main import UserError, index_int, seed_int
+from .main import UserError, add_renamed, add_verb, index_int, seed_int
 
 
 def add_parser(sub):
-    p = sub.add_parser(
-        "throw", help="simulate one throw: stage timeline, Fig. 6-8 plots, CSV log, JSON summary"
+    p = add_verb(
+        sub,
+        "throw",
+        help="simulate one throw: stage timeline, Fig. 6-8 plots, logs (CSV, Parquet, MCAP), JSON summary",
+        description="Fly throw --index of the envelope drawn from the master seed --seed (the same throw "
+        "as in `quadrecover campaign --seed`), or throw --index of a campaign folder (--campaign), and write "
+        "its figures, log.csv, log.parquet, log.mcap, summary.json, truth.tum and estimate.tum into --out "
+        "(docs/OUTPUTS.md: every file, column and unit).",
+        examples=[
+            "quadrecover throw --out runs/throw",
+            "quadrecover throw --seed 0 --index 7 --vo none --faults imu_spike",
+            "quadrecover throw --campaign runs/c --index 12 --out runs/c12",
+        ],
     )
-    p.add_argument("--seed", type=index_int, default=0, help="throw index / random seed (default 0)")
     p.add_argument(
-        "--envelope", choices=["indoor", "outdoor"], default="indoor", help="throw envelope to draw from"
+        "--seed", type=seed_int, default=None, help="master seed the throws are drawn from (default 0)"
+    )
+    p.add_argument(
+        "--index", type=index_int, default=None, help="which throw of the seed, or of --campaign (default 0)"
+    )
+    add_renamed(p, "--master-seed", "the master seed is --seed S and the throw is --index I")
+    p.add_argument(
+        "--envelope",
+        choices=["indoor", "outdoor"],
+        default=None,
+        help="throw envelope to draw from (default outdoor, as on every verb)",
     )
     add_envelope_scale_argument(p)
     add_preset_argument(p)
     add_set_argument(p)
-    p.add_argument("--out", type=Path, default=Path("runs/throw"), help="output folder (default runs/throw)")
+    p.add_argument("--out", type=Path, default=Path("runs/throw"), help="output folder")
     p.add_argument(
         "--vo",
         choices=["own", "svo", "none"],
         default=None,
-        help="visual odometry back-end; 'none' flies stages 1-3 only (default: the project's default back-end)",
+        help="visual odometry back-end; 'none' flies stages 1-3 only (default: params/vision.yaml's "
+        "frontend.backend, own)",
     )
     p.add_argument(
         "--duration",
@@ -52,16 +73,22 @@ def add_parser(sub):
         "--stage1-thrust",
         choices=["paper", "tilt_shaped", "brake"],
         default=None,
-        help="stage-1 thrust: the paper's fixed c = g, shaped by tilt, or tilt-shaped braking (default, control.yaml)",
+        help="stage-1 thrust: the paper's fixed c = g, shaped by tilt, or tilt-shaped braking (default: "
+        "control.yaml's control.thrust.stage1_thrust, brake)",
     )
     p.add_argument(
-        "--controller", choices=["paper", "ardupilot"], default="paper", help="on-board logic to fly"
+        "--controller",
+        choices=["paper", "ardupilot"],
+        default="paper",
+        help="on-board logic to fly: the paper's stack or the ArduPilot Throw-mode baseline",
     )
     add_world_arguments(p)
-    p.add_argument("--campaign", type=Path, default=None, help="re-fly throw --index of this campaign folder")
-    p.add_argument("--index", type=index_int, default=None, help="with --campaign: which throw")
     p.add_argument(
-        "--master-seed", type=seed_int, default=0, help="master seed the throw is drawn with (default 0)"
+        "--campaign",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="re-fly throw --index of this campaign folder, in its own world (default: none, a throw of --seed)",
     )
     p.add_argument(
         "--save-frames",
@@ -91,7 +118,7 @@ def add_parser(sub):
         default=(),
         metavar="FAULT",
         help="faults and commanded flights, e.g. camera_blackout, flip, textureless_patch, "
-        "range_sunlight (name[:arg:...], see world/faults.py)",
+        "range_sunlight (name[:arg:...]; `quadrecover faults` lists them with their arguments)",
     )
     add_link_arguments(p)
     return p
@@ -139,6 +166,7 @@ def run(args) -> int:
     if args.campaign is not None:
         if args.index is None:
             raise UserError("--campaign needs --index")
+        from ..campaign.spec import read_spec
         from ..campaign.store import load_scenario
 
         try:
@@ -149,17 +177,23 @@ def run(args) -> int:
             settings["config_overrides"] = {**(settings["config_overrides"] or {}), **overrides}
         label = f"campaign {args.campaign} throw #{args.index}"
         envelope, master_seed, index = scenario.envelope, None, args.index
+        summary_seed = read_spec(args.campaign).seed
         if (
             args.world_overrides is not None
             or args.vehicle_spread is not None
             or args.envelope_scale is not None
+            or args.seed is not None
+            or args.envelope is not None
         ):
             raise UserError(
-                "--campaign re-flies the campaign's own world: no --world-set, --vehicle-spread or --envelope-scale"
+                "--campaign re-flies the campaign's own throw and world: no --seed, --envelope, --world-set, "
+                "--vehicle-spread or --envelope-scale"
             )
     else:
         vo = args.vo or default_vo()
-        envelope, master_seed, index = args.envelope, args.master_seed, args.seed
+        envelope = args.envelope or "outdoor"
+        master_seed = 0 if args.seed is None else args.seed
+        index = 0 if args.index is None else args.index
         scale = 1.0 if args.envelope_scale is None else args.envelope_scale
         try:
             scenario = throw_for_index(envelope, master_seed, index, scale)
@@ -192,6 +226,7 @@ def run(args) -> int:
             ),
         }
         label = f"{envelope} #{index} (master seed {master_seed})"
+        summary_seed = master_seed
     vo = settings["vo"]
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out} is a file, not a folder")
@@ -250,7 +285,9 @@ def run(args) -> int:
     figures = plots.write_throw_figures(
         out, log, stages, tr, stamp, args.format, vo != "none", result.patches, touchdowns
     )
-    result.log.to_csv(out / "log.csv", index=False)  # as the stack saw it (its own frame)
+    # as the stack saw it (its own frame); the same table typed (int8 codes) and compressed
+    result.log.to_csv(out / "log.csv", index=False)
+    result.log.to_parquet(out / "log.parquet", engine="pyarrow", index=False)
     _write_tum(log, out)
     summary = result.summary()
     if "world" in settings:  # the world's truth this throw flew in (the stack's belief is params/)
@@ -263,12 +300,13 @@ def run(args) -> int:
             "link_latency_s": w.link_latency,
         }
     summary["scenario"] = scenario_dict(scenario)
-    shown = {k: v for k, v in settings.items() if k != "world"}
-    summary["settings"] = {
+    shown = {k: v for k, v in settings.items() if k not in ("world", "seed")}
+    summary["settings"] = {  # the CLI's words: --seed is the master seed, run_seed the world's noise
         "envelope": envelope,
         "envelope_scale": args.envelope_scale or 1.0,
-        "master_seed": master_seed,
+        "seed": summary_seed,
         "index": index,
+        "run_seed": settings["seed"],
         **shown,
     }
     spec = settings.get("world") or nominal_world(scenario)
@@ -279,7 +317,7 @@ def run(args) -> int:
     write_mcap(out / "log.mcap", result, recording, spec, {"label": label, "outcome": result.outcome.value})
     console.print(
         f"wrote {out}/: {' '.join(f.name for f in figures)}"
-        + " log.csv log.mcap summary.json truth.tum"
+        + " log.csv log.parquet log.mcap summary.json truth.tum"
         + (" estimate.tum" if (out / "estimate.tum").exists() else "")
     )
     return 0
@@ -384,6 +422,7 @@ THROW_OUTPUTS = (
     "position.png",
     "overview.png",
     "log.csv",
+    "log.parquet",
     "log.mcap",
     "mavlink.tlog",
     "summary.json",
