@@ -222,6 +222,9 @@ def _params(name):
 def test_a_baseline_throw_without_some_telemetry_still_writes_its_mcap(tmp_path):
     # the ArduPilot baseline has no position reference: its /reference messages carry NaN (null)
     out = tmp_path / "ardupilot"
-    assert main(["throw", "--controller", "ardupilot", "--vo", "none", "--duration", "1", "--out", str(out)]) == 0
+    assert (
+        main(["throw", "--controller", "ardupilot", "--vo", "none", "--duration", "1", "--out", str(out)])
+        == 0
+    )
     refs = read_topic(out / "log.mcap", "/reference")
     assert refs and all(m["p_ref"]["x"] is None for _, m in refs)
