@@ -228,3 +228,26 @@ def test_a_baseline_throw_without_some_telemetry_still_writes_its_mcap(tmp_path)
     )
     refs = read_topic(out / "log.mcap", "/reference")
     assert refs and all(m["p_ref"]["x"] is None for _, m in refs)
+
+
+def test_a_campaign_writes_the_mcap_of_each_failed_throw_with_its_flag(tmp_path, capsys):
+    from quadrecover.campaign.store import load_results
+    from quadrecover.cli.campaign import write_failed_throws
+
+    out = tmp_path / "c"
+    args = ["campaign", "--throws", "2", "--vo", "none", "--duration", "2", "--workers", "1", "--quiet"]
+    # thrust/weight 1.07: the vehicle cannot brake a throw
+    args += ["--world-set", "vehicle.mass=0.9", "--no-report", "--mcap-failed", "--out", str(out)]
+    assert main(args) == 0
+    df = load_results(out)
+    failed = sorted(int(i) for i in df.idx[df.success == 0])
+    assert failed, df[["idx", "outcome"]]
+    for i in range(2):
+        mcap = out / "failed" / f"throw_{i:05d}" / "log.mcap"
+        assert mcap.is_file() == (i in failed)
+    first = out / "failed" / f"throw_{failed[0]:05d}" / "log.mcap"
+    assert read_topic(first, "/imu")  # Foxglove's file of the throw as the campaign flew it
+    stamp = first.stat().st_mtime_ns
+    capsys.readouterr()
+    write_failed_throws(out)  # again, e.g. after a resume: kept, not flown again
+    assert first.stat().st_mtime_ns == stamp and "re-flying" not in capsys.readouterr().out

@@ -99,6 +99,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_preset_argument(p)
     add_world_arguments(p)
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
+    p.add_argument(
+        "--mcap-failed",
+        action="store_true",
+        help="at the end, re-fly every failed throw with `throw --campaign DIR --index i` into "
+        "DIR/failed/throw_<i>/ (log.mcap, log.csv, figures); folders already there are kept (default: off)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -321,8 +327,32 @@ def run(args) -> int:
         f"{result.throws_per_minute:.1f} throws/min); success {result.successes}/{decided} = "
         f"{100 * p.rate if p.n else float('nan'):.1f} % [95 % CI {100 * p.lo:.1f}, {100 * p.hi:.1f}]{undecided}"
     )
+    if args.mcap_failed:
+        write_failed_throws(out)
     if not args.no_report:
         from ..analysis.report import write_report
 
         print(f"report: {write_report(out)}")
     return 0
+
+
+def write_failed_throws(out) -> list:
+    """Each failed (decided) throw of campaign ``out`` re-flown by ``throw --campaign`` into
+    ``out/failed/throw_<i>/``, for Foxglove (log.mcap) and the figures; a folder that already
+    has its log.mcap is kept, so a resumed campaign only adds the new failures."""
+    from pathlib import Path
+
+    from ..campaign.store import load_results
+    from .main import UserError, main
+
+    df = load_results(out)
+    failed = df[(df.success == 0) & (df.outcome != "undecided")]
+    written = []
+    for n, i in enumerate(sorted(int(x) for x in failed.idx), 1):
+        dest = Path(out) / "failed" / f"throw_{i:05d}"
+        if not (dest / "log.mcap").is_file():
+            print(f"failed throw {i} ({n}/{len(failed)}): re-flying into {dest}")
+            if main(["throw", "--campaign", str(out), "--index", str(i), "--out", str(dest)]) != 0:
+                raise UserError(f"--mcap-failed: re-flying throw {i} of {out} failed")
+        written.append(dest)
+    return written
