@@ -41,12 +41,15 @@ def outdoor_stage3(tmp_path_factory):
 def test_outdoor_throws_without_vision_reach_stage3_and_hold_height(outdoor_stage3):
     df = outdoor_stage3
     assert len(df) == 100
-    # measured: 99/100 with the defaults (stage-1 "brake" thrust, the stage-1/2 attitude
-    # prediction, the 25 ms fast launch window). (29) alone: 98; (29) alone without the
-    # prediction: 96; the paper's c = g in stage 1: 95. The failure (58) is a low inverted
+    # measured: 98/100 with the defaults (stage-1 "brake" thrust, the stage-1/2 attitude
+    # prediction, the 25 ms fast launch window, the rate loop's damping term); 99 before the
+    # damping term, which saves 11 of seed 10's realistic spread (README, "A vehicle the stack
+    # does not know exactly") and costs throw 77 here (0.09 m to spare before, a ground contact
+    # in stage 2 now). (29) alone: 98; (29) alone without the prediction: 96; the paper's c = g
+    # in stage 1: 95 (all before the damping term). The other failure (58) is a low inverted
     # throw that touches the ground in stage 2; it recovers when launch is detected ~17 ms
     # after release (a 20 ms window, which fires on a real hand-held log: estimation.yaml)
-    assert df.success.sum() >= 99, _failures(df)
+    assert df.success.sum() >= 98, _failures(df)
     assert set(df.loc[df.success == 0, "outcome"]) <= {"crashed"}, _failures(df)
     held = df[df.success == 1]
     assert (held.m_hold_height_err_max <= 0.1).all()
