@@ -295,7 +295,7 @@ def test_a_realistic_spread_of_vehicles_without_vision(tmp_path):
     ``--vehicle-spread realistic``, ``--vo none``. Measured 91 with the rate loop's damping
     term and the vertical integral (80 before them, 69 before the steady rest gate and the
     stage-2 thrust adaptation); the issue's target is 95 and is not met. The 9 losses: launch
-    never detected 5, ground contacts in stages 1-2 4 (README, "A vehicle the stack does not
+    never detected 5, detected 84-263 ms after release 4 (README, "A vehicle the stack does not
     know exactly")."""
     df = _seed10_without_vision(tmp_path / "c", vehicle_spread="realistic")
     assert df.success.sum() >= 89, _failures(df)
