@@ -92,30 +92,28 @@ def n_segments(
 
 
 @njit(cache=True)
-def _step(s, f, k, kg, t0, n, z_out):
-    """Physics step n (from time t0; the wind of a gust set first, as ``World.step`` does),
-    then the height above the ground of ``kg`` into z_out[n]."""
-    dt = k[dyn.K_H]
-    if k[dyn.K_GUSTY] != 0.0:
-        dyn.set_wind(s, k, t0 + n * dt, t0 + (n + 1) * dt)
-    dyn.physics_step(s, f, k)
+def _step(s, f, k, kg, n0, n, z_out):
+    """World step n0 + n, as the world takes it (``dynamics.physics_steps``: a gust's wind set
+    first; due at once, so exactly one step), then the height above the ground of ``kg`` into
+    z_out[n]."""
+    dyn.physics_steps(s, f, k, n0 + n, k[dyn.K_H], 0.0, math.inf)
     z_out[n] = dyn.height_above_ground(s[0], s[1], s[2], kg)
 
 
 @njit(cache=True)
-def _rollout(s0, commands, steps_per_segment, n_idle, idle, k, kg, t0, z_out):
-    """Fly s0 (copied, at time t0) with ``n_idle`` idle steps, then each command row for
+def _rollout(s0, commands, steps_per_segment, n_idle, idle, k, kg, n0, z_out):
+    """Fly s0 (copied, at world step n0) with ``n_idle`` idle steps, then each command row for
     ``steps_per_segment`` steps; heights above the ground of ``kg`` after each step into z_out."""
     s = s0.copy()
     f = np.empty(4)
     n = 0
     for _i in range(n_idle):
         f[:] = idle
-        _step(s, f, k, kg, t0, n, z_out)
+        _step(s, f, k, kg, n0, n, z_out)
         n += 1
     for j in range(commands.shape[0]):
         for _i in range(steps_per_segment):
-            _step(s, commands[j], k, kg, t0, n, z_out)
+            _step(s, commands[j], k, kg, n0, n, z_out)
             n += 1
     return s
 
@@ -148,6 +146,7 @@ def best_flight(
     lift = 1000.0  # m
     aim = 0.8  # the end-state terms aim inside the guards, so that the optimum is not on them
     t0 = float(release.t)  # s, world time of the release (a gust is timed in it)
+    n0 = int(round(t0 / dt))  # the world step the release ends
     x = dyn.state_from_arrays(release.p_W, release.v_W, release.q_WB, release.omega_B)
     w0 = tuple(wind.at(t0)) if wind.gusty else wind.mean_W
     s0 = dyn.new_sim_vector(x, tuple(np.asarray(release.thrusts, float)), w0, w0, coeffs)
@@ -160,7 +159,7 @@ def best_flight(
 
     def fly(u, start, k):
         cmds = np.ascontiguousarray(np.asarray(u, float).reshape(n_seg, 4))
-        return _rollout(start, cmds, per, n_idle, lo, k, coeffs.vec, t0, z)
+        return _rollout(start, cmds, per, n_idle, lo, k, coeffs.vec, n0, z)
 
     def height(s):  # m, above the ground straight below
         return float(dyn.height_above_ground(s[dyn.S_X], s[dyn.S_X + 1], s[dyn.S_X + 2], coeffs.vec))

@@ -343,10 +343,11 @@ def write_failed_throws(out) -> list:
     from pathlib import Path
 
     from ..campaign.store import load_results
+    from ..sim import Outcome
     from .main import UserError, main
 
     df = load_results(out)
-    failed = df[(df.success == 0) & (df.outcome != "undecided")]
+    failed = df[(df.success == 0) & (df.outcome != Outcome.UNDECIDED.value)]
     written = []
     for n, i in enumerate(sorted(int(x) for x in failed.idx), 1):
         dest = Path(out) / "failed" / f"throw_{i:05d}"

@@ -559,13 +559,21 @@ def _control(sk, t, stage, phase, att, refs, omega_flip):
 
 
 @njit(cache=True, inline="always")
+def _since_last_tick(S, t):
+    """s since the law's last tick (S_T_CTRL); 0 on the first tick of a run or after a gap of
+    0.1 s or more, where the filters and integrals of the law take no step."""
+    dt = t - S[S_T_CTRL]
+    return dt if dt > 0.0 and dt < 0.1 else 0.0
+
+
+@njit(cache=True, inline="always")
 def _omega_dot(sk, t, omega):
     """rad/s², the body rates' rate of change since the last tick, low-passed with time
     constant w_dot_tau (the rate loop's damping term, control/rates.py); 0 after a gap."""
     S = sk.S
-    dt = t - S[S_T_CTRL]
+    dt = _since_last_tick(S, t)
     o = S_W_DOT
-    if dt > 0.0 and dt < 0.1:
+    if dt > 0.0:
         a = dt / (sk.ks[KS_W_DOT_TAU] + dt)
         for i in range(3):
             S[o + i] += a * ((omega[i] - S[S_W_PREV + i]) / dt - S[o + i])
@@ -584,8 +592,8 @@ def _integrate(sk, t, out, in_xy, in_z):
     adaptation has not matched). The vertical one stops while the collective saturates
     or reaches c_max (anti-windup: the law did not get what it asked)."""
     S, ks = sk.S, sk.ks
-    dt = t - S[S_T_CTRL]
-    if not (dt > 0.0 and dt < 0.1):  # the first tick of a run, or a gap: no step
+    dt = _since_last_tick(S, t)
+    if dt == 0.0:
         return
     a_des = out.a_des
     if in_xy:
