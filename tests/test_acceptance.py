@@ -291,11 +291,11 @@ def test_a_real_log_with_a_large_gyro_bias_keeps_its_tilt_accuracy_after_release
 
 
 def test_a_realistic_spread_of_vehicles_without_vision(tmp_path):
-    """Issue 16, held at the measured level: outdoor seed 10 (not tuned on), 100 throws,
-    ``--vehicle-spread realistic``, ``--vo none``. Measured 91 with the rate loop's damping
-    term and the vertical integral (80 before them, 69 before the steady rest gate and the
-    stage-2 thrust adaptation); the issue's target is 95 and is not met. The 9 losses: launch
-    never detected 5, detected 84-263 ms after release 4 (README, "A vehicle the stack does not
-    know exactly")."""
+    """Issue 16's bar: outdoor seed 10 (not tuned on), 100 throws, ``--vehicle-spread
+    realistic``, ``--vo none``, at least 95. Measured 97 with the launch detector's tumbling
+    test (91 before it, 80 before the rate loop's damping term and the vertical integral, 69
+    before the steady rest gate and the stage-2 thrust adaptation). The 3 losses: a launch
+    never detected (a 0.35 kg vehicle at 170 deg/s, 80), ground contacts in stages 1-2 after
+    launches detected in time (74, 89; README, "A vehicle the stack does not know exactly")."""
     df = _seed10_without_vision(tmp_path / "c", vehicle_spread="realistic")
-    assert df.success.sum() >= 89, _failures(df)
+    assert df.success.sum() >= 95, _failures(df)

@@ -23,6 +23,11 @@ R_IMU = np.array([-0.01, 0.01, -0.015])  # m, the real quadrotor's lever arm
 J = np.array([2.5e-3, 2.8e-3, 4.6e-3])  # kg m², principal inertia (vehicle.yaml)
 
 
+def detector(p: LaunchParams) -> LaunchDetector:
+    """The detector on the believed inertia J (its tumbling test needs it)."""
+    return LaunchDetector(p, J)
+
+
 def params(**kw) -> LaunchParams:
     base = replace(load_estimation_params().launch, c_idle=0.0, lever_arm=tuple(R_IMU))
     return replace(base, **kw)
@@ -76,7 +81,7 @@ def free_fall_after_hold(rng, n=1000, n_hold=500):
 @pytest.mark.parametrize("compensated", [False, True])
 def test_eq29_fires_within_the_window_after_release(compensated):
     rng = np.random.default_rng(20)
-    det = LaunchDetector(params(lever_arm_compensation=compensated, fast_window=0.0))
+    det = detector(params(lever_arm_compensation=compensated, fast_window=0.0))
     t, gyro, acc = free_fall_after_hold(rng)
     fired = feed(det, t, gyro, acc)
     assert len(fired) == 1  # fires once until reset
@@ -90,8 +95,8 @@ def test_eq29_fires_within_the_window_after_release(compensated):
 
 def test_fast_window_fires_about_its_window_after_release_before_eq29():
     t, gyro, acc = free_fall_after_hold(np.random.default_rng(20))
-    paper = feed(LaunchDetector(params(fast_window=0.0)), t, gyro, acc)
-    det = LaunchDetector(params(fast_window=0.025, fast_t_launch=1.25))
+    paper = feed(detector(params(fast_window=0.0)), t, gyro, acc)
+    det = detector(params(fast_window=0.025, fast_t_launch=1.25))
     fast = feed(det, t, gyro, acc)
     assert len(fast) == 1 and det.fired_by == "fast_window"
     # its mean falls below 1.25 m/s² once ~(g - 1.25)/g of its 25 ms is free fall: ~22 ms
@@ -111,16 +116,16 @@ def test_fast_window_ignores_a_hand_flick_dip_that_a_free_fall_would_trigger():
         acc[np.flatnonzero(dip)[-1] + 3 - k, 2] = v
     gyro = np.zeros((600, 3))
     p = params(lever_arm_compensation=False, fast_window=0.025, fast_t_launch=1.25)
-    assert feed(LaunchDetector(p), t, gyro, acc) == []
-    assert feed(LaunchDetector(replace(p, fast_t_launch=2.0)), t, gyro, acc)  # (29)'s threshold would fire
+    assert feed(detector(p), t, gyro, acc) == []
+    assert feed(detector(replace(p, fast_t_launch=2.0)), t, gyro, acc)  # (29)'s threshold would fire
     acc[t >= 0.52, 2] = 1.0  # the dip goes on: a release
-    fired = feed(LaunchDetector(p), t, gyro, acc)
+    fired = feed(detector(p), t, gyro, acc)
     assert fired and 0.5 < fired[0] < 0.53
 
 
 def test_eq29_with_idle_thrust_fires_on_c_idle_free_fall():
     c_idle = 1.116
-    det = LaunchDetector(params(c_idle=c_idle, lever_arm_compensation=False))
+    det = detector(params(c_idle=c_idle, lever_arm_compensation=False))
     t = np.arange(600) * DT
     acc = np.where((t >= 0.6)[:, None], [0.0, 0.0, c_idle], [0.0, 0.0, G])  # idling rotors in free fall
     fired = feed(det, t, np.zeros((600, 3)), acc)
@@ -158,7 +163,7 @@ def test_eq29_no_trigger_in_60_s_held_carried_put_down_seeded(compensated):
     rng = np.random.default_rng(21)
     t, gyro, acc = hand_motion(rng, 60.0)
     assert np.linalg.norm(acc, axis=1).max() > 20.0 and np.abs(gyro).max() > 1.0  # not a gentle test
-    det = LaunchDetector(params(lever_arm_compensation=compensated))
+    det = detector(params(lever_arm_compensation=compensated))
     assert feed(det, t, gyro, acc) == []
     assert det.last_mean > 5.0
 
@@ -176,9 +181,59 @@ def test_lever_arm_compensation_fires_in_a_13_rad_s_tumble_where_eq29_does_not()
     assert np.linalg.norm(acc_fall, axis=1).mean() > 2.5  # what the IMU reads in free fall
     t = np.arange(n_rest + n_fall) * DT
     t_release = n_rest * DT
-    assert feed(LaunchDetector(params(lever_arm_compensation=False)), t, gyro, acc) == []
-    fired = feed(LaunchDetector(params(lever_arm_compensation=True)), t, gyro, acc)
+    assert feed(detector(params(lever_arm_compensation=False)), t, gyro, acc) == []
+    fired = feed(detector(params(lever_arm_compensation=True)), t, gyro, acc)
     assert fired and t_release < fired[0] <= t_release + 0.05
+
+
+def tumble_imu(rng, w0, r_true, n_rest=500, n_fall=150):
+    """Rest on the ground, then a torque-free tumble read by an IMU at r_true from the centre."""
+    w_fall, wd_fall = tumble(np.array(w0), n_fall)
+    gyro = np.vstack([np.zeros((n_rest, 3)), w_fall]) + rng.normal(0, 0.005, (n_rest + n_fall, 3))
+    acc_fall = np.array([lever_arm_specific_force(w, wd, r_true) for w, wd in zip(w_fall, wd_fall)])
+    acc = np.vstack([np.tile([0.0, 0.0, G], (n_rest, 1)), acc_fall]) + rng.normal(
+        0, 0.2, (n_rest + n_fall, 3)
+    )
+    return np.arange(n_rest + n_fall) * DT, gyro, acc, n_rest * DT
+
+
+def test_tumbling_test_fires_where_a_2_cm_error_in_r_keeps_the_compensated_eq29_off():
+    """The believed r is 1.9 cm off the true one (centre of mass and IMU mounting), across the
+    spin axis: at 12.8 rad/s the compensated norm keeps |ω|² δr of 2.5-3 m/s², above (29)'s threshold."""
+    rng = np.random.default_rng(24)
+    r_true = R_IMU + np.array([0.009, 0.0165, 0.0])  # ⊥ the initial ω
+    t, gyro, acc, t_release = tumble_imu(rng, [11.0, -6.0, 2.5], r_true)
+    off = detector(params(lever_arm_uncertainty=0.0))
+    assert feed(off, t, gyro, acc) == [] and off.last_mean > off.params.threshold + 0.3
+    det = detector(params())
+    fired = feed(det, t, gyro, acc)
+    assert det.params.lever_arm_uncertainty > 0.0 and det.fired_by == "tumbling"
+    assert fired and t_release < fired[0] <= t_release + 0.06
+    assert det.last_torque_res < det.params.tumble_torque_free_max
+
+
+def test_tumbling_test_ignores_a_fast_hand_rotation_that_its_widening_alone_would_let_through():
+    """A hand turning the IMU back and forth at up to 20 rad/s, 4 Hz, while |a| stays at
+    3.5 m/s² (a BROAD 07-like flick, held longer): below the widened threshold, but the
+    hand's torque (|ω̇| ≈ 500 rad/s²) is far from a torque-free spin."""
+    rng = np.random.default_rng(25)
+    n = 1000
+    t = np.arange(n) * DT
+    axis = np.array([0.6, 0.8, 0.0])
+    gyro = np.outer(20.0 * np.sin(2 * np.pi * 4.0 * t), axis) + rng.normal(0, 0.005, (n, 3))
+    acc = np.tile([0.0, 0.0, 3.5], (n, 1)) + rng.normal(0, 0.2, (n, 3))
+    p = params(lever_arm=(0.0, 0.0, 0.0))
+    assert p.threshold < 3.5 < p.threshold + p.tumble_widen_max
+    assert feed(detector(p), t, gyro, acc) == []
+    ungated = detector(replace(p, tumble_torque_free_max=1e9))
+    assert feed(ungated, t, gyro, acc) and ungated.fired_by == "tumbling"
+
+
+def test_the_tumbling_test_needs_the_inertia_and_is_off_without_the_compensation():
+    with pytest.raises(ConfigError, match="inertia"):
+        LaunchDetector(params())
+    LaunchDetector(params(lever_arm_compensation=False))  # off: no inertia needed
+    LaunchDetector(params(lever_arm_uncertainty=0.0))
 
 
 def test_estimate_lever_arm_recovers_r_from_a_tumble_seeded():
@@ -197,7 +252,7 @@ def test_estimate_lever_arm_recovers_r_from_a_tumble_seeded():
 
 @pytest.mark.parametrize("fast_window", [0.0, 0.025])
 def test_window_must_be_covered_before_firing_and_after_a_gap(fast_window):
-    det = LaunchDetector(params(lever_arm_compensation=False, fast_window=fast_window))
+    det = detector(params(lever_arm_compensation=False, fast_window=fast_window))
     assert not det.update_imu(ImuSample(0.0, np.zeros(3), np.zeros(3)))  # first sample: free fall
     t = DT * np.arange(1, 10)
     assert feed(det, t, np.zeros((9, 3)), np.zeros((9, 3))) == []  # 20 ms < 0.9 x 50 ms and 0.9 x 25 ms
@@ -209,7 +264,7 @@ def test_window_must_be_covered_before_firing_and_after_a_gap(fast_window):
 
 
 def test_nan_samples_are_skipped_and_counted():
-    det = LaunchDetector(params())
+    det = detector(params())
     t = np.arange(200) * DT
     acc = np.tile([0.0, 0.0, G], (200, 1))
     acc[50:60] = np.nan

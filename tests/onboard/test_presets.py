@@ -16,6 +16,7 @@ PAPER_SWITCHES = {
     "attitude.outlier_angle": math.pi,
     "launch.lever_arm_compensation": False,
     "launch.fast_window": 0.0,
+    "launch.lever_arm_uncertainty": 0.0,
     "control.position.d_z_quadratic": 0.0,
     "control.position.i_xy": 0.0,
     "control.position.i_z": 0.0,

@@ -18,6 +18,7 @@ from quadrecover.analysis.replay import (
     run_launch,
 )
 from quadrecover.onboard.estimation.params import load_estimation_params
+from quadrecover.vehicle import load_vehicle
 
 DATA = (Path(__file__).resolve().parents[2] / "../shared/data/real").resolve()
 MAX_LATENCY_MS = 80.0  # ms, largest accepted delay from release to launch detection
@@ -141,11 +142,19 @@ def test_onboard_detector_with_its_fast_window_never_fires_on_hand_held_rotation
     """Trial 07's fast hand flicks dip |a| to 1.0 m/s² for 20-30 ms: a 25 ms window with
     (29)'s threshold of 2.0 fires there, the on-board fast threshold of 1.25 does not.
     (Trial 15, shaken at up to 53 m/s², fires (29) itself: no accelerometer test can tell
-    that from a throw; README.)"""
+    that from a throw; README.) The tumbling test's widened threshold would fire on the
+    flicks too; the hand's torques keep its torque-free gate shut."""
     log = load_log(data(trial))
     onboard = replace(est.launch, c_idle=0.0)
-    assert onboard.fast_window > 0.0 and onboard.lever_arm_compensation
-    assert run_launch(log, onboard, "robust").triggers == []
+    J = load_vehicle().inertia
+    assert (
+        onboard.fast_window > 0.0 and onboard.lever_arm_compensation and onboard.lever_arm_uncertainty > 0.0
+    )
+    assert run_launch(log, onboard, "robust", J).triggers == []
     assert run_launch(log, replace(onboard, lever_arm_compensation=False), "eq29").triggers == []
     if "07" in trial:
-        assert run_launch(log, replace(onboard, fast_t_launch=2.0), "fast at (29)'s threshold").triggers
+        assert run_launch(log, replace(onboard, fast_t_launch=2.0), "fast at (29)'s threshold", J).triggers
+        # the tumbling test's widening alone would fire on the flicks: its torque-free gate keeps it off
+        assert run_launch(
+            log, replace(onboard, tumble_torque_free_max=1e9), "no torque-free gate", J
+        ).triggers

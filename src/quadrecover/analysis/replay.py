@@ -36,6 +36,7 @@ from ..messages import RangeSample
 from ..onboard.estimation.attitude import AttitudeEstimator, AttitudeParams
 from ..onboard.estimation.height import HeightFilter, HeightParams
 from ..onboard.recovery.launch import LaunchDetector, LaunchParams, LeverArmFit, estimate_lever_arm
+from ..vehicle import load_vehicle
 
 IMU_COLUMNS = ("t", "gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y", "acc_z")
 GT_Q_COLUMNS = ("gt_qw", "gt_qx", "gt_qy", "gt_qz")
@@ -286,8 +287,8 @@ class LaunchTrace:
     skipped_nonfinite: int
 
 
-def run_launch(log: RealLog, params: LaunchParams, name: str) -> LaunchTrace:
-    det = LaunchDetector(params)
+def run_launch(log: RealLog, params: LaunchParams, name: str, inertia=None) -> LaunchTrace:
+    det = LaunchDetector(params, inertia)
     n = len(log.t)
     norm = np.full(n, np.nan)
     mean = np.full(n, np.nan)
@@ -487,7 +488,9 @@ def replay(
     r = tuple(lever_arm) if lever_arm is not None else launch_params.lever_arm
     p29 = replace(launch_params, c_idle=c_idle, lever_arm_compensation=False, fast_window=0.0)  # as written
     probust = replace(launch_params, c_idle=c_idle, lever_arm_compensation=True, lever_arm=r)
-    launch = {"eq29": run_launch(log, p29, "eq29"), "robust": run_launch(log, probust, "robust")}
+    # the tumbling test's inertia: the project's believed vehicle (the logged one's is unknown)
+    inertia = load_vehicle().inertia
+    launch = {"eq29": run_launch(log, p29, "eq29"), "robust": run_launch(log, probust, "robust", inertia)}
 
     ours = run_attitude(log, attitude_params, "ours")
     attitude = {"ours": ours.q_WB}

@@ -145,3 +145,20 @@ launch:
   # one). 20 ms / 1.5 also gave 493 on seed 0 but fires on BROAD 07. Tuned.
   fast_window: 0.025
   fast_t_launch: 1.25
+  # m, m/s^2 and rad/s^2: the tumbling test (beyond the paper; lever_arm_uncertainty 0 = off).
+  # (29)'s window mean may also fire below its threshold widened by
+  # min(lever_arm_uncertainty x mean |w|^2, tumble_widen_max) while the mean of
+  # |w_dot - w_dot_Euler| (torque-free (4) on the believed inertia) stays below
+  # tumble_torque_free_max. Why: the compensation above is only as good as r, and the centre of
+  # mass (+-15 mm, battery placement) and the IMU mounting (+-10 mm) are not known better; in a
+  # 13 rad/s tumble 2 cm of error leave 3-4 m/s^2. 0.025 m is that error across two axes.
+  # Tuned on the re-flown first 0.6 s of outdoor throws 0-99 of seeds 0, 1 and 2 with
+  # --vehicle-spread realistic (300 throws): never detected 13 -> 3, detected more than 100 ms
+  # after release 27 -> 4, none fired before release; 40 rad/s^2 gave 2 and 2. Margin on the
+  # real hand-held logs of data/real: in BROAD 07 (hand rotations up to 25 rad/s) every
+  # window the widening would let through has a mean |w_dot - w_dot_Euler| of 40.5 rad/s^2 or
+  # more (this test never fires there; 30 leaves 26 %); BROAD 02 and LOG00231's handling stay
+  # 5.2 m/s^2 or more above the widened threshold. Tuned.
+  lever_arm_uncertainty: 0.025
+  tumble_widen_max: 3.0
+  tumble_torque_free_max: 30.0

@@ -12,6 +12,7 @@ paper:
   attitude.outlier_angle: 3.141592653589793  # every gated sample corrects, none is an outlier
   launch.lever_arm_compensation: false     # (29) on the raw specific force
   launch.fast_window: 0.0                  # (29) alone, its 50 ms window
+  launch.lever_arm_uncertainty: 0.0        # no tumbling test
   control.position.d_z_quadratic: 0.0      # (8) without the stage-2 braking term
   control.position.i_xy: 0.0               # (8) without the stage 4-5 integral
   control.position.i_z: 0.0                # (8) without the stage 3-5 height integral

@@ -12,6 +12,7 @@ import numpy as np
 
 from ...benchtools import BenchResult, time_per_call
 from ...messages import ImuSample, RangeSample
+from ...vehicle import load_vehicle
 from ..recovery.launch import LaunchDetector
 from .attitude import AttitudeEstimator
 from .height import HeightFilter
@@ -57,7 +58,7 @@ def run_benchmarks(n: int = 20000) -> list[BenchResult]:
     )
 
     for comp in (False, True):
-        det = LaunchDetector(replace(est_p.launch, lever_arm_compensation=comp))
+        det = LaunchDetector(replace(est_p.launch, lever_arm_compensation=comp), load_vehicle().inertia)
         st = {"k": 0}
 
         def launch_step(det=det, st=st):

@@ -22,6 +22,19 @@ hand-held IMU dip the norm for 20–30 ms (BROAD trial 07: to 1.0 m/s²); the st
 threshold keeps the short window off those dips with the margin (29) keeps on them
 (params/estimation.yaml gives the measurements). ``fast_window`` = 0 is the paper's (29).
 
+Beyond the paper (``lever_arm_uncertainty`` δr, the tumbling test): the compensation is only
+as good as r. A centre of mass a centimetre off and an IMU mounted a centimetre off leave
+|ω|² δr (3–4 m/s² at 13 rad/s and 2 cm) in the compensated norm of a free tumble, above
+(29)'s threshold. A third test fires when (29)'s window mean is below the threshold widened by
+min(δr · mean |ω|², ``tumble_widen_max``) *and* the rotation in that window is torque-free:
+the mean of |ω̇ − ω̇_Euler| is below ``tumble_torque_free_max``, with ω̇_Euler = −J⁻¹(ω × Jω)
+of (4) at zero torque on the believed inertia J. With the rotors idle a thrown vehicle spins
+freely; a hand turning an IMU fast applies torques (BROAD 07: the windows this test's
+widening would let through have a mean of 40 rad/s² or more, params/estimation.yaml).
+``lever_arm_uncertainty`` = 0 turns it off. The mean |ω̇| of finite differences carries the
+gyro's noise, σ √2 / Δt per sample, ~1 rad/s² at 500 Hz on an MPU-6000 but tens at 8 kHz: on a
+fast IMU the test would not pass (it never fires early, it stops helping).
+
 Bad samples never raise: a non-finite sample is skipped and counted (it does not enter the
 window, and it resets the finite difference).
 
@@ -56,6 +69,11 @@ class LaunchParams:
     dt_max: float  # s, a step longer than this resets the finite difference ω̇ (a data gap)
     fast_window: float  # s, the shorter window (0: off, the paper's (29) alone)
     fast_t_launch: float  # m/s², its threshold above |c_idle| (beyond the paper)
+    lever_arm_uncertainty: (
+        float  # m, δr of the tumbling test (0 or no compensation: off); widens (29) by δr |ω|²
+    )
+    tumble_widen_max: float  # m/s², the widening's cap
+    tumble_torque_free_max: float  # rad/s², mean |ω̇ − ω̇_Euler| below which a rotation is torque-free
 
     def __post_init__(self) -> None:
         check_positive("window", self.window)
@@ -69,6 +87,9 @@ class LaunchParams:
         check_positive("dt_max", self.dt_max)
         check_range("fast_window", self.fast_window, 0.0, self.window)
         check_positive("fast_t_launch", self.fast_t_launch)
+        check_range("lever_arm_uncertainty", self.lever_arm_uncertainty, 0.0, 0.2)
+        check_range("tumble_widen_max", self.tumble_widen_max, 0.0, 9.0)
+        check_positive("tumble_torque_free_max", self.tumble_torque_free_max)
 
     @property
     def threshold(self) -> float:
@@ -98,18 +119,20 @@ def lever_arm_specific_force(omega_B: np.ndarray, omega_dot_B: np.ndarray, r_B: 
     L_T_PREV,  # s, last accepted sample
     L_W_PREV,  # 3: rad/s, last gyro sample for the finite difference ω̇
     L_HAS_W_PREV,
-    L_SUM,  # running sums of the two windows
-    L_FAST_SUM,
+    L_SUM,  # 3: running sums of (29)'s window: norm, |ω|², |ω̇ − ω̇_Euler|
+    L_FAST_SUM,  # the fast window's: norm
     L_N_SINCE_RESUM,
     L_LAUNCHED,
     L_T_LAUNCH,
-    L_FIRED_BY,  # 0 not yet, 1 (29), 2 the fast window
+    L_FIRED_BY,  # 0 not yet, 1 (29), 2 the fast window, 3 the tumbling test
     L_N_SAMPLES,
     L_N_SKIP_NONFINITE,
     L_N_SKIP_TIME,
     L_LAST_MEAN,
     L_LAST_NORM,
     L_LAST_FAST_MEAN,
+    L_LAST_WIDEN,  # m/s², the tumbling test's widening (NaN while not covered)
+    L_LAST_TORQUE_RES,  # rad/s², its mean |ω̇ − ω̇_Euler|
     L_HEAD,  # ring buffers: oldest index, length
     L_COUNT,
     L_FAST_HEAD,
@@ -120,7 +143,7 @@ def lever_arm_specific_force(omega_B: np.ndarray, omega_dot_B: np.ndarray, r_B: 
     t_prev=1,
     w_prev=3,
     has_w_prev=1,
-    sum=1,
+    sum=3,
     fast_sum=1,
     n_since_resum=1,
     launched=1,
@@ -132,25 +155,71 @@ def lever_arm_specific_force(omega_B: np.ndarray, omega_dot_B: np.ndarray, r_B: 
     last_mean=1,
     last_norm=1,
     last_fast_mean=1,
+    last_widen=1,
+    last_torque_res=1,
     head=1,
     count=1,
     fast_head=1,
     fast_count=1,
 )
-FIRED_BY = ("", "eq29", "fast_window")
+FIRED_BY = ("", "eq29", "fast_window", "tumbling")
 
-# Ring buffers ``buf`` (4, BUFFER): rows t, norm of the (29) window, then of the fast window.
+# Ring buffers ``buf`` (BUF_ROWS, BUFFER): rows t, norm, |ω|², |ω̇ − ω̇_Euler| of the (29) window,
+# then t, norm of the fast window.
+BUF_ROWS = 6
+FAST_ROW = 4
 # 4096 samples span the 50 ms window up to 80 kHz; beyond that the oldest sample is dropped.
 BUFFER = 4096
 RESUM_EVERY = 4096  # samples between exact re-sums of the running sums (bounds their round-off)
 
 # Layout of the parameter vector.
-P_WINDOW, P_FAST_WINDOW, P_THR, P_FAST_THR, P_R, P_COMP, P_DT_MAX, P_MIN_COVERAGE, P_SIZE = slots(
-    "launch parameters", window=1, fast_window=1, thr=1, fast_thr=1, r=3, comp=1, dt_max=1, min_coverage=1
+(
+    P_WINDOW,
+    P_FAST_WINDOW,
+    P_THR,
+    P_FAST_THR,
+    P_R,
+    P_COMP,
+    P_DT_MAX,
+    P_MIN_COVERAGE,
+    P_DR,
+    P_WIDEN_MAX,
+    P_TF_MAX,
+    P_EULER,  # 3: (J_y − J_z)/J_x, (J_z − J_x)/J_y, (J_x − J_y)/J_z of ω̇_Euler
+    P_SIZE,
+) = slots(
+    "launch parameters",
+    window=1,
+    fast_window=1,
+    thr=1,
+    fast_thr=1,
+    r=3,
+    comp=1,
+    dt_max=1,
+    min_coverage=1,
+    dr=1,
+    widen_max=1,
+    tf_max=1,
+    euler=3,
 )
 
 
-def launch_param_vector(p: LaunchParams) -> np.ndarray:
+def launch_param_vector(p: LaunchParams, inertia=None) -> np.ndarray:
+    """The kernel's parameters; ``inertia`` (kg m², diag J) is the vehicle's believed one, which
+    the tumbling test needs (and only it: None is allowed while the test is off). The test acts
+    only on the compensated norm (its ω̇ and r): without the compensation it is off."""
+    dr = p.lever_arm_uncertainty if p.lever_arm_compensation else 0.0
+    if dr > 0.0:
+        if inertia is None:
+            raise ConfigError(
+                "launch: the tumbling test (lever_arm_uncertainty > 0) needs the vehicle's inertia"
+            )
+        jx, jy, jz = (float(v) for v in inertia)
+        for i, v in enumerate((jx, jy, jz)):
+            check_positive(f"inertia[{i}]", v)
+        euler = ((jy - jz) / jx, (jz - jx) / jy, (jx - jy) / jz)
+    else:
+        euler = (0.0, 0.0, 0.0)
     return np.array(
         [
             p.window,
@@ -161,6 +230,10 @@ def launch_param_vector(p: LaunchParams) -> np.ndarray:
             float(p.lever_arm_compensation),
             p.dt_max,
             p.min_coverage,
+            dr,
+            p.tumble_widen_max,
+            p.tumble_torque_free_max,
+            *euler,
         ]
     )
 
@@ -168,8 +241,17 @@ def launch_param_vector(p: LaunchParams) -> np.ndarray:
 def new_launch_state() -> tuple[np.ndarray, np.ndarray]:
     """(state vector, ring buffers) of a re-armed detector."""
     st = np.zeros(L_SIZE)
-    st[L_T_PREV] = st[L_T_LAUNCH] = st[L_LAST_MEAN] = st[L_LAST_NORM] = st[L_LAST_FAST_MEAN] = math.nan
-    return st, np.zeros((4, BUFFER))
+    for i in (
+        L_T_PREV,
+        L_T_LAUNCH,
+        L_LAST_MEAN,
+        L_LAST_NORM,
+        L_LAST_FAST_MEAN,
+        L_LAST_WIDEN,
+        L_LAST_TORQUE_RES,
+    ):
+        st[i] = math.nan
+    return st, np.zeros((BUF_ROWS, BUFFER))
 
 
 @njit(cache=True)
@@ -215,23 +297,34 @@ def exact_sum(x, start, n):
 
 
 @njit(cache=True)
-def _push(st, buf, row, i_head, i_count, i_sum, t, norm, t_start):
-    """Append (t, norm) to the window in rows row, row + 1 of buf, drop the samples at or
-    before t_start; returns the time of the oldest sample left."""
+def _drop_oldest(st, buf, row, nv, i_sum, head, cap):
+    for v in range(nv):
+        st[i_sum + v] -= buf[row + 1 + v, head]
+    return (head + 1) % cap
+
+
+@njit(cache=True)
+def _push(st, buf, row, nv, i_head, i_count, i_sum, t, v0, v1, v2, t_start):
+    """Append t to row ``row`` of buf and the nv values v0, v1, v2 to the rows after it (their
+    running sums in st[i_sum:i_sum + nv]), drop the samples at or before t_start; returns the
+    time of the oldest sample left."""
     cap = buf.shape[1]
     head, count = int(st[i_head]), int(st[i_count])
     if count == cap:  # full: drop the oldest
-        st[i_sum] -= buf[row + 1, head]
-        head = (head + 1) % cap
+        head = _drop_oldest(st, buf, row, nv, i_sum, head, cap)
         count -= 1
     j = (head + count) % cap
     buf[row, j] = t
-    buf[row + 1, j] = norm
+    buf[row + 1, j] = v0
+    st[i_sum] += v0
+    if nv > 1:
+        buf[row + 2, j] = v1
+        buf[row + 3, j] = v2
+        st[i_sum + 1] += v1
+        st[i_sum + 2] += v2
     count += 1
-    st[i_sum] += norm
     while buf[row, head] <= t_start:
-        st[i_sum] -= buf[row + 1, head]
-        head = (head + 1) % cap
+        head = _drop_oldest(st, buf, row, nv, i_sum, head, cap)
         count -= 1
     st[i_head], st[i_count] = head, count
     return buf[row, head]
@@ -249,12 +342,20 @@ def launch_update(st, buf, pp, t, gx, gy, gz, ax, ay, az):
     if t_prev == t_prev and not t > t_prev:
         st[L_N_SKIP_TIME] += 1.0
         return False
+    torque_res = 0.0
     if comp:
         if st[L_HAS_W_PREV] != 0.0 and t - t_prev <= pp[P_DT_MAX]:
             inv_dt = 1.0 / (t - t_prev)
             dwx = (gx - st[L_W_PREV]) * inv_dt  # backward difference for ω̇
             dwy = (gy - st[L_W_PREV + 1]) * inv_dt
             dwz = (gz - st[L_W_PREV + 2]) * inv_dt
+            # ω̇ − ω̇_Euler, ω̇_Euler = −J⁻¹(ω × Jω) of (4) with τ = 0 (previous sample's ω: the
+            # backward difference's midpoint is between the two, the error is O(Δt) of a smooth ω)
+            wx, wy, wz = st[L_W_PREV], st[L_W_PREV + 1], st[L_W_PREV + 2]
+            ex = dwx - pp[P_EULER] * wy * wz
+            ey = dwy - pp[P_EULER + 1] * wz * wx
+            ez = dwz - pp[P_EULER + 2] * wx * wy
+            torque_res = math.sqrt(ex * ex + ey * ey + ez * ez)
         else:
             dwx = dwy = dwz = 0.0
         rx, ry, rz = pp[P_R], pp[P_R + 1], pp[P_R + 2]
@@ -273,11 +374,13 @@ def launch_update(st, buf, pp, t, gx, gy, gz, ax, ay, az):
     st[L_LAST_NORM] = norm
 
     window = pp[P_WINDOW]
-    t_oldest = _push(st, buf, 0, L_HEAD, L_COUNT, L_SUM, t, norm, t - window)
+    w2 = gx * gx + gy * gy + gz * gz
+    t_oldest = _push(st, buf, 0, 3, L_HEAD, L_COUNT, L_SUM, t, norm, w2, torque_res, t - window)
     st[L_N_SINCE_RESUM] += 1.0
     if st[L_N_SINCE_RESUM] >= RESUM_EVERY:  # bound the round-off of the running sums
-        st[L_SUM] = exact_sum(buf[1], int(st[L_HEAD]), int(st[L_COUNT]))
-        st[L_FAST_SUM] = exact_sum(buf[3], int(st[L_FAST_HEAD]), int(st[L_FAST_COUNT]))
+        for v in range(3):
+            st[L_SUM + v] = exact_sum(buf[1 + v], int(st[L_HEAD]), int(st[L_COUNT]))
+        st[L_FAST_SUM] = exact_sum(buf[FAST_ROW + 1], int(st[L_FAST_HEAD]), int(st[L_FAST_COUNT]))
         st[L_N_SINCE_RESUM] = 0.0
     # covered: the samples in the window span enough of it; the oldest sample stands for
     # one sample period before it, unless it follows a gap
@@ -287,40 +390,51 @@ def launch_update(st, buf, pp, t, gx, gy, gz, ax, ay, az):
     fast = False
     fast_window = pp[P_FAST_WINDOW]
     if fast_window > 0.0:  # the same running mean over the shorter window
-        f_oldest = _push(st, buf, 2, L_FAST_HEAD, L_FAST_COUNT, L_FAST_SUM, t, norm, t - fast_window)
+        f_oldest = _push(
+            st, buf, FAST_ROW, 1, L_FAST_HEAD, L_FAST_COUNT, L_FAST_SUM, t, norm, 0.0, 0.0, t - fast_window
+        )
         if t - f_oldest + lead < min_coverage * fast_window:
             st[L_LAST_FAST_MEAN] = math.nan
         else:
             fast_mean = st[L_FAST_SUM] / st[L_FAST_COUNT]
             st[L_LAST_FAST_MEAN] = fast_mean
             fast = launch_condition(fast_mean, pp[P_FAST_THR])
+    tumbling = False
     if t - t_oldest + lead < min_coverage * window:
-        st[L_LAST_MEAN] = math.nan
+        st[L_LAST_MEAN] = st[L_LAST_WIDEN] = st[L_LAST_TORQUE_RES] = math.nan
         eq29 = False
     else:
-        mean = st[L_SUM] / st[L_COUNT]
+        n = st[L_COUNT]
+        mean = st[L_SUM] / n
         st[L_LAST_MEAN] = mean
         eq29 = launch_condition(mean, pp[P_THR])  # (29)
-    if st[L_LAUNCHED] != 0.0 or not (eq29 or fast):
+        if pp[P_DR] > 0.0:  # the tumbling test: (29) widened by δr |ω|², in a torque-free spin
+            widen = min(pp[P_DR] * st[L_SUM + 1] / n, pp[P_WIDEN_MAX])
+            res = st[L_SUM + 2] / n
+            st[L_LAST_WIDEN], st[L_LAST_TORQUE_RES] = widen, res
+            tumbling = res < pp[P_TF_MAX] and launch_condition(mean, pp[P_THR] + widen)
+    if st[L_LAUNCHED] != 0.0 or not (eq29 or fast or tumbling):
         return False
     st[L_LAUNCHED] = 1.0
     st[L_T_LAUNCH] = t
-    st[L_FIRED_BY] = 1.0 if eq29 else 2.0
+    st[L_FIRED_BY] = 1.0 if eq29 else (2.0 if fast else 3.0)
     return True
 
 
 class LaunchDetector:
-    """Moving-window test of (29), optionally on the lever-arm-compensated accelerometer, and
-    optionally a shorter window with a stricter threshold (either fires).
+    """Moving-window test of (29), optionally on the lever-arm-compensated accelerometer,
+    optionally a shorter window with a stricter threshold, and optionally the tumbling test
+    (any of them fires). ``inertia`` (kg m², diag J, the vehicle's believed) is needed by the
+    tumbling test only.
 
     The state is ``st`` (layout ``L_*``) and ``buf`` (the windows), updated in place by the
     compiled ``launch_update``; the attributes below read them."""
 
     __slots__ = ("params", "pp", "st", "buf")
 
-    def __init__(self, params: LaunchParams) -> None:
+    def __init__(self, params: LaunchParams, inertia=None) -> None:
         self.params = params
-        self.pp = launch_param_vector(params)
+        self.pp = launch_param_vector(params, inertia)
         self.st, self.buf = new_launch_state()
 
     def reset(self) -> None:
@@ -334,12 +448,14 @@ class LaunchDetector:
     last_mean = slot(L_LAST_MEAN)  # m/s², ||ã||_mean of the last update (NaN while not covered)
     last_norm = slot(L_LAST_NORM)  # m/s², (compensated) norm of the last sample
     last_fast_mean = slot(L_LAST_FAST_MEAN)  # m/s², mean over fast_window (NaN while off or not covered)
+    last_widen = slot(L_LAST_WIDEN)  # m/s², the tumbling test's widening (NaN while off or not covered)
+    last_torque_res = slot(L_LAST_TORQUE_RES)  # rad/s², its mean |ω̇ − ω̇_Euler| (NaN likewise)
 
     t_launch = optional_slot(L_T_LAUNCH, "s, time of the sample the launch was detected on (None before).")
 
     @property
     def fired_by(self) -> str:
-        """Which test fired: "eq29" or "fast_window" ("" before)."""
+        """Which test fired: "eq29", "fast_window" or "tumbling" ("" before)."""
         return FIRED_BY[int(self.st[L_FIRED_BY])]
 
     def update_imu(self, sample: ImuSample) -> bool:
