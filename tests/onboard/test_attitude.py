@@ -213,7 +213,7 @@ def rest_samples(rng, bias, n, t0=0.0, rate=(0.0, 0.0, 0.0)):
 def test_a_switch_on_bias_above_the_raw_gate_is_learned_at_rest_only_by_the_steady_gate(gate):
     """0.05 rad/s per axis (|b| = 0.087 > rest_omega_max = 0.02): the raw gate never opens."""
     rng = np.random.default_rng(21)
-    est = AttitudeEstimator(params(rest_gate=gate))
+    est = AttitudeEstimator(params(rest_gate=gate, bias_gain_motion=0.0))  # the rest gates alone
     bias = np.array([0.05, -0.05, 0.05])
     for sample in rest_samples(rng, bias, 1500):  # 3 s on the ground
         est.update_imu(sample)
@@ -223,6 +223,54 @@ def test_a_switch_on_bias_above_the_raw_gate_is_learned_at_rest_only_by_the_stea
         assert est.tilt() < math.radians(0.2)
     else:
         np.testing.assert_array_equal(est.bias_B, np.zeros(3))
+
+
+def vibrating_samples(rng, bias, n, in_hand_rate=0.3):
+    """n samples of a vehicle held in the hand with its motors idling: a slow wobble about a
+    horizontal axis (0.05 rad amplitude at ``in_hand_rate`` Hz), 120 Hz vibration of 3 m/s² on
+    the accelerometer (which shuts the steady rest gate), the gyro reading bias + rate + noise."""
+    for k in range(n):
+        t = k * DT
+        angle = 0.05 * math.sin(2 * math.pi * in_hand_rate * t)
+        rate = 0.05 * 2 * math.pi * in_hand_rate * math.cos(2 * math.pi * in_hand_rate * t)
+        q = geo.q_exp(np.array([angle, 0.0, 0.0]))
+        vib = 3.0 * math.sqrt(2) * math.sin(2 * math.pi * 120.0 * t + 0.3) * np.array([0.8, 0.6, 0.0])
+        yield ImuSample(
+            t, bias + np.array([rate, 0.0, 0.0]) + rng.normal(0, 0.0014, 3), gravity_reading(q) + vib
+        )
+
+
+def test_with_idling_motors_the_bias_is_learned_from_the_corrections_only():
+    """Vibration keeps the steady rest gate shut; the corrections' integral learns the bias's
+    horizontal part (its vertical part does not tilt the estimate and is not observable). With
+    k_corr 0.003 and 1e-4 per sample at 500 Hz the slow pole of the loop is ~30 s: after a
+    minute in the hand about 86 % is learned."""
+    bias = np.array([0.03, -0.03, 0.02])
+    learned = {}
+    for ki in (0.0, 1e-4):
+        est = AttitudeEstimator(params(bias_gain_motion=ki))
+        for sample in vibrating_samples(np.random.default_rng(26), bias, 30000):  # 60 s in the hand
+            est.update_imu(sample)
+        assert not est.get_state().rest_seen  # the steady gate never opened
+        learned[ki] = est.bias_B.copy()
+    np.testing.assert_array_equal(learned[0.0], np.zeros(3))
+    np.testing.assert_allclose(learned[1e-4][:2], bias[:2], atol=0.008)
+    assert abs(learned[1e-4][2]) <= abs(bias[2]) + 0.008
+
+
+def test_the_corrections_integral_is_off_in_flight_and_clamped():
+    est = AttitudeEstimator(params(bias_gain_motion=1e-4))
+    est.update_imu(ImuSample(0.0, np.zeros(3), gravity_reading(np.array([1.0, 0.0, 0.0, 0.0]))))
+    est.in_flight = True
+    tilted = geo.q_exp(np.array([0.1, 0.0, 0.0]))
+    for k in range(1, 500):
+        est.update_imu(ImuSample(k * DT, np.zeros(3), gravity_reading(tilted)))
+    np.testing.assert_array_equal(est.bias_B, np.zeros(3))  # corrected, but nothing learned
+    est = AttitudeEstimator(params(bias_gain_motion=0.1, rest_bias_max=0.01))
+    est.update_imu(ImuSample(0.0, np.zeros(3), gravity_reading(np.array([1.0, 0.0, 0.0, 0.0]))))
+    for k in range(1, 500):
+        est.update_imu(ImuSample(k * DT, np.zeros(3), gravity_reading(tilted)))
+    assert np.abs(est.bias_B).max() == pytest.approx(0.01)
 
 
 def test_the_steady_gate_does_not_learn_a_slow_tilting_rotation_as_bias():

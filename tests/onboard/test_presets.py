@@ -11,6 +11,7 @@ from quadrecover.onboard.stack import OnboardConfig, preset_overrides
 PAPER_SWITCHES = {
     "attitude.k_corr_flight": 0.003,
     "attitude.bias_gain": 0.0,
+    "attitude.bias_gain_motion": 0.0,
     "attitude.gyro_interval_mean": False,
     "attitude.acc_lowpass_hz": 0.0,
     "attitude.outlier_angle": math.pi,

@@ -230,8 +230,8 @@ def load_log(path: str | Path, allow_nan: bool = False) -> RealLog:
 # ---------------------------------------------------------------------------- on-board runs
 def paper_attitude_params(p: AttitudeParams) -> AttitudeParams:
     """The same gains with (22)–(26) exactly as the paper writes them: no accelerometer
-    low-pass, no rest gyro-bias estimate, no outlier gate."""
-    return replace(p, acc_lowpass_hz=0.0, bias_gain=0.0, outlier_angle=math.pi)
+    low-pass, no gyro-bias estimate (at rest or in motion), no outlier gate."""
+    return replace(p, acc_lowpass_hz=0.0, bias_gain=0.0, bias_gain_motion=0.0, outlier_angle=math.pi)
 
 
 @dataclass

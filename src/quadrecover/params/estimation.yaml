@@ -35,6 +35,17 @@ attitude:
   # README); uncorrected they drift the tilt by up to 0.5 deg/s whenever the gate is shut.
   # Assumption: 0.002 per sample, a time constant of 1 s at 500 Hz of rest samples.
   bias_gain: 0.002
+  # rad/s per rad, the bias learned from the corrections while handled (beyond the paper; 0 =
+  # off): each gated correction before launch moves it by -bias_gain_motion x beta x h
+  # (Mahony's integral term). Why: motor vibration shuts the steady rest gate, and the bias is
+  # then never learned. Tuned on the real logs of data/real with 120 Hz vibration of 3 m/s^2
+  # and 0.05 rad/s added over the whole log (analysis/perturb.py, seed 0; tilt RMSE in deg,
+  # BROAD 02 / 07 movement, LOG00231 after release): 0 gives 3.57 / 7.17 / 1.19, 1e-4 gives
+  # 0.99 / 1.14 / 1.20 (VQF 0.46 / 0.87 / 1.44); unmodified logs 0.95 / 0.83 / 1.20 ->
+  # 0.61 / 0.91 / 1.23. 3e-5 is too slow (1.52 / 3.87), 3e-4 too nervous (unmodified 07: 1.67).
+  # Seeds 1-4 of the vibration check it (tests/replay/test_vibration_taps.py). With k_corr
+  # 0.003 the loop's slow pole is ~30 s at 500 Hz: it learns over a minute of handling.
+  bias_gain_motion: 1.0e-4
   # rad/s and m/s^2, rest gates of the bias estimate: raw |w| below 0.02 rad/s (about 14
   # sigma of the MPU-6000 gyro noise at 500 Hz: 0.005 deg/s/sqrt(Hz) x sqrt(250 Hz)) and
   # | |a| - g | below 2 % of g. Assumption; a slow rotation below 0.02 rad/s leaks into

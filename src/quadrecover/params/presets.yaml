@@ -7,6 +7,7 @@
 paper:
   attitude.k_corr_flight: 0.003            # the same k_corr in flight as in the hand, (25)
   attitude.bias_gain: 0.0                  # no gyro-bias estimate: (22) integrates the raw rate
+  attitude.bias_gain_motion: 0.0           # nor one learned from the corrections
   attitude.gyro_interval_mean: false       # (22) with the current sample
   attitude.acc_lowpass_hz: 0.0             # the raw accelerometer in (23)-(26)
   attitude.outlier_angle: 3.141592653589793  # every gated sample corrects, none is an outlier

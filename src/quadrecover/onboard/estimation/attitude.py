@@ -36,6 +36,12 @@ paper_attitude_params`` turns all three off), chosen on the real logs of data/re
   rate's low-pass at once. A slow rotation that tilts the vehicle moves the specific force and
   fails the gate; a slow turn about the vertical passes and is learned as a yaw bias, which
   does not tilt the estimate.
+- ``bias_gain_motion``: the bias also learned while handled, from the corrections themselves
+  (Mahony's integral term): each gated correction before launch moves the bias by
+  −``bias_gain_motion`` β h, since a steady tilt drift about h is a rate error along h. It
+  needs no rest, so it works where vibration (idling motors) shuts the steady gate; in flight
+  it is off, because there rotor drag and thrust tilt ã away from gravity. Each axis is kept
+  within ``rest_bias_max``.
 - ``outlier_angle``: once initialised, a gated sample with β above it is not used (a shaken
   IMU passes the norm gate on wild directions); ``outlier_reinit_samples`` such samples in a
   row re-level the estimate with k = 1, so a truly wrong estimate is still corrected.
@@ -73,6 +79,7 @@ class AttitudeParams:
     gyro_interval_mean: bool  # hold the mean of the two bounding gyro samples over Δt in (22)
     dt_max: float  # s, steps longer than this are counted as gaps (still integrated)
     bias_gain: float  # 1, per-sample low-pass gain of the rest gyro-bias estimate; 0 = off (paper)
+    bias_gain_motion: float  # rad/s per rad: bias step −gain·β·h per gated correction before launch; 0 = off
     rest_omega_max: float  # rad/s, rest gate for the bias estimate (raw |ω̃|)
     rest_acc_tolerance: float  # m/s², rest gate for the bias estimate (| |ã| − g |)
     rest_gate: str  # "raw": |ω̃| < rest_omega_max; "steady": the rate and specific force steady (module doc)
@@ -95,6 +102,7 @@ class AttitudeParams:
         check_positive("g", self.g)
         check_positive("dt_max", self.dt_max)
         check_range("bias_gain", self.bias_gain, 0.0, 1.0)
+        check_range("bias_gain_motion", self.bias_gain_motion, 0.0, 0.1)
         check_positive("rest_omega_max", self.rest_omega_max)
         check_positive("rest_acc_tolerance", self.rest_acc_tolerance)
         if self.rest_gate not in ("raw", "steady"):
@@ -225,7 +233,8 @@ N_SAMPLES, N_CORRECTIONS, N_SKIP_GYRO, N_SKIP_ACC, N_SKIP_TIME, N_GAPS, N_OUTLIE
 P_K_CORR, P_K_CORR_FLIGHT, P_OMEGA_MAX, P_ACC_TOL, P_G, P_MEAN, P_DT_MAX = range(7)
 P_BIAS_GAIN, P_REST_OMEGA, P_REST_ACC, P_TAU, P_OUTLIER_ANGLE, P_OUTLIER_N = range(7, 13)
 P_REST_STEADY, P_REST_TAU, P_REST_BIAS_MAX, P_REST_N, P_REST_ACC_STEADY, P_REST_TAU_FAST = range(13, 19)
-P_SIZE = 19
+P_BIAS_MOTION = 19
+P_SIZE = 20
 
 
 def attitude_param_vector(p: AttitudeParams) -> np.ndarray:
@@ -252,6 +261,7 @@ def attitude_param_vector(p: AttitudeParams) -> np.ndarray:
             float(p.rest_samples),
             p.rest_acc_steadiness,
             p.rest_tau_fast,
+            p.bias_gain_motion,
         ]
     )
 
@@ -432,6 +442,12 @@ def _correct(st, pp, ax, ay, az):
     else:
         k = pp[P_K_CORR_FLIGHT] if in_flight else pp[P_K_CORR]
         st[A_CONSECUTIVE_OUTLIERS] = 0.0
+        ki = pp[P_BIAS_MOTION]
+        if ki > 0.0 and not in_flight:  # the integral term: a tilt drift about h is a rate error along h
+            b_max, step = pp[P_REST_BIAS_MAX], ki * beta
+            st[A_B] = min(max(st[A_B] - step * hx, -b_max), b_max)
+            st[A_B + 1] = min(max(st[A_B + 1] - step * hy, -b_max), b_max)
+            st[A_B + 2] = min(max(st[A_B + 2] - step * hz, -b_max), b_max)
     if beta == 0.0:
         return True
     half = 0.5 * k * beta
