@@ -16,6 +16,17 @@ definition is the README's, with thresholds in ``params/sim.yaml``:
 * without vision (``vo`` == "none", stages 1–3 only): stage 3 reached and, from ``settle_time``
   after its entry to the end of the run, the true height stays within
   ``height_tolerance`` of the stage-3 reference, with no ground contact after release.
+
+Both are judged to the end of the run (``HoldMonitor``): a hold won can still be lost, and a
+ground contact at any time after release makes any throw ``CRASHED``. So a run's outcome is
+fixed before its end only by what nothing later can undo (``run_throw``'s
+``stop_when_decided``): an exception in the stack (ERROR) or a NaN (NAN), which end every run
+at once, and a ground contact after release (CRASHED, ``failure_class`` from the stages
+entered by then) once the scenario's last scheduled change is past (``world.faults.
+last_scheduled``, a gust's end, the camera's blackout or gain ramp): a rotor stopped later
+would make it ``motor_failure``. Success, TIMEOUT, DIVERGED and UNDECIDED are decided only at
+the end. What a stopped run cannot see is a NaN or an exception after the contact, which the
+full run would classify NAN or ERROR (``_classify`` puts them first).
 """
 
 from __future__ import annotations
@@ -126,6 +137,9 @@ class ThrowResult:
     # textureless ground patches the camera saw (configured or laid during the run; world
     # x, y corners in m; for plots)
     patches: list[list[tuple[float, float]]] = field(default_factory=list)
+    # s after release the run flew: its duration, or less if it stopped when decided (or at
+    # a NaN or an exception); the metrics of the whole run are over this part
+    flown: float = math.nan
 
     @property
     def recovered(self) -> bool:
@@ -349,6 +363,7 @@ def run_throw(
     world: WorldSpec | None = None,
     recording: Recording | None = None,
     stack=None,
+    stop_when_decided: bool = False,
 ) -> ThrowResult:
     """Fly one throw and classify it.
 
@@ -363,6 +378,10 @@ def run_throw(
     ``recording`` (a ``Recording``) collects the raw sensor samples as the stack received them,
     for log.mcap and the EuRoC export; a read-only tap that changes nothing in the flight (with
     ``record``, the log's rows then carry the raw samples too: ``_raw_columns``).
+    ``stop_when_decided`` ends the run as soon as its outcome can no longer change (the module
+    docstring: a ground contact after release, once the scenario's last scheduled change is
+    past) instead of flying the whole ``duration``: the same outcome and failure class, and
+    the metrics of the whole run over the part flown (``ThrowResult.flown``).
 
     Truth apart from belief: the world is built from ``world`` (``world.spec.WorldSpec``: its
     own vehicle, sensors, ground, wind and link latency; the nominal one if None, with the
@@ -404,6 +423,9 @@ def run_throw(
     t_rotor_stopped = math.nan  # sim time the first rotor stopped (world's truth)
     may_compile = not (record or recording is not None or camera is not None or sensor_faults or motors)
     may_compile = may_compile and final_stage == 3 and autopilot is None  # a recording taps the Python loop
+    # stop when decided: from ``stop_at`` on (after the scenario's last scheduled change), a
+    # ground contact after release (M_T_TOUCH) fixes the outcome; inf: fly the whole duration
+    stop_at = _last_scheduled(scenario, spec, camera) if stop_when_decided else math.inf
 
     rows: list[dict[str, float]] = []
     # with a recording, the log's rows carry the raw samples too: the IMU sample of the row and
@@ -416,11 +438,17 @@ def run_throw(
     advance = world.advance
     t_stop = t_end - 1e-9
     t = world.t
-    while t < t_stop and not (error or nan_seen):
+
+    def decided() -> bool:  # touched after release, past stop_at, no command or motor fault left
+        return t >= stop_at and m[M_T_TOUCH] == m[M_T_TOUCH] and not motors and not commands
+
+    while t < t_stop and not (error or nan_seen or decided()):
         if may_compile and _flies_compiled(world, stack, commands):  # compiled, to a hand-back
             world.refill()
+            # it hands back at a touch-down; touched before stop_at, it flies to stop_at only
+            t_fly = min(t_stop, stop_at) if m[M_T_TOUCH] == m[M_T_TOUCH] else t_stop
             try:
-                nan_seen = fly_free(world.kernel, stack.kernel, link, mon, t_stop) == FLY_NAN
+                nan_seen = fly_free(world.kernel, stack.kernel, link, mon, t_fly) == FLY_NAN
             except Exception as exc:  # an on-board exception is a result, not a crash of the run
                 error = f"{type(exc).__name__}: {exc}"
             world.after_compiled_flight()
@@ -561,7 +589,25 @@ def run_throw(
     patches = (
         [[(float(x), float(y)) for x, y in poly] for poly in camera.patches] if camera is not None else []
     )
-    return ThrowResult(outcome, failure, t_release, t_stage, t_lock, metrics, events, log, patches)
+    flown = world.t - t_release
+    return ThrowResult(outcome, failure, t_release, t_stage, t_lock, metrics, events, log, patches, flown)
+
+
+def _last_scheduled(scenario, spec: WorldSpec, camera) -> float:
+    """Sim time of the run's last scheduled change (``stop_when_decided`` waits for it): the
+    scenario's faults (``world.faults.last_scheduled``), the world's gust, the camera's
+    blackout and gain ramp (a ``--world-set`` or camera.yaml may set them without a fault)."""
+    from .world.faults import last_scheduled
+
+    t = float(scenario.t_release) + last_scheduled(getattr(scenario, "faults", ()))
+    wind = spec.world.wind
+    if wind.gusty:
+        t = max(t, wind.gust_start + wind.gust_duration)
+    if camera is not None:
+        for window in (camera.faults.blackout, camera.faults.gain_ramp):
+            if window:
+                t = max(t, float(window[1]))
+    return t
 
 
 def _classify(monitor: HoldMonitor, t_end, t_stage, t_touch, nan_seen, error) -> tuple[Outcome, str]:

@@ -451,6 +451,8 @@ def campaign_command(spec: dict, out_dir: Path) -> str:
     """The ``quadrecover campaign`` command that flies the campaign with `spec` again."""
     parts = ["quadrecover", "campaign", "--envelope", str(spec.get("envelope", "outdoor"))]
     parts += ["--throws", str(spec.get("throws", 0)), "--seed", str(spec.get("seed", 0)), *_spec_flags(spec)]
+    if not spec.get("stop_when_decided", False):  # campaign only (throw always flies it all)
+        parts.append("--full-duration")
     return shlex.join([*parts, "--out", str(out_dir)])
 
 
@@ -928,6 +930,10 @@ PROVENANCE_ROWS = (  # (header, function of a campaign_info)
     ("--controller", lambda i, _: i["spec"].get("controller", "")),
     ("--faults", lambda i, _: " ".join(map(str, i["spec"].get("faults", []))) or "none"),
     ("--duration (s)", lambda i, _: i["spec"].get("duration", "")),
+    (
+        "throws stopped when decided",
+        lambda i, _: {True: "yes", False: "no (--full-duration)"}.get(i["spec"].get("stop_when_decided"), ""),
+    ),
     ("--envelope-scale", lambda i, _: i["spec"].get("envelope_scale", "")),
     ("--vehicle-spread", lambda i, _: i["spec"].get("vehicle_spread", "")),
     (

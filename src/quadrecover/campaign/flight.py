@@ -158,6 +158,7 @@ def result_columns(result) -> dict:
     events = [[float(t), str(src), str(text)] for t, src, text in (result.events or [])]
     row["n_events"] = len(events)
     row["events"] = json.dumps(events)
+    row["flown_duration"] = _num(getattr(result, "flown", None))
     return row
 
 
@@ -178,6 +179,7 @@ class ThrowFlight:
             "envelope": spec.envelope,
             "vo": spec.vo,
             "controller": spec.controller,
+            "stop_when_decided": int(spec.stop_when_decided),
         }
         state = world = None
         try:
@@ -198,6 +200,7 @@ class ThrowFlight:
                 record=False,
                 config_overrides=dict(spec.config_overrides) or None,
                 world=world,
+                stop_when_decided=spec.stop_when_decided,
             )
             row.update(result_columns(result))
             row["error"] = ""

@@ -1,14 +1,16 @@
 """What a campaign is: its parameters, the seeds it derives, and its ``campaign.json``.
 
 A campaign is fully described by a ``CampaignSpec``: envelope, number of throws, master
-seed, visual odometry, controller, faults, flight duration and config overrides. Throw i
+seed, visual odometry, controller, faults, flight duration, whether a throw stops when its
+outcome is decided, and config overrides. Throw i
 always gets the same scenario (``throw_for_index(envelope, seed, i)``, which draws from
 ``default_rng([seed, i])``) and the same simulation seed (``run_seed(seed, i)``), whatever
 the number of throws, the executor or the order in which throws finish.
 
 ``campaign.json`` in the campaign directory holds the spec and the software versions; a
 ``--resume`` refuses to continue a campaign whose spec differs (apart from the number of
-throws, which may grow) or whose quadrecover version differs.
+throws, which may grow) or whose quadrecover version differs: so throws stopped when decided
+and throws flown for the whole duration (``--full-duration``) are never mixed in one store.
 """
 
 from __future__ import annotations
@@ -47,6 +49,10 @@ class CampaignSpec:
     world_overrides: dict = field(default_factory=dict)  # the world's truth: --world-set (world.spec)
     vehicle_spread: str = "none"  # "none" | "realistic": a true world drawn per throw (params/spread.yaml)
     envelope_scale: float = 1.0  # the envelope's push acceleration, body rate and speed times this
+    # end each throw once its outcome is fixed (sim.run_throw's stop_when_decided: the same
+    # outcomes, metrics over the flown part); False: fly the whole duration (--full-duration).
+    # A campaign.json written before this field existed flew the whole duration (from_json)
+    stop_when_decided: bool = True
 
     def __post_init__(self) -> None:
         if self.envelope not in ENVELOPES:
@@ -73,6 +79,9 @@ class CampaignSpec:
         if isinstance(scale, bool) or not isinstance(scale, int | float) or not (0.0 < scale < math.inf):
             raise ConfigError(f"envelope_scale must be a finite number > 0, got {scale!r}")
         object.__setattr__(self, "envelope_scale", float(scale))
+        if not isinstance(self.stop_when_decided, bool | np.bool_):
+            raise ConfigError(f"stop_when_decided must be true or false, got {self.stop_when_decided!r}")
+        object.__setattr__(self, "stop_when_decided", bool(self.stop_when_decided))
         object.__setattr__(self, "faults", tuple(self.faults))
 
     def to_json(self) -> dict:
@@ -86,7 +95,8 @@ class CampaignSpec:
         unknown = set(d) - known
         if unknown:
             raise ConfigError(f"campaign.json: unknown spec key(s) {sorted(unknown)}")
-        return CampaignSpec(**{**d, "faults": tuple(d.get("faults", ()))})
+        # before stop_when_decided existed every campaign flew the whole duration
+        return CampaignSpec(**{"stop_when_decided": False, **d, "faults": tuple(d.get("faults", ()))})
 
     def same_campaign(self, other: CampaignSpec) -> list[str]:
         """Fields (other than `throws`) that differ: a resume needs an empty list."""

@@ -12,7 +12,8 @@ Columns (added on first use, so new metrics need no migration; types REAL, INTEG
 idx                   throw index i (scenario = throw_for_index(envelope, seed, i))
 seed, run_seed        master seed; simulation seed of the throw (spec.run_seed)
 envelope, vo,         campaign settings, repeated per row so stores can be concatenated
-controller
+controller,           (stop_when_decided: 1 if the throw stopped once its outcome was fixed,
+stop_when_decided     0 with --full-duration)
 sc_*                  scenario parameters, flattened (vectors as sc_<name>_0, _1, …)
 rel_height,           release state: height (m), speed |v| (m/s), vertical speed (m/s),
 rel_speed, rel_vz,    body-rate magnitude (deg/s), tilt (deg)
@@ -27,7 +28,10 @@ dt_stage1..5          s, release → first entry of stage k (NULL if never reach
 dur_stage1..5         s, time spent in stage k (entry of the next stage − entry of k)
 dt_lock               s, release → position lock (NULL if never locked)
 m_*                   ThrowResult.metrics (height_lost, peak_acc_imu, peak_acc_truth,
-                      peak_rate_imu, peak_rate_truth, peak_speed_truth, att_err_rms_deg, …)
+                      peak_rate_imu, peak_rate_truth, peak_speed_truth, att_err_rms_deg, …);
+                      with stop_when_decided, those of the whole run are over the flown part
+flown_duration        s after release the throw flew: the duration, less if it stopped when
+                      decided (a crash) or at a NaN or an exception
 bound_t_level,        s, physical lower bounds from analysis.limits: to level, to the stage
 bound_t_stage2,       1→2 guards, to stopping vertical motion; best-case lowest height (m);
 bound_t_stop,         1 if physically unrecoverable
@@ -70,7 +74,9 @@ LEADING_COLUMNS = (
 )
 
 
-INTEGER_COLUMNS = frozenset({"idx", "seed", "run_seed", "success", "phys_unrecoverable", "n_events"})
+INTEGER_COLUMNS = frozenset(
+    {"idx", "seed", "run_seed", "success", "phys_unrecoverable", "n_events", "stop_when_decided"}
+)
 
 
 def _sql_type(name: str, value) -> str:
@@ -228,7 +234,9 @@ def load_scenario(out_dir: str | Path, index: int):
 
     ``settings`` holds the keyword arguments of ``sim.run_throw`` for that throw: seed, vo,
     controller, duration, config_overrides, world (its truth). ``quadrecover throw --campaign DIR --index i``
-    calls ``run_throw(scenario, **settings, record=True)``.
+    calls ``run_throw(scenario, **settings, record=True)``. It flies the whole duration, also for
+    a campaign that stopped its throws when decided: the same outcome and failure class, and the
+    log after a crash too.
     """
     from .flight import scenario_for, world_for
     from .spec import read_spec, run_seed

@@ -95,6 +95,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         default=None,
         help="simulated seconds per throw (default 10, longer if the faults need it to judge the throw)",
     )
+    p.add_argument(
+        "--full-duration",
+        action="store_true",
+        default=None,
+        help="fly every throw for the whole --duration; by default a throw stops once its outcome "
+        "is fixed (a ground contact after the last scheduled fault: same outcome and failure class, "
+        "its metrics over the part flown, column flown_duration); recorded in campaign.json, a "
+        "--resume with the other setting is refused",
+    )
     add_set_argument(p)
     add_preset_argument(p)
     add_world_arguments(p)
@@ -116,6 +125,7 @@ DEFAULTS = {
     "controller": "paper",
     "faults": (),
     "duration": 10.0,
+    "stop_when_decided": True,
 }
 
 
@@ -136,6 +146,8 @@ def _spec_from_args(args, stored: CampaignSpec | None) -> CampaignSpec:
             "envelope_scale",
         )
     }
+    if getattr(args, "full_duration", None):
+        given["stop_when_decided"] = False
     merged = {**base, **{k: v for k, v in given.items() if v is not None}}
     merged["faults"] = tuple(merged["faults"])
     if stored is None:  # a new campaign: its duration must fit the judgement after its faults

@@ -101,7 +101,7 @@ def _nominal(param: str):
 
 def run(args) -> int:
     from ..campaign.runner import run_campaign
-    from ..campaign.spec import CampaignSpec
+    from ..campaign.spec import CampaignSpec, read_spec
     from ..config import ConfigError
     from ..world.spec import check_world_overrides
     from .main import UserError
@@ -164,6 +164,7 @@ def run(args) -> int:
     points = []
     for v, x in zip(world_values, xs, strict=True):
         folder = folder_name(args.param, v)
+        resume = (out / folder / "campaign.json").is_file()
         spec = CampaignSpec(
             envelope=args.envelope,
             envelope_scale=scale,
@@ -174,12 +175,14 @@ def run(args) -> int:
             duration=args.duration,
             config_overrides=config_overrides,
             world_overrides={**base_world, args.param: v},
+            # as the folder's campaign flew (one from before this setting flew the whole duration)
+            stop_when_decided=read_spec(out / folder).stop_when_decided if resume else True,
         )
         r = run_campaign(
             spec,
             out / folder,
             workers=args.workers,
-            resume=(out / folder / "campaign.json").is_file(),
+            resume=resume,
             progress=not args.quiet,
         )
         points.append({"value": v, "x": x, "folder": folder})

@@ -322,7 +322,9 @@ class OnboardStack:
         self.attitude = AttitudeEstimator(config.attitude)
         self.height = HeightFilter(config.height)
         # (29)'s |c_idle| is the vehicle's own idle thrust, not a second copy in estimation.yaml
-        self.launch = LaunchDetector(dataclasses.replace(config.launch, c_idle=vehicle.c_idle), vehicle.inertia)
+        self.launch = LaunchDetector(
+            dataclasses.replace(config.launch, c_idle=vehicle.c_idle), vehicle.inertia
+        )
         self.supervisor = Supervisor(config.supervisor)  # its stage machine; the entry actions are in tick.py
         st = config.stack
         # stage 2 brakes on the dead-reckoned velocity until the height filter's first reading

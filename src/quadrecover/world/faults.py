@@ -220,6 +220,25 @@ def fault_end(name: str, v: tuple[float, ...]) -> float:
     return 0.0
 
 
+def last_scheduled(faults) -> float:
+    """s after release of the last scheduled change the faults make to a run: a window's end, a
+    one-shot's or a step's time, a flip's end, a command's send (``textureless_patch``; its
+    move then ends when the stack says so), a rotor's stop; 0 for faults that stay the same
+    for the whole run (range_sunlight, wind, link_delay). A run is not decided before it
+    (``sim.run_throw``, ``stop_when_decided``)."""
+    out = 0.0
+    for f in faults:
+        name, v = parse_fault(f)
+        if name == "motor_failure":
+            t = v[1]
+        elif name == "textureless_patch":
+            t = v[0]
+        else:
+            t = fault_end(name, v)
+        out = max(out, t)
+    return out
+
+
 def min_duration(faults, vision: bool, hold: float) -> float:
     """The shortest run (s after release) in which a throw can be judged after its last
     fault: the fault's end, the recovery from it, and a full hold (``hold`` s)."""
