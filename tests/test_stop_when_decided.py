@@ -98,9 +98,10 @@ def test_a_later_motor_failure_or_flip_is_waited_for():
 
 def test_vision_crash_stops_after_the_last_fault_and_a_success_flies_to_the_end():
     # full stack, a crash: stopped at the contact; with a blackout later, only after it
-    full = _fly(5, vo="own", overrides=TILT_SHAPED, faults=("camera_blackout:3:0.5",), stop=False)
-    late = _fly(5, vo="own", overrides=TILT_SHAPED, faults=("camera_blackout:3:0.5",), stop=True)
-    early = _fly(5, vo="own", overrides=TILT_SHAPED, stop=True)
+    blackout = ("camera_blackout:3:0.5",)  # 4 s runs: the blackout ends at 3.5 s
+    full = _fly(5, vo="own", overrides=TILT_SHAPED, faults=blackout, duration=4.0, stop=False)
+    late = _fly(5, vo="own", overrides=TILT_SHAPED, faults=blackout, duration=4.0, stop=True)
+    early = _fly(5, vo="own", overrides=TILT_SHAPED, duration=4.0, stop=True)
     assert full.outcome is late.outcome is early.outcome is Outcome.CRASHED
     assert full.failure_class == late.failure_class == early.failure_class
     assert early.flown == pytest.approx(early.metrics["t_ground_contact"], abs=0.01)
@@ -122,9 +123,9 @@ def test_200_outdoor_throws_give_the_same_outcomes_in_less_simulated_time(tmp_pa
     in full; the stopped ones (crashes) fly less. Measured (seed 0): 7 of 200 crashed, stopped
     0.32-0.68 s after release, 1161.2 s flown instead of 1200.1 s (3 %); at scale 1 only 2 crash."""
     spec = CampaignSpec("outdoor", 200, 0, vo="none", duration=6.0, envelope_scale=1.5)
-    run_campaign(spec, tmp_path / "stop", workers=1, progress=False)
+    run_campaign(spec, tmp_path / "stop", workers=2, progress=False)
     full_spec = dataclasses.replace(spec, stop_when_decided=False)
-    run_campaign(full_spec, tmp_path / "full", workers=1, progress=False)
+    run_campaign(full_spec, tmp_path / "full", workers=2, progress=False)
     stop, full = load_results(tmp_path / "stop"), load_results(tmp_path / "full")
     assert list(stop.idx) == list(full.idx) == list(range(200))
     assert (stop.stop_when_decided == 1).all() and (full.stop_when_decided == 0).all()

@@ -66,11 +66,10 @@ CASES = {
     ),
 }
 # (log, case): (X, Y): ours perturbed <= X * ours unmodified and <= Y * VQF perturbed; the
-# largest ratios over seeds 0-4 were 0.8 of these
+# largest ratios over seeds 0-4 were 0.8 of these. BROAD 02 (slow rotations) flies two of the
+# cases (its vibration 8 and taps, measured: 5.44, 4.60 and 1.02, 1.31; the suite's time)
 BOUNDS = {
     ("BROAD 02", "vibration 3"): (3.5, 4.7),
-    ("BROAD 02", "vibration 8"): (6.8, 5.75),
-    ("BROAD 02", "taps"): (1.3, 1.65),
     ("BROAD 02", "vibration 8 from on"): (4.7, 4.2),
     ("BROAD 07", "vibration 3"): (3.3, 3.55),
     ("BROAD 07", "vibration 8"): (13.4, 11.85),
@@ -95,7 +94,10 @@ def tilt_rmse():
         assert path.is_file(), f"shared real log missing: {path}"
         log = load_log(path)
         out[name] = {}
+        cases = {case for log_name, case in BOUNDS if log_name == name}
         for case, perturb in {"unmodified": lambda log: log, **CASES}.items():
+            if case != "unmodified" and case not in cases:
+                continue
             res = replay(
                 perturb(log),
                 est.attitude,
