@@ -69,9 +69,7 @@ class LaunchParams:
     dt_max: float  # s, a step longer than this resets the finite difference ω̇ (a data gap)
     fast_window: float  # s, the shorter window (0: off, the paper's (29) alone)
     fast_t_launch: float  # m/s², its threshold above |c_idle| (beyond the paper)
-    lever_arm_uncertainty: (
-        float  # m, δr of the tumbling test (0 or no compensation: off); widens (29) by δr |ω|²
-    )
+    lever_arm_uncertainty: float  # m, δr: the tumbling test widens (29) by δr |ω|² (0: off)
     tumble_widen_max: float  # m/s², the widening's cap
     tumble_torque_free_max: float  # rad/s², mean |ω̇ − ω̇_Euler| below which a rotation is torque-free
 
