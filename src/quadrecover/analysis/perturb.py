@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from ..config import check_nonnegative, check_positive, check_range
 from .replay import RealLog
 
 # Vibration direction: the rotors' imbalance shakes the frame mostly in the rotor plane; the
@@ -37,16 +38,14 @@ def _rng(seed: int | np.random.Generator) -> np.random.Generator:
 
 
 def _check(name: str, value: Any, *, positive: bool = False, upper: float | None = None) -> float:
-    """``value`` as a float; ValueError naming ``name`` if not finite, negative (or <= 0), or above ``upper``."""
-    if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value):
+    """``value`` as a float; a ValueError naming ``name`` if not a finite number, negative (or <= 0),
+    or above ``upper`` (the project's ``config.check_*``; their ``ConfigError`` is a ValueError)."""
+    if isinstance(value, bool) or not isinstance(value, Real):
         raise ValueError(f"{name} must be a finite number, got {value!r}")
     v = float(value)
-    if positive and v <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
-    if v < 0.0:
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
-    if upper is not None and v > upper:
-        raise ValueError(f"{name} must be <= {upper}, got {value!r}")
+    (check_positive if positive else check_nonnegative)(name, v)
+    if upper is not None:
+        check_range(name, v, 0.0, upper)
     return v
 
 

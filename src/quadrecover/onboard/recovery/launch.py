@@ -340,6 +340,7 @@ def launch_update(st, buf, pp, t, gx, gy, gz, ax, ay, az):
     if t_prev == t_prev and not t > t_prev:
         st[L_N_SKIP_TIME] += 1.0
         return False
+    tumble = pp[P_DR] > 0.0  # the tumbling test is on (only with the compensation: its ω̇ and r)
     torque_res = 0.0
     if comp:
         if st[L_HAS_W_PREV] != 0.0 and t - t_prev <= pp[P_DT_MAX]:
@@ -349,11 +350,12 @@ def launch_update(st, buf, pp, t, gx, gy, gz, ax, ay, az):
             dwz = (gz - st[L_W_PREV + 2]) * inv_dt
             # ω̇ − ω̇_Euler, ω̇_Euler = −J⁻¹(ω × Jω) of (4) with τ = 0 (previous sample's ω: the
             # backward difference's midpoint is between the two, the error is O(Δt) of a smooth ω)
-            wx, wy, wz = st[L_W_PREV], st[L_W_PREV + 1], st[L_W_PREV + 2]
-            ex = dwx - pp[P_EULER] * wy * wz
-            ey = dwy - pp[P_EULER + 1] * wz * wx
-            ez = dwz - pp[P_EULER + 2] * wx * wy
-            torque_res = math.sqrt(ex * ex + ey * ey + ez * ez)
+            if tumble:
+                wx, wy, wz = st[L_W_PREV], st[L_W_PREV + 1], st[L_W_PREV + 2]
+                ex = dwx - pp[P_EULER] * wy * wz
+                ey = dwy - pp[P_EULER + 1] * wz * wx
+                ez = dwz - pp[P_EULER + 2] * wx * wy
+                torque_res = math.sqrt(ex * ex + ey * ey + ez * ez)
         else:
             dwx = dwy = dwz = 0.0
         rx, ry, rz = pp[P_R], pp[P_R + 1], pp[P_R + 2]
@@ -372,11 +374,12 @@ def launch_update(st, buf, pp, t, gx, gy, gz, ax, ay, az):
     st[L_LAST_NORM] = norm
 
     window = pp[P_WINDOW]
-    w2 = gx * gx + gy * gy + gz * gz
-    t_oldest = _push(st, buf, 0, 3, L_HEAD, L_COUNT, L_SUM, t, norm, w2, torque_res, t - window)
+    nv = 3 if tumble else 1  # the tumbling test's |ω|² and torque residual beside the norm
+    w2 = gx * gx + gy * gy + gz * gz if tumble else 0.0
+    t_oldest = _push(st, buf, 0, nv, L_HEAD, L_COUNT, L_SUM, t, norm, w2, torque_res, t - window)
     st[L_N_SINCE_RESUM] += 1.0
     if st[L_N_SINCE_RESUM] >= RESUM_EVERY:  # bound the round-off of the running sums
-        for v in range(3):
+        for v in range(nv):
             st[L_SUM + v] = exact_sum(buf[1 + v], int(st[L_HEAD]), int(st[L_COUNT]))
         st[L_FAST_SUM] = exact_sum(buf[FAST_ROW + 1], int(st[L_FAST_HEAD]), int(st[L_FAST_COUNT]))
         st[L_N_SINCE_RESUM] = 0.0
@@ -406,7 +409,7 @@ def launch_update(st, buf, pp, t, gx, gy, gz, ax, ay, az):
         mean = st[L_SUM] / n
         st[L_LAST_MEAN] = mean
         eq29 = launch_condition(mean, pp[P_THR])  # (29)
-        if pp[P_DR] > 0.0:  # the tumbling test: (29) widened by δr |ω|², in a torque-free spin
+        if tumble:  # the tumbling test: (29) widened by δr |ω|², in a torque-free spin
             widen = min(pp[P_DR] * st[L_SUM + 1] / n, pp[P_WIDEN_MAX])
             res = st[L_SUM + 2] / n
             st[L_LAST_WIDEN], st[L_LAST_TORQUE_RES] = widen, res
