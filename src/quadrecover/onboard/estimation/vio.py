@@ -32,8 +32,9 @@ frame at initialisation (tiny initial std of the yaw of q_WV and of p_WV,xy); z 
 the range sensor and gravity pins roll and pitch. The heading of the body relative to the VO
 frame, the scale, the biases and the tilt of V are then observable from motion.
 
-Timing and delay. The nominal state is propagated at every IMU sample (pure float maths, the
-500 Hz path) and kept, with the raw sample, in a ring buffer. The covariance is propagated
+Timing and delay. The nominal state is propagated at every IMU sample (the 500 Hz path) and
+kept, with the raw sample, in a ring buffer (an (N, 20) float array, columns
+``vio_kernels.ROW``). The covariance is propagated
 lazily (as MSF does), only up to the time of the next measurement, merging
 ``covariance_steps`` IMU samples into one step. A VO measurement time-stamped t_m (capture
 time, arriving tens of ms later) is applied at the buffered state nearest t_m; the corrected
@@ -59,6 +60,12 @@ no accepted VO measurement for ``vision_timeout``.
 Bad input never raises: a non-finite or non-monotonic IMU sample, a non-finite or
 feature-poor VO measurement and an invalid range reading are dropped, counted and logged in
 ``events``.
+
+Code. The numeric laws (nominal and covariance propagation, VO residual and Jacobian, the
+gated update, the injection) are compiled kernels in ``vio_kernels``, one implementation
+each, giving the numbers of the pure-Python filter they replaced bit for bit
+(``tests/onboard/test_vio_compiled.py`` replays streams recorded with it). This class keeps
+the bookkeeping: the queue, the gating decisions, the counters, events and divergence.
 """
 
 from __future__ import annotations
@@ -86,23 +93,67 @@ from quadrecover.config import (
     from_mapping,
     load_yaml,
 )
-from quadrecover.geometry import q_mul_f
 from quadrecover.messages import ImuSample, RangeSample
 from quadrecover.vehicle import G
 
+from .vio_kernels import (
+    C_ACC_VAR,
+    C_CHI2_P,
+    C_CHI2_POSE,
+    C_LEVER,
+    C_PBS,
+    C_QBS,
+    C_QRATE,
+    C_ROT_VAR,
+    C_RSB,
+    C_SIZE,
+    C_SKEW,
+    C_STEPS,
+    E_BA,
+    E_BG,
+    E_LAM,
+    E_P,
+    E_PHI,
+    E_PWV,
+    E_TH,
+    E_V,
+    N_ERR,
+    Q_DT,
+    Q_SIZE,
+    R_SIZE,
+    X_BA,
+    X_BG,
+    X_LAM,
+    X_PWV,
+    X_QWV,
+    X_SIZE,
+    covariance_health,
+    imu_step,
+    inject,
+    innovation_d2,
+    propagate_cov,
+    propagate_row,
+    q_mul_exp,
+    repropagate,
+    row_at,
+    vision_rows,
+    vision_update,
+    world_acc,
+)
+from .vio_kernels import kalman_update as _kalman_update
+
 log = logging.getLogger(__name__)
 
-N_ERR = 22  # error-state dimension
-# error-state slices
+# error-state slices (N_ERR, the dimension, and the offsets E_* are the kernels')
 IP, IV, ITH, IBG, IBA, ILAM, IPHI, IPWV = (
-    slice(0, 3),
-    slice(3, 6),
-    slice(6, 9),
-    slice(9, 12),
-    slice(12, 15),
-    15,
-    slice(16, 19),
-    slice(19, 22),
+    slice(E_P, E_P + 3),
+    slice(E_V, E_V + 3),
+    slice(E_TH, E_TH + 3),
+    slice(E_BG, E_BG + 3),
+    slice(E_BA, E_BA + 3),
+    E_LAM,
+    slice(E_PHI, E_PHI + 3),
+    slice(E_PWV, E_PWV + 3),
 )
 
 
@@ -281,88 +332,27 @@ class VioCounters:
 
 
 # ---------------------------------------------------------------------------------------
-# Pure laws
+# Pure laws (compiled, in vio_kernels; these wrap them for Python callers)
 # ---------------------------------------------------------------------------------------
 
+_q_mul_exp = q_mul_exp  # normalised q ⊗ Exp(r) for floats
+_world_acc = world_acc  # R(q) a + g for floats
 
-def propagate_nominal(row: tuple, t1: float, g1: tuple, a1: tuple, b_g: tuple, b_a: tuple) -> tuple:
-    """One IMU step of the nominal state, trapezoidal in the measured rates and forces.
 
-    ``row`` is ``(t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, gx, gy, gz, ax, ay, az, awx, awy,
-    awz)``: time, p_W, v_W, q_WB, the raw IMU sample at t and the world acceleration a_W at t.
-    Returns the row at ``t1`` for the raw sample ``g1`` (rad/s), ``a1`` (m/s²). Floats only.
+def propagate_nominal(row, t1: float, g1, a1, b_g, b_a) -> np.ndarray:
+    """One IMU step of the nominal state (``vio_kernels.propagate_row``: (22) and (1), trapezoidal).
+
+    ``row`` holds the 20 columns of ``vio_kernels.ROW``: time, p_W, v_W, q_WB, the raw IMU
+    sample at t and the world acceleration a_W at t. Returns the row at ``t1`` for the raw
+    sample ``g1`` (rad/s), ``a1`` (m/s²) and the biases ``b_g``, ``b_a``.
     """
-    (t0, px, py, pz, vx, vy, vz, qw, qx, qy, qz, g0x, g0y, g0z, _, _, _, aw0x, aw0y, aw0z) = row
-    dt = t1 - t0
-    # (22) zeroth-order quaternion integration with the mean bias-corrected rate
-    wx = (0.5 * (g0x + g1[0]) - b_g[0]) * dt
-    wy = (0.5 * (g0y + g1[1]) - b_g[1]) * dt
-    wz = (0.5 * (g0z + g1[2]) - b_g[2]) * dt
-    nw, nx, ny, nz = _q_mul_exp(qw, qx, qy, qz, wx, wy, wz)
-    aw1x, aw1y, aw1z = _world_acc(nw, nx, ny, nz, a1[0] - b_a[0], a1[1] - b_a[1], a1[2] - b_a[2])
-    # (1) ṗ = v, v̇ = R (ã − b_a) + g, trapezoidal
-    nvx = vx + 0.5 * (aw0x + aw1x) * dt
-    nvy = vy + 0.5 * (aw0y + aw1y) * dt
-    nvz = vz + 0.5 * (aw0z + aw1z) * dt
-    return (
-        t1,
-        px + 0.5 * (vx + nvx) * dt,
-        py + 0.5 * (vy + nvy) * dt,
-        pz + 0.5 * (vz + nvz) * dt,
-        nvx,
-        nvy,
-        nvz,
-        nw,
-        nx,
-        ny,
-        nz,
-        g1[0],
-        g1[1],
-        g1[2],
-        a1[0],
-        a1[1],
-        a1[2],
-        aw1x,
-        aw1y,
-        aw1z,
-    )
-
-
-def _q_mul_exp(qw: float, qx: float, qy: float, qz: float, rx: float, ry: float, rz: float) -> tuple:
-    """Normalised q ⊗ Exp(r) for floats (r a rotation vector in the frame of q's right side)."""
-    ang = math.sqrt(rx * rx + ry * ry + rz * rz)
-    if ang < 1e-12:
-        dw, s = 1.0, 0.5
-    else:
-        dw, s = math.cos(0.5 * ang), math.sin(0.5 * ang) / ang
-    dx, dy, dz = rx * s, ry * s, rz * s
-    nw = qw * dw - qx * dx - qy * dy - qz * dz
-    nx = qw * dx + qx * dw + qy * dz - qz * dy
-    ny = qw * dy - qx * dz + qy * dw + qz * dx
-    nz = qw * dz + qx * dy - qy * dx + qz * dw
-    n = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-    return nw * n, nx * n, ny * n, nz * n
-
-
-def _rot_rows(w: float, x: float, y: float, z: float) -> tuple:
-    """Rows of the rotation matrix of the unit quaternion [w, x, y, z], as float tuples."""
-    return (
-        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
-        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
-        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
-    )
-
-
-def _world_acc(w: float, x: float, y: float, z: float, ax: float, ay: float, az: float) -> tuple:
-    """R(q) a + g for floats (specific force a in the body frame)."""
-    tx = 2.0 * (y * az - z * ay)
-    ty = 2.0 * (z * ax - x * az)
-    tz = 2.0 * (x * ay - y * ax)
-    return (
-        ax + w * tx + (y * tz - z * ty),
-        ay + w * ty + (z * tx - x * tz),
-        az + w * tz + (x * ty - y * tx) - G,
-    )
+    buf = np.empty((2, R_SIZE))
+    buf[0] = row
+    x = np.zeros(X_SIZE)
+    x[X_BG : X_BG + 3] = b_g
+    x[X_BA : X_BA + 3] = b_a
+    propagate_row(buf[0], buf[1], float(t1), *(float(v) for v in g1), *(float(v) for v in a1), x)
+    return buf[1]
 
 
 def vision_prediction(
@@ -406,31 +396,25 @@ def tilt_cos(qw: float, qx: float, qy: float, qz: float) -> float:
 def kalman_update(
     P: np.ndarray, r: np.ndarray, H: np.ndarray, R: np.ndarray, chi2: float
 ) -> tuple[bool, float, np.ndarray | None, np.ndarray]:
-    """Gated EKF update. Returns ``(accepted, d², δx or None, P⁺)``.
+    """Gated EKF update (``vio_kernels.kalman_update``). Returns ``(accepted, d², δx or None, P⁺)``.
 
-    d² = rᵀ S⁻¹ r with S = H P Hᵀ + R; the update is rejected (P unchanged) when
-    d² > ``chi2`` or S is not invertible. P⁺ = P − K (P Hᵀ)ᵀ, symmetrised: with the optimal
-    gain this equals the Joseph form (I − KH) P (I − KH)ᵀ + K R Kᵀ, at a third of the cost.
+    d² = rᵀ S⁻¹ r with S = H P Hᵀ + R; rejected (P unchanged) when d² > ``chi2`` or S is not
+    invertible; P⁺ = P − K (P Hᵀ)ᵀ, symmetrised.
     """
-    PHt = P @ H.T
-    S = H @ PHt + R
-    try:
-        S_inv = np.linalg.inv(S)
-    except np.linalg.LinAlgError:
-        return False, math.inf, None, P
-    d2 = float(r @ S_inv @ r)
-    if not d2 <= chi2:  # also catches NaN
-        return False, d2, None, P
-    K = PHt @ S_inv
-    dx = K @ r
-    P_new = P - K @ PHt.T
-    P_new = 0.5 * (P_new + P_new.T)
-    return True, d2, dx, P_new
+    args = (np.ascontiguousarray(a, dtype=float) for a in (P, r, H, R))
+    ok, d2, dx, P_new = _kalman_update(*args, float(chi2))
+    return ok, float(d2), (dx if ok else None), (P_new if ok else P)
 
 
 # ---------------------------------------------------------------------------------------
 # The filter
 # ---------------------------------------------------------------------------------------
+
+
+def _as_floats(v) -> np.ndarray:
+    """``np.asarray(v, dtype=float)``, without the call for the float arrays the front-end sends."""
+    return v if type(v) is np.ndarray and v.dtype == np.float64 else np.asarray(v, dtype=float)
+
 
 _STATE_FIELDS = (
     "_initialized",
@@ -440,12 +424,8 @@ _STATE_FIELDS = (
     "_count",
     "_p_seq",
     "_P",
-    "_b_g",
-    "_b_a",
-    "_scale",
+    "_x",
     "_scale0",
-    "_q_WV",
-    "_p_WV",
     "_queue",
     "_last_imu",
     "_t_last_range",
@@ -488,23 +468,30 @@ class VisualInertialEkf:
         p = self.params
         self._p_BS = np.array(p.sensor_position_B, dtype=float)
         self._q_BS = geo.q_normalize(np.array(p.sensor_rotation_BS, dtype=float))
-        self._q_BS_t = tuple(self._q_BS.tolist())
-        self._R_SB_rows = tuple(tuple(r) for r in geo.q_to_rot(self._q_BS).T.tolist())
-        self._lever = bool(np.any(self._p_BS != 0.0))
-        self._skew_p_BS = geo.skew(self._p_BS)
         self._dirty: int | None = None
         self._N = p.buffer_length
         self._catchup_rows = self._N // 2
-        # diagonal process-noise rates (the scale entry is set per step)
-        q = np.zeros(N_ERR)
-        self._q_pv_dt = -1.0
-        self._q_pv = np.zeros((6, 6))
+        # constants of the kernels (vio_kernels.CONST); squares taken here, as CPython's pow
+        c = np.zeros(C_SIZE)
+        c[C_PBS : C_PBS + 3] = self._p_BS
+        c[C_QBS : C_QBS + 4] = self._q_BS
+        c[C_RSB : C_RSB + 9] = geo.q_to_rot(self._q_BS).T.ravel()
+        c[C_SKEW : C_SKEW + 9] = geo.skew(self._p_BS).ravel()
+        c[C_LEVER] = float(np.any(self._p_BS != 0.0))
+        c[C_ROT_VAR] = p.vision_rotation_std**2
+        c[C_CHI2_P], c[C_CHI2_POSE] = p.gate_chi2_position, p.gate_chi2_pose
+        # diagonal process-noise rates (the scale entry is passed per step)
+        q = c[C_QRATE : C_QRATE + N_ERR]
         q[ITH] = p.gyro_noise_density**2
         q[IBG] = p.gyro_bias_random_walk**2
         q[IBA] = p.acc_bias_random_walk**2
         q[IPHI] = p.alignment_rotation_random_walk**2
         q[IPWV] = p.alignment_position_random_walk**2
-        self._q_rate = q
+        c[C_ACC_VAR] = p.acc_noise_density**2
+        c[C_STEPS] = p.covariance_steps
+        self._c = c
+        self._qpv = np.zeros(Q_SIZE)  # cached p-v block of the process noise (vio_kernels.QPV)
+        self._qpv[Q_DT] = -1.0
         self.reset()
 
     # -- life cycle ------------------------------------------------------------------
@@ -513,18 +500,17 @@ class VisualInertialEkf:
         """Forget everything: not initialised, not diverged, counters and events cleared."""
         self._initialized = False
         self._converged = False
-        self._rows: list = [None] * self._N
+        self._rows = np.full((self._N, R_SIZE), np.nan)  # ring buffer, columns vio_kernels.ROW
         self._seq = -1  # sequence number of the newest row
         self._count = 0  # valid rows
         self._p_seq = -1  # row at which the covariance is valid
         self._rows_since_P = 0
         self._P = np.zeros((N_ERR, N_ERR))
-        self._b_g = (0.0, 0.0, 0.0)
-        self._b_a = (0.0, 0.0, 0.0)
-        self._scale = 1.0
+        # b_g, b_a, λ, q_WV, p_WV (vio_kernels.EST)
+        self._x = np.zeros(X_SIZE)
+        self._x[X_LAM] = 1.0
+        self._x[X_QWV] = 1.0
         self._scale0 = 1.0
-        self._q_WV = geo.IDENTITY_Q.copy()
-        self._p_WV = np.zeros(3)
         self._queue: list = []  # pending (t, kind, payload), kind "range"
         self._last_imu: tuple | None = None  # (t, gyro, acc) of the newest accepted sample
         self._pre: deque = deque(maxlen=self._N // 2)  # recent raw samples, to anchor initialize()
@@ -633,20 +619,21 @@ class VisualInertialEkf:
         self._seq = 0
         self._count = 1
         self._p_seq = 0
-        self._b_g, self._b_a = bg, ba
-        self._scale = self._scale0 = float(scale)
-        self._q_WV = q_WV
-        self._p_WV = p_WV
+        x = self._x
+        x[X_BG : X_BG + 3], x[X_BA : X_BA + 3] = bg, ba
+        x[X_LAM] = self._scale0 = float(scale)
+        x[X_QWV : X_QWV + 4] = q_WV
+        x[X_PWV : X_PWV + 3] = p_WV
         self._t_last_vision = float(meas.t)
         self._session = getattr(meas, "session", None)
         self._P = self._initial_covariance(q_a, q_WV, scale)
         self._initialized = True
         for t_j, g_j, a_j in later:  # re-propagate through the samples since the anchor
-            row = propagate_nominal(row, t_j, g_j, a_j, bg, ba)
+            imu_step(self._rows, self._seq, t_j, *g_j, *a_j, x)
             self._seq += 1
-            self._rows[self._seq % self._N] = row
             self._count = min(self._count + 1, self._N)
         self._rows_since_P = self._seq
+        row = self._rows[self._seq % self._N].tolist()
         self._last_imu = (
             last if last is not None and last[0] >= row[0] else (row[0], tuple(row[11:14]), tuple(row[14:17]))
         )
@@ -689,7 +676,7 @@ class VisualInertialEkf:
         """
         if not self._initialized:
             return False
-        row = self._rows[self._seq % self._N]
+        row = self._rows[self._seq % self._N].tolist()
         if not all(math.isfinite(v) for v in row):
             return False
         return self.initialize(
@@ -702,8 +689,8 @@ class VisualInertialEkf:
             p_xy=row[1:3],
             v_xy=row[4:6],
             q_WV=q_WV,
-            b_g=self._b_g,
-            b_a=self._b_a,
+            b_g=self._x[X_BG : X_BG + 3].tolist(),
+            b_a=self._x[X_BA : X_BA + 3].tolist(),
         )
 
     # -- sensor inputs ---------------------------------------------------------------
@@ -731,19 +718,16 @@ class VisualInertialEkf:
         self._pre.append((t, g, a))
         if not self._initialized:
             return
-        N = self._N
-        row = self._rows[self._seq % N]
-        if t - row[0] > self.params.max_imu_dt:
+        gap, finite = imu_step(self._rows, self._seq, t, g[0], g[1], g[2], a[0], a[1], a[2], self._x)
+        if gap > self.params.max_imu_dt:
             self.counters.imu_gaps += 1
-            self._event(t, "imu_gap", f"{t - row[0]:.3f} s without IMU")
-        new = propagate_nominal(row, t, g, a, self._b_g, self._b_a)
+            self._event(t, "imu_gap", f"{gap:.3f} s without IMU")
         self._seq += 1
-        self._rows[self._seq % N] = new
-        if self._count < N:
+        if self._count < self._N:
             self._count += 1
         self.counters.imu += 1
         self._rows_since_P += 1
-        if not math.isfinite(new[1] + new[2] + new[3] + new[4] + new[5] + new[6]):
+        if not finite:
             self._diverge(t, DivergenceReason.NON_FINITE, "nominal state after IMU propagation")
             return
         horizon = t - self.params.fusion_lag
@@ -751,7 +735,7 @@ class VisualInertialEkf:
             self._fuse(horizon)
         elif self._rows_since_P >= self._catchup_rows:
             # no measurement for a while: keep the covariance inside the buffer
-            k = self._row_at(horizon)
+            k = row_at(self._rows, self._seq, self._count, horizon)
             if k > self._p_seq:
                 self._propagate_cov(k)
                 self._check_health(t)
@@ -858,7 +842,7 @@ class VisualInertialEkf:
     def divergence_detail(self) -> str:
         return self._detail
 
-    def _newest(self) -> tuple:
+    def _newest(self) -> np.ndarray | None:
         return self._rows[self._seq % self._N] if self._initialized else None
 
     @property
@@ -870,22 +854,22 @@ class VisualInertialEkf:
     def t(self) -> float:
         """s, time of the current estimate (newest IMU sample); NaN before initialisation."""
         r = self._newest()
-        return r[0] if r is not None else math.nan
+        return float(r[0]) if r is not None else math.nan
 
     @property
     def p_W(self) -> np.ndarray:
         r = self._newest()
-        return np.array(r[1:4]) if r is not None else np.full(3, np.nan)
+        return r[1:4].copy() if r is not None else np.full(3, np.nan)
 
     @property
     def v_W(self) -> np.ndarray:
         r = self._newest()
-        return np.array(r[4:7]) if r is not None else np.full(3, np.nan)
+        return r[4:7].copy() if r is not None else np.full(3, np.nan)
 
     @property
     def q_WB(self) -> np.ndarray:
         r = self._newest()
-        return np.array(r[7:11]) if r is not None else np.full(4, np.nan)
+        return r[7:11].copy() if r is not None else np.full(4, np.nan)
 
     @property
     def omega_B(self) -> np.ndarray:
@@ -893,7 +877,8 @@ class VisualInertialEkf:
         if self._last_imu is None:
             return np.full(3, np.nan)
         g = self._last_imu[1]
-        return np.array([g[0] - self._b_g[0], g[1] - self._b_g[1], g[2] - self._b_g[2]])
+        b_g = self._x[X_BG : X_BG + 3].tolist()
+        return np.array([g[0] - b_g[0], g[1] - b_g[1], g[2] - b_g[2]])
 
     def state_at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """``(p_W, v_W, q_WB)`` of the buffered state nearest the past time ``t`` (None outside the buffer).
@@ -907,15 +892,15 @@ class VisualInertialEkf:
         if not oldest <= t <= self._rows[self._seq % self._N][0] + 0.5 * self.params.max_imu_dt:
             return None
         r = self._rows[self._row_at(t) % self._N]
-        return np.array(r[1:4]), np.array(r[4:7]), np.array(r[7:11])
+        return r[1:4].copy(), r[4:7].copy(), r[7:11].copy()
 
     @property
     def b_g(self) -> np.ndarray:
-        return np.array(self._b_g)
+        return self._x[X_BG : X_BG + 3].copy()
 
     @property
     def b_a(self) -> np.ndarray:
-        return np.array(self._b_a)
+        return self._x[X_BA : X_BA + 3].copy()
 
     @property
     def scale(self) -> float:
@@ -923,12 +908,16 @@ class VisualInertialEkf:
         return self._scale
 
     @property
+    def _scale(self) -> float:
+        return float(self._x[X_LAM])
+
+    @property
     def q_WV(self) -> np.ndarray:
-        return self._q_WV.copy()
+        return self._x[X_QWV : X_QWV + 4].copy()
 
     @property
     def p_WV(self) -> np.ndarray:
-        return self._p_WV.copy()
+        return self._x[X_PWV : X_PWV + 3].copy()
 
     @property
     def covariance(self) -> np.ndarray:
@@ -937,7 +926,7 @@ class VisualInertialEkf:
 
     @property
     def covariance_time(self) -> float:
-        return self._rows[self._p_seq % self._N][0] if self._initialized else math.nan
+        return float(self._rows[self._p_seq % self._N][0]) if self._initialized else math.nan
 
     @property
     def position_std(self) -> np.ndarray:
@@ -959,11 +948,11 @@ class VisualInertialEkf:
     @staticmethod
     def _meas_finite(meas: VisualMeasurementLike) -> bool:
         try:
-            p = np.asarray(meas.p_V, dtype=float)
-            ok = math.isfinite(meas.t) and p.shape == (3,) and bool(np.all(np.isfinite(p)))
+            p = _as_floats(meas.p_V)
+            ok = math.isfinite(meas.t) and p.shape == (3,) and all(map(math.isfinite, p.tolist()))
             if ok and meas.q_V is not None:
-                q = np.asarray(meas.q_V, dtype=float)
-                ok = q.shape == (4,) and bool(np.all(np.isfinite(q))) and float(q @ q) > 0.5
+                q = _as_floats(meas.q_V)
+                ok = q.shape == (4,) and all(map(math.isfinite, q.tolist())) and float(q @ q) > 0.5
             return ok
         except (TypeError, ValueError, AttributeError):
             return False
@@ -983,186 +972,12 @@ class VisualInertialEkf:
 
     def _row_at(self, t: float) -> int:
         """Sequence number of the buffered row nearest ``t`` (clamped to the buffer)."""
-        N, rows = self._N, self._rows
-        k = self._seq
-        oldest = self._seq - self._count + 1
-        while k > oldest and rows[k % N][0] > t:
-            k -= 1
-        if k < self._seq and rows[(k + 1) % N][0] - t < t - rows[k % N][0]:
-            k += 1
-        return k
-
-    def _repropagate(self, k_from: int, k_to: int) -> None:
-        """Recompute rows k_from+1 .. k_to from row k_from with the current biases."""
-        N, rows, bg, ba = self._N, self._rows, self._b_g, self._b_a
-        row = rows[k_from % N]
-        for k in range(k_from + 1, k_to + 1):
-            old = rows[k % N]
-            row = propagate_nominal(row, old[0], old[11:14], old[14:17], bg, ba)
-            rows[k % N] = row
+        return row_at(self._rows, self._seq, self._count, t)
 
     def _propagate_cov(self, k_to: int) -> None:
-        """Propagate P from row ``_p_seq`` to row ``k_to`` in steps of ``covariance_steps`` samples.
-
-        Only the rows of p, v, θ of the transition F differ from the identity (F = [A; 0 I]
-        with A = [Φ Γ 0] on p, v, θ, b_g, b_a), so F P Fᵀ is assembled from A and blocks of P.
-        """
-        prm = self.params
-        N, rows = self._N, self._rows
-        P = self._P
-        k = self._p_seq
-        bg, ba = self._b_g, self._b_a
-        sa2 = prm.acc_noise_density**2
-        q_diag = self._q_rate
-        q_diag[ILAM] = (prm.scale_random_walk * self._scale) ** 2
-        while k < k_to:
-            j = min(k + prm.covariance_steps, k_to)
-            dt = rows[j % N][0] - rows[k % N][0]
-            # mean bias-corrected rate and force over the step; attitude at its middle
-            gx = gy = gz = ax = ay = az = 0.0
-            for i in range(k + 1, j + 1):
-                ri = rows[i % N]
-                gx += ri[11]
-                gy += ri[12]
-                gz += ri[13]
-                ax += ri[14]
-                ay += ri[15]
-                az += ri[16]
-            m = 1.0 / (j - k)
-            wx, wy, wz = (gx * m - bg[0]) * dt, (gy * m - bg[1]) * dt, (gz * m - bg[2]) * dt
-            ax, ay, az = ax * m - ba[0], ay * m - ba[1], az * m - ba[2]
-            R = _rot_rows(*rows[((k + j) // 2) % N][7:11])  # attitude at mid-step
-            # R [a]×, row by row
-            RA = [(r[1] * az - r[2] * ay, r[2] * ax - r[0] * az, r[0] * ay - r[1] * ax) for r in R]
-            Th = _rot_rows(*_q_mul_exp(1.0, 0.0, 0.0, 0.0, -wx, -wy, -wz))  # Exp(−ω dt) = Exp(ω dt)ᵀ
-            h2 = -0.5 * dt * dt
-            (r0, r1, r2), (a0, a1, a2), (t0, t1, t2) = R, RA, Th
-            g = -dt
-            # error-state transition over dt: rows p, v, θ of F, columns p, v, θ, b_g, b_a
-            A = np.array(
-                (
-                    (
-                        1.0,
-                        0.0,
-                        0.0,
-                        dt,
-                        0.0,
-                        0.0,
-                        h2 * a0[0],
-                        h2 * a0[1],
-                        h2 * a0[2],
-                        0.0,
-                        0.0,
-                        0.0,
-                        h2 * r0[0],
-                        h2 * r0[1],
-                        h2 * r0[2],
-                    ),
-                    (
-                        0.0,
-                        1.0,
-                        0.0,
-                        0.0,
-                        dt,
-                        0.0,
-                        h2 * a1[0],
-                        h2 * a1[1],
-                        h2 * a1[2],
-                        0.0,
-                        0.0,
-                        0.0,
-                        h2 * r1[0],
-                        h2 * r1[1],
-                        h2 * r1[2],
-                    ),
-                    (
-                        0.0,
-                        0.0,
-                        1.0,
-                        0.0,
-                        0.0,
-                        dt,
-                        h2 * a2[0],
-                        h2 * a2[1],
-                        h2 * a2[2],
-                        0.0,
-                        0.0,
-                        0.0,
-                        h2 * r2[0],
-                        h2 * r2[1],
-                        h2 * r2[2],
-                    ),
-                    (
-                        0.0,
-                        0.0,
-                        0.0,
-                        1.0,
-                        0.0,
-                        0.0,
-                        g * a0[0],
-                        g * a0[1],
-                        g * a0[2],
-                        0.0,
-                        0.0,
-                        0.0,
-                        g * r0[0],
-                        g * r0[1],
-                        g * r0[2],
-                    ),
-                    (
-                        0.0,
-                        0.0,
-                        0.0,
-                        0.0,
-                        1.0,
-                        0.0,
-                        g * a1[0],
-                        g * a1[1],
-                        g * a1[2],
-                        0.0,
-                        0.0,
-                        0.0,
-                        g * r1[0],
-                        g * r1[1],
-                        g * r1[2],
-                    ),
-                    (
-                        0.0,
-                        0.0,
-                        0.0,
-                        0.0,
-                        0.0,
-                        1.0,
-                        g * a2[0],
-                        g * a2[1],
-                        g * a2[2],
-                        0.0,
-                        0.0,
-                        0.0,
-                        g * r2[0],
-                        g * r2[1],
-                        g * r2[2],
-                    ),
-                    (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, t0[0], t0[1], t0[2], g, 0.0, 0.0, 0.0, 0.0, 0.0),
-                    (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, t1[0], t1[1], t1[2], 0.0, g, 0.0, 0.0, 0.0, 0.0),
-                    (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, t2[0], t2[1], t2[2], 0.0, 0.0, g, 0.0, 0.0, 0.0),
-                )
-            )
-            T = A @ P[0:15, :]  # rows p, v, θ of F P
-            P[0:9, 9:] = T[:, 9:]
-            P[9:, 0:9] = T[:, 9:].T
-            P[0:9, 0:9] = T[:, 0:15] @ A.T
-            # discrete process noise: white acceleration on p, v (with the p-v cross term),
-            # white rate on θ, random walks on the biases, scale and alignment
-            P.flat[:: N_ERR + 1] += q_diag * dt
-            if abs(dt - self._q_pv_dt) > 1e-9:  # p, v block of the white acceleration; dt rarely changes
-                self._q_pv_dt = dt
-                self._q_pv = sa2 * np.kron(
-                    np.array([[dt**3 / 3.0, dt * dt / 2.0], [dt * dt / 2.0, dt]]), np.eye(3)
-                )
-            P[0:6, 0:6] += self._q_pv
-            k = j
-        self._P = P
+        """Propagate P from row ``_p_seq`` to row ``k_to`` (``vio_kernels.propagate_cov``)."""
+        scale_var = (self.params.scale_random_walk * self._scale) ** 2  # CPython's pow, as ever
+        propagate_cov(self._rows, self._P, self._p_seq, k_to, self._x, self._c, self._qpv, scale_var)
         self._p_seq = k_to
         self._rows_since_P = self._seq - k_to
 
@@ -1198,20 +1013,20 @@ class VisualInertialEkf:
         if ranges:
             self._update_at(max(self._row_at(ranges[-1][0]), self._p_seq), ranges, None, 0.0)
         if self._dirty is not None and self._dirty < self._seq:
-            self._repropagate(self._dirty, self._seq)
+            repropagate(self._rows, self._dirty, self._seq, self._x)
 
     def _update_at(self, k: int, ranges: list, meas: VisualMeasurementLike | None, late: float) -> None:
         """One stacked, individually gated update at row k: range heights and a VO measurement."""
         prm = self.params
-        N = self._N
+        N, rows = self._N, self._rows
         dirty = self._dirty
         if dirty is not None and dirty < k:
-            self._repropagate(dirty, k)
+            repropagate(rows, dirty, k, self._x)
             self._dirty = k
         p_seq0 = self._p_seq
         self._propagate_cov(k)
         P = self._P
-        row_k = self._rows[k % N]
+        t_k = float(rows[k % N][0])
         r_list: list = []
         H_list: list = []
         R_list: list = []
@@ -1220,13 +1035,13 @@ class VisualInertialEkf:
             kr = self._row_at(t_r)
             if kr < p_seq0:  # older than the covariance: use the covariance row
                 kr = p_seq0
-            row = self._rows[kr % N]
+            row = rows[kr % N].tolist()
             c = tilt_cos(row[7], row[8], row[9], row[10])
             if c < cos_max:
                 self.counters.range_dropped += 1
                 continue
             # z̃ = d cos(tilt) = p_z(t_r) ≈ p_z(t_k) − v_z(t_k) (t_k − t_r)
-            gap = row_k[0] - row[0]
+            gap = t_k - row[0]
             res = d * c - row[3]
             Rr = (prm.range_std * c) ** 2
             S = P[2, 2] - 2.0 * gap * P[2, 5] + gap * gap * P[5, 5] + Rr
@@ -1243,26 +1058,19 @@ class VisualInertialEkf:
             self.counters.range_accepted += 1
         vision_ok = False
         if meas is not None:
-            r_v, H_v, R_v, chi2 = self._vision_rows(row_k, meas, late)
-            if not r_list:  # the common case: gate and update in one go
-                ok, d2, dx, P_new = kalman_update(P, r_v, H_v, np.diag(R_v), chi2)
+            if not r_list:  # the common case: gate, update and inject in one go
+                ok, d2, chi2 = vision_update(rows, k, P, self._x, self._c, late, *self._meas_args(meas))
                 if ok:
-                    self._P = P_new
-                    self._inject(k, dx)
                     self._dirty = k if self._dirty is None else min(self._dirty, k)
             else:
-                PHt = P @ H_v.T
-                S = H_v @ PHt + np.diag(R_v)
-                try:
-                    d2 = float(r_v @ np.linalg.solve(S, r_v))
-                except np.linalg.LinAlgError:
-                    d2 = math.inf
+                r_v, H_v, R_v, chi2 = self._vision_rows(rows[k % N], meas, late)
+                d2 = innovation_d2(P, r_v, H_v, np.diag(R_v))
             if d2 <= chi2:
                 vision_ok = True
                 if r_list:
                     r_list.append(r_v)
                     H_list.append(H_v)
-                    R_list.extend(R_v)
+                    R_list.extend(R_v.tolist())
                 self.counters.vision_accepted += 1
                 self._rejected_in_row = 0
                 self._t_last_vision = max(self._t_last_vision, meas.t)
@@ -1277,173 +1085,56 @@ class VisualInertialEkf:
         if r_list:
             r = np.concatenate(r_list) if len(r_list) > 1 else r_list[0]
             H = np.vstack(H_list) if len(H_list) > 1 else H_list[0]
-            ok, _, dx, P_new = kalman_update(P, r, H, np.diag(R_list), math.inf)
+            ok, _, dx, P_new = _kalman_update(P, r, H, np.diag(R_list), math.inf)
             if ok:
                 self._P = P_new
-                self._inject(k, dx)
+                inject(rows, k, self._x, dx)
                 self._dirty = k if self._dirty is None else min(self._dirty, k)
             elif vision_ok:  # singular innovation covariance: count it as rejected
                 self.counters.vision_accepted -= 1
                 self.counters.vision_rejected += 1
         self._check_health(meas.t if meas is not None else ranges[-1][0])
 
-    def _vision_rows(self, row: tuple, meas: VisualMeasurementLike, late: float) -> tuple:
+    def _meas_args(self, meas: VisualMeasurementLike) -> tuple:
+        """The kernels' arguments of a VO measurement: p_V, q_V (and whether given), position noise."""
+        m, q = meas.p_V, meas.q_V
+        # (λ σ_p)², in VO units; taken here, in Python, like the variances of the constants
+        var = (self._scale * self.params.vision_position_std) ** 2
+        if q is None:
+            return float(m[0]), float(m[1]), float(m[2]), False, 1.0, 0.0, 0.0, 0.0, var
+        return (
+            float(m[0]),
+            float(m[1]),
+            float(m[2]),
+            True,
+            float(q[0]),
+            float(q[1]),
+            float(q[2]),
+            float(q[3]),
+            var,
+        )
+
+    def _vision_rows(self, row: np.ndarray, meas: VisualMeasurementLike, late: float) -> tuple:
         """Residual, Jacobian (m, 22), noise variances and gate of a VO measurement at ``row``.
 
-        The models of ``vision_prediction`` (a test checks they agree), written in float maths:
-        this runs once per camera frame.
+        ``vio_kernels.vision_rows``: the models of ``vision_prediction`` (a test checks they agree).
         """
-        prm = self.params
-        lam = self._scale
-        qw, qx, qy, qz = row[7], row[8], row[9], row[10]
-        px, py, pz = row[1], row[2], row[3]
-        if late > 0.0:  # measurement older than the covariance row: move p back by v·Δt
-            px, py, pz = px - row[4] * late, py - row[5] * late, pz - row[6] * late
-        vw, vx, vy, vz = self._q_WV.tolist()
-        (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = _rot_rows(vw, -vx, -vy, -vz)  # R_VW
-        ox, oy, oz = self._p_WV.tolist()
-        ux, uy, uz = px - ox, py - oy, pz - oz
-        if self._lever:
-            lever = geo.q_to_rot(np.array(row[7:11])) @ self._p_BS
-            ux, uy, uz = ux + lever[0], uy + lever[1], uz + lever[2]
-        w0 = c00 * ux + c01 * uy + c02 * uz
-        w1 = c10 * ux + c11 * uy + c12 * uz
-        w2 = c20 * ux + c21 * uy + c22 * uz
-        L = lam
-        Z3 = (0.0, 0.0, 0.0)
-        rows = [
-            (
-                L * c00,
-                L * c01,
-                L * c02,
-                *Z3,
-                *Z3,
-                *Z3,
-                *Z3,
-                w0,
-                0.0,
-                -L * w2,
-                L * w1,
-                -L * c00,
-                -L * c01,
-                -L * c02,
-            ),
-            (
-                L * c10,
-                L * c11,
-                L * c12,
-                *Z3,
-                *Z3,
-                *Z3,
-                *Z3,
-                w1,
-                L * w2,
-                0.0,
-                -L * w0,
-                -L * c10,
-                -L * c11,
-                -L * c12,
-            ),
-            (
-                L * c20,
-                L * c21,
-                L * c22,
-                *Z3,
-                *Z3,
-                *Z3,
-                *Z3,
-                w2,
-                -L * w1,
-                L * w0,
-                0.0,
-                -L * c20,
-                -L * c21,
-                -L * c22,
-            ),
-        ]
-        m = meas.p_V
-        r = [float(m[0]) - L * w0, float(m[1]) - L * w1, float(m[2]) - L * w2]
-        sp = (L * prm.vision_position_std) ** 2
-        rotation = meas.q_V is not None
-        if rotation:
-            # q̂_VS = q_WV⁻¹ ⊗ q_WB ⊗ q_BS; residual Log(q̂_VS⁻¹ ⊗ q̃_VS)
-            q_hat = q_mul_f(q_mul_f((vw, -vx, -vy, -vz), (qw, qx, qy, qz)), self._q_BS_t)
-            mw, mx, my, mz = (float(v) for v in meas.q_V)
-            n = 1.0 / math.sqrt(mw * mw + mx * mx + my * my + mz * mz)
-            ew, ex, ey, ez = q_mul_f(
-                (q_hat[0], -q_hat[1], -q_hat[2], -q_hat[3]), (mw * n, mx * n, my * n, mz * n)
-            )
-            if ew < 0.0:  # the short way
-                ew, ex, ey, ez = -ew, -ex, -ey, -ez
-            nv = math.sqrt(ex * ex + ey * ey + ez * ez)
-            f = 2.0 if nv < 1e-12 else 2.0 * math.atan2(nv, ew) / nv
-            r.extend((f * ex, f * ey, f * ez))
-            (s00, s01, s02), (s10, s11, s12), (s20, s21, s22) = self._R_SB_rows
-            (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = _rot_rows(*q_hat)  # R_VS; −R_SV = −R_VSᵀ
-            rows += [
-                (*Z3, *Z3, s00, s01, s02, *Z3, *Z3, 0.0, -d00, -d10, -d20, *Z3),
-                (*Z3, *Z3, s10, s11, s12, *Z3, *Z3, 0.0, -d01, -d11, -d21, *Z3),
-                (*Z3, *Z3, s20, s21, s22, *Z3, *Z3, 0.0, -d02, -d12, -d22, *Z3),
-            ]
-        H = np.array(rows)
-        if self._lever:
-            R_VW = np.array(((c00, c01, c02), (c10, c11, c12), (c20, c21, c22)))
-            H[0:3, 6:9] = -lam * (R_VW @ geo.q_to_rot(np.array(row[7:11])) @ self._skew_p_BS)
-        if not rotation:
-            return np.array(r), H, [sp, sp, sp], prm.gate_chi2_position
-        sq = prm.vision_rotation_std**2
-        return np.array(r), H, [sp, sp, sp, sq, sq, sq], prm.gate_chi2_pose
-
-    def _inject(self, k: int, dx: np.ndarray) -> None:
-        """Add the error-state estimate to the nominal state at row k and to the constants."""
-        N = self._N
-        row = self._rows[k % N]
-        d = dx.tolist()
-        qw, qx, qy, qz = _q_mul_exp(row[7], row[8], row[9], row[10], d[6], d[7], d[8])
-        bg = (self._b_g[0] + d[9], self._b_g[1] + d[10], self._b_g[2] + d[11])
-        ba = (self._b_a[0] + d[12], self._b_a[1] + d[13], self._b_a[2] + d[14])
-        aw = _world_acc(qw, qx, qy, qz, row[14] - ba[0], row[15] - ba[1], row[16] - ba[2])
-        self._rows[k % N] = (
-            row[0],
-            row[1] + d[0],
-            row[2] + d[1],
-            row[3] + d[2],
-            row[4] + d[3],
-            row[5] + d[4],
-            row[6] + d[5],
-            qw,
-            qx,
-            qy,
-            qz,
-            *row[11:17],
-            *aw,
-        )
-        self._b_g, self._b_a = bg, ba
-        self._scale += d[15]
-        w, x, y, z = self._q_WV.tolist()
-        self._q_WV = np.array(_q_mul_exp(w, x, y, z, d[16], d[17], d[18]))
-        self._p_WV = self._p_WV + dx[IPWV]
+        row = np.ascontiguousarray(row, dtype=float)
+        return vision_rows(row, self._x, self._c, float(late), *self._meas_args(meas))
 
     def _check_health(self, t: float) -> None:
         if self._diverged:
             return
         prm = self.params
-        P = self._P
-        # a NaN or inf anywhere on the diagonal makes the trace non-finite
-        if not (math.isfinite(float(P.trace())) and math.isfinite(self._scale)):
+        finite, pos_var, vel_var, scale_known, vel_var_given_scale = covariance_health(self._P)
+        if not (finite and math.isfinite(self._scale)):
             self._diverge(t, DivergenceReason.NON_FINITE, "covariance or scale")
             return
-        pos_var = max(P[0, 0], P[1, 1], P[2, 2])
-        vel_var = max(P[3, 3], P[4, 4], P[5, 5])
         if not self._converged:
             # velocity std given the scale (Schur complement): in fast motion the metric velocity
             # stays as uncertain as the scale, which converges only with acceleration, e.g.
             # while braking in stage 4; the velocity in VO units is what must be known first
-            s_ll = P[ILAM, ILAM]
-            if prm.ready_given_scale and s_ll > 0.0:
-                cond = max(P[i, i] - P[i, ILAM] * P[i, ILAM] / s_ll for i in (3, 4, 5))
-            else:
-                cond = vel_var
+            cond = vel_var_given_scale if prm.ready_given_scale and scale_known else vel_var
             if cond <= prm.ready_velocity_std**2:
                 self._converged = True
                 self._event(
