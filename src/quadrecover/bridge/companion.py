@@ -18,18 +18,26 @@ the flight controller's own offboard fail-safe acts meanwhile). A kill
 (``MAV_CMD_DO_FLIGHTTERMINATION`` 1 to this component): a forced disarm is sent and no setpoint
 ever again (``killed``). Every message received and sent is written to a telemetry log
 (``.tlog``: 8-byte big-endian µs time, then the MAVLink frame; MAVProxy/pymavlink read it).
+
+Camera frames (``frames``, a ``frames.FrameReceiver``; the stack then has a vision front-end):
+each goes to ``stack.update_image`` just before the first IMU or range sample stamped later
+than the frame's ``t_sent_us`` (on arrival if one was already handled), the order of the
+in-process loop. A transport problem is an event (``frame_error``) and never stops the loop.
 """
 
 from __future__ import annotations
 
 import math
+import select
 import struct
+import sys
 import time
+from collections import deque
 from pathlib import Path
 
 import numpy as np
 
-from ..messages import ImuSample, RangeSample
+from ..messages import ImageFrame, ImuSample, RangeSample
 from .mavlink import (
     ARRAY_SIZE,
     ATTITUDE_IGNORE,
@@ -65,6 +73,7 @@ class Companion:
         log_path: Path | None = None,
         silence_timeout: float = SILENCE_TIMEOUT,
         clock=time.monotonic,
+        frames=None,
     ):
         if stack.config.stack.output != "rates_thrust":
             raise ValueError("the companion needs a stack with stack.output: rates_thrust")
@@ -88,6 +97,12 @@ class Companion:
         self._last_heartbeat = -math.inf
         self._last_msg = self._last_imu = None
         self._keys = telemetry_keys(stack.config)
+        self.frames = frames  # None, or a frames.FrameReceiver
+        if frames is not None:
+            frames.on_error = lambda line: self._event(self.clock(), "frame_error", line)
+        self._pending: deque = deque()  # frames received, not yet fed (module doc)
+        self._t_seen_us = -1  # µs, the newest IMU/range stamp handled
+        self.n_frames = 0  # frames fed to the stack
         self._log = open(log_path, "wb") if log_path else None  # noqa: SIM115 (closed in close())
         if self._log is not None:
             conn.mav.set_send_callback(self._log_message)
@@ -95,12 +110,30 @@ class Companion:
     # ---- the loop ------------------------------------------------------------------------
 
     @staticmethod
-    def warm_up(stack) -> None:
+    def warm_up(stack, vo: str = "none") -> None:
         """Compile the stack's kernels before the link is up (numba compiles on the first call,
-        which would otherwise stall the first setpoints): one sample through a spare stack."""
-        spare = type(stack)(stack.vehicle, stack.config)
+        which would otherwise stall the first setpoints): one sample through a spare stack;
+        with ``vo`` its vision too (a stack with vision ticks step by step), and a few textured
+        frames straight into the spare's front-end (its detector and tracker)."""
+        vision = None
+        if vo != "none":
+            from ..onboard.vision_pipeline import make_vision
+
+            vision = make_vision(vo)
+        spare = type(stack)(stack.vehicle, stack.config, vision=vision)
+        if vision is not None:
+            vision.bind(spare.attitude, spare.height)
         spare.update_imu(ImuSample(0.002, np.zeros(3), np.array([0.0, 0.0, 9.81])))
         spare.update_range(RangeSample(0.002, 1.0))
+        if vision is not None:
+            rng = np.random.default_rng(0)
+            texture = rng.integers(0, 256, (60, 94)).astype(np.uint8)
+            image = np.kron(texture, np.ones((8, 8), np.uint8))  # 752x480, blocks to track
+            for k in range(3):
+                try:
+                    vision.update_image(ImageFrame(0.004 + 0.02 * k, np.roll(image, 2 * k, axis=1)), 1.0)
+                except Exception:  # a warm-up only: the run itself says what fails
+                    pass
 
     def run(self, idle_exit: float | None = None) -> int:
         try:
@@ -126,7 +159,10 @@ class Companion:
             )
             self._last_heartbeat = now
         self._sequence(now)
-        msg = self.conn.recv_match(blocking=True, timeout=wait)
+        if self.frames is None:
+            msg = self.conn.recv_match(blocking=True, timeout=wait)
+        else:
+            msg = self._recv_with_frames(wait)
         now = self.clock()
         if self._last_imu is not None and not self.lost and now - self._last_imu > self.silence_timeout:
             self.lost = True
@@ -160,6 +196,8 @@ class Companion:
             )
 
     def close(self) -> None:
+        if self.frames is not None:
+            self.frames.close()
         if self._log is not None:
             self._log.close()
             self._log = None
@@ -173,6 +211,7 @@ class Companion:
         self._last_imu = now
         if self.killed:
             return
+        self._sensor_stamp(msg.time_usec)
         t = self._t_imu = msg.time_usec * 1e-6
         gyro = np.array([msg.xgyro, msg.ygyro, msg.zgyro]) * FLU_FRD
         acc = np.array([msg.xacc, msg.yacc, msg.zacc]) * FLU_FRD
@@ -206,9 +245,52 @@ class Companion:
     def _range(self, msg) -> None:
         if self.killed:
             return
+        self._sensor_stamp(msg.time_boot_ms * 1000)
         bad = msg.signal_quality == NO_READING_QUALITY or msg.current_distance > msg.max_distance
         d = math.nan if bad else msg.current_distance / 100.0
         self.stack.update_range(RangeSample(msg.time_boot_ms * 1e-3, d))
+
+    # ---- camera frames ----------------------------------------------------------------------
+
+    def _recv_with_frames(self, wait: float):
+        """The next MAVLink message (or None), waiting up to ``wait`` s on the link and the
+        frame transport at once; frames that arrived meanwhile are read and acknowledged."""
+        msg = self.conn.recv_match(blocking=False)
+        if msg is not None:
+            return msg
+        fds = [self.conn.fd] if getattr(self.conn, "fd", None) is not None else []
+        if self.frames.connect():
+            fds.append(self.frames.fileno())
+        if fds:
+            try:
+                select.select(fds, [], [], wait)
+            except (OSError, ValueError):
+                pass
+        else:
+            time.sleep(min(wait, 0.002))
+        self._take_frames()
+        return self.conn.recv_match(blocking=False)
+
+    def _take_frames(self) -> None:
+        for f in self.frames.poll():
+            self._pending.append(f)
+        self._feed_frames(self._t_seen_us)
+
+    def _sensor_stamp(self, t_us: int) -> None:
+        """Before an IMU or range sample stamped ``t_us``: the frames sent before it."""
+        if self.frames is not None:
+            self._take_frames()
+            self._feed_frames(t_us)
+            self._t_seen_us = max(self._t_seen_us, t_us)
+
+    def _feed_frames(self, t_us: int) -> None:
+        """Feed, in order, the pending frames sent before a sensor stamp ``t_us`` (module doc)."""
+        while self._pending and self._pending[0].t_sent_us < t_us:
+            f = self._pending.popleft()
+            if self.killed:
+                continue
+            self.stack.update_image(ImageFrame(f.t_capture_us * 1e-6, f.image))
+            self.n_frames += 1
 
     # ---- what it sends ---------------------------------------------------------------------
 
@@ -259,6 +341,8 @@ class Companion:
     def _event(self, now: float, name: str, detail: str) -> None:
         """The companion's own event: logged with the last IMU sample's time (the vehicle's clock)."""
         self.events.append((now, name, detail))
+        if name == "frame_error":
+            print(f"onboard: {detail}", file=sys.stderr, flush=True)
         self._statustext(f"{self._t_imu:.6f} {name}: {detail}")
 
     def _log_message(self, msg) -> None:

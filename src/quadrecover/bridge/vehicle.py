@@ -15,6 +15,11 @@ deterministic; a companion silent for ``timeout`` s of wall time leaves the last
 Real time: the world runs at the wall clock's pace and flies the latest setpoint that has
 arrived; ``latencies`` collects, per answered sample, the wall time from sending it to the
 answer (s).
+
+Camera frames (vision runs): ``update_image`` sends each frame the world delivers over the
+frame transport (``frames.py``, loopback TCP), stamped with its mid-exposure time and the
+newest IMU/range stamp sent before it; in lock-step it waits for the companion's ack, so the
+frame is there before the next sample (a reproducible order).
 """
 
 from __future__ import annotations
@@ -52,8 +57,21 @@ class RemoteStack:
 
     flies_compiled = False
 
-    def __init__(self, conn, config, *, lockstep=True, timeout=10.0, clock=time.monotonic, alive=None):
+    def __init__(
+        self,
+        conn,
+        config,
+        *,
+        lockstep=True,
+        timeout=10.0,
+        clock=time.monotonic,
+        alive=None,
+        frames=None,
+        exposure=None,
+    ):
         self.conn, self.config, self.clock = conn, config, clock
+        self.frames, self.exposure = frames, exposure  # a frames.FrameSender or None; s or None
+        self._t_sent_us = -1  # µs, the newest IMU/range stamp sent (frames.py's t_sent_us)
         self.lockstep, self.timeout = lockstep, timeout  # s of wall time for one setpoint
         self.alive = alive  # None, or a callable: False once the companion's process has ended
         self._silent = False  # lock-step: the companion missed its deadline; no waiting until it speaks
@@ -68,6 +86,7 @@ class RemoteStack:
         self._text: dict[int, list[bytes]] = {}  # STATUSTEXT chunks by id
         self._last_heartbeat = -math.inf
         self._t0_wall: float | None = None
+        self._n_frame_events = 0
 
     def wait_for_companion(self, timeout: float = 20.0) -> None:
         """Block until the companion's heartbeat arrives (a udpin vehicle learns its address
@@ -97,9 +116,12 @@ class RemoteStack:
             if lag > 0.0:
                 time.sleep(lag)
         self._heartbeat()
+        if self.frames is not None:
+            self.frames.flush()  # the rest of a frame the socket did not take at once (real time)
         g, a = np.asarray(sample.gyro_B) * FLU_FRD, np.asarray(sample.acc_B) * FLU_FRD
         ms = time_ms(sample.t)
         self._sent[ms] = self.clock()
+        self._t_sent_us = max(self._t_sent_us, time_usec(sample.t))
         self.conn.mav.highres_imu_send(
             time_usec(sample.t), *map(float, a), *map(float, g), 0, 0, 0, 0, 0, 0, 0, 0b111111, 0
         )
@@ -108,6 +130,8 @@ class RemoteStack:
         if self.lockstep and not self._silent:
             deadline = self.clock() + self.timeout
             while not self._handle(self.conn.recv_match(blocking=True, timeout=0.05), ms):
+                if self.alive is not None and not self.alive():
+                    raise RuntimeError("the companion process has ended")
                 if self.clock() > deadline:
                     self.n_timeouts += 1
                     self._silent = True
@@ -126,6 +150,7 @@ class RemoteStack:
     def update_range(self, sample) -> None:
         d = sample.distance
         ok = d == d and 0.0 <= d * 100.0 < 65535.0
+        self._t_sent_us = max(self._t_sent_us, time_ms(sample.t) * 1000)  # as the wire carries it
         self.conn.mav.distance_sensor_send(
             time_ms(sample.t),
             20,
@@ -142,7 +167,18 @@ class RemoteStack:
         )
 
     def update_image(self, frame) -> None:
-        raise NotImplementedError("camera frames over the MAVLink link are not built (use --vo none)")
+        if self.frames is None:
+            raise NotImplementedError("no frame transport: camera frames need remote_stack(vo=...)")
+        self.frames.send(
+            frame.image,
+            frame.t,
+            t_sent=self._t_sent_us * 1e-6 if self._t_sent_us >= 0 else None,
+            exposure=self.exposure,
+            wait_ack=self.lockstep,
+        )
+        for ev in self.frames.events[self._n_frame_events :]:
+            self.events.append(ev)
+        self._n_frame_events = len(self.frames.events)
 
     def command(self, msg) -> bool:
         raise NotImplementedError("ground-station commands over the MAVLink link are not built")
@@ -220,19 +256,35 @@ class RemoteStack:
 
 @contextlib.contextmanager
 def remote_stack(
-    overrides: dict, *, url: str | None = None, lockstep: bool = True, arm: bool = True, log_path=None
+    overrides: dict,
+    *,
+    url: str | None = None,
+    lockstep: bool = True,
+    arm: bool = True,
+    log_path=None,
+    vo: str = "none",
+    frames_url: str | None = None,
+    exposure: float | None = None,
 ):
     """A ``RemoteStack`` connected to a companion: with ``url`` (``udpin:...``) one started by
     hand; else a free port on 127.0.0.1 and ``quadrecover onboard`` started for it (``--set``
     ``overrides``, ``--arm``, its wire log to ``log_path``), stopped on exit (at most 10 s). In
     lock-step a pause of the simulation (a kernel compiling) is no link loss: its silence
     timeout is 60 s then. The stack's configuration is the companion's: ``overrides`` with
-    ``stack.output: rates_thrust``."""
+    ``stack.output: rates_thrust``. With ``vo`` other than "none" the vehicle also listens for
+    the companion on the frame transport (``frames_url`` tcp://127.0.0.1:PORT, default a free
+    port; the started companion gets ``--vo vo --frames URL``) and sends it the camera frames
+    (``exposure`` s in their header); a lock-step setpoint may then wait up to 120 s (vision
+    kernels compile on the first frame)."""
     from ..onboard.stack import OnboardConfig
+    from .frames import FrameSender, parse_url
     from .mavlink import connect
 
     overrides = {**overrides, "stack.output": "rates_thrust"}
     config = OnboardConfig.load(overrides=overrides)
+    sender = None
+    if vo != "none":
+        sender = FrameSender(parse_url(frames_url)[1] if frames_url else 0)
     cmd = None
     if url is None:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -253,16 +305,25 @@ def remote_stack(
         cmd += ["--silence-timeout", "60" if lockstep else "0.2"] + (
             ["--log", str(log_path)] if log_path else []
         )
+        if sender is not None:
+            cmd += ["--vo", vo, "--frames", sender.url]
         cmd += ["--set", *(f"{k}={v}" for k, v in overrides.items())]
     conn = connect(url, mav.MAV_COMP_ID_AUTOPILOT1)
     proc = subprocess.Popen(cmd) if cmd is not None else None
     try:
         alive = (lambda: proc.poll() is None) if proc is not None else None
-        remote = RemoteStack(conn, config, lockstep=lockstep, alive=alive)
+        timeout = 120.0 if sender is not None and lockstep else 10.0
+        remote = RemoteStack(
+            conn, config, lockstep=lockstep, timeout=timeout, alive=alive, frames=sender, exposure=exposure
+        )
         remote.wait_for_companion(timeout=180.0)  # its first start compiles kernels: minutes if busy
+        if sender is not None and not sender.accept(60.0):
+            raise TimeoutError(f"no companion on the frame transport {sender.url} within 60 s")
         yield remote
     finally:
         conn.close()
+        if sender is not None:
+            sender.close()
         if proc is not None:
             proc.terminate()
             try:

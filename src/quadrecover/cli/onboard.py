@@ -55,6 +55,19 @@ def add_parser(sub):
         metavar="S",
         help="no IMU sample for S s of wall time: link lost, nothing commanded until samples return (default 0.2)",
     )
+    p.add_argument(
+        "--frames",
+        default=None,
+        metavar="URL",
+        help="camera frames from tcp://127.0.0.1:PORT (bridge/frames.py; loopback only), fed to the vision "
+        "front-end; default: none (stages 1-3)",
+    )
+    p.add_argument(
+        "--vo",
+        choices=["own", "svo", "none"],
+        default=None,
+        help="visual odometry back-end for the frames (default: params/vision.yaml's with --frames, else none)",
+    )
     add_set_argument(p)
     add_preset_argument(p)
     return p
@@ -71,14 +84,37 @@ def run(args) -> int:
     overrides["stack.output"] = "rates_thrust"  # an autopilot owns the rate loop and the mixer
     if args.telemetry_every < 1:
         raise UserError(f"--telemetry-every must be >= 1, got {args.telemetry_every}")
-    stack = OnboardStack(load_vehicle(), OnboardConfig.load(overrides=overrides))
-    Companion.warm_up(stack)
+    if not args.silence_timeout > 0.0:
+        raise UserError(f"--silence-timeout must be > 0, got {args.silence_timeout}")
+    receiver = None
+    if args.frames is not None:
+        from ..bridge.frames import FrameReceiver
+
+        try:
+            receiver = FrameReceiver(args.frames)
+        except ValueError as exc:
+            raise UserError(f"--frames: {exc}") from None
+    vo = args.vo
+    if vo is None:
+        from ..onboard.vision_pipeline import default_vo
+
+        vo = default_vo() if receiver is not None else "none"
+    if vo != "none" and receiver is None:
+        raise UserError(f"--vo {vo} needs camera frames: --frames tcp://127.0.0.1:PORT")
+    vehicle = load_vehicle()
+    vision = None
+    if vo != "none":
+        from ..onboard.vision_pipeline import make_vision
+
+        vision = make_vision(vo)
+    stack = OnboardStack(vehicle, OnboardConfig.load(overrides=overrides), vision=vision)
+    if vision is not None:
+        vision.bind(stack.attitude, stack.height)  # as sim.make_stack does in process
+    Companion.warm_up(stack, vo)
     try:
         conn = connect(args.mavlink, mav.MAV_COMP_ID_ONBOARD_COMPUTER)
     except (OSError, ValueError) as exc:
         raise UserError(f"--mavlink {args.mavlink}: {exc}") from None
-    if not args.silence_timeout > 0.0:
-        raise UserError(f"--silence-timeout must be > 0, got {args.silence_timeout}")
     comp = Companion(
         conn,
         stack,
@@ -86,6 +122,7 @@ def run(args) -> int:
         telemetry_every=args.telemetry_every,
         log_path=args.log,
         silence_timeout=args.silence_timeout,
+        frames=receiver,
     )
     import signal
 

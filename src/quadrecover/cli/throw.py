@@ -146,6 +146,13 @@ def add_link_arguments(p) -> None:
         action="store_true",
         help="with --link mavlink: the world runs at the wall clock's pace (default: lock-step)",
     )
+    p.add_argument(
+        "--frames",
+        default=None,
+        metavar="URL",
+        help="with --link mavlink and vision: the vehicle serves camera frames here (tcp://127.0.0.1:PORT, "
+        "bridge/frames.py) for a companion started by hand; default: a free loopback port",
+    )
 
 
 def run(args) -> int:
@@ -157,6 +164,8 @@ def run(args) -> int:
     from ..world.scenario import throw_for_index
 
     console = Console()
+    if args.link != "mavlink" and (args.mavlink or args.realtime or args.frames):
+        raise UserError("--mavlink, --realtime and --frames need --link mavlink")
     if args.duration is not None and (not args.duration > 0 or not math.isfinite(args.duration)):
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
     overrides: dict = {**preset_of(args), **(parse_overrides(args.overrides) if args.overrides else {})}
@@ -241,7 +250,7 @@ def run(args) -> int:
         )
     recording = Recording(frame_every=args.mcap_frames)
     frames = None if args.save_frames == "all" else args.save_frames
-    with linked_stack(args, settings, console) as remote:
+    with linked_stack(args, settings, scenario, console) as remote:
         result = run_throw(
             scenario,
             record=True,
@@ -256,6 +265,11 @@ def run(args) -> int:
             f"mavlink: {len(lat)} setpoints, latency median {np.median(lat):.2f} ms, p99 "
             f"{np.percentile(lat, 99):.2f} ms ({'real time' if args.realtime else 'lock-step'}); "
             f"{remote.n_timeouts} timeouts"
+        )
+    if remote is not None and remote.frames is not None:
+        f = remote.frames
+        console.print(
+            f"frames: {f.n_sent} sent over {f.url}, {f.n_unsent} not sent, {f.n_ack_timeouts} ack timeouts"
         )
     log = plots.align_vision_to_truth(result.log)  # for plots and the estimate's TUM file only
     tr = result.t_release
@@ -324,26 +338,46 @@ def run(args) -> int:
 
 
 @contextlib.contextmanager
-def linked_stack(args, settings: dict, console):
+def linked_stack(args, settings: dict, scenario, console):
     """With --link mavlink: the ``RemoteStack`` the run flies (its companion started on a free
     loopback port, or waited for on --mavlink URL), closed after; else None."""
     if args.link != "mavlink":
-        if args.mavlink or args.realtime:
-            raise UserError("--mavlink and --realtime need --link mavlink")
+        if args.mavlink or args.realtime or args.frames:
+            raise UserError("--mavlink, --realtime and --frames need --link mavlink")
         yield None
         return
-    if settings["vo"] != "none" or settings["controller"] != "paper":
-        raise UserError(
-            "--link mavlink flies the paper's stack with --vo none (camera frames over the link are not built)"
-        )
+    if settings["controller"] != "paper":
+        raise UserError("--link mavlink flies the paper's stack (--controller paper)")
+    vo = settings["vo"]
+    if args.frames is not None:
+        from ..bridge.frames import parse_url
+
+        if vo == "none":
+            raise UserError("--frames carries camera frames: not with --vo none")
+        try:
+            parse_url(args.frames)
+        except ValueError as exc:
+            raise UserError(f"--frames: {exc}") from None
     from ..bridge.vehicle import remote_stack
+    from ..sim import nominal_world
 
     overrides = dict(settings["config_overrides"] or {})
     overrides["stack.output"] = "rates_thrust"
     settings["config_overrides"] = overrides
     log = args.out / "mavlink.tlog"
-    with remote_stack(overrides, url=args.mavlink, lockstep=not args.realtime, log_path=log) as remote:
-        console.print(f"mavlink: companion connected ({'real time' if args.realtime else 'lock-step'})")
+    exposure = (settings.get("world") or nominal_world(scenario)).camera.exposure
+    with remote_stack(
+        overrides,
+        url=args.mavlink,
+        lockstep=not args.realtime,
+        log_path=log,
+        vo=vo,
+        frames_url=args.frames,
+        exposure=exposure,
+    ) as remote:
+        how = "real time" if args.realtime else "lock-step"
+        extra = f"; camera frames on {remote.frames.url}" if remote.frames is not None else ""
+        console.print(f"mavlink: companion connected ({how}{extra})")
         yield remote
 
 
