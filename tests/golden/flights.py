@@ -28,6 +28,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -220,8 +221,83 @@ def document(recs: dict[str, dict[str, Any]]) -> dict[str, Any]:
         "about": "golden flights of quadrecover: a refactor must leave this file identical; "
         "a behaviour change regenerates it (python tests/golden/regenerate.py) in the same commit",
         "format": FORMAT,
+        "platform": platform(),
         "throws": recs,
     }
+
+
+def platform() -> dict[str, str]:
+    """What a flight's last bits depend on besides the code: the libraries' versions, their
+    BLAS, and the CPU features numpy dispatches its SIMD loops by (AVX-512 and AVX2 builds of
+    the same ufunc differ in the last bit). Flights are bit for bit only on the same platform."""
+    import platform as pf
+
+    import llvmlite
+    import numba
+    import scipy
+    from numpy._core._multiarray_umath import __cpu_features__
+
+    blas = np.show_config(mode="dicts")["Build Dependencies"]["blas"]
+    return {
+        "python": pf.python_version(),
+        "machine": pf.machine(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "numba": numba.__version__,
+        "llvmlite": llvmlite.__version__,
+        "blas": f"{blas.get('name')} {blas.get('version')}",
+        "cpu_features": " ".join(sorted(k for k, on in __cpu_features__.items() if on)),
+    }
+
+
+# On another platform a flight is compared within these bounds. Measured between two machines
+# (AVX-512 and AVX2, numpy 2.4): flights without vision differ by at most 2e-12 relative (the
+# error sums); with vision the last-bit differences grow through feature detection and the VO
+# to 2 ms in an event time and 1.7 % in a metric, with the same outcome and stage sequence.
+REL_NO_VISION = 1e-9
+REL_VISION = 0.05
+DT_VISION = 0.01  # s, event and stage times
+_NUMBER = re.compile(r"-?\d+(\.\d+)?")
+
+
+def close_difference(stored, flown, vision: bool, path: str = "") -> tuple[str, Any, Any] | None:
+    """``first_difference`` within the cross-platform bounds above, or None.
+
+    Strings, outcomes and counts must be equal (event texts with their numbers masked, when
+    the flight has vision), floats within ``REL_NO_VISION`` (``REL_VISION`` with vision; times
+    then within ``DT_VISION`` s); a log is compared by shape and columns, not by its hash."""
+    if isinstance(stored, dict) and isinstance(flown, dict):
+        for k in sorted(set(stored) | set(flown)):
+            p = f"{path}.{k}" if path else str(k)
+            if k not in flown or k not in stored:
+                return p, stored.get(k, "<missing>"), flown.get(k, "<missing>")
+            if k == "sha256":
+                continue
+            d = close_difference(stored[k], flown[k], vision, p)
+            if d is not None:
+                return d
+        return None
+    if isinstance(stored, list) and isinstance(flown, list):
+        if len(stored) != len(flown):
+            return f"{path} (length)", len(stored), len(flown)
+        for i, (a, b) in enumerate(zip(stored, flown)):
+            d = close_difference(a, b, vision, f"{path}[{i}]")
+            if d is not None:
+                return d
+        return None
+    if isinstance(stored, float) and isinstance(flown, float):
+        is_time = path.startswith(("events", "t_stage", "t_lock", "t_release"))
+        if vision and is_time:
+            ok = abs(stored - flown) <= DT_VISION
+        else:
+            rel = REL_VISION if vision else REL_NO_VISION
+            ok = abs(stored - flown) <= max(rel * max(abs(stored), abs(flown)), 1e-12)
+        return None if ok else (path, stored, flown)
+    if vision and isinstance(stored, str) and isinstance(flown, str) and path.startswith("events"):
+        return None if _NUMBER.sub("#", stored) == _NUMBER.sub("#", flown) else (path, stored, flown)
+    if type(stored) is not type(flown):
+        return path, stored, flown
+    return None if stored == flown else (path, stored, flown)
 
 
 def dumps(doc: dict[str, Any]) -> str:
