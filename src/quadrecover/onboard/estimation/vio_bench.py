@@ -97,7 +97,7 @@ def run_benchmarks(duration: float = 12.0) -> list[BenchResult]:
             0: ("vio update_imu (nominal propagation, 500 Hz)", "aim <= 20 us"),
             1: (
                 f"vio update_vision ({label}, 30 ms latency: cov. propagation + update + re-propagation)",
-                "aim <= 500 us",
+                "aim <= 50 us (issue 20)",
             ),
             2: ("vio update_range (queue; fused with the next VO frame)", "aim <= 5 us"),
         }
