@@ -100,7 +100,9 @@ def test_cross_platform_bounds_pass_rounding_and_catch_behaviour(golden):
     assert flights.close_difference(plain, rounding, vision=False) is None
     behaviour = changed(plain, lambda r: r["metrics"].__setitem__(m, r["metrics"][m] * (1 + 1e-6)))
     assert flights.close_difference(plain, behaviour, vision=False)[0] == f"metrics.{m}"
-    assert flights.close_difference(plain, changed(plain, lambda r: r.update(outcome="crashed")), vision=False)
+    assert flights.close_difference(
+        plain, changed(plain, lambda r: r.update(outcome="crashed")), vision=False
+    )
 
     # with vision: an event 2 ms later with its last printed digit changed passes; 20 ms does not
     k = next(i for i, e in enumerate(vision["events"]) if "|v_xy|" in e[2])

@@ -5,8 +5,10 @@ sensor over MAVLink and streams body-rate and thrust setpoints back (``quadrecov
 Sequence (documented in the README, "Flying on hardware"):
 
 1. heartbeats as an onboard controller (1 Hz, wall clock) from the start;
-2. wait for the flight controller's heartbeat, then request ``HIGHRES_IMU`` at 500 Hz and
-   ``DISTANCE_SENSOR`` at 200 Hz (``MAV_CMD_SET_MESSAGE_INTERVAL``, retried until acknowledged);
+2. wait for the flight controller's heartbeat, then request its IMU message (``imu_message``:
+   ``HIGHRES_IMU``, PX4's, or ``SCALED_IMU``, ArduPilot's) at 500 Hz and ``DISTANCE_SENSOR`` at
+   200 Hz (``MAV_CMD_SET_MESSAGE_INTERVAL``, retried until acknowledged); the other IMU message,
+   if it comes too, is ignored (one ``imu_message_ignored`` event);
 3. answer every IMU sample with a setpoint (before launch: thrust 0 = armed idle, no rates);
 4. only with ``arm=True``: after 25 answered samples (PX4 wants a setpoint stream before it
    accepts offboard), ``DO_SET_MODE`` offboard, then ``COMPONENT_ARM_DISARM`` 1; without it the
@@ -16,7 +18,12 @@ Fail-safes: no IMU sample for ``silence_timeout`` (0.2 s) of wall time: the link
 event is logged (``link_lost``), nothing is commanded until samples come back (``link_back``;
 the flight controller's own offboard fail-safe acts meanwhile). A kill
 (``MAV_CMD_DO_FLIGHTTERMINATION`` 1 to this component): a forced disarm is sent and no setpoint
-ever again (``killed``). Every message received and sent is written to a telemetry log
+ever again (``killed``). A stage timeout (``stage_timeouts``, default ``STAGE_TIMEOUTS``:
+stage 1 for more than 2 s or stage 2 for more than 5 s, on the IMU's clock): the vehicle is not
+levelling or not stopping its fall and will not; ``stage_timeout`` is logged and it ends as a
+kill does (forced disarm, no setpoint again: the one action that does not lean on the estimate
+that has just failed). After either it keeps its heartbeat and log until it is stopped.
+Every message received and sent is written to a telemetry log
 (``.tlog``: 8-byte big-endian µs time, then the MAVLink frame; MAVProxy/pymavlink read it).
 
 Camera frames (``frames``, a ``frames.FrameReceiver``; the stack then has a vision front-end):
@@ -42,10 +49,13 @@ from .mavlink import (
     ARRAY_SIZE,
     ATTITUDE_IGNORE,
     FLU_FRD,
+    IMU_MESSAGE_IDS,
+    IMU_MESSAGES,
     NO_READING_QUALITY,
     PX4_CUSTOM_MAIN_MODE_OFFBOARD,
     SILENCE_TIMEOUT,
     TELEMETRY_NAME,
+    imu_of,
     mav,
     telemetry_keys,
     time_ms,
@@ -56,12 +66,31 @@ IMU_INTERVAL_US = 2000  # 500 Hz, the paper's IMU rate
 RANGE_INTERVAL_US = 5000  # 200 Hz
 SAMPLES_BEFORE_OFFBOARD = 25
 FORCE_DISARM = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight
+# s on the IMU's clock a recovery stage may last before the companion gives up (module doc):
+# measured in process, stage 1 lasts at most 0.46 s and stage 2 at most 0.76 s (README)
+STAGE_TIMEOUTS = {1: 2.0, 2: 5.0}
+
+
+def parse_stage_timeouts(text: str) -> dict[int, float]:
+    """``"1=2.0,2=5.0"`` -> {1: 2.0, 2: 5.0}: stages 1-5, seconds > 0; ValueError otherwise."""
+    out: dict[int, float] = {}
+    for part in text.split(","):
+        stage, sep, seconds = part.strip().partition("=")
+        try:
+            k, v = int(stage), float(seconds)
+        except ValueError:
+            k, v = -1, math.nan
+        if not sep or not 1 <= k <= 5 or not v > 0.0 or not math.isfinite(v) or k in out:
+            raise ValueError(f"expected STAGE=SECONDS,... (stages 1-5 once each, seconds > 0), got {part!r}")
+        out[k] = v
+    return out
 
 
 class Companion:
     """One stack (``OnboardStack`` with ``stack.output: rates_thrust``) on one MAVLink
     connection. ``step()`` handles what arrived (at most ``wait`` s of blocking); ``run()``
-    loops until killed, ``idle_exit`` s without an IMU sample after the first, or Ctrl-C."""
+    loops until ``idle_exit`` s without an IMU sample after the first, or Ctrl-C (after a kill
+    or a stage timeout it commands nothing and only heartbeats and logs)."""
 
     def __init__(
         self,
@@ -74,11 +103,19 @@ class Companion:
         silence_timeout: float = SILENCE_TIMEOUT,
         clock=time.monotonic,
         frames=None,
+        imu_message: str = "HIGHRES_IMU",
+        stage_timeouts: dict[int, float] | None = STAGE_TIMEOUTS,
     ):
         if stack.config.stack.output != "rates_thrust":
             raise ValueError("the companion needs a stack with stack.output: rates_thrust")
         if telemetry_every < 1:
             raise ValueError(f"telemetry_every must be >= 1, got {telemetry_every}")
+        if imu_message not in IMU_MESSAGES:
+            raise ValueError(f"imu_message must be one of {', '.join(IMU_MESSAGES)}, got {imu_message!r}")
+        self.imu_message = imu_message
+        self.stage_timeouts = dict(stage_timeouts or {})  # stage -> s; empty: none
+        self._stage, self._t_stage = 0, 0.0  # the stack's stage and its entry (IMU clock, s)
+        self._ignored_imu = False
         self.conn, self.stack, self.arm = conn, stack, arm
         self.telemetry_every, self.silence_timeout, self.clock = telemetry_every, silence_timeout, clock
         self.events: list[tuple[float, str, str]] = []  # the companion's own (wall time s, name, detail)
@@ -137,7 +174,7 @@ class Companion:
 
     def run(self, idle_exit: float | None = None) -> int:
         try:
-            while not self.killed:
+            while True:
                 self.step(0.05)
                 if (
                     idle_exit is not None
@@ -172,8 +209,12 @@ class Companion:
         self._last_msg = now
         self._log_message(msg)
         kind = msg.get_type()
-        if kind == "HIGHRES_IMU":
+        if kind == self.imu_message:
             self._imu(msg, now)
+        elif kind in IMU_MESSAGES:
+            if not self._ignored_imu:
+                self._ignored_imu = True
+                self._event(now, "imu_message_ignored", f"{kind} arrives; reading {self.imu_message} only")
         elif kind == "DISTANCE_SENSOR":
             self._range(msg)
         elif kind == "HEARTBEAT" and msg.get_srcComponent() == mav.MAV_COMP_ID_AUTOPILOT1:
@@ -185,10 +226,13 @@ class Companion:
             if msg.target_component in (0, self.conn.mav.srcComponent):
                 self.kill(now)
 
-    def kill(self, now: float) -> None:
-        """Stop for good: a forced disarm to the flight controller, no setpoint from now on."""
+    def kill(self, now: float, name: str = "killed", why: str = "flight termination") -> None:
+        """Stop for good: a forced disarm to the flight controller, no setpoint from now on;
+        the event ``name`` says ``why``."""
+        if self.killed:
+            return
         self.killed = True
-        self._event(now, "killed", "flight termination: forced disarm sent, setpoints stopped")
+        self._event(now, name, f"{why}: forced disarm sent, setpoints stopped")
         if self.vehicle is not None:
             s, c = self.vehicle
             self.conn.mav.command_long_send(
@@ -211,13 +255,14 @@ class Companion:
         self._last_imu = now
         if self.killed:
             return
-        self._sensor_stamp(msg.time_usec)
-        t = self._t_imu = msg.time_usec * 1e-6
-        gyro = np.array([msg.xgyro, msg.ygyro, msg.zgyro]) * FLU_FRD
-        acc = np.array([msg.xacc, msg.yacc, msg.zacc]) * FLU_FRD
-        out = self.stack.update_imu(ImuSample(t, gyro, acc))
+        t_us, gyro, acc = imu_of(msg)
+        self._sensor_stamp(t_us)
+        t = self._t_imu = t_us * 1e-6
+        out = self.stack.update_imu(ImuSample(t, gyro * FLU_FRD, acc * FLU_FRD))
         self.n_imu += 1
         self._send_events()
+        if self._stage_timed_out(t, now):
+            return
         if self.n_imu % self.telemetry_every == 0:
             tel = self.stack.telemetry()
             data = [float(tel.get(k, math.nan)) for k in self._keys]
@@ -241,6 +286,18 @@ class Companion:
             float(out.thrust),
         )
         self.n_setpoints += 1
+
+    def _stage_timed_out(self, t: float, now: float) -> bool:
+        """After the sample at ``t`` (IMU clock): has the stack stayed in a timed stage too
+        long? Then it stops as a kill does (module doc) and True."""
+        stage = int(self.stack.supervisor.stage_index)
+        if stage != self._stage:
+            self._stage, self._t_stage = stage, t
+        limit = self.stage_timeouts.get(stage)
+        if limit is None or t - self._t_stage <= limit:
+            return False
+        self.kill(now, "stage_timeout", f"stage {stage} for {t - self._t_stage:.3f} s > {limit:g} s")
+        return True
 
     def _range(self, msg) -> None:
         if self.killed:
@@ -300,7 +357,7 @@ class Companion:
             return
         s, c = self.vehicle
         need = [
-            (mav.MAVLINK_MSG_ID_HIGHRES_IMU, IMU_INTERVAL_US),
+            (IMU_MESSAGE_IDS[self.imu_message], IMU_INTERVAL_US),
             (mav.MAVLINK_MSG_ID_DISTANCE_SENSOR, RANGE_INTERVAL_US),
         ]
         if mav.MAV_CMD_SET_MESSAGE_INTERVAL not in self._acked and now - self._requested_at >= 1.0:

@@ -2,7 +2,9 @@
 
 Flight controller → companion: ``HEARTBEAT`` (quadrotor; armed flag, custom mode),
 ``HIGHRES_IMU`` (``time_usec`` µs, accelerometer m/s² and gyro rad/s in body FRD, at the IMU
-rate), ``DISTANCE_SENSOR`` (``time_boot_ms``, ``current_distance`` cm, downward
+rate; PX4) or, as ArduPilot streams it, ``SCALED_IMU`` (``time_boot_ms`` ms, accelerometer
+integer mG (1 mG = 9.80665e-3 m/s²) and gyro integer mrad/s, body FRD; ``IMU_MESSAGES``: one of
+the two per link, chosen by the companion), ``DISTANCE_SENSOR`` (``time_boot_ms``, ``current_distance`` cm, downward
 (``orientation`` 25), ``signal_quality`` 1 = no reading), ``COMMAND_ACK``.
 
 Companion → flight controller: ``HEARTBEAT`` (onboard controller), ``COMMAND_LONG``
@@ -43,6 +45,44 @@ def telemetry_keys(config) -> tuple[str, ...]:
     from ..vehicle import load_vehicle
 
     return tuple(OnboardStack(load_vehicle(), config).telemetry())
+
+
+G0 = 9.80665  # m/s² per g: SCALED_IMU's mG (the MAVLink common set; ArduPilot's GRAVITY_MSS)
+INT16 = (-32768, 32767)
+# the IMU messages a companion can read (RAW_IMU is not: its raw counts need the sensor's
+# scale, which the message does not carry)
+IMU_MESSAGES = ("HIGHRES_IMU", "SCALED_IMU")
+IMU_MESSAGE_IDS = {"HIGHRES_IMU": mav.MAVLINK_MSG_ID_HIGHRES_IMU, "SCALED_IMU": mav.MAVLINK_MSG_ID_SCALED_IMU}
+
+
+def imu_of(msg) -> tuple[int, np.ndarray, np.ndarray]:
+    """(time µs, gyro rad/s, specific force m/s²) of a ``HIGHRES_IMU`` or ``SCALED_IMU``
+    message, body FRD as on the wire (SCALED_IMU: ``time_boot_ms`` × 1000, mrad/s, mG)."""
+    if msg.get_type() == "HIGHRES_IMU":
+        gyro = np.array([msg.xgyro, msg.ygyro, msg.zgyro], dtype=float)
+        return int(msg.time_usec), gyro, np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float)
+    gyro = np.array([msg.xgyro, msg.ygyro, msg.zgyro], dtype=float) * 1e-3
+    acc = np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float) * (G0 * 1e-3)
+    return int(msg.time_boot_ms) * 1000, gyro, acc
+
+
+def send_imu(conn, kind: str, t: float, gyro_frd, acc_frd) -> int:
+    """One IMU sample at ``t`` s (gyro rad/s, specific force m/s², body FRD) as ``kind``
+    (``IMU_MESSAGES``); returns its time stamp as the wire carries it (µs). SCALED_IMU rounds
+    to integer mG and mrad/s (clipped to int16: ±32 g, ±32.767 rad/s) and to whole ms."""
+    g, a = (float(v) for v in gyro_frd), (float(v) for v in acc_frd)
+    if kind == "HIGHRES_IMU":
+        conn.mav.highres_imu_send(time_usec(t), *a, *g, 0, 0, 0, 0, 0, 0, 0, 0b111111, 0)
+        return time_usec(t)
+    if kind != "SCALED_IMU":
+        raise ValueError(f"IMU message must be one of {', '.join(IMU_MESSAGES)}, got {kind!r}")
+
+    def q(v: float, unit: float) -> int:
+        return int(min(max(round(v / unit), INT16[0]), INT16[1]))  # a NaN raises: the world sends none
+
+    ms = time_ms(t)
+    conn.mav.scaled_imu_send(ms, *(q(v, G0 * 1e-3) for v in a), *(q(v, 1e-3) for v in g), 0, 0, 0)
+    return ms * 1000
 
 
 SILENCE_TIMEOUT = 0.2  # s of wall time without a message from the other side: the link is lost

@@ -2,7 +2,8 @@
 PX4-like flight controller shows a companion computer, for ``sim.run_throw``.
 
 ``RemoteStack`` stands in for the on-board stack in ``run_throw``: each IMU sample the world
-gives it goes out as ``HIGHRES_IMU``, each range sample as ``DISTANCE_SENSOR``; the companion's
+gives it goes out as ``HIGHRES_IMU`` (``imu_message``; or ``SCALED_IMU``, as ArduPilot streams
+it: integer mG, mrad/s and ms), each range sample as ``DISTANCE_SENSOR``; the companion's
 ``SET_ATTITUDE_TARGET`` comes back as the ``RatesThrustCommand`` the world's autopilot model
 (``world/autopilot.py``) flies, its ``DEBUG_FLOAT_ARRAY`` as the telemetry the judgement reads
 and its ``STATUSTEXT`` as the event log. The vehicle side also sends heartbeats (quadrotor,
@@ -11,7 +12,9 @@ PX4; the armed flag) and acknowledges ``SET_MESSAGE_INTERVAL``, ``DO_SET_MODE`` 
 
 Lock-step (``lockstep=True``, as PX4's simulator lock-step): after each IMU sample the world
 waits for the setpoint that answers it (``time_boot_ms`` = the sample's), so a run is
-deterministic; a companion silent for ``timeout`` s of wall time leaves the last setpoint.
+deterministic; a companion silent for ``timeout`` s of wall time leaves the last setpoint. A
+companion that disarms the vehicle after arming it (a kill, a stage timeout) sends no setpoint
+again: from then on the world no longer waits (disarmed: rotors idle).
 Real time: the world runs at the wall clock's pace and flies the latest setpoint that has
 arrived; ``latencies`` collects, per answered sample, the wall time from sending it to the
 answer (s).
@@ -20,6 +23,9 @@ Camera frames (vision runs): ``update_image`` sends each frame the world deliver
 frame transport (``frames.py``, loopback TCP), stamped with its mid-exposure time and the
 newest IMU/range stamp sent before it; in lock-step it waits for the companion's ack, so the
 frame is there before the next sample (a reproducible order).
+
+``log_path``: the vehicle's own ``.tlog`` of the wire (both ways, the companion's format), for
+a companion started by hand.
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from __future__ import annotations
 import contextlib
 import math
 import socket
+import struct
 import subprocess
 import sys
 import time
@@ -42,9 +49,9 @@ from .mavlink import (
     RANGE_ORIENTATION_DOWN,
     TELEMETRY_NAME,
     mav,
+    send_imu,
     telemetry_keys,
     time_ms,
-    time_usec,
 )
 
 _IDLE = RatesThrustCommand(0.0, np.zeros(3), 0.0)
@@ -68,8 +75,14 @@ class RemoteStack:
         alive=None,
         frames=None,
         exposure=None,
+        imu_message="HIGHRES_IMU",
+        log_path=None,
     ):
         self.conn, self.config, self.clock = conn, config, clock
+        self.imu_message = imu_message  # bridge.mavlink.IMU_MESSAGES
+        self._log = open(log_path, "wb") if log_path else None  # noqa: SIM115 (closed in close())
+        if self._log is not None:
+            conn.mav.set_send_callback(self._log_message)
         self.frames, self.exposure = frames, exposure  # a frames.FrameSender or None; s or None
         self._t_sent_us = -1  # µs, the newest IMU/range stamp sent (frames.py's t_sent_us)
         self.lockstep, self.timeout = lockstep, timeout  # s of wall time for one setpoint
@@ -77,6 +90,7 @@ class RemoteStack:
         self._silent = False  # lock-step: the companion missed its deadline; no waiting until it speaks
         self.events: list[tuple[float, str, str]] = []
         self.armed = self.offboard = False
+        self.disarmed = False  # disarmed by the companion after it armed (module doc)
         self.latencies: list[float] = []
         self.n_timeouts = 0
         self._keys = telemetry_keys(config)
@@ -93,7 +107,7 @@ class RemoteStack:
         from it), then answer with the vehicle's; TimeoutError after ``timeout`` s."""
         deadline = self.clock() + timeout
         while self.clock() < deadline:
-            msg = self.conn.recv_match(blocking=True, timeout=0.1)
+            msg = self._recv(0.1)
             if (
                 msg is not None
                 and msg.get_type() == "HEARTBEAT"
@@ -103,7 +117,7 @@ class RemoteStack:
                 return
             if msg is not None:
                 self._handle(msg, None)
-        raise TimeoutError(f"no companion heartbeat within {timeout:.0f} s")
+        raise TimeoutError(f"no companion heartbeat within {timeout:g} s")
 
     # ---- the stack's interface -----------------------------------------------------------
 
@@ -121,15 +135,15 @@ class RemoteStack:
         g, a = np.asarray(sample.gyro_B) * FLU_FRD, np.asarray(sample.acc_B) * FLU_FRD
         ms = time_ms(sample.t)
         self._sent[ms] = self.clock()
-        self._t_sent_us = max(self._t_sent_us, time_usec(sample.t))
-        self.conn.mav.highres_imu_send(
-            time_usec(sample.t), *map(float, a), *map(float, g), 0, 0, 0, 0, 0, 0, 0, 0b111111, 0
-        )
+        t_us = send_imu(self.conn, self.imu_message, sample.t, g, a)
+        self._t_sent_us = max(self._t_sent_us, t_us)  # as the wire carries it
         if self.alive is not None and not self.alive():
             raise RuntimeError("the companion process has ended")
-        if self.lockstep and not self._silent:
+        if self.lockstep and not self._silent and not self.disarmed:
             deadline = self.clock() + self.timeout
-            while not self._handle(self.conn.recv_match(blocking=True, timeout=0.05), ms):
+            while not self._handle(self._recv(0.05), ms):
+                if self.disarmed:  # in flight, by the companion: no setpoint will come
+                    break
                 if self.alive is not None and not self.alive():
                     raise RuntimeError("the companion process has ended")
                 if self.clock() > deadline:
@@ -140,7 +154,7 @@ class RemoteStack:
                     )
                     break
         else:
-            while self._handle(self.conn.recv_match(blocking=False), None) is not None:
+            while self._handle(self._recv(None), None) is not None:
                 pass
         self._sent.pop(ms, None)
         if not (self.armed and self.offboard):
@@ -186,7 +200,27 @@ class RemoteStack:
     def telemetry(self) -> dict[str, float]:
         return dict(self._tel)
 
+    def close(self) -> None:
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+
     # ---- what arrives --------------------------------------------------------------------
+
+    def _recv(self, timeout: float | None):
+        """The next message (``timeout`` None: do not wait), logged."""
+        if timeout is None:
+            msg = self.conn.recv_match(blocking=False)
+        else:
+            msg = self.conn.recv_match(blocking=True, timeout=timeout)
+        if msg is not None and msg.get_type() != "BAD_DATA":
+            self._log_message(msg)
+        return msg
+
+    def _log_message(self, msg) -> None:
+        """One received or sent message into the .tlog (8-byte big-endian µs, then the frame)."""
+        if self._log is not None:
+            self._log.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())
 
     def _handle(self, msg, waiting_ms: int | None):
         """Handle one message; True when it is the setpoint answering ``waiting_ms``, None when
@@ -230,7 +264,8 @@ class RemoteStack:
         c = msg.command
         ok = mav.MAV_RESULT_ACCEPTED
         if c == mav.MAV_CMD_COMPONENT_ARM_DISARM:
-            self.armed = msg.param1 >= 0.5
+            was_armed, self.armed = self.armed, msg.param1 >= 0.5
+            self.disarmed = not self.armed and (self.disarmed or was_armed)
         elif c == mav.MAV_CMD_DO_SET_MODE:
             self.offboard = int(msg.param2) == PX4_CUSTOM_MAIN_MODE_OFFBOARD
         elif c != mav.MAV_CMD_SET_MESSAGE_INTERVAL:
@@ -265,10 +300,14 @@ def remote_stack(
     vo: str = "none",
     frames_url: str | None = None,
     exposure: float | None = None,
+    imu_message: str = "HIGHRES_IMU",
+    connect_timeout: float = 180.0,
 ):
     """A ``RemoteStack`` connected to a companion: with ``url`` (``udpin:...``) one started by
-    hand; else a free port on 127.0.0.1 and ``quadrecover onboard`` started for it (``--set``
-    ``overrides``, ``--arm``, its wire log to ``log_path``), stopped on exit (at most 10 s). In
+    hand (the vehicle writes the wire log to ``log_path`` itself; ``connect_timeout`` s for
+    its first heartbeat); else a free port on 127.0.0.1 and ``quadrecover onboard`` started for
+    it (``--set`` ``overrides``, ``--arm``, ``--imu-message imu_message``, its wire log to
+    ``log_path``), stopped on exit (at most 10 s). The vehicle streams ``imu_message``. In
     lock-step a pause of the simulation (a kernel compiling) is no link loss: its silence
     timeout is 60 s then. The stack's configuration is the companion's: ``overrides`` with
     ``stack.output: rates_thrust``. With ``vo`` other than "none" the vehicle also listens for
@@ -302,6 +341,7 @@ def remote_stack(
         # idle exit: a safety net only (it is stopped at the end); the world may pause for
         # a minute when it compiles a kernel on its first call
         cmd += ["--telemetry-every", "1", "--idle-exit", "300"] + (["--arm"] if arm else [])
+        cmd += ["--imu-message", imu_message]
         cmd += ["--silence-timeout", "60" if lockstep else "0.2"] + (
             ["--log", str(log_path)] if log_path else []
         )
@@ -310,17 +350,28 @@ def remote_stack(
         cmd += ["--set", *(f"{k}={v}" for k, v in overrides.items())]
     conn = connect(url, mav.MAV_COMP_ID_AUTOPILOT1)
     proc = subprocess.Popen(cmd) if cmd is not None else None
+    remote = None
     try:
         alive = (lambda: proc.poll() is None) if proc is not None else None
         timeout = 120.0 if sender is not None and lockstep else 10.0
         remote = RemoteStack(
-            conn, config, lockstep=lockstep, timeout=timeout, alive=alive, frames=sender, exposure=exposure
+            conn,
+            config,
+            lockstep=lockstep,
+            timeout=timeout,
+            alive=alive,
+            frames=sender,
+            exposure=exposure,
+            imu_message=imu_message,
+            log_path=log_path if cmd is None else None,
         )
-        remote.wait_for_companion(timeout=180.0)  # its first start compiles kernels: minutes if busy
+        remote.wait_for_companion(connect_timeout)  # its first start compiles kernels: minutes if busy
         if sender is not None and not sender.accept(60.0):
             raise TimeoutError(f"no companion on the frame transport {sender.url} within 60 s")
         yield remote
     finally:
+        if remote is not None:
+            remote.close()
         conn.close()
         if sender is not None:
             sender.close()

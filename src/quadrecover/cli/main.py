@@ -24,6 +24,7 @@ VERBS = [
     "best_flight",
     "export",
     "onboard",
+    "world",
     "faults",
     "config",
 ]

@@ -14,10 +14,11 @@ def add_parser(sub):
         sub,
         "onboard",
         help="the stack as a companion computer: MAVLink to a PX4/ArduPilot flight controller (or the "
-        "simulated vehicle of `quadrecover throw --link mavlink`)",
+        "simulated vehicle of `quadrecover world` and `quadrecover throw --link mavlink`)",
         examples=[
             "quadrecover onboard --mavlink udpin:127.0.0.1:14540 --log runs/onboard.tlog",
             "quadrecover onboard --mavlink serial:/dev/ttyACM0:921600 --arm",
+            "quadrecover onboard --mavlink udpout:127.0.0.1:14540 --imu-message SCALED_IMU",
         ],
     )
     p.add_argument(
@@ -46,7 +47,7 @@ def add_parser(sub):
         type=float,
         default=None,
         metavar="S",
-        help="exit after S s of wall time without any message, once something arrived (default: run until killed)",
+        help="exit after S s of wall time without an IMU sample, once one arrived (default: run until stopped)",
     )
     p.add_argument(
         "--silence-timeout",
@@ -68,6 +69,24 @@ def add_parser(sub):
         default=None,
         help="visual odometry back-end for the frames (default: params/vision.yaml's with --frames, else none)",
     )
+    p.add_argument(
+        "--imu-message",
+        choices=["HIGHRES_IMU", "SCALED_IMU"],  # bridge.mavlink.IMU_MESSAGES
+        default="HIGHRES_IMU",
+        help="the IMU message to request and read: HIGHRES_IMU (PX4) or SCALED_IMU (ArduPilot; "
+        "RAW_IMU is not read, its raw counts have no known scale)",
+    )
+    timeouts = p.add_mutually_exclusive_group()
+    timeouts.add_argument(
+        "--stage-timeouts",
+        default=None,
+        metavar="STAGE=S,...",
+        help="a recovery stage lasting longer than S s of IMU time: log stage_timeout, force a disarm "
+        "and stop commanding (default: 1=2.0,2=5.0)",
+    )
+    timeouts.add_argument(
+        "--no-stage-timeouts", action="store_true", help="no stage timeouts (the other fail-safes stay)"
+    )
     add_set_argument(p)
     add_preset_argument(p)
     return p
@@ -86,6 +105,16 @@ def run(args) -> int:
         raise UserError(f"--telemetry-every must be >= 1, got {args.telemetry_every}")
     if not args.silence_timeout > 0.0:
         raise UserError(f"--silence-timeout must be > 0, got {args.silence_timeout}")
+    from ..bridge.companion import STAGE_TIMEOUTS, parse_stage_timeouts
+
+    stage_timeouts = STAGE_TIMEOUTS
+    if args.no_stage_timeouts:
+        stage_timeouts = {}
+    elif args.stage_timeouts is not None:
+        try:
+            stage_timeouts = parse_stage_timeouts(args.stage_timeouts)
+        except ValueError as exc:
+            raise UserError(f"--stage-timeouts: {exc}") from None
     receiver = None
     if args.frames is not None:
         from ..bridge.frames import FrameReceiver
@@ -123,6 +152,8 @@ def run(args) -> int:
         log_path=args.log,
         silence_timeout=args.silence_timeout,
         frames=receiver,
+        imu_message=args.imu_message,
+        stage_timeouts=stage_timeouts,
     )
     import signal
 

@@ -39,6 +39,37 @@ def add_parser(sub):
             "quadrecover throw --campaign runs/c --index 12 --out runs/c12",
         ],
     )
+    add_selection_arguments(p)
+    add_output_arguments(p, Path("runs/throw"))
+    p.add_argument(
+        "--controller",
+        choices=["paper", "ardupilot"],
+        default="paper",
+        help="on-board logic to fly: the paper's stack or the ArduPilot Throw-mode baseline",
+    )
+    p.add_argument(
+        "--campaign",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="re-fly throw --index of this campaign folder, in its own world (default: none, a throw of --seed)",
+    )
+    p.add_argument(
+        "--faults",
+        nargs="*",
+        default=(),
+        metavar="FAULT",
+        help="faults and commanded flights, e.g. camera_blackout, flip, textureless_patch, "
+        "range_sunlight (name[:arg:...]; `quadrecover faults` lists them with their arguments)",
+    )
+    add_link_arguments(p)
+    return p
+
+
+def add_selection_arguments(p) -> None:
+    """Which throw, in which world, flown by which stack (``throw`` and ``world``): --seed,
+    --index, --envelope, --envelope-scale, --preset, --set, --vo, --duration, --stage1-thrust,
+    --world-set, --vehicle-spread."""
     p.add_argument(
         "--seed", type=seed_int, default=None, help="master seed the throws are drawn from (default 0)"
     )
@@ -55,7 +86,6 @@ def add_parser(sub):
     add_envelope_scale_argument(p)
     add_preset_argument(p)
     add_set_argument(p)
-    p.add_argument("--out", type=Path, default=Path("runs/throw"), help="output folder")
     p.add_argument(
         "--vo",
         choices=["own", "svo", "none"],
@@ -76,20 +106,13 @@ def add_parser(sub):
         help="stage-1 thrust: the paper's fixed c = g, shaped by tilt, or tilt-shaped braking (default: "
         "control.yaml's control.thrust.stage1_thrust, brake)",
     )
-    p.add_argument(
-        "--controller",
-        choices=["paper", "ardupilot"],
-        default="paper",
-        help="on-board logic to fly: the paper's stack or the ArduPilot Throw-mode baseline",
-    )
     add_world_arguments(p)
-    p.add_argument(
-        "--campaign",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help="re-fly throw --index of this campaign folder, in its own world (default: none, a throw of --seed)",
-    )
+
+
+def add_output_arguments(p, out: Path) -> None:
+    """What a throw writes, and where (``throw`` and ``world``): --out, --save-frames,
+    --mcap-frames, --format."""
+    p.add_argument("--out", type=Path, default=out, help="output folder")
     p.add_argument(
         "--save-frames",
         type=frames_arg,
@@ -112,20 +135,10 @@ def add_parser(sub):
         default="png",
         help="file format of the figures (png at 200 dpi; pdf and svg are vector; default png)",
     )
-    p.add_argument(
-        "--faults",
-        nargs="*",
-        default=(),
-        metavar="FAULT",
-        help="faults and commanded flights, e.g. camera_blackout, flip, textureless_patch, "
-        "range_sunlight (name[:arg:...]; `quadrecover faults` lists them with their arguments)",
-    )
-    add_link_arguments(p)
-    return p
 
 
 def add_link_arguments(p) -> None:
-    """--link inprocess|mavlink, --mavlink URL, --realtime (bridge/)."""
+    """--link inprocess|mavlink, and the vehicle's (``add_vehicle_arguments``) for it (bridge/)."""
     p.add_argument(
         "--link",
         choices=["inprocess", "mavlink"],
@@ -134,24 +147,48 @@ def add_link_arguments(p) -> None:
         "simulated vehicle over MAVLink on 127.0.0.1, flying rates and thrust through the autopilot "
         "model (default inprocess)",
     )
-    p.add_argument(
-        "--mavlink",
-        default=None,
-        metavar="URL",
-        help="with --link mavlink: the vehicle listens here (e.g. udpin:127.0.0.1:14540) for a companion "
-        "started by hand; default: a free loopback port and a companion started for the run",
-    )
+    add_vehicle_arguments(p, "with --link mavlink: ")
+
+
+def add_vehicle_arguments(p, prefix: str = "") -> None:
+    """The simulated MAVLink vehicle's options (``throw --link mavlink`` and ``world``, whose
+    help has no ``prefix``, and where --mavlink is required): --mavlink URL, --realtime,
+    --frames URL, --imu-message."""
+    if prefix:
+        p.add_argument(
+            "--mavlink",
+            default=None,
+            metavar="URL",
+            help=f"{prefix}the vehicle listens here (e.g. udpin:127.0.0.1:14540) for a companion "
+            "started by hand; default: a free loopback port and a companion started for the run",
+        )
+    else:
+        p.add_argument(
+            "--mavlink",
+            required=True,
+            metavar="URL",
+            help="the vehicle listens here for a companion (e.g. udpin:127.0.0.1:14540 for "
+            "`quadrecover onboard --mavlink udpout:127.0.0.1:14540`)",
+        )
     p.add_argument(
         "--realtime",
         action="store_true",
-        help="with --link mavlink: the world runs at the wall clock's pace (default: lock-step)",
+        help=f"{prefix}the world runs at the wall clock's pace (default: lock-step, one IMU period per "
+        "setpoint)",
     )
     p.add_argument(
         "--frames",
         default=None,
         metavar="URL",
-        help="with --link mavlink and vision: the vehicle serves camera frames here (tcp://127.0.0.1:PORT, "
+        help=f"{prefix}with vision, the vehicle serves camera frames here (tcp://127.0.0.1:PORT, "
         "bridge/frames.py) for a companion started by hand; default: a free loopback port",
+    )
+    p.add_argument(
+        "--imu-message",
+        choices=["HIGHRES_IMU", "SCALED_IMU"],  # bridge.mavlink.IMU_MESSAGES (not imported for --help)
+        default="HIGHRES_IMU",
+        help=f"{prefix}the IMU message the vehicle streams: HIGHRES_IMU (PX4: float m/s², rad/s, µs) or "
+        "SCALED_IMU (ArduPilot: integer mG, mrad/s, ms); the companion must read the same",
     )
 
 
@@ -164,8 +201,8 @@ def run(args) -> int:
     from ..world.scenario import throw_for_index
 
     console = Console()
-    if args.link != "mavlink" and (args.mavlink or args.realtime or args.frames):
-        raise UserError("--mavlink, --realtime and --frames need --link mavlink")
+    if args.link != "mavlink" and (args.mavlink or args.realtime or args.frames or _scaled(args)):
+        raise UserError("--mavlink, --realtime, --frames and --imu-message need --link mavlink")
     if args.duration is not None and (not args.duration > 0 or not math.isfinite(args.duration)):
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
     overrides: dict = {**preset_of(args), **(parse_overrides(args.overrides) if args.overrides else {})}
@@ -333,17 +370,19 @@ def run(args) -> int:
         f"wrote {out}/: {' '.join(f.name for f in figures)}"
         + " log.csv log.parquet log.mcap summary.json truth.tum"
         + (" estimate.tum" if (out / "estimate.tum").exists() else "")
+        + (" mavlink.tlog" if (out / "mavlink.tlog").exists() else "")
     )
     return 0
 
 
 @contextlib.contextmanager
 def linked_stack(args, settings: dict, scenario, console):
-    """With --link mavlink: the ``RemoteStack`` the run flies (its companion started on a free
-    loopback port, or waited for on --mavlink URL), closed after; else None."""
+    """With --link mavlink (and ``quadrecover world``): the ``RemoteStack`` the run flies (its
+    companion started on a free loopback port, or waited for on --mavlink URL, ``args.wait``
+    s), streaming --imu-message, closed after; else None."""
     if args.link != "mavlink":
-        if args.mavlink or args.realtime or args.frames:
-            raise UserError("--mavlink, --realtime and --frames need --link mavlink")
+        if args.mavlink or args.realtime or args.frames or _scaled(args):
+            raise UserError("--mavlink, --realtime, --frames and --imu-message need --link mavlink")
         yield None
         return
     if settings["controller"] != "paper":
@@ -374,11 +413,17 @@ def linked_stack(args, settings: dict, scenario, console):
         vo=vo,
         frames_url=args.frames,
         exposure=exposure,
+        imu_message=args.imu_message,
+        connect_timeout=getattr(args, "wait", 180.0),
     ) as remote:
         how = "real time" if args.realtime else "lock-step"
         extra = f"; camera frames on {remote.frames.url}" if remote.frames is not None else ""
         console.print(f"mavlink: companion connected ({how}{extra})")
         yield remote
+
+
+def _scaled(args) -> bool:
+    return args.imu_message != "HIGHRES_IMU"
 
 
 def frames_arg(text: str) -> int | str:
