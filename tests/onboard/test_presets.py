@@ -34,6 +34,7 @@ PAPER_SWITCHES = {
     "stack.spin_lead_time": 0.0,
     "stack.attitude_prediction_time": 0.0,
     "stack.parallax_accel": 0.0,
+    "stack.lock_frame": "world",
 }
 
 

@@ -315,6 +315,56 @@ def test_vision_plugs_in_for_stages_4_and_5_and_falls_back_to_3_when_lost():
     assert vis.n_imu == len(f.cmds)  # every valid IMU sample reached vision
 
 
+class ScaledVision(FakeVision):
+    """A FakeVision with a VO frame: p_V = scale (p_W - origin), its scale set by the test."""
+
+    def __init__(self):
+        super().__init__()
+        self.scale, self.origin, self.vo_session = 1.0, np.array([0.5, -0.5, 0.0]), 0
+
+    def to_vo(self, p):
+        return tuple((self.scale * (np.asarray(p) - self.origin)).tolist())
+
+    def from_vo(self, p_V):
+        return tuple((np.asarray(p_V) / self.scale + self.origin).tolist())
+
+
+def _locked(lock_frame):
+    vis = ScaledVision()
+    st = new_stack(vision=vis, **{"stack.lock_frame": lock_frame})
+    f = Feeder(st)
+    f.held()
+    f.launch()
+    f.imu(300, range_m=1.2)
+    vis.ready, vis.v_W = True, np.array([0.05, 0.0, 0.0])
+    f.imu(2, range_m=1.2)
+    assert st.stage == Stage.POSITION
+    return st, f, vis
+
+
+@pytest.mark.parametrize("lock_frame", ["world", "vo"])
+def test_stage5_keeps_its_locked_point_in_the_vo_frame_when_asked(lock_frame):
+    st, f, vis = _locked(lock_frame)
+    p_lock = np.array([st.telemetry()[f"p_ref_{a}"] for a in "xyz"])
+    np.testing.assert_allclose(p_lock, [1.0, 2.0, 1.2])
+    vis.scale = 1.1  # the scale estimate moves by 10 % after the lock
+    f.imu(1, range_m=1.2)
+    p_ref = np.array([st.telemetry()[f"p_ref_{a}"] for a in "xyz"])
+    if lock_frame == "world":
+        np.testing.assert_array_equal(p_ref, p_lock)
+    else:  # the same VO-frame point: origin + (p_lock - origin) / 1.1
+        np.testing.assert_allclose(p_ref, vis.origin + (p_lock - vis.origin) / 1.1, rtol=1e-12)
+    # a new VO session (re-aligned estimate) starts from the point as it is then
+    vis.vo_session, vis.scale = 1, 2.0
+    f.imu(1, range_m=1.2)
+    np.testing.assert_array_equal([st.telemetry()[f"p_ref_{a}"] for a in "xyz"], p_ref)
+
+
+def test_lock_frame_is_checked():
+    with pytest.raises(ConfigError, match="lock_frame"):
+        new_stack(**{"stack.lock_frame": "camera"})
+
+
 def test_without_vision_the_stack_stays_in_stage3():
     st = new_stack()
     f = Feeder(st)

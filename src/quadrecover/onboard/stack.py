@@ -148,6 +148,7 @@ class VisionEstimate(Protocol):
 
 HEIGHT_INIT_VELOCITY_MODES = ("zero", "imu")
 OUTPUT_MODES = ("rotors", "rates_thrust")
+LOCK_FRAMES = ("world", "vo")
 
 
 @dataclass(frozen=True, slots=True)
@@ -180,6 +181,11 @@ class StackParams:
     # "rotors" (RotorCommand) or "rates_thrust" (RatesThrustCommand, for an autopilot)
     output: str = "rotors"
     rates_thrust_min: float = 0.02  # 1, the least normalised collective after launch
+    # "world": stage 5 holds the locked point's metric position p_ref (the paper). "vo": the
+    # locked point is kept in the VO frame and mapped to W with the estimate's current scale
+    # and alignment every tick (vision_pipeline.from_vo), so that the hold stays over the
+    # same ground when the scale estimate moves.
+    lock_frame: str = "vo"
 
     def __post_init__(self) -> None:
         if self.height_init_velocity not in HEIGHT_INIT_VELOCITY_MODES:
@@ -202,6 +208,8 @@ class StackParams:
         if self.output not in OUTPUT_MODES:
             raise ConfigError(f"output must be one of {', '.join(OUTPUT_MODES)}, got {self.output!r}")
         check_range("rates_thrust_min", self.rates_thrust_min, 1e-6, 0.5)
+        if self.lock_frame not in LOCK_FRAMES:
+            raise ConfigError(f"lock_frame must be one of {', '.join(LOCK_FRAMES)}, got {self.lock_frame!r}")
 
 
 def _gate_event_text(kind: int, n: int, value: float) -> tuple[str, str]:
@@ -395,6 +403,7 @@ class OnboardStack:
         self._cmd = RotorCommand(0.0, self._cmd_now.copy())
         self._out = self._cmd if not self._rates_out else RatesThrustCommand(0.0, np.zeros(3), 0.0)
         self._move = None  # (t0, start p, unit direction, distance): a commanded move in flight
+        self._lock_V = None  # ((stage-5 entry time, VO session), p_ref in the VO frame, p_ref in W)
         self._flip: Flip | None = None  # a commanded flip in progress
         self._push = None  # (stage-3 entry time, number) of the last parallax push
         self._n_errors = 0
@@ -731,7 +740,7 @@ class OnboardStack:
             r_ref, r_hat, v_ref, v_hat, a_ref = refs.r_ref, refs.r_hat, refs.v_ref, refs.v_hat, refs.a_ref
             if stage == 5:
                 r_hat = _finite3(vision.p_W) or (NAN, NAN, r_hat[2])
-                r_ref = self._p_ref
+                r_ref = self._locked_point(vision)
                 if self._move is not None:
                     r_ref, v_ref = self._move_reference(t)
                     if v_ref == _ZERO3:  # arrived: the end of the line is the locked position
@@ -750,6 +759,30 @@ class OnboardStack:
         w_flip = flip.rate_command() if phase == "rotate" else _NAN3
         att = Attitude(q, omega, c, tilt)
         return self._command_of(t, tk.tick_control(sk, t, stage, _PHASES[phase], att, refs, w_flip))
+
+    def _locked_point(self, vision) -> tuple[float, float, float]:
+        """Stage 5's p_ref (m, W). With ``lock_frame: vo`` the point locked at stage-5 entry
+        (or where a move ended) is kept in the VO frame and mapped back with the estimate's
+        current scale and alignment: a scale estimate still converging then moves the metric
+        reference with the estimate of the vehicle's position, and the vehicle stays over the
+        ground it locked over (issue 16: a 13 % scale change after the lock moved a hold by
+        0.25 m). Beyond the paper."""
+        p = self._p_ref
+        to_vo = getattr(vision, "to_vo", None)
+        if self.config.stack.lock_frame != "vo" or to_vo is None or self._move is not None:
+            return p
+        key = (self.supervisor.t_entry, getattr(vision, "vo_session", None))
+        lock = self._lock_V
+        if lock is None or lock[0] != key or lock[2] != p:  # a new lock, or a move has ended
+            p_V = to_vo(p)
+            self._lock_V = (key, p_V, p) if p_V is not None else None
+            return p
+        q = vision.from_vo(lock[1])
+        if q is None:
+            return p
+        self._S[tk.S_P_REF : tk.S_P_REF + 3] = q
+        self._lock_V = (key, lock[1], q)
+        return q
 
     def _command_of(self, t: float, code: int) -> RotorCommand | RatesThrustCommand:
         """The command of a tick (``tick.stack_command`` has set the rotors' in the kernel)."""

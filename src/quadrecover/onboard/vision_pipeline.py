@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import geometry as geo
 from ..messages import ImageFrame, ImuSample, RangeSample
 from .estimation.vio import VisualInertialEkf, load_vio_params
 from .vision.frontend import VisualFrontend, load_vision_config
@@ -106,6 +107,28 @@ class VisionPipeline:
         self.frontend.reset()
         self.ekf.reset()
         self._session = None
+
+    @property
+    def vo_session(self) -> int | None:
+        """The VO session the EKF follows (``to_vo``/``from_vo`` are in its frame)."""
+        return self._session
+
+    def to_vo(self, p_W) -> tuple[float, float, float] | None:
+        """A point of W (m) in the VO frame of the current session: λ R_VW (p − p_WV), as the
+        position model of the EKF maps the body; None before initialisation or after divergence."""
+        ekf = self.ekf
+        if not ekf.initialized or ekf.diverged:
+            return None
+        p_V = ekf.scale * (geo.q_to_rot(ekf.q_WV).T @ (np.asarray(p_W, dtype=float) - ekf.p_WV))
+        return tuple(p_V.tolist()) if np.all(np.isfinite(p_V)) else None
+
+    def from_vo(self, p_V) -> tuple[float, float, float] | None:
+        """The inverse of ``to_vo`` with the current scale and alignment (m, W)."""
+        ekf = self.ekf
+        if not ekf.initialized or ekf.diverged or not ekf.scale > 0.0:
+            return None
+        p_W = geo.q_to_rot(ekf.q_WV) @ np.asarray(p_V, dtype=float) / ekf.scale + ekf.p_WV
+        return tuple(p_W.tolist()) if np.all(np.isfinite(p_W)) else None
 
     # ---- helpers ------------------------------------------------------------------------
 

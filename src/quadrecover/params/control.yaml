@@ -254,6 +254,15 @@ stack:                     # how the stack glues estimators and controllers (onb
   # (vehicle.yaml), for an autopilot that owns the rate loop and the mixer (PX4 offboard,
   # ArduPilot GUIDED_NOGPS; in simulation world/autopilot.py). Stages 1-5 are the same.
   output: rotors
+  # Where stage 5 keeps its locked point. "world": the metric position p_ref of the lock (the
+  # paper). "vo": the point in the VO frame, mapped to W each tick with the estimate's scale
+  # and alignment, so that the vehicle holds over the ground it locked over while the scale
+  # estimate still converges (outdoor seed 0, realistic spread, throw 24: the scale went from
+  # 1.10 at the lock to 0.96 1.5 s later, and the "world" hold moved 0.25 m over the ground).
+  # "vo" by measurement on the tuning seeds (outdoor, --vo own, --vehicle-spread realistic,
+  # throws 0-99 of seeds 0, 1, 2): world 91 / 94 / 88, vo 93 / 96 / 90 (7 throws gained, 2 lost,
+  # all within a few mm of the 0.3 m hold radius).
+  lock_frame: vo
   # 1, the smallest normalised collective sent after launch: 0 means "armed idle, no torque"
   # to the autopilot (world/autopilot.py), and recovery needs torque at idle thrust.
   rates_thrust_min: 0.02

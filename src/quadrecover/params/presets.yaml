@@ -30,3 +30,4 @@ paper:
   stack.spin_lead_time: 0.0                # the cascade of (10)-(21) without the rate lead
   stack.attitude_prediction_time: 0.0      # the laws act on the current attitude
   stack.parallax_accel: 0.0                # stage 3 relies on the throw's drift for parallax
+  stack.lock_frame: world                  # stage 5 holds the metric position of the lock
