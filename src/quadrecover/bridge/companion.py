@@ -114,7 +114,6 @@ class Companion:
             raise ValueError(f"imu_message must be one of {', '.join(IMU_MESSAGES)}, got {imu_message!r}")
         self.imu_message = imu_message
         self.stage_timeouts = dict(stage_timeouts or {})  # stage -> s; empty: none
-        self._stage, self._t_stage = 0, 0.0  # the stack's stage and its entry (IMU clock, s)
         self._ignored_imu = False
         self.conn, self.stack, self.arm = conn, stack, arm
         self.telemetry_every, self.silence_timeout, self.clock = telemetry_every, silence_timeout, clock
@@ -290,13 +289,12 @@ class Companion:
     def _stage_timed_out(self, t: float, now: float) -> bool:
         """After the sample at ``t`` (IMU clock): has the stack stayed in a timed stage too
         long? Then it stops as a kill does (module doc) and True."""
-        stage = int(self.stack.supervisor.stage_index)
-        if stage != self._stage:
-            self._stage, self._t_stage = stage, t
+        sup = self.stack.supervisor
+        stage = sup.stage_index
         limit = self.stage_timeouts.get(stage)
-        if limit is None or t - self._t_stage <= limit:
+        if limit is None or t - sup.t_entry <= limit:
             return False
-        self.kill(now, "stage_timeout", f"stage {stage} for {t - self._t_stage:.3f} s > {limit:g} s")
+        self.kill(now, "stage_timeout", f"stage {stage} for {t - sup.t_entry:.3f} s > {limit:g} s")
         return True
 
     def _range(self, msg) -> None:

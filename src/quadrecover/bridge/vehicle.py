@@ -182,7 +182,7 @@ class RemoteStack:
 
     def update_image(self, frame) -> None:
         if self.frames is None:
-            raise NotImplementedError("no frame transport: camera frames need remote_stack(vo=...)")
+            raise RuntimeError("no frame transport: camera frames need remote_stack(vo=...)")
         self.frames.send(
             frame.image,
             frame.t,
@@ -195,7 +195,9 @@ class RemoteStack:
         self._n_frame_events = len(self.frames.events)
 
     def command(self, msg) -> bool:
-        raise NotImplementedError("ground-station commands over the MAVLink link are not built")
+        raise NotImplementedError(
+            "ground-station commands over the MAVLink link are not built (throw refuses them)"
+        )
 
     def telemetry(self) -> dict[str, float]:
         return dict(self._tel)

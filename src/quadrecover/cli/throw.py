@@ -380,13 +380,17 @@ def linked_stack(args, settings: dict, scenario, console):
     """With --link mavlink (and ``quadrecover world``): the ``RemoteStack`` the run flies (its
     companion started on a free loopback port, or waited for on --mavlink URL, ``args.wait``
     s), streaming --imu-message, closed after; else None."""
-    if args.link != "mavlink":
-        if args.mavlink or args.realtime or args.frames or _scaled(args):
-            raise UserError("--mavlink, --realtime, --frames and --imu-message need --link mavlink")
+    if args.link != "mavlink":  # run() has refused the link's options without it
         yield None
         return
     if settings["controller"] != "paper":
         raise UserError("--link mavlink flies the paper's stack (--controller paper)")
+    from ..world.faults import scheduled_commands
+
+    if scheduled_commands(scenario):
+        raise UserError(
+            "--link mavlink: ground-station commands (flip, move, ...) over MAVLink are not built"
+        )
     vo = settings["vo"]
     if args.frames is not None:
         from ..bridge.frames import parse_url

@@ -32,10 +32,21 @@ from numba import njit
 from ...geometry import q_mul_k
 from ...statevec import slot_view, slots
 from ...vehicle import G
+from ..control._quat import rotate
 
-N_ERR = 22  # error-state dimension
-# where the blocks of the error state start (vio.IP … vio.IPWV are their slices)
-E_P, E_V, E_TH, E_BG, E_BA, E_LAM, E_PHI, E_PWV = 0, 3, 6, 9, 12, 15, 16, 19
+# The error state δx: where its blocks start (vio.IP … vio.IPWV are their slices) and its size.
+ERR = slots(
+    "vio error state",
+    p=3,  # m, position
+    v=3,  # m/s, velocity
+    th=3,  # rad, attitude (local rotation vector)
+    b_g=3,  # rad/s, gyro bias
+    b_a=3,  # m/s², accelerometer bias
+    lam=1,  # scale λ
+    phi=3,  # rad, VO frame attitude
+    p_wv=3,  # m, VO origin
+)
+E_P, E_V, E_TH, E_BG, E_BA, E_LAM, E_PHI, E_PWV, N_ERR = ERR
 
 # A row of the ring buffer: the nominal state at the time of an IMU sample and that sample.
 ROW = slots(
@@ -142,14 +153,8 @@ def _rot(w, x, y, z):
 @njit(cache=True)
 def world_acc(w, x, y, z, ax, ay, az):
     """R(q) a + g for floats (specific force a in the body frame)."""
-    tx = 2.0 * (y * az - z * ay)
-    ty = 2.0 * (z * ax - x * az)
-    tz = 2.0 * (x * ay - y * ax)
-    return (
-        ax + w * tx + (y * tz - z * ty),
-        ay + w * ty + (z * tx - x * tz),
-        az + w * tz + (x * ty - y * tx) - G,
-    )
+    rx, ry, rz = rotate((w, x, y, z), (ax, ay, az))
+    return rx, ry, rz - G
 
 
 # ---------------------------------------------------------------------------------------
