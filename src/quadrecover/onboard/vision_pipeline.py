@@ -17,10 +17,12 @@ velocity, attitude and biases); otherwise it is initialised afresh.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from .. import geometry as geo
 from ..messages import ImageFrame, ImuSample, RangeSample
+from .control._quat import rotate, rotate_inv
 from .estimation.vio import VisualInertialEkf, load_vio_params
 from .vision.frontend import VisualFrontend, load_vision_config
 
@@ -119,16 +121,20 @@ class VisionPipeline:
         ekf = self.ekf
         if not ekf.initialized or ekf.diverged:
             return None
-        p_V = ekf.scale * (geo.q_to_rot(ekf.q_WV).T @ (np.asarray(p_W, dtype=float) - ekf.p_WV))
-        return tuple(p_V.tolist()) if np.all(np.isfinite(p_V)) else None
+        lam, (ox, oy, oz) = ekf.scale, ekf.p_WV.tolist()
+        x, y, z = rotate_inv(tuple(ekf.q_WV.tolist()), (p_W[0] - ox, p_W[1] - oy, p_W[2] - oz))
+        p_V = (lam * x, lam * y, lam * z)
+        return p_V if math.isfinite(p_V[0] + p_V[1] + p_V[2]) else None
 
     def from_vo(self, p_V) -> tuple[float, float, float] | None:
         """The inverse of ``to_vo`` with the current scale and alignment (m, W)."""
         ekf = self.ekf
-        if not ekf.initialized or ekf.diverged or not ekf.scale > 0.0:
+        lam = ekf.scale
+        if not ekf.initialized or ekf.diverged or not lam > 0.0:
             return None
-        p_W = geo.q_to_rot(ekf.q_WV) @ np.asarray(p_V, dtype=float) / ekf.scale + ekf.p_WV
-        return tuple(p_W.tolist()) if np.all(np.isfinite(p_W)) else None
+        (ox, oy, oz), (x, y, z) = ekf.p_WV.tolist(), rotate(tuple(ekf.q_WV.tolist()), tuple(p_V))
+        p_W = (x / lam + ox, y / lam + oy, z / lam + oz)  # stage 5 calls this every tick (500 Hz)
+        return p_W if math.isfinite(p_W[0] + p_W[1] + p_W[2]) else None
 
     # ---- helpers ------------------------------------------------------------------------
 
