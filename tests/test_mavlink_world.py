@@ -279,3 +279,21 @@ def test_world_without_a_companion_gives_up_after_wait_and_imu_message_needs_the
     assert "no companion heartbeat within 0.5 s" in capsys.readouterr().err
     assert main(["throw", "--vo", "none", "--imu-message", "SCALED_IMU", "--out", str(tmp_path)]) == 2
     assert "--imu-message need --link mavlink" in capsys.readouterr().err
+
+
+def test_ground_station_commands_over_the_link_are_refused_in_one_line(tmp_path, capsys):
+    from quadrecover.cli.main import main
+
+    argv = [
+        "throw",
+        "--link",
+        "mavlink",
+        "--envelope",
+        "indoor",
+        "--faults",
+        "flip:2.5",
+        "--out",
+        str(tmp_path),
+    ]
+    assert main(argv) == 2
+    assert "ground-station commands (flip, move, ...) over MAVLink are not built" in capsys.readouterr().err
