@@ -48,6 +48,17 @@ def check_range(name: str, value: float, lo: float, hi: float) -> None:
         raise ConfigError(f"{name} must be in [{lo}, {hi}], got {value!r}")
 
 
+BINNINGS = (1, 2, 4)  # on-sensor binning factors a camera may be configured with
+
+
+def check_binning(name: str, b: Any, width: int = 0, height: int = 0) -> None:
+    """``name`` is a supported binning factor that divides the sensor size (if given), else a ConfigError."""
+    if isinstance(b, bool) or b not in BINNINGS:
+        raise ConfigError(f"{name} must be one of {', '.join(map(str, BINNINGS))}, got {b!r}")
+    if width % b or height % b:
+        raise ConfigError(f"{name} {b} must divide the sensor size {width}x{height}")
+
+
 def _convert(section: str, key: str, hint: Any, value: Any) -> Any:
     where = f"{section}.{key}" if section else key
     if dataclasses.is_dataclass(hint):

@@ -203,3 +203,13 @@ def q_wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
 def q_xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q)
     return np.concatenate([q[..., 3:], q[..., :3]], axis=-1)
+
+
+def binned_intrinsics(width: int, height: int, fx: float, fy: float, cx: float, cy: float, b: int):
+    """(width, height, fx, fy, cx, cy) of a pinhole image binned b x b on the sensor.
+
+    Binned pixel j is the mean of sensor pixels b j ... b j + b - 1, so its centre is the sensor
+    coordinate u = b j + (b - 1) / 2 (pixel centres at integers, OpenCV's convention): the focal
+    lengths divide by b and the principal point maps as c' = (c - (b - 1) / 2) / b."""
+    o = 0.5 * (b - 1)
+    return width // b, height // b, fx / b, fy / b, (cx - o) / b, (cy - o) / b

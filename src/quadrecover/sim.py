@@ -31,6 +31,7 @@ full run would classify NAN or ERROR (``_classify`` puts them first).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -183,8 +184,18 @@ def _stage_time(events: list[tuple[float, str, str]]) -> dict[int, float]:
     return out
 
 
-def make_stack(vehicle: VehicleParams, *, vo: str, controller: str, config_overrides: dict | None):
-    """Build the on-board stack the run flies: the paper's, or a baseline with the same interface."""
+def with_binning(spec: WorldSpec, binning: int | None) -> WorldSpec:
+    """``spec`` with its camera binning ``binning`` (run_throw's), or as it is for None."""
+    if binning is None:
+        return spec
+    return dataclasses.replace(spec, camera=dataclasses.replace(spec.camera, binning=binning))
+
+
+def make_stack(
+    vehicle: VehicleParams, *, vo: str, controller: str, config_overrides: dict | None, binning: int | None = None
+):
+    """Build the on-board stack the run flies: the paper's, or a baseline with the same interface
+    (``binning``: the camera's, if not vision.yaml's; ``onboard.vision_pipeline.make_vision``)."""
     if controller == "ardupilot":
         from .onboard.baselines.ardupilot_throw import (
             ArduPilotThrowStack,
@@ -202,7 +213,7 @@ def make_stack(vehicle: VehicleParams, *, vo: str, controller: str, config_overr
     if vo != "none":
         from .onboard.vision_pipeline import make_vision
 
-        vision = make_vision(vo)
+        vision = make_vision(vo, binning)
     stack = OnboardStack(vehicle, config, vision=vision)
     if vision is not None:
         vision.bind(stack.attitude, stack.height)
@@ -364,6 +375,7 @@ def run_throw(
     recording: Recording | None = None,
     stack=None,
     stop_when_decided: bool = False,
+    binning: int | None = None,
 ) -> ThrowResult:
     """Fly one throw and classify it.
 
@@ -382,6 +394,9 @@ def run_throw(
     docstring: a ground contact after release, once the scenario's last scheduled change is
     past) instead of flying the whole ``duration``: the same outcome and failure class, and
     the metrics of the whole run over the part flown (``ThrowResult.flown``).
+    ``binning`` (1, 2, 4) configures the camera's on-sensor binning on both sides, the world's
+    camera and the stack's calibration (the camera driver set to bin); None: camera.yaml's and
+    vision.yaml's (``--world-set camera.binning`` sets the world's alone).
 
     Truth apart from belief: the world is built from ``world`` (``world.spec.WorldSpec``: its
     own vehicle, sensors, ground, wind and link latency; the nominal one if None, with the
@@ -390,7 +405,7 @@ def run_throw(
     """
     vehicle = vehicle or load_vehicle()
     criteria = criteria or load_criteria()
-    spec = world or nominal_world(scenario, criteria)
+    spec = with_binning(world or nominal_world(scenario, criteria), binning)
     scenario = as_flown(scenario, spec)  # the faults below are timed from its release
     latency = spec.link_latency
     rng = np.random.default_rng(seed)
@@ -400,7 +415,9 @@ def run_throw(
     watch_moves = any(name == "textureless_patch" for _, name, _ in commands)
     n_events = 0
     if stack is None:
-        stack = make_stack(vehicle, vo=vo, controller=controller, config_overrides=config_overrides)
+        stack = make_stack(
+            vehicle, vo=vo, controller=controller, config_overrides=config_overrides, binning=binning
+        )
     final_stage = 3 if vo == "none" or controller != "paper" else 5
 
     t_release = float(world.t_release)

@@ -134,6 +134,7 @@ def test_resume_verb_takes_unspecified_options_from_campaign_json(tmp_path):
         world_overrides=None,
         vehicle_spread=None,
         envelope_scale=None,
+        binning=None,
     )
     assert _spec_from_args(args, stored) == stored
     args.throws = 80
@@ -151,6 +152,7 @@ def test_resume_verb_takes_unspecified_options_from_campaign_json(tmp_path):
             world_overrides=None,
             vehicle_spread=None,
             envelope_scale=None,
+            binning=None,
         ),
         None,
     )
@@ -175,6 +177,7 @@ def test_resume_verb_takes_unspecified_options_from_campaign_json(tmp_path):
             world_overrides=["vehicle.mass=0.5"],
             vehicle_spread="realistic",
             envelope_scale=None,
+            binning=None,
         ),
         None,
     )
@@ -186,6 +189,8 @@ def test_resume_verb_takes_unspecified_options_from_campaign_json(tmp_path):
     assert (
         _spec_from_args(argparse.Namespace(**{**vars(args), "throws": None}), varied) == varied
     )  # kept on resume
+    binned = _spec_from_args(argparse.Namespace(**{**vars(args), "binning": 2}), None)
+    assert binned.binning == 2 and _spec_from_args(args, binned).binning == 2  # kept on resume
 
 
 def test_retry_errors_flies_the_broken_throws_again(tmp_path):

@@ -38,6 +38,7 @@ def test_load_scenario_gives_throw_i_and_its_run_settings(tmp_path):
         "controller": "paper",
         "duration": 4.0,
         "config_overrides": None,
+        "binning": None,
     }
     assert world == world_for(spec, 3) == world_spec()  # no --world-set, no spread: the nominal world
     with pytest.raises(ValueError):
@@ -54,6 +55,17 @@ def test_the_worlds_truth_is_part_of_the_campaign():
     ]
     with pytest.raises(ConfigError, match="vehicle_spread"):
         CampaignSpec("outdoor", 5, 1, vehicle_spread="wild")
+
+
+def test_the_camera_binning_is_part_of_the_campaign_and_reaches_its_throws(tmp_path):
+    a = CampaignSpec("indoor", 2, 1, binning=2)
+    assert CampaignSpec.from_json(a.to_json()) == a
+    assert a.same_campaign(CampaignSpec("indoor", 2, 1)) == ["binning"]
+    run_campaign(a, tmp_path, fly=FakeFlight(a), workers=1, progress=False)
+    assert load_scenario(tmp_path, 1)[1]["binning"] == 2
+    for bad in (3, 0, True, "2"):
+        with pytest.raises(ConfigError, match="binning"):
+            CampaignSpec("indoor", 2, 1, binning=bad)
 
 
 def test_the_envelope_scale_is_part_of_the_campaign_and_scales_its_throws():

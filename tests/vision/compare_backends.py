@@ -1,6 +1,7 @@
 """Measure both VO back-ends on rendered flights to choose the default (``frontend.backend``).
 
-Run from the repository root:  python -m tests.vision.compare_backends
+Run from the repository root:  python -m tests.vision.compare_backends [--binning 2] [--backends own]
+(``--binning``: the camera's on-sensor binning, on the rendering camera and the VO's calibration).
 Not a test (no assertions): it prints one table row per scenario and back-end with the
 initialisation time, the share of frames with a measurement after initialisation, the
 largest position error of the first session relative to the distance travelled (scale from
@@ -9,13 +10,15 @@ the height hint, no alignment fitted), recovery after faults, and the median tim
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import math
 import time
 
 import numpy as np
 
 from quadrecover.geometry import q_from_rpy
-from quadrecover.onboard.vision.frontend import TrackingState, VisualFrontend
+from quadrecover.onboard.vision.frontend import TrackingState, VisualFrontend, load_vision_config
 from quadrecover.world.camera import CameraFaults
 
 from ._sequences import render_sequence
@@ -46,8 +49,10 @@ SCENARIOS = {
 }
 
 
-def evaluate(backend: str, seq) -> dict:
-    fe = VisualFrontend(backend=backend)
+def evaluate(backend: str, seq, binning: int = 1) -> dict:
+    config = load_vision_config()
+    config = dataclasses.replace(config, calibration=dataclasses.replace(config.calibration, binning=binning))
+    fe = VisualFrontend(config, backend=backend)
     times, meas, states = [], [], []
     t_kf1 = math.nan  # time of session 1's first keyframe (V of session 1)
     for i, frame in enumerate(seq.frames):
@@ -82,11 +87,17 @@ def evaluate(backend: str, seq) -> dict:
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--binning", type=int, choices=(1, 2, 4), default=1)
+    parser.add_argument("--backends", nargs="+", choices=("own", "svo"), default=("own", "svo"))
+    args = parser.parse_args()
     rows = []
     for name, spec in SCENARIOS.items():
-        seq = render_sequence(5.0, spec.get("faults"), seed=spec.get("seed", 0), pose=spec["pose"])
-        for backend in ("own", "svo"):
-            r = evaluate(backend, seq)
+        seq = render_sequence(
+            5.0, spec.get("faults"), seed=spec.get("seed", 0), pose=spec["pose"], binning=args.binning
+        )
+        for backend in args.backends:
+            r = evaluate(backend, seq, args.binning)
             rows.append((name, backend, r))
             print(
                 f"{name:26s} {backend:4s} init {r['init_s']:5.2f} s  coverage {100 * r['coverage']:5.1f} %  "

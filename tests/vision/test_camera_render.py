@@ -72,6 +72,61 @@ def test_renderer_reprojects_ground_point_within_half_pixel(p_W, q_WB):
     assert err < 0.5, f"blob at {_centroid(img, uv)}, pinhole says {uv}: {err:.3f} px"
 
 
+@pytest.mark.parametrize("p_W,q_WB", POSES)
+def test_a_binned_camera_sees_a_ground_point_at_the_mean_of_its_sensor_pixels(p_W, q_WB):
+    """2x2 binning: the point the full-resolution sensor sees at u lies in the binned image at
+    (u - 0.5) / 2 (binned pixel j is the mean of sensor pixels 2j and 2j + 1), within 0.5
+    binned px; the principal point of ``image()`` puts it there, not at u / 2."""
+    cam, _, _ = load_camera_config()
+    cam = dataclasses.replace(cam, noise_std=0.0, binning=2)
+    binned = cam.image()
+    assert (binned.width, binned.height, binned.binning) == (cam.width // 2, cam.height // 2, 1)
+    r = Renderer(binned, _blob_texture())
+    img = r.render_pose(p_W, q_WB)
+    assert img.shape == (cam.height // 2, cam.width // 2)
+    p_WC, R_WC = camera_pose(p_W, q_WB, np.array(cam.t_BC))
+    uv_sensor = project_world_point(cam.K, p_WC, R_WC, BLOB_W)  # the full-resolution pinhole
+    expected = (uv_sensor - 0.5) / 2.0
+    found = _centroid(img, expected, half=10)
+    assert np.linalg.norm(found - expected) < 0.5, f"blob at {found}, sensor law says {expected}"
+
+
+def test_a_binned_frame_is_the_sensor_frame_averaged_2x2():
+    """The binned render matches the full-resolution render reduced by 2x2 means (INTER_AREA):
+    no shift between them (phase correlation), and the same content; its noise is the mean of
+    four sensor pixels' (std / 2)."""
+    import cv2
+
+    cam, ground, _ = load_camera_config()
+    p_W, q_WB = POSES[1]
+    full = make_renderer(dataclasses.replace(cam, noise_std=0.0), ground).render_pose(p_W, q_WB)
+    binned = make_renderer(dataclasses.replace(cam, noise_std=0.0, binning=2), ground).render_pose(p_W, q_WB)
+    mean2x2 = cv2.resize(full, (cam.width // 2, cam.height // 2), interpolation=cv2.INTER_AREA)
+    (dx, dy), response = cv2.phaseCorrelate(mean2x2.astype(np.float32), binned.astype(np.float32))
+    assert response > 0.3 and abs(dx) < 0.1 and abs(dy) < 0.1, (dx, dy, response)
+    assert np.corrcoef(mean2x2.ravel(), binned.ravel())[0, 1] > 0.9
+    noisy = Camera(dataclasses.replace(cam, binning=2), ground)
+    assert noisy.params.noise_std == pytest.approx(cam.noise_std / 2.0)
+    rng = np.random.default_rng(0)
+    noisy.start(0.0, rng)
+    truth = TruthState(0.0, p_W, np.zeros(3), q_WB, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(4))
+    diff = noisy.expose(truth, 0.0, rng).astype(float) - binned
+    assert diff.std() == pytest.approx(cam.noise_std / 2.0, rel=0.15)
+
+
+def test_a_binning_the_camera_does_not_support_is_refused_naming_the_field():
+    cam, _, _ = load_camera_config()
+    with pytest.raises(ConfigError, match="camera.binning"):
+        dataclasses.replace(cam, binning=3)
+    with pytest.raises(ConfigError, match="camera.binning 4 must divide"):
+        dataclasses.replace(cam, width=750, binning=4)
+    cal = load_vision_config().calibration
+    with pytest.raises(ConfigError, match="calibration.binning"):
+        dataclasses.replace(cal, binning=0)
+    with pytest.raises(ValueError, match="image"):
+        Renderer(dataclasses.replace(cam, binning=2), _blob_texture())
+
+
 def test_a_camera_mounted_off_its_calibration_renders_from_its_true_mount():
     """mount_rotation (the world's truth) turns the camera about its own axes: the ground point
     reprojects within 0.5 px through the true mount, and lands several pixels away from where
@@ -311,8 +366,12 @@ def test_config_missing_key_and_bad_values_are_errors():
 def test_onboard_calibration_equals_the_simulated_camera():
     cam, _, _ = load_camera_config()
     cal = load_vision_config().calibration
-    for name in ("width", "height", "fx", "fy", "cx", "cy", "k1", "k2"):
+    for name in ("width", "height", "fx", "fy", "cx", "cy", "k1", "k2", "binning"):
         assert getattr(cal, name) == getattr(cam, name), name
+    for b in (1, 2, 4):  # the delivered image's intrinsics: one law on both sides
+        assert dataclasses.astuple(dataclasses.replace(cal, binning=b).image())[:6] == dataclasses.astuple(
+            dataclasses.replace(cam, binning=b).image()
+        )[:6]
     assert tuple(cal.t_BC) == tuple(cam.t_BC)
     assert np.array_equal(R_BC, R_BC_ONBOARD)
     assert np.allclose(R_BC @ R_BC.T, np.eye(3)) and np.linalg.det(R_BC) == pytest.approx(1.0)

@@ -191,6 +191,44 @@ def test_own_backend_tracks_through_a_distorted_lens_with_its_calibration():
     assert err < 0.03 * travelled, f"max error {err:.3f} m over {travelled:.2f} m"
 
 
+def test_own_backend_tracks_binned_frames_in_sensor_pixels():
+    """2x2 binning (376x240 frames): the own VO tracks the delivered image as its tracking image
+    and keeps sensor-pixel coordinates; the same 3 % bound as at full resolution, and its
+    points land in the sensor image (within its 752x480)."""
+    import dataclasses
+
+    from quadrecover.onboard.vision.frontend import load_vision_config
+
+    seq = render_sequence(5.0, binning=2)
+    assert seq.frames[0].image.shape == (240, 376)
+    cfg = load_vision_config()
+    cfg = dataclasses.replace(cfg, calibration=dataclasses.replace(cfg.calibration, binning=2))
+    fe = VisualFrontend(cfg, backend="own")
+    out = run_frontend(fe, seq)
+    assert not [e for e in fe.events if "dropped" in e[1]]
+    idx = [i for i, (_, m) in enumerate(out) if m is not None]
+    assert idx and seq.t[idx[0]] < 1.0 and fe.session == 1
+    assert len(idx) > 0.9 * (len(seq.t) - idx[0])
+    p_true, _ = seq.truth_in_first_body_frame(_first_keyframe_index(fe, seq))
+    err = max(np.linalg.norm(out[i][1].p_V - p_true[i]) for i in idx)
+    travelled = float(np.sum(np.linalg.norm(np.diff(seq.p_W[idx[0] :], axis=0), axis=1)))
+    assert err < 0.03 * travelled, f"max error {err:.3f} m over {travelled:.2f} m"
+    px = fe.backend._px
+    assert len(px) and px[:, 0].max() > 376 and px[:, 1].max() > 240  # sensor pixels, not the image's
+
+
+def test_a_frame_of_the_unbinned_size_is_dropped_by_a_binned_calibration():
+    import dataclasses
+
+    from quadrecover.onboard.vision.frontend import load_vision_config
+
+    cfg = load_vision_config()
+    cfg = dataclasses.replace(cfg, calibration=dataclasses.replace(cfg.calibration, binning=2))
+    fe = VisualFrontend(cfg, backend="own")
+    assert fe.update(ImageFrame(0.02, np.zeros((480, 752), np.uint8)), 1.0) is None
+    assert "expected uint8 (240, 376)" in fe.events[-1][1]
+
+
 def _own_vo():
     from quadrecover.onboard.vision.frontend import load_vision_config
     from quadrecover.onboard.vision.own_vo import OwnVo

@@ -363,7 +363,7 @@ def write_mcap(path: Path, result, recording, spec, metadata: dict[str, str] | N
             out.write("/truth/imu_bias", tn, {"gyro": _xyz(*row[7:10]), "acc": _xyz(*row[10:13])})
         for tr, d in recording.range:
             out.write("/range", time_ns(tr), {"frame_id": "range", "distance": d, "valid": d == d})
-        cam = spec.camera
+        cam = spec.camera.image()  # the delivered (binned) frames' size and intrinsics
         for tf_, data in recording.frames:
             tn = time_ns(tf_)
             ts = stamp(tn)

@@ -146,16 +146,17 @@ class Companion:
     # ---- the loop ------------------------------------------------------------------------
 
     @staticmethod
-    def warm_up(stack, vo: str = "none") -> None:
+    def warm_up(stack, vo: str = "none", binning: int | None = None) -> None:
         """Compile the stack's kernels before the link is up (numba compiles on the first call,
         which would otherwise stall the first setpoints): one sample through a spare stack;
         with ``vo`` its vision too (a stack with vision ticks step by step), and a few textured
-        frames straight into the spare's front-end (its detector and tracker)."""
+        frames straight into the spare's front-end (its detector and tracker; ``binning`` the
+        camera's, as ``make_vision``'s)."""
         vision = None
         if vo != "none":
             from ..onboard.vision_pipeline import make_vision
 
-            vision = make_vision(vo)
+            vision = make_vision(vo, binning)
         spare = type(stack)(stack.vehicle, stack.config, vision=vision)
         if vision is not None:
             vision.bind(spare.attitude, spare.height)
@@ -163,8 +164,9 @@ class Companion:
         spare.update_range(RangeSample(0.002, 1.0))
         if vision is not None:
             rng = np.random.default_rng(0)
-            texture = rng.integers(0, 256, (60, 94)).astype(np.uint8)
-            image = np.kron(texture, np.ones((8, 8), np.uint8))  # 752x480, blocks to track
+            h, w = vision.frontend.config.calibration.image_shape
+            texture = rng.integers(0, 256, (-(-h // 8), -(-w // 8))).astype(np.uint8)
+            image = np.kron(texture, np.ones((8, 8), np.uint8))[:h, :w]  # blocks to track, the frame's size
             for k in range(3):
                 try:
                     vision.update_image(ImageFrame(0.004 + 0.02 * k, np.roll(image, 2 * k, axis=1)), 1.0)

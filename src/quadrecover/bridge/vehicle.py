@@ -304,6 +304,7 @@ def remote_stack(
     exposure: float | None = None,
     imu_message: str = "HIGHRES_IMU",
     connect_timeout: float = 180.0,
+    binning: int | None = None,
 ):
     """A ``RemoteStack`` connected to a companion: with ``url`` (``udpin:...``) one started by
     hand (the vehicle writes the wire log to ``log_path`` itself; ``connect_timeout`` s for
@@ -314,7 +315,8 @@ def remote_stack(
     timeout is 60 s then. The stack's configuration is the companion's: ``overrides`` with
     ``stack.output: rates_thrust``. With ``vo`` other than "none" the vehicle also listens for
     the companion on the frame transport (``frames_url`` tcp://127.0.0.1:PORT, default a free
-    port; the started companion gets ``--vo vo --frames URL``) and sends it the camera frames
+    port; the started companion gets ``--vo vo --frames URL``, and ``--binning`` if given) and
+    sends it the camera frames
     (``exposure`` s in their header); a lock-step setpoint may then wait up to 120 s (vision
     kernels compile on the first frame)."""
     from ..onboard.stack import OnboardConfig
@@ -349,6 +351,7 @@ def remote_stack(
         )
         if sender is not None:
             cmd += ["--vo", vo, "--frames", sender.url]
+            cmd += ["--binning", str(binning)] if binning is not None else []
         cmd += ["--set", *(f"{k}={v}" for k, v in overrides.items())]
     conn = connect(url, mav.MAV_COMP_ID_AUTOPILOT1)
     proc = subprocess.Popen(cmd) if cmd is not None else None

@@ -201,6 +201,7 @@ class ThrowFlight:
                 config_overrides=dict(spec.config_overrides) or None,
                 world=world,
                 stop_when_decided=spec.stop_when_decided,
+                binning=spec.binning,
             )
             row.update(result_columns(result))
             row["error"] = ""

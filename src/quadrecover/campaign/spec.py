@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..config import ConfigError
+from ..config import ConfigError, check_binning
 
 ENVELOPES = ("indoor", "outdoor")
 VOS = ("none", "own", "svo")
@@ -53,6 +53,9 @@ class CampaignSpec:
     # outcomes, metrics over the flown part); False: fly the whole duration (--full-duration).
     # A campaign.json written before this field existed flew the whole duration (from_json)
     stop_when_decided: bool = True
+    # the camera's on-sensor binning on both sides, world and stack (sim.run_throw's binning);
+    # None: camera.yaml's and vision.yaml's
+    binning: int | None = None
 
     def __post_init__(self) -> None:
         if self.envelope not in ENVELOPES:
@@ -83,6 +86,8 @@ class CampaignSpec:
             raise ConfigError(f"stop_when_decided must be true or false, got {self.stop_when_decided!r}")
         object.__setattr__(self, "stop_when_decided", bool(self.stop_when_decided))
         object.__setattr__(self, "faults", tuple(self.faults))
+        if self.binning is not None:
+            check_binning("binning", self.binning)
 
     def to_json(self) -> dict:
         d = dataclasses.asdict(self)

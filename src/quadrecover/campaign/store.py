@@ -233,7 +233,7 @@ def load_scenario(out_dir: str | Path, index: int):
     """(scenario, settings) of throw `index` of the campaign in `out_dir`, to fly it again.
 
     ``settings`` holds the keyword arguments of ``sim.run_throw`` for that throw: seed, vo,
-    controller, duration, config_overrides, world (its truth). ``quadrecover throw --campaign DIR --index i``
+    controller, duration, config_overrides, world (its truth), binning. ``quadrecover throw --campaign DIR --index i``
     calls ``run_throw(scenario, **settings, record=True)``. It flies the whole duration, also for
     a campaign that stopped its throws when decided: the same outcome and failure class, and the
     log after a crash too.
@@ -251,5 +251,6 @@ def load_scenario(out_dir: str | Path, index: int):
         "duration": spec.duration,
         "config_overrides": dict(spec.config_overrides) or None,
         "world": world_for(spec, index),
+        "binning": spec.binning,
     }
     return scenario_for(spec, index), settings

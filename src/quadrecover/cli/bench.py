@@ -64,11 +64,16 @@ GUSTY_SLOPE = {
 
 
 def throw_real_time_factor(
-    vo: str, duration: float = 10.0, repeats: int = 1, world_set: dict | None = None, what: str = ""
+    vo: str,
+    duration: float = 10.0,
+    repeats: int = 1,
+    world_set: dict | None = None,
+    what: str = "",
+    binning: int | None = None,
 ) -> BenchResult:
     """Simulated seconds per wall second of one whole throw (hand phase included): the median
     of ``repeats`` runs; the p90 column is the slowest run's factor. ``world_set``: the world's
-    overrides (``--world-set``), named by ``what``."""
+    overrides (``--world-set``), named by ``what``; ``binning``: the camera's (run_throw's)."""
     import statistics
 
     from ..sim import run_throw
@@ -80,16 +85,17 @@ def throw_real_time_factor(
     scenario = throw_for_index("indoor", 0, 0)
     # warm-up: numba's cache load and, with a camera, the ground atlas (about 1.2 s, built once
     # per process and cached) are one-time costs, not per-throw ones
-    run_throw(scenario, seed=0, vo=vo, duration=0.5, world=world)
+    run_throw(scenario, seed=0, vo=vo, duration=0.5, world=world, binning=binning)
     factors = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        result = run_throw(scenario, seed=0, vo=vo, duration=duration, world=world)
+        result = run_throw(scenario, seed=0, vo=vo, duration=duration, world=world, binning=binning)
         factors.append((duration + result.t_release) / (time.perf_counter() - t0))
     simulated = duration + result.t_release
-    aim = "aim >= 100x" if vo == "none" else "aim >= 10x"
+    aim = "aim >= 100x" if vo == "none" else ("aim >= 12x" if (binning or 1) == 1 else "aim >= 20x")
+    size = "" if vo == "none" else (", 752x480" if (binning or 1) == 1 else f", binned {binning}x{binning}")
     return BenchResult(
-        f"whole throw, vo={vo}{what} ({simulated:.1f} s simulated)",
+        f"whole throw, vo={vo}{size}{what} ({simulated:.1f} s simulated)",
         statistics.median(factors),
         min(factors),
         "x real time",
@@ -148,6 +154,7 @@ def run(args) -> int:
                 results.append(throw_real_time_factor(vo, repeats=9 if vo == "none" else 1))
             except (ImportError, ValueError) as exc:
                 console.print(f"[yellow]whole throw vo={vo}: unavailable ({exc})[/]")
+        results.append(throw_real_time_factor("own", binning=2))
         results.append(
             throw_real_time_factor("none", repeats=9, world_set=GUSTY_SLOPE, what=", gust, 4 deg slope")
         )

@@ -107,6 +107,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_set_argument(p)
     add_preset_argument(p)
     add_world_arguments(p)
+    add_binning_argument(p)
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     p.add_argument(
         "--mcap-failed",
@@ -144,6 +145,7 @@ def _spec_from_args(args, stored: CampaignSpec | None) -> CampaignSpec:
             "duration",
             "vehicle_spread",
             "envelope_scale",
+            "binning",
         )
     }
     if getattr(args, "full_duration", None):
@@ -283,6 +285,19 @@ def add_world_arguments(p, spread: bool = True) -> None:
         default=None,
         help="realistic: per throw, a true vehicle, sensors, link and (outdoor) wind drawn from "
         "params/spread.yaml, deterministic from the throw's seed (default none)",
+    )
+
+
+def add_binning_argument(p) -> None:
+    """--binning: the camera's on-sensor binning, on the world's camera and the stack's calibration."""
+    p.add_argument(
+        "--binning",
+        type=int,
+        choices=(1, 2, 4),  # config.BINNINGS (not imported for --help)
+        default=None,
+        help="the camera's on-sensor binning, set on both the simulated camera and the stack's "
+        "calibration: 2 delivers 376x240 frames with halved intrinsics (default: params/camera.yaml's "
+        "and params/vision.yaml's binning, 1)",
     )
 
 

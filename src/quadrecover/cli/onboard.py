@@ -70,6 +70,13 @@ def add_parser(sub):
         help="visual odometry back-end for the frames (default: params/vision.yaml's with --frames, else none)",
     )
     p.add_argument(
+        "--binning",
+        type=int,
+        choices=(1, 2, 4),  # config.BINNINGS
+        default=None,
+        help="the camera's on-sensor binning the frames come with (default: params/vision.yaml's calibration.binning, 1)",
+    )
+    p.add_argument(
         "--imu-message",
         choices=["HIGHRES_IMU", "SCALED_IMU"],  # bridge.mavlink.IMU_MESSAGES
         default="HIGHRES_IMU",
@@ -135,11 +142,13 @@ def run(args) -> int:
     if vo != "none":
         from ..onboard.vision_pipeline import make_vision
 
-        vision = make_vision(vo)
+        vision = make_vision(vo, args.binning)
+    elif args.binning is not None:
+        raise UserError("--binning is the camera's: it needs --frames and a --vo other than none")
     stack = OnboardStack(vehicle, OnboardConfig.load(overrides=overrides), vision=vision)
     if vision is not None:
         vision.bind(stack.attitude, stack.height)  # as sim.make_stack does in process
-    Companion.warm_up(stack, vo)
+    Companion.warm_up(stack, vo, args.binning)
     try:
         conn = connect(args.mavlink, mav.MAV_COMP_ID_ONBOARD_COMPUTER)
     except (OSError, ValueError) as exc:

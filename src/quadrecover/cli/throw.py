@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -12,6 +13,7 @@ import numpy as np
 
 from ..config import ConfigError
 from .campaign import (
+    add_binning_argument,
     add_envelope_scale_argument,
     add_preset_argument,
     add_set_argument,
@@ -107,6 +109,7 @@ def add_selection_arguments(p) -> None:
         "control.yaml's control.thrust.stage1_thrust, brake)",
     )
     add_world_arguments(p)
+    add_binning_argument(p)
 
 
 def add_output_arguments(p, out: Path) -> None:
@@ -197,7 +200,7 @@ def run(args) -> int:
     from rich.table import Table
 
     from ..analysis import plots
-    from ..sim import Recording, nominal_world, run_throw, stage_entries, throw_seed
+    from ..sim import Recording, nominal_world, run_throw, stage_entries, throw_seed, with_binning
     from ..world.scenario import throw_for_index
 
     console = Console()
@@ -230,10 +233,11 @@ def run(args) -> int:
             or args.envelope_scale is not None
             or args.seed is not None
             or args.envelope is not None
+            or args.binning is not None
         ):
             raise UserError(
                 "--campaign re-flies the campaign's own throw and world: no --seed, --envelope, --world-set, "
-                "--vehicle-spread or --envelope-scale"
+                "--vehicle-spread, --envelope-scale or --binning"
             )
     else:
         vo = args.vo or default_vo()
@@ -270,6 +274,7 @@ def run(args) -> int:
                 spread_seed(seed),
                 envelope,
             ),
+            "binning": args.binning,
         }
         label = f"{envelope} #{index} (master seed {master_seed})"
         summary_seed = master_seed
@@ -360,8 +365,8 @@ def run(args) -> int:
         "run_seed": settings["seed"],
         **shown,
     }
-    spec = settings.get("world") or nominal_world(scenario)
-    summary["sensors"] = sensors_dict(spec, recording)
+    spec = with_binning(settings.get("world") or nominal_world(scenario), settings.get("binning"))
+    summary["sensors"] = sensors_dict(spec, recording, settings.get("binning"))
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
     from ..analysis.mcap_log import write_mcap
 
@@ -419,6 +424,7 @@ def linked_stack(args, settings: dict, scenario, console):
         exposure=exposure,
         imu_message=args.imu_message,
         connect_timeout=getattr(args, "wait", 180.0),
+        binning=settings.get("binning"),
     ) as remote:
         how = "real time" if args.realtime else "lock-step"
         extra = f"; camera frames on {remote.frames.url}" if remote.frames is not None else ""
@@ -443,8 +449,9 @@ def frames_arg(text: str) -> int | str:
     return n
 
 
-def sensors_dict(spec, recording) -> dict:
-    """summary.json's "sensors": the calibration the stack used (camera: params/vision.yaml, IMU
+def sensors_dict(spec, recording, binning: int | None = None) -> dict:
+    """summary.json's "sensors": the calibration the stack used (camera: params/vision.yaml with
+    the run's ``binning``, as the delivered frames' size and intrinsics; IMU
     lever arm: estimation.yaml; the world's true mounts may differ by the spread), the world's
     IMU noise and range sensor, with units in the keys; ``quadrecover export euroc`` writes its
     sensor.yaml files from it."""
@@ -452,14 +459,18 @@ def sensors_dict(spec, recording) -> dict:
     from ..onboard.vision.frontend import R_BC, load_vision_config
 
     cal = load_vision_config().calibration
+    if binning is not None:
+        cal = dataclasses.replace(cal, binning=binning)
+    image = cal.image()  # the frames' own size and intrinsics
     lever_arm = load_yaml(PARAMS_DIR / "estimation.yaml")["launch"]["lever_arm"]
     imu = spec.imu
     return {
         "camera": {
             "rate_hz": spec.camera.frame_rate_hz,
-            "width_px": cal.width,
-            "height_px": cal.height,
-            "intrinsics_px": [cal.fx, cal.fy, cal.cx, cal.cy],
+            "width_px": image.width,
+            "height_px": image.height,
+            "intrinsics_px": [image.fx, image.fy, image.cx, image.cy],
+            "binning": cal.binning,
             "distortion_k1_k2": [cal.k1, cal.k2],
             "t_BC_m": list(cal.t_BC),
             "R_BC": R_BC.tolist(),

@@ -17,6 +17,7 @@ velocity, attitude and biases); otherwise it is initialised afresh.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -150,10 +151,15 @@ class VisionPipeline:
         return self.frontend.q_WB_session
 
 
-def make_vision(vo: str) -> VisionPipeline:
-    """The vision pipeline with back-end ``vo`` ("own" or "svo") and default parameters."""
+def make_vision(vo: str, binning: int | None = None) -> VisionPipeline:
+    """The vision pipeline with back-end ``vo`` ("own" or "svo") and default parameters; a
+    ``binning`` other than None replaces vision.yaml's ``calibration.binning`` (the camera
+    driver configured to bin)."""
     if vo not in VO_BACKENDS:
         raise ValueError(f"vo must be one of {', '.join(VO_BACKENDS)}, got {vo!r}")
-    frontend = VisualFrontend(load_vision_config(), backend=vo)
+    config = load_vision_config()
+    if binning is not None:
+        config = dataclasses.replace(config, calibration=dataclasses.replace(config.calibration, binning=binning))
+    frontend = VisualFrontend(config, backend=vo)
     ekf = VisualInertialEkf(load_vio_params())
     return VisionPipeline(frontend, ekf)

@@ -8,6 +8,7 @@ calibration:
   fy: 315.5  # px
   cx: 376.0  # px
   cy: 240.0  # px
+  binning: 1  # 1, the camera's on-sensor binning (1, 2 or 4): frames arrive width/binning x height/binning; the values above stay the full-resolution sensor's
   k1: 0.0  # 1, radial distortion r^2 term (own VO undistorts points; the SVO binding cannot)
   k2: 0.0  # 1, radial distortion r^4 term
   t_BC: [0.06, 0.0, -0.03]  # m, optical centre in the body frame (camera x = body -y, y = body -x, z = body -z)

@@ -37,13 +37,14 @@ import numpy as np
 from ..config import (
     PARAMS_DIR,
     ConfigError,
+    check_binning,
     check_nonnegative,
     check_positive,
     check_range,
     from_mapping,
     load_yaml,
 )
-from ..geometry import q_exp, q_mul, q_to_rot
+from ..geometry import binned_intrinsics, q_exp, q_mul, q_to_rot
 from ..messages import ImageFrame
 from .truth import TruthState
 
@@ -78,10 +79,14 @@ class CameraParams:
     # axes (the world's truth: a mounting error; the stack's calibration, vision.yaml, keeps
     # the nominal one; params/spread.yaml draws up to 2°)
     mount_rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # 1, on-sensor binning: the camera delivers width/binning x height/binning images, each pixel
+    # the mean of binning x binning sensor pixels (``image()``); the fields above stay the sensor's
+    binning: int = 1
 
     def __post_init__(self) -> None:
         check_range("camera.width", self.width, 16, 8192)
         check_range("camera.height", self.height, 16, 8192)
+        check_binning("camera.binning", self.binning, self.width, self.height)
         for name in ("fx", "fy", "cx", "cy"):
             check_positive(f"camera.{name}", getattr(self, name))
         check_range("camera.k1", self.k1, -1.0, 1.0)
@@ -117,6 +122,18 @@ class CameraParams:
     @property
     def K(self) -> np.ndarray:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def image(self) -> CameraParams:
+        """The camera of the delivered image: itself unbinned, else the binned image's size and
+        intrinsics (``binned_intrinsics``) with the noise of a mean of binning² sensor pixels
+        (independent noise: std / binning), and ``binning`` 1."""
+        b = self.binning
+        if b == 1:
+            return self
+        w, h, fx, fy, cx, cy = binned_intrinsics(self.width, self.height, self.fx, self.fy, self.cx, self.cy, b)
+        return dataclasses.replace(
+            self, width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy, noise_std=self.noise_std / b, binning=1
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -373,6 +390,8 @@ class Renderer:
 
     def __post_init__(self) -> None:
         p = self.params
+        if p.binning != 1:
+            raise ValueError("Renderer renders the delivered image: pass CameraParams.image() (make_renderer does)")
         self.K = p.K
         self._maps = None
         self._K_render = self.K.copy()
@@ -574,8 +593,9 @@ def _fill_half_plane(img: np.ndarray, a: float, b: float, c: float, value: int) 
 
 @functools.lru_cache(maxsize=4)
 def make_renderer(params: CameraParams, ground: GroundParams) -> Renderer:
-    """The renderer of this camera and ground (cached: the atlas takes seconds to build)."""
-    return Renderer(params, build_ground_texture(ground))
+    """The renderer of this camera's delivered image (binned if it bins) and ground (cached:
+    the atlas takes seconds to build)."""
+    return Renderer(params.image(), build_ground_texture(ground))
 
 
 def render(p_W: np.ndarray, q_WB: np.ndarray, renderer: Renderer | None = None) -> np.ndarray:
@@ -623,6 +643,7 @@ class Camera:
     """
 
     def __init__(self, params: CameraParams, ground: GroundParams, faults: CameraFaults | None = None):
+        params = params.image()  # a binned camera is rendered directly at its delivered size
         self.params = params
         self.faults = faults or CameraFaults()
         self.renderer = make_renderer(params, ground)
@@ -724,16 +745,18 @@ def run_benchmarks(n: int = 300):
             "camera render 752x480 (homography warp)", lambda: plain.render_pose(*pose()), n, "aim <= 1500 us"
         )
     )
-    camera = Camera(cam, ground)
     rng = np.random.default_rng(0)
-    camera.start(0.0, rng)
+    for binning in (1, 2):
+        camera = Camera(dataclasses.replace(cam, binning=binning), ground)
+        camera.start(0.0, rng)
 
-    def expose():
-        p, q = pose()
-        truth = TruthState(0.0, p, np.zeros(3), q, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(4))
-        return camera.expose(truth, 0.0, rng)
+        def expose(camera=camera):
+            p, q = pose()
+            truth = TruthState(0.0, p, np.zeros(3), q, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(4))
+            return camera.expose(truth, 0.0, rng)
 
-    out.append(time_per_call("camera frame with sensor noise (default camera)", expose, n, "aim <= 1500 us"))
+        size = "752x480" if binning == 1 else "binned 2x2, 376x240"
+        out.append(time_per_call(f"camera frame with sensor noise ({size})", expose, n, "aim <= 600 us (issue 20)"))
     blur = make_renderer(dataclasses.replace(cam, noise_std=0.0, k1=-0.2, k2=0.03), ground)
     out.append(
         time_per_call(

@@ -12,6 +12,7 @@ the initialisation frames separately (the homography/first-map step is the slow 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -34,14 +35,25 @@ def _stand_in_ground() -> np.ndarray:
     return np.block([[a, b[:, ::-1]], [c.T, a[::-1, :]]])  # 1024 x 1024 texels = 4 m, tiled by wrap
 
 
-def bench_frames(duration: float = 5.0, seed: int = 0) -> tuple[list[ImageFrame], np.ndarray, np.ndarray]:
-    """Frames, body heights (m) and attitudes q_WB of the stand-in drift sequence."""
+def _calibration(binning: int):
     cal = load_vision_config().calibration
-    K = cal.K
-    t_BC = np.asarray(cal.t_BC)
+    return dataclasses.replace(cal, binning=binning)
+
+
+def bench_frames(
+    duration: float = 5.0, seed: int = 0, binning: int = 1
+) -> tuple[list[ImageFrame], np.ndarray, np.ndarray]:
+    """Frames, body heights (m) and attitudes q_WB of the stand-in drift sequence, as the camera
+    binned ``binning`` x ``binning`` delivers them (from a ground reduced as much, not aliased)."""
+    image = _calibration(binning).image()
+    K = image.K
+    t_BC = np.asarray(image.t_BC)
     ground = _stand_in_ground()
+    for _ in range(binning.bit_length() - 1):
+        ground = cv2.pyrDown(ground)
     n_tex = ground.shape[0]
-    A = np.array([[_PX_PER_M, 0.0, n_tex / 2], [0.0, _PX_PER_M, n_tex / 2], [0.0, 0.0, 1.0]])
+    s = _PX_PER_M / binning
+    A = np.array([[s, 0.0, n_tex / 2], [0.0, s, n_tex / 2], [0.0, 0.0, 1.0]])
     rng = np.random.default_rng(seed)
     frames, heights, qs = [], [], []
     for k in range(int(duration * _RATE_HZ)):
@@ -55,7 +67,7 @@ def bench_frames(duration: float = 5.0, seed: int = 0) -> tuple[list[ImageFrame]
         img = cv2.warpPerspective(
             ground,
             A @ np.linalg.inv(H),
-            (cal.width, cal.height),
+            (image.width, image.height),
             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
             borderMode=cv2.BORDER_WRAP,
         )
@@ -66,9 +78,12 @@ def bench_frames(duration: float = 5.0, seed: int = 0) -> tuple[list[ImageFrame]
     return frames, np.array(heights), np.array(qs)
 
 
-def time_backend(backend: str, frames, heights, qs) -> tuple[np.ndarray, np.ndarray, VisualFrontend]:
+def time_backend(
+    backend: str, frames, heights, qs, binning: int = 1
+) -> tuple[np.ndarray, np.ndarray, VisualFrontend]:
     """Per-frame wall times (s) while tracking and while initialising, and the front-end after."""
-    fe = VisualFrontend(backend=backend)
+    config = dataclasses.replace(load_vision_config(), calibration=_calibration(binning))
+    fe = VisualFrontend(config, backend=backend)
     tracking, initialising = [], []
     clock = time.perf_counter
     for frame, h, q in zip(frames, heights, qs):
@@ -81,27 +96,28 @@ def time_backend(backend: str, frames, heights, qs) -> tuple[np.ndarray, np.ndar
 
 
 def run_benchmarks() -> list[BenchResult]:
-    frames, heights, qs = bench_frames()
+    full, binned = bench_frames(), bench_frames(binning=2)
     out = []
-    for backend in ("own", "svo"):
+    for backend, binning, sequence in (("own", 1, full), ("own", 2, binned), ("svo", 1, full)):
         try:
-            tracking, initialising, fe = time_backend(backend, frames, heights, qs)
+            tracking, initialising, fe = time_backend(backend, *sequence, binning)
         except ImportError as exc:  # svo-cpp missing: say so, do not fail the bench
             out.append(BenchResult(f"VO {backend}: unavailable ({exc})", math.nan, math.nan, "us", 0))
             continue
         if len(tracking):
             us = tracking * 1e6
+            size = "752x480" if binning == 1 else f"binned {binning}x{binning}, 376x240"
             out.append(
                 BenchResult(
-                    f"VO {backend} per frame while tracking (752x480)",
+                    f"VO {backend} per frame while tracking ({size})",
                     float(np.median(us)),
                     float(np.percentile(us, 90)),
                     "us",
                     len(us),
-                    "aim <= 5000 us (>= 4x the 50 Hz frame budget)",
+                    "aim <= 800 us (issue 20)" if backend == "own" else "aim <= 5000 us (>= 4x the 50 Hz frame budget)",
                 )
             )
-        if len(initialising):
+        if len(initialising) and binning == 1:
             us = initialising * 1e6
             out.append(
                 BenchResult(

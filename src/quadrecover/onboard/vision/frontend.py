@@ -40,6 +40,7 @@ longer than ``frontend.lost_reset_time`` resets the back-end (a new session foll
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import logging
 import math
@@ -51,13 +52,14 @@ import numpy as np
 from ...config import (
     PARAMS_DIR,
     ConfigError,
+    check_binning,
     check_nonnegative,
     check_positive,
     check_range,
     from_mapping,
     load_yaml,
 )
-from ...geometry import q_to_rot, rot_to_q
+from ...geometry import binned_intrinsics, q_to_rot, rot_to_q
 from ...messages import ImageFrame
 
 log = logging.getLogger(__name__)
@@ -103,10 +105,14 @@ class CameraCalibration:
     k1: float  # 1, radial distortion (r²)
     k2: float  # 1, radial distortion (r⁴)
     t_BC: tuple[float, float, float]  # m, optical centre in the body frame
+    # 1, the camera's on-sensor binning: frames are (height/binning, width/binning); every field
+    # above is the full-resolution sensor's, and the VO works in sensor pixels (``image()``)
+    binning: int = 1
 
     def __post_init__(self) -> None:
         check_range("calibration.width", self.width, 16, 8192)
         check_range("calibration.height", self.height, 16, 8192)
+        check_binning("calibration.binning", self.binning, self.width, self.height)
         for name in ("fx", "fy", "cx", "cy"):
             check_positive(f"calibration.{name}", getattr(self, name))
         check_range("calibration.k1", self.k1, -1.0, 1.0)
@@ -122,6 +128,19 @@ class CameraCalibration:
     def dist_coeffs(self) -> np.ndarray:
         """OpenCV distortion vector (k1, k2, p1, p2)."""
         return np.array([self.k1, self.k2, 0.0, 0.0])
+
+    @property
+    def image_shape(self) -> tuple[int, int]:
+        """(rows, columns) of the frames the camera delivers."""
+        return self.height // self.binning, self.width // self.binning
+
+    def image(self) -> CameraCalibration:
+        """The calibration of the delivered (binned) image itself, with binning 1 (for a back-end
+        that works in image pixels: SVO)."""
+        if self.binning == 1:
+            return self
+        w, h, fx, fy, cx, cy = binned_intrinsics(self.width, self.height, self.fx, self.fy, self.cx, self.cy, self.binning)
+        return dataclasses.replace(self, width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy, binning=1)
 
 
 @dataclass(frozen=True, slots=True)
@@ -174,7 +193,7 @@ class OwnVoParams:
     corner_quality: float
     min_corner_distance: float  # px
     target_features: int
-    track_half_resolution: bool  # KLT and corners on the image reduced 2x (coordinates stay full-res)
+    track_half_resolution: bool  # KLT and corners on the image reduced 2x (coordinates stay full-res); unbinned camera only
     klt_window: int  # px of the tracking image
     klt_levels: int
     klt_fb_threshold: float  # px
@@ -274,7 +293,8 @@ def make_backend(name: str, config: VisionConfig) -> VoBackend:
     if name == "svo":
         from .svo_backend import SvoBackend
 
-        return SvoBackend(config.calibration, config.svo)
+        # SVO works in the pixels of the image it is given; its px settings are not rescaled
+        return SvoBackend(config.calibration.image(), config.svo)
     raise ConfigError(f"unknown VO back-end {name!r}; choose one of {', '.join(BACKENDS)}")
 
 
@@ -296,7 +316,7 @@ class VisualFrontend:
         self.backend = make_backend(self.backend_name, self.config)
         cal = self.config.calibration
         self._t_BC = np.asarray(cal.t_BC, dtype=float)
-        self._shape = (cal.height, cal.width)
+        self._shape = cal.image_shape
         self.session = 0
         self.events: list[tuple[float, str]] = []  # (t, what) of everything unusual, newest last
         self.reset()

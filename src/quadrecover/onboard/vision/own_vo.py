@@ -82,8 +82,14 @@ class OwnVo:
         self._win = (params.klt_window, params.klt_window)
         self._cell_w = calibration.width / params.grid_cols
         self._cell_h = calibration.height / params.grid_rows
-        self._half = params.track_half_resolution
-        self._scale = 0.5 if self._half else 1.0  # tracking-image pixels per full-resolution pixel
+        # The tracking image: a binned camera's frame as delivered, else the frame, reduced 2x
+        # by pyrDown if track_half_resolution. Everything else stays in sensor pixels: sensor
+        # u = track u / scale + offset (pyrDown texel i is sensor 2i; a binned image maps by
+        # its own intrinsics, calibration.image(): u_image = scale (u - offset)).
+        image = calibration.image()
+        self._half = params.track_half_resolution and calibration.binning == 1
+        self._scale = image.fx / calibration.fx if calibration.binning > 1 else (0.5 if self._half else 1.0)
+        self._offset = np.float32(calibration.cx - image.cx / self._scale if calibration.binning > 1 else 0.0)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -118,6 +124,14 @@ class OwnVo:
         # in full-resolution coordinates.
         return cv2.pyrDown(image) if self._half else image
 
+    def _to_track(self, px) -> np.ndarray:
+        """Sensor pixels -> tracking-image pixels (float32)."""
+        return (np.asarray(px, np.float32) - self._offset) * np.float32(self._scale)
+
+    def _from_track(self, px) -> np.ndarray:
+        """Tracking-image pixels -> sensor pixels (float32)."""
+        return np.asarray(px, np.float32) / np.float32(self._scale) + self._offset
+
     def _klt(
         self,
         pyr0,
@@ -133,11 +147,11 @@ class OwnVo:
         if len(p0) == 0:
             return p0.copy(), np.zeros(0, bool)
         s = self._scale
-        p0 = np.ascontiguousarray(np.asarray(p0, np.float32) * s).reshape(-1, 1, 2)
+        p0 = np.ascontiguousarray(self._to_track(p0)).reshape(-1, 1, 2)
         flags = 0
         guess = None
         if p1_guess is not None:
-            guess = np.ascontiguousarray(np.asarray(p1_guess, np.float32) * s).reshape(-1, 1, 2).copy()
+            guess = np.ascontiguousarray(self._to_track(p1_guess)).reshape(-1, 1, 2).copy()
             flags = cv2.OPTFLOW_USE_INITIAL_FLOW
         p1, st, _ = cv2.calcOpticalFlowPyrLK(
             pyr0,
@@ -165,7 +179,7 @@ class OwnVo:
             )
             fb = np.linalg.norm(p0b.reshape(-1, 2) - p0.reshape(-1, 2), axis=1) / s
             ok &= (stb.ravel() == 1) & (fb < fb_threshold)
-        p1 = p1.reshape(-1, 2) / s
+        p1 = self._from_track(p1.reshape(-1, 2))
         w, h = self.cal.width, self.cal.height
         ok &= (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
         return p1, ok
@@ -187,11 +201,11 @@ class OwnVo:
             qualityLevel=p.corner_quality,
             minDistance=p.min_corner_distance * s,
             mask=mask,
-            blockSize=3 if self._half else 5,
+            blockSize=3 if s < 1.0 else 5,
         )
         if corners is None:
             return np.empty((0, 2), np.float32)
-        corners = corners.reshape(-1, 2) / s
+        corners = self._from_track(corners.reshape(-1, 2))
         _, first = np.unique(self._cells(corners), return_index=True)  # strongest first per cell
         return corners[np.sort(first)].astype(np.float32)
 
