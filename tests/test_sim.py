@@ -123,8 +123,8 @@ def test_a_textureless_patch_laid_in_flight_is_kept_for_the_plots():
 
 def test_binning_configures_the_camera_and_the_stacks_calibration_alike():
     """run_throw(binning=2): the world renders 376x240 frames and the stack's front-end expects
-    them (none dropped; the VO initialises); the world's camera binned alone leaves the stack
-    expecting 752x480, and every frame is dropped with a logged event."""
+    them (none dropped; the VO initialises); a world's camera unbinned under a stack that
+    expects 376x240 has every frame dropped with a logged event."""
     from quadrecover.sim import make_stack, run_throw, with_binning
     from quadrecover.vehicle import load_vehicle
     from quadrecover.world.scenario import throw_for_index
@@ -138,10 +138,10 @@ def test_binning_configures_the_camera_and_the_stacks_calibration_alike():
     assert not [e for e in stack.vision.frontend.events if "dropped" in e[1]]
     assert with_binning(world_spec(), 2).camera.image().width == 376
     assert result.outcome is not None
-    alone = make_stack(load_vehicle(), vo="own", controller="paper", config_overrides=None)
-    run_throw(sc, seed=0, vo="own", duration=1.0, stack=alone, world=with_binning(world_spec(), 2))
+    alone = make_stack(load_vehicle(), vo="own", controller="paper", config_overrides=None, binning=2)
+    run_throw(sc, seed=0, vo="own", duration=1.0, stack=alone, world=with_binning(world_spec(), 1))
     assert alone.vision.frontend.session == 0
-    assert any("frame dropped: expected uint8 (480, 752)" in e[1] for e in alone.vision.frontend.events)
+    assert any("frame dropped: expected uint8 (240, 376)" in e[1] for e in alone.vision.frontend.events)
 
 
 @pytest.mark.parametrize(

@@ -192,7 +192,12 @@ def with_binning(spec: WorldSpec, binning: int | None) -> WorldSpec:
 
 
 def make_stack(
-    vehicle: VehicleParams, *, vo: str, controller: str, config_overrides: dict | None, binning: int | None = None
+    vehicle: VehicleParams,
+    *,
+    vo: str,
+    controller: str,
+    config_overrides: dict | None,
+    binning: int | None = None,
 ):
     """Build the on-board stack the run flies: the paper's, or a baseline with the same interface
     (``binning``: the camera's, if not vision.yaml's; ``onboard.vision_pipeline.make_vision``)."""

@@ -96,8 +96,14 @@ def test_log_mcap_decodes_and_matches_the_run(run):
     assert [tn for tn, _ in images] == [int(p.stem) for p in frames[::EVERY]]
     jpeg = cv2.imdecode(np.frombuffer(images[-1][1].data, np.uint8), cv2.IMREAD_GRAYSCALE)
     png = cv2.imread(str(frames[::EVERY][-1]), cv2.IMREAD_GRAYSCALE)
-    assert jpeg.shape == png.shape == (480, 752)
-    assert np.abs(jpeg.astype(float) - png).mean() < 4.0  # the same frame, JPEG-compressed
+    from quadrecover.world.camera import load_camera_config
+
+    image = load_camera_config()[0].image()  # the delivered (binned) frame
+    _, cal = read_topic(run / "log.mcap", "/camera/calibration")[-1]
+    assert jpeg.shape == png.shape == (cal.height, cal.width) == (image.height, image.width)
+    assert list(cal.K) == [image.fx, 0.0, image.cx, 0.0, image.fy, image.cy, 0.0, 0.0, 1.0]
+    # the same frame, JPEG-compressed (a 376x240 binned frame has more detail per pixel: 4.4 DN)
+    assert np.abs(jpeg.astype(float) - png).mean() < 6.0
 
     log = pd.read_csv(run / "log.csv")
     truth = read_topic(run / "log.mcap", "/truth/pose")
@@ -146,7 +152,12 @@ def test_euroc_export_round_trip(run, tmp_path):
 
     cal = yaml.safe_load((mav / "cam0" / "sensor.yaml").read_text())
     vision = yaml.safe_load(open(_params("vision.yaml")))["calibration"]
-    assert cal["intrinsics"] == [vision["fx"], vision["fy"], vision["cx"], vision["cy"]]
+    from quadrecover.geometry import binned_intrinsics
+
+    w, h, fx, fy, cx, cy = binned_intrinsics(  # the delivered frames' own intrinsics
+        *(vision[k] for k in ("width", "height", "fx", "fy", "cx", "cy")), vision["binning"]
+    )
+    assert cal["intrinsics"] == [fx, fy, cx, cy] and cal["resolution"] == [w, h]
     T = np.array(cal["T_BS"]["data"]).reshape(4, 4)
     assert np.allclose(T[:3, 3], vision["t_BC"]) and np.allclose(
         T[:3, :3] @ [0, 0, 1], [0, 0, -1]

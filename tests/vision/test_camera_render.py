@@ -62,7 +62,7 @@ POSES = [
 @pytest.mark.parametrize("p_W,q_WB", POSES)
 def test_renderer_reprojects_ground_point_within_half_pixel(p_W, q_WB):
     cam, _, _ = load_camera_config()
-    cam = dataclasses.replace(cam, noise_std=0.0)
+    cam = dataclasses.replace(cam, noise_std=0.0, binning=1)  # the sensor image
     r = Renderer(cam, _blob_texture())
     img = r.render_pose(p_W, q_WB)
     p_WC, R_WC = camera_pose(p_W, q_WB, np.array(cam.t_BC))
@@ -134,7 +134,7 @@ def test_a_camera_mounted_off_its_calibration_renders_from_its_true_mount():
     from quadrecover.world.camera import R_BC
 
     cam, _, _ = load_camera_config()
-    cam = dataclasses.replace(cam, noise_std=0.0, mount_rotation=(0.02, -0.015, 0.01))
+    cam = dataclasses.replace(cam, noise_std=0.0, binning=1, mount_rotation=(0.02, -0.015, 0.01))
     r = Renderer(cam, _blob_texture())
     p_W, q_WB = POSES[0]
     img = r.render_pose(p_W, q_WB)
@@ -159,7 +159,7 @@ _SLOPE = GroundParams(0.05, 20.0, 20.0, slope_deg=5.0, slope_azimuth_deg=40.0)  
 def test_a_ground_point_on_the_sloped_plane_reprojects_within_half_a_pixel(p_W, rpy):
     # GIVEN the marked texture on a ground sloped 5 deg; the marked point in world axes
     cam, _, _ = load_camera_config()
-    cam = dataclasses.replace(cam, noise_std=0.0)
+    cam = dataclasses.replace(cam, noise_std=0.0, binning=1)
     r = Renderer(cam, _blob_texture())
     X_W = _SLOPE.R_WG @ BLOB_W  # the texture lies in the ground's own x-y plane
     assert abs(np.array(_SLOPE.normal) @ X_W) < 1e-15
@@ -188,7 +188,7 @@ def test_the_camera_sensor_renders_the_ground_the_world_gives_it():
 
 def test_renderer_with_radial_distortion_reprojects_through_the_distortion_model():
     cam, _, _ = load_camera_config()
-    cam = dataclasses.replace(cam, noise_std=0.0, k1=-0.25, k2=0.05)
+    cam = dataclasses.replace(cam, noise_std=0.0, binning=1, k1=-0.25, k2=0.05)
     r = Renderer(cam, _blob_texture())
     p_W, q_WB = np.array([0.9, 0.3, 1.3]), q_from_rpy(0.05, -0.05, 0.4)
     img = r.render_pose(p_W, q_WB)
@@ -205,6 +205,7 @@ def test_renderer_with_radial_distortion_reprojects_through_the_distortion_model
 
 def test_camera_tilted_past_the_horizon_shows_sky_above_it():
     cam, ground, _ = load_camera_config()
+    cam = dataclasses.replace(cam, binning=1)  # the sensor's intrinsics below
     r = make_renderer(cam, ground)
     # Nose up by 100 deg: the optical axis (body -z) points 10 deg above the horizon; image
     # up (body x) points up, so the horizon is a row below the image centre.
@@ -254,7 +255,7 @@ def test_textureless_patch_edge_is_where_the_pinhole_puts_it_also_when_seen_to_t
     # of the ground line x = 0.5; tilted 80 deg towards +x the patch reaches past the near plane
     # and must still be clipped to what is in front of the camera (no wrap-around fill).
     cam, ground, _ = load_camera_config()
-    cam = dataclasses.replace(cam, noise_std=0.0)
+    cam = dataclasses.replace(cam, noise_std=0.0, binning=1)
     r = make_renderer(cam, ground)
     patch = (np.array([[0.5, -50.0], [60.0, -50.0], [60.0, 50.0], [0.5, 50.0]]),)
     p_W = np.array([0.0, 0.0, 1.5])
@@ -305,7 +306,7 @@ def test_camera_sensor_delivers_frames_at_rate_after_latency():
             got.append((t, m))
     assert len(got) == 50 - 1 or len(got) == 50  # 50 Hz; the last may still be in flight
     for t_delivered, m in got:
-        assert m.image.shape == (cam.height, cam.width) and m.image.dtype == np.uint8
+        assert m.image.shape == (cam.image().height, cam.image().width) and m.image.dtype == np.uint8
         assert t_delivered - m.t == pytest.approx(cam.latency, abs=1.01e-3)
     stamps = np.array([m.t for _, m in got])
     assert np.allclose(np.diff(stamps), 1.0 / cam.frame_rate_hz, atol=1.01e-3)
@@ -369,9 +370,10 @@ def test_onboard_calibration_equals_the_simulated_camera():
     for name in ("width", "height", "fx", "fy", "cx", "cy", "k1", "k2", "binning"):
         assert getattr(cal, name) == getattr(cam, name), name
     for b in (1, 2, 4):  # the delivered image's intrinsics: one law on both sides
-        assert dataclasses.astuple(dataclasses.replace(cal, binning=b).image())[:6] == dataclasses.astuple(
-            dataclasses.replace(cam, binning=b).image()
-        )[:6]
+        assert (
+            dataclasses.astuple(dataclasses.replace(cal, binning=b).image())[:6]
+            == dataclasses.astuple(dataclasses.replace(cam, binning=b).image())[:6]
+        )
     assert tuple(cal.t_BC) == tuple(cam.t_BC)
     assert np.array_equal(R_BC, R_BC_ONBOARD)
     assert np.allclose(R_BC @ R_BC.T, np.eye(3)) and np.linalg.det(R_BC) == pytest.approx(1.0)

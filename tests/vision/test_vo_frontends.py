@@ -191,18 +191,19 @@ def test_own_backend_tracks_through_a_distorted_lens_with_its_calibration():
     assert err < 0.03 * travelled, f"max error {err:.3f} m over {travelled:.2f} m"
 
 
-def test_own_backend_tracks_binned_frames_in_sensor_pixels():
-    """2x2 binning (376x240 frames): the own VO tracks the delivered image as its tracking image
-    and keeps sensor-pixel coordinates; the same 3 % bound as at full resolution, and its
-    points land in the sensor image (within its 752x480)."""
+@pytest.mark.parametrize("binning", [1, 2])
+def test_own_backend_tracks_binned_and_full_frames_in_sensor_pixels(binning):
+    """752x480 (tracked at half resolution) and 2x2 binning (376x240 frames, tracked as
+    delivered): the own VO keeps sensor-pixel coordinates either way; the same 3 % bound, and
+    its points spread over the sensor's 752x480."""
     import dataclasses
 
     from quadrecover.onboard.vision.frontend import load_vision_config
 
-    seq = render_sequence(5.0, binning=2)
-    assert seq.frames[0].image.shape == (240, 376)
+    seq = render_sequence(5.0, binning=binning)
+    assert seq.frames[0].image.shape == (480 // binning, 752 // binning)
     cfg = load_vision_config()
-    cfg = dataclasses.replace(cfg, calibration=dataclasses.replace(cfg.calibration, binning=2))
+    cfg = dataclasses.replace(cfg, calibration=dataclasses.replace(cfg.calibration, binning=binning))
     fe = VisualFrontend(cfg, backend="own")
     out = run_frontend(fe, seq)
     assert not [e for e in fe.events if "dropped" in e[1]]

@@ -92,8 +92,12 @@ def throw_real_time_factor(
         result = run_throw(scenario, seed=0, vo=vo, duration=duration, world=world, binning=binning)
         factors.append((duration + result.t_release) / (time.perf_counter() - t0))
     simulated = duration + result.t_release
-    aim = "aim >= 100x" if vo == "none" else ("aim >= 12x" if (binning or 1) == 1 else "aim >= 20x")
-    size = "" if vo == "none" else (", 752x480" if (binning or 1) == 1 else f", binned {binning}x{binning}")
+    if vo != "none" and binning is None:
+        from ..world.camera import load_camera_config
+
+        binning = load_camera_config()[0].binning
+    aim = "aim >= 100x" if vo == "none" else ("aim >= 12x" if binning == 1 else "aim >= 20x")
+    size = "" if vo == "none" else (", 752x480" if binning == 1 else f", binned {binning}x{binning}")
     return BenchResult(
         f"whole throw, vo={vo}{size}{what} ({simulated:.1f} s simulated)",
         statistics.median(factors),
@@ -149,12 +153,11 @@ def run(args) -> int:
         results.extend(module.run_benchmarks())
     if not args.no_throws and (not only or any(s in "throw" for s in only)):
         console.print("running whole throws ...")
-        for vo in ("none", "own", "svo"):
+        for vo, binning in (("none", None), ("own", 1), ("own", 2), ("svo", 1), ("svo", 2)):
             try:  # a throw without vision takes about 0.1 s: the median of 9 is stable
-                results.append(throw_real_time_factor(vo, repeats=9 if vo == "none" else 1))
+                results.append(throw_real_time_factor(vo, repeats=9 if vo == "none" else 1, binning=binning))
             except (ImportError, ValueError) as exc:
                 console.print(f"[yellow]whole throw vo={vo}: unavailable ({exc})[/]")
-        results.append(throw_real_time_factor("own", binning=2))
         results.append(
             throw_real_time_factor("none", repeats=9, world_set=GUSTY_SLOPE, what=", gust, 4 deg slope")
         )

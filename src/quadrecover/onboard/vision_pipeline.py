@@ -159,7 +159,9 @@ def make_vision(vo: str, binning: int | None = None) -> VisionPipeline:
         raise ValueError(f"vo must be one of {', '.join(VO_BACKENDS)}, got {vo!r}")
     config = load_vision_config()
     if binning is not None:
-        config = dataclasses.replace(config, calibration=dataclasses.replace(config.calibration, binning=binning))
+        config = dataclasses.replace(
+            config, calibration=dataclasses.replace(config.calibration, binning=binning)
+        )
     frontend = VisualFrontend(config, backend=vo)
     ekf = VisualInertialEkf(load_vio_params())
     return VisionPipeline(frontend, ekf)

@@ -10,8 +10,9 @@ camera:
   cy: 240.0  # px, same source
   # 1, on-sensor binning: 2 averages 2x2 pixels and delivers 376x240 with halved intrinsics (the paper's
   # mvBlueFOX-MLC200w sensor supports 2x2 binning); 1, 2 or 4. The values above stay the full-resolution
-  # sensor's; the delivered image's are CameraParams.image() (world/camera.py)
-  binning: 1
+  # sensor's; the delivered image's are CameraParams.image() (world/camera.py). 2 by measurement (README,
+  # "Camera binning"): the same tracking and recovery as 752x480, at 1.4-1.6x the speed; 1 = the paper's 752x480
+  binning: 2
   k1: 0.0  # 1, radial distortion r_d = r (1 + k1 r^2 + k2 r^4) on normalised radius; 0 = ideal pinhole (assumption)
   k2: 0.0  # 1, see k1
   frame_rate_hz: 50.0  # Hz, frames per second; 30-90 allowed (checked in world/camera.py)

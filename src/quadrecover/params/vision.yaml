@@ -8,7 +8,7 @@ calibration:
   fy: 315.5  # px
   cx: 376.0  # px
   cy: 240.0  # px
-  binning: 1  # 1, the camera's on-sensor binning (1, 2 or 4): frames arrive width/binning x height/binning; the values above stay the full-resolution sensor's
+  binning: 2  # 1, the camera's on-sensor binning (1, 2 or 4): frames arrive width/binning x height/binning (376x240); the values above stay the full-resolution sensor's. Equals camera.yaml's (a test checks it)
   k1: 0.0  # 1, radial distortion r^2 term (own VO undistorts points; the SVO binding cannot)
   k2: 0.0  # 1, radial distortion r^4 term
   t_BC: [0.06, 0.0, -0.03]  # m, optical centre in the body frame (camera x = body -y, y = body -x, z = body -z)
@@ -23,6 +23,7 @@ frontend:
 svo:
   # svo-cpp 1.5.0 (pinned in pyproject). Names are SVO's Config keys (rpg_svo config.cpp defaults noted).
   max_fts: 120  # 1, features tracked per frame (SVO default 120)
+  # px settings are sensor pixels (752x480), divided by calibration.binning for SVO (svo_backend.py)
   grid_size: 25  # px, feature grid cell (SVO default 25)
   init_min_disparity: 40.0  # px, median KLT disparity before the second keyframe (SVO default 50)
   init_min_tracked: 50  # 1, (SVO default 50)
@@ -42,7 +43,8 @@ own:
   corner_quality: 0.01  # 1, goodFeaturesToTrack quality level relative to the best corner in a cell
   min_corner_distance: 10.0  # px
   target_features: 150  # 1, features kept alive; new corners fill empty cells below this
-  track_half_resolution: true  # KLT and corner detection on the 376x240 pyrDown image: about 5x faster, drift still < 0.3 % (tests/vision)
+  # px settings are sensor pixels (752x480) whatever the binning: the VO keeps its points in sensor pixels
+  track_half_resolution: true  # unbinned camera only: KLT and corner detection on the 376x240 pyrDown image, about 5x faster, drift still < 0.3 % (tests/vision); a binned frame is tracked as delivered
   klt_window: 9  # px of the tracking image (18 full-resolution px), KLT window side
   klt_levels: 3  # 1, pyramid levels above the tracking image: braking in stage 4 rotates the camera at several rad/s, tens of px per frame at 50 Hz (1 level lost tracking in 6 of 20 indoor throws)
   klt_fb_threshold: 0.0  # px, forward-backward KLT check while tracking; 0 = off (PnP-RANSAC rejects outliers; halves the KLT cost)

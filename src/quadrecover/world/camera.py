@@ -130,7 +130,9 @@ class CameraParams:
         b = self.binning
         if b == 1:
             return self
-        w, h, fx, fy, cx, cy = binned_intrinsics(self.width, self.height, self.fx, self.fy, self.cx, self.cy, b)
+        w, h, fx, fy, cx, cy = binned_intrinsics(
+            self.width, self.height, self.fx, self.fy, self.cx, self.cy, b
+        )
         return dataclasses.replace(
             self, width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy, noise_std=self.noise_std / b, binning=1
         )
@@ -391,7 +393,9 @@ class Renderer:
     def __post_init__(self) -> None:
         p = self.params
         if p.binning != 1:
-            raise ValueError("Renderer renders the delivered image: pass CameraParams.image() (make_renderer does)")
+            raise ValueError(
+                "Renderer renders the delivered image: pass CameraParams.image() (make_renderer does)"
+            )
         self.K = p.K
         self._maps = None
         self._K_render = self.K.copy()
@@ -739,6 +743,7 @@ def run_benchmarks(n: int = 300):
         )
 
     out = []
+    cam = dataclasses.replace(cam, binning=1)  # 752x480 unless a row says binned
     plain = make_renderer(dataclasses.replace(cam, noise_std=0.0), ground)
     out.append(
         time_per_call(
@@ -756,7 +761,9 @@ def run_benchmarks(n: int = 300):
             return camera.expose(truth, 0.0, rng)
 
         size = "752x480" if binning == 1 else "binned 2x2, 376x240"
-        out.append(time_per_call(f"camera frame with sensor noise ({size})", expose, n, "aim <= 600 us (issue 20)"))
+        out.append(
+            time_per_call(f"camera frame with sensor noise ({size})", expose, n, "aim <= 600 us (issue 20)")
+        )
     blur = make_renderer(dataclasses.replace(cam, noise_std=0.0, k1=-0.2, k2=0.03), ground)
     out.append(
         time_per_call(

@@ -114,7 +114,9 @@ def run_benchmarks() -> list[BenchResult]:
                     float(np.percentile(us, 90)),
                     "us",
                     len(us),
-                    "aim <= 800 us (issue 20)" if backend == "own" else "aim <= 5000 us (>= 4x the 50 Hz frame budget)",
+                    "aim <= 800 us (issue 20)"
+                    if backend == "own"
+                    else "aim <= 5000 us (>= 4x the 50 Hz frame budget)",
                 )
             )
         if len(initialising) and binning == 1:

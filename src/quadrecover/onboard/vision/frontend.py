@@ -139,7 +139,9 @@ class CameraCalibration:
         that works in image pixels: SVO)."""
         if self.binning == 1:
             return self
-        w, h, fx, fy, cx, cy = binned_intrinsics(self.width, self.height, self.fx, self.fy, self.cx, self.cy, self.binning)
+        w, h, fx, fy, cx, cy = binned_intrinsics(
+            self.width, self.height, self.fx, self.fy, self.cx, self.cy, self.binning
+        )
         return dataclasses.replace(self, width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy, binning=1)
 
 
@@ -193,7 +195,7 @@ class OwnVoParams:
     corner_quality: float
     min_corner_distance: float  # px
     target_features: int
-    track_half_resolution: bool  # KLT and corners on the image reduced 2x (coordinates stay full-res); unbinned camera only
+    track_half_resolution: bool  # KLT, corners on the frame reduced 2x (unbinned camera only)
     klt_window: int  # px of the tracking image
     klt_levels: int
     klt_fb_threshold: float  # px
@@ -293,8 +295,7 @@ def make_backend(name: str, config: VisionConfig) -> VoBackend:
     if name == "svo":
         from .svo_backend import SvoBackend
 
-        # SVO works in the pixels of the image it is given; its px settings are not rescaled
-        return SvoBackend(config.calibration.image(), config.svo)
+        return SvoBackend(config.calibration, config.svo)
     raise ConfigError(f"unknown VO back-end {name!r}; choose one of {', '.join(BACKENDS)}")
 
 

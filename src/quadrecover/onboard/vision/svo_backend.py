@@ -151,12 +151,15 @@ class SvoBackend:
 
     def __init__(self, calibration: CameraCalibration, params: SvoParams):
         self._svo_cpp = _import_svo()
-        self.calibration = calibration
+        # SVO works in the pixels of the image it is given: a binned camera's own intrinsics,
+        # and vision.yaml's px settings (sensor pixels, as the own VO's) divided by the binning
+        self.calibration = calibration.image()
         self.params = params
+        b = calibration.binning
         self._config = {
             "max_fts": params.max_fts,
-            "grid_size": params.grid_size,
-            "init_min_disparity": params.init_min_disparity,
+            "grid_size": max(5, round(params.grid_size / b)),
+            "init_min_disparity": params.init_min_disparity / b,
             "init_min_tracked": params.init_min_tracked,
             "init_min_inliers": params.init_min_inliers,
             "quality_min_fts": params.quality_min_fts,
