@@ -184,3 +184,58 @@ def test_a_kill_command_disarms_and_stops_every_setpoint():
         disarm = [c for c in vehicle.commands if c.command == mav.MAV_CMD_COMPONENT_ARM_DISARM]
         assert disarm and disarm[-1].param1 == 0.0 and disarm[-1].param2 == 21196.0
         assert not [w for w, _ in vehicle.setpoints if w > killed_at + 0.1]
+
+
+@pytest.mark.slow
+def test_a_campaign_over_the_link_flies_the_in_process_campaigns_throws(tmp_path):
+    """``campaign --link mavlink`` (lock-step, a companion per throw): outdoor throws 0-1 of seed
+    3, --vo none, the same outcomes, failure classes and stage times as the same campaign in
+    process with ``--set stack.output=rates_thrust`` (the spec it stores), with the setpoint
+    latency stored per throw and no setpoint lost."""
+    import pandas as pd
+
+    from quadrecover.campaign.spec import read_spec
+    from quadrecover.campaign.store import ResultStore
+    from quadrecover.cli.main import main
+
+    common = ["campaign", "--envelope", "outdoor", "--throws", "2", "--seed", "3", "--vo", "none"]
+    common += ["--workers", "1", "--quiet", "--no-report"]
+    assert main([*common, "--link", "mavlink", "--out", str(tmp_path / "link")]) == 0
+    spec = read_spec(tmp_path / "link")
+    assert (spec.link, spec.link_realtime, spec.config_overrides) == (
+        "mavlink",
+        False,
+        {"stack.output": "rates_thrust"},
+    )
+    assert main([*common, "--set", "stack.output=rates_thrust", "--out", str(tmp_path / "here")]) == 0
+
+    def rows(d):
+        with ResultStore(d / "throws.sqlite") as store:
+            return store.frame().set_index("idx").sort_index()
+
+    link, here = rows(tmp_path / "link"), rows(tmp_path / "here")
+    assert list(link["link"]) == ["mavlink"] * 2 and list(here["link"]) == ["inprocess"] * 2
+    for col in ("outcome", "failure_class"):
+        assert list(link[col]) == list(here[col])
+    pd.testing.assert_frame_equal(
+        link[[f"dt_stage{k}" for k in (1, 2, 3)]], here[[f"dt_stage{k}" for k in (1, 2, 3)]], atol=0.01
+    )
+    assert (link["link_timeouts"] == 0).all()
+    assert ((link["link_latency_ms_median"] > 0) & (link["link_latency_ms_median"] < 100)).all()
+
+
+def test_a_link_campaign_is_refused_what_the_link_cannot_carry():
+    from quadrecover.campaign.spec import CampaignSpec
+    from quadrecover.config import ConfigError
+
+    rates = {"stack.output": "rates_thrust"}
+    with pytest.raises(ConfigError, match="stack.output: rates_thrust"):
+        CampaignSpec("outdoor", 2, 0, vo="none", link="mavlink")
+    with pytest.raises(ConfigError, match="ground-station commands.*flip"):
+        CampaignSpec("indoor", 2, 0, faults=("flip",), config_overrides=rates, link="mavlink")
+    with pytest.raises(ConfigError, match="link_realtime needs link mavlink"):
+        CampaignSpec("outdoor", 2, 0, link_realtime=True)
+    with pytest.raises(ConfigError, match="controller paper"):
+        CampaignSpec("outdoor", 2, 0, controller="ardupilot", config_overrides=rates, link="mavlink")
+    ok = CampaignSpec("outdoor", 2, 0, config_overrides=rates, link="mavlink", link_realtime=True)
+    assert CampaignSpec.from_json(ok.to_json()) == ok

@@ -377,6 +377,7 @@ def test_the_refly_command_flies_the_campaigns_throw():
         world_overrides={"imu.gyro_bias": [0.05, 0, 0], "vehicle.mass": 0.516},
         vehicle_spread="realistic",
         envelope_scale=1.25,
+        binning=1,
     )
     cmd = shlex.split(refly_command(spec.to_json(), 11))
     assert cmd[:2] == ["quadrecover", "throw"]
@@ -384,6 +385,7 @@ def test_the_refly_command_flies_the_campaigns_throw():
     assert (args.envelope, args.seed, args.index) == ("indoor", 12345, 11)
     assert (args.vo, args.controller, args.duration) == ("none", "ardupilot", 12.5)
     assert (args.vehicle_spread, args.envelope_scale, args.faults) == ("realistic", 1.25, ["camera_blackout"])
+    assert args.binning == 1
     assert parse_overrides(args.overrides) == spec.config_overrides
     assert parse_overrides(args.world_overrides, "--world-set") == spec.world_overrides
     flown = with_faults(
@@ -477,3 +479,35 @@ def test_the_throw_table_sorts_by_a_clicked_column_in_chromium(vision_and_not, t
     shown = [float(r[col]) for r in rows]
     assert len(shown) == 120 and shown != [round(t["rel_tilt_deg"]) for t in numbers["throws"]]
     assert shown == sorted(shown, reverse=True)  # descending after two clicks, as numbers
+
+
+def test_the_report_lists_the_shared_throws_that_ended_differently():
+    import pandas as pd
+
+    from quadrecover.analysis.report import outcome_differences
+
+    def rows(group, outcomes, classes, idx=(0, 1, 2)):
+        n = len(idx)
+        return pd.DataFrame(
+            {
+                "idx": list(idx),
+                "envelope": ["outdoor"] * n,
+                "seed": [3] * n,
+                "_group": [group] * n,
+                "outcome": outcomes,
+                "failure_class": classes,
+            }
+        )
+
+    a = rows("a", ["recovered", "crashed", "crashed"], ["", "ground_contact_stage1", "ground_contact_stage2"])
+    b = rows("b", ["recovered", "recovered", "crashed"], ["", "", "ground_contact_stage1"], idx=(0, 1, 2))
+    c = rows("c", ["recovered"], [""], idx=(7,))  # flown by one campaign only: not shared
+    d = outcome_differences(pd.concat([a, b, c]))
+    assert d["shared"] == 0  # throw 7 is not flown by a and b, and 0-2 not by c
+    d = outcome_differences(pd.concat([a, b]))
+    assert d["shared"] == 3
+    assert d["throws"] == [
+        {"idx": 1, "outcomes": {"a": "crashed ground_contact_stage1", "b": "recovered"}},
+        {"idx": 2, "outcomes": {"a": "crashed ground_contact_stage2", "b": "crashed ground_contact_stage1"}},
+    ]
+    assert outcome_differences(a) == {"shared": 0, "throws": []}

@@ -293,6 +293,36 @@ def _truth(t, p=(0.0, 0.0, 1.5)):
     )
 
 
+def test_the_camera_is_polled_only_where_its_frames_can_fall_and_delivers_the_same_frames():
+    """The world asks the camera on its events' grid (event_poll_rate): 20 ms frames and 10 ms
+    latency on the 1 ms grid need a poll every 10 ms; a latency off the grid keeps 1 kHz. Polled
+    every 10 ms, the camera delivers the frames (times and images) it delivers polled every 1 ms."""
+    from quadrecover.world.camera import event_poll_rate
+
+    cam, ground, _ = load_camera_config()
+    assert event_poll_rate(cam) == 100.0
+    assert event_poll_rate(dataclasses.replace(cam, latency=0.0125)) == cam.poll_rate_hz
+    assert event_poll_rate(dataclasses.replace(cam, frame_rate_hz=30.0)) == cam.poll_rate_hz
+    assert Camera(cam, ground).rate_hz == 100.0
+
+    def delivered(step_ms):
+        camera = Camera(cam, ground)
+        rng = np.random.default_rng(5)
+        camera.start(0.0, rng)
+        out = []
+        for k in range(step_ms, 501, step_ms):
+            t = k * 1e-3
+            m = camera.sample(_truth(t), t, rng)
+            if m is not None:
+                out.append((round(t, 9), m.t, m.image))
+        return out
+
+    every, events = delivered(1), delivered(10)
+    assert len(every) == len(events) == 24
+    for (ta, ma, ia), (tb, mb, ib) in zip(every, events):
+        assert ta == tb and ma == mb and np.array_equal(ia, ib)
+
+
 def test_camera_sensor_delivers_frames_at_rate_after_latency():
     cam, ground, _ = load_camera_config()
     camera = Camera(cam, ground)

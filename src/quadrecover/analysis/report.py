@@ -317,6 +317,24 @@ def compute_report(df: pd.DataFrame, replay_dirs: dict | None = None) -> dict:
             "envelope": PAPER_ENVELOPE,
         },
         "groups": groups,
+        "outcome_differences": outcome_differences(df),
+    }
+
+
+def outcome_differences(df: pd.DataFrame) -> dict:
+    """The throws every compared campaign flew (same envelope, seed and index) whose outcome
+    or failure class differs between them: {"shared": how many were flown by all, "throws":
+    [{"idx", "outcomes": {group: "outcome failure_class"}}]}; none with one campaign."""
+    if not len(df) or "_group" not in df.columns or df["_group"].nunique() < 2:
+        return {"shared": 0, "throws": []}
+    key = df["envelope"].astype(str) + "/" + df["seed"].astype(str) + "/" + df["idx"].astype(str)
+    what = (df["outcome"].astype(str) + " " + df["failure_class"].fillna("").astype(str)).str.strip()
+    table = pd.DataFrame({"key": key, "idx": df["idx"], "group": df["_group"], "what": what})
+    wide = table.pivot_table(index=["key", "idx"], columns="group", values="what", aggfunc="first").dropna()
+    differ = wide[wide.nunique(axis=1) > 1]
+    return {
+        "shared": len(wide),
+        "throws": [{"idx": int(idx), "outcomes": dict(row)} for (_, idx), row in differ.iterrows()],
     }
 
 
@@ -431,6 +449,10 @@ def _spec_flags(spec: dict) -> list[str]:
         out += ["--vehicle-spread", str(spec["vehicle_spread"])]
     if spec.get("faults"):
         out += ["--faults", *map(str, spec["faults"])]
+    if spec.get("binning") is not None:
+        out += ["--binning", str(spec["binning"])]
+    if spec.get("link", "inprocess") != "inprocess":
+        out += ["--link", str(spec["link"])] + (["--realtime"] if spec.get("link_realtime") else [])
     for flag, key in (("--set", "config_overrides"), ("--world-set", "world_overrides")):
         if spec.get(key):
             out += [flag, *(f"{k}={_yaml_value(v)}" for k, v in sorted(spec[key].items()))]
@@ -468,6 +490,8 @@ def _flown_as(info: dict) -> dict[str, str]:
         "--duration": f"{spec.get('duration', '')}",
         "--envelope-scale": f"{spec.get('envelope_scale', '')}",
         "--vehicle-spread": str(spec.get("vehicle_spread", "")),
+        "--binning": str(spec.get("binning") or "the files'"),
+        "--link": str(spec.get("link", "inprocess")) + (" --realtime" if spec.get("link_realtime") else ""),
     }
     for flag, key in (("--set", "config_overrides"), ("--world-set", "world_overrides")):
         for k, v in sorted((spec.get(key) or {}).items()):
@@ -1089,6 +1113,22 @@ def _html(numbers: dict, figs: list[tuple[str, str]], title: str, out_dir: Path)
         if true_rows
         else ""
     )
+    diff = numbers.get("outcome_differences") or {"shared": 0, "throws": []}
+    differences = ""
+    if len(g) > 1:
+        names = list(g)
+        head = "".join(f"<th>{lab(n)}</th>" for n in names)
+        body = "".join(
+            f"<tr><td>{d['idx']}</td>"
+            + "".join(f"<td>{e(d['outcomes'].get(n, '–'))}</td>" for n in names)
+            + "</tr>"
+            for d in diff["throws"]
+        )
+        differences = (
+            f"<h2>Throws flown differently</h2><p>{diff['shared']} throws were flown by every campaign here "
+            f"(same envelope, seed and index); {len(diff['throws'])} of them ended differently:</p>"
+            f'<div class="scroll"><table id="differences"><tr><th>throw</th>{head}</tr>{body}</table></div>'
+        )
     images = "\n".join(
         f'<figure><img src="{_data_uri(out_dir / n)}" alt="{e(c)}"><figcaption>{e(c)}</figcaption></figure>'
         for n, c in figs
@@ -1148,6 +1188,7 @@ bound (analysis/limits.py) flags {n_bound} of these {n_failed} failed throws as 
 does not flag is not shown recoverable.</p>
 <div class="wide"><table id="failures"><tr><th>campaign</th><th>class</th><th>throws</th><th>best-flight: recoverable</th><th>not found</th><th>not searched</th><th>indices (first {MAX_REPLAY})</th><th>replay</th></tr>
 {"".join(fail_rows)}</table></div>
+{differences}
 {true_table}
 {images}
 <h2>Every throw</h2>

@@ -9,6 +9,7 @@ SystemExit do propagate: they stop the campaign, which ``--resume`` continues.)
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -162,6 +163,37 @@ def result_columns(result) -> dict:
     return row
 
 
+@contextlib.contextmanager
+def linked_stack(spec: CampaignSpec, world):
+    """With ``spec.link`` mavlink the throw's stack: a companion process started on a free
+    loopback port (``bridge.vehicle.remote_stack``, its camera frames on the local transport
+    with vision), stopped after the throw; in process: None (run_throw builds the stack)."""
+    if spec.link != "mavlink":
+        yield None
+        return
+    from ..bridge.vehicle import remote_stack
+
+    with remote_stack(
+        dict(spec.config_overrides),
+        lockstep=not spec.link_realtime,
+        vo=spec.vo,
+        exposure=world.camera.exposure,
+        binning=spec.binning,
+    ) as remote:
+        yield remote
+
+
+def link_columns(remote) -> dict:
+    """Store columns of a throw over the link: setpoint latency (ms, wall clock: IMU sample
+    sent to its setpoint back) median and p99, and the setpoints that never came."""
+    lat = np.array(remote.latencies) * 1e3
+    return {
+        "link_latency_ms_median": float(np.median(lat)) if len(lat) else math.nan,
+        "link_latency_ms_p99": float(np.percentile(lat, 99)) if len(lat) else math.nan,
+        "link_timeouts": int(remote.n_timeouts),
+    }
+
+
 class ThrowFlight:
     """fly(index) -> row: the real flight of throw `index` with ``sim.run_throw``."""
 
@@ -180,6 +212,7 @@ class ThrowFlight:
             "vo": spec.vo,
             "controller": spec.controller,
             "stop_when_decided": int(spec.stop_when_decided),
+            "link": spec.link + ("-realtime" if spec.link_realtime else ""),
         }
         state = world = None
         try:
@@ -191,19 +224,23 @@ class ThrowFlight:
             row.update(release_columns(state))
             from ..sim import run_throw
 
-            result = run_throw(
-                scenario,
-                seed=row["run_seed"],
-                vo=spec.vo,
-                controller=spec.controller,
-                duration=spec.duration,
-                record=False,
-                config_overrides=dict(spec.config_overrides) or None,
-                world=world,
-                stop_when_decided=spec.stop_when_decided,
-                binning=spec.binning,
-            )
+            with linked_stack(spec, world) as remote:
+                result = run_throw(
+                    scenario,
+                    seed=row["run_seed"],
+                    vo=spec.vo,
+                    controller=spec.controller,
+                    duration=spec.duration,
+                    record=False,
+                    config_overrides=dict(spec.config_overrides) or None,
+                    world=world,
+                    stop_when_decided=spec.stop_when_decided,
+                    binning=spec.binning,
+                    stack=remote,
+                )
             row.update(result_columns(result))
+            if remote is not None:
+                row.update(link_columns(remote))
             row["error"] = ""
         except Exception as exc:  # a bad throw is classified, never stops the campaign
             row.update({"outcome": "error", "success": 0, "failure_class": f"exception_{type(exc).__name__}"})

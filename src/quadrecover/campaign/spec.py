@@ -32,6 +32,7 @@ from ..config import ConfigError, check_binning
 ENVELOPES = ("indoor", "outdoor")
 VOS = ("none", "own", "svo")
 CONTROLLERS = ("paper", "ardupilot")
+LINKS = ("inprocess", "mavlink")
 SPEC_FILE = "campaign.json"
 MAX_DURATION = 600.0  # s, longest throw a campaign flies (a bound, so that none runs forever)
 
@@ -56,6 +57,12 @@ class CampaignSpec:
     # the camera's on-sensor binning on both sides, world and stack (sim.run_throw's binning);
     # None: camera.yaml's and vision.yaml's
     binning: int | None = None
+    # "mavlink": each throw's stack is a companion process (``quadrecover onboard``) talking to
+    # the simulated vehicle over MAVLink on 127.0.0.1 (bridge/), in lock-step unless
+    # ``link_realtime``; the stack then flies ``stack.output: rates_thrust``, which
+    # ``config_overrides`` must say (the CLI adds it), so that the same spec flies in process
+    link: str = "inprocess"
+    link_realtime: bool = False
 
     def __post_init__(self) -> None:
         if self.envelope not in ENVELOPES:
@@ -88,6 +95,27 @@ class CampaignSpec:
         object.__setattr__(self, "faults", tuple(self.faults))
         if self.binning is not None:
             check_binning("binning", self.binning)
+        if self.link not in LINKS:
+            raise ConfigError(f"link must be one of {LINKS}, got {self.link!r}")
+        if not isinstance(self.link_realtime, bool | np.bool_):
+            raise ConfigError(f"link_realtime must be true or false, got {self.link_realtime!r}")
+        object.__setattr__(self, "link_realtime", bool(self.link_realtime))
+        if self.link == "mavlink":
+            if self.controller != "paper":
+                raise ConfigError("link mavlink flies the paper's stack (controller paper)")
+            if self.config_overrides.get("stack.output") != "rates_thrust":
+                raise ConfigError(
+                    "link mavlink carries rates and thrust: config_overrides needs stack.output: rates_thrust"
+                )
+            from ..world.faults import parse_fault, sends_command
+
+            commanded = sorted({parse_fault(f)[0] for f in self.faults if sends_command(parse_fault(f)[0])})
+            if commanded:
+                raise ConfigError(
+                    f"link mavlink: ground-station commands over MAVLink are not built ({', '.join(commanded)})"
+                )
+        elif self.link_realtime:
+            raise ConfigError("link_realtime needs link mavlink")
 
     def to_json(self) -> dict:
         d = dataclasses.asdict(self)

@@ -13,7 +13,8 @@ idx                   throw index i (scenario = throw_for_index(envelope, seed, 
 seed, run_seed        master seed; simulation seed of the throw (spec.run_seed)
 envelope, vo,         campaign settings, repeated per row so stores can be concatenated
 controller,           (stop_when_decided: 1 if the throw stopped once its outcome was fixed,
-stop_when_decided     0 with --full-duration)
+stop_when_decided,    0 with --full-duration; link: inprocess, mavlink (lock-step) or
+link                  mavlink-realtime)
 sc_*                  scenario parameters, flattened (vectors as sc_<name>_0, _1, …)
 rel_height,           release state: height (m), speed |v| (m/s), vertical speed (m/s),
 rel_speed, rel_vz,    body-rate magnitude (deg/s), tilt (deg)
@@ -42,9 +43,12 @@ ratio_stage3
 n_events, events      number of on-board events and their JSON list [[t, source, text], …]
 error                 exception text if the flight raised ("" otherwise)
 wall_s, cpu_s         wall-clock and process-CPU seconds of the flight  (NOT deterministic)
+link_latency_ms_      over --link mavlink only: setpoint latency, ms of wall clock from an IMU
+median, _p99,         sample sent to its setpoint back, median and p99; setpoints that never
+link_timeouts         came (NOT deterministic)
 ====================  ====================================================================
 
-Everything except ``wall_s`` and ``cpu_s`` is a deterministic function of (spec, idx): two runs of the same
+Everything except ``wall_s``, ``cpu_s`` and the ``link_*`` timings is a deterministic function of (spec, idx): two runs of the same
 campaign — interrupted and resumed, 1 or K workers, local or Dask — give equal stores
 (``store_frames_equal``). NaN floats are stored as NULL (SQLite's rule) and read back as NaN.
 """
@@ -60,7 +64,13 @@ import pandas as pd
 
 STORE_FILE = "throws.sqlite"
 TABLE = "throws"
-NONDETERMINISTIC_COLUMNS = ("wall_s", "cpu_s")
+NONDETERMINISTIC_COLUMNS = (
+    "wall_s",
+    "cpu_s",
+    "link_latency_ms_median",
+    "link_latency_ms_p99",
+    "link_timeouts",
+)
 LEADING_COLUMNS = (
     "idx",
     "seed",
@@ -75,7 +85,16 @@ LEADING_COLUMNS = (
 
 
 INTEGER_COLUMNS = frozenset(
-    {"idx", "seed", "run_seed", "success", "phys_unrecoverable", "n_events", "stop_when_decided"}
+    {
+        "idx",
+        "seed",
+        "run_seed",
+        "success",
+        "phys_unrecoverable",
+        "n_events",
+        "stop_when_decided",
+        "link_timeouts",
+    }
 )
 
 

@@ -108,6 +108,21 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_preset_argument(p)
     add_world_arguments(p)
     add_binning_argument(p)
+    p.add_argument(
+        "--link",
+        choices=("inprocess", "mavlink"),  # campaign.spec.LINKS
+        default=None,
+        help="mavlink: every throw's stack runs as a companion process (quadrecover onboard) talking to "
+        "the simulated vehicle over MAVLink on 127.0.0.1, flying rates and thrust (--set "
+        "stack.output=rates_thrust is added: the same campaign in process is that --set); commands from a ground "
+        "station (flip, textureless_patch) are refused (default inprocess)",
+    )
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="with --link mavlink: the world runs at the wall clock's pace, one throw at a time per "
+        "worker (default: lock-step)",
+    )
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     p.add_argument(
         "--mcap-failed",
@@ -168,7 +183,14 @@ def _spec_from_args(args, stored: CampaignSpec | None) -> CampaignSpec:
             from ..onboard.stack import OnboardConfig
 
             OnboardConfig.load(overrides=merged["config_overrides"])
-    return CampaignSpec(**merged)
+    if getattr(args, "link", None) is not None:
+        merged["link"] = args.link
+        merged["link_realtime"] = bool(args.realtime)
+    elif getattr(args, "realtime", False):
+        merged["link_realtime"] = True  # refused below without --link mavlink
+    if merged.get("link") == "mavlink":  # what the link carries, so that the spec flies in process too
+        merged["config_overrides"] = {**merged.get("config_overrides", {}), "stack.output": "rates_thrust"}
+    return CampaignSpec(**merged)  # a ConfigError is the CLI's one-line error (main.py)
 
 
 def fitting_duration(faults, vision: bool, given: float | None, default: float) -> float:

@@ -22,7 +22,7 @@ camera:
   noise_std: 2.0  # DN, std of additive Gaussian sensor noise; 0 = off. Assumption: a few DN for a CMOS at good light
   t_BC: [0.06, 0.0, -0.03]  # m, optical centre in the body frame (front, under the frame). Assumption
   sky_value: 230  # DN, grey level of pixels whose ray misses the ground in front (assumption: bright sky/ceiling)
-  poll_rate_hz: 1000.0  # Hz, how often the world asks the camera for a due frame (sets the timing resolution); assumption
+  poll_rate_hz: 1000.0  # Hz, the timing resolution of exposures and deliveries; the world asks the camera only at the points of this grid where one can fall (camera.py event_poll_rate: every 10 ms by default); assumption
   mount_rotation: [0.0, 0.0, 0.0]  # rad, rotation vector (camera axes) of the true mount from the nominal one: the world's truth only (0: as calibrated; params/spread.yaml draws it)
   max_ground_range: 20.0  # m, ground deeper than this (along the optical axis) shows the texture mean grey (haze); assumption
 

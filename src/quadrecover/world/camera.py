@@ -640,8 +640,22 @@ class _NoiseBank:
         return img
 
 
+def event_poll_rate(params: CameraParams) -> float:
+    """Hz, how often the world need ask the camera: on the ``poll_rate_hz`` grid (the timing
+    resolution), only the points where an exposure or a delivery can fall. With the frame
+    period and the latency whole multiples of the grid step (20 and 10 steps by default), that
+    is every gcd-th step (10 ms): the same frames at the same times as polling every step,
+    for a tenth of the world's calls into Python. Otherwise every step."""
+    steps = [params.poll_rate_hz / params.frame_rate_hz, params.latency * params.poll_rate_hz]
+    whole = [round(s) for s in steps]
+    if any(abs(s - w) > 1e-9 * max(1.0, s) for s, w in zip(steps, whole)) or whole[0] < 1:
+        return params.poll_rate_hz
+    return params.poll_rate_hz / math.gcd(*whole)
+
+
 class Camera:
-    """The camera as a world sensor (``world/sensor.py``): polled at ``poll_rate_hz``, exposes a
+    """The camera as a world sensor (``world/sensor.py``): polled on ``poll_rate_hz``'s grid
+    where its events can fall (``event_poll_rate``), exposes a
     frame every 1/frame_rate_hz, delivers it ``latency`` seconds later as
     ``ImageFrame(t=mid-exposure time, image)``.
     """
@@ -654,7 +668,7 @@ class Camera:
         # textureless ground regions (world polygons): the configured one, and any a scenario
         # lays down during the run (``add_textureless_patch``)
         self.patches: list[np.ndarray] = list(self.faults.patches())
-        self.rate_hz = params.poll_rate_hz
+        self.rate_hz = event_poll_rate(params)
         self._period = 1.0 / params.frame_rate_hz
         self._noise: _NoiseBank | None = None
         self._next_exposure = 0.0

@@ -298,13 +298,18 @@ class SensorFaults:
         return sample
 
 
+def sends_command(name: str) -> bool:
+    """Whether the fault ``name`` is a ground-station command (a flip, a move over a patch)."""
+    return name in FLIP_AXES or name == "textureless_patch"
+
+
 def scheduled_commands(scenario) -> list[tuple[float, str, tuple[float, ...]]]:
     """(time, fault name, args) of every ground-station command the scenario's faults send."""
     t_release = float(scenario.t_release)
     out = []
     for f in getattr(scenario, "faults", ()):
         name, v = parse_fault(f)
-        if name in FLIP_AXES or name == "textureless_patch":
+        if sends_command(name):
             out.append((t_release + v[0], name, v))
     return sorted(out)
 
