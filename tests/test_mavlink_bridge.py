@@ -71,6 +71,31 @@ def test_a_throw_over_mavlink_recovers_as_in_process_and_the_wire_carries_what_i
     R = Rotation.from_quat(truth[["qx", "qy", "qz", "qw"]].to_numpy())
     up_flu = R.inv().apply([0.0, 0.0, 9.81])  # what a held accelerometer reads, body FLU
     np.testing.assert_allclose(acc.mean(axis=0), (up_flu * FLU_FRD).mean(axis=0), atol=0.5)
+    # ATTITUDE at 50 Hz, the vehicle's own estimate (the paper's estimator on the samples it
+    # sends): held in the hand, the down direction its roll and pitch give (FRD body, NED) is
+    # the companion's own IMU estimate's within 0.2 deg (the same law on the same samples), and
+    # the true one within 8 deg (the estimator's error in the moving hand; a wrong axis
+    # convention would be tens of degrees). Directions, not Euler angles: the hand holds it
+    # near 90 deg of pitch, where those are ill-conditioned.
+    att = seen["ATTITUDE"]
+    assert len(att) / span == pytest.approx(50.0, rel=0.02)
+    from quadrecover.bridge.mavlink import frd_ned_rotation
+
+    held = [m for m in att if m.time_boot_ms <= 1000 * truth["t"].iloc[-1]]
+    assert len(held) >= 15
+    t_log = truth["t"].to_numpy()
+
+    def angle(a, b):
+        return np.degrees(np.arccos(np.clip(a @ b, -1.0, 1.0)))
+
+    def down(q_WB):
+        return frd_ned_rotation(q_WB).inv().apply([0.0, 0.0, 1.0])
+
+    for m in held:
+        row = truth.iloc[int(np.argmin(np.abs(t_log - m.time_boot_ms * 1e-3)))]
+        sent = Rotation.from_euler("ZYX", [m.yaw, m.pitch, m.roll]).inv().apply([0.0, 0.0, 1.0])
+        assert angle(sent, down(row[["est_q_imu_w", "est_q_imu_x", "est_q_imu_y", "est_q_imu_z"]])) < 0.2
+        assert angle(sent, down(row[["qw", "qx", "qy", "qz"]])) < 8.0
     assert all(m.type_mask == mav.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE for m in sp)
     assert all(0.0 <= m.thrust <= 1.0 for m in sp) and max(m.thrust for m in sp) > 0.2
     assert sp[0].thrust == 0.0  # armed idle before launch

@@ -5,7 +5,11 @@ Flight controller → companion: ``HEARTBEAT`` (quadrotor; armed flag, custom mo
 rate; PX4) or, as ArduPilot streams it, ``SCALED_IMU`` (``time_boot_ms`` ms, accelerometer
 integer mG (1 mG = 9.80665e-3 m/s²) and gyro integer mrad/s, body FRD; ``IMU_MESSAGES``: one of
 the two per link, chosen by the companion), ``DISTANCE_SENSOR`` (``time_boot_ms``, ``current_distance`` cm, downward
-(``orientation`` 25), ``signal_quality`` 1 = no reading), ``COMMAND_ACK``.
+(``orientation`` 25), ``signal_quality`` 1 = no reading), ``COMMAND_ACK``, and ``ATTITUDE``
+at 50 Hz (``time_boot_ms``; roll, pitch, yaw rad of the FRD body in NED; body rates rad/s FRD):
+the vehicle's own estimate, which a flight controller streams from its estimator; the
+simulated vehicle runs the paper's attitude estimator (22)-(26) on the IMU samples it sends
+(heading from where it started), never the truth. The companion logs it and does not use it.
 
 Companion → flight controller: ``HEARTBEAT`` (onboard controller), ``COMMAND_LONG``
 (``SET_MESSAGE_INTERVAL``, ``DO_SET_MODE``, ``COMPONENT_ARM_DISARM``), per IMU sample
@@ -83,6 +87,28 @@ def send_imu(conn, kind: str, t: float, gyro_frd, acc_frd) -> int:
     ms = time_ms(t)
     conn.mav.scaled_imu_send(ms, *(q(v, G0 * 1e-3) for v in a), *(q(v, 1e-3) for v in g), 0, 0, 0)
     return ms * 1000
+
+
+ATTITUDE_RATE_HZ = 50.0  # Hz, the vehicle's ATTITUDE stream (PX4's default on a companion link: 50-100 Hz)
+
+
+def frd_ned_rotation(q_WB):
+    """The body attitude in MAVLink's frames: scipy Rotation of FRD body → NED world, from
+    q_WB [w, x, y, z] (FLU body → the world's z-up frame). Both flips are a rotation by π about
+    x (module doc), so R_NED_FRD = R_x(π) R_WB R_x(π)."""
+    from scipy.spatial.transform import Rotation
+
+    w, x, y, z = (float(v) for v in q_WB)
+    flip = Rotation.from_rotvec([np.pi, 0.0, 0.0])
+    return flip * Rotation.from_quat([x, y, z, w]) * flip
+
+
+def send_attitude(conn, t: float, q_WB, omega_B) -> None:
+    """``ATTITUDE`` at ``t`` s: roll, pitch, yaw (rad, FRD body in NED; ZYX Euler angles) of
+    ``q_WB`` and the body rates (rad/s, FRD) of ``omega_B`` (FLU)."""
+    yaw, pitch, roll = frd_ned_rotation(q_WB).as_euler("ZYX")
+    p, q, r = (float(v) for v in np.asarray(omega_B, float) * FLU_FRD)
+    conn.mav.attitude_send(time_ms(t), float(roll), float(pitch), float(yaw), p, q, r)
 
 
 SILENCE_TIMEOUT = 0.2  # s of wall time without a message from the other side: the link is lost

@@ -7,7 +7,8 @@ it: integer mG, mrad/s and ms), each range sample as ``DISTANCE_SENSOR``; the co
 ``SET_ATTITUDE_TARGET`` comes back as the ``RatesThrustCommand`` the world's autopilot model
 (``world/autopilot.py``) flies, its ``DEBUG_FLOAT_ARRAY`` as the telemetry the judgement reads
 and its ``STATUSTEXT`` as the event log. The vehicle side also sends heartbeats (quadrotor,
-PX4; the armed flag) and acknowledges ``SET_MESSAGE_INTERVAL``, ``DO_SET_MODE`` and
+PX4; the armed flag) and ``ATTITUDE`` at 50 Hz from its own estimate (``mavlink.py``), and
+acknowledges ``SET_MESSAGE_INTERVAL``, ``DO_SET_MODE`` and
 ``COMPONENT_ARM_DISARM``: setpoints act only while armed in offboard mode (else armed idle).
 
 Lock-step (``lockstep=True``, as PX4's simulator lock-step): after each IMU sample the world
@@ -43,12 +44,14 @@ import numpy as np
 from ..messages import RatesThrustCommand
 from .mavlink import (
     ARRAY_SIZE,
+    ATTITUDE_RATE_HZ,
     FLU_FRD,
     NO_READING_QUALITY,
     PX4_CUSTOM_MAIN_MODE_OFFBOARD,
     RANGE_ORIENTATION_DOWN,
     TELEMETRY_NAME,
     mav,
+    send_attitude,
     send_imu,
     telemetry_keys,
     time_ms,
@@ -101,6 +104,13 @@ class RemoteStack:
         self._last_heartbeat = -math.inf
         self._t0_wall: float | None = None
         self._n_frame_events = 0
+        # the autopilot's own attitude estimate for ATTITUDE (an autopilot streams its EKF's):
+        # the paper's estimator (22)-(26) on the IMU samples this vehicle sends, never the truth
+        from ..onboard.estimation.attitude import AttitudeEstimator
+        from ..onboard.estimation.params import load_estimation_params
+
+        self._attitude = AttitudeEstimator(load_estimation_params().attitude)
+        self._t_attitude = -math.inf
 
     def wait_for_companion(self, timeout: float = 20.0) -> None:
         """Block until the companion's heartbeat arrives (a udpin vehicle learns its address
@@ -137,6 +147,10 @@ class RemoteStack:
         self._sent[ms] = self.clock()
         t_us = send_imu(self.conn, self.imu_message, sample.t, g, a)
         self._t_sent_us = max(self._t_sent_us, t_us)  # as the wire carries it
+        self._attitude.update_imu(sample)
+        if sample.t >= self._t_attitude + 1.0 / ATTITUDE_RATE_HZ - 1e-9 and self._attitude.initialized:
+            self._t_attitude = sample.t
+            send_attitude(self.conn, sample.t, self._attitude.q_WB, self._attitude.omega_B)
         if self.alive is not None and not self.alive():
             raise RuntimeError("the companion process has ended")
         if self.lockstep and not self._silent and not self.disarmed:
