@@ -318,8 +318,8 @@ def add_binning_argument(p) -> None:
         choices=(1, 2, 4),  # config.BINNINGS (not imported for --help)
         default=None,
         help="the camera's on-sensor binning, set on both the simulated camera and the stack's "
-        "calibration: 2 delivers 376x240 frames with halved intrinsics (default: params/camera.yaml's "
-        "and params/vision.yaml's binning, 1)",
+        "calibration: 2 delivers 376x240 frames with halved intrinsics, 1 the sensor's 752x480 (default: params/camera.yaml's "
+        "and params/vision.yaml's binning, 2)",
     )
 
 

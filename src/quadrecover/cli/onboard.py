@@ -74,7 +74,7 @@ def add_parser(sub):
         type=int,
         choices=(1, 2, 4),  # config.BINNINGS
         default=None,
-        help="the camera's on-sensor binning the frames come with (default: params/vision.yaml's calibration.binning, 1)",
+        help="the camera's on-sensor binning the frames come with (default: params/vision.yaml's calibration.binning, 2)",
     )
     p.add_argument(
         "--imu-message",
