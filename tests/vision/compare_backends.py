@@ -11,7 +11,6 @@ the height hint, no alignment fitted), recovery after faults, and the median tim
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import time
 
@@ -50,9 +49,7 @@ SCENARIOS = {
 
 
 def evaluate(backend: str, seq, binning: int = 1) -> dict:
-    config = load_vision_config()
-    config = dataclasses.replace(config, calibration=dataclasses.replace(config.calibration, binning=binning))
-    fe = VisualFrontend(config, backend=backend)
+    fe = VisualFrontend(load_vision_config().binned(binning), backend=backend)
     times, meas, states = [], [], []
     t_kf1 = math.nan  # time of session 1's first keyframe (V of session 1)
     for i, frame in enumerate(seq.frames):

@@ -196,14 +196,13 @@ def test_own_backend_tracks_binned_and_full_frames_in_sensor_pixels(binning):
     """752x480 (tracked at half resolution) and 2x2 binning (376x240 frames, tracked as
     delivered): the own VO keeps sensor-pixel coordinates either way; the same 3 % bound, and
     its points spread over the sensor's 752x480."""
-    import dataclasses
 
     from quadrecover.onboard.vision.frontend import load_vision_config
 
     seq = render_sequence(5.0, binning=binning)
     assert seq.frames[0].image.shape == (480 // binning, 752 // binning)
     cfg = load_vision_config()
-    cfg = dataclasses.replace(cfg, calibration=dataclasses.replace(cfg.calibration, binning=binning))
+    cfg = cfg.binned(binning)
     fe = VisualFrontend(cfg, backend="own")
     out = run_frontend(fe, seq)
     assert not [e for e in fe.events if "dropped" in e[1]]
@@ -219,12 +218,11 @@ def test_own_backend_tracks_binned_and_full_frames_in_sensor_pixels(binning):
 
 
 def test_a_frame_of_the_unbinned_size_is_dropped_by_a_binned_calibration():
-    import dataclasses
 
     from quadrecover.onboard.vision.frontend import load_vision_config
 
     cfg = load_vision_config()
-    cfg = dataclasses.replace(cfg, calibration=dataclasses.replace(cfg.calibration, binning=2))
+    cfg = cfg.binned(2)
     fe = VisualFrontend(cfg, backend="own")
     assert fe.update(ImageFrame(0.02, np.zeros((480, 752), np.uint8)), 1.0) is None
     assert "expected uint8 (240, 376)" in fe.events[-1][1]

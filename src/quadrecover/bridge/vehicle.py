@@ -210,7 +210,7 @@ class RemoteStack:
 
     def command(self, msg) -> bool:
         raise NotImplementedError(
-            "ground-station commands over the MAVLink link are not built (throw refuses them)"
+            "ground-station commands over the MAVLink link are not built (throw and campaign refuse them)"
         )
 
     def telemetry(self) -> dict[str, float]:

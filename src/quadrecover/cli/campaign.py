@@ -7,6 +7,7 @@ import argparse
 from ..analysis.stats import proportion
 from ..campaign.runner import run_campaign
 from ..campaign.spec import CONTROLLERS, ENVELOPES, VOS, CampaignSpec
+from ..config import BINNINGS
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -315,7 +316,7 @@ def add_binning_argument(p) -> None:
     p.add_argument(
         "--binning",
         type=int,
-        choices=(1, 2, 4),  # config.BINNINGS (not imported for --help)
+        choices=BINNINGS,
         default=None,
         help="the camera's on-sensor binning, set on both the simulated camera and the stack's "
         "calibration: 2 delivers 376x240 frames with halved intrinsics, 1 the sensor's 752x480 (default: params/camera.yaml's "

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..config import BINNINGS
 from .campaign import add_preset_argument, add_set_argument, parse_overrides, preset_of
 
 
@@ -72,7 +73,7 @@ def add_parser(sub):
     p.add_argument(
         "--binning",
         type=int,
-        choices=(1, 2, 4),  # config.BINNINGS
+        choices=BINNINGS,
         default=None,
         help="the camera's on-sensor binning the frames come with (default: params/vision.yaml's calibration.binning, 2)",
     )

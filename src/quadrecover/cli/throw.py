@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import json
 import math
 from pathlib import Path
@@ -458,9 +457,7 @@ def sensors_dict(spec, recording, binning: int | None = None) -> dict:
     from ..config import PARAMS_DIR, load_yaml
     from ..onboard.vision.frontend import R_BC, load_vision_config
 
-    cal = load_vision_config().calibration
-    if binning is not None:
-        cal = dataclasses.replace(cal, binning=binning)
+    cal = load_vision_config().binned(binning).calibration
     image = cal.image()  # the frames' own size and intrinsics
     lever_arm = load_yaml(PARAMS_DIR / "estimation.yaml")["launch"]["lever_arm"]
     imu = spec.imu

@@ -17,7 +17,6 @@ velocity, attitude and biases); otherwise it is initialised afresh.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -157,11 +156,6 @@ def make_vision(vo: str, binning: int | None = None) -> VisionPipeline:
     driver configured to bin)."""
     if vo not in VO_BACKENDS:
         raise ValueError(f"vo must be one of {', '.join(VO_BACKENDS)}, got {vo!r}")
-    config = load_vision_config()
-    if binning is not None:
-        config = dataclasses.replace(
-            config, calibration=dataclasses.replace(config.calibration, binning=binning)
-        )
-    frontend = VisualFrontend(config, backend=vo)
+    frontend = VisualFrontend(load_vision_config().binned(binning), backend=vo)
     ekf = VisualInertialEkf(load_vio_params())
     return VisionPipeline(frontend, ekf)

@@ -12,7 +12,6 @@ the initialisation frames separately (the homography/first-map step is the slow 
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 
@@ -35,17 +34,12 @@ def _stand_in_ground() -> np.ndarray:
     return np.block([[a, b[:, ::-1]], [c.T, a[::-1, :]]])  # 1024 x 1024 texels = 4 m, tiled by wrap
 
 
-def _calibration(binning: int):
-    cal = load_vision_config().calibration
-    return dataclasses.replace(cal, binning=binning)
-
-
 def bench_frames(
     duration: float = 5.0, seed: int = 0, binning: int = 1
 ) -> tuple[list[ImageFrame], np.ndarray, np.ndarray]:
     """Frames, body heights (m) and attitudes q_WB of the stand-in drift sequence, as the camera
     binned ``binning`` x ``binning`` delivers them (from a ground reduced as much, not aliased)."""
-    image = _calibration(binning).image()
+    image = load_vision_config().binned(binning).calibration.image()
     K = image.K
     t_BC = np.asarray(image.t_BC)
     ground = _stand_in_ground()
@@ -82,8 +76,7 @@ def time_backend(
     backend: str, frames, heights, qs, binning: int = 1
 ) -> tuple[np.ndarray, np.ndarray, VisualFrontend]:
     """Per-frame wall times (s) while tracking and while initialising, and the front-end after."""
-    config = dataclasses.replace(load_vision_config(), calibration=_calibration(binning))
-    fe = VisualFrontend(config, backend=backend)
+    fe = VisualFrontend(load_vision_config().binned(binning), backend=backend)
     tracking, initialising = [], []
     clock = time.perf_counter
     for frame, h, q in zip(frames, heights, qs):

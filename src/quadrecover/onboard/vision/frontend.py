@@ -132,7 +132,8 @@ class CameraCalibration:
     @property
     def image_shape(self) -> tuple[int, int]:
         """(rows, columns) of the frames the camera delivers."""
-        return self.height // self.binning, self.width // self.binning
+        image = self.image()
+        return image.height, image.width
 
     def image(self) -> CameraCalibration:
         """The calibration of the delivered (binned) image itself, with binning 1 (for a back-end
@@ -242,6 +243,13 @@ class VisionConfig:
     frontend: FrontendParams
     svo: SvoParams
     own: OwnVoParams
+
+    def binned(self, binning: int | None) -> VisionConfig:
+        """This configuration with the camera's binning ``binning`` (the camera driver set to
+        bin); itself for None."""
+        if binning is None:
+            return self
+        return dataclasses.replace(self, calibration=dataclasses.replace(self.calibration, binning=binning))
 
 
 def load_vision_config(path=None) -> VisionConfig:
