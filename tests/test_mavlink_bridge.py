@@ -117,6 +117,7 @@ class _FakeVehicle:
         self.conn = connect(f"udpin:127.0.0.1:{port}", mav.MAV_COMP_ID_AUTOPILOT1)
         self.setpoints: list[tuple[float, object]] = []  # (wall time, message)
         self.commands: list = []
+        self.acks: list = []
 
     def pump(self, seconds: float, imu: bool, t0: float = 0.0) -> float:
         """Send for ``seconds`` (IMU samples if ``imu``), collecting what comes back; returns sim t."""
@@ -138,6 +139,8 @@ class _FakeVehicle:
                     self.setpoints.append((time.monotonic(), m))
                 elif m.get_type() == "COMMAND_LONG":
                     self.commands.append(m)
+                elif m.get_type() == "COMMAND_ACK":
+                    self.acks.append(m)
             time.sleep(0.002)
         return t
 
@@ -250,17 +253,73 @@ def test_a_campaign_over_the_link_flies_the_in_process_campaigns_throws(tmp_path
 
 
 def test_a_link_campaign_is_refused_what_the_link_cannot_carry():
+    """Only what the link cannot carry: ground-station commands it carries (a flip below)."""
     from quadrecover.campaign.spec import CampaignSpec
     from quadrecover.config import ConfigError
 
     rates = {"stack.output": "rates_thrust"}
     with pytest.raises(ConfigError, match="stack.output: rates_thrust"):
         CampaignSpec("outdoor", 2, 0, vo="none", link="mavlink")
-    with pytest.raises(ConfigError, match="ground-station commands.*flip"):
-        CampaignSpec("indoor", 2, 0, faults=("flip",), config_overrides=rates, link="mavlink")
     with pytest.raises(ConfigError, match="link_realtime needs link mavlink"):
         CampaignSpec("outdoor", 2, 0, link_realtime=True)
     with pytest.raises(ConfigError, match="controller paper"):
         CampaignSpec("outdoor", 2, 0, controller="ardupilot", config_overrides=rates, link="mavlink")
     ok = CampaignSpec("outdoor", 2, 0, config_overrides=rates, link="mavlink", link_realtime=True)
     assert CampaignSpec.from_json(ok.to_json()) == ok
+    flips = CampaignSpec("outdoor", 2, 0, faults=("flip",), config_overrides=rates, link="mavlink")
+    assert CampaignSpec.from_json(flips.to_json()) == flips
+
+
+def test_ground_station_commands_cross_the_wire_as_sent_and_bad_ones_are_refused_by_field():
+    """send_command -> command_of: a flip's axis and direction and a move's forward and left
+    (FRD's y is right) arrive as sent, at the receiver's time; a bad axis, direction, frame or
+    height is refused naming the field."""
+    from pymavlink.dialects.v20 import common
+
+    from quadrecover.bridge.mavlink import command_of, send_command
+    from quadrecover.messages import FlipCommand, MoveCommand
+
+    class Wire:  # a connection whose bytes are kept: .mav packs, .sent holds each frame
+        def __init__(self):
+            self.sent = []
+            self.mav = common.MAVLink(self, srcSystem=1, srcComponent=1)
+
+        def write(self, buf):
+            self.sent.append(bytes(buf))
+
+    w, reader = Wire(), common.MAVLink(None)
+    for cmd in (FlipCommand(1.0, "pitch", -1), FlipCommand(1.0, "roll", 1), MoveCommand(1.0, 1.5, -0.25)):
+        send_command(w, (1, 191), cmd)
+        msg = reader.parse_char(w.sent[-1])
+        assert (msg.target_system, msg.target_component) == (1, 191)
+        assert command_of(msg, 2.5) == (type(cmd)(2.5, *[getattr(cmd, f) for f in cmd.__slots__[1:]]), "")
+    flip = common.MAVLink_command_long_message(1, 191, 31010, 0, 2.0, 1.0, 0, 0, 0, 0, 0)
+    assert "param1 (axis)" in command_of(flip, 0.0)[1]
+    flip.param1, flip.param2 = 0.0, 0.5
+    assert "param2 (direction)" in command_of(flip, 0.0)[1]
+    move = reader.parse_char(w.sent[-1])
+    move.coordinate_frame = common.MAV_FRAME_LOCAL_NED
+    assert "coordinate_frame" in command_of(move, 0.0)[1]
+    move.coordinate_frame, move.z = common.MAV_FRAME_BODY_OFFSET_NED, -1.0
+    assert "z 0" in command_of(move, 0.0)[1]
+    with pytest.raises(TypeError):
+        send_command(w, (1, 191), "flip")
+
+
+def test_a_companion_gives_a_command_to_its_stack_at_the_next_sample_and_answers_a_flip():
+    """A flip and a move from the vehicle's side reach the companion's stack on the next IMU
+    sample's clock; on the ground (stage 0) the stack refuses both, the flip is answered
+    DENIED, and both refusals come back as the stack's events."""
+    from quadrecover.bridge.mavlink import FLIP_COMMAND, send_command
+    from quadrecover.messages import FlipCommand, MoveCommand
+
+    with _linked() as (vehicle, comp):
+        t = vehicle.pump(0.2, imu=True)
+        send_command(vehicle.conn, (1, mav.MAV_COMP_ID_ONBOARD_COMPUTER), FlipCommand(t, "roll", 1))
+        send_command(vehicle.conn, (1, mav.MAV_COMP_ID_ONBOARD_COMPUTER), MoveCommand(t, 1.0))
+        vehicle.pump(0.2, imu=True, t0=t)
+        rejected = [e for e in comp.stack.events if e[1] == "command_rejected"]
+        assert [e[2].split(":")[0] for e in rejected] == ["flip", "move"]
+        assert all(t < e[0] <= t + 0.2 for e in rejected)  # a sample's time, after it was sent
+        acks = [m for m in vehicle.acks if m.command == FLIP_COMMAND]
+        assert [m.result for m in acks] == [mav.MAV_RESULT_DENIED]

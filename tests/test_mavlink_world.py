@@ -281,19 +281,39 @@ def test_world_without_a_companion_gives_up_after_wait_and_imu_message_needs_the
     assert "--imu-message need --link mavlink" in capsys.readouterr().err
 
 
-def test_ground_station_commands_over_the_link_are_refused_in_one_line(tmp_path, capsys):
+@pytest.mark.slow
+def test_a_flip_commanded_over_the_link_flies_as_in_process(tmp_path):
+    """``throw --link mavlink --faults flip:2.0`` (lock-step, outdoor throw 3, --vo none): the
+    ground station's flip crosses the wire (COMMAND_LONG, acknowledged), and the stack flips,
+    falls back to stage 1 and recovers at the in-process run's event times (within 10 ms: the
+    wire's µs stamps and float32 setpoints)."""
+    from quadrecover.bridge.mavlink import FLIP_COMMAND, mavutil
     from quadrecover.cli.main import main
+    from quadrecover.sim import throw_seed
+    from quadrecover.world.faults import with_faults
+    from quadrecover.world.scenario import throw_for_index
 
-    argv = [
-        "throw",
-        "--link",
-        "mavlink",
-        "--envelope",
-        "indoor",
-        "--faults",
-        "flip:2.5",
-        "--out",
-        str(tmp_path),
-    ]
-    assert main(argv) == 2
-    assert "ground-station commands (flip, move, ...) over MAVLink are not built" in capsys.readouterr().err
+    out = tmp_path / "flip"
+    argv = ["throw", "--link", "mavlink", "--vo", "none", "--envelope", "outdoor", "--index", "3"]
+    assert main([*argv, "--faults", "flip:2.0", "--duration", "5", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    from quadrecover.sim import run_throw
+
+    scenario = with_faults(throw_for_index("outdoor", 0, 3), ["flip:2.0"])
+    here = run_throw(scenario, seed=throw_seed(0, 3), duration=5.0, config_overrides=RATES)
+
+    def flow(events):
+        return [(name, t) for t, name, _ in events if name.startswith(("stage", "flip"))]
+
+    link, local = flow(summary["events"]), flow(here.summary()["events"])
+    assert [n for n, _ in link] == [n for n, _ in local]
+    assert "flip_done" in [n for n, _ in link] and link[-1][0] == "stage 3"
+    np.testing.assert_allclose([t for _, t in link], [t for _, t in local], atol=0.01)
+    assert summary["outcome"] == here.outcome.value == "recovered"
+    log = mavutil.mavlink_connection(str(out / "mavlink.tlog"), dialect="common")
+    flips, acks = [], []
+    while (m := log.recv_match(type=["COMMAND_LONG", "COMMAND_ACK"])) is not None:
+        if m.command == FLIP_COMMAND:
+            (flips if m.get_type() == "COMMAND_LONG" else acks).append(m)
+    assert [(m.param1, m.param2) for m in flips] == [(0.0, 1.0)]
+    assert [m.result for m in acks] == [mav.MAV_RESULT_ACCEPTED]

@@ -23,6 +23,11 @@ stage 1 for more than 2 s or stage 2 for more than 5 s, on the IMU's clock): the
 levelling or not stopping its fall and will not; ``stage_timeout`` is logged and it ends as a
 kill does (forced disarm, no setpoint again: the one action that does not lean on the estimate
 that has just failed). After either it keeps its heartbeat and log until it is stopped.
+Ground-station commands (a flip, a move; ``mavlink.py``) addressed to this component are
+queued and go to ``stack.command`` just before the next IMU or range sample, on that sample's
+clock: the in-process loop's order. A flip is answered with ``COMMAND_ACK`` (accepted or
+denied); a message that cannot be a command is refused with a ``command_rejected`` event
+naming the field. None is taken after a kill.
 Every message received and sent is written to a telemetry log
 (``.tlog``: 8-byte big-endian µs time, then the MAVLink frame; MAVProxy/pymavlink read it).
 
@@ -48,6 +53,7 @@ from ..messages import ImageFrame, ImuSample, RangeSample
 from .mavlink import (
     ARRAY_SIZE,
     ATTITUDE_IGNORE,
+    FLIP_COMMAND,
     FLU_FRD,
     IMU_MESSAGE_IDS,
     IMU_MESSAGES,
@@ -55,6 +61,7 @@ from .mavlink import (
     PX4_CUSTOM_MAIN_MODE_OFFBOARD,
     SILENCE_TIMEOUT,
     TELEMETRY_NAME,
+    command_of,
     imu_of,
     mav,
     telemetry_keys,
@@ -137,6 +144,7 @@ class Companion:
         if frames is not None:
             frames.on_error = lambda line: self._event(self.clock(), "frame_error", line)
         self._pending: deque = deque()  # frames received, not yet fed (module doc)
+        self._commands: deque = deque()  # ground-station commands received, not yet given (module doc)
         self._t_seen_us = -1  # µs, the newest IMU/range stamp handled
         self.n_frames = 0  # frames fed to the stack
         self._log = open(log_path, "wb") if log_path else None  # noqa: SIM115 (closed in close())
@@ -223,9 +231,16 @@ class Companion:
             self.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
         elif kind == "COMMAND_ACK" and msg.result == mav.MAV_RESULT_ACCEPTED:
             self._acked.add(msg.command)
-        elif kind == "COMMAND_LONG" and msg.command == mav.MAV_CMD_DO_FLIGHTTERMINATION and msg.param1 >= 0.5:
-            if msg.target_component in (0, self.conn.mav.srcComponent):
+        elif kind == "COMMAND_LONG" and msg.target_component in (0, self.conn.mav.srcComponent):
+            if msg.command == mav.MAV_CMD_DO_FLIGHTTERMINATION and msg.param1 >= 0.5:
                 self.kill(now)
+            elif msg.command == FLIP_COMMAND:
+                self._commands.append(msg)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED" and msg.target_component in (
+            0,
+            self.conn.mav.srcComponent,
+        ):
+            self._commands.append(msg)
 
     def kill(self, now: float, name: str = "killed", why: str = "flight termination") -> None:
         """Stop for good: a forced disarm to the flight controller, no setpoint from now on;
@@ -259,6 +274,7 @@ class Companion:
         t_us, gyro, acc = imu_of(msg)
         self._sensor_stamp(t_us)
         t = self._t_imu = t_us * 1e-6
+        self._give_commands(t)
         out = self.stack.update_imu(ImuSample(t, gyro * FLU_FRD, acc * FLU_FRD))
         self.n_imu += 1
         self._send_events()
@@ -303,9 +319,26 @@ class Companion:
         if self.killed:
             return
         self._sensor_stamp(msg.time_boot_ms * 1000)
+        self._give_commands(msg.time_boot_ms * 1e-3)
         bad = msg.signal_quality == NO_READING_QUALITY or msg.current_distance > msg.max_distance
         d = math.nan if bad else msg.current_distance / 100.0
         self.stack.update_range(RangeSample(msg.time_boot_ms * 1e-3, d))
+
+    def _give_commands(self, t: float) -> None:
+        """The queued ground-station commands to the stack at ``t`` s (module doc)."""
+        while self._commands:
+            msg = self._commands.popleft()
+            cmd, why = command_of(msg, t)
+            if cmd is None:
+                ok = False
+                self._event(self.clock(), "command_rejected", why)
+            else:
+                ok = self.stack.command(cmd)
+            if msg.get_type() == "COMMAND_LONG":
+                result = mav.MAV_RESULT_ACCEPTED if ok else mav.MAV_RESULT_DENIED
+                self.conn.mav.command_ack_send(
+                    msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+                )
 
     # ---- camera frames ----------------------------------------------------------------------
 

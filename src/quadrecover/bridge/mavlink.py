@@ -18,6 +18,17 @@ Companion → flight controller: ``HEARTBEAT`` (onboard controller), ``COMMAND_L
 answers), and, for the simulation's judgement and logs only, ``DEBUG_FLOAT_ARRAY`` "qr_tel"
 (``telemetry_keys``, in as many messages as it takes) before it and ``STATUSTEXT`` "t name: detail" per stack event.
 
+Ground station → companion, forwarded by the flight controller (as PX4 and ArduPilot route a
+ground station's messages to the components on their other links; ``send_command``,
+``command_of``): a flip is ``COMMAND_LONG`` ``MAV_CMD_USER_1`` (``FLIP_COMMAND``; param1 the
+axis, 0 roll or 1 pitch; param2 the direction, +1 or −1), the project's own command (MAVLink
+leaves USER_1 to USER_5 to the system's integrator), answered with ``COMMAND_ACK``; a move is
+``SET_POSITION_TARGET_LOCAL_NED`` in ``MAV_FRAME_BODY_OFFSET_NED`` (ArduPilot's meaning: x
+forward and y right of the vehicle in its heading, m; here of the locked position in the
+locked heading), z 0, everything but the position ignored. Either takes effect at the next
+sensor sample the companion reads, on that sample's clock, and the stack's answer
+(``flip_start``, ``move``, ``command_rejected``) comes back as its event.
+
 The project's body axes are FLU and the world's z is up; MAVLink's are FRD and NED: a vector
 (x, y, z) is (x, −y, −z) on the wire, both ways (a rotation by π about x).
 """
@@ -109,6 +120,78 @@ def send_attitude(conn, t: float, q_WB, omega_B) -> None:
     yaw, pitch, roll = frd_ned_rotation(q_WB).as_euler("ZYX")
     p, q, r = (float(v) for v in np.asarray(omega_B, float) * FLU_FRD)
     conn.mav.attitude_send(time_ms(t), float(roll), float(pitch), float(yaw), p, q, r)
+
+
+FLIP_COMMAND = mav.MAV_CMD_USER_1  # the project's flip (module doc)
+FLIP_AXIS_CODES = ("roll", "pitch")  # param1 0, 1
+MOVE_FRAME = mav.MAV_FRAME_BODY_OFFSET_NED
+# SET_POSITION_TARGET_LOCAL_NED's type_mask of a move: the position only
+MOVE_TYPE_MASK = (
+    mav.POSITION_TARGET_TYPEMASK_VX_IGNORE
+    | mav.POSITION_TARGET_TYPEMASK_VY_IGNORE
+    | mav.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+    | mav.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | mav.POSITION_TARGET_TYPEMASK_AY_IGNORE
+    | mav.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    | mav.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+    | mav.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+)
+
+
+def send_command(conn, target: tuple[int, int], cmd) -> None:
+    """A ground-station command (``messages.FlipCommand`` or ``MoveCommand``) to the
+    companion at ``target`` (system, component), as the wire carries it (module doc)."""
+    from ..messages import FlipCommand, MoveCommand
+
+    s, c = target
+    if isinstance(cmd, FlipCommand):
+        axis = float(FLIP_AXIS_CODES.index(cmd.axis))
+        conn.mav.command_long_send(s, c, FLIP_COMMAND, 0, axis, float(cmd.direction), 0, 0, 0, 0, 0)
+    elif isinstance(cmd, MoveCommand):
+        conn.mav.set_position_target_local_ned_send(
+            time_ms(cmd.t),
+            s,
+            c,
+            MOVE_FRAME,
+            MOVE_TYPE_MASK,
+            float(cmd.forward),
+            -float(cmd.left),
+            0.0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+    else:
+        raise TypeError(f"not a ground-station command: {type(cmd).__name__}")
+
+
+def command_of(msg, t: float):
+    """(the ``FlipCommand``/``MoveCommand`` a flip or move message asks for at ``t`` s, "") or
+    (None, why it cannot be one): a message ``send_command`` may send, checked field by field."""
+    from ..messages import FlipCommand, MoveCommand
+
+    if msg.get_type() == "COMMAND_LONG" and msg.command == FLIP_COMMAND:
+        axis, direction = msg.param1, msg.param2
+        if axis not in (0.0, 1.0):
+            return None, f"flip: param1 (axis) must be 0 (roll) or 1 (pitch), got {axis:g}"
+        if direction not in (1.0, -1.0):
+            return None, f"flip: param2 (direction) must be +1 or -1, got {direction:g}"
+        return FlipCommand(t, FLIP_AXIS_CODES[int(axis)], int(direction)), ""
+    if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+        if msg.coordinate_frame != MOVE_FRAME:
+            return (
+                None,
+                f"move: coordinate_frame must be {MOVE_FRAME} (BODY_OFFSET_NED), got {msg.coordinate_frame}",
+            )
+        if msg.type_mask & 0b111 or msg.z != 0.0:
+            return None, "move: x, y only (type_mask with x, y, z used and z 0: a height is held)"
+        return MoveCommand(t, forward=float(msg.x), left=-float(msg.y)), ""
+    return None, f"not a ground-station command: {msg.get_type()}"
 
 
 SILENCE_TIMEOUT = 0.2  # s of wall time without a message from the other side: the link is lost

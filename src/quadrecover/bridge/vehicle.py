@@ -10,6 +10,8 @@ and its ``STATUSTEXT`` as the event log. The vehicle side also sends heartbeats 
 PX4; the armed flag) and ``ATTITUDE`` at 50 Hz from its own estimate (``mavlink.py``), and
 acknowledges ``SET_MESSAGE_INTERVAL``, ``DO_SET_MODE`` and
 ``COMPONENT_ARM_DISARM``: setpoints act only while armed in offboard mode (else armed idle).
+A ground station's commands of the run (a flip, a move over a patch: ``command``) it forwards
+to the companion as a flight controller routes them (``mavlink.send_command``).
 
 Lock-step (``lockstep=True``, as PX4's simulator lock-step): after each IMU sample the world
 waits for the setpoint that answers it (``time_boot_ms`` = the sample's), so a run is
@@ -52,6 +54,7 @@ from .mavlink import (
     TELEMETRY_NAME,
     mav,
     send_attitude,
+    send_command,
     send_imu,
     telemetry_keys,
     time_ms,
@@ -104,6 +107,7 @@ class RemoteStack:
         self._last_heartbeat = -math.inf
         self._t0_wall: float | None = None
         self._n_frame_events = 0
+        self._companion = (1, mav.MAV_COMP_ID_ONBOARD_COMPUTER)  # (system, component), from its heartbeat
         # the autopilot's own attitude estimate for ATTITUDE (an autopilot streams its EKF's):
         # the paper's estimator (22)-(26) on the IMU samples this vehicle sends, never the truth
         from ..onboard.estimation.attitude import AttitudeEstimator
@@ -123,6 +127,7 @@ class RemoteStack:
                 and msg.get_type() == "HEARTBEAT"
                 and msg.type == mav.MAV_TYPE_ONBOARD_CONTROLLER
             ):
+                self._companion = (msg.get_srcSystem(), msg.get_srcComponent())
                 self._heartbeat(force=True)
                 return
             if msg is not None:
@@ -208,10 +213,13 @@ class RemoteStack:
             self.events.append(ev)
         self._n_frame_events = len(self.frames.events)
 
-    def command(self, msg) -> bool:
-        raise NotImplementedError(
-            "ground-station commands over the MAVLink link are not built (throw and campaign refuse them)"
-        )
+    def command(self, cmd) -> bool:
+        """A ground station's ``FlipCommand`` or ``MoveCommand``, forwarded to the companion
+        (``mavlink.send_command``) before the next sample: True once sent. The stack's answer
+        (flip_start, move, command_rejected) comes back as its event; a flip's COMMAND_ACK is
+        in the wire log."""
+        send_command(self.conn, self._companion, cmd)
+        return True
 
     def telemetry(self) -> dict[str, float]:
         return dict(self._tel)

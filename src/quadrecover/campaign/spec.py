@@ -107,13 +107,6 @@ class CampaignSpec:
                 raise ConfigError(
                     "link mavlink carries rates and thrust: config_overrides needs stack.output: rates_thrust"
                 )
-            from ..world.faults import parse_fault, sends_command
-
-            commanded = sorted({parse_fault(f)[0] for f in self.faults if sends_command(parse_fault(f)[0])})
-            if commanded:
-                raise ConfigError(
-                    f"link mavlink: ground-station commands over MAVLink are not built ({', '.join(commanded)})"
-                )
         elif self.link_realtime:
             raise ConfigError("link_realtime needs link mavlink")
 

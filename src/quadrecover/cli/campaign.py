@@ -116,7 +116,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="mavlink: every throw's stack runs as a companion process (quadrecover onboard) talking to "
         "the simulated vehicle over MAVLink on 127.0.0.1, flying rates and thrust (--set "
         "stack.output=rates_thrust is added: the same campaign in process is that --set); commands from a ground "
-        "station (flip, textureless_patch) are refused (default inprocess)",
+        "station (flip, textureless_patch) go over the wire (default inprocess)",
     )
     p.add_argument(
         "--realtime",

@@ -389,12 +389,6 @@ def linked_stack(args, settings: dict, scenario, console):
         return
     if settings["controller"] != "paper":
         raise UserError("--link mavlink flies the paper's stack (--controller paper)")
-    from ..world.faults import scheduled_commands
-
-    if scheduled_commands(scenario):
-        raise UserError(
-            "--link mavlink: ground-station commands (flip, move, ...) over MAVLink are not built"
-        )
     vo = settings["vo"]
     if args.frames is not None:
         from ..bridge.frames import parse_url

@@ -22,7 +22,8 @@ def add_parser(sub):
         description="Fly throw --index of the envelope drawn from --seed (as `quadrecover throw`) as a "
         "PX4-like flight controller on --mavlink: IMU at 500 Hz (HIGHRES_IMU or SCALED_IMU) and range "
         "at 200 Hz with time stamps, heartbeats; it accepts SET_ATTITUDE_TARGET, arming and mode "
-        "commands, and flies them through the autopilot model. Lock-step unless --realtime; camera "
+        "commands, and flies them through the autopilot model; it forwards the throw's ground-station "
+        "commands (--faults flip, textureless_patch) to the companion. Lock-step unless --realtime; camera "
         "frames on --frames when it flies vision. Writes what `throw --link mavlink` writes into "
         "--out, and mavlink.tlog of the wire.",
         examples=[
