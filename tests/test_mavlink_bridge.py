@@ -110,6 +110,86 @@ def test_a_throw_over_mavlink_recovers_as_in_process_and_the_wire_carries_what_i
     assert any(m.type == mav.MAV_TYPE_ONBOARD_CONTROLLER for m in seen["HEARTBEAT"])
 
 
+@pytest.mark.slow
+def test_a_warmed_up_companion_loads_no_kernel_of_the_stack_in_flight():
+    """In a fresh process (numba loads each kernel on its first call): after
+    ``Companion.warm_up`` with vision, an indoor throw to the position lock calls no kernel of
+    the on-board stack for the first time (before, the first fusion loaded a dozen, 0.2 s in
+    which a real-time companion's IMU samples waited)."""
+    import subprocess
+    import sys
+
+    code = """
+import numba.core.dispatcher as D
+from quadrecover.bridge.companion import Companion
+from quadrecover.sim import make_stack, run_throw, throw_seed
+from quadrecover.vehicle import load_vehicle
+from quadrecover.world.scenario import throw_for_index
+over = {"stack.output": "rates_thrust"}
+stack = make_stack(load_vehicle(), vo="own", controller="paper", config_overrides=over)
+Companion.warm_up(stack, "own")
+first = []
+load = D.Dispatcher._compile_for_args
+def counted(self, *a, **k):
+    if self.py_func.__module__.startswith("quadrecover.onboard"):
+        first.append(self.py_func.__module__ + "." + self.py_func.__qualname__)
+    return load(self, *a, **k)
+D.Dispatcher._compile_for_args = counted
+r = run_throw(throw_for_index("indoor", 0, 0), seed=throw_seed(0, 0), vo="own", duration=2.0,
+              stack=stack, config_overrides=over)
+print("locked" if r.summary()["t_lock_s"] is not None else "not locked", sorted(set(first)))
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "locked []"
+
+
+def test_in_real_time_a_setpoint_slower_than_the_sample_period_still_counts_its_latency():
+    """A companion answering each sample 3 ms later (the IMU period is 2 ms): the real-time
+    vehicle counts every answer's latency, each at least 3 ms, not only the answers that beat
+    its next sample."""
+    from quadrecover.bridge.vehicle import RemoteStack
+    from quadrecover.messages import ImuSample
+
+    port = _port()
+    vehicle = RemoteStack(
+        connect(f"udpin:127.0.0.1:{port}", mav.MAV_COMP_ID_AUTOPILOT1),
+        OnboardConfig.load(overrides={"stack.output": "rates_thrust"}),
+        lockstep=False,
+    )
+    comp = connect(f"udpout:127.0.0.1:{port}", mav.MAV_COMP_ID_ONBOARD_COMPUTER)
+    stop = threading.Event()
+
+    def answer_late():  # each sample's answer 3 ms after it arrived, however many are pending
+        pending: list[tuple[float, int]] = []
+        beat = 0.0
+        while not stop.is_set():
+            if time.monotonic() - beat > 0.5:
+                comp.mav.heartbeat_send(mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                beat = time.monotonic()
+            m = comp.recv_match(type="HIGHRES_IMU", blocking=True, timeout=0.0005)
+            if m is not None:
+                pending.append((time.monotonic() + 0.003, round(m.time_usec / 1000)))
+            while pending and pending[0][0] <= time.monotonic():
+                comp.mav.set_attitude_target_send(pending.pop(0)[1], 1, 1, 0, [1.0, 0, 0, 0], 0, 0, 0, 0.5)
+
+    th = threading.Thread(target=answer_late, daemon=True)
+    th.start()
+    try:
+        vehicle.wait_for_companion(5.0)
+        for k in range(1, 201):
+            vehicle.update_imu(ImuSample(0.002 * k, np.zeros(3), np.array([0.0, 0.0, 9.81])))
+        time.sleep(0.05)
+    finally:
+        stop.set()
+        th.join(timeout=5)
+        vehicle.conn.close()
+        comp.close()
+    assert vehicle.n_samples == 200
+    assert len(vehicle.latencies) >= 190  # the last few may still be on their way
+    assert min(vehicle.latencies) >= 0.003
+
+
 class _FakeVehicle:
     """A vehicle end in the test: heartbeats and IMU samples at 500 Hz of wall time."""
 

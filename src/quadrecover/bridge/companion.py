@@ -93,6 +93,40 @@ def parse_stage_timeouts(text: str) -> dict[int, float]:
     return out
 
 
+def _warm_up_estimator(vision) -> None:
+    """Load the visual-inertial EKF's kernels before the link is up: a spare pipeline's filter
+    started at rest from a pose 10 ms old, fed 0.4 s of IMU, range and VO poses 30 ms old (as
+    frames arrive: fused in the past, re-propagated), and a point mapped to and from the VO
+    frame (stage 5's lock). Without it the first fusion in flight loads a dozen kernels from
+    numba's cache: 0.2 s in which the IMU samples wait."""
+    from ..onboard.vision.frontend import VisualMeasurement
+
+    ekf, level = vision.ekf, np.array([1.0, 0.0, 0.0, 0.0])
+
+    def pose(t: float):
+        return VisualMeasurement(t, np.array([0.0, 0.0, 1.0]), level, 100, 1.0)
+
+    def imu(t: float):
+        return ImuSample(t, np.zeros(3), np.array([0.0, 0.0, 9.81]))
+
+    try:
+        for k in range(1, 11):
+            ekf.update_imu(imu(0.002 * k))
+        ekf.initialize(0.02, level, 1.0, 0.0, pose(0.01))
+        for k in range(11, 200):
+            t = 0.002 * k
+            ekf.update_imu(imu(t))
+            if k % 5 == 0:
+                ekf.update_range(RangeSample(t, 1.0))
+            if k % 10 == 0:
+                ekf.update_vision(pose(t - 0.03))  # a frame 30 ms old, as a camera delivers
+        p_V = vision.to_vo((0.0, 0.0, 1.0))
+        if p_V is not None:
+            vision.from_vo(p_V)
+    except Exception:  # a warm-up only: the run itself says what fails
+        pass
+
+
 class Companion:
     """One stack (``OnboardStack`` with ``stack.output: rates_thrust``) on one MAVLink
     connection. ``step()`` handles what arrived (at most ``wait`` s of blocking); ``run()``
@@ -180,6 +214,7 @@ class Companion:
                     vision.update_image(ImageFrame(0.004 + 0.02 * k, np.roll(image, 2 * k, axis=1)), 1.0)
                 except Exception:  # a warm-up only: the run itself says what fails
                     pass
+            _warm_up_estimator(vision)
 
     def run(self, idle_exit: float | None = None) -> int:
         try:

@@ -20,7 +20,8 @@ companion that disarms the vehicle after arming it (a kill, a stage timeout) sen
 again: from then on the world no longer waits (disarmed: rotors idle).
 Real time: the world runs at the wall clock's pace and flies the latest setpoint that has
 arrived; ``latencies`` collects, per answered sample, the wall time from sending it to the
-answer (s).
+answer (s), however late it comes (a sample unanswered after ``ANSWER_HORIZON`` s is
+forgotten and counted in ``n_unanswered``; ``n_samples`` counts the samples sent).
 
 Camera frames (vision runs): ``update_image`` sends each frame the world delivers over the
 frame transport (``frames.py``, loopback TCP), stamped with its mid-exposure time and the
@@ -61,6 +62,7 @@ from .mavlink import (
 )
 
 _IDLE = RatesThrustCommand(0.0, np.zeros(3), 0.0)
+ANSWER_HORIZON = 1.0  # s of wall time a real-time sample waits for its setpoint's latency to count
 
 
 class RemoteStack:
@@ -98,6 +100,7 @@ class RemoteStack:
         self.armed = self.offboard = False
         self.disarmed = False  # disarmed by the companion after it armed (module doc)
         self.latencies: list[float] = []
+        self.n_samples = self.n_unanswered = 0
         self.n_timeouts = 0
         self._keys = telemetry_keys(config)
         self._tel = {k: math.nan for k in self._keys} | {"stage": 0.0}  # idle until it says otherwise
@@ -140,16 +143,16 @@ class RemoteStack:
         now = self.clock()
         if self._t0_wall is None:
             self._t0_wall = now - sample.t
-        if not self.lockstep:  # at the wall clock's pace
-            lag = self._t0_wall + sample.t - now
-            if lag > 0.0:
-                time.sleep(lag)
+        if not self.lockstep:  # at the wall clock's pace, reading what arrives meanwhile (on time)
+            while (lag := self._t0_wall + sample.t - self.clock()) > 0.0:
+                self._handle(self._recv(lag), None)
         self._heartbeat()
         if self.frames is not None:
             self.frames.flush()  # the rest of a frame the socket did not take at once (real time)
         g, a = np.asarray(sample.gyro_B) * FLU_FRD, np.asarray(sample.acc_B) * FLU_FRD
         ms = time_ms(sample.t)
         self._sent[ms] = self.clock()
+        self.n_samples += 1
         t_us = send_imu(self.conn, self.imu_message, sample.t, g, a)
         self._t_sent_us = max(self._t_sent_us, t_us)  # as the wire carries it
         self._attitude.update_imu(sample)
@@ -175,7 +178,13 @@ class RemoteStack:
         else:
             while self._handle(self._recv(None), None) is not None:
                 pass
-        self._sent.pop(ms, None)
+        if self.lockstep:
+            self._sent.pop(ms, None)
+        else:  # a late answer still counts its latency: forget only samples older than the horizon
+            cutoff = self.clock() - ANSWER_HORIZON
+            while self._sent and next(iter(self._sent.values())) < cutoff:
+                del self._sent[next(iter(self._sent))]
+                self.n_unanswered += 1
         if not (self.armed and self.offboard):
             return RatesThrustCommand(sample.t, np.zeros(3), 0.0)
         return RatesThrustCommand(sample.t, self._sp.omega_B, self._sp.thrust)
@@ -256,7 +265,7 @@ class RemoteStack:
         if kind == "SET_ATTITUDE_TARGET":
             w = np.array([msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate]) * FLU_FRD
             self._sp = RatesThrustCommand(msg.time_boot_ms * 1e-3, w, float(msg.thrust))
-            sent = self._sent.get(msg.time_boot_ms)
+            sent = self._sent.pop(msg.time_boot_ms, None)
             if sent is not None:
                 self.latencies.append(self.clock() - sent)
             return msg.time_boot_ms == waiting_ms

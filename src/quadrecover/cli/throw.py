@@ -303,7 +303,7 @@ def run(args) -> int:
     if remote is not None and remote.latencies:
         lat = np.array(remote.latencies) * 1e3
         console.print(
-            f"mavlink: {len(lat)} setpoints, latency median {np.median(lat):.2f} ms, p99 "
+            f"mavlink: setpoints answering {len(lat)} of {remote.n_samples} IMU samples, latency median {np.median(lat):.2f} ms, p99 "
             f"{np.percentile(lat, 99):.2f} ms ({'real time' if args.realtime else 'lock-step'}); "
             f"{remote.n_timeouts} timeouts"
         )
