@@ -84,8 +84,10 @@ def throw_real_time_factor(
 
     scenario = throw_for_index("indoor", 0, 0)
     # warm-up: numba's cache load and, with a camera, the ground atlas (about 1.2 s, built once
-    # per process and cached) are one-time costs, not per-throw ones
-    run_throw(scenario, seed=0, vo=vo, duration=0.5, world=world, binning=binning)
+    # per process and cached) are one-time costs, not per-throw ones. With vision it flies to
+    # the lock (indoor throw 0 locks 1.2 s after release): the EKF's kernels load at its first
+    # fusion (about 0.2 s, once per process), which a shorter warm-up left in the measured run
+    run_throw(scenario, seed=0, vo=vo, duration=0.5 if vo == "none" else 3.0, world=world, binning=binning)
     factors = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -154,8 +156,8 @@ def run(args) -> int:
     if not args.no_throws and (not only or any(s in "throw" for s in only)):
         console.print("running whole throws ...")
         for vo, binning in (("none", None), ("own", 1), ("own", 2), ("svo", 1), ("svo", 2)):
-            try:  # a throw without vision takes about 0.1 s: the median of 9 is stable
-                results.append(throw_real_time_factor(vo, repeats=9 if vo == "none" else 1, binning=binning))
+            try:  # a throw without vision takes about 0.1 s: the median of 9 is stable; with vision, of 3
+                results.append(throw_real_time_factor(vo, repeats=9 if vo == "none" else 3, binning=binning))
             except (ImportError, ValueError) as exc:
                 console.print(f"[yellow]whole throw vo={vo}: unavailable ({exc})[/]")
         results.append(
