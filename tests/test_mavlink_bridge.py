@@ -150,7 +150,14 @@ def test_in_real_time_a_setpoint_slower_than_the_sample_period_still_counts_its_
     its next sample."""
     from quadrecover.bridge.vehicle import RemoteStack
     from quadrecover.messages import ImuSample
+    from quadrecover.onboard.estimation.attitude import AttitudeEstimator
+    from quadrecover.onboard.estimation.params import load_estimation_params
 
+    # the vehicle's own estimator (its ATTITUDE stream) compiles on its first sample: before
+    # the clock starts, or the stream falls seconds behind and goes out in one burst
+    AttitudeEstimator(load_estimation_params().attitude).update_imu(
+        ImuSample(0.002, np.zeros(3), np.array([0.0, 0.0, 9.81]))
+    )
     port = _port()
     vehicle = RemoteStack(
         connect(f"udpin:127.0.0.1:{port}", mav.MAV_COMP_ID_AUTOPILOT1),
@@ -354,6 +361,8 @@ def test_ground_station_commands_cross_the_wire_as_sent_and_bad_ones_are_refused
     """send_command -> command_of: a flip's axis and direction and a move's forward and left
     (FRD's y is right) arrive as sent, at the receiver's time; a bad axis, direction, frame or
     height is refused naming the field."""
+    import dataclasses
+
     from pymavlink.dialects.v20 import common
 
     from quadrecover.bridge.mavlink import command_of, send_command
@@ -372,7 +381,7 @@ def test_ground_station_commands_cross_the_wire_as_sent_and_bad_ones_are_refused
         send_command(w, (1, 191), cmd)
         msg = reader.parse_char(w.sent[-1])
         assert (msg.target_system, msg.target_component) == (1, 191)
-        assert command_of(msg, 2.5) == (type(cmd)(2.5, *[getattr(cmd, f) for f in cmd.__slots__[1:]]), "")
+        assert command_of(msg, 2.5) == (dataclasses.replace(cmd, t=2.5), "")  # at the receiver's time
     flip = common.MAVLink_command_long_message(1, 191, 31010, 0, 2.0, 1.0, 0, 0, 0, 0, 0)
     assert "param1 (axis)" in command_of(flip, 0.0)[1]
     flip.param1, flip.param2 = 0.0, 0.5

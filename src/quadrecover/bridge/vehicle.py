@@ -20,8 +20,8 @@ companion that disarms the vehicle after arming it (a kill, a stage timeout) sen
 again: from then on the world no longer waits (disarmed: rotors idle).
 Real time: the world runs at the wall clock's pace and flies the latest setpoint that has
 arrived; ``latencies`` collects, per answered sample, the wall time from sending it to the
-answer (s), however late it comes (a sample unanswered after ``ANSWER_HORIZON`` s is
-forgotten and counted in ``n_unanswered``; ``n_samples`` counts the samples sent).
+answer (s), however late it comes (a sample still unanswered after ``ANSWER_HORIZON`` s is
+forgotten); ``n_samples`` counts the samples sent.
 
 Camera frames (vision runs): ``update_image`` sends each frame the world delivers over the
 frame transport (``frames.py``, loopback TCP), stamped with its mid-exposure time and the
@@ -100,7 +100,7 @@ class RemoteStack:
         self.armed = self.offboard = False
         self.disarmed = False  # disarmed by the companion after it armed (module doc)
         self.latencies: list[float] = []
-        self.n_samples = self.n_unanswered = 0
+        self.n_samples = 0
         self.n_timeouts = 0
         self._keys = telemetry_keys(config)
         self._tel = {k: math.nan for k in self._keys} | {"stage": 0.0}  # idle until it says otherwise
@@ -184,7 +184,6 @@ class RemoteStack:
             cutoff = self.clock() - ANSWER_HORIZON
             while self._sent and next(iter(self._sent.values())) < cutoff:
                 del self._sent[next(iter(self._sent))]
-                self.n_unanswered += 1
         if not (self.armed and self.offboard):
             return RatesThrustCommand(sample.t, np.zeros(3), 0.0)
         return RatesThrustCommand(sample.t, self._sp.omega_B, self._sp.thrust)
