@@ -252,7 +252,7 @@ def _linked(on_setpoint=None):
     stop = threading.Event()
 
     def run():
-        while not stop.is_set() and not comp.killed:
+        while not stop.is_set():  # after a kill too: it keeps its heartbeat and log (run())
             comp.step(0.01)
 
     th = threading.Thread(target=run, daemon=True)
@@ -299,6 +299,14 @@ def test_a_kill_command_disarms_and_stops_every_setpoint():
         disarm = [c for c in vehicle.commands if c.command == mav.MAV_CMD_COMPONENT_ARM_DISARM]
         assert disarm and disarm[-1].param1 == 0.0 and disarm[-1].param2 == 21196.0
         assert not [w for w, _ in vehicle.setpoints if w > killed_at + 0.1]
+        # a flip asked of a killed companion: denied at once, and said so
+        from quadrecover.bridge.mavlink import FLIP_COMMAND, send_command
+        from quadrecover.messages import FlipCommand
+
+        send_command(vehicle.conn, (1, mav.MAV_COMP_ID_ONBOARD_COMPUTER), FlipCommand(t, "roll", 1))
+        vehicle.pump(0.2, imu=False)
+        assert [m.result for m in vehicle.acks if m.command == FLIP_COMMAND] == [mav.MAV_RESULT_DENIED]
+        assert any(e[1] == "command_rejected" and "killed" in e[2] for e in comp.events)
 
 
 @pytest.mark.slow

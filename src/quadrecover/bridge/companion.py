@@ -27,7 +27,7 @@ Ground-station commands (a flip, a move; ``mavlink.py``) addressed to this compo
 queued and go to ``stack.command`` just before the next IMU or range sample, on that sample's
 clock: the in-process loop's order. A flip is answered with ``COMMAND_ACK`` (accepted or
 denied); a message that cannot be a command is refused with a ``command_rejected`` event
-naming the field. None is taken after a kill.
+naming the field. After a kill each is refused at once (denied, ``command_rejected``).
 Every message received and sent is written to a telemetry log
 (``.tlog``: 8-byte big-endian µs time, then the MAVLink frame; MAVProxy/pymavlink read it).
 
@@ -270,12 +270,12 @@ class Companion:
             if msg.command == mav.MAV_CMD_DO_FLIGHTTERMINATION and msg.param1 >= 0.5:
                 self.kill(now)
             elif msg.command == FLIP_COMMAND:
-                self._commands.append(msg)
+                self._take_command(msg)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED" and msg.target_component in (
             0,
             self.conn.mav.srcComponent,
         ):
-            self._commands.append(msg)
+            self._take_command(msg)
 
     def kill(self, now: float, name: str = "killed", why: str = "flight termination") -> None:
         """Stop for good: a forced disarm to the flight controller, no setpoint from now on;
@@ -359,6 +359,14 @@ class Companion:
         d = math.nan if bad else msg.current_distance / 100.0
         self.stack.update_range(RangeSample(msg.time_boot_ms * 1e-3, d))
 
+    def _take_command(self, msg) -> None:
+        """Queue a ground-station command for the next sample; after a kill, refuse it now."""
+        if self.killed:
+            self._event(self.clock(), "command_rejected", "killed: no command is taken")
+            self._answer(msg, False)
+        else:
+            self._commands.append(msg)
+
     def _give_commands(self, t: float) -> None:
         """The queued ground-station commands to the stack at ``t`` s (module doc)."""
         while self._commands:
@@ -369,11 +377,15 @@ class Companion:
                 self._event(self.clock(), "command_rejected", why)
             else:
                 ok = self.stack.command(cmd)
-            if msg.get_type() == "COMMAND_LONG":
-                result = mav.MAV_RESULT_ACCEPTED if ok else mav.MAV_RESULT_DENIED
-                self.conn.mav.command_ack_send(
-                    msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
-                )
+            self._answer(msg, ok)
+
+    def _answer(self, msg, ok: bool) -> None:
+        """A flip's COMMAND_ACK to its sender (a move has none in MAVLink)."""
+        if msg.get_type() == "COMMAND_LONG":
+            result = mav.MAV_RESULT_ACCEPTED if ok else mav.MAV_RESULT_DENIED
+            self.conn.mav.command_ack_send(
+                msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            )
 
     # ---- camera frames ----------------------------------------------------------------------
 
