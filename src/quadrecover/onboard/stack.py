@@ -689,6 +689,17 @@ class OnboardStack:
                 self._drain_events()
             return self._command_of(t, code)
 
+        if vision is not None and self._flip is None and self.compiled_tick and sup.stage_index <= 1:
+            # vision has no part in the tick yet: its estimate restarts at launch and takes
+            # frames from stage 3, so its readings are the "none" ones (tick.NO_READINGS) and
+            # the steps the compiled tick's; then the sample to it (after a launch's reset)
+            if not (vision.ready or vision.diverged):
+                code = tk.stack_tick(sk, t, gx, gy, gz, ax, ay, az)
+                if S[tk.S_N_EV]:
+                    self._drain_events()
+                vision.update_imu(sample)
+                return self._command_of(t, code)
+
         # ---- with vision or a flip: the steps one by one (tick.py), with Python in between
         launched_now, dt, q_imu, omega = tk.tick_estimate(sk, t, gx, gy, gz, ax, ay, az)
         if launched_now:
