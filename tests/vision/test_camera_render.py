@@ -342,6 +342,42 @@ def test_camera_sensor_delivers_frames_at_rate_after_latency():
     assert np.allclose(np.diff(stamps), 1.0 / cam.frame_rate_hz, atol=1.01e-3)
 
 
+def test_a_frame_is_rendered_when_read_and_unread_frames_keep_the_random_stream():
+    """Frames from ``Camera.sample`` render their pixels when first read: the same pixels as
+    exposing at once from the same state (the pose at exposure, not at reading; a patch laid
+    after the exposure is not in it), and a frame never read leaves the next frames unchanged."""
+    cam, ground, _ = load_camera_config()
+
+    def frames(read_first: bool):
+        camera, rng = Camera(cam, ground), np.random.default_rng(4)
+        camera.start(0.0, rng)
+        out = []
+        for k in range(1, 121):
+            t = k * 1e-3
+            m = camera.sample(_truth(t, p=(0.3 * t, 0.0, 1.5)), t, rng)
+            rng.random()  # another user of the stream between exposure and reading
+            if m is not None:
+                out.append(m)
+                if len(out) == 1:
+                    camera.add_textureless_patch([(-5.0, -5.0), (5.0, -5.0), (5.0, 5.0), (-5.0, 5.0)])
+                    if read_first:
+                        m.image  # noqa: B018 (read at once)
+        return out
+
+    lazy, eager = frames(False), frames(True)
+    assert len(lazy) == len(eager) >= 4
+    for a, b in zip(lazy, eager):
+        assert a.t == b.t and np.array_equal(a.image, b.image)
+    at_once = Camera(cam, ground)
+    rng = np.random.default_rng(4)
+    at_once.start(0.0, rng)
+    for k in range(1, round(lazy[0].t * 1e3)):  # the stream as the runs above used it up to the first exposure
+        rng.random()
+    first = at_once.expose(_truth(lazy[0].t, p=(0.3 * lazy[0].t, 0.0, 1.5)), lazy[0].t, rng)
+    assert np.array_equal(lazy[0].image, first)  # textured: the patch came after its exposure
+    assert lazy[-1].image.std() < 3.0  # the later frames see the uniform patch (noise only)
+
+
 def test_camera_noise_is_seeded_and_faults_apply():
     cam, ground, _ = load_camera_config()
     faults = CameraFaults(blackout=(0.1, 0.2))

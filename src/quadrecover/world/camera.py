@@ -631,13 +631,45 @@ class _NoiseBank:
 
     def add(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Add the noise to ``img`` (uint8, this shape) in place, saturating; returns ``img``."""
-        h, w = self.shape
+        return self.apply(img, self.draw(rng))
+
+    def draw(self, rng: np.random.Generator) -> tuple[int, int, int]:
+        """The random part of one frame's noise: (bank, row offset, column offset)."""
         k = int(rng.integers(len(self.bank)))
         dy, dx = (int(v) for v in rng.integers(self.margin, size=2))
+        return k, dy, dx
+
+    def apply(self, img: np.ndarray, drawn: tuple[int, int, int]) -> np.ndarray:
+        """Add the noise ``drawn`` to ``img`` in place, saturating; returns ``img``."""
+        h, w = self.shape
+        k, dy, dx = drawn
         pos, neg = self.bank[k]
         cv2.add(img, pos[dy : dy + h, dx : dx + w], dst=img)
         cv2.subtract(img, neg[dy : dy + h, dx : dx + w], dst=img)
         return img
+
+
+_IMAGE = ImageFrame.__dict__["image"]  # the frame's own slot for its pixels
+
+
+class RenderedOnRead(ImageFrame):
+    """An ``ImageFrame`` whose pixels are rendered when ``image`` is first read
+    (``Camera._exposure``): a frame nobody reads (the stack ignores frames before stage 3)
+    costs no rendering. The same pixels as rendered at once; the frame is a camera frame like
+    any other to every reader."""
+
+    __slots__ = ("_render",)
+
+    def __init__(self, t: float, render):
+        self.t = t
+        self._render = render
+
+    @property
+    def image(self) -> np.ndarray:
+        if self._render is not None:
+            _IMAGE.__set__(self, self._render())
+            self._render = None
+        return _IMAGE.__get__(self)
 
 
 def event_poll_rate(params: CameraParams) -> float:
@@ -703,33 +735,47 @@ class Camera:
 
     def expose(self, truth: TruthState, t: float, rng: np.random.Generator) -> np.ndarray:
         """The image exposed around time t (mid-exposure) of the true state ``truth``."""
+        return self._exposure(truth, t, rng)()
+
+    def _exposure(self, truth: TruthState, t: float, rng: np.random.Generator):
+        """What the image exposed around t will be, as a function that renders it: the pose,
+        the ground's patches, the gain and the noise's random draws are taken now (the random
+        stream advances as if it were rendered now), the pixels when it is called."""
         p = self.params
         if self.faults.blacked_out(t):
-            return np.zeros((p.height, p.width), np.uint8)
-        if p.blur_samples <= 1 or p.exposure <= 0.0:
-            img = self.renderer.render_pose(truth.p_W, truth.q_WB, self.patches, self._R_WG)
-        else:
-            # Motion blur: average of homographies over the exposure at constant v_W, omega_B.
-            acc = np.zeros((p.height, p.width), np.float32)
-            for k in range(p.blur_samples):
-                tau = (k / (p.blur_samples - 1) - 0.5) * p.exposure
-                q = q_mul(truth.q_WB, q_exp(truth.omega_B * tau))
-                acc += self.renderer.render_pose(truth.p_W + truth.v_W * tau, q, self.patches, self._R_WG)
-            img = np.clip(np.rint(acc / p.blur_samples), 0, 255).astype(np.uint8)
+            return lambda: np.zeros((p.height, p.width), np.uint8)
+        p_W, v_W = np.array(truth.p_W, float), np.array(truth.v_W, float)
+        q_WB, omega_B = np.array(truth.q_WB, float), np.array(truth.omega_B, float)
+        patches, R_WG, renderer = list(self.patches), self._R_WG, self.renderer
         g = self.faults.gain(t)
-        if g != 1.0:
-            img = cv2.convertScaleAbs(img, alpha=g)
-        if self._noise is not None:
-            img = self._noise.add(img, rng)
-        return img
+        noise = self._noise
+        drawn = noise.draw(rng) if noise is not None else None
+
+        def render() -> np.ndarray:
+            if p.blur_samples <= 1 or p.exposure <= 0.0:
+                img = renderer.render_pose(p_W, q_WB, patches, R_WG)
+            else:
+                # Motion blur: average of homographies over the exposure at constant v_W, omega_B.
+                acc = np.zeros((p.height, p.width), np.float32)
+                for k in range(p.blur_samples):
+                    tau = (k / (p.blur_samples - 1) - 0.5) * p.exposure
+                    q = q_mul(q_WB, q_exp(omega_B * tau))
+                    acc += renderer.render_pose(p_W + v_W * tau, q, patches, R_WG)
+                img = np.clip(np.rint(acc / p.blur_samples), 0, 255).astype(np.uint8)
+            if g != 1.0:
+                img = cv2.convertScaleAbs(img, alpha=g)
+            if drawn is not None:
+                img = noise.apply(img, drawn)
+            return img
+
+        return render
 
     def sample(self, truth: TruthState, t: float, rng: np.random.Generator) -> ImageFrame | None:
         if self._noise is None and self.params.noise_std > 0.0:
             self.start(t - self._period, rng)
         if t >= self._next_exposure - 1e-9:
-            img = self.expose(truth, t, rng)
             self.frames_exposed += 1
-            self._pending.append(ImageFrame(t, img))
+            self._pending.append(RenderedOnRead(t, self._exposure(truth, t, rng)))
             while self._next_exposure <= t + 1e-9:
                 self._next_exposure += self._period
         if self._pending and t >= self._pending[0].t + self.params.latency - 1e-9:
