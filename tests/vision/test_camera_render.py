@@ -371,7 +371,8 @@ def test_a_frame_is_rendered_when_read_and_unread_frames_keep_the_random_stream(
     at_once = Camera(cam, ground)
     rng = np.random.default_rng(4)
     at_once.start(0.0, rng)
-    for k in range(1, round(lazy[0].t * 1e3)):  # the stream as the runs above used it up to the first exposure
+    # the stream as the runs above used it up to the first exposure
+    for _ in range(1, round(lazy[0].t * 1e3)):
         rng.random()
     first = at_once.expose(_truth(lazy[0].t, p=(0.3 * lazy[0].t, 0.0, 1.5)), lazy[0].t, rng)
     assert np.array_equal(lazy[0].image, first)  # textured: the patch came after its exposure
