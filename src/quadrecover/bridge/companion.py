@@ -202,8 +202,10 @@ class Companion:
         spare = type(stack)(stack.vehicle, stack.config, vision=vision)
         if vision is not None:
             vision.bind(spare.attitude, spare.height)
-        spare.update_imu(ImuSample(0.002, np.zeros(3), np.array([0.0, 0.0, 9.81])))
-        spare.update_range(RangeSample(0.002, 1.0))
+        spare.update_imu(ImuSample(0.002, np.zeros(3), np.array([0.0, 0.0, 9.81])))  # the compiled tick
+        spare.compiled_tick = False  # and its steps one by one (with vision from stage 2, a flip)
+        spare.update_imu(ImuSample(0.004, np.zeros(3), np.array([0.0, 0.0, 9.81])))
+        spare.update_range(RangeSample(0.004, 1.0))
         if vision is not None:
             rng = np.random.default_rng(0)
             h, w = vision.frontend.config.calibration.image_shape
