@@ -190,8 +190,9 @@ class Companion:
     @staticmethod
     def warm_up(stack, vo: str = "none", binning: int | None = None) -> None:
         """Compile the stack's kernels before the link is up (numba compiles on the first call,
-        which would otherwise stall the first setpoints): one sample through a spare stack;
-        with ``vo`` its vision too (a stack with vision ticks step by step), and a few textured
+        which would otherwise stall the first setpoints): a sample through a spare stack's
+        compiled tick and one through its steps one by one (with vision from stage 2, a flip);
+        with ``vo`` its vision too, its visual-inertial filter (``_warm_up_estimator``) and a few textured
         frames straight into the spare's front-end (its detector and tracker; ``binning`` the
         camera's, as ``make_vision``'s)."""
         vision = None
