@@ -497,7 +497,18 @@ class OnboardStack:
         """Whether a tick is one compiled call (``tick.stack_tick``): no vision, no flip in
         flight. Then a compiled flight loop may run the stack on ``kernel`` by itself, and
         calls ``after_compiled_flight`` when it hands back."""
-        return self.vision is None and self._flip is None and self.compiled_tick
+        return self.vision is None and self._ticks_compiled(None)
+
+    def _ticks_compiled(self, vision) -> bool:
+        """Whether this tick is the compiled one: no flip in flight, and no vision or vision
+        with no part in it yet (before stage 2 its estimate has restarted at launch and takes
+        no frames until stage 3, so its readings are tick.NO_READINGS; not after a fall-back
+        with the estimate still ready)."""
+        if self._flip is not None or not self.compiled_tick:
+            return False
+        if vision is None:
+            return True
+        return self.supervisor.stage_index <= 1 and not (vision.ready or vision.diverged)
 
     def after_compiled_flight(self) -> None:
         """Take back from a compiled flight loop: its events into the log, its last rotor command."""
@@ -683,22 +694,13 @@ class OnboardStack:
         ax, ay, az = acc
         sk, sup, S = self.kernel, self.supervisor, self._S
         vision = self.vision
-        if self.flies_compiled:  # tick.py's steps 1, 3, 5 at once
+        if self._ticks_compiled(vision):  # tick.py's steps 1, 3, 5 at once
             code = tk.stack_tick(sk, t, gx, gy, gz, ax, ay, az)
             if S[tk.S_N_EV]:
-                self._drain_events()
-            return self._command_of(t, code)
-
-        if vision is not None and self._flip is None and self.compiled_tick and sup.stage_index <= 1:
-            # vision has no part in the tick yet: its estimate restarts at launch and takes
-            # frames from stage 3, so its readings are the "none" ones (tick.NO_READINGS) and
-            # the steps the compiled tick's; then the sample to it (after a launch's reset)
-            if not (vision.ready or vision.diverged):
-                code = tk.stack_tick(sk, t, gx, gy, gz, ax, ay, az)
-                if S[tk.S_N_EV]:
-                    self._drain_events()
+                self._drain_events()  # a launch resets vision: before it gets this sample
+            if vision is not None:
                 vision.update_imu(sample)
-                return self._command_of(t, code)
+            return self._command_of(t, code)
 
         # ---- with vision or a flip: the steps one by one (tick.py), with Python in between
         launched_now, dt, q_imu, omega = tk.tick_estimate(sk, t, gx, gy, gz, ax, ay, az)

@@ -629,10 +629,6 @@ class _NoiseBank:
             z = np.clip(np.rint(rng.standard_normal((h + margin, w + margin)) * std), -255, 255)
             self.bank.append((np.clip(z, 0, 255).astype(np.uint8), np.clip(-z, 0, 255).astype(np.uint8)))
 
-    def add(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Add the noise to ``img`` (uint8, this shape) in place, saturating; returns ``img``."""
-        return self.apply(img, self.draw(rng))
-
     def draw(self, rng: np.random.Generator) -> tuple[int, int, int]:
         """The random part of one frame's noise: (bank, row offset, column offset)."""
         k = int(rng.integers(len(self.bank)))
